@@ -1,0 +1,70 @@
+"""Inputs that hold bytes: MCAP recordings and plain raw captures, as (receive time, bytes) chunks."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drivers.decoder import Decoder
+from drivers.recording import Recording, is_mcap, read_recording
+from drivers.sample import Sample
+from imurig.errors import InputError
+
+#: A plain capture has no receive times; pace it as a 115200-baud 8N1 line would (10 bits a byte).
+SYNTHETIC_BAUD = 115200
+SYNTHETIC_CHUNK_BYTES = 256
+
+
+@dataclass
+class Capture:
+    """The byte chunks of one port. ``chunks`` holds ``(rx_time_s, data)``, times from the start of the capture."""
+
+    path: Path
+    port: str
+    chunks: list[tuple[float, bytes]]
+    synthetic_times: bool
+    recording: Recording | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n_bytes(self) -> int:
+        return sum(len(c) for _, c in self.chunks)
+
+
+def open_capture(path: str | Path, port: str | None = None) -> Capture:
+    """Read a recording (one raw channel, or ``port``) or a plain byte file into chunks.
+
+    Raises :class:`InputError` naming the file when it is missing, empty or has no such port.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if is_mcap(path):
+        rec = read_recording(path)
+        if not rec.raw:
+            raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
+        if port is None:
+            if len(rec.raw) > 1:
+                raise InputError(f"{path}: recording has several ports ({', '.join(rec.raw)}); choose one with --port")
+            port = next(iter(rec.raw))
+        if port not in rec.raw:
+            raise InputError(f"{path}: no port {port!r} in the recording; it has {', '.join(rec.raw)}")
+        raw = rec.raw[port]
+        t0 = raw[0][0] if raw else 0
+        chunks = [((t - t0) * 1e-9, data) for t, data in raw]
+        notes = [rec.describe()] if rec.truncated else []
+        return Capture(path, port, chunks, synthetic_times=False, recording=rec, notes=notes)
+    data = path.read_bytes()
+    if not data:
+        raise InputError(f"{path}: file is empty")
+    chunks = [(i * 10.0 / SYNTHETIC_BAUD, data[i:i + SYNTHETIC_CHUNK_BYTES])
+              for i in range(0, len(data), SYNTHETIC_CHUNK_BYTES)]
+    return Capture(path, path.stem, chunks, synthetic_times=True)
+
+
+def decode_capture(capture: Capture, decoder: Decoder) -> list[Sample]:
+    """Feed every chunk through ``decoder`` in order, then flush it; return all samples."""
+    samples: list[Sample] = []
+    for rx_time_s, data in capture.chunks:
+        samples.extend(decoder.feed(data, rx_time_s))
+    samples.extend(decoder.flush())
+    return samples

@@ -1,0 +1,76 @@
+"""What every protocol decoder shares: the incremental interface and its health counters.
+
+Decoders are sans-I/O: ``feed(data, rx_time_s)`` takes the bytes of one read and returns the samples completed by
+them; partial frames are kept for the next call. They never block, sleep, read a clock or raise on device garbage:
+they count it, slide one byte on and resynchronise.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from drivers.sample import Sample
+
+
+@dataclass
+class DecoderStats:
+    """Health of a decoder, as data (the HUD and the CLI print it)."""
+
+    bytes_in: int = 0
+    frames: int = 0             # frames/messages that passed their checks
+    samples: int = 0            # samples emitted
+    checksum_errors: int = 0    # candidate frames whose checksum/CRC failed
+    bytes_skipped: int = 0      # bytes dropped while searching for a frame
+    gaps: int = 0               # counter jumps or time gaps flagged on emitted samples
+
+    def summary(self) -> str:
+        return (f"{self.samples} samples, {self.bytes_in} bytes, {self.frames} frames, "
+                f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps")
+
+
+class Decoder(ABC):
+    """Base class: subclasses implement :meth:`feed` (and :meth:`flush` if they hold a pending sample)."""
+
+    #: protocol name as used on the command line
+    protocol: str = ""
+
+    def __init__(self, sensor_id: str = "imu") -> None:
+        self.sensor_id = sensor_id
+        self.stats = DecoderStats()
+
+    @abstractmethod
+    def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
+        """Consume ``data`` (bytes of one read, received at host time ``rx_time_s`` in s) and return new samples."""
+
+    def flush(self) -> list[Sample]:
+        """End of input: return any sample still held back (the trailing partial frame is counted as skipped)."""
+        return []
+
+
+class Unwrapper:
+    """Unwraps a device count modulo ``modulus`` (u16 packet counters, u32 tick clocks).
+
+    A forward step of less than half the range is progress (across a wrap too). A zero or backward step (device
+    reset, reordered input) keeps the wrap count and is reported to the caller, never hidden.
+    """
+
+    __slots__ = ("modulus", "_last_raw", "_wraps")
+
+    def __init__(self, modulus: int) -> None:
+        self.modulus = modulus
+        self._last_raw: int | None = None
+        self._wraps = 0
+
+    def update(self, raw: int) -> tuple[int, int | None]:
+        """Return ``(unwrapped value, forward step)``; the step is None for the first value and for a zero or
+        backward step."""
+        last = self._last_raw
+        self._last_raw = raw
+        if last is None:
+            return raw, None
+        step = (raw - last) % self.modulus
+        if 0 < step < self.modulus // 2:
+            if raw < last:
+                self._wraps += 1
+            return raw + self._wraps * self.modulus, step
+        return raw + self._wraps * self.modulus, None

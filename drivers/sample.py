@@ -1,0 +1,129 @@
+"""The decoded sample: what every protocol decoder emits, in SI units and the sensor frame.
+
+A :class:`Sample` is a small frozen value (tuples, not arrays, so that two samples compare equal field by field).
+Batches for offline work are :class:`SampleBlock` (numpy arrays, one row per sample).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+# Flag bits of Sample.flags.
+FLAG_GAP_BEFORE = 1 << 0   # samples are missing before this one (counter jump, reconnect)
+FLAG_SATURATED = 1 << 1    # the device reports a clipped sensor
+FLAG_HOST_TIME = 1 << 2    # t_s is the host receive time, not the device clock
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One decoded IMU sample.
+
+    Attributes
+    ----------
+    sensor_id : str
+        Which sensor (port name or device id).
+    t_s : float
+        Time in s: the device clock where the protocol has one (unwrapped), else host receive time
+        (then ``FLAG_HOST_TIME`` is set).
+    gyro_rad_s : (3,) tuple or None
+        Angular rate in the sensor frame, rad/s.
+    accel_m_s2 : (3,) tuple or None
+        Specific force in the sensor frame, m/s².
+    mag : (3,) tuple or None
+        Magnetic field in the sensor frame, in ``mag_unit``.
+    mag_unit : str
+        ``"uT"``, ``"gauss"`` or ``"au"`` (device-normalised arbitrary units); empty when ``mag`` is None.
+    quat_wxyz : (4,) tuple or None
+        The device's own orientation estimate ``q_ref_sensor`` (scalar first), when it sends one.
+    delta_q_wxyz : (4,) tuple or None
+        Device rotation increment over the sample interval (Xsens DeltaQ), ``q_k^-1 ⊗ q_{k+1}``.
+    delta_theta_rad : (3,) tuple or None
+        Device angle increment (VectorNav DeltaTheta), rad, over ``delta_t_s``.
+    delta_t_s : float or None
+        Integration interval of ``delta_theta_rad``.
+    counter : int or None
+        Device packet/sample counter, unwrapped.
+    flags : int
+        ``FLAG_*`` bits.
+    """
+
+    sensor_id: str
+    t_s: float
+    gyro_rad_s: Vec3 | None = None
+    accel_m_s2: Vec3 | None = None
+    mag: Vec3 | None = None
+    mag_unit: str = ""
+    quat_wxyz: Quat | None = None
+    delta_q_wxyz: Quat | None = None
+    delta_theta_rad: Vec3 | None = None
+    delta_t_s: float | None = None
+    counter: int | None = None
+    flags: int = 0
+
+
+@dataclass(frozen=True)
+class SampleBlock:
+    """Many samples of one sensor as arrays (N rows), for batch work.
+
+    ``t_s`` (N,) s; ``gyro_rad_s`` (N, 3) rad/s sensor frame; ``accel_m_s2`` (N, 3) m/s² or None;
+    ``mag`` (N, 3) in ``mag_unit`` or None; ``delta_q_wxyz`` (N, 4) or None; ``flags`` (N,) int.
+    Missing values inside a present column are NaN.
+    """
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray | None = None
+    mag: np.ndarray | None = None
+    mag_unit: str = ""
+    delta_q_wxyz: np.ndarray | None = None
+    flags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    sensor_id: str = ""
+
+    def __post_init__(self) -> None:
+        n = len(self.t_s)
+        if self.gyro_rad_s.shape != (n, 3):
+            raise ValueError(f"gyro_rad_s must have shape ({n}, 3), got {self.gyro_rad_s.shape}")
+        for name in ("accel_m_s2", "mag"):
+            arr = getattr(self, name)
+            if arr is not None and arr.shape != (n, 3):
+                raise ValueError(f"{name} must have shape ({n}, 3), got {arr.shape}")
+        if len(self.flags) != n:
+            object.__setattr__(self, "flags", np.zeros(n, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def _column(samples: Sequence[Sample], name: str, width: int) -> np.ndarray | None:
+    values = [getattr(s, name) for s in samples]
+    if all(v is None for v in values):
+        return None
+    out = np.full((len(values), width), np.nan)
+    for i, v in enumerate(values):
+        if v is not None:
+            out[i] = v
+    return out
+
+
+def samples_to_block(samples: Iterable[Sample]) -> SampleBlock:
+    """Stack the gyro-bearing samples of one sensor into a :class:`SampleBlock` (samples without gyro are left out)."""
+    rows = [s for s in samples if s.gyro_rad_s is not None]
+    sensor_ids = {s.sensor_id for s in rows}
+    if len(sensor_ids) > 1:
+        raise ValueError(f"samples_to_block takes one sensor, got {sorted(sensor_ids)}")
+    mag_units = {s.mag_unit for s in rows if s.mag is not None}
+    return SampleBlock(
+        t_s=np.array([s.t_s for s in rows], dtype=np.float64),
+        gyro_rad_s=np.array([s.gyro_rad_s for s in rows], dtype=np.float64).reshape(-1, 3),
+        accel_m_s2=_column(rows, "accel_m_s2", 3),
+        mag=_column(rows, "mag", 3),
+        mag_unit=mag_units.pop() if len(mag_units) == 1 else "",
+        delta_q_wxyz=_column(rows, "delta_q_wxyz", 4),
+        flags=np.array([s.flags for s in rows], dtype=np.int64),
+        sensor_id=sensor_ids.pop() if sensor_ids else "",
+    )

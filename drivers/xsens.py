@@ -1,0 +1,256 @@
+"""Xsens MTi Xbus messages and MTData2 payloads (sans-I/O).
+
+Xbus: ``FA | BID | MID | LEN | [LEN == 0xFF: u16 BE extended length] | DATA | CS`` with
+``(BID + MID + LEN(+ext) + DATA + CS) & 0xFF == 0``. MTData2 (MID 0x36) is a TLV list ``XDI u16 | SIZE u8 | DATA``,
+all big-endian. The XDI's low bits give the number format (float32, FP12.20, FP16.32, float64) and the frame.
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+from drivers.decoder import Decoder, Unwrapper
+from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample
+
+PREAMBLE = 0xFA
+MID_MTDATA2 = 0x36
+MAX_PAYLOAD_BYTES = 2048          # Xbus extended length limit (MT Low-Level Communication Protocol)
+SAMPLE_TIME_FINE_HZ = 10_000.0    # SampleTimeFine ticks
+SAMPLE_TIME_FINE_WRAP = 1 << 32
+PACKET_COUNTER_WRAP = 1 << 16
+
+# XDI data identifiers, format/frame bits masked off (xdi & 0xFFF0).
+XDI_TEMPERATURE = 0x0810
+XDI_PACKET_COUNTER = 0x1020
+XDI_SAMPLE_TIME_FINE = 0x1060
+XDI_QUATERNION = 0x2010
+XDI_ROTATION_MATRIX = 0x2020
+XDI_EULER_ANGLES = 0x2030
+XDI_BARO_PRESSURE = 0x3010
+XDI_DELTA_V = 0x4010
+XDI_ACCELERATION = 0x4020
+XDI_FREE_ACCELERATION = 0x4030
+XDI_RATE_OF_TURN = 0x8020
+XDI_DELTA_Q = 0x8030
+XDI_MAGNETIC_FIELD = 0xC020
+XDI_STATUS_WORD = 0xE020
+
+# StatusWord clipping bits (ClipAccX..ClipMagZ = bits 8..16, "clipping indication" = bit 19).
+STATUS_CLIPPING_MASK = (0x1FF << 8) | (1 << 19)
+
+_FORMAT_FLOAT32, _FORMAT_FP1220, _FORMAT_FP1632, _FORMAT_FLOAT64 = 0, 1, 2, 3
+_ELEMENT_BYTES = {_FORMAT_FLOAT32: 4, _FORMAT_FP1220: 4, _FORMAT_FP1632: 6, _FORMAT_FLOAT64: 8}
+
+
+def checksum_ok(message: bytes | bytearray | memoryview) -> bool:
+    """True if a whole Xbus message (preamble included) has a valid checksum."""
+    return sum(message[1:]) & 0xFF == 0
+
+
+def build_message(mid: int, data: bytes = b"", bid: int = 0xFF) -> bytes:
+    """Encode an Xbus message (used for device commands and to synthesise test streams)."""
+    if len(data) >= 0xFF:
+        header = bytes([bid, mid, 0xFF]) + struct.pack(">H", len(data))
+    else:
+        header = bytes([bid, mid, len(data)])
+    body = header + data
+    return bytes([PREAMBLE]) + body + bytes([(-sum(body)) & 0xFF])
+
+
+GO_TO_CONFIG = build_message(0x30)
+GO_TO_MEASUREMENT = build_message(0x10)
+
+
+def decode_reals(data: bytes | memoryview, fmt: int) -> tuple[float, ...]:
+    """Decode the big-endian real numbers of one MTData2 item in number format ``fmt`` (XDI & 0x3)."""
+    if fmt == _FORMAT_FLOAT32:
+        return struct.unpack(f">{len(data) // 4}f", data[: len(data) // 4 * 4])
+    if fmt == _FORMAT_FLOAT64:
+        return struct.unpack(f">{len(data) // 8}d", data[: len(data) // 8 * 8])
+    if fmt == _FORMAT_FP1220:
+        return tuple(v / 1048576.0 for v in struct.unpack(f">{len(data) // 4}i", data[: len(data) // 4 * 4]))
+    # FP16.32: 32-bit fraction first, then the signed 16-bit integer part.
+    out = []
+    for i in range(0, len(data) - 5, 6):
+        fraction, integer = struct.unpack_from(">Ih", data, i)
+        out.append(integer + fraction / 4294967296.0)
+    return tuple(out)
+
+
+@dataclass
+class MTData2:
+    """The items of one MTData2 message, decoded (SI units; Xsens frame as configured, ENU by default)."""
+
+    items: dict[int, object] = field(default_factory=dict)   # xdi & 0xFFF0 -> value
+    frame_bits: int = 0                                      # xdi & 0x000C of the orientation items
+    malformed: bool = False                                  # an item ran past the end of the payload
+
+
+def parse_mtdata2(payload: bytes | memoryview) -> MTData2:
+    """Parse an MTData2 payload by its TLV structure (never by fixed offsets: the output set is configurable)."""
+    out = MTData2()
+    pos, end = 0, len(payload)
+    while pos + 3 <= end:
+        xdi = (payload[pos] << 8) | payload[pos + 1]
+        size = payload[pos + 2]
+        pos += 3
+        if pos + size > end:
+            out.malformed = True
+            break
+        data = payload[pos:pos + size]
+        pos += size
+        key = xdi & 0xFFF0
+        if key in (XDI_PACKET_COUNTER,) and size == 2:
+            out.items[key] = struct.unpack(">H", data)[0]
+        elif key in (XDI_SAMPLE_TIME_FINE, XDI_STATUS_WORD, XDI_BARO_PRESSURE) and size == 4:
+            out.items[key] = struct.unpack(">I", data)[0]
+        elif key in (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES, XDI_DELTA_V, XDI_ACCELERATION,
+                     XDI_FREE_ACCELERATION, XDI_RATE_OF_TURN, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_TEMPERATURE):
+            fmt = xdi & 0x3
+            if size % _ELEMENT_BYTES[fmt]:
+                out.malformed = True
+                continue
+            out.items[key] = decode_reals(data, fmt)
+            if key in (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES):
+                out.frame_bits = xdi & 0x000C
+        else:
+            out.items.setdefault(key, bytes(data))   # kept raw: unknown or not used here
+    if pos != end:
+        out.malformed = True
+    return out
+
+
+def _matrix_to_quat_wxyz(m9: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """Xsens RotationMatrix (column-major a..i) to a unit quaternion [w, x, y, z]."""
+    from scipy.spatial.transform import Rotation
+
+    matrix = [[m9[0], m9[3], m9[6]], [m9[1], m9[4], m9[7]], [m9[2], m9[5], m9[8]]]
+    return tuple(float(v) for v in Rotation.from_matrix(matrix).as_quat(scalar_first=True))
+
+
+class XsensDecoder(Decoder):
+    """Incremental Xbus scanner: emits one :class:`Sample` per MTData2 message.
+
+    Non-MTData2 messages (acks, configuration replies) are counted in ``stats.frames`` and kept in
+    ``self.messages`` (MID, data) up to a small bound, for device set-up code. A failed checksum restarts the scan at
+    the byte after the preamble, so a corrupt or fake header never hides the message behind it.
+    """
+
+    protocol = "xsens"
+    MAX_KEPT_MESSAGES = 64
+
+    def __init__(self, sensor_id: str = "imu") -> None:
+        super().__init__(sensor_id)
+        self._buffer = bytearray()
+        self._time_fine = Unwrapper(SAMPLE_TIME_FINE_WRAP)
+        self._counter = Unwrapper(PACKET_COUNTER_WRAP)
+        self._have_counter = False
+        self._have_time = False
+        self.messages: list[tuple[int, bytes]] = []
+
+    def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
+        self.stats.bytes_in += len(data)
+        buf = self._buffer
+        buf += data
+        samples: list[Sample] = []
+        pos = 0
+        n = len(buf)
+        while True:
+            start = buf.find(PREAMBLE, pos)
+            if start < 0:
+                self.stats.bytes_skipped += n - pos
+                pos = n
+                break
+            self.stats.bytes_skipped += start - pos
+            pos = start
+            if n - pos < 4:
+                break
+            length = buf[pos + 3]
+            header = 4
+            if length == 0xFF:
+                if n - pos < 6:
+                    break
+                length = (buf[pos + 4] << 8) | buf[pos + 5]
+                header = 6
+                if length > MAX_PAYLOAD_BYTES:
+                    self.stats.bytes_skipped += 1
+                    pos += 1
+                    continue
+            total = header + length + 1
+            if n - pos < total:
+                break
+            if sum(buf[pos + 1:pos + total]) & 0xFF:
+                self.stats.checksum_errors += 1
+                self.stats.bytes_skipped += 1
+                pos += 1
+                continue
+            mid = buf[pos + 2]
+            payload = bytes(buf[pos + header:pos + header + length])
+            pos += total
+            self.stats.frames += 1
+            if mid == MID_MTDATA2:
+                sample = self._sample_from(parse_mtdata2(payload), rx_time_s)
+                if sample is not None:
+                    samples.append(sample)
+            elif len(self.messages) < self.MAX_KEPT_MESSAGES:
+                self.messages.append((mid, payload))
+        del buf[:pos]
+        self.stats.samples += len(samples)
+        return samples
+
+    def flush(self) -> list[Sample]:
+        self.stats.bytes_skipped += len(self._buffer)
+        self._buffer.clear()
+        return []
+
+    def _sample_from(self, msg: MTData2, rx_time_s: float | None) -> Sample | None:
+        items = msg.items
+        flags = 0
+        counter = None
+        if XDI_PACKET_COUNTER in items:
+            counter, step = self._counter.update(items[XDI_PACKET_COUNTER])
+            if self._have_counter and step != 1:
+                flags |= FLAG_GAP_BEFORE   # samples lost, or the counter stood still or went back
+            self._have_counter = True
+        if XDI_SAMPLE_TIME_FINE in items:
+            ticks, step = self._time_fine.update(items[XDI_SAMPLE_TIME_FINE])
+            t_s = ticks / SAMPLE_TIME_FINE_HZ
+            if step is None and self._have_time:
+                flags |= FLAG_GAP_BEFORE   # the clock stood still or went back
+            self._have_time = True
+        else:
+            t_s = float("nan") if rx_time_s is None else rx_time_s
+            flags |= FLAG_HOST_TIME
+        status = items.get(XDI_STATUS_WORD)
+        if isinstance(status, int) and status & STATUS_CLIPPING_MASK:
+            flags |= FLAG_SATURATED
+        if flags & FLAG_GAP_BEFORE:
+            self.stats.gaps += 1
+        quat = items.get(XDI_QUATERNION)
+        if quat is None and XDI_ROTATION_MATRIX in items and len(items[XDI_ROTATION_MATRIX]) == 9:
+            quat = _matrix_to_quat_wxyz(items[XDI_ROTATION_MATRIX])
+        mag = items.get(XDI_MAGNETIC_FIELD)
+        return Sample(
+            sensor_id=self.sensor_id,
+            t_s=t_s,
+            gyro_rad_s=_vec(items.get(XDI_RATE_OF_TURN), 3),
+            accel_m_s2=_vec(items.get(XDI_ACCELERATION), 3),
+            mag=_vec(mag, 3),
+            mag_unit="au" if mag is not None else "",
+            quat_wxyz=_vec(quat, 4),
+            delta_q_wxyz=_vec(items.get(XDI_DELTA_Q), 4),
+            counter=counter,
+            flags=flags,
+        )
+
+
+def _vec(values, width: int):
+    if values is None or len(values) != width:
+        return None
+    return tuple(float(v) for v in values)
+
+
+def encode_mtdata2(items: list[tuple[int, bytes]]) -> bytes:
+    """Build an MTData2 message from ``(xdi, data)`` pairs (data already big-endian encoded)."""
+    payload = b"".join(struct.pack(">HB", xdi, len(data)) + data for xdi, data in items)
+    return build_message(MID_MTDATA2, payload)

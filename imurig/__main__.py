@@ -1,0 +1,3 @@
+from imurig.cli import main
+
+raise SystemExit(main())

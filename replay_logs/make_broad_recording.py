@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""Turn a BROAD trial (HDF5) into an imurig MCAP recording of Xsens MTData2 bytes.
+
+The IMU data of the trial (gyro rad/s, accel m/s², mag µT; 285.714 Hz) is encoded as the Xbus messages an Xsens
+MTi would send (PacketCounter, SampleTimeFine at 10 kHz ticks, Acceleration, RateOfTurn, MagneticField, float32
+big-endian), sent at 115200 baud and received in chunks the way a USB-serial adapter delivers them (every 16 ms,
+the FTDI latency timer). So a replay runs the very decoder a live MTi would.
+
+    python replay_logs/make_broad_recording.py replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5 \
+        replay_logs/broad07_xsens.mcap
+"""
+from __future__ import annotations
+
+import argparse
+import struct
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from drivers.recording import RecordingWriter  # noqa: E402
+from drivers.xsens import (XDI_ACCELERATION, XDI_MAGNETIC_FIELD, XDI_PACKET_COUNTER,  # noqa: E402
+                           XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE, encode_mtdata2)
+
+LATENCY_TIMER_S = 0.016
+BAUD = 115200
+PORT = "ttyUSB0"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("trial", type=Path)
+    ap.add_argument("output", type=Path)
+    ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds")
+    args = ap.parse_args()
+    with h5py.File(args.trial, "r") as f:
+        rate_hz = float(f.attrs["sampling_rate"])
+        gyr, acc, mag = (np.asarray(f[k], dtype=np.float64) for k in ("imu_gyr", "imu_acc", "imu_mag"))
+    n = len(gyr) if args.seconds is None else min(len(gyr), int(args.seconds * rate_hz))
+    ticks_per_sample = 10_000.0 / rate_hz  # 35.0 for BROAD
+    messages = []
+    for i in range(n):
+        items = [
+            (XDI_PACKET_COUNTER, struct.pack(">H", i & 0xFFFF)),
+            (XDI_SAMPLE_TIME_FINE, struct.pack(">I", int(round(1_000_000 + i * ticks_per_sample)) & 0xFFFFFFFF)),
+            (XDI_ACCELERATION, struct.pack(">3f", *acc[i])),
+            (XDI_RATE_OF_TURN, struct.pack(">3f", *gyr[i])),
+            (XDI_MAGNETIC_FIELD, struct.pack(">3f", *mag[i])),
+        ]
+        messages.append(encode_mtdata2(items))
+    # Bytes leave the device as each sample is measured; the host sees what arrived in each latency period.
+    stream = bytearray()
+    ready_s = []      # time each byte has fully arrived
+    for i, msg in enumerate(messages):
+        t_start = max(i / rate_hz, ready_s[-1] if ready_s else 0.0)
+        byte_s = 10.0 / BAUD
+        ready_s.extend(t_start + byte_s * (k + 1) for k in range(len(msg)))
+        stream += msg
+    ready = np.array(ready_s)
+    metadata = {
+        "protocol": "xsens",
+        "port": PORT,
+        "source": f"BROAD trial {args.trial.stem} (Laidig et al., Data 6(7):72, 2021), CC BY 4.0; IMU data "
+                  f"re-encoded as Xsens MTData2 float32 (MagneticField carries BROAD's µT)",
+        "sample_rate_hz": f"{rate_hz:.6f}",
+        "made_by": "replay_logs/make_broad_recording.py",
+    }
+    start_mono_s = 1000.0
+    with RecordingWriter(args.output, metadata=metadata) as rec:
+        rec.write_event("open", start_mono_s, port=PORT, baud=BAUD, protocol="xsens", device="BROAD (re-encoded)")
+        read_at = LATENCY_TIMER_S
+        begin = 0
+        while begin < len(stream):
+            end = int(np.searchsorted(ready, read_at, side="right"))
+            if end > begin:
+                rec.write_raw(PORT, bytes(stream[begin:end]), start_mono_s + read_at)
+                begin = end
+            read_at += LATENCY_TIMER_S
+        rec.write_event("close", start_mono_s + read_at, port=PORT)
+    print(f"{args.output}: {n} samples, {len(stream)} bytes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Rig: samples -> orientations -> poses. Quaternion maths, the integrator, the rig model, alignment, metrics."""

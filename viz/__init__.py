@@ -1,0 +1,1 @@
+"""Viz: poses -> pictures. Ribbon geometry (numpy) and the pyvista scene (imported lazily)."""
