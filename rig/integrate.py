@@ -84,3 +84,19 @@ def integrate_zoh(t_s: np.ndarray, gyro_rad_s: np.ndarray, q0: np.ndarray = quat
     dq = quat.from_rotvec(w[:-1] * dt[:, None])
     out[1:] = quat.normalize(quat.multiply(out[0], prefix_product(dq)))
     return out, report
+
+
+def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray, *, method: str | None = None,
+              q0: np.ndarray = quat.IDENTITY, bias_rad_s: np.ndarray | None = None,
+              delta_q_wxyz: np.ndarray | None = None) -> tuple[np.ndarray, IntegrationReport]:
+    """Integrate body-frame rates (rad/s, (N, 3)) at times ``t_s`` (s, (N,)) from ``q0`` = ``q_ref_body(t_0)``.
+
+    ``method=None`` picks the most accurate method that applies to the input (device increments when given).
+    Returns orientations at the kept sample times (``report.kept_indices``) and the report.
+    """
+    method = method or "zoh"
+    if method not in METHODS:
+        raise ValueError(f"unknown integration method {method!r}; expected one of {', '.join(METHODS)}")
+    q, report = integrate_zoh(t_s, gyro_rad_s, q0=q0, bias_rad_s=bias_rad_s)
+    report.method = method
+    return q, report

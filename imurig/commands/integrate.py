@@ -8,7 +8,7 @@ import numpy as np
 from drivers.samples_csv import read_samples_csv
 from imurig.commands._common import open_output, parse_floats
 from imurig.errors import InputError
-from rig.integrate import METHODS, integrate_zoh
+from rig.integrate import METHODS, integrate
 from rig.orientation_csv import write_orientation_csv
 
 
@@ -36,7 +36,7 @@ def run(args) -> int:
         raise InputError("--bias auto is not available yet; give --bias X,Y,Z in rad/s or --bias none")
     else:
         bias = np.array(parse_floats(args.bias, 3, "--bias"))
-    q, report = integrate_zoh(block.t_s, block.gyro_rad_s, q0=q0, bias_rad_s=bias)
+    q, report = integrate(block.t_s, block.gyro_rad_s, method=args.method, q0=q0, bias_rad_s=bias)
     t = block.t_s[report.kept_indices]
     with open_output(args.output) as out:
         write_orientation_csv(out, t, q)

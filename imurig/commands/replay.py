@@ -7,7 +7,7 @@ from drivers.capture import decode_capture, open_capture
 from drivers.protocols import PROTOCOLS, make_decoder
 from drivers.sample import samples_to_block
 from imurig.errors import InputError, NotYetAvailable
-from rig.integrate import integrate_zoh
+from rig.integrate import integrate
 
 
 def add_parser(sub) -> None:
@@ -41,7 +41,7 @@ def run(args) -> int:
     block = samples_to_block(samples)
     if len(block) < 2:
         raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} ({decoder.stats.summary()})")
-    q, report = integrate_zoh(block.t_s, block.gyro_rad_s)
+    q, report = integrate(block.t_s, block.gyro_rad_s)
     t = block.t_s[report.kept_indices]
     print(f"imurig replay: {args.log}: {decoder.stats.summary()}; {report.summary()}", file=sys.stderr)
     from viz.scene import render_orientations
