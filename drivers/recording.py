@@ -1,18 +1,33 @@
 """MCAP recordings: the exact bytes of every ``read()``, with receive times, events and metadata.
 
-One file per session (see ``docs/recording.md`` in shared): raw bytes on ``/raw/<port>`` (one message per read,
-never coalesced), events on ``/events`` (JSON), decoded samples on ``/samples/<sensor>`` (JSON, a convenience copy)
-and one ``imurig`` metadata record. Written unchunked and flushed at least every ``flush_interval_s`` so that a
-killed process loses at most the last fraction of a second; a file cut short reads back to its last whole message.
+One file per session (see ``docs/recording.md``): raw bytes on ``/raw/<port>`` (one message per read, never
+coalesced), events on ``/events`` (JSON), decoded samples on ``/samples/<sensor>`` (JSON with a JSON Schema, a
+convenience copy that Foxglove and PlotJuggler can plot) and one ``imurig`` metadata record.
+
+Written unchunked and flushed at least every ``flush_interval_s`` (a timer thread at the edge does it even when no
+message arrives), so a killed process loses at most the last fraction of a second. The reader never trusts a
+length field: every record must fit in what is left of the file (which is memory-mapped, so nothing is allocated
+for a length that is not there), a file cut short reads back to its last whole message, and a body that turns
+into garbage part way is read up to the garbage. Both are reported (:attr:`Recording.truncated`,
+:meth:`Recording.describe`), with how much was recovered. Nothing in a file is ever executed or unpickled.
 """
 from __future__ import annotations
 
 import json
+import mmap
+import os
+import shlex
+import socket
+import struct
+import sys
+import threading
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
+from drivers.sample import Sample
 from imurig.errors import InputError
 
 RAW_TOPIC_PREFIX = "/raw/"
@@ -21,93 +36,256 @@ EVENTS_TOPIC = "/events"
 METADATA_NAME = "imurig"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-_SAMPLE_SCHEMA = {
+#: No record of an imurig recording comes near this; a longer one is treated as damage, never allocated.
+RECORD_SIZE_LIMIT = 1 << 28   # 256 MiB
+
+#: JSON Schema of a decoded sample (``/samples/<sensor>``). Fields that a sample does not have are left out.
+SAMPLE_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "imurig.Sample",
+    "description": "One decoded IMU sample, SI units, sensor frame (imurig drivers.sample.Sample).",
     "type": "object",
     "properties": {
-        "t_s": {"type": "number", "description": "device time (s) or host time when flags has bit 2"},
-        "gyro_rad_s": {"type": "array", "items": {"type": "number"}},
-        "accel_m_s2": {"type": "array", "items": {"type": "number"}},
-        "mag": {"type": "array", "items": {"type": "number"}},
-        "counter": {"type": "integer"},
-        "flags": {"type": "integer"},
+        "t_s": {"type": "number", "description": "device time in s (host receive time when flags has bit 2)"},
+        "gyro_rad_s": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                       "description": "angular rate, sensor frame, rad/s"},
+        "accel_m_s2": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                       "description": "specific force, sensor frame, m/s²"},
+        "mag": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                "description": "magnetic field, sensor frame, in mag_unit"},
+        "mag_unit": {"type": "string", "description": "uT, gauss or au"},
+        "quat_wxyz": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+                      "description": "device orientation q_ref_sensor, scalar first"},
+        "delta_q_wxyz": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+                         "description": "device rotation increment over the sample interval, scalar first"},
+        "delta_theta_rad": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                            "description": "device angle increment, rad, over delta_t_s"},
+        "delta_t_s": {"type": "number", "description": "integration interval of delta_theta_rad, s"},
+        "counter": {"type": "integer", "description": "device packet/sample counter, unwrapped"},
+        "flags": {"type": "integer", "description": "bit 0 gap before, bit 1 saturated, bit 2 host time"},
     },
+    "required": ["t_s", "flags"],
 }
+
+#: JSON Schema of an event (``/events``): ``event`` names the kind, the other fields depend on it.
+EVENT_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "imurig.Event",
+    "description": "open, close, error, reconnect, baud, mark (imurig recording event)",
+    "type": "object",
+    "properties": {
+        "event": {"type": "string"},
+        "port": {"type": "string"},
+        "baud": {"type": "integer"},
+        "protocol": {"type": "string"},
+        "device": {"type": "string"},
+        "message": {"type": "string"},
+    },
+    "required": ["event"],
+}
+
+_VECTOR_FIELDS = ("gyro_rad_s", "accel_m_s2", "mag", "quat_wxyz", "delta_q_wxyz", "delta_theta_rad")
+
+
+def sample_to_json(sample: Sample) -> dict:
+    """The JSON object of a sample as written on ``/samples/<sensor>`` (fields that are None are left out)."""
+    out: dict = {"t_s": sample.t_s}
+    for name in _VECTOR_FIELDS:
+        value = getattr(sample, name)
+        if value is not None:
+            out[name] = list(value)
+    if sample.mag is not None and sample.mag_unit:
+        out["mag_unit"] = sample.mag_unit
+    if sample.delta_t_s is not None:
+        out["delta_t_s"] = sample.delta_t_s
+    if sample.counter is not None:
+        out["counter"] = sample.counter
+    out["flags"] = sample.flags
+    return out
+
+
+def sample_from_json(sensor_id: str, obj: dict) -> Sample | None:
+    """The :class:`Sample` of a ``/samples/<sensor>`` message, or None when the object is not one."""
+    try:
+        kwargs = {"sensor_id": sensor_id, "t_s": float(obj["t_s"]), "flags": int(obj.get("flags", 0))}
+        for name in _VECTOR_FIELDS:
+            if name in obj:
+                kwargs[name] = tuple(float(v) for v in obj[name])
+        if "mag" in obj:
+            kwargs["mag_unit"] = str(obj.get("mag_unit", ""))
+        if "delta_t_s" in obj:
+            kwargs["delta_t_s"] = float(obj["delta_t_s"])
+        if "counter" in obj:
+            kwargs["counter"] = int(obj["counter"])
+        return Sample(**kwargs)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return None
+
+
+def session_metadata(protocol: str | None = None, port: str | None = None, rig_path: str | Path | None = None,
+                     argv: list[str] | None = None, **extra) -> dict[str, str]:
+    """The metadata record of a session: imurig version, host, command line, start time and rig file contents.
+
+    Parameters
+    ----------
+    protocol, port : the wire protocol and port of a one-port session (convert and replay read ``protocol``).
+    rig_path : the rig file; its text is stored under ``rig`` (an unreadable file raises :class:`InputError`).
+    argv : the command line (default ``sys.argv``).
+    extra : more ``key=value`` pairs, stored as strings.
+    """
+    from imurig import __version__
+
+    meta = {
+        "imurig_version": __version__,
+        "host": socket.gethostname(),
+        "command_line": shlex.join(sys.argv if argv is None else argv),
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "python": sys.version.split()[0],
+    }
+    if protocol:
+        meta["protocol"] = protocol
+    if port:
+        meta["port"] = port
+    if rig_path is not None:
+        try:
+            meta["rig"] = Path(rig_path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"{rig_path}: cannot read the rig file ({exc})") from None
+        meta["rig_path"] = str(rig_path)
+    meta.update({k: str(v) for k, v in extra.items()})
+    return meta
 
 
 class RecordingWriter:
     """Write a session to MCAP. Times passed in are host monotonic seconds (``time.monotonic()``).
 
     The monotonic clock is mapped to wall time once, at start, so ``log_time`` is comparable across files yet never
-    jumps with NTP adjustments.
+    jumps with NTP adjustments. Thread-safe: a reader thread may call :meth:`write_raw` while another thread writes
+    events. A timer thread flushes the file every ``flush_interval_s`` (0.1 s) when something is pending, so a
+    killed process loses at most that much; ``fsync=True`` also pushes each flush to the disk (power loss).
+    Writes after :meth:`close` are counted in ``dropped_after_close``, never raised.
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, flush_interval_s: float = 0.1):
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, flush_interval_s: float = 0.1,
+                 *, fsync: bool = False, flush_thread: bool = True):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
-        self._file: BinaryIO = open(self.path, "wb")
+        try:
+            self._file: BinaryIO = open(self.path, "wb")
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot create the recording ({exc.strerror})") from None
+        self._lock = threading.Lock()
         self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
         self._writer.start(profile="", library="imurig")
         self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._channels: dict[str, int] = {}
         self._sequence = 0
         self._flush_interval_s = flush_interval_s
+        self._fsync = fsync
         self._last_flush = time.monotonic()
+        self._dirty = False
         self._raw_schema = 0  # schemaless: octet stream
-        self._json_schema = self._writer.register_schema("imurig.Event", "jsonschema", b"{}")
-        self._sample_schema = self._writer.register_schema(
-            "imurig.Sample", "jsonschema", json.dumps(_SAMPLE_SCHEMA).encode())
+        self._json_schema = self._writer.register_schema("imurig.Event", "jsonschema",
+                                                         json.dumps(EVENT_SCHEMA).encode())
+        self._sample_schema = self._writer.register_schema("imurig.Sample", "jsonschema",
+                                                           json.dumps(SAMPLE_SCHEMA).encode())
         if metadata:
             self._writer.add_metadata(METADATA_NAME, {k: str(v) for k, v in metadata.items()})
+        self._file.flush()
         self._closed = False
+        self.messages = 0
+        self.dropped_after_close = 0
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        if flush_thread and flush_interval_s > 0:
+            self._flusher = threading.Thread(target=self._flush_loop, name=f"flush {self.path.name}", daemon=True)
+            self._flusher.start()
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self._flush_interval_s):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._dirty:
+                    self._flush_locked(time.monotonic())
+
+    def _flush_locked(self, now: float) -> None:
+        self._file.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        self._dirty = False
+        self._last_flush = now
 
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
-        if topic not in self._channels:
-            self._channels[topic] = self._writer.register_channel(topic, encoding, schema_id)
-        return self._channels[topic]
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channels[topic] = self._writer.register_channel(topic, encoding, schema_id)
+        return channel
 
     def log_time_ns(self, rx_time_s: float) -> int:
         """Map a host monotonic time (s) to the file's ``log_time`` (ns since the Unix epoch)."""
         return int(round(rx_time_s * 1e9)) + self._wall_minus_mono_ns
 
     def write_raw(self, port: str, data: bytes, rx_time_s: float) -> None:
-        """Record the bytes of one ``read()`` from ``port``, verbatim."""
-        channel = self._channel(RAW_TOPIC_PREFIX + port.strip("/"), "application/octet-stream", self._raw_schema)
-        self._add(channel, self.log_time_ns(rx_time_s), bytes(data))
+        """Record the bytes of one ``read()`` from ``port``, received at host monotonic time ``rx_time_s`` (s)."""
+        self._add(RAW_TOPIC_PREFIX + port.strip("/"), "application/octet-stream", self._raw_schema,
+                  self.log_time_ns(rx_time_s), bytes(data))
 
     def write_raw_log_time(self, port: str, data: bytes, log_time_ns: int) -> None:
         """Record raw bytes with an explicit ``log_time`` (ns), e.g. when converting an existing capture."""
-        channel = self._channel(RAW_TOPIC_PREFIX + port.strip("/"), "application/octet-stream", self._raw_schema)
-        self._add(channel, log_time_ns, bytes(data))
+        self._add(RAW_TOPIC_PREFIX + port.strip("/"), "application/octet-stream", self._raw_schema,
+                  int(log_time_ns), bytes(data))
 
     def write_event(self, kind: str, rx_time_s: float | None = None, **fields) -> None:
-        """Record an event (open, close, error, reconnect, baud change, mark) as JSON."""
+        """Record an event (open, close, error, reconnect, baud, mark) as JSON; ``rx_time_s`` defaults to now."""
         t = time.monotonic() if rx_time_s is None else rx_time_s
-        channel = self._channel(EVENTS_TOPIC, "json", self._json_schema)
-        self._add(channel, self.log_time_ns(t), json.dumps({"event": kind, **fields}).encode())
+        self._add(EVENTS_TOPIC, "json", self._json_schema, self.log_time_ns(t),
+                  json.dumps({"event": kind, **fields}, default=str).encode())
 
     def write_sample(self, sensor_id: str, sample_json: dict, rx_time_s: float) -> None:
-        """Record a decoded sample (convenience copy; the raw channel is the truth)."""
-        channel = self._channel(SAMPLES_TOPIC_PREFIX + sensor_id, "json", self._sample_schema)
-        self._add(channel, self.log_time_ns(rx_time_s), json.dumps(sample_json).encode())
+        """Record a decoded sample given as its JSON object (see :func:`sample_to_json`)."""
+        self._add(SAMPLES_TOPIC_PREFIX + sensor_id.strip("/"), "json", self._sample_schema,
+                  self.log_time_ns(rx_time_s), json.dumps(sample_json).encode())
 
-    def _add(self, channel: int, log_time_ns: int, data: bytes) -> None:
-        self._writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=log_time_ns,
-                                 sequence=self._sequence)
-        self._sequence += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_interval_s:
-            self._file.flush()
-            self._last_flush = now
+    def write_decoded(self, sample: Sample, rx_time_s: float) -> None:
+        """Record a decoded :class:`Sample` on ``/samples/<sample.sensor_id>`` (a convenience copy)."""
+        self.write_sample(sample.sensor_id, sample_to_json(sample), rx_time_s)
+
+    def _add(self, topic: str, encoding: str, schema_id: int, log_time_ns: int, data: bytes) -> None:
+        with self._lock:
+            if self._closed:
+                self.dropped_after_close += 1
+                return
+            channel = self._channel(topic, encoding, schema_id)
+            self._writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=log_time_ns,
+                                     sequence=self._sequence)
+            self._sequence += 1
+            self.messages += 1
+            self._dirty = True
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_interval_s:
+                self._flush_locked(now)
 
     def flush(self) -> None:
-        self._file.flush()
+        """Push everything written so far to the operating system (and to disk with ``fsync=True``)."""
+        with self._lock:
+            if not self._closed:
+                self._flush_locked(time.monotonic())
 
     def close(self) -> None:
-        if not self._closed:
+        """Write the summary and footer and close the file (idempotent)."""
+        self._stop.set()
+        if self._flusher is not None and self._flusher is not threading.current_thread():
+            self._flusher.join()
+        with self._lock:
+            if self._closed:
+                return
             self._closed = True
-            self._writer.finish()
-            self._file.close()
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
 
     def __enter__(self) -> "RecordingWriter":
         return self
@@ -118,7 +296,12 @@ class RecordingWriter:
 
 @dataclass
 class Recording:
-    """What a recording holds, read back. Times are ``log_time`` in ns."""
+    """What a recording holds, read back. Times are ``log_time`` in ns.
+
+    ``truncated`` is True when the file did not end with its footer: cut short (a crash) or damaged from some
+    byte on (``truncation_reason`` says which and where). Everything before that point is in the lists;
+    ``recovered_bytes`` of ``file_bytes`` were read as whole records.
+    """
 
     path: Path
     raw: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)    # port -> [(log_time_ns, bytes)]
@@ -126,14 +309,38 @@ class Recording:
     samples: dict[str, list[tuple[int, dict]]] = field(default_factory=dict)
     metadata: dict[str, str] = field(default_factory=dict)
     messages: int = 0
-    truncated: bool = False            # the file ended mid-record or without its footer
+    truncated: bool = False            # the file ended mid-record, without its footer, or turned into garbage
     truncation_reason: str = ""
+    file_bytes: int = 0
+    recovered_bytes: int = 0           # bytes from the start up to the end of the last whole record
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+    other_messages: int = 0            # messages on topics imurig does not know (kept out of the lists)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def span_s(self) -> float:
+        """Log time from the first to the last recovered message, s."""
+        if self.first_log_time_ns is None or self.last_log_time_ns is None:
+            return 0.0
+        return (self.last_log_time_ns - self.first_log_time_ns) * 1e-9
+
+    def protocol_for(self, port: str) -> str | None:
+        """The wire protocol of ``port``: the ``protocol`` of its last open event, else the metadata's."""
+        for _, event in reversed(self.events):
+            if isinstance(event, dict) and event.get("event") == "open" and event.get("port") in (port, None) \
+                    and isinstance(event.get("protocol"), str) and event["protocol"]:
+                return event["protocol"]
+        return self.metadata.get(f"protocol:{port}") or self.metadata.get("protocol") or None
 
     def describe(self) -> str:
+        """One line: messages per port and, for a damaged file, what was cut and how much was recovered."""
         ports = ", ".join(f"{p}: {len(c)} reads" for p, c in self.raw.items()) or "no raw channel"
-        cut = f"; file was cut short ({self.truncation_reason}), recovered {self.messages} whole messages" \
-            if self.truncated else ""
-        return f"{self.path}: {self.messages} messages ({ports}){cut}"
+        text = f"{self.path}: {self.messages} messages ({ports}), {self.span_s:.3f} s"
+        if self.truncated:
+            text += (f"; file was cut short ({self.truncation_reason}); recovered {self.messages} whole messages, "
+                     f"{self.recovered_bytes} of {self.file_bytes} bytes, {self.span_s:.3f} s of data")
+        return text
 
 
 def is_mcap(path: str | Path) -> bool:
@@ -142,54 +349,261 @@ def is_mcap(path: str | Path) -> bool:
         return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read every whole message of an MCAP recording, tolerating a file that was cut short.
+def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT) -> Recording:
+    """Read every whole message of an MCAP recording, tolerating a file that was cut short or damaged.
 
-    Raises :class:`InputError` if the file is missing or is not MCAP.
+    Any MCAP file is read (unchunked, or chunked without compression; chunks compressed with zstd/lz4 are read
+    when ``zstandard``/``lz4`` is installed, else skipped with a note). A record longer than what is left of the
+    file, or than ``record_size_limit`` bytes, ends the reading there: the file is reported cut.
+
+    Raises :class:`InputError` if the file is missing, unreadable or is not MCAP; never for damage inside it.
     """
-    from mcap.records import Channel, DataEnd, Footer, Message, Metadata
-    from mcap.stream_reader import StreamReader
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such recording")
-    if not is_mcap(path):
-        raise InputError(f"{path}: not an MCAP recording (no MCAP magic); for a plain byte capture give "
-                         f"--protocol and the raw file")
-    out = Recording(path=path)
-    channels: dict[int, str] = {}
-    saw_footer = False
-    with open(path, "rb") as f:
-        reader = StreamReader(f, record_size_limit=1 << 28)
-        try:
-            for record in reader.records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id, "")
-                    out.messages += 1
-                    if topic.startswith(RAW_TOPIC_PREFIX):
-                        out.raw.setdefault(topic[len(RAW_TOPIC_PREFIX):], []).append((record.log_time, record.data))
-                    elif topic == EVENTS_TOPIC:
-                        out.events.append((record.log_time, _json_or_raw(record.data)))
-                    elif topic.startswith(SAMPLES_TOPIC_PREFIX):
-                        out.samples.setdefault(topic[len(SAMPLES_TOPIC_PREFIX):], []).append(
-                            (record.log_time, _json_or_raw(record.data)))
-                elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-                    out.metadata.update(record.metadata)
-                elif isinstance(record, (Footer, DataEnd)):
-                    saw_footer = True
-        except Exception as exc:  # the end of a cut file: keep what was read  # noqa: BLE001
-            out.truncated = True
-            out.truncation_reason = f"{type(exc).__name__}: {exc}"
-    if not saw_footer and not out.truncated:
-        out.truncated = True
-        out.truncation_reason = "no footer"
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size < len(MCAP_MAGIC) or f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise InputError(f"{path}: not an MCAP recording (no MCAP magic); for a plain byte capture give "
+                                 f"--protocol and the raw file")
+            out = Recording(path=path, file_bytes=size)
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+                _Parser(out, record_size_limit).parse(buf, size)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the recording ({exc.strerror or exc})") from None
     return out
+
+
+def read_recording_bytes(data: bytes | bytearray | memoryview, name: str = "<bytes>",
+                         record_size_limit: int = RECORD_SIZE_LIMIT) -> Recording:
+    """:func:`read_recording` of a recording held in memory (``name`` stands for its path in messages)."""
+    if bytes(data[:len(MCAP_MAGIC)]) != MCAP_MAGIC:
+        raise InputError(f"{name}: not an MCAP recording (no MCAP magic)")
+    out = Recording(path=Path(name), file_bytes=len(data))
+    _Parser(out, record_size_limit).parse(memoryview(data), len(data))
+    return out
+
+
+class _Damage(Exception):
+    """The data stops making sense here (or ends): reading stops, what came before is kept."""
+
+
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
+_OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
+             0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
+             0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+
+
+class _Parser:
+    """Record-by-record reader over a bounded buffer: every length is checked against what is left before use."""
+
+    def __init__(self, out: Recording, record_size_limit: int) -> None:
+        self.out = out
+        self.limit = record_size_limit
+        self.topics: dict[int, str] = {}
+        self.schemas: set[int] = set()
+
+    def parse(self, buf, size: int) -> None:
+        out = self.out
+        pos = len(MCAP_MAGIC)
+        out.recovered_bytes = pos
+        seen_header = seen_data_end = False
+        try:
+            for op, start, end in self._records(buf, pos, size, top_level=True):
+                if not seen_header:
+                    if op != _OP_HEADER:
+                        raise _Damage(f"first record at byte {start - 9} is not a Header")
+                    seen_header = True
+                elif op == _OP_FOOTER:
+                    if buf[end:end + len(MCAP_MAGIC)] != MCAP_MAGIC:
+                        raise _Damage(f"no closing magic after the Footer at byte {start - 9}")
+                    if not seen_data_end:
+                        out.notes.append("no DataEnd record before the Footer")
+                    out.recovered_bytes = end + len(MCAP_MAGIC)
+                    if size > out.recovered_bytes:
+                        out.notes.append(f"{size - out.recovered_bytes} bytes after the closing magic ignored")
+                    return
+                elif op == _OP_DATA_END:
+                    seen_data_end = True
+                elif not seen_data_end:
+                    self._record(buf, op, start, end)
+                if not seen_data_end or op == _OP_DATA_END:
+                    out.recovered_bytes = end
+            raise _Damage("no footer")
+        except _Damage as exc:
+            out.truncated = True
+            reason = str(exc)
+            if seen_data_end:   # every message is there; only the summary section is damaged
+                reason = f"summary section after the data is damaged: {reason}"
+            out.truncation_reason = reason
+
+    def _records(self, buf, pos: int, end: int, top_level: bool):
+        """Yield ``(opcode, body_start, body_end)``; raise :class:`_Damage` where the framing breaks."""
+        while pos < end:
+            if end - pos < 9:
+                raise _Damage(f"file ends inside a record header at byte {pos} ({end - pos} of 9 bytes)"
+                              if top_level else f"chunk ends inside a record header at byte {pos}")
+            op, length = _RECORD_HEAD.unpack_from(buf, pos)
+            if op == 0 or 0x0F < op < 0x80:
+                raise _Damage(f"garbage from byte {pos} (opcode 0x{op:02x} is not an MCAP record)")
+            body = pos + 9
+            if length > self.limit:
+                raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {pos} declares {length} bytes, more than "
+                              f"the {self.limit}-byte limit: garbage from there")
+            if length > end - body:
+                raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {pos} declares {length} bytes, only "
+                              f"{end - body} remain: ended mid-record")
+            yield op, body, body + length
+            pos = body + length
+
+    def _record(self, buf, op: int, start: int, end: int) -> None:
+        try:
+            if op == _OP_MESSAGE:
+                self._message(buf, start, end)
+            elif op == _OP_CHANNEL:
+                channel_id, schema_id = struct.unpack_from("<HH", buf, start) if end - start >= 4 else (None, None)
+                if channel_id is None:
+                    raise _Damage(f"Channel record at byte {start - 9} is too short")
+                topic, pos = _string(buf, start + 4, end)
+                _encoding, pos = _string(buf, pos, end)
+                _string_map(buf, pos, end)
+                if schema_id != 0 and schema_id not in self.schemas:
+                    raise _Damage(f"Channel {topic!r} at byte {start - 9} names schema {schema_id}, never defined")
+                self.topics[channel_id] = topic
+            elif op == _OP_SCHEMA:
+                if end - start < 2:
+                    raise _Damage(f"Schema record at byte {start - 9} is too short")
+                (schema_id,) = _U16.unpack_from(buf, start)
+                _name, pos = _string(buf, start + 2, end)
+                _encoding, pos = _string(buf, pos, end)
+                _bytes(buf, pos, end)
+                self.schemas.add(schema_id)
+            elif op == _OP_METADATA:
+                name, pos = _string(buf, start, end)
+                meta, _ = _string_map(buf, pos, end)
+                if name == METADATA_NAME:
+                    self.out.metadata.update(meta)
+            elif op == _OP_CHUNK:
+                self._chunk(buf, start, end)
+        except (struct.error, UnicodeDecodeError) as exc:
+            raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {start - 9} is malformed ({exc})") from None
+
+    def _message(self, buf, start: int, end: int) -> None:
+        if end - start < _MESSAGE_HEAD.size:
+            raise _Damage(f"Message at byte {start - 9} is shorter than a message header")
+        channel_id, _sequence, log_time, _publish_time = _MESSAGE_HEAD.unpack_from(buf, start)
+        topic = self.topics.get(channel_id)
+        if topic is None:
+            raise _Damage(f"Message at byte {start - 9} is on channel {channel_id}, never defined: garbage from there")
+        data = bytes(buf[start + _MESSAGE_HEAD.size:end])
+        out = self.out
+        out.messages += 1
+        if out.first_log_time_ns is None or log_time < out.first_log_time_ns:
+            out.first_log_time_ns = log_time
+        if out.last_log_time_ns is None or log_time > out.last_log_time_ns:
+            out.last_log_time_ns = log_time
+        if topic.startswith(RAW_TOPIC_PREFIX):
+            out.raw.setdefault(topic[len(RAW_TOPIC_PREFIX):], []).append((log_time, data))
+        elif topic == EVENTS_TOPIC:
+            out.events.append((log_time, _json_or_raw(data)))
+        elif topic.startswith(SAMPLES_TOPIC_PREFIX):
+            out.samples.setdefault(topic[len(SAMPLES_TOPIC_PREFIX):], []).append((log_time, _json_or_raw(data)))
+        else:
+            out.other_messages += 1
+
+    def _chunk(self, buf, start: int, end: int) -> None:
+        if end - start < _CHUNK_HEAD.size:
+            raise _Damage(f"Chunk at byte {start - 9} is too short")
+        _t0, _t1, uncompressed_size, crc = _CHUNK_HEAD.unpack_from(buf, start)
+        compression, pos = _string(buf, start + _CHUNK_HEAD.size, end)
+        if end - pos < 8:
+            raise _Damage(f"Chunk at byte {start - 9} is too short")
+        (n,) = _U64.unpack_from(buf, pos)
+        pos += 8
+        if n > end - pos:
+            raise _Damage(f"Chunk at byte {start - 9} declares {n} bytes of records, only {end - pos} remain")
+        if uncompressed_size > self.limit:
+            raise _Damage(f"Chunk at byte {start - 9} declares {uncompressed_size} uncompressed bytes, more than "
+                          f"the {self.limit}-byte limit")
+        data = _decompress(compression, bytes(buf[pos:pos + n]), uncompressed_size)
+        if data is None:
+            self.out.notes.append(f"a chunk compressed with {compression!r} was skipped: install "
+                                  f"{'zstandard' if compression == 'zstd' else compression} to read it")
+            return
+        if len(data) != uncompressed_size:
+            raise _Damage(f"Chunk at byte {start - 9} holds {len(data)} bytes, declares {uncompressed_size}")
+        if crc != 0 and zlib.crc32(data) != crc:
+            raise _Damage(f"Chunk at byte {start - 9} fails its CRC")
+        for op, s, e in self._records(data, 0, len(data), top_level=False):
+            if op in (_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA):
+                self._record(data, op, s, e)
+
+
+def _string(buf, pos: int, end: int) -> tuple[str, int]:
+    if end - pos < 4:
+        raise _Damage(f"string length at byte {pos} runs past its record")
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if n > end - pos:
+        raise _Damage(f"string at byte {pos} declares {n} bytes, only {end - pos} left in its record")
+    return bytes(buf[pos:pos + n]).decode("utf-8"), pos + n
+
+
+def _bytes(buf, pos: int, end: int) -> tuple[bytes, int]:
+    if end - pos < 4:
+        raise _Damage(f"byte-array length at byte {pos} runs past its record")
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if n > end - pos:
+        raise _Damage(f"byte array at byte {pos} declares {n} bytes, only {end - pos} left in its record")
+    return bytes(buf[pos:pos + n]), pos + n
+
+
+def _string_map(buf, pos: int, end: int) -> tuple[dict[str, str], int]:
+    if end - pos < 4:
+        raise _Damage(f"map length at byte {pos} runs past its record")
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if n > end - pos:
+        raise _Damage(f"map at byte {pos} declares {n} bytes, only {end - pos} left in its record")
+    stop = pos + n
+    out = {}
+    while pos < stop:
+        key, pos = _string(buf, pos, stop)
+        value, pos = _string(buf, pos, stop)
+        out[key] = value
+    return out, stop
+
+
+def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes | None:
+    """Chunk records, never more than ``uncompressed_size`` bytes; None when the codec is not installed."""
+    if compression == "":
+        return data
+    try:
+        if compression == "zstd":
+            import zstandard
+
+            return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=uncompressed_size)
+    except ImportError:
+        return None
+    except Exception as exc:  # noqa: BLE001 - a codec's own error type on damaged data
+        raise _Damage(f"chunk does not decompress as {compression} ({type(exc).__name__})") from None
+    raise _Damage(f"chunk compression {compression!r} is not an MCAP compression")
 
 
 def _json_or_raw(data: bytes) -> dict:
     try:
-        return json.loads(data)
-    except (ValueError, UnicodeDecodeError):
+        obj = json.loads(data)
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return {"raw": data.hex()}
+    return obj if isinstance(obj, dict) else {"value": obj}

@@ -1,0 +1,285 @@
+"""MCAP recordings: round trip, what other MCAP readers see, files cut short or damaged, threads, flushing."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import struct
+import threading
+import time
+import tracemalloc
+
+import pytest
+
+from _recording_helpers import PORT, bundled_chunks, check_json_schema, write_with_sizes
+from conftest import BUNDLED_LOG
+from drivers.protocols import make_decoder
+from drivers.recording import (EVENT_SCHEMA, MCAP_MAGIC, SAMPLE_SCHEMA, RecordingWriter, is_mcap, read_recording,
+                               read_recording_bytes, sample_from_json, sample_to_json, session_metadata)
+from imurig.errors import InputError
+
+
+@pytest.fixture
+def small_recording(tmp_path):
+    """60 real reads (≈1 s of BROAD trial 07 as Xsens bytes) with flush-after-each sizes."""
+    chunks = bundled_chunks()[:60]
+    path = tmp_path / "small.mcap"
+    sizes = write_with_sizes(path, chunks)
+    return path, chunks, sizes
+
+
+def test_round_trip_raw_events_samples_metadata(tmp_path):
+    chunks = bundled_chunks()[:200]
+    decoder = make_decoder("xsens", sensor_id=PORT)
+    path = tmp_path / "rt.mcap"
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[body.stylus]\nsensor = "ttyUSB0"\n')
+    meta = session_metadata(protocol="xsens", port=PORT, rig_path=rig, argv=["imurig", "record", "/dev/ttyUSB0"])
+    decoded = []
+    with RecordingWriter(path, metadata=meta) as w:
+        w.write_event("open", 500.0, port=PORT, baud=115200, protocol="xsens")
+        for t, data in chunks:
+            w.write_raw(PORT, data, 500.0 + t)
+            for s in decoder.feed(data, t):
+                w.write_decoded(s, 500.0 + t)
+                decoded.append(s)
+        w.write_event("close", 500.0 + chunks[-1][0], port=PORT)
+        mapping_ns = w.log_time_ns(500.0)
+    rec = read_recording(path)
+    assert not rec.truncated and rec.truncation_reason == ""
+    assert [d for _, d in rec.raw[PORT]] == [d for _, d in chunks]          # verbatim, never coalesced
+    times_s = [(t - mapping_ns) * 1e-9 for t, _ in rec.raw[PORT]]
+    assert max(abs(a - b) for a, (b, _) in zip(times_s, chunks)) < 1e-6
+    assert [e["event"] for _, e in rec.events] == ["open", "close"] and rec.events[0][1]["baud"] == 115200
+    assert rec.protocol_for(PORT) == "xsens"
+    assert rec.metadata["rig"] == rig.read_text() and rec.metadata["command_line"] == "imurig record /dev/ttyUSB0"
+    assert {"imurig_version", "host", "started_utc"} <= set(rec.metadata)
+    assert len(decoded) > 500
+    assert [sample_from_json(PORT, j) for _, j in rec.samples[PORT]] == decoded   # float64 JSON: exact
+    assert rec.messages == len(chunks) + 2 + len(decoded)
+    assert rec.recovered_bytes == rec.file_bytes == os.path.getsize(path)
+
+
+def test_mcap_library_reads_it_back_with_json_schemas(tmp_path):
+    """mcap's own seeking reader (which uses the summary) sees the same messages; the JSON channels carry
+    JSON Schemas that the messages satisfy, as Foxglove/PlotJuggler expect of the json profile."""
+    from mcap.reader import make_reader
+
+    chunks = bundled_chunks()[:100]
+    decoder = make_decoder("xsens", sensor_id="imu0")
+    path = tmp_path / "m.mcap"
+    with RecordingWriter(path, metadata={"protocol": "xsens"}) as w:
+        w.write_event("open", 1.0, port=PORT, protocol="xsens", baud=115200)
+        for t, data in chunks:
+            w.write_raw(PORT, data, 1.0 + t)
+            for s in decoder.feed(data, t):
+                w.write_decoded(s, 1.0 + t)
+        w.write_event("mark", 2.0, message="user mark")
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == read_recording(path).messages
+        seen = {"raw": 0, "sample": 0, "event": 0}
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic == f"/raw/{PORT}":
+                assert channel.message_encoding == "application/octet-stream" and schema is None
+                seen["raw"] += 1
+                continue
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            body = json.loads(message.data)
+            check_json_schema(body, json.loads(schema.data), channel.topic)
+            seen["sample" if channel.topic == "/samples/imu0" else "event"] += 1
+        assert seen["raw"] == 100 and seen["event"] == 2 and seen["sample"] > 250
+        assert [m.metadata["protocol"] for m in reader.iter_metadata()] == ["xsens"]
+    assert json.loads(json.dumps(SAMPLE_SCHEMA))["properties"]["gyro_rad_s"]["maxItems"] == 3
+    check_json_schema({"event": "open"}, EVENT_SCHEMA)
+
+
+def test_bundled_log_reads_complete():
+    rec = read_recording(BUNDLED_LOG)
+    assert not rec.truncated and len(rec.raw[PORT]) == 17666 and rec.protocol_for(PORT) == "xsens"
+    assert 180 < rec.span_s < 300
+
+
+def test_every_cut_recovers_every_whole_message(small_recording):
+    """A file cut at any byte reads back to exactly the messages whose records ended before the cut."""
+    path, chunks, sizes = small_recording
+    full = path.read_bytes()
+    data_end = sizes[-1]
+    cuts = sorted(set(range(len(MCAP_MAGIC), data_end + 1, 7)) | {s + d for s in sizes for d in (-1, 0, 1)})
+    for cut in cuts:
+        rec = read_recording_bytes(full[:cut])
+        expected = sum(1 for s in sizes if s <= cut)
+        got = rec.raw.get(PORT, [])
+        assert len(got) == expected, cut
+        assert [d for _, d in got] == [d for _, d in chunks[:expected]]
+        assert rec.truncated and rec.recovered_bytes <= cut
+        assert "cut short" in rec.describe() and f"recovered {rec.messages} whole messages" in rec.describe()
+    # Past the data, a cut inside the summary keeps every message and says only the summary is damaged.
+    for cut in range(data_end + 1, len(full), 5):
+        rec = read_recording_bytes(full[:cut])
+        assert len(rec.raw[PORT]) == len(chunks)
+    assert not read_recording_bytes(full).truncated
+
+
+def test_cut_file_on_disk_says_how_much_was_recovered(small_recording, tmp_path):
+    path, chunks, sizes = small_recording
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:sizes[39] + 20])
+    rec = read_recording(cut)
+    assert rec.truncated and len(rec.raw[PORT]) == 40
+    assert "ended mid-record" in rec.truncation_reason
+    text = rec.describe()
+    assert f"recovered 40 whole messages, {sizes[39]} of {sizes[39] + 20} bytes" in text
+    assert f"{chunks[39][0] - chunks[0][0]:.3f} s of data" in text
+
+
+@pytest.mark.parametrize("tail", ["random", "zeros", "ones", "magic-and-records"])
+def test_garbage_body_reads_up_to_the_garbage(small_recording, tail):
+    """A sound header and a body that turns into garbage at some byte: every message before is kept, nothing
+    after it is invented, and the reading stops with a reason."""
+    path, chunks, sizes = small_recording
+    full = path.read_bytes()
+    rnd = random.Random(tail)
+    for trial in range(40):
+        at = rnd.randrange(sizes[0], sizes[-1])
+        junk = {"random": lambda n: rnd.randbytes(n), "zeros": lambda n: bytes(n), "ones": lambda n: b"\xff" * n,
+                "magic-and-records": lambda n: (MCAP_MAGIC + full[at - 200:at]) * (n // 208 + 1)}[tail](5000)
+        rec = read_recording_bytes(full[:at] + junk)
+        whole_before = sum(1 for s in sizes if s <= at)
+        got = [d for _, d in rec.raw.get(PORT, [])]
+        assert rec.truncated and rec.truncation_reason
+        assert got[:whole_before] == [d for _, d in chunks[:whole_before]]
+        # garbage can only ever look like a message by chance; it never adds more than a few
+        assert len(got) <= whole_before + 1 or tail == "magic-and-records", (trial, at)
+
+
+def test_corrupt_length_field_allocates_nothing_big(small_recording, tmp_path):
+    path, chunks, sizes = small_recording
+    full = bytearray(path.read_bytes())
+    at = sizes[29]                         # the record after message 30: overwrite its u64 length
+    assert full[at] == 0x05
+    for length in (2 ** 63, 2 ** 40, 2 ** 31, len(full)):
+        full[at + 1:at + 9] = struct.pack("<Q", length)
+        bad = tmp_path / "bad.mcap"
+        bad.write_bytes(full)
+        tracemalloc.start()
+        rec = read_recording(bad)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        assert len(rec.raw[PORT]) == 30 and rec.truncated and "declares" in rec.truncation_reason
+        assert peak < 4 * len(full) + (1 << 20), peak
+    # a huge string length inside a record (a Channel's topic) is bounded by its record
+    topic = f"/raw/{PORT}".encode()
+    head = bytes(full[:sizes[0]])
+    assert head.count(struct.pack("<I", len(topic)) + topic) == 1
+    rec = read_recording_bytes(head.replace(struct.pack("<I", len(topic)) + topic, b"\xff\xff\xff\x7f" + topic))
+    assert rec.truncated and rec.messages == 0 and "declares 2147483647 bytes" in rec.truncation_reason
+
+
+def test_message_on_undefined_channel_is_garbage(small_recording):
+    path, chunks, sizes = small_recording
+    full = bytearray(path.read_bytes())
+    at = sizes[9]
+    full[at + 9:at + 11] = struct.pack("<H", 777)
+    rec = read_recording_bytes(bytes(full))
+    assert len(rec.raw[PORT]) == 10 and "channel 777, never defined" in rec.truncation_reason
+
+
+def test_chunked_file_from_another_writer(tmp_path):
+    """A chunked (uncompressed) MCAP as other tools write it reads the same."""
+    from mcap.writer import CompressionType, Writer
+
+    chunks = bundled_chunks()[:300]
+    path = tmp_path / "chunked.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.NONE)
+        w.start()
+        ch = w.register_channel(f"/raw/{PORT}", "application/octet-stream", 0)
+        w.add_metadata("imurig", {"protocol": "xsens"})
+        for i, (t, data) in enumerate(chunks):
+            w.add_message(ch, log_time=int(t * 1e9), data=data, publish_time=0, sequence=i)
+        w.finish()
+    rec = read_recording(path)
+    assert not rec.truncated and [d for _, d in rec.raw[PORT]] == [d for _, d in chunks]
+    assert rec.metadata["protocol"] == "xsens"
+    # a damaged chunk (CRC) stops the reading there
+    data = bytearray(path.read_bytes())
+    i = data.find(chunks[100][1])
+    data[i + 3] ^= 0xFF
+    rec = read_recording_bytes(bytes(data))
+    assert rec.truncated and "CRC" in rec.truncation_reason and len(rec.raw[PORT]) < 100
+
+
+def test_not_mcap_missing_and_empty_files_are_input_errors(tmp_path):
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    (tmp_path / "text.mcap").write_text("t,gx,gy,gz\n")
+    for name, message in (("empty.mcap", "not an MCAP"), ("text.mcap", "not an MCAP"), ("nope.mcap", "no such")):
+        with pytest.raises(InputError, match=message):
+            read_recording(tmp_path / name)
+    assert not is_mcap(tmp_path / "text.mcap")
+    (tmp_path / "magic.mcap").write_bytes(MCAP_MAGIC)
+    rec = read_recording(tmp_path / "magic.mcap")
+    assert rec.truncated and rec.messages == 0
+
+
+def test_two_threads_write_without_damage(tmp_path):
+    """The serial reader thread writes raw bytes while another thread writes events."""
+    path = tmp_path / "threads.mcap"
+    n = 3000
+    go = threading.Event()
+    with RecordingWriter(path) as w:
+        def raw():
+            go.wait()
+            for i in range(n):
+                w.write_raw(PORT, i.to_bytes(4, "little") * 3, 10.0 + i * 1e-3)
+
+        def events():
+            go.wait()
+            for i in range(n):
+                w.write_event("mark", 10.0 + i * 1e-3, index=i)
+
+        threads = [threading.Thread(target=raw), threading.Thread(target=events)]
+        for t in threads:
+            t.start()
+        go.set()
+        for t in threads:
+            t.join()
+    rec = read_recording(path)
+    assert not rec.truncated and rec.messages == 2 * n
+    assert [d for _, d in rec.raw[PORT]] == [i.to_bytes(4, "little") * 3 for i in range(n)]
+    assert [e["index"] for _, e in rec.events] == list(range(n))
+
+
+def test_flushed_within_100ms_even_when_nothing_more_arrives(tmp_path):
+    path = tmp_path / "idle.mcap"
+    w = RecordingWriter(path, flush_interval_s=0.1)
+    try:
+        w.write_raw(PORT, b"\xfa\xff\x36", 1.0)       # a small write stays in the file buffer...
+        written = time.monotonic()
+        while read_recording(path).messages < 1:     # ...until the timer thread flushes it
+            assert time.monotonic() - written < 1.0, "never flushed"
+            time.sleep(0.005)
+        assert time.monotonic() - written < 0.25
+    finally:
+        w.close()
+    assert w.dropped_after_close == 0
+    w.write_raw(PORT, b"late", 2.0)
+    assert w.dropped_after_close == 1 and read_recording(path).messages == 1
+
+
+def test_sample_json_round_trip_keeps_every_field():
+    from drivers.sample import FLAG_GAP_BEFORE, Sample
+
+    s = Sample("imu", 1.25, gyro_rad_s=(0.1, -0.2, 0.3), accel_m_s2=(0.0, 0.0, 9.81), mag=(20.0, 1.0, -40.0),
+               mag_unit="uT", quat_wxyz=(1.0, 0.0, 0.0, 0.0), delta_q_wxyz=(1.0, 1e-4, 0.0, 0.0),
+               delta_theta_rad=(1e-3, 0.0, 0.0), delta_t_s=0.01, counter=70000, flags=FLAG_GAP_BEFORE)
+    obj = json.loads(json.dumps(sample_to_json(s)))
+    check_json_schema(obj, SAMPLE_SCHEMA)
+    assert sample_from_json("imu", obj) == s
+    assert sample_from_json("imu", {"gyro_rad_s": [1, 2, 3]}) is None
+
+
+def test_unreadable_rig_file_names_it(tmp_path):
+    with pytest.raises(InputError, match="nope.toml: cannot read the rig file"):
+        session_metadata(rig_path=tmp_path / "nope.toml")
