@@ -30,11 +30,16 @@ class Capture:
         return sum(len(c) for _, c in self.chunks)
 
 
-def open_capture(path: str | Path, port: str | None = None) -> Capture:
+def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETIC_BAUD,
+                 chunk_bytes: int = SYNTHETIC_CHUNK_BYTES) -> Capture:
     """Read a recording (one raw channel, or ``port``) or a plain byte file into chunks.
 
-    Raises :class:`InputError` naming the file when it is missing, empty or has no such port.
+    A plain file gets synthetic receive times: ``chunk_bytes`` a read, each arriving when a ``baud`` 8N1 line
+    (10 bits a byte) would have delivered its first byte. Raises :class:`InputError` naming the file when it is
+    missing, empty or has no such port.
     """
+    if baud <= 0 or chunk_bytes <= 0:
+        raise InputError(f"baud and chunk size must be > 0, got {baud} and {chunk_bytes}")
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
@@ -56,9 +61,8 @@ def open_capture(path: str | Path, port: str | None = None) -> Capture:
     data = path.read_bytes()
     if not data:
         raise InputError(f"{path}: file is empty")
-    chunks = [(i * 10.0 / SYNTHETIC_BAUD, data[i:i + SYNTHETIC_CHUNK_BYTES])
-              for i in range(0, len(data), SYNTHETIC_CHUNK_BYTES)]
-    return Capture(path, path.stem, chunks, synthetic_times=True)
+    chunks = [(i * 10.0 / baud, data[i:i + chunk_bytes]) for i in range(0, len(data), chunk_bytes)]
+    return Capture(path, port or path.stem, chunks, synthetic_times=True)
 
 
 def decode_capture(capture: Capture, decoder: Decoder) -> list[Sample]:

@@ -25,10 +25,12 @@ import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
-from drivers.sample import Sample
 from imurig.errors import InputError
+
+if TYPE_CHECKING:   # numpy comes with drivers.sample: keep the recorder's import light for the serial edge
+    from drivers.sample import Sample
 
 RAW_TOPIC_PREFIX = "/raw/"
 SAMPLES_TOPIC_PREFIX = "/samples/"
@@ -106,6 +108,8 @@ def sample_to_json(sample: Sample) -> dict:
 
 def sample_from_json(sensor_id: str, obj: dict) -> Sample | None:
     """The :class:`Sample` of a ``/samples/<sensor>`` message, or None when the object is not one."""
+    from drivers.sample import Sample
+
     try:
         kwargs = {"sensor_id": sensor_id, "t_s": float(obj["t_s"]), "flags": int(obj.get("flags", 0))}
         for name in _VECTOR_FIELDS:
@@ -238,15 +242,30 @@ class RecordingWriter:
                   int(log_time_ns), bytes(data))
 
     def write_event(self, kind: str, rx_time_s: float | None = None, **fields) -> None:
-        """Record an event (open, close, error, reconnect, baud, mark) as JSON; ``rx_time_s`` defaults to now."""
+        """Record an event (open, close, error, reconnect, baud, mark) as JSON and flush; ``rx_time_s`` defaults
+        to now."""
         t = time.monotonic() if rx_time_s is None else rx_time_s
-        self._add(EVENTS_TOPIC, "json", self._json_schema, self.log_time_ns(t),
-                  json.dumps({"event": kind, **fields}, default=str).encode())
+        # events are rare and say what happened: never leave one in the buffer
+        self.write_event_log_time(kind, self.log_time_ns(t), **fields)
+
+    def write_event_log_time(self, kind: str, log_time_ns: int, **fields) -> None:
+        """:meth:`write_event` with an explicit ``log_time`` (ns), e.g. when converting a file."""
+        self.write_event_object({"event": kind, **fields}, log_time_ns)
+
+    def write_event_object(self, event: dict, log_time_ns: int) -> None:
+        """Record an event given as its JSON object (``{"event": kind, ...}``) at ``log_time`` (ns), and flush."""
+        self._add(EVENTS_TOPIC, "json", self._json_schema, int(log_time_ns),
+                  json.dumps(event, default=str).encode())
+        self.flush()
 
     def write_sample(self, sensor_id: str, sample_json: dict, rx_time_s: float) -> None:
         """Record a decoded sample given as its JSON object (see :func:`sample_to_json`)."""
-        self._add(SAMPLES_TOPIC_PREFIX + sensor_id.strip("/"), "json", self._sample_schema,
-                  self.log_time_ns(rx_time_s), json.dumps(sample_json).encode())
+        self.write_sample_log_time(sensor_id, sample_json, self.log_time_ns(rx_time_s))
+
+    def write_sample_log_time(self, sensor_id: str, sample_json: dict, log_time_ns: int) -> None:
+        """:meth:`write_sample` with an explicit ``log_time`` (ns)."""
+        self._add(SAMPLES_TOPIC_PREFIX + sensor_id.strip("/"), "json", self._sample_schema, int(log_time_ns),
+                  json.dumps(sample_json).encode())
 
     def write_decoded(self, sample: Sample, rx_time_s: float) -> None:
         """Record a decoded :class:`Sample` on ``/samples/<sample.sensor_id>`` (a convenience copy)."""
