@@ -36,45 +36,84 @@ def write_samples_csv(out: IO[str], samples: Iterable[Sample]) -> int:
     return len(rows)
 
 
-def read_samples_csv(path: str | Path) -> SampleBlock:
-    """Read a samples CSV into a :class:`SampleBlock`.
+OPTIONAL_GROUPS = (ACCEL_COLUMNS, MAG_COLUMNS)
+EXPECTED = "t,gx,gy,gz[,ax,ay,az][,mx,my,mz] in s, rad/s, m/s²"
 
-    Raises :class:`InputError` naming the file and the missing column, or the row with a value that is not a number.
+
+def read_samples_csv(path: str | Path) -> SampleBlock:
+    """Read a samples CSV (``t,gx,gy,gz[,ax,ay,az][,mx,my,mz]``, SI units, a header line) into a :class:`SampleBlock`.
+
+    Columns may come in any order; other columns are ignored. An empty ``ax..mz`` cell is a missing value (NaN);
+    ``t`` and the gyro must be finite numbers on every row. Raises :class:`InputError` naming the file, the line
+    and the column of the first value that is not what is expected, or the missing column.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such samples file")
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise InputError(f"{path}: empty file; expected a header t,gx,gy,gz[,ax,ay,az,mx,my,mz]") from None
-        missing = [c for c in ("t", *GYRO_COLUMNS) if c not in header]
-        if missing:
-            raise InputError(f"{path}: missing column(s) {', '.join(missing)}; header is {','.join(header)}; "
-                             f"expected t,gx,gy,gz[,ax,ay,az,mx,my,mz] in s, rad/s, m/s²")
-        rows = []
-        for line_no, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            return _read(path, csv.reader(f))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) samples CSV (byte {exc.start} cannot be decoded); "
+                         f"expected {EXPECTED}") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV ({exc}); expected {EXPECTED}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def _read(path: Path, reader) -> SampleBlock:
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise InputError(f"{path}: empty file; expected a header {EXPECTED}") from None
+    missing = [c for c in ("t", *GYRO_COLUMNS) if c not in header]
+    if missing:
+        shown = ",".join(header)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise InputError(f"{path}:1: missing column(s) {', '.join(missing)}; header is {shown!r}; expected {EXPECTED}")
+    for group in OPTIONAL_GROUPS:
+        present = [c for c in group if c in header]
+        if present and len(present) < 3:
+            absent = [c for c in group if c not in header]
+            raise InputError(f"{path}:1: column(s) {', '.join(present)} without {', '.join(absent)}; "
+                             f"give all three or none")
+    wanted = ["t", *GYRO_COLUMNS] + [c for g in OPTIONAL_GROUPS for c in g if c in header]
+    duplicated = sorted({c for c in wanted if header.count(c) > 1})
+    if duplicated:
+        raise InputError(f"{path}:1: column(s) {', '.join(duplicated)} appear more than once")
+    index = [header.index(c) for c in wanted]
+    required = 4
+    rows: list[list[float]] = []
+    for row in reader:
+        if not row or all(not c.strip() for c in row):
+            continue
+        line = reader.line_num
+        if len(row) != len(header):
+            raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+        values = []
+        for k, i in enumerate(index):
+            cell = row[i].strip()
+            if not cell:
+                if k < required:
+                    raise InputError(f"{path}:{line}: column {wanted[k]} is empty; t and gyro are needed on "
+                                     f"every row (fix or drop the row)")
+                values.append(np.nan)
                 continue
             try:
-                rows.append([float(c) if c.strip() else np.nan for c in row])
+                value = float(cell)
             except ValueError:
-                raise InputError(f"{path}:{line_no}: a value is not a number: {row}") from None
-            if len(rows[-1]) != len(header):
-                raise InputError(f"{path}:{line_no}: {len(rows[-1])} fields, header has {len(header)}")
-    table = np.array(rows, dtype=np.float64).reshape(-1, len(header))
-    col = {name: i for i, name in enumerate(header)}
+                shown = cell if len(cell) <= 20 else cell[:17] + "..."
+                raise InputError(f"{path}:{line}: column {wanted[k]}: {shown!r} is not a number") from None
+            if k < required and not np.isfinite(value):
+                raise InputError(f"{path}:{line}: column {wanted[k]} is {cell}; t and gyro must be finite "
+                                 f"numbers (fix or drop the row)")
+            values.append(value)
+        rows.append(values)
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(wanted))
 
     def cols(names):
-        return table[:, [col[n] for n in names]] if all(n in col for n in names) else None
+        return table[:, [wanted.index(n) for n in names]] if names[0] in wanted else None
 
-    t = table[:, col["t"]]
-    gyro = cols(GYRO_COLUMNS)
-    bad = ~np.isfinite(t) | ~np.isfinite(gyro).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0]) + 2
-        raise InputError(f"{path}:{first}: t or gyro is empty or NaN in {int(bad.sum())} row(s); "
-                         f"fix or drop those rows")
-    return SampleBlock(t_s=t, gyro_rad_s=gyro, accel_m_s2=cols(ACCEL_COLUMNS), mag=cols(MAG_COLUMNS))
+    return SampleBlock(t_s=table[:, 0].copy(), gyro_rad_s=table[:, 1:4].copy(), accel_m_s2=cols(ACCEL_COLUMNS),
+                       mag=cols(MAG_COLUMNS))
