@@ -1,0 +1,160 @@
+"""Paced replay of a recording or a raw capture through the live decoders, driven by the caller's loop.
+
+No threads and no sleeping: a GUI loop asks once per frame for what has arrived by now in log time::
+
+    replayer = Replayer(open_capture("session.mcap"), lambda: make_decoder("xsens"))
+    clock = ReplayClock(speed=1.0)
+    while not replayer.finished:
+        for sample in replayer.samples_until(clock.now()):
+            ...                        # integrate, draw
+        # ... render a frame, handle keys: clock.pause(), clock.resume(), clock.seek(t) + replayer.seek(t)
+
+Log time is seconds from the capture's first read (``Capture.chunks`` times). Each chunk is fed to the decoder
+exactly as recorded (never coalesced), with its receive time, so a replay gives the very samples a live session
+gave.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import time
+from typing import Callable
+
+from drivers.capture import Capture
+from drivers.decoder import Decoder, DecoderStats
+from drivers.sample import Sample
+
+
+class Replayer:
+    """Feed the chunks of ``capture`` received up to a log time through a decoder from ``decoder_factory``.
+
+    Parameters
+    ----------
+    capture : Capture
+        The chunks ``(rx_time_s, bytes)``, times in s from the first read.
+    decoder_factory : callable
+        Returns a fresh decoder; called again by :meth:`seek`.
+    """
+
+    def __init__(self, capture: Capture, decoder_factory: Callable[[], Decoder]) -> None:
+        self.capture = capture
+        self._factory = decoder_factory
+        self._times = [t for t, _ in capture.chunks]
+        self.duration_s = self._times[-1] if self._times else 0.0
+        self._restart()
+
+    def _restart(self) -> None:
+        self.decoder = self._factory()
+        self._next = 0            # index of the next chunk to feed
+        self._flushed = False
+
+    @property
+    def position_s(self) -> float:
+        """Receive time of the last chunk fed (s), or -inf before the first."""
+        return self._times[self._next - 1] if self._next else -math.inf
+
+    @property
+    def chunks_fed(self) -> int:
+        return self._next
+
+    @property
+    def finished(self) -> bool:
+        """Every chunk has been fed and the decoder flushed."""
+        return self._flushed
+
+    @property
+    def stats(self) -> DecoderStats:
+        return self.decoder.stats
+
+    def samples_until(self, t_s: float, max_chunks: int | None = None) -> list[Sample]:
+        """Decode the chunks received at log time ≤ ``t_s`` (s) not yet fed, in order; return their samples.
+
+        At or past the end (``t_s >= duration_s``, e.g. ``math.inf``) the decoder is flushed once. ``max_chunks``
+        bounds the work of one call (a frame budget when replaying as fast as possible); the rest comes next call.
+        """
+        stop = bisect.bisect_right(self._times, t_s)
+        if max_chunks is not None:
+            stop = min(stop, self._next + max(0, max_chunks))
+        out: list[Sample] = []
+        feed = self.decoder.feed
+        chunks = self.capture.chunks
+        for i in range(self._next, stop):
+            rx_time_s, data = chunks[i]
+            out.extend(feed(data, rx_time_s))
+        self._next = max(self._next, stop)
+        if self._next == len(chunks) and t_s >= self.duration_s and not self._flushed:
+            out.extend(self.decoder.flush())
+            self._flushed = True
+        return out
+
+    def seek(self, t_s: float) -> list[Sample]:
+        """Restart the decoder and decode from the start up to log time ``t_s``; return all those samples.
+
+        The result equals decoding the capture from the start to ``t_s`` (the caller rebuilds its state from it:
+        the integrator needs the whole history). Backward and forward seeks are alike.
+        """
+        self._restart()
+        return self.samples_until(t_s)
+
+
+class ReplayClock:
+    """Log time for a replay: real time × ``speed`` from ``start_s``, with pause, resume and seek.
+
+    ``speed=math.inf`` replays as fast as possible (:meth:`now` is inf while running). ``time_source`` is the
+    monotonic clock (s), injectable for tests.
+    """
+
+    def __init__(self, speed: float = 1.0, start_s: float = 0.0, paused: bool = False,
+                 time_source: Callable[[], float] = time.monotonic) -> None:
+        if not speed > 0:
+            raise ValueError(f"speed must be > 0, got {speed}")
+        self._source = time_source
+        self._speed = float(speed)
+        self._base_log_s = float(start_s)
+        self._base_wall_s = time_source()
+        self._paused = paused
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    def now(self) -> float:
+        """Current log time (s)."""
+        if self._paused:
+            return self._base_log_s
+        if math.isinf(self._speed):
+            return math.inf
+        return self._base_log_s + (self._source() - self._base_wall_s) * self._speed
+
+    def _rebase(self, log_s: float) -> None:
+        self._base_log_s = log_s
+        self._base_wall_s = self._source()
+
+    def pause(self) -> None:
+        """Freeze log time where it is (no-op when paused; at speed inf it freezes at the last seek)."""
+        if not self._paused:
+            if not math.isinf(self._speed):
+                self._rebase(self.now())
+            self._paused = True
+
+    def resume(self) -> None:
+        """Run on from the frozen log time."""
+        if self._paused:
+            self._rebase(self._base_log_s)
+            self._paused = False
+
+    def seek(self, t_s: float) -> None:
+        """Jump to log time ``t_s`` (paused or running)."""
+        self._rebase(float(t_s))
+
+    def set_speed(self, speed: float) -> None:
+        """Change speed without a jump in log time."""
+        if not speed > 0:
+            raise ValueError(f"speed must be > 0, got {speed}")
+        if not self._paused and not math.isinf(self._speed):
+            self._rebase(self.now())
+        self._speed = float(speed)
