@@ -38,6 +38,16 @@ EVENTS_TOPIC = "/events"
 METADATA_NAME = "imurig"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
+_OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
+             0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
+             0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+
 #: No record of an imurig recording comes near this; a longer one is treated as damage, never allocated.
 RECORD_SIZE_LIMIT = 1 << 28   # 256 MiB
 
@@ -160,6 +170,113 @@ def session_metadata(protocol: str | None = None, port: str | None = None, rig_p
     return meta
 
 
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")   # opcode, length, channel, sequence, log_time, publish_time
+
+
+class _McapStream:
+    """An unchunked MCAP file written record by record, with the summary (schemas, channels, statistics,
+    metadata index) and the footer that indexed readers use.
+
+    ``mcap``'s own record classes serialise every record but the message, which is packed here in one
+    ``struct`` call: it is the hot path (one per ``read()`` of every port).
+    """
+
+    def __init__(self, file: BinaryIO, library: str) -> None:
+        from mcap.records import Header
+
+        self._file = file
+        self._pos = 0
+        self._schemas: list = []
+        self._channels: list = []
+        self._metadata_index: list = []
+        self.channel_counts: dict[int, int] = {}
+        self.message_count = 0
+        self.start_time = self.end_time = None
+        self._raw(MCAP_MAGIC)
+        self._put(Header(profile="", library=library))
+
+    def _raw(self, data: bytes) -> None:
+        self._file.write(data)
+        self._pos += len(data)
+
+    def _put(self, record) -> tuple[int, int]:
+        from mcap.data_stream import RecordBuilder
+
+        builder = RecordBuilder()
+        record.write(builder)
+        data = builder.end()
+        offset = self._pos
+        self._raw(data)
+        return offset, len(data)
+
+    def schema(self, name: str, encoding: str, data: bytes) -> int:
+        from mcap.records import Schema
+
+        record = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(record)
+        self._put(record)
+        return record.id
+
+    def channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        from mcap.records import Channel
+
+        record = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                         schema_id=schema_id, metadata={})
+        self._channels.append(record)
+        self._put(record)
+        self.channel_counts[record.id] = 0
+        return record.id
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        from mcap.records import Metadata, MetadataIndex
+
+        offset, length = self._put(Metadata(name=name, metadata=values))
+        self._metadata_index.append(MetadataIndex(offset=offset, length=length, name=name))
+
+    def message(self, channel: int, sequence: int, log_time_ns: int, data: bytes) -> None:
+        self._file.write(_MESSAGE_RECORD.pack(_OP_MESSAGE, 22 + len(data), channel, sequence & 0xFFFFFFFF,
+                                              log_time_ns, log_time_ns))
+        self._file.write(data)
+        self._pos += _MESSAGE_RECORD.size + len(data)
+        self.channel_counts[channel] += 1
+        self.message_count += 1
+        if self.start_time is None or log_time_ns < self.start_time:
+            self.start_time = log_time_ns
+        if self.end_time is None or log_time_ns > self.end_time:
+            self.end_time = log_time_ns
+
+    def finish(self) -> None:
+        from mcap.data_stream import RecordBuilder
+        from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
+
+        self._put(DataEnd(data_section_crc=0))
+        summary_start = self._pos
+        builder = RecordBuilder()
+        offsets = []
+        stats = Statistics(attachment_count=0, channel_count=len(self._channels),
+                           channel_message_counts=dict(self.channel_counts), chunk_count=0,
+                           message_count=self.message_count, message_end_time=self.end_time or 0,
+                           message_start_time=self.start_time or 0, metadata_count=len(self._metadata_index),
+                           schema_count=len(self._schemas))
+        for opcode, group in ((_OP_SCHEMA, self._schemas), (_OP_CHANNEL, self._channels), (0x0B, [stats]),
+                              (0x0D, self._metadata_index)):
+            if group:
+                start = builder.count
+                for record in group:
+                    record.write(builder)
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                             group_length=builder.count - start))
+        summary_offset_start = summary_start + builder.count
+        for record in offsets:
+            record.write(builder)
+        summary = builder.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack("<BQQQ", _OP_FOOTER, 20, summary_start, summary_offset_start), crc)
+        self._raw(summary)
+        self._put(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc))
+        self._raw(MCAP_MAGIC)
+
+
 class RecordingWriter:
     """Write a session to MCAP. Times passed in are host monotonic seconds (``time.monotonic()``).
 
@@ -172,7 +289,7 @@ class RecordingWriter:
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, flush_interval_s: float = 0.1,
                  *, fsync: bool = False, flush_thread: bool = True):
-        from mcap.writer import CompressionType, Writer
+        from imurig import __version__
 
         self.path = Path(path)
         try:
@@ -180,8 +297,7 @@ class RecordingWriter:
         except OSError as exc:
             raise InputError(f"{self.path}: cannot create the recording ({exc.strerror})") from None
         self._lock = threading.Lock()
-        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
-        self._writer.start(profile="", library="imurig")
+        self._writer = _McapStream(self._file, library=f"imurig {__version__}")
         self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._channels: dict[str, int] = {}
         self._sequence = 0
@@ -190,12 +306,12 @@ class RecordingWriter:
         self._last_flush = time.monotonic()
         self._dirty = False
         self._raw_schema = 0  # schemaless: octet stream
-        self._json_schema = self._writer.register_schema("imurig.Event", "jsonschema",
+        self._json_schema = self._writer.schema("imurig.Event", "jsonschema",
                                                          json.dumps(EVENT_SCHEMA).encode())
-        self._sample_schema = self._writer.register_schema("imurig.Sample", "jsonschema",
+        self._sample_schema = self._writer.schema("imurig.Sample", "jsonschema",
                                                            json.dumps(SAMPLE_SCHEMA).encode())
         if metadata:
-            self._writer.add_metadata(METADATA_NAME, {k: str(v) for k, v in metadata.items()})
+            self._writer.metadata(METADATA_NAME, {k: str(v) for k, v in metadata.items()})
         self._file.flush()
         self._closed = False
         self.messages = 0
@@ -224,7 +340,7 @@ class RecordingWriter:
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channels[topic] = self._writer.register_channel(topic, encoding, schema_id)
+            channel = self._channels[topic] = self._writer.channel(topic, encoding, schema_id)
         return channel
 
     def log_time_ns(self, rx_time_s: float) -> int:
@@ -277,8 +393,7 @@ class RecordingWriter:
                 self.dropped_after_close += 1
                 return
             channel = self._channel(topic, encoding, schema_id)
-            self._writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=log_time_ns,
-                                     sequence=self._sequence)
+            self._writer.message(channel, self._sequence, log_time_ns, data)
             self._sequence += 1
             self.messages += 1
             self._dirty = True
@@ -408,15 +523,6 @@ class _Damage(Exception):
     """The data stops making sense here (or ends): reading stops, what came before is kept."""
 
 
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
-_OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
-             0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
-             0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
-_RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_HEAD = struct.Struct("<HIQQ")
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_CHUNK_HEAD = struct.Struct("<QQQI")
 
 
 class _Parser:

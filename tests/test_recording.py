@@ -91,6 +91,22 @@ def test_mcap_library_reads_it_back_with_json_schemas(tmp_path):
             seen["sample" if channel.topic == "/samples/imu0" else "event"] += 1
         assert seen["raw"] == 100 and seen["event"] == 2 and seen["sample"] > 250
         assert [m.metadata["protocol"] for m in reader.iter_metadata()] == ["xsens"]
+        assert sum(summary.statistics.channel_message_counts.values()) == summary.statistics.message_count
+    # mcap's stream reader walks every record to the footer, checking the structure
+    from mcap.records import Footer
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True).records)
+    assert isinstance(records[-1], Footer)
+    # the summary CRC covers the summary section and the footer up to the CRC field (MCAP spec)
+    data = path.read_bytes()
+    footer_at = len(data) - len(MCAP_MAGIC) - (1 + 8 + 20)
+    summary_start, _, crc = struct.unpack_from("<QQI", data, footer_at + 9)
+    assert data[footer_at] == 0x02 and summary_start == records[-1].summary_start
+    import zlib
+
+    assert zlib.crc32(data[summary_start:footer_at + 9 + 16]) == crc
     assert json.loads(json.dumps(SAMPLE_SCHEMA))["properties"]["gyro_rad_s"]["maxItems"] == 3
     check_json_schema({"event": "open"}, EVENT_SCHEMA)
 
