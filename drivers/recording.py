@@ -14,6 +14,7 @@ into garbage part way is read up to the garbage. Both are reported (:attr:`Recor
 from __future__ import annotations
 
 import json
+import math
 import mmap
 import os
 import shlex
@@ -59,18 +60,18 @@ SAMPLE_SCHEMA = {
     "type": "object",
     "properties": {
         "t_s": {"type": "number", "description": "device time in s (host receive time when flags has bit 2)"},
-        "gyro_rad_s": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+        "gyro_rad_s": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
                        "description": "angular rate, sensor frame, rad/s"},
-        "accel_m_s2": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+        "accel_m_s2": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
                        "description": "specific force, sensor frame, m/s²"},
-        "mag": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+        "mag": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
                 "description": "magnetic field, sensor frame, in mag_unit"},
         "mag_unit": {"type": "string", "description": "uT, gauss or au"},
-        "quat_wxyz": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+        "quat_wxyz": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 4, "maxItems": 4,
                       "description": "device orientation q_ref_sensor, scalar first"},
-        "delta_q_wxyz": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+        "delta_q_wxyz": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 4, "maxItems": 4,
                          "description": "device rotation increment over the sample interval, scalar first"},
-        "delta_theta_rad": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+        "delta_theta_rad": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
                             "description": "device angle increment, rad, over delta_t_s"},
         "delta_t_s": {"type": "number", "description": "integration interval of delta_theta_rad, s"},
         "counter": {"type": "integer", "description": "device packet/sample counter, unwrapped"},
@@ -124,7 +125,7 @@ def sample_from_json(sensor_id: str, obj: dict) -> Sample | None:
         kwargs = {"sensor_id": sensor_id, "t_s": float(obj["t_s"]), "flags": int(obj.get("flags", 0))}
         for name in _VECTOR_FIELDS:
             if name in obj:
-                kwargs[name] = tuple(float(v) for v in obj[name])
+                kwargs[name] = tuple(math.nan if v is None else float(v) for v in obj[name])
         if "mag" in obj:
             kwargs["mag_unit"] = str(obj.get("mag_unit", ""))
         if "delta_t_s" in obj:
@@ -379,9 +380,14 @@ class RecordingWriter:
         self.write_sample_log_time(sensor_id, sample_json, self.log_time_ns(rx_time_s))
 
     def write_sample_log_time(self, sensor_id: str, sample_json: dict, log_time_ns: int) -> None:
-        """:meth:`write_sample` with an explicit ``log_time`` (ns)."""
+        """:meth:`write_sample` with an explicit ``log_time`` (ns). A NaN or infinite value is written as null
+        (JSON has no NaN)."""
+        try:
+            text = json.dumps(sample_json, allow_nan=False)
+        except ValueError:
+            text = json.dumps(_finite_or_null(sample_json), allow_nan=False)
         self._add(SAMPLES_TOPIC_PREFIX + sensor_id.strip("/"), "json", self._sample_schema, int(log_time_ns),
-                  json.dumps(sample_json).encode())
+                  text.encode())
 
     def write_decoded(self, sample: Sample, rx_time_s: float) -> None:
         """Record a decoded :class:`Sample` on ``/samples/<sample.sensor_id>`` (a convenience copy)."""
@@ -724,6 +730,16 @@ def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes 
     except Exception as exc:  # noqa: BLE001 - a codec's own error type on damaged data
         raise _Damage(f"chunk does not decompress as {compression} ({type(exc).__name__})") from None
     raise _Damage(f"chunk compression {compression!r} is not an MCAP compression")
+
+
+def _finite_or_null(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_null(v) for v in obj]
+    return obj
 
 
 def _json_or_raw(data: bytes) -> dict:

@@ -43,15 +43,19 @@ _JSON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,), "arr
 def check_json_schema(obj, schema: dict, where: str = "") -> None:
     """Assert ``obj`` fits the subset of JSON Schema that imurig's schemas use (type, properties, items,
     required, minItems/maxItems)."""
-    expected = _JSON_TYPES[schema["type"]]
-    assert isinstance(obj, expected) and not isinstance(obj, bool), f"{where}: {obj!r} is not {schema['type']}"
-    if schema["type"] == "object":
+    kinds = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+    if obj is None:
+        assert "null" in kinds, f"{where}: null is not {kinds}"
+        return
+    kind = next((k for k in kinds if k != "null" and isinstance(obj, _JSON_TYPES[k])), None)
+    assert kind is not None and not isinstance(obj, bool), f"{where}: {obj!r} is not {kinds}"
+    if kind == "object":
         for key in schema.get("required", ()):
             assert key in obj, f"{where}: missing required {key!r}"
         for key, value in obj.items():
             if key in schema.get("properties", {}):
                 check_json_schema(value, schema["properties"][key], f"{where}.{key}")
-    if schema["type"] == "array":
+    if kind == "array":
         assert schema.get("minItems", 0) <= len(obj) <= schema.get("maxItems", len(obj)), f"{where}: length"
         for i, item in enumerate(obj):
             check_json_schema(item, schema["items"], f"{where}[{i}]")

@@ -296,6 +296,21 @@ def test_sample_json_round_trip_keeps_every_field():
     assert sample_from_json("imu", {"gyro_rad_s": [1, 2, 3]}) is None
 
 
+def test_nan_in_a_sample_is_written_as_json_null(tmp_path):
+    import math
+
+    from drivers.sample import Sample
+
+    path = tmp_path / "nan.mcap"
+    with RecordingWriter(path) as w:
+        w.write_decoded(Sample("imu", 0.5, gyro_rad_s=(0.1, math.nan, math.inf)), 1.0)
+    (_, obj), = read_recording(path).samples["imu"]
+    assert obj["gyro_rad_s"] == [0.1, None, None]
+    check_json_schema(obj, SAMPLE_SCHEMA)
+    back = sample_from_json("imu", obj)
+    assert back.gyro_rad_s[0] == 0.1 and math.isnan(back.gyro_rad_s[1]) and math.isnan(back.gyro_rad_s[2])
+
+
 def test_unreadable_rig_file_names_it(tmp_path):
     with pytest.raises(InputError, match="nope.toml: cannot read the rig file"):
         session_metadata(rig_path=tmp_path / "nope.toml")
