@@ -16,6 +16,7 @@ gave.
 from __future__ import annotations
 
 import bisect
+import copy
 import math
 import time
 from typing import Callable
@@ -23,6 +24,12 @@ from typing import Callable
 from drivers.capture import Capture
 from drivers.decoder import Decoder, DecoderStats
 from drivers.sample import Sample
+
+
+#: Decoder state is saved every this many chunks (about 8 s of 16 ms reads) so that a seek decodes at most that.
+CHECKPOINT_EVERY_CHUNKS = 512
+#: Samples kept for seeking back without decoding again (≈0.5 KB each); past this, seeks re-decode from the start.
+MAX_CACHED_SAMPLES = 500_000
 
 
 class Replayer:
@@ -33,14 +40,22 @@ class Replayer:
     capture : Capture
         The chunks ``(rx_time_s, bytes)``, times in s from the first read.
     decoder_factory : callable
-        Returns a fresh decoder; called again by :meth:`seek`.
+        Returns a fresh decoder; called again by :meth:`seek` when no saved state can serve.
+    cache_samples : int
+        How many decoded samples to keep for :meth:`seek` (0: none; every seek then re-decodes from the start).
     """
 
-    def __init__(self, capture: Capture, decoder_factory: Callable[[], Decoder]) -> None:
+    def __init__(self, capture: Capture, decoder_factory: Callable[[], Decoder],
+                 cache_samples: int = MAX_CACHED_SAMPLES) -> None:
         self.capture = capture
         self._factory = decoder_factory
         self._times = [t for t, _ in capture.chunks]
         self.duration_s = self._times[-1] if self._times else 0.0
+        self._cache_limit = cache_samples
+        self._history: list[Sample] | None = [] if cache_samples > 0 else None
+        self._ends: list[int] = []                   # len(history) after chunk i, for the chunks cached so far
+        self._checkpoints: dict[int, Decoder] = {}   # chunk index -> copy of the decoder before that chunk
+        self.last_seek_chunks_decoded = 0            # work done by the last seek (chunks fed)
         self._restart()
 
     def _restart(self) -> None:
@@ -79,22 +94,68 @@ class Replayer:
         feed = self.decoder.feed
         chunks = self.capture.chunks
         for i in range(self._next, stop):
+            if i % CHECKPOINT_EVERY_CHUNKS == 0 and i not in self._checkpoints and self._history is not None:
+                self._save_checkpoint(i)
             rx_time_s, data = chunks[i]
-            out.extend(feed(data, rx_time_s))
+            new = feed(data, rx_time_s)
+            out.extend(new)
+            if self._history is not None and i == len(self._ends):
+                self._remember(new)
         self._next = max(self._next, stop)
         if self._next == len(chunks) and t_s >= self.duration_s and not self._flushed:
             out.extend(self.decoder.flush())
             self._flushed = True
         return out
 
-    def seek(self, t_s: float) -> list[Sample]:
-        """Restart the decoder and decode from the start up to log time ``t_s``; return all those samples.
+    def _save_checkpoint(self, i: int) -> None:
+        try:
+            self._checkpoints[i] = copy.deepcopy(self.decoder)
+        except Exception:  # noqa: BLE001 - a decoder that cannot be copied: seeks re-decode instead
+            self._checkpoints.clear()
+            self._history = None
 
-        The result equals decoding the capture from the start to ``t_s`` (the caller rebuilds its state from it:
-        the integrator needs the whole history). Backward and forward seeks are alike.
+    def _remember(self, new: list[Sample]) -> None:
+        history = self._history
+        if len(history) + len(new) > self._cache_limit:
+            self._history = None          # too long to keep: seeks re-decode from the start
+            self._ends.clear()
+            self._checkpoints.clear()
+            return
+        history.extend(new)
+        self._ends.append(len(history))
+
+    def seek(self, t_s: float) -> list[Sample]:
+        """Go to log time ``t_s``: return every sample of the chunks received up to it, as decoding from the start
+        would give them, and continue from there.
+
+        The result equals a restart of the decoder and a decode from the start to ``t_s`` (the caller rebuilds its
+        state from it: the integrator needs the whole history). Where that part was decoded before, the samples
+        come from the cache and the decoder state from the last checkpoint before ``t_s``, so a seek decodes at
+        most :data:`CHECKPOINT_EVERY_CHUNKS` chunks; otherwise it decodes from the start.
         """
+        k = bisect.bisect_right(self._times, t_s)
+        at_end = k == len(self._times) and t_s >= self.duration_s
+        base = max((c for c in self._checkpoints if c <= k), default=None)
+        if self._history is not None and base is not None and k <= len(self._ends):
+            try:
+                decoder = copy.deepcopy(self._checkpoints[base])
+            except Exception:  # noqa: BLE001
+                decoder = None
+            if decoder is not None:
+                self.decoder = decoder
+                for rx_time_s, data in self.capture.chunks[base:k]:
+                    decoder.feed(data, rx_time_s)          # these samples are in the cache
+                self.last_seek_chunks_decoded = k - base
+                self._next, self._flushed = k, False
+                out = self._history[:self._ends[k - 1]] if k else []
+                if at_end:
+                    out += decoder.flush()
+                    self._flushed = True
+                return out
         self._restart()
-        return self.samples_until(t_s)
+        out = self.samples_until(t_s)
+        self.last_seek_chunks_decoded = self._next
+        return out
 
 
 class ReplayClock:

@@ -127,3 +127,66 @@ def test_clock_speed_pause_resume_seek():
     assert ReplayClock(speed=math.inf).now() == math.inf
     with pytest.raises(ValueError, match="speed must be > 0"):
         ReplayClock(speed=0)
+
+
+@pytest.fixture(scope="module")
+def long_capture(tmp_path_factory):
+    """≈50 s of real reads: several decoder checkpoints."""
+    path = tmp_path_factory.mktemp("replay") / "fifty_seconds.mcap"
+    write_with_sizes(path, bundled_chunks()[:3100])
+    return open_capture(path)
+
+
+def test_seek_back_uses_the_cache_and_a_checkpoint(long_capture):
+    from drivers.replay import CHECKPOINT_EVERY_CHUNKS
+
+    per_chunk, tail = _per_chunk(long_capture)
+    times = [t for t, _ in long_capture.chunks]
+    replayer = Replayer(long_capture, _factory)
+    replayer.samples_until(math.inf)
+    for t in (31.7, 3.0, times[2048], times[2047], 49.0, 0.0, math.inf, 20.0):
+        k = bisect.bisect_right(times, t)
+        expected = [s for chunk in per_chunk[:k] for s in chunk] + (tail if math.isinf(t) else [])
+        assert replayer.seek(t) == expected
+        assert replayer.last_seek_chunks_decoded < CHECKPOINT_EVERY_CHUNKS
+        assert replayer.stats == _stats_after(long_capture, k, flushed=math.isinf(t))
+        rest = replayer.samples_until(math.inf)
+        assert rest == ([s for chunk in per_chunk[k:] for s in chunk] + tail if not math.isinf(t) else [])
+
+
+def _stats_after(capture, k, flushed):
+    decoder = _factory()
+    for t, data in capture.chunks[:k]:
+        decoder.feed(data, t)
+    if flushed:
+        decoder.flush()
+    return decoder.stats
+
+
+class _Uncopyable:
+    """A decoder that holds a lock (cannot be deep-copied): seeks must fall back to decoding from the start."""
+
+    def __init__(self):
+        import threading
+
+        self.inner, self.lock = _factory(), threading.Lock()
+        self.stats = self.inner.stats
+
+    def feed(self, data, rx_time_s=None):
+        return self.inner.feed(data, rx_time_s)
+
+    def flush(self):
+        return self.inner.flush()
+
+
+@pytest.mark.parametrize("make, cache", [(_Uncopyable, 500_000), (_factory, 1000), (_factory, 0)])
+def test_seek_falls_back_to_decoding_from_the_start(long_capture, make, cache):
+    per_chunk, tail = _per_chunk(long_capture)
+    times = [t for t, _ in long_capture.chunks]
+    replayer = Replayer(long_capture, make, cache_samples=cache)
+    replayer.samples_until(40.0)
+    for t in (35.0, 12.0):
+        k = bisect.bisect_right(times, t)
+        assert replayer.seek(t) == [s for chunk in per_chunk[:k] for s in chunk]
+        assert replayer.last_seek_chunks_decoded == k
+    assert replayer.samples_until(math.inf) == [s for chunk in per_chunk[k:] for s in chunk] + tail

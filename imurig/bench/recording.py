@@ -5,7 +5,7 @@
 Write: :class:`RecordingWriter` (lock, timer flush) against the bare unchunked ``mcap`` ``Writer.add_message``
 it wraps and a plain ``file.write`` of the same bytes (the floor). Read: :func:`read_recording` against ``mcap``'s
 own ``StreamReader`` and its summary-indexed ``make_reader(...).iter_messages()`` on the bundled log. Replay: a
-:class:`Replayer` seek to the end of the bundled log (re-decoding all of it). Every figure is the median of several
+:class:`Replayer` seek into the bundled log, from its cache and checkpoints against decoding from the start. Every figure is the median of several
 runs, with min and max.
 """
 from __future__ import annotations
@@ -127,16 +127,26 @@ def bench_read(runs: int) -> dict:
 
 
 def bench_seek(runs: int) -> dict:
+    """Seek to the end and back to the middle of the bundled log: with the sample cache and decoder checkpoints
+    (after one pass), against restarting the decoder and decoding from the start (``cache_samples=0``)."""
     from drivers.capture import open_capture
     from drivers.protocols import make_decoder
     from drivers.replay import Replayer
 
     capture = open_capture(BUNDLED_LOG)
-    replayer = Replayer(capture, lambda: make_decoder("xsens"))
-    samples = []
-    t = _time(lambda: samples.append(len(replayer.seek(replayer.duration_s))), runs)
-    return {"log_s": replayer.duration_s, "samples": samples[-1], "seek_to_end_s": _stats(t),
-            "log_seconds_per_wall_second": replayer.duration_s / statistics.median(t)}
+    cached = Replayer(capture, lambda: make_decoder("xsens"))
+    t0 = time.perf_counter()
+    n = len(cached.samples_until(float("inf")))
+    first_pass_s = time.perf_counter() - t0
+    redecode = Replayer(capture, lambda: make_decoder("xsens"), cache_samples=0)
+    middle = cached.duration_s / 2 + 0.3
+    out = {"log_s": cached.duration_s, "samples": n, "first_pass_s": first_pass_s}
+    for name, replayer in (("cached", cached), ("redecode", redecode)):
+        out[f"seek_middle_{name}_s"] = _stats(_time(lambda: replayer.seek(middle), runs))
+        out[f"seek_end_{name}_s"] = _stats(_time(lambda: replayer.seek(float("inf")), runs))
+    out["ratio_redecode_to_cached_middle"] = (out["seek_middle_redecode_s"]["median"]
+                                              / out["seek_middle_cached_s"]["median"])
+    return out
 
 
 def run(quick: bool = False) -> dict:
