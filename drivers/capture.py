@@ -56,7 +56,7 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
         raw = rec.raw[port]
         t0 = raw[0][0] if raw else 0
         chunks = [((t - t0) * 1e-9, data) for t, data in raw]
-        notes = [rec.describe()] if rec.truncated else []
+        notes = [rec.describe()] if rec.truncated or rec.notes else []
         return Capture(path, port, chunks, synthetic_times=False, recording=rec, notes=notes)
     data = path.read_bytes()
     if not data:

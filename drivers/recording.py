@@ -466,12 +466,22 @@ class Recording:
         return (self.last_log_time_ns - self.first_log_time_ns) * 1e-9
 
     def protocol_for(self, port: str) -> str | None:
-        """The wire protocol of ``port``: the ``protocol`` of its last open event, else the metadata's."""
+        """The wire protocol of ``port``: the ``protocol`` of its last open event, else the metadata's
+        (``protocol:<port>``, ``protocol`` matched by position with a comma-separated ``ports``, or ``protocol``)."""
+        key = port.strip("/")
         for _, event in reversed(self.events):
-            if isinstance(event, dict) and event.get("event") == "open" and event.get("port") in (port, None) \
+            if isinstance(event, dict) and event.get("event") == "open" \
+                    and str(event.get("port", key)).strip("/") == key \
                     and isinstance(event.get("protocol"), str) and event["protocol"]:
                 return event["protocol"]
-        return self.metadata.get(f"protocol:{port}") or self.metadata.get("protocol") or None
+        meta = self.metadata
+        if meta.get(f"protocol:{key}"):
+            return meta[f"protocol:{key}"]
+        protocols = [p.strip() for p in meta.get("protocol", "").split(",")]
+        ports = [p.strip().strip("/") for p in meta.get("ports", "").split(",")]
+        if len(protocols) > 1 and len(protocols) == len(ports) and key in ports:
+            return protocols[ports.index(key)] or None
+        return meta.get("protocol") or None
 
     def describe(self) -> str:
         """One line: messages per port and, for a damaged file, what was cut and how much was recovered."""
@@ -480,6 +490,8 @@ class Recording:
         if self.truncated:
             text += (f"; file was cut short ({self.truncation_reason}); recovered {self.messages} whole messages, "
                      f"{self.recovered_bytes} of {self.file_bytes} bytes, {self.span_s:.3f} s of data")
+        for note in self.notes:
+            text += f"; {note}"
         return text
 
 

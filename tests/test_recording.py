@@ -314,3 +314,16 @@ def test_nan_in_a_sample_is_written_as_json_null(tmp_path):
 def test_unreadable_rig_file_names_it(tmp_path):
     with pytest.raises(InputError, match="nope.toml: cannot read the rig file"):
         session_metadata(rig_path=tmp_path / "nope.toml")
+
+
+def test_protocol_of_each_port(tmp_path):
+    path = tmp_path / "ports.mcap"
+    meta = {"ports": "/dev/ttyUSB0,/dev/ttyUSB1", "protocol": "xsens,witmotion"}
+    with RecordingWriter(path, metadata=meta, flush_thread=False) as w:
+        w.write_raw("/dev/ttyUSB0", b"a", 1.0)
+        w.write_raw("/dev/ttyUSB1", b"b", 1.0)
+        w.write_raw("/dev/ttyUSB2", b"c", 1.0)
+        w.write_event("open", 1.0, port="/dev/ttyUSB2", protocol="vectornav")
+    rec = read_recording(path)
+    assert sorted(rec.raw) == ["dev/ttyUSB0", "dev/ttyUSB1", "dev/ttyUSB2"]
+    assert [rec.protocol_for(p) for p in sorted(rec.raw)] == ["xsens", "witmotion", "vectornav"]
