@@ -307,16 +307,15 @@ class RecordingWriter:
         self._last_flush = time.monotonic()
         self._dirty = False
         self._raw_schema = 0  # schemaless: octet stream
-        self._json_schema = self._writer.schema("imurig.Event", "jsonschema",
-                                                         json.dumps(EVENT_SCHEMA).encode())
-        self._sample_schema = self._writer.schema("imurig.Sample", "jsonschema",
-                                                           json.dumps(SAMPLE_SCHEMA).encode())
+        self._json_schema = self._writer.schema("imurig.Event", "jsonschema", json.dumps(EVENT_SCHEMA).encode())
+        self._sample_schema = self._writer.schema("imurig.Sample", "jsonschema", json.dumps(SAMPLE_SCHEMA).encode())
         if metadata:
             self._writer.metadata(METADATA_NAME, {k: str(v) for k, v in metadata.items()})
         self._file.flush()
         self._closed = False
         self.messages = 0
         self.dropped_after_close = 0
+        self.flush_error: OSError | None = None
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
         if flush_thread and flush_interval_s > 0:
@@ -329,7 +328,11 @@ class RecordingWriter:
                 if self._closed:
                     return
                 if self._dirty:
-                    self._flush_locked(time.monotonic())
+                    try:
+                        self._flush_locked(time.monotonic())
+                    except OSError as exc:     # disk full, device gone: the next write raises it to its caller
+                        self.flush_error = exc
+                        return
 
     def _flush_locked(self, now: float) -> None:
         self._file.flush()
