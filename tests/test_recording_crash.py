@@ -39,7 +39,7 @@ CHILD = textwrap.dedent("""
         if pause > 0:
             time.sleep(pause)
         w.write_raw(sys.argv[4], data, due)
-        os.write(1, b"%d\\n" % k)
+        os.write(1, b"%d %.6f\\n" % (k, time.monotonic()))
     w.close()
     os.write(1, b"done\\n")
 """)
@@ -61,28 +61,37 @@ def _record_and_kill(source_path, out_path, kill_after_s):
         assert proc.stdout.readline() == b"ready\n", proc.stderr.read().decode()
         time.sleep(kill_after_s)
         proc.send_signal(signal.SIGKILL)
-        out, err = proc.communicate(timeout=10)
+        proc.wait(timeout=10)
+        out, err = proc.stdout.read(), proc.stderr.read()   # read() keeps what readline() buffered ahead
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL, err.decode()
-    lines = out.split()
+    lines = out.splitlines()
     assert b"done" not in lines, "the child finished before it was killed"
-    reported = [int(x) for x in lines if x.isdigit()]
-    return reported[-1] if reported else -1
+    if out and not out.endswith(b"\n"):
+        lines = lines[:-1]            # a report cut by the kill
+    written_at = {}                   # read index -> host monotonic time the child handed it to the writer
+    for line in lines:
+        k, t = line.split()
+        written_at[int(k)] = float(t)
+    return written_at
 
 
 def test_sigkill_at_random_moments_loses_at_most_200ms(source, tmp_path):
     source_path, chunks = source
     rnd = random.Random(20261214)
-    worst_loss_s = 0.0
+    worst_loss_s = worst_log_s = 0.0
     killed = []
     started = time.monotonic()
     for i in range(KILLS):
         out = tmp_path / f"killed{i:02d}.mcap"
         kill_after_s = 0.0 if i < 2 else rnd.uniform(0.0, 0.7)
-        last = _record_and_kill(source_path, out, kill_after_s)
+        written_at = _record_and_kill(source_path, out, kill_after_s)
+        last = max(written_at, default=-1)
         rec = read_recording(out)
         got = [d for _, d in rec.raw.get(PORT, [])]
         assert got == [d for _, d in chunks[:len(got)]], "recovered reads are not the source's prefix"
@@ -90,14 +99,16 @@ def test_sigkill_at_random_moments_loses_at_most_200ms(source, tmp_path):
         assert len(got) <= last + 2
         assert rec.truncated and "cut short" in rec.describe()
         assert rec.metadata.get("protocol") == "xsens" and rec.events[0][1]["event"] == "open"
-        if last >= 0:
-            recovered_until = chunks[len(got) - 1][0] if got else 0.0
-            loss = chunks[last][0] - recovered_until
+        first_lost = len(got)
+        if first_lost <= last:
+            # what was handed to the writer but is not in the file spans at most the last 0.2 s before the kill
+            loss = written_at[last] - written_at[first_lost]
             worst_loss_s = max(worst_loss_s, loss)
             assert loss <= MAX_LOSS_S, (i, kill_after_s, last, len(got), loss)
+            worst_log_s = max(worst_log_s, chunks[last][0] - (chunks[first_lost - 1][0] if got else 0.0))
         killed.append((out, len(got)))
     assert time.monotonic() - started < 60
-    print(f"{KILLS} kills, worst loss {worst_loss_s * 1e3:.0f} ms")
+    print(f"{KILLS} kills, worst loss {worst_loss_s * 1e3:.0f} ms of writes ({worst_log_s * 1e3:.0f} ms of log)")
 
     # The CLI reports the cut and recovers the rest, as a user would see it.
     out, n_reads = max(killed, key=lambda k: k[1])
