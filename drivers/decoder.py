@@ -6,6 +6,7 @@ they count it, slide one byte on and resynchronise.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -74,3 +75,51 @@ class Unwrapper:
                 self._wraps += 1
             return raw + self._wraps * self.modulus, step
         return raw + self._wraps * self.modulus, None
+
+
+class GapDetector:
+    """Flags device-clock steps that are not plausible sample intervals.
+
+    A step is a gap when the clock stands still or goes back, or when it exceeds ``factor`` times the typical
+    interval (a running estimate that ignores the flagged steps). Times in s.
+    """
+
+    __slots__ = ("factor", "_last_t", "_typical_s")
+
+    def __init__(self, factor: float = 2.5) -> None:
+        self.factor = factor
+        self._last_t: float | None = None
+        self._typical_s: float | None = None
+
+    def update(self, t_s: float) -> bool:
+        """Feed the next sample time; True if samples are missing before it (or the clock went wrong)."""
+        last = self._last_t
+        self._last_t = t_s
+        if last is None or t_s != t_s:
+            return False
+        dt = t_s - last
+        if not dt > 0.0:
+            return True
+        typical = self._typical_s
+        if typical is None:
+            self._typical_s = dt
+            return False
+        if dt > self.factor * typical:
+            return True
+        # Track slow rate changes; a sequence of shorter steps pulls the estimate down quickly.
+        self._typical_s = dt if dt < typical else typical + 0.05 * (dt - typical)
+        return False
+
+
+def quat_from_ypr_deg(yaw_deg: float, pitch_deg: float, roll_deg: float) -> tuple[float, float, float, float]:
+    """Unit quaternion ``[w, x, y, z]`` of the z-y'-x'' (yaw, pitch, roll) Euler angles in degrees.
+
+    ``q_ref_body = Rz(yaw) ⊗ Ry(pitch) ⊗ Rx(roll)``, the aerospace convention of VectorNav YPR and WitMotion
+    angle frames (same as scipy ``Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True)``).
+    """
+    hy, hp, hr = (math.radians(a) * 0.5 for a in (yaw_deg, pitch_deg, roll_deg))
+    cy, sy, cp, sp, cr, sr = math.cos(hy), math.sin(hy), math.cos(hp), math.sin(hp), math.cos(hr), math.sin(hr)
+    return (cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr)

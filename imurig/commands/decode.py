@@ -1,12 +1,18 @@
-"""``imurig decode INPUT --protocol P [-o OUT.csv]``: bytes -> samples CSV."""
+"""``imurig decode INPUT --protocol P|auto [-o OUT.csv]``: bytes -> samples CSV."""
 from __future__ import annotations
 
 import sys
 
-from drivers.capture import decode_capture, open_capture
+from drivers.capture import Capture, decode_capture, open_capture
+from drivers.csvline import DEFAULT_COLUMNS
+from drivers.detect import detect_protocol
 from drivers.protocols import PROTOCOLS, make_decoder
 from drivers.samples_csv import write_samples_csv
 from imurig.commands._common import open_output
+from imurig.errors import InputError
+
+#: bytes looked at by ``--protocol auto``
+DETECT_BYTES = 4096
 
 
 def add_parser(sub) -> None:
@@ -14,19 +20,51 @@ def add_parser(sub) -> None:
                        description="Decode a raw byte capture or an .mcap recording. Writes t,gx,gy,gz "
                                    "(+ax,ay,az,mx,my,mz when present) in s, rad/s, m/s², one row per gyro sample.")
     p.add_argument("input", metavar="INPUT", help="raw byte capture or .mcap recording")
-    p.add_argument("--protocol", required=True, choices=sorted(PROTOCOLS), help="wire protocol of the bytes")
+    p.add_argument("--protocol", required=True, choices=[*sorted(PROTOCOLS), "auto"],
+                   help="wire protocol of the bytes; auto: guess it from the first bytes")
     p.add_argument("--port", help="raw channel of a recording with several ports")
     p.add_argument("-o", "--output", help="samples CSV to write (default: stdout)")
+    csv = p.add_argument_group("csv protocol (Arduino-style lines)")
+    csv.add_argument("--columns", help=f"column names in order, _ skips one (default {DEFAULT_COLUMNS}; "
+                                       "without t the receive time is used)")
+    csv.add_argument("--gyro-unit", choices=["dps", "rad_s", "raw131"], help="gyro unit (default dps)")
+    csv.add_argument("--accel-unit", choices=["g", "m_s2"], help="accelerometer unit (default g)")
+    csv.add_argument("--time-unit", choices=["s", "ms", "us"], help="unit of the t column (default s)")
     p.set_defaults(run=run)
+
+
+def _head(capture: Capture, n_bytes: int = DETECT_BYTES) -> bytes:
+    out = bytearray()
+    for _, data in capture.chunks:
+        out += data
+        if len(out) >= n_bytes:
+            break
+    return bytes(out[:n_bytes])
 
 
 def run(args) -> int:
     capture = open_capture(args.input, port=args.port)
     for note in capture.notes:
         print(f"imurig decode: {note}", file=sys.stderr)
-    decoder = make_decoder(args.protocol, sensor_id=capture.port)
+    options = {"columns": args.columns, "gyro_unit": args.gyro_unit, "accel_unit": args.accel_unit,
+               "time_unit": args.time_unit}
+    protocol = args.protocol
+    if protocol == "auto":
+        found = detect_protocol(_head(capture))
+        if found.protocol is None:
+            raise InputError(f"{args.input}: could not tell the protocol: {found.note}; "
+                             f"give --protocol (one of {', '.join(sorted(PROTOCOLS))})")
+        print(f"imurig decode: {args.input}: detected {found.note}", file=sys.stderr)
+        protocol = found.protocol
+    decoder = make_decoder(protocol, sensor_id=capture.port, **options)
     samples = decode_capture(capture, decoder)
+    if not samples:
+        found = detect_protocol(_head(capture))
+        if found.protocol is not None and found.protocol != protocol:
+            raise InputError(f"{args.input}: no {protocol} samples found; the bytes look like {found.note}: "
+                             f"try --protocol {found.protocol}")
     with open_output(args.output) as out:
         rows = write_samples_csv(out, samples)
-    print(f"imurig decode: {args.input}: {rows} gyro samples written; {decoder.stats.summary()}", file=sys.stderr)
+    print(f"imurig decode: {args.input}: {rows} gyro samples written ({protocol}); {decoder.stats.summary()}",
+          file=sys.stderr)
     return 0
