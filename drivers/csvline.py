@@ -87,11 +87,13 @@ class CsvLineDecoder(Decoder):
         self._buffer = bytearray()
         self._clock = Unwrapper(ARDUINO_CLOCK_WRAP)
         self._gaps = GapDetector()
+        self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
         buf = self._buffer
         buf += data
+        self._last_rx = rx_time_s
         out: list[Sample] = []
         pos = 0
         while True:
@@ -114,7 +116,7 @@ class CsvLineDecoder(Decoder):
         """End of input: a last line without its line end is decoded too (a file need not end with one)."""
         out: list[Sample] = []
         if self._buffer:
-            self._line(bytes(self._buffer), len(self._buffer), None, out)
+            self._line(bytes(self._buffer), len(self._buffer), self._last_rx, out)
             self._buffer.clear()
         self.stats.samples += len(out)
         return out

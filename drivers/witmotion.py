@@ -229,15 +229,27 @@ def encode_ble_frame(accel_raw: tuple[int, int, int], gyro_raw: tuple[int, int, 
     return bytes([HEADER, BLE_TYPE_DATA]) + _BLE_WORDS.pack(*accel_raw, *gyro_raw, *angle_raw)
 
 
+def _holds_header(buf: bytearray, start: int, end: int) -> bool:
+    """True if a ``55 61``/``55 71`` pair starts in ``buf[start:end - 1]``."""
+    i = buf.find(HEADER, start, end - 1)
+    while i >= 0:
+        if buf[i + 1] in (BLE_TYPE_DATA, BLE_TYPE_REGISTER_REPLY):
+            return True
+        i = buf.find(HEADER, i + 1, end - 1)
+    return False
+
+
 class WitmotionBleDecoder(Decoder):
     """Incremental decoder of the 20-byte BLE frames ``55 61`` (one :class:`Sample` each) and ``55 71`` replies.
 
-    There is no checksum, so a frame is accepted on structure only: a ``55 61``/``55 71`` header that either
-    directly follows the previous accepted frame, or is followed 20 bytes later by another header (at the end of
-    input, a last whole frame is accepted as well). What this guarantees: a stream of back-to-back frames is decoded
-    completely however it is split into reads; garbage between frames that does not contain the byte pairs
-    ``55 61``/``55 71`` loses no frame and adds none. What it cannot guarantee: garbage that holds such a pair can
-    yield a false frame (and, if the false frame overlaps the next real one, lose that one); a corrupted payload is
+    There is no checksum, so a frame is accepted on structure only: a ``55 61``/``55 71`` header that directly
+    follows the previous accepted frame, or whose 18 payload bytes hold no other header, or that is followed 20 bytes
+    later by another header (at the end of input, a last whole frame is accepted too). What this guarantees: a
+    stream of back-to-back frames is decoded completely however it is split into reads; garbage between frames that
+    does not contain the byte pairs ``55 61``/``55 71`` loses no frame and adds none (except a frame between two
+    garbage runs whose own payload holds such a pair, about 1 in 3600 frames). What it cannot guarantee: garbage
+    that holds such a pair can yield a false frame (and, if that overlaps the next real frame, lose it); a
+    corrupted payload is
     undetectable. Host receive time only (``FLAG_HOST_TIME``).
     """
 
@@ -247,16 +259,18 @@ class WitmotionBleDecoder(Decoder):
         super().__init__(sensor_id)
         self._buffer = bytearray()
         self._locked = False          # the previous frame ended exactly where the buffer now starts
+        self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
         self._buffer += data
+        self._last_rx = rx_time_s
         out = self._scan(rx_time_s, final=False)
         self.stats.samples += len(out)
         return out
 
     def flush(self) -> list[Sample]:
-        out = self._scan(None, final=True)
+        out = self._scan(self._last_rx, final=True)   # the held bytes came with the last read
         self.stats.bytes_skipped += len(self._buffer)
         self._buffer.clear()
         self._locked = False
@@ -288,7 +302,8 @@ class WitmotionBleDecoder(Decoder):
                 continue
             if n - pos < BLE_FRAME_BYTES:
                 break
-            if not self._locked:
+            if not self._locked and _holds_header(buf, pos + 1, pos + BLE_FRAME_BYTES):
+                # A rival header inside: accept only if another header follows right after the frame.
                 if n - pos >= BLE_FRAME_BYTES + 2:
                     if bytes(buf[pos + BLE_FRAME_BYTES:pos + BLE_FRAME_BYTES + 2]) not in _BLE_HEADERS:
                         stats.bytes_skipped += 1
@@ -311,6 +326,7 @@ class WitmotionBleDecoder(Decoder):
         return out
 
     def _sample(self, v: tuple[int, ...], rx_time_s: float | None) -> Sample:
+        """Scale one frame's raw values: accel, gyro, then roll, pitch, yaw."""
         k_a, k_g, k_d = ACCEL_M_S2_PER_LSB, GYRO_RAD_S_PER_LSB, ANGLE_DEG_PER_LSB
         return Sample(
             sensor_id=self.sensor_id,

@@ -3,8 +3,8 @@
 Every message ends with ``\\n`` (0x0A). ASCII inertial: ``I,<timestamp µs>,gx,gy,gz,ax,ay,az\\r\\n`` (°/s, g).
 Binary: ID + 0x80 (inertial 0xC9), then a little-endian u64 timestamp in µs and float32 values, byte-stuffed so
 that the payload holds no 0x0A (``DB DC`` → 0x0A, ``DB DD`` → 0xDB), then 0x0A. Binary messages have no checksum:
-they are validated by their exact unstuffed length. Lines starting ``{`` (JSON command replies) and ``^`` (mux)
-are counted as frames and not decoded.
+they are validated by their exact unstuffed length. Lines ``{…}`` (JSON command replies) and ``^…`` (mux) are
+counted as frames and not decoded.
 """
 from __future__ import annotations
 
@@ -81,9 +81,9 @@ def encode_inertial_binary(timestamp_us: int, gyro_dps: tuple[float, float, floa
 
 
 def encode_inertial_ascii(timestamp_us: int, gyro_dps: tuple[float, float, float],
-                          accel_g: tuple[float, float, float]) -> bytes:
-    """One ASCII inertial line, values with the device's 4 decimals."""
-    values = ",".join(f"{v:.4f}" for v in (*gyro_dps, *accel_g))
+                          accel_g: tuple[float, float, float], digits: int = 9) -> bytes:
+    """One ASCII inertial line, values with ``digits`` significant digits (9 keeps float32 exact)."""
+    values = ",".join(f"{v:.{digits}g}" for v in (*gyro_dps, *accel_g))
     return f"I,{timestamp_us},{values}\r\n".encode("ascii")
 
 
@@ -98,7 +98,7 @@ class Ximu3Decoder(Decoder):
     the next 0x0A. With no checksum, what is guaranteed: a stream of messages decodes completely however it is
     split into reads, and garbage holding no 0x0A put between messages loses no inertial message unless the
     garbage and the message behind it happen to form another valid message (possible only when the garbage starts
-    with an ID byte); a corrupted payload of the right length is not detectable.
+    with a binary ID byte or ``^``); a corrupted payload of the right length is not detectable.
     """
 
     protocol = "ximu3"
@@ -177,7 +177,7 @@ class Ximu3Decoder(Decoder):
                 ts, gx, gy, gz, ax, ay, az = _INERTIAL.unpack_from(body, 1)
                 out.append(self._sample(ts, (gx, gy, gz), (ax, ay, az)))
             return True
-        if first in (ord("{"), ord("^")):
+        if first == ord("^") or (first == ord("{") and msg.rstrip(b"\r").endswith(b"}")):
             stats.frames += 1
             return True
         count = FLOAT_COUNTS.get(first)

@@ -147,11 +147,24 @@ class XsensDecoder(Decoder):
         self._have_counter = False
         self._have_time = False
         self.messages: list[tuple[int, bytes]] = []
+        self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
+        self._buffer += data
+        self._last_rx = rx_time_s
+        return self._scan(rx_time_s, final=False)
+
+    def flush(self) -> list[Sample]:
+        """End of input: a header whose message cannot complete any more is skipped and the scan goes on, so
+        messages held behind a false header are not lost."""
+        samples = self._scan(self._last_rx, final=True)
+        self.stats.bytes_skipped += len(self._buffer)
+        self._buffer.clear()
+        return samples
+
+    def _scan(self, rx_time_s: float | None, final: bool) -> list[Sample]:
         buf = self._buffer
-        buf += data
         samples: list[Sample] = []
         pos = 0
         n = len(buf)
@@ -164,11 +177,19 @@ class XsensDecoder(Decoder):
             self.stats.bytes_skipped += start - pos
             pos = start
             if n - pos < 4:
+                if final:
+                    self.stats.bytes_skipped += 1
+                    pos += 1
+                    continue
                 break
             length = buf[pos + 3]
             header = 4
             if length == 0xFF:
                 if n - pos < 6:
+                    if final:
+                        self.stats.bytes_skipped += 1
+                        pos += 1
+                        continue
                     break
                 length = (buf[pos + 4] << 8) | buf[pos + 5]
                 header = 6
@@ -178,6 +199,10 @@ class XsensDecoder(Decoder):
                     continue
             total = header + length + 1
             if n - pos < total:
+                if final:
+                    self.stats.bytes_skipped += 1
+                    pos += 1
+                    continue
                 break
             if sum(buf[pos + 1:pos + total]) & 0xFF:
                 self.stats.checksum_errors += 1
@@ -197,11 +222,6 @@ class XsensDecoder(Decoder):
         del buf[:pos]
         self.stats.samples += len(samples)
         return samples
-
-    def flush(self) -> list[Sample]:
-        self.stats.bytes_skipped += len(self._buffer)
-        self._buffer.clear()
-        return []
 
     def _sample_from(self, msg: MTData2, rx_time_s: float | None) -> Sample | None:
         items = msg.items
