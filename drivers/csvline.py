@@ -2,8 +2,8 @@
 
 The user says what the columns are and in which units: ``columns="t,gx,gy,gz,ax,ay,az"`` (``_`` skips a column;
 without ``t`` the host receive time is used), ``gyro_unit`` ``dps|rad_s|raw131`` (MPU6050 counts at ±250 °/s,
-131 per °/s), ``accel_unit`` ``g|m_s2``, ``time_unit`` ``s|ms|us``. Fields may also be separated by tabs, spaces
-or semicolons (``Serial.print(x); Serial.print("\\t")`` sketches).
+131 per °/s), ``accel_unit`` ``g|m_s2|raw16384`` (MPU6050 counts at ±2 g), ``time_unit`` ``s|ms|us``. Fields may
+also be separated by tabs, spaces or semicolons (``Serial.print(x); Serial.print("\t")`` sketches).
 """
 from __future__ import annotations
 
@@ -16,11 +16,13 @@ from imurig.errors import InputError
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 MPU6050_LSB_PER_DPS = 131.0            # ±250 °/s full scale
+MPU6050_LSB_PER_G = 16384.0            # ±2 g full scale
 MAX_LINE_BYTES = 512
 ARDUINO_CLOCK_WRAP = 1 << 32           # millis()/micros() are u32 on AVR boards
 
 GYRO_RAD_S_PER_UNIT = {"dps": math.pi / 180.0, "rad_s": 1.0, "raw131": math.pi / 180.0 / MPU6050_LSB_PER_DPS}
-ACCEL_M_S2_PER_UNIT = {"g": STANDARD_GRAVITY_M_S2, "m_s2": 1.0}
+ACCEL_M_S2_PER_UNIT = {"g": STANDARD_GRAVITY_M_S2, "m_s2": 1.0,
+                       "raw16384": STANDARD_GRAVITY_M_S2 / MPU6050_LSB_PER_G}
 S_PER_TIME_UNIT = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 COLUMN_NAMES = ("t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz", "qw", "qx", "qy", "qz", "_")
 DEFAULT_COLUMNS = "t,gx,gy,gz,ax,ay,az"
@@ -124,7 +126,7 @@ class CsvLineDecoder(Decoder):
     def _line(self, line: bytes, n_bytes: int, rx_time_s: float | None, out: list[Sample]) -> None:
         text = line.strip()
         if not text:
-            self.stats.bytes_skipped += n_bytes - len(line)   # the line end of a blank line is no frame
+            self.stats.bytes_skipped += n_bytes
             return
         fields = _SPLIT.split(text)
         if len(fields) != self._n:

@@ -81,12 +81,13 @@ class GapDetector:
     """Flags device-clock steps that are not plausible sample intervals.
 
     A step is a gap when the clock stands still or goes back, or when it exceeds ``factor`` times the typical
-    interval (a running estimate that ignores the flagged steps). Times in s.
+    interval (a running mean of the steps that were not flagged), so one lost sample (a double step) is flagged.
+    Meant for device clocks, whose steps jitter little; times in s.
     """
 
     __slots__ = ("factor", "_last_t", "_typical_s")
 
-    def __init__(self, factor: float = 2.5) -> None:
+    def __init__(self, factor: float = 1.5) -> None:
         self.factor = factor
         self._last_t: float | None = None
         self._typical_s: float | None = None
@@ -106,8 +107,7 @@ class GapDetector:
             return False
         if dt > self.factor * typical:
             return True
-        # Track slow rate changes; a sequence of shorter steps pulls the estimate down quickly.
-        self._typical_s = dt if dt < typical else typical + 0.05 * (dt - typical)
+        self._typical_s = typical + 0.05 * (dt - typical)   # follows slow rate changes, not single gaps
         return False
 
 

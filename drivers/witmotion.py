@@ -249,8 +249,7 @@ class WitmotionBleDecoder(Decoder):
     does not contain the byte pairs ``55 61``/``55 71`` loses no frame and adds none (except a frame between two
     garbage runs whose own payload holds such a pair, about 1 in 3600 frames). What it cannot guarantee: garbage
     that holds such a pair can yield a false frame (and, if that overlaps the next real frame, lose it); a
-    corrupted payload is
-    undetectable. Host receive time only (``FLAG_HOST_TIME``).
+    corrupted payload is undetectable. Host receive time only (``FLAG_HOST_TIME``).
     """
 
     protocol = "witmotion-ble"

@@ -91,7 +91,7 @@ class Ximu3Decoder(Decoder):
     """Incremental x-IMU3 decoder: one :class:`Sample` per inertial message, ASCII or binary (mixed is fine).
 
     Time is the device's µs timestamp (u64, no wrap); a step that is not a plausible sample interval (the clock
-    stands still, goes back, or jumps by more than 2.5 typical intervals) sets ``FLAG_GAP_BEFORE``. Gyro °/s →
+    stands still, goes back, or jumps by more than 1.5 typical intervals) sets ``FLAG_GAP_BEFORE``. Gyro °/s →
     rad/s, accel g → m/s² (g = 9.80665 m/s²). Other data messages are counted in ``stats.frames`` (valid by
     length or field count) without a sample; a segment that is no valid message has its bytes counted as skipped,
     except for an inertial message found at its end (bytes before it skipped). Resynchronisation is automatic at

@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
     csv.add_argument("--columns", help=f"column names in order, _ skips one (default {DEFAULT_COLUMNS}; "
                                        "without t the receive time is used)")
     csv.add_argument("--gyro-unit", choices=["dps", "rad_s", "raw131"], help="gyro unit (default dps)")
-    csv.add_argument("--accel-unit", choices=["g", "m_s2"], help="accelerometer unit (default g)")
+    csv.add_argument("--accel-unit", choices=["g", "m_s2", "raw16384"], help="accelerometer unit (default g)")
     csv.add_argument("--time-unit", choices=["s", "ms", "us"], help="unit of the t column (default s)")
     p.set_defaults(run=run)
 
