@@ -17,8 +17,8 @@ import datetime
 import math
 import struct
 
-from drivers.decoder import Decoder, quat_from_ypr_deg
-from drivers.sample import FLAG_HOST_TIME, Sample
+from drivers.decoder import Decoder, GapDetector, quat_from_ypr_deg
+from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
 
 HEADER = 0x55
 FRAME_BYTES = 11
@@ -90,9 +90,10 @@ class WitmotionDecoder(Decoder):
     the quaternion is the 0x59 frame when present, else the one of the 0x53 roll/pitch/yaw angles.
 
     Time: the 0x50 frame is the module's on-chip clock (1 ms resolution). A cycle with a valid 0x50 frame is
-    stamped with it (s since 2000-01-01 of that clock); otherwise the host receive time of the bytes that completed
-    the gyro frame is used and ``FLAG_HOST_TIME`` is set, shifted by the last seen (device - host) offset once the
-    stream has carried device time, so that both kinds share one time base. The magnetometer is in raw LSB
+    stamped with it (s since 2000-01-01 of that clock; steps over 1.5 typical intervals set ``FLAG_GAP_BEFORE``);
+    otherwise the host receive time of the bytes that completed the gyro frame is used and ``FLAG_HOST_TIME`` is
+    set, shifted by the last seen (device - host) offset once the stream has carried device time, so that both
+    kinds share one time base. The magnetometer is in raw LSB
     (``mag_unit="au"``: the scale is model-specific).
     """
 
@@ -106,6 +107,7 @@ class WitmotionDecoder(Decoder):
         self._cycle_end_type: int | None = None   # the type that closed the last complete cycle
         self._cycle_rx: float | None = None       # host time of the gyro frame of the open cycle
         self._host_offset_s: float | None = None  # device time - host time, once device time was seen
+        self._gaps = GapDetector()
         self.register_replies: list[bytes] = []   # payloads of 0x5F frames (register reads), bounded
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
@@ -179,6 +181,9 @@ class WitmotionDecoder(Decoder):
         if t_s is not None:
             if rx is not None:
                 self._host_offset_s = t_s - rx
+            if self._gaps.update(t_s):
+                flags |= FLAG_GAP_BEFORE
+                self.stats.gaps += 1
         else:
             flags |= FLAG_HOST_TIME
             t_s = float("nan") if rx is None else rx + (self._host_offset_s or 0.0)

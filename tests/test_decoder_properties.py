@@ -11,7 +11,7 @@ import random
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from _decoders_helpers import (FUSION_CSV, csv_stream, decode_chunks, vectornav_stream, witmotion_ble_stream,
+from _decoders_helpers import (csv_stream, decode_chunks, vectornav_stream, witmotion_ble_stream,
                                witmotion_stream, ximu3_stream)
 from conftest import DATA
 from drivers.protocols import PROTOCOLS, make_decoder
@@ -20,7 +20,7 @@ SETTINGS = settings(max_examples=40, deadline=None, derandomize=True)
 
 
 def _xsens_frames() -> list[bytes]:
-    from drivers.xsens import XsensDecoder  # noqa: F401  (registry import keeps the order below readable)
+    """The 16 real Xbus messages, cut by their length bytes."""
     data = (DATA / "xsens" / "all_packets_concatenated.bin").read_bytes()
     frames, pos = [], 0
     while pos < len(data):

@@ -1,7 +1,6 @@
 """VectorNav: 99 real VN-100 binary packets, the vendor library's ASCII and binary examples, and encoded packets."""
 from __future__ import annotations
 
-import math
 import struct
 
 import numpy as np

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from _decoders_helpers import decode_chunks, fusion_rows, witmotion_cycle
 from conftest import DATA
 from drivers import witmotion as wm
-from drivers.sample import FLAG_HOST_TIME
+from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 
 G = 9.80665
 BLE_FRAMES = DATA / "witmotion" / "wt901blecl50_ble_0x61_frames.bin"
@@ -70,6 +70,11 @@ def test_device_time_from_the_0x50_frame():
     base = (8826 * 86400 + 12 * 3600 + 30 * 60 + 15)   # 2024-03-01 is day 8826 after 2000-01-01
     assert [s.t_s for s in samples] == pytest.approx([base, base + 0.01, base + 0.02], abs=1e-6)
     assert not any(s.flags & FLAG_HOST_TIME for s in samples)
+    # 5 ms steps with one cycle lost: flagged
+    stream = b"".join(witmotion_cycle(r[1:4], r[4:7], time=(2024, 3, 1, 12, 30, 15, ms))
+                      for r, ms in zip(fusion_rows(5), (0, 5, 10, 20, 25)))
+    gaps = [bool(s.flags & FLAG_GAP_BEFORE) for s in decode_chunks(wm.WitmotionDecoder(), stream)]
+    assert gaps == [False, False, False, True, False]
     # a cycle whose time frame was lost keeps the device time base through the last offset
     dec = wm.WitmotionDecoder()
     dec.feed(stream, 100.0)
