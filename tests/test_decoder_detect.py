@@ -62,3 +62,9 @@ def test_wrong_protocol_suggests_the_detected_one(cli, tmp_path):
     noise.write_bytes(random.Random(3).randbytes(3000))
     proc = cli("decode", str(noise), "--protocol", "auto", check=False)
     assert proc.returncode == 1 and "could not tell the protocol" in proc.stderr and "tried:" in proc.stderr
+
+
+def test_auto_csv_with_the_wrong_column_count_asks_for_columns(cli):
+    proc = cli("decode", str(FUSION_CSV), "--protocol", "auto", check=False)
+    assert "detected csv" in proc.stderr
+    assert proc.returncode == 1 and "10 numbers a line" in proc.stderr and "give --columns" in proc.stderr

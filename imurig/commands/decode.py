@@ -63,6 +63,9 @@ def run(args) -> int:
         if found.protocol is not None and found.protocol != protocol:
             raise InputError(f"{args.input}: no {protocol} samples found; the bytes look like {found.note}: "
                              f"try --protocol {found.protocol}")
+        if found.protocol == "csv" == protocol:
+            raise InputError(f"{args.input}: no line matched --columns {args.columns or DEFAULT_COLUMNS}; "
+                             f"found {found.note}: give --columns with one name per number (_ to skip one)")
     with open_output(args.output) as out:
         rows = write_samples_csv(out, samples)
     print(f"imurig decode: {args.input}: {rows} gyro samples written ({protocol}); {decoder.stats.summary()}",
