@@ -24,17 +24,22 @@ MAX_BINARY_BYTES = 600      # vnproglib PacketFinder's cap on a binary candidate
 MAX_ASCII_BYTES = 512       # longest ASCII message considered before a candidate is dropped
 NS_PER_S = 1e9
 
-# Binary output groups (bit of the groups byte) and the field bits used here.
-GROUP_COMMON, GROUP_TIME, GROUP_IMU, GROUP_GPS, GROUP_ATTITUDE, GROUP_INS = range(6)
+# Binary output groups (bit of the groups byte; bit 7 would announce an extension this decoder does not read).
+GROUP_COMMON, GROUP_TIME, GROUP_IMU, GROUP_GPS, GROUP_ATTITUDE, GROUP_INS, GROUP_GPS2 = range(7)
+N_GROUPS = 7
 
-#: bytes of each field, [group][field bit] (vnproglib-1.2 ``Packet::BinaryGroupLengths``); 0 = no such field
+#: bytes of each field, [group][field bit]; 0 = no such field. vnproglib-1.2 ``Packet::BinaryGroupLengths``
+#: (dawonn/vectornav packet.cpp), completed from the VN-300 definitions of newer firmware (Skyward
+#: ``VN300Defs.h``, MIT): Time SyncOutCnt (4) and TimeStatus (1), GPS TimeInfo (2) and Dop (28), Attitude Heave
+#: (12), and the GPS2 group, laid out as GPS.
 BINARY_FIELD_BYTES: tuple[tuple[int, ...], ...] = (
     (8, 8, 8, 12, 16, 12, 24, 12, 12, 24, 20, 28, 2, 4, 8, 0),    # Common
-    (8, 8, 8, 2, 8, 8, 8, 4, 0, 0, 0, 0, 0, 0, 0, 0),             # Time
+    (8, 8, 8, 2, 8, 8, 8, 4, 4, 1, 0, 0, 0, 0, 0, 0),             # Time
     (2, 12, 12, 12, 4, 4, 16, 12, 12, 12, 12, 2, 40, 0, 0, 0),    # IMU
-    (8, 8, 2, 1, 1, 24, 24, 12, 12, 12, 4, 4, 32, 0, 0, 0),       # GPS
-    (2, 12, 16, 36, 12, 12, 12, 12, 12, 12, 28, 24, 0, 0, 0, 0),  # Attitude
+    (8, 8, 2, 1, 1, 24, 24, 12, 12, 12, 4, 4, 2, 28, 0, 0),       # GPS
+    (2, 12, 16, 36, 12, 12, 12, 12, 12, 12, 28, 24, 12, 0, 0, 0), # Attitude
     (2, 24, 24, 12, 12, 12, 12, 12, 12, 4, 4, 68, 64, 0, 0, 0),   # INS
+    (8, 8, 2, 1, 1, 24, 24, 12, 12, 12, 4, 4, 2, 28, 0, 0),       # GPS2
 )
 
 # (group, bit) of the fields decoded into a Sample.
@@ -73,10 +78,13 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
 
 
 def checksum8(data: bytes | bytearray | memoryview) -> int:
-    """VectorNav/NMEA 8-bit XOR checksum."""
-    x = 0
-    for b in data:
-        x ^= b
+    """VectorNav/NMEA 8-bit XOR checksum of all bytes (folded as one big integer, not byte by byte)."""
+    x = int.from_bytes(data, "little")
+    width = len(data)
+    while width > 1:
+        half = (width + 1) // 2
+        x = (x & ((1 << 8 * half) - 1)) ^ (x >> 8 * half)
+        width = half
     return x
 
 
@@ -90,13 +98,13 @@ def ascii_message(body: str, crc: bool = False) -> bytes:
 def encode_binary(fields: dict[tuple[int, int], bytes]) -> bytes:
     """A binary packet from ``{(group, bit): field bytes}`` (sizes must match :data:`BINARY_FIELD_BYTES`)."""
     groups = 0
-    masks = [0] * 6
+    masks = [0] * N_GROUPS
     for (group, bit), data in fields.items():
         if len(data) != BINARY_FIELD_BYTES[group][bit]:
             raise ValueError(f"field {(group, bit)} takes {BINARY_FIELD_BYTES[group][bit]} bytes, got {len(data)}")
         groups |= 1 << group
         masks[group] |= 1 << bit
-    header = bytes([groups]) + b"".join(struct.pack("<H", masks[g]) for g in range(6) if groups >> g & 1)
+    header = bytes([groups]) + b"".join(struct.pack("<H", masks[g]) for g in range(N_GROUPS) if groups >> g & 1)
     payload = b"".join(fields[key] for key in sorted(fields))
     body = header + payload
     return bytes([BINARY_SYNC]) + body + struct.pack(">H", crc16(body))
@@ -108,7 +116,7 @@ def _layout(header: bytes) -> tuple[int, dict[tuple[int, int], int]] | None:
     offsets: dict[tuple[int, int], int] = {}
     pos = len(header) + 1
     i = 1
-    for group in range(6):
+    for group in range(N_GROUPS):
         if not groups >> group & 1:
             continue
         mask = header[i] | header[i + 1] << 8
@@ -179,7 +187,7 @@ class VectorNavDecoder(Decoder):
             if n - s < 2:
                 return "waiting", 0
             groups = buf[s + 1]
-            if groups == 0 or groups & 0xC0:
+            if groups == 0 or groups & 0x80:
                 return "invalid", 0
             header_len = 1 + 2 * bin(groups).count("1")
             if n - s < 1 + header_len:

@@ -1,10 +1,13 @@
 """VectorNav: 99 real VN-100 binary packets, the vendor library's ASCII and binary examples, and encoded packets."""
 from __future__ import annotations
 
+import functools
+import operator
 import struct
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 from _decoders_helpers import VN_PACKET_BYTES, VN_PACKETS, decode_chunks, vn_binary_packet
@@ -34,6 +37,12 @@ def logger_stream() -> tuple[bytes, list[bytes]]:
         if i % 25 == 0:
             out += b"# marker: new file, battery 3.91 V\r\n" + bytes([0xFA, 0x14, 0x3E])   # and a cut header
     return out, packets
+
+
+@given(st.binary(max_size=300))
+@settings(max_examples=60, deadline=None, derandomize=True)
+def test_xor_checksum_equals_the_bytewise_xor(data):
+    assert vn.checksum8(data) == functools.reduce(operator.xor, data, 0)
 
 
 def test_size_table_gives_the_real_packet_length():
@@ -127,11 +136,12 @@ def test_vnimu_and_crc16_ascii_and_bad_checks():
 
 
 def test_every_field_of_the_size_table_frames_correctly():
+    assert len(vn.BINARY_FIELD_BYTES) == 7 and vn.BINARY_FIELD_BYTES[vn.GROUP_GPS2] == vn.BINARY_FIELD_BYTES[3]
     rng = np.random.default_rng(7)
     for group, sizes in enumerate(vn.BINARY_FIELD_BYTES):
         fields = {(group, bit): rng.bytes(size) for bit, size in enumerate(sizes) if size}
         packet = vn.encode_binary(fields)
-        assert len(packet) == 1 + 1 + 2 + sum(sizes) + 2
+        assert len(packet) == 1 + 1 + 2 + sum(sizes) + 2 <= vn.MAX_BINARY_BYTES
         dec = vn.VectorNavDecoder()
         decode_chunks(dec, b"\x00" + packet + packet, cuts=range(5, 500, 50))
         assert dec.stats.frames == 2 and dec.stats.bytes_skipped == 1, group
