@@ -39,6 +39,8 @@ FLOAT_COUNTS = {
     ord("B"): 3,   # battery %, V, charging status
     ord("W"): 2,   # RSSI %, dBm
 }
+#: data messages that carry text after the timestamp (notification, error, serial accessory)
+TEXT_IDS = frozenset(map(ord, "NFS"))
 _U64 = struct.Struct("<Q")
 _INERTIAL = struct.Struct("<Q6f")
 
@@ -93,7 +95,7 @@ class Ximu3Decoder(Decoder):
     Time is the device's µs timestamp (u64, no wrap); a step that is not a plausible sample interval (the clock
     stands still, goes back, or jumps by more than 1.5 typical intervals) sets ``FLAG_GAP_BEFORE``. Gyro °/s →
     rad/s, accel g → m/s² (g = 9.80665 m/s²). Other data messages are counted in ``stats.frames`` (valid by
-    length or field count) without a sample; a segment that is no valid message has its bytes counted as skipped,
+    length or field count; notification, error and serial-accessory text by their timestamp) without a sample; a segment that is no valid message has its bytes counted as skipped,
     except for an inertial message found at its end (bytes before it skipped). Resynchronisation is automatic at
     the next 0x0A. With no checksum, what is guaranteed: a stream of messages decodes completely however it is
     split into reads, and garbage holding no 0x0A put between messages loses no inertial message unless the
@@ -169,7 +171,11 @@ class Ximu3Decoder(Decoder):
         first = msg[0]
         if first >= BINARY_ID_OFFSET:
             body = unstuff(msg)
-            count = FLOAT_COUNTS.get(first - BINARY_ID_OFFSET)
+            kind = first - BINARY_ID_OFFSET
+            if body is not None and kind in TEXT_IDS and len(body) >= 9:
+                stats.frames += 1
+                return True
+            count = FLOAT_COUNTS.get(kind)
             if body is None or count is None or len(body) != 9 + 4 * count:
                 return False
             stats.frames += 1
@@ -180,8 +186,16 @@ class Ximu3Decoder(Decoder):
         if first == ord("^") or (first == ord("{") and msg.rstrip(b"\r").endswith(b"}")):
             stats.frames += 1
             return True
+        if msg[1:2] != b",":
+            return False
+        if first in TEXT_IDS:
+            parts = msg.split(b",", 2)
+            if len(parts) == 3 and parts[1].isdigit():
+                stats.frames += 1
+                return True
+            return False
         count = FLOAT_COUNTS.get(first)
-        if count is None or msg[1:2] != b",":
+        if count is None:
             return False
         parts = msg.rstrip(b"\r").split(b",")
         try:

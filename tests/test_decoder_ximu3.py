@@ -66,10 +66,11 @@ def test_exact_length_other_messages_and_json_replies():
     json = b'{"ping":null}\r\n'
     ascii_temp = b"T,2000,25.5\r\n"
     bad_ascii = b"I,3000,1.0,2.0,3.0,0.0,0.0\r\n"            # one value short
+    notes = b"N,4000,Battery low, 10%\r\n" + bytes([ord("F") + 0x80]) + struct.pack("<Q", 5000) + b"SD error\n"
     dec = ximu3.Ximu3Decoder()
-    samples = decode_chunks(dec, truncated + mag + json + ascii_temp + bad_ascii + good)
+    samples = decode_chunks(dec, truncated + mag + json + ascii_temp + bad_ascii + notes + good)
     assert len(samples) == 1 and samples[0].gyro_rad_s == pytest.approx(tuple(math.radians(v) for v in (1, 2, 3)))
-    assert dec.stats.frames == 4                           # M, JSON, T, and the inertial message
+    assert dec.stats.frames == 6                           # M, JSON, T, N, F and the inertial message
     assert dec.stats.bytes_skipped == len(truncated) + len(bad_ascii)
 
 
