@@ -1,6 +1,7 @@
 """``imurig decode INPUT --protocol P|auto [-o OUT.csv]``: bytes -> samples CSV."""
 from __future__ import annotations
 
+import os
 import sys
 
 from drivers.capture import Capture, decode_capture, open_capture
@@ -66,8 +67,12 @@ def run(args) -> int:
         if found.protocol == "csv" == protocol:
             raise InputError(f"{args.input}: no line matched --columns {args.columns or DEFAULT_COLUMNS}; "
                              f"found {found.note}: give --columns with one name per number (_ to skip one)")
-    with open_output(args.output) as out:
-        rows = write_samples_csv(out, samples)
+    try:
+        with open_output(args.output) as out:
+            rows = write_samples_csv(out, samples)
+    except BrokenPipeError:                       # stdout closed early (``imurig decode … | head``)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        rows = "some"
     print(f"imurig decode: {args.input}: {rows} gyro samples written ({protocol}); {decoder.stats.summary()}",
           file=sys.stderr)
     return 0
