@@ -35,8 +35,8 @@ TYPE_ANGLE = 0x53
 TYPE_MAG = 0x54
 TYPE_QUATERNION = 0x59
 TYPE_REGISTER_REPLY = 0x5F
-#: frame types of the standard protocol (0x55..0x58 and 0x5A are pressure, GPS and GPS accuracy)
-VALID_TYPES = frozenset(range(0x50, 0x5B)) | {TYPE_REGISTER_REPLY}
+#: frame types the official resolver accepts (0x55..0x58, 0x5A, 0x5B: port status, pressure, GPS, GPS accuracy…)
+VALID_TYPES = frozenset(range(0x50, 0x5C)) | {TYPE_REGISTER_REPLY}
 
 ACCEL_M_S2_PER_LSB = ACCEL_FULL_SCALE_G * STANDARD_GRAVITY_M_S2 / RAW_FULL_SCALE
 GYRO_RAD_S_PER_LSB = math.radians(GYRO_FULL_SCALE_DPS) / RAW_FULL_SCALE

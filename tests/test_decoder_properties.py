@@ -139,9 +139,9 @@ def test_random_bytes_never_raise(protocol, blob, cuts):
 
 # Expected false frames in uniform random bytes, per byte, from each protocol's frame check.
 #   xsens: a 0xFA (1/256) whose 8-bit checksum passes (1/256);
-#   witmotion: 0x55 (1/256), a valid type (12/256), checksum (1/256).
+#   witmotion: 0x55 (1/256), a valid type (13/256), checksum (1/256).
 #   vectornav: 0xFA or '$VN'; CRC-16 (1/65536) — essentially none.
-FALSE_FRAME_ODDS = {"xsens": 1 / 256 / 256, "witmotion": 12 / 256**3, "vectornav": 1 / 256 / 65536}
+FALSE_FRAME_ODDS = {"xsens": 1 / 256 / 256, "witmotion": 13 / 256**3, "vectornav": 1 / 256 / 65536}
 
 
 @pytest.mark.parametrize("protocol", sorted(FALSE_FRAME_ODDS))
