@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from drivers import vectornav, witmotion, xsens, ximu3
+from drivers.detect import detect_protocol
 from drivers.protocols import make_decoder
 
 RATE_HZ = 400.0
@@ -103,7 +104,8 @@ def run(quick: bool = False) -> dict:
     """Decode each protocol's stream (``quick``: fewer samples and runs) in 256-byte and 4-kB reads.
 
     Returns ``{"samples": n, "runs": r, "protocols": {name: {"bytes", "mb_s" {median,min,max},
-    "samples_s" {…}, "us_per_sample", "mb_s_4k" {…}, "vs_xsens", "sensors_at_400hz"}}}``.
+    "samples_s" {…}, "us_per_sample", "mb_s_4k" {…}, "detect_ms" {…}, "detected", "vs_xsens",
+    "sensors_at_400hz"}}}``; ``detect_ms`` times :func:`detect_protocol` on a 4-kB block of the stream.
     """
     n = 2_000 if quick else 20_000
     runs = 3 if quick else 5
@@ -124,6 +126,17 @@ def run(quick: bool = False) -> dict:
             "us_per_sample": float(np.median(times)) / count * 1e6,
             "mb_s_4k": _stats([mb / t for t in times_4k]),
         }
+    # protocol detection on a 4-kB block, as the serial transport runs it at each candidate baud rate
+    for protocol, data in streams.items():
+        block = data[1000:5096]
+        found = detect_protocol(block)
+        times = []
+        for _ in range(runs * 4):
+            start = time.perf_counter()
+            detect_protocol(block)
+            times.append((time.perf_counter() - start) * 1e3)
+        out["protocols"][protocol]["detect_ms"] = _stats(times)
+        out["protocols"][protocol]["detected"] = found.protocol
     ref = out["protocols"]["xsens"]["samples_s"]["median"]
     for fig in out["protocols"].values():
         fig["vs_xsens"] = fig["samples_s"]["median"] / ref
@@ -135,13 +148,13 @@ def _table(result: dict) -> str:
     lines = [f"decode: {result['samples']} samples a stream, median (min–max) of {result['runs']} runs, "
              f"{result['chunk_bytes']}-byte reads",
              f"{'protocol':16} {'MB/s':>20} {'ksamples/s':>22} {'µs/sample':>10} {'MB/s 4k':>8} "
-             f"{'vs xsens':>8} {'400 Hz IMUs':>11}"]
+             f"{'vs xsens':>8} {'400 Hz IMUs':>11} {'detect ms':>9} detected"]
     for name, f in result["protocols"].items():
         mb, ks = f["mb_s"], f["samples_s"]
         lines.append(f"{name:16} {mb['median']:7.2f} ({mb['min']:.2f}–{mb['max']:.2f}) "
                      f"{ks['median'] / 1e3:8.1f} ({ks['min'] / 1e3:.1f}–{ks['max'] / 1e3:.1f}) "
                      f"{f['us_per_sample']:10.2f} {f['mb_s_4k']['median']:8.2f} {f['vs_xsens']:8.2f} "
-                     f"{f['sensors_at_400hz']:11.0f}")
+                     f"{f['sensors_at_400hz']:11.0f} {f['detect_ms']['median']:9.2f} {f['detected']}")
     return "\n".join(lines)
 
 
