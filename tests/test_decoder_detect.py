@@ -5,7 +5,8 @@ import random
 
 import pytest
 
-from _decoders_helpers import FUSION_CSV, VN_PACKETS, witmotion_ble_stream, witmotion_stream, ximu3_stream
+from _decoders_helpers import (FUSION_CSV, VN_PACKETS, csv_stream, vectornav_stream, witmotion_ble_stream,
+                               witmotion_stream, ximu3_stream)
 from conftest import BUNDLED_LOG, DATA
 from drivers.detect import detect_protocol
 
@@ -68,3 +69,22 @@ def test_auto_csv_with_the_wrong_column_count_asks_for_columns(cli):
     proc = cli("decode", str(FUSION_CSV), "--protocol", "auto", check=False)
     assert "detected csv" in proc.stderr
     assert proc.returncode == 1 and "10 numbers a line" in proc.stderr and "give --columns" in proc.stderr
+
+
+@pytest.mark.parametrize("protocol, make, rows", [
+    ("witmotion", lambda: witmotion_stream(40), 40),
+    ("witmotion-ble", lambda: witmotion_ble_stream(40), 40),
+    ("vectornav", lambda: vectornav_stream(40), 60),
+    ("ximu3", lambda: ximu3_stream(40) + ximu3_stream(40, binary=False), 80),
+    ("csv", lambda: csv_stream(40), 40),
+    ("xsens", lambda: (DATA / "xsens" / "all_packets_concatenated.bin").read_bytes(), 2),
+])
+def test_decode_cli_every_protocol(cli, tmp_path, protocol, make, rows):
+    capture = tmp_path / f"{protocol}.bin"
+    capture.write_bytes(make())
+    out = tmp_path / "s.csv"
+    proc = cli("decode", str(capture), "--protocol", protocol, "-o", str(out))
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("t,gx,gy,gz")
+    # xsens: of the capture's MTData2 messages only mdata2_full and mdata2_shake_clipping carry RateOfTurn
+    assert len(lines) - 1 == rows and f"{rows} gyro samples written ({protocol})" in proc.stderr
