@@ -160,20 +160,36 @@ class VectorNavDecoder(Decoder):
         self._layouts: dict[bytes, tuple[int, dict[tuple[int, int], int]] | None] = {}
         self._gaps = GapDetector()
         self.messages: list[str] = []        # non-sample ASCII messages (register replies, errors), bounded
+        self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
         self._buffer += data
+        self._last_rx = rx_time_s
         out = self._scan(rx_time_s)
         self.stats.samples += len(out)
         return out
 
     def flush(self) -> list[Sample]:
-        self.stats.bytes_skipped += len(self._buffer)
-        self._base += len(self._buffer)
-        self._buffer.clear()
+        """End of input: a last ASCII message whose line end is missing is still decoded if its check passes;
+        binary candidates still waiting for bytes can no longer complete and are skipped."""
+        buf = self._buffer
+        out: list[Sample] = []
+        s = buf.rfind(b"$VN")
+        if s >= 0:
+            line = bytes(buf[s:]).rstrip(b"\r")
+            if _ascii_ok(line):
+                self.stats.frames += 1
+                sample = self._ascii_sample(line, self._last_rx)
+                if sample is not None:
+                    out.append(sample)
+                del buf[s:]
+        self.stats.bytes_skipped += len(buf)
+        self._base += len(buf)
+        buf.clear()
         self._crc_failed.clear()
-        return []
+        self.stats.samples += len(out)
+        return out
 
     # -- framing ---------------------------------------------------------------------------------------------------
 

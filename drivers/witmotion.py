@@ -93,8 +93,7 @@ class WitmotionDecoder(Decoder):
     stamped with it (s since 2000-01-01 of that clock; steps over 1.5 typical intervals set ``FLAG_GAP_BEFORE``);
     otherwise the host receive time of the bytes that completed the gyro frame is used and ``FLAG_HOST_TIME`` is
     set, shifted by the last seen (device - host) offset once the stream has carried device time, so that both
-    kinds share one time base. The magnetometer is in raw LSB
-    (``mag_unit="au"``: the scale is model-specific).
+    kinds share one time base. The magnetometer is in raw LSB (``mag_unit="au"``: the scale is model-specific).
     """
 
     protocol = "witmotion"
@@ -157,6 +156,7 @@ class WitmotionDecoder(Decoder):
         return out
 
     def flush(self) -> list[Sample]:
+        """End of input: the open cycle's sample (its last frames may be missing), then the held bytes skipped."""
         out: list[Sample] = []
         self._close_cycle(out)
         self.stats.bytes_skipped += len(self._buffer)

@@ -109,11 +109,13 @@ class Ximu3Decoder(Decoder):
         super().__init__(sensor_id)
         self._buffer = bytearray()
         self._gaps = GapDetector()
+        self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
         buf = self._buffer
         buf += data
+        self._last_rx = rx_time_s
         out: list[Sample] = []
         pos = 0
         while True:
@@ -135,9 +137,13 @@ class Ximu3Decoder(Decoder):
         return out
 
     def flush(self) -> list[Sample]:
-        self.stats.bytes_skipped += len(self._buffer)
-        self._buffer.clear()
-        return []
+        """End of input: a last message whose 0x0A is missing is still decoded if it is whole otherwise."""
+        out: list[Sample] = []
+        if self._buffer:
+            self._message(bytes(self._buffer), len(self._buffer), out)
+            self._buffer.clear()
+        self.stats.samples += len(out)
+        return out
 
     def _message(self, msg: bytes, n_bytes: int, out: list[Sample]) -> None:
         """Decode one terminated segment; if it is no valid message, look for an inertial message at its end

@@ -165,3 +165,12 @@ def test_a_false_long_header_does_not_hold_back_a_real_packet():
     assert len(got) == 1 and got[0].t_s == pytest.approx(2.0)    # emitted at once, not after 180 bytes
     assert dec.stats.bytes_skipped == 4
     assert vn._layout(false_header[1:]) is None                   # bit 15 unset but sizes beyond the 600-byte cap
+
+
+def test_a_last_ascii_line_without_its_line_end_is_kept():
+    line = (VN / "vnproglib_example_ascii.txt").read_bytes().split(b"\r\n")[0]
+    assert not line.endswith(b"\n")
+    dec = vn.VectorNavDecoder()
+    assert dec.feed(b"\xfa\x01" + line, 3.0) == []
+    (s,) = dec.flush()
+    assert s.t_s == 3.0 and dec.stats.frames == 1 and dec.stats.bytes_skipped == 2

@@ -81,3 +81,12 @@ def test_garbage_before_a_message_is_cut_off_at_the_start_of_the_message():
     samples = decode_chunks(dec, b"\x01\x02\xc9\x03" + good + b"#noise I, xx" + line)
     assert [s.t_s for s in samples] == [0.001, 0.002]
     assert dec.stats.bytes_skipped == 4 + 12
+
+
+def test_a_last_message_without_its_terminator_is_kept():
+    msg = ximu3.encode_inertial_ascii(7000, (1.0, 2.0, 3.0), (0.0, 0.0, 1.0))
+    dec = ximu3.Ximu3Decoder()
+    samples = decode_chunks(dec, msg + msg[:-2], rx_time_s=0.0)
+    assert [s.t_s for s in samples] == [0.007, 0.007]
+    dec = ximu3.Ximu3Decoder()
+    assert len(decode_chunks(dec, msg + msg[:12])) == 1 and dec.stats.bytes_skipped == 12   # cut short
