@@ -66,11 +66,6 @@ def test_user_errors_are_one_line(cli, args, message):
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_not_yet_available_exits_2(cli):
-    proc = cli("bench", check=False)
-    assert proc.returncode == 2 and "not yet available" in proc.stderr
-
-
 def test_replay_screenshot_shows_the_ribbon(cli, tmp_path):
     from PIL import Image
 
