@@ -1,0 +1,156 @@
+"""The accuracy report at the edge: ``metrics.json``, error plots (matplotlib PNG), a ribbon picture coloured by
+error (pyvista offscreen), and a self-contained ``report.html`` with every image inlined as base64."""
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def jsonable(value):
+    """numpy scalars/arrays to plain Python; NaN and inf to None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_metrics_json(path: str | Path, metrics: dict) -> None:
+    """Write ``metrics`` as indented JSON (NaN as null)."""
+    Path(path).write_text(json.dumps(jsonable(metrics), indent=2) + "\n")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_errors(path: str | Path, t_s: np.ndarray, errors_deg: dict[str, dict[str, np.ndarray]],
+                scored: np.ndarray, title: str = "") -> None:
+    """Total, heading and inclination error (deg) over time, one line per estimator; unscored time shaded."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    t = np.asarray(t_s) - t_s[0]
+    for ax, key in zip(axes, ("total", "heading", "inclination")):
+        for name, e in errors_deg.items():
+            ax.plot(t, e[key], lw=0.8, label=name)
+        ax.set_ylabel(f"{key} (deg)")
+        ax.grid(alpha=0.3)
+        off = ~np.asarray(scored, dtype=bool)
+        if off.any():
+            ax.fill_between(t, 0, 1, where=off, color="grey", alpha=0.15, transform=ax.get_xaxis_transform(),
+                            linewidth=0)
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title(title or "orientation error against the reference (grey: not scored)")
+    axes[-1].set_xlabel("time on the reference clock (s from its first sample)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_sync(path: str | Path, lags_s: np.ndarray, correlation: np.ndarray, offset_s: float,
+              t_ref_s: np.ndarray, speed_ref: np.ndarray, t_imu_on_ref_s: np.ndarray, speed_imu: np.ndarray) -> None:
+    """The time synchronisation: correlation against lag, and both angular speeds after the shift."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(2, 1, figsize=(10, 6))
+    a.plot(np.asarray(lags_s) * 1e3, correlation, lw=0.8)
+    a.axvline(offset_s * 1e3, color="red", lw=0.8, label=f"offset {offset_s * 1e3:.2f} ms")
+    a.set_xlabel("time added to the IMU clock (ms)")
+    a.set_ylabel("correlation of |ω|")
+    a.legend(fontsize=8)
+    a.grid(alpha=0.3)
+    t0 = t_ref_s[0]
+    b.plot(t_ref_s - t0, np.degrees(speed_ref), lw=0.8, label="reference")
+    b.plot(t_imu_on_ref_s - t0, np.degrees(speed_imu), lw=0.6, label="IMU (shifted)", alpha=0.8)
+    b.set_xlabel("time on the reference clock (s)")
+    b.set_ylabel("|ω| low-passed (deg/s)")
+    b.legend(fontsize=8)
+    b.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def render_error_ribbon(path: str | Path, q_ref_body: np.ndarray, error_deg: np.ndarray,
+                        window_size: tuple[int, int] = (800, 600), max_points: int = 20000) -> None:
+    """Offscreen picture of the ribbon swept by the estimate's unit pointer, coloured by its total error (deg)."""
+    from viz.offscreen import prefer_offscreen
+    from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
+
+    prefer_offscreen()
+    import pyvista as pv
+
+    ok = np.isfinite(q_ref_body).all(axis=1) & np.isfinite(error_deg)
+    q, e = q_ref_body[ok], np.asarray(error_deg)[ok]
+    step = max(1, len(q) // max_points)
+    q, e = q[::step], e[::step]
+    centres = pointer_tip_path(q)
+    mesh = pv.PolyData(frame_ribbon_vertices(centres, q, 0.08).astype(np.float32), faces=strip_faces(len(q)))
+    mesh.point_data["error_deg"] = np.repeat(e.astype(np.float32), 2)
+    plotter = pv.Plotter(off_screen=True, window_size=window_size)
+    plotter.ren_win.SetMultiSamples(0)
+    plotter.set_background("white")
+    plotter.add_mesh(mesh, scalars="error_deg", cmap="plasma", ambient=0.45, diffuse=0.6,
+                     scalar_bar_args={"title": "total error (deg)", "color": "black", "vertical": True,
+                                      "position_x": 0.85, "position_y": 0.2, "height": 0.6})
+    plotter.add_axes(color="black")
+    plotter.camera_position = [(2.6, -2.6, 2.0), (0, 0, 0), (0, 0, 1)]
+    plotter.screenshot(str(path))
+    plotter.close()
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+
+
+def write_html(path: str | Path, metrics: dict, images: list[Path], title: str) -> None:
+    """A self-contained HTML page: the error table per estimator, the alignment, the warnings, the images."""
+    m = jsonable(metrics)
+
+    def fmt(v):
+        return "–" if v is None else (f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
+
+    keys = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "max_total_deg", "drift_deg_per_min",
+            "samples_scored")
+    rows = "".join(f"<tr><th>{html.escape(name)}</th>" + "".join(f"<td>{fmt(e.get(k))}</td>" for k in keys)
+                   + "</tr>" for name, e in m.get("estimators", {}).items())
+    align_keys = ("time_offset_s", "time_offset_measured_s", "clock_drift_ppm", "time_sync_correlation",
+                  "q_cluster_sensor", "misalignment_deg", "mount_singular_values", "mount_residual_deg_s",
+                  "marker_residual_rms_mm", "reference_gap_fraction")
+    align_rows = "".join(f"<tr><th>{k}</th><td>{fmt(m[k]) if not isinstance(m[k], list) else fmt(', '.join(f'{x:.6g}' if isinstance(x, float) else str(x) for x in m[k]))}</td></tr>"
+                         for k in align_keys if k in m)
+    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in m.get("warnings", [])) or "<li>none</li>"
+    body = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style></head>
+<body><h1>{html.escape(title)}</h1>
+<p>IMU <code>{html.escape(str(m.get('imu', '')))}</code> against reference
+<code>{html.escape(str(m.get('reference', '')))}</code> ({html.escape(str(m.get('reference_kind', '')))}).</p>
+<h2>Errors (degrees, over the scored movement samples)</h2>
+<table><tr><th>estimator</th>{''.join(f'<th>{k}</th>' for k in keys)}</tr>{rows}</table>
+<h2>Alignment</h2><table>{align_rows}</table>
+<h2>Warnings</h2><ul>{warnings}</ul>
+<h2>Figures</h2>{''.join(_img(Path(p)) for p in images)}
+</body></html>
+"""
+    Path(path).write_text(body)
