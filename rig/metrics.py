@@ -1,7 +1,7 @@
 """Orientation error metrics as BROAD defines them (Laidig et al. 2021).
 
 ``q_err = q_est ⊗ q_ref⁻¹`` in the earth frame (z up): total angle ``2·acos|w|``, heading ``2·atan(|z/w|)``,
-inclination ``2·acos(√(w² + z²))``. RMSE over the scored samples (NaN skipped), in degrees.
+inclination ``2·acos(√(w² + z²))`` (evaluated with atan2 for precision near zero). RMSE over the scored samples (NaN skipped), in degrees.
 """
 from __future__ import annotations
 
@@ -26,10 +26,12 @@ def error_angles(q_est: np.ndarray, q_ref: np.ndarray) -> ErrorAngles:
     q_err = quat.multiply(q_est, quat.conjugate(q_ref))
     q_err = q_err / np.linalg.norm(q_err, axis=-1, keepdims=True)
     w = np.abs(q_err[..., 0])
-    z = q_err[..., 3]
-    total = 2.0 * np.arccos(np.clip(w, -1.0, 1.0))
-    heading = 2.0 * np.arctan(np.abs(z / w))
-    inclination = 2.0 * np.arccos(np.clip(np.sqrt(w * w + z * z), -1.0, 1.0))
+    x, y, z = q_err[..., 1], q_err[..., 2], q_err[..., 3]
+    # The same angles as 2·acos|w|, 2·atan|z/w|, 2·acos√(w²+z²), written with atan2 so that they keep full
+    # precision near zero (acos of a number close to 1 loses half the digits).
+    total = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
+    heading = 2.0 * np.arctan2(np.abs(z), w)
+    inclination = 2.0 * np.arctan2(np.sqrt(x * x + y * y), np.sqrt(w * w + z * z))
     return ErrorAngles(total, heading, inclination)
 
 
