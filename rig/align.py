@@ -213,7 +213,10 @@ def estimate_time_offset_with_drift(t_imu_s, speed_imu_rad_s, t_ref_s, speed_ref
     if len(mids) < 3:
         whole.warnings.append("clock drift not estimated: fewer than 3 windows with a clear correlation peak")
         return whole
-    slope, intercept = np.polyfit(mids, offsets, 1)
+    # Theil-Sen line: windows that straddle the start or end of the motion can be off by a few ms.
+    from scipy.stats import theilslopes
+
+    slope, intercept = theilslopes(offsets, mids)[:2]
     whole.offset_s = float(intercept)
     whole.drift_ppm = float(slope * 1e6)
     return whole
