@@ -1,0 +1,157 @@
+"""Benchmark of the accuracy-check pipeline against straightforward peers, measured in the same run.
+
+- Technical frames: our batched weighted Kabsch fit (one stacked SVD for all frames) against scipy
+  ``Rotation.align_vectors`` called frame by frame, on 5-marker clusters with 0.5 mm noise.
+- Time offset: our masked Pearson correlation over every lag by FFT against a loop of ``np.corrcoef`` per lag,
+  on the angular-speed norms of BROAD trial 07 (±0.5 s of lag).
+- BROAD error angles: ours (quaternion components) against scipy ``Rotation`` (products and magnitudes).
+- The whole ``check`` of BROAD trial 07 against itself (no ribbon picture).
+
+Run ``python -m imurig.bench.check [--quick]`` for a table.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ROOT = Path(__file__).resolve().parents[2]
+TRIAL07 = ROOT / "replay_logs" / "broad" / "07_undisturbed_fast_rotation_B.hdf5"
+
+
+def _timed(fn, repeats: int) -> dict:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
+
+
+def _clusters(n: int, seed: int = 0) -> np.ndarray:
+    geometry = np.array([[0, 0, 0], [0.12, 0, 0], [0.03, 0.09, 0], [0.05, 0.04, 0.06], [0.10, 0.07, 0.02]])
+    r = Rotation.random(n, random_state=seed).as_matrix()
+    rng = np.random.default_rng(seed)
+    return np.einsum("nij,mj->nmi", r, geometry) + rng.normal(0, 5e-4, (n, 5, 3)), geometry
+
+
+def bench_frames(quick: bool) -> dict:
+    from rig.technical_frames import fit_cluster
+
+    n, n_peer = (20000, 1000) if quick else (100000, 5000)
+    p, g = _clusters(n)
+    ours = _timed(lambda: fit_cluster(p, g), 3 if quick else 5)
+
+    def peer():
+        gc = g - g.mean(axis=0)
+        for k in range(n_peer):
+            Rotation.align_vectors(p[k] - p[k].mean(axis=0), gc)
+
+    scipy_ = _timed(peer, 3)
+    ours_rate = n / ours["median_s"]
+    peer_rate = n_peer / scipy_["median_s"]
+    return {"frames": n, "imurig_frames_per_s": ours_rate, "imurig": ours,
+            "peer_frames": n_peer, "scipy_align_vectors_frames_per_s": peer_rate, "scipy_align_vectors": scipy_,
+            "speedup": ours_rate / peer_rate}
+
+
+def _speeds():
+    from drivers.broad import read_broad
+    from rig import align
+
+    tr = read_broad(TRIAL07)
+    s_ref = np.linalg.norm(align.lowpass(align.body_rate_from_orientation(tr.t_s, tr.opt_quat), tr.rate_hz), axis=1)
+    s_imu = np.linalg.norm(align.lowpass(tr.block.gyro_rad_s, tr.rate_hz), axis=1)
+    return tr, s_imu, s_ref
+
+
+def bench_time_offset(quick: bool) -> dict:
+    from rig import align
+
+    tr, s_imu, s_ref = _speeds()
+    max_lag_s = 0.5
+    ours = _timed(lambda: align.estimate_time_offset(tr.t_s, s_imu, tr.t_s, s_ref, max_lag_s=max_lag_s),
+                  3 if quick else 5)
+    found = align.estimate_time_offset(tr.t_s, s_imu, tr.t_s, s_ref, max_lag_s=max_lag_s).offset_s
+    lags = np.arange(-int(max_lag_s * tr.rate_hz), int(max_lag_s * tr.rate_hz) + 1)
+    ok_ref = np.isfinite(s_ref)
+
+    def peer():
+        best, best_lag = -2.0, 0
+        for lag in lags:      # reference sample k against IMU sample k - lag
+            a = s_ref[max(lag, 0):len(s_ref) + min(lag, 0)]
+            b = s_imu[max(-lag, 0):len(s_imu) - max(lag, 0)]
+            m = ok_ref[max(lag, 0):len(s_ref) + min(lag, 0)]
+            r = np.corrcoef(a[m], b[m])[0, 1]
+            if r > best:
+                best, best_lag = r, lag
+        return best_lag
+
+    loop = _timed(peer, 1 if quick else 3)
+    peer_lag_s = peer() / tr.rate_hz
+    return {"samples": len(tr.t_s), "lags": len(lags), "imurig": ours, "corrcoef_loop": loop,
+            "speedup": loop["median_s"] / ours["median_s"], "imurig_offset_s": found,
+            "corrcoef_loop_offset_s": peer_lag_s}
+
+
+def bench_metrics(quick: bool) -> dict:
+    from rig import metrics
+
+    n = 200000 if quick else 1000000
+    q_ref = Rotation.random(n, random_state=1).as_quat(scalar_first=True)
+    q_est = (Rotation.from_rotvec(np.random.default_rng(1).normal(0, 0.1, (n, 3)))
+             * Rotation.from_quat(q_ref, scalar_first=True)).as_quat(scalar_first=True)
+    ours = _timed(lambda: metrics.error_angles(q_est, q_ref), 5)
+
+    def peer():
+        r = Rotation.from_quat(q_est, scalar_first=True) * Rotation.from_quat(q_ref, scalar_first=True).inv()
+        z = r.apply([0.0, 0.0, 1.0])
+        return r.magnitude(), np.arccos(np.clip(z[:, 2], -1, 1))
+
+    scipy_ = _timed(peer, 5)
+    return {"samples": n, "imurig": ours, "scipy_rotation": scipy_,
+            "speedup": scipy_["median_s"] / ours["median_s"]}
+
+
+def bench_check(quick: bool) -> dict:
+    from imurig.commands.check import check_one
+
+    opts = {"estimators": ["gyro"]}
+    whole = _timed(lambda: check_one(TRIAL07, TRIAL07, opts), 1 if quick else 3)
+    return {"trial": TRIAL07.stem, "samples": 52518, "check_one": whole}
+
+
+def run(quick: bool = False) -> dict:
+    """Figures of the check pipeline and its peers (JSON-able)."""
+    return {"technical_frames": bench_frames(quick), "time_offset": bench_time_offset(quick),
+            "error_angles": bench_metrics(quick), "check_trial07": bench_check(quick)}
+
+
+def main(argv: list[str]) -> int:
+    res = run(quick="--quick" in argv)
+    f, o, e, c = res["technical_frames"], res["time_offset"], res["error_angles"], res["check_trial07"]
+    rows = [
+        ("technical frames (5 markers)", f"{f['imurig_frames_per_s']:,.0f} frames/s",
+         f"scipy align_vectors loop {f['scipy_align_vectors_frames_per_s']:,.0f} frames/s", f"{f['speedup']:.0f}x"),
+        (f"time offset ({o['samples']} samples, {o['lags']} lags)", f"{o['imurig']['median_s'] * 1e3:.1f} ms",
+         f"corrcoef loop {o['corrcoef_loop']['median_s'] * 1e3:.0f} ms", f"{o['speedup']:.0f}x"),
+        (f"error angles ({e['samples']:,} samples)", f"{e['imurig']['median_s'] * 1e3:.1f} ms",
+         f"scipy Rotation {e['scipy_rotation']['median_s'] * 1e3:.1f} ms", f"{e['speedup']:.1f}x"),
+        ("check_one BROAD 07 (gyro, no picture)", f"{c['check_one']['median_s']:.2f} s", "", ""),
+    ]
+    for r in rows:
+        print(f"{r[0]:<42} {r[1]:>20}   {r[2]:<40} {r[3]:>6}")
+    print(f"offsets found: ours {o['imurig_offset_s'] * 1e3:.2f} ms, corrcoef loop {o['corrcoef_loop_offset_s'] * 1e3:.2f} ms "
+          "(integer lags)")
+    if "--json" in argv:
+        print(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
