@@ -1,12 +1,14 @@
 """Unit quaternions as numpy arrays ``[w, x, y, z]`` (Hamilton product), vectorised over leading axes.
 
-``q_ab`` maps frame-b vectors into frame a: ``v_a = q_ab ⊗ v_b ⊗ q_ab*``. Functions take ``(4,)`` or ``(..., 4)``.
+``q_ab`` maps frame-b vectors into frame a: ``v_a = q_ab ⊗ v_b ⊗ q_ab*``. Functions take ``(4,)`` or ``(..., 4)``
+and return the same leading shape. Conversions to and from scipy's ``Rotation`` always use ``scalar_first=True``.
 """
 from __future__ import annotations
 
 import numpy as np
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+SMALL_ANGLE_RAD = 1e-4   # below this |φ|, exp/log use their Taylor series (truncation < 1e-18)
 
 
 def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -29,10 +31,19 @@ def conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+inverse = conjugate
+
+
 def normalize(q: np.ndarray) -> np.ndarray:
     """``q / |q|``."""
     q = np.asarray(q, dtype=np.float64)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def canonical(q: np.ndarray) -> np.ndarray:
+    """The same rotation with ``w ≥ 0`` (``q`` and ``-q`` are one rotation)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.where(q[..., :1] < 0.0, -q, q)
 
 
 def from_rotvec(phi_rad: np.ndarray) -> np.ndarray:
@@ -40,11 +51,34 @@ def from_rotvec(phi_rad: np.ndarray) -> np.ndarray:
     phi = np.asarray(phi_rad, dtype=np.float64)
     angle = np.linalg.norm(phi, axis=-1)
     half = 0.5 * angle
-    # sin(|φ|/2)/|φ|, with its Taylor series below 1e-4 rad (error < 1e-18 there).
-    small = angle < 1e-4
+    # sin(|φ|/2)/|φ|, with its Taylor series below SMALL_ANGLE_RAD (error < 1e-18 there).
+    small = angle < SMALL_ANGLE_RAD
     safe = np.where(small, 1.0, angle)
     scale = np.where(small, 0.5 - angle * angle / 48.0, np.sin(half) / safe)
     return np.concatenate([np.cos(half)[..., None], phi * scale[..., None]], axis=-1)
+
+
+exp = from_rotvec
+
+
+def as_rotvec(q: np.ndarray) -> np.ndarray:
+    """``2·log(q)``: rotation vector (rad, (..., 3)) of unit ``q``, angle in [0, π] (``q`` and ``-q`` agree).
+
+    Uses ``atan2`` (robust near 0 and π) and the series ``2/w·(1 + s²/(3w²))`` for tiny vector parts.
+    """
+    q = canonical(q)
+    w = q[..., 0]
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 0.5 * SMALL_ANGLE_RAD
+    safe_s = np.where(small, 1.0, s)
+    safe_w = np.where(small, w, 1.0)
+    scale = np.where(small, 2.0 / safe_w * (1.0 - s * s / (3.0 * safe_w * safe_w)), angle / safe_s)
+    return v * scale[..., None]
+
+
+log = as_rotvec
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -57,7 +91,54 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + np.cross(u, t)
 
 
+def as_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit ``q``: ``R @ v == rotate(q, v)``."""
+    q = normalize(q)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def from_matrix(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4), ``w ≥ 0``, of rotation matrices (..., 3, 3) (via scipy, robust near π)."""
+    from scipy.spatial.transform import Rotation
+
+    r = np.asarray(r, dtype=np.float64)
+    q = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat(scalar_first=True)
+    return canonical(q.reshape(r.shape[:-2] + (4,)))
+
+
+def to_scipy(q: np.ndarray):
+    """scipy ``Rotation`` of ``q`` (scalar first)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, dtype=np.float64), scalar_first=True)
+
+
+def from_scipy(rotation) -> np.ndarray:
+    """``[w, x, y, z]`` of a scipy ``Rotation`` (one (4,) or many (N, 4))."""
+    return rotation.as_quat(scalar_first=True)
+
+
+def slerp(p: np.ndarray, q: np.ndarray, u: np.ndarray | float) -> np.ndarray:
+    """Spherical interpolation ``p ⊗ exp(u·log(p* ⊗ q))`` along the shorter arc; ``u`` in [0, 1] broadcasts."""
+    p = np.asarray(p, dtype=np.float64)
+    d = as_rotvec(multiply(conjugate(p), q))
+    u = np.asarray(u, dtype=np.float64)
+    return multiply(p, from_rotvec(d * u[..., None]))
+
+
 def angle_between_rad(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Rotation angle (rad, in [0, π]) of ``p* ⊗ q``, robust near 0 (uses atan2, not acos)."""
     d = multiply(conjugate(p), q)
     return 2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.abs(d[..., 0]))
+
+
+def from_axis_angle(axis: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
+    """Rotation by ``angle_rad`` about ``axis`` ((..., 3), normalised here)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    return from_rotvec(axis * np.asarray(angle_rad, dtype=np.float64)[..., None])
