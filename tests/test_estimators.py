@@ -1,0 +1,86 @@
+"""The estimator interface: names, NaN rows for dropped samples, streaming twins equal to the batch."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import BROAD
+from drivers.broad import read_broad
+from drivers.sample import FLAG_GAP_BEFORE, SampleBlock
+from imurig.errors import InputError
+from rig import estimators as E
+from rig import quat
+from rig.integrate import integrate
+
+
+@pytest.fixture(scope="module")
+def block():
+    """Four seconds of real motion from BROAD trial 07 (rows 8000–9142)."""
+    b = read_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5").block
+    rows = slice(8000, 9143)
+    return SampleBlock(t_s=b.t_s[rows] - b.t_s[8000], gyro_rad_s=b.gyro_rad_s[rows],
+                       accel_m_s2=b.accel_m_s2[rows], mag=b.mag[rows], mag_unit="uT")
+
+
+def test_available_names():
+    assert E.ESTIMATORS[0] == "gyro"
+    assert set(E.ESTIMATORS) <= set(E.ALL_ESTIMATORS)
+    with pytest.raises(InputError, match="expected one of gyro, vqf, fusion"):
+        E.estimate("kalman", SampleBlock(t_s=np.zeros(1), gyro_rad_s=np.zeros((1, 3))))
+
+
+def test_gyro_estimate_is_the_integrator_with_nan_rows_for_dropped_samples(block):
+    t = block.t_s.copy()
+    t[100] = t[99]                                   # a repeated time
+    b = SampleBlock(t_s=t, gyro_rad_s=block.gyro_rad_s)
+    q = E.estimate("gyro", b, q0=quat.from_rotvec([0.3, 0, 0]))
+    assert q.shape == (len(b), 4) and np.isnan(q[100]).all() and np.isfinite(np.delete(q, 100, 0)).all()
+    ref, report = integrate(t, block.gyro_rad_s, q0=quat.from_rotvec([0.3, 0, 0]))
+    np.testing.assert_array_equal(q[report.kept_indices], ref)
+
+
+def test_gyro_estimate_honours_counter_jump_flags(block):
+    flags = np.zeros(len(block), dtype=np.int64)
+    flags[500] = FLAG_GAP_BEFORE
+    b = SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s, flags=flags)
+    q = E.estimate("gyro", b)
+    held = quat.multiply(q[499], quat.from_rotvec(block.gyro_rad_s[499] * (block.t_s[500] - block.t_s[499])))
+    assert quat.angle_between_rad(q[500], held) < 1e-12
+    assert quat.angle_between_rad(E.estimate("gyro", block)[500], held) > 1e-7
+
+
+def test_gyro_streaming_equals_batch_causal(block):
+    rate_hz = 1.0 / np.median(np.diff(block.t_s))
+    batch = E.estimate("gyro", block, method="causal4")
+    batch_nominal, _ = integrate(block.t_s, block.gyro_rad_s, method="causal4", nominal_dt_s=1 / rate_hz)
+    np.testing.assert_allclose(batch, batch_nominal, atol=1e-15)
+    s = E.StreamingEstimator("gyro", rate_hz=rate_hz)
+    live = np.array([s.update(t, w).copy() for t, w in zip(block.t_s, block.gyro_rad_s)])
+    np.testing.assert_allclose(live, batch, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["vqf", "fusion"])
+def test_filter_streaming_equals_batch(block, name):
+    if name not in E.ESTIMATORS:
+        pytest.skip(f"{name} not installed")
+    rate_hz = 1.0 / np.median(np.diff(block.t_s))
+    batch = E.estimate(name, block)
+    s = E.StreamingEstimator(name, rate_hz=rate_hz)
+    live = np.array([s.update(t, w, a, m).copy()
+                     for t, w, a, m in zip(block.t_s, block.gyro_rad_s, block.accel_m_s2, block.mag)])
+    np.testing.assert_allclose(quat.canonical(live), quat.canonical(batch), atol=1e-6)
+    # without a magnetometer the filters still give an upright orientation (6D)
+    no_mag = SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s, accel_m_s2=block.accel_m_s2)
+    q6 = E.estimate(name, no_mag)
+    z_body_in_earth = quat.rotate(q6[-1], quat.rotate(quat.conjugate(batch[-1]), [0, 0, 1.0]))
+    assert z_body_in_earth[2] > 0.99   # inclination agrees with the 9D estimate
+
+
+@pytest.mark.parametrize("name", ["vqf", "fusion"])
+def test_filters_need_the_accelerometer(block, name):
+    if name not in E.ESTIMATORS:
+        pytest.skip(f"{name} not installed")
+    with pytest.raises(InputError, match="accelerometer"):
+        E.estimate(name, SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s))
+    with pytest.raises(InputError, match="rate_hz"):
+        E.StreamingEstimator(name)
