@@ -15,7 +15,8 @@ from conftest import BROAD
 from drivers.broad import read_broad
 from imurig.commands.check import _sub_block
 from rig import align, metrics, quat
-from rig.estimators import estimate
+from rig.bias import estimate_bias
+from rig.estimators import ESTIMATORS, estimate
 
 RATE_HZ = read_broad(TRIAL07).rate_hz
 
@@ -58,7 +59,10 @@ def test_check_recovers_time_offset_and_mount_from_c3d(cli, files, synthetic, un
     for key in ("misalignment_deg", "rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg",
                 "drift_deg_per_min", "samples_scored", "estimators"):
         assert key in m
-    assert set(m["estimators"]) >= {"gyro"}
+    assert list(m["estimators"]) == list(ESTIMATORS)   # with accelerometer columns, every estimator ran
+    for name, e in m["estimators"].items():
+        assert e["alignment"]["mode"] == ("start" if name == "gyro" else "full")
+        assert e["rmse_total_deg"] < 10.0
     assert 0.4 < m["marker_residual_rms_mm"]["median"] < 0.9
     # The gyro estimate scored against the markers scores as it does against BROAD's own reference (the lab
     # frame differs from ENU by a heading only, so heading and inclination are comparable too).
@@ -66,7 +70,9 @@ def test_check_recovers_time_offset_and_mount_from_c3d(cli, files, synthetic, un
     sel = np.flatnonzero((tr.t_s >= 25.0) & (tr.t_s < 75.0))
     k0 = sel[0] + int(np.flatnonzero(np.isfinite(tr.opt_quat[sel]).all(axis=1))[0])
     q = np.full_like(tr.opt_quat, np.nan)
-    q[k0:] = estimate("gyro", _sub_block(tr.block, k0), q0=tr.opt_quat[k0])
+    bias = estimate_bias(tr.t_s[sel], tr.block.gyro_rad_s[sel]).bias_rad_s      # check's default: --bias auto
+    np.testing.assert_allclose(m["gyro_bias_rad_s"], bias, atol=1e-12)
+    q[k0:] = estimate("gyro", _sub_block(tr.block, k0), q0=tr.opt_quat[k0], bias_rad_s=bias)
     # Both scored over the movement found in the data (a marker capture has no movement mask of its own), and
     # with the gyro's own delay taken out as check does (at 300°/s, 4 ms is over 1°).
     t = tr.t_s[sel]
@@ -118,14 +124,19 @@ def test_check_against_an_orientation_csv(cli, synthetic, tmp_path, files):
     np.savetxt(ref, np.column_stack([s.t_ref_s, q_lab_body])[keep][::3], delimiter=",", header="t,qw,qx,qy,qz",
                comments="", fmt="%.17g")      # a reference at a third of the IMU rate
     m = json.loads(cli("check", str(files / "imu.csv"), "-r", str(ref), "-o", str(tmp_path / "o"), "--no-ribbon",
-                       "--json").stdout)
+                       "--estimator", "gyro", "--json").stdout)
     assert np.degrees(quat.angle_between_rad(np.array(m["q_cluster_sensor"]), s.q_cluster_sensor)) < 0.5
     assert m["reference_kind"] == "orientation"
 
 
 def test_check_broad_trial_against_itself(cli, tmp_path):
     path = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
-    m = json.loads(cli("check", str(path), "-o", str(tmp_path), "--no-ribbon", "--json").stdout)
+    m = json.loads(cli("check", str(path), "-o", str(tmp_path), "--no-ribbon", "--estimator", "gyro", "vqf",
+                       "--json").stdout)
+    assert list(m["estimators"]) == ["gyro", "vqf"]
+    # BROAD's reference is ENU with heading from magnetic north, as vqf's 9D output: scored as given.
+    assert m["estimators"]["vqf"]["alignment"]["mode"] == "given"
+    assert m["estimators"]["vqf"]["rmse_total_deg"] < m["estimators"]["gyro"]["rmse_total_deg"]
     assert m["time_offset_s"] == 0.0 and -5e-3 < m["time_offset_measured_s"] < -3.5e-3
     assert m["q_cluster_sensor"] == [1.0, 0.0, 0.0, 0.0] and m["movement_mask"] == "reference file"
     tr = read_broad(path)

@@ -46,6 +46,9 @@ def add_parser(sub) -> None:
                    help=f"estimators to score side by side (default: all: {', '.join(ESTIMATORS)})")
     p.add_argument("--estimate", metavar="ORIENT.csv",
                    help="score this orientation series (t,qw,qx,qy,qz on the IMU clock) instead of estimating")
+    p.add_argument("--bias", default="auto", metavar="SPEC",
+                   help="gyro bias subtracted before estimating: auto (first rest phase; none if there is no "
+                        "rest), none, X,Y,Z in rad/s, or rest:T0,T1 in s (default auto)")
     p.add_argument("--protocol", help="wire protocol of a raw capture or a recording that does not name one")
     p.add_argument("--max-lag", type=float, default=2.0, metavar="S",
                    help="time offsets searched within ±S seconds (default 2)")
@@ -194,6 +197,18 @@ def _interp_vectors(t_src: np.ndarray, v: np.ndarray, t_dst: np.ndarray) -> np.n
     return out
 
 
+def _resolve_bias(spec: str, block: SampleBlock, warnings: list[str]):
+    from rig.bias import BiasEstimate, resolve_bias
+
+    try:
+        return resolve_bias(spec, block.t_s, block.gyro_rad_s)
+    except InputError as exc:
+        if spec != "auto":
+            raise
+        warnings.append(f"gyro bias not removed: {exc}")
+        return BiasEstimate(np.zeros(3), "none")
+
+
 def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | None = None) -> tuple[dict, dict]:
     """Run the whole check of one IMU file; returns ``(metrics, arrays for the report)``."""
     from rig.estimators import ESTIMATORS, estimate
@@ -244,7 +259,7 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
         out["mount_residual_deg_s"] = float(np.degrees(mount.residual_rms_rad_s))
         out["mount_samples"] = mount.n_samples
         if mount.bias_rad_s is not None:
-            out["gyro_bias_rad_s"] = mount.bias_rad_s
+            out["mount_gyro_bias_rad_s"] = mount.bias_rad_s
     out["q_cluster_sensor"] = q_cs
     out["misalignment_deg"] = float(np.degrees(quat.angle_between_rad(quat.IDENTITY, q_cs)))
     step("sensor-to-cluster rotation")
@@ -261,7 +276,18 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
 
     series: dict[str, np.ndarray] = {}
     alignments: dict[str, dict] = {}
-    names = opts.get("estimators") or list(ESTIMATORS)
+    names = opts.get("estimators")
+    if not names:
+        names = [n for n in ESTIMATORS if n.startswith(GYRO_ONLY_PREFIX) or block.accel_m_s2 is not None]
+        if len(names) < len(ESTIMATORS):
+            warnings.append(f"{imu_path}: no accelerometer columns, so only {', '.join(names)} ran")
+    bias = _resolve_bias(opts.get("bias", "auto"), block, warnings)
+    out["gyro_bias_rad_s"] = bias.bias_rad_s
+    out["gyro_bias_source"] = bias.summary()
+    # With a BROAD reference (ENU, heading from magnetic north) an estimator that reads the magnetometer is
+    # scored as it is; one without has an arbitrary heading, fitted. A lab frame is unknown: fit the rotation.
+    has_mag = block.mag is not None and np.isfinite(block.mag).all()
+    fit_mode = ("given" if has_mag else "heading") if ref.kind == "broad" else "full"
     if opts.get("estimate"):
         est_path = Path(opts["estimate"])
         t_e, q_e = read_estimate(est_path)
@@ -280,19 +306,23 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
             if len(first) == 0:
                 raise InputError(f"{ref_path}: no reference orientation during the IMU recording to start from")
             k0 = int(first[0])
-            q_sub = estimate(name, _sub_block(block, k0), q0=q_ref_at_imu[k0])
+            q_sub = estimate(name, _sub_block(block, k0), q0=q_ref_at_imu[k0], bias_rad_s=bias.bias_rad_s)
             q_est = np.full((len(block), 4), np.nan)
             q_est[k0:] = q_sub
             alignments[name] = {"mode": "start", "q_refomc_refimu": quat.IDENTITY, "angle_deg": 0.0,
                                 "start_time_s": float(t_imu_ref[k0])}
         else:
-            q_raw = estimate(name, block)
-            fit = align.fit_reference_alignment(align.interpolate_quat(t_imu_ref, q_raw, ref.t_s), q_ref,
-                                                movement & valid_ref, heading_only=ref.kind == "broad")
-            warnings += [f"{name}: {w}" for w in fit.warnings]
-            q_est = quat.multiply(fit.q_refomc_refimu, q_raw)
-            alignments[name] = {"mode": fit.mode, "q_refomc_refimu": fit.q_refomc_refimu,
-                                "angle_deg": fit.angle_deg, "spread_deg": fit.spread_deg}
+            q_raw = estimate(name, block, bias_rad_s=bias.bias_rad_s)
+            if fit_mode == "given":
+                q_est = q_raw
+                alignments[name] = {"mode": "given", "q_refomc_refimu": quat.IDENTITY, "angle_deg": 0.0}
+            else:
+                fit = align.fit_reference_alignment(align.interpolate_quat(t_imu_ref, q_raw, ref.t_s), q_ref,
+                                                    movement & valid_ref, heading_only=fit_mode == "heading")
+                warnings += [f"{name}: {w}" for w in fit.warnings]
+                q_est = quat.multiply(fit.q_refomc_refimu, q_raw)
+                alignments[name] = {"mode": fit.mode, "q_refomc_refimu": fit.q_refomc_refimu,
+                                    "angle_deg": fit.angle_deg, "spread_deg": fit.spread_deg}
         series[name] = align.interpolate_quat(t_imu_ref, q_est, ref.t_s)
     step("estimators")
 
@@ -384,7 +414,7 @@ def run(args) -> int:
     opts = {"protocol": args.protocol, "markers": args.markers.split(",") if args.markers else None,
             "marker_unit": args.marker_unit, "estimators": args.estimator, "estimate": args.estimate,
             "max_lag": args.max_lag, "drift": args.drift, "gyro_bias_term": args.gyro_bias_term,
-            "no_ribbon": args.no_ribbon}
+            "no_ribbon": args.no_ribbon, "bias": args.bias}
     if args.max_lag <= 0:
         raise InputError(f"--max-lag must be > 0 s, got {args.max_lag}")
     imus = _expand(args.imu)
