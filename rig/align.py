@@ -26,6 +26,7 @@ LOWPASS_HZ = 10.0
 MOVING_RATE_RAD_S = 0.3          # a sample is "moving" above this angular speed
 MIN_MOVING_SAMPLES = 50
 MIN_OVERLAP_S = 5.0
+MIN_PEAK_CORRELATION = 0.3      # below this the speeds do not match at any lag: an error, not a guess
 ONE_AXIS_RATIO = 0.05            # second/first singular value below this: rotation about one axis only
 
 
@@ -183,8 +184,13 @@ def estimate_time_offset(t_imu_s: np.ndarray, speed_imu_rad_s: np.ndarray, t_ref
         if den < 0:
             frac = float(np.clip(0.5 * (r[i - 1] - r[i + 1]) / den, -0.5, 0.5))
     offset = (lags[i] + frac) * dt
+    if not np.isfinite(r[i]) or r[i] < MIN_PEAK_CORRELATION:
+        raise InputError(f"no time offset found within ±{max_lag_s:g} s: the IMU and reference angular speeds do "
+                         f"not match at any lag (best correlation {r[i]:.2f}); the IMU clock "
+                         f"({t_imu[0]:.6g}–{t_imu[-1]:.6g} s) and the reference clock ({t_ref[0]:.6g}–{t_ref[-1]:.6g} s) "
+                         f"may differ by more: give --time-offset S (added to the IMU times) or raise --max-lag")
     warnings = []
-    if not np.isfinite(r[i]) or r[i] < 0.5:
+    if r[i] < 0.7:
         warnings.append(f"time offset poorly determined: peak correlation {r[i]:.2f} of the angular speeds")
     if abs(lags[i]) >= np.ceil(max_lag_s / dt) - 1:
         warnings.append(f"time offset at the edge of the search range (±{max_lag_s:g} s); raise --max-lag")

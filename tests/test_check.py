@@ -192,3 +192,20 @@ def test_check_bad_input_is_one_clear_line(cli, bad_files, tmp_path, imu, ref, e
                "--no-ribbon", check=False)
     assert proc.returncode == 1, proc.stderr
     assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_check_a_recording_against_its_broad_trial(cli, tmp_path):
+    """The bundled Xsens recording of trial 07 runs on the device clock, which starts 100 s in."""
+    from conftest import BUNDLED_LOG
+
+    args = ("check", str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", str(tmp_path), "--no-ribbon", "--estimator", "gyro")
+    proc = cli(*args, check=False)
+    assert proc.returncode == 1 and "no time offset found within ±2 s" in proc.stderr and "--time-offset" in proc.stderr
+    m = json.loads(cli(*args, "--time-offset", "-100", "--json").stdout)
+    tr = read_broad(TRIAL07)
+    t = tr.t_s
+    w_ref = align.lowpass(align.body_rate_from_orientation(t, tr.opt_quat), RATE_HZ)
+    w_imu = align.lowpass(tr.block.gyro_rad_s, RATE_HZ)
+    own = align.estimate_time_offset(t, np.linalg.norm(w_imu, axis=1), t, np.linalg.norm(w_ref, axis=1)).offset_s
+    assert abs(m["time_offset_s"] - (-100.0 + own)) < 1.0 / RATE_HZ
+    assert m["mount_given"] and m["samples_scored"] > 30000

@@ -52,6 +52,9 @@ def add_parser(sub) -> None:
     p.add_argument("--protocol", help="wire protocol of a raw capture or a recording that does not name one")
     p.add_argument("--max-lag", type=float, default=2.0, metavar="S",
                    help="time offsets searched within ±S seconds (default 2)")
+    p.add_argument("--time-offset", type=float, default=0.0, metavar="S",
+                   help="coarse time (s) added to the IMU times before the search (when the clocks differ by "
+                        "more than --max-lag)")
     p.add_argument("--drift", action="store_true", help="also fit a linear clock drift")
     p.add_argument("--gyro-bias-term", action="store_true",
                    help="fit a constant gyro bias with the sensor-to-cluster rotation")
@@ -230,7 +233,23 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
     speed_ref = np.linalg.norm(omega_ref_lp, axis=1)
     same_file = ref.given_alignment and imu_path.resolve() == ref.path.resolve()
     find = align.estimate_time_offset_with_drift if opts.get("drift") else align.estimate_time_offset
-    sync = find(block.t_s, speed_imu, ref.t_s, speed_ref, max_lag_s=opts.get("max_lag", 2.0))
+    if not same_file:
+        for what, speed in (("IMU", speed_imu), ("reference", speed_ref)):
+            with np.errstate(invalid="ignore"):
+                n_moving = int((speed > align.MOVING_RATE_RAD_S).sum())
+            if n_moving < align.MIN_MOVING_SAMPLES:
+                raise InputError(f"no motion to align on: the {what} turns faster than {align.MOVING_RATE_RAD_S:g} "
+                                 f"rad/s in only {n_moving} samples; record the sensor turning about several axes")
+    hint_s = opts.get("time_offset", 0.0)
+    try:
+        sync = find(block.t_s + hint_s, speed_imu, ref.t_s, speed_ref, max_lag_s=opts.get("max_lag", 2.0))
+    except InputError:
+        if not same_file:
+            raise
+        sync = None      # BROAD's own time base is used anyway; nothing to measure against
+    if sync is not None:
+        sync.offset_s += hint_s
+        sync.t0_imu_s -= hint_s
     out: dict = {"imu": str(imu_path), "reference": str(ref_path), "reference_kind": ref.kind}
     if same_file:
         # BROAD's authors synchronised the trial: keep their time base, report what the method finds.
@@ -242,8 +261,8 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
         out["time_offset_s"] = sync.offset_s
         out["clock_drift_ppm"] = sync.drift_ppm
         t_imu_ref = sync.to_reference_clock(block.t_s)
-    out["time_offset_measured_s"] = sync.offset_s
-    out["time_sync_correlation"] = sync.peak_correlation
+    out["time_offset_measured_s"] = sync.offset_s if sync else None
+    out["time_sync_correlation"] = sync.peak_correlation if sync else None
     step("time offset")
 
     if ref.given_alignment:
@@ -359,12 +378,14 @@ def write_report(outdir: Path, m: dict, arrays: dict, ribbon: bool) -> None:
 
     outdir.mkdir(parents=True, exist_ok=True)
     report.write_metrics_json(outdir / "metrics.json", m)
-    images = [outdir / "errors.png", outdir / "sync.png"]
+    images = [outdir / "errors.png"]
     report.plot_errors(images[0], arrays["t_ref"], arrays["errors_deg"], arrays["scored"],
                        title=f"{Path(m['imu']).name}: error against {Path(m['reference']).name}")
     s = arrays["sync"]
-    report.plot_sync(images[1], s.lags_s, s.correlation, m["time_offset_measured_s"], arrays["t_ref"],
-                     arrays["speed_ref"], arrays["t_imu_ref"], arrays["speed_imu"])
+    if s is not None:
+        images.append(outdir / "sync.png")
+        report.plot_sync(images[-1], s.lags_s, s.correlation, m["time_offset_measured_s"], arrays["t_ref"],
+                         arrays["speed_ref"], arrays["t_imu_ref"], arrays["speed_imu"])
     if ribbon:
         name = m["estimator"]
         images.append(outdir / "ribbon_error.png")
@@ -414,7 +435,7 @@ def run(args) -> int:
     opts = {"protocol": args.protocol, "markers": args.markers.split(",") if args.markers else None,
             "marker_unit": args.marker_unit, "estimators": args.estimator, "estimate": args.estimate,
             "max_lag": args.max_lag, "drift": args.drift, "gyro_bias_term": args.gyro_bias_term,
-            "no_ribbon": args.no_ribbon, "bias": args.bias}
+            "no_ribbon": args.no_ribbon, "bias": args.bias, "time_offset": args.time_offset}
     if args.max_lag <= 0:
         raise InputError(f"--max-lag must be > 0 s, got {args.max_lag}")
     imus = _expand(args.imu)
