@@ -116,3 +116,17 @@ def summarise(t_s: np.ndarray, errors: ErrorAngles, mask: np.ndarray) -> ErrorSu
         drift_deg_per_min=drift_deg_per_min(t_s, errors.total_rad, mask),
         samples_scored=int(mask.sum()),
     )
+
+
+#: ``q_zup_lab`` for a lab frame whose up axis is x, y or z: rotates the lab's up axis onto z (a quarter turn).
+_UP = {"z": np.array([1.0, 0.0, 0.0, 0.0]),
+       "y": np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]),      # +90° about x: y -> z
+       "x": np.array([np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0])}     # −90° about y: x -> z
+
+
+def to_z_up(q_lab_body: np.ndarray, up_axis: str = "z") -> np.ndarray:
+    """Orientations (N, 4) re-expressed in a z-up earth frame, ``q_zup_lab ⊗ q_lab_body``, for a lab whose up axis
+    is ``up_axis`` (``x``, ``y`` or ``z``), so that heading and inclination mean what BROAD defines."""
+    if up_axis not in _UP:
+        raise ValueError(f"up axis must be one of x, y, z, got {up_axis!r}")
+    return quat.multiply(_UP[up_axis], q_lab_body)

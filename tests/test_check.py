@@ -124,8 +124,9 @@ def test_check_against_an_orientation_csv(cli, synthetic, tmp_path, files):
     np.savetxt(ref, np.column_stack([s.t_ref_s, q_lab_body])[keep][::3], delimiter=",", header="t,qw,qx,qy,qz",
                comments="", fmt="%.17g")      # a reference at a third of the IMU rate
     m = json.loads(cli("check", str(files / "imu.csv"), "-r", str(ref), "-o", str(tmp_path / "o"), "--no-ribbon",
-                       "--estimator", "gyro", "--json").stdout)
+                       "--estimator", "gyro", "--drift", "--json").stdout)
     assert np.degrees(quat.angle_between_rad(np.array(m["q_cluster_sensor"]), s.q_cluster_sensor)) < 0.5
+    assert abs(m["clock_drift_ppm"]) < 50          # the two clocks run at the same rate here
     assert m["reference_kind"] == "orientation"
 
 

@@ -94,3 +94,17 @@ def test_movement_mask_dilates_the_moving_samples():
     mask = metrics.movement_mask(t, speed, threshold_rad_s=0.2, dilate_s=1.0)
     assert mask[(t > 4.05) & (t < 8.95)].all()
     assert not mask[(t < 3.95) | (t > 9.05)].any()
+
+
+@pytest.mark.parametrize("up", ["x", "y"])
+def test_a_lab_with_another_up_axis_is_turned_to_z_up(up):
+    axis = {"x": [1.0, 0, 0], "y": [0, 1.0, 0]}[up]
+    q = metrics.to_z_up(np.array([[1.0, 0, 0, 0]]), up)
+    np.testing.assert_allclose(Rotation.from_quat(q, scalar_first=True).apply(axis), [[0, 0, 1]], atol=1e-15)
+    # A turn about the lab's up axis is a pure heading error once turned.
+    q_ref = Rotation.random(50, random_state=8)
+    err = Rotation.from_rotvec(np.radians(5.0) * np.array(axis))
+    q_est = (err * q_ref).as_quat(scalar_first=True)
+    e = metrics.error_angles(metrics.to_z_up(q_est, up), metrics.to_z_up(q_ref.as_quat(scalar_first=True), up))
+    np.testing.assert_allclose(np.degrees(e.heading_rad), 5.0, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(e.inclination_rad), 0.0, atol=1e-9)

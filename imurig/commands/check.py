@@ -42,6 +42,8 @@ def add_parser(sub) -> None:
                    help="cluster markers in order; the first three define the cluster frame (default: all)")
     p.add_argument("--marker-unit", choices=("m", "mm"), default=None,
                    help="unit of a marker CSV (and of a TRC without one); default m")
+    p.add_argument("--lab-up", choices=("x", "y", "z"), default="z",
+                   help="up axis of the marker lab frame, for heading and inclination (default z; BROAD is ENU)")
     p.add_argument("--estimator", nargs="+", choices=ESTIMATORS, default=None, metavar="NAME",
                    help=f"estimators to score side by side (default: all: {', '.join(ESTIMATORS)})")
     p.add_argument("--estimate", metavar="ORIENT.csv",
@@ -348,8 +350,11 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
     per: dict[str, dict] = {}
     errors_deg: dict[str, dict[str, np.ndarray]] = {}
     scored = None
+    up = "z" if ref.kind == "broad" else opts.get("lab_up", "z")
+    q_ref_up = metrics.to_z_up(q_ref, up)
+    out["lab_up"] = up
     for name, q_est in series.items():
-        e = metrics.error_angles(q_est, q_ref)
+        e = metrics.error_angles(metrics.to_z_up(q_est, up), q_ref_up)
         s = metrics.summarise(ref.t_s, e, movement)
         per[name] = {**s.as_dict(), "alignment": alignments[name]}
         errors_deg[name] = {"total": np.degrees(e.total_rad), "heading": np.degrees(e.heading_rad),
@@ -435,7 +440,8 @@ def run(args) -> int:
     opts = {"protocol": args.protocol, "markers": args.markers.split(",") if args.markers else None,
             "marker_unit": args.marker_unit, "estimators": args.estimator, "estimate": args.estimate,
             "max_lag": args.max_lag, "drift": args.drift, "gyro_bias_term": args.gyro_bias_term,
-            "no_ribbon": args.no_ribbon, "bias": args.bias, "time_offset": args.time_offset}
+            "no_ribbon": args.no_ribbon, "bias": args.bias, "time_offset": args.time_offset,
+            "lab_up": args.lab_up}
     if args.max_lag <= 0:
         raise InputError(f"--max-lag must be > 0 s, got {args.max_lag}")
     imus = _expand(args.imu)
