@@ -127,17 +127,25 @@ def write_html(path: str | Path, metrics: dict, images: list[Path], title: str) 
     m = jsonable(metrics)
 
     def fmt(v):
-        return "–" if v is None else (f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
+        if v is None:
+            return "–"
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, dict):
+            return ", ".join(f"{html.escape(str(k))} {fmt(x)}" for k, x in v.items())
+        if isinstance(v, list):
+            return ", ".join(fmt(x) for x in v)
+        return html.escape(str(v))
 
     keys = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "max_total_deg", "drift_deg_per_min",
             "samples_scored")
     rows = "".join(f"<tr><th>{html.escape(name)}</th>" + "".join(f"<td>{fmt(e.get(k))}</td>" for k in keys)
-                   + "</tr>" for name, e in m.get("estimators", {}).items())
+                   + f"<td>{fmt(e['alignment'].get('mode'))} {fmt(e['alignment'].get('angle_deg'))}°</td></tr>"
+                   for name, e in m.get("estimators", {}).items())
     align_keys = ("time_offset_s", "time_offset_measured_s", "clock_drift_ppm", "time_sync_correlation",
                   "q_cluster_sensor", "misalignment_deg", "mount_singular_values", "mount_residual_deg_s",
                   "marker_residual_rms_mm", "reference_gap_fraction")
-    align_rows = "".join(f"<tr><th>{k}</th><td>{fmt(m[k]) if not isinstance(m[k], list) else fmt(', '.join(f'{x:.6g}' if isinstance(x, float) else str(x) for x in m[k]))}</td></tr>"
-                         for k in align_keys if k in m)
+    align_rows = "".join(f"<tr><th>{k}</th><td>{fmt(m[k])}</td></tr>" for k in align_keys if k in m)
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in m.get("warnings", [])) or "<li>none</li>"
     body = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
@@ -147,7 +155,8 @@ td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{max-width:10
 <p>IMU <code>{html.escape(str(m.get('imu', '')))}</code> against reference
 <code>{html.escape(str(m.get('reference', '')))}</code> ({html.escape(str(m.get('reference_kind', '')))}).</p>
 <h2>Errors (degrees, over the scored movement samples)</h2>
-<table><tr><th>estimator</th>{''.join(f'<th>{k}</th>' for k in keys)}</tr>{rows}</table>
+<table><tr><th>estimator</th>{''.join(f'<th>{k}</th>' for k in keys)}<th>reference alignment</th></tr>{rows}
+</table>
 <h2>Alignment</h2><table>{align_rows}</table>
 <h2>Warnings</h2><ul>{warnings}</ul>
 <h2>Figures</h2>{''.join(_img(Path(p)) for p in images)}

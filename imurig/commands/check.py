@@ -18,7 +18,7 @@ import numpy as np
 
 from drivers.sample import SampleBlock
 from imurig.errors import InputError
-from rig import align, metrics, quat
+from rig import quat
 
 IMU_SUFFIXES = (".hdf5", ".h5", ".mcap", ".csv")
 GYRO_ONLY_PREFIX = "gyro"    # estimators named gyro* use no accel/mag: started at the reference's orientation
@@ -27,8 +27,6 @@ SUMMARY_KEYS = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "m
 
 
 def add_parser(sub) -> None:
-    from rig.estimators import ESTIMATORS
-
     p = sub.add_parser(
         "check", help="score orientation against optical markers or a reference (metrics.json, plots, report)",
         description="Score IMU orientation against a reference: optical markers (C3D, TRC, CSV), a reference "
@@ -44,8 +42,9 @@ def add_parser(sub) -> None:
                    help="unit of a marker CSV (and of a TRC without one); default m")
     p.add_argument("--lab-up", choices=("x", "y", "z"), default="z",
                    help="up axis of the marker lab frame, for heading and inclination (default z; BROAD is ENU)")
-    p.add_argument("--estimator", nargs="+", choices=ESTIMATORS, default=None, metavar="NAME",
-                   help=f"estimators to score side by side (default: all: {', '.join(ESTIMATORS)})")
+    p.add_argument("--estimator", nargs="+", default=None, metavar="NAME",
+                   help="estimators to score side by side: gyro, vqf, fusion (those installed; default: every "
+                        "one the input can feed)")
     p.add_argument("--estimate", metavar="ORIENT.csv",
                    help="score this orientation series (t,qw,qx,qy,qz on the IMU clock) instead of estimating")
     p.add_argument("--bias", default="auto", metavar="SPEC",
@@ -216,6 +215,7 @@ def _resolve_bias(spec: str, block: SampleBlock, warnings: list[str]):
 
 def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | None = None) -> tuple[dict, dict]:
     """Run the whole check of one IMU file; returns ``(metrics, arrays for the report)``."""
+    from rig import align, metrics
     from rig.estimators import ESTIMATORS, estimate
 
     def step(what):
@@ -442,6 +442,12 @@ def run(args) -> int:
             "max_lag": args.max_lag, "drift": args.drift, "gyro_bias_term": args.gyro_bias_term,
             "no_ribbon": args.no_ribbon, "bias": args.bias, "time_offset": args.time_offset,
             "lab_up": args.lab_up}
+    if args.estimator:
+        from rig.estimators import ESTIMATORS
+
+        unknown = [n for n in args.estimator if n not in ESTIMATORS]
+        if unknown:
+            raise InputError(f"--estimator: {', '.join(unknown)} not available; choose from {', '.join(ESTIMATORS)}")
     if args.max_lag <= 0:
         raise InputError(f"--max-lag must be > 0 s, got {args.max_lag}")
     imus = _expand(args.imu)
