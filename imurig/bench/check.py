@@ -7,7 +7,8 @@
 - BROAD error angles: ours (quaternion components) against scipy ``Rotation`` (products and magnitudes).
 - The whole ``check`` of BROAD trial 07 against itself (no ribbon picture).
 
-Run ``python -m imurig.bench.check [--quick]`` for a table.
+imurig and each peer are timed round by round (interleaved); figures are medians with min and max.
+Run ``python -m imurig.bench.check [--quick] [--json]`` for a table.
 """
 from __future__ import annotations
 
@@ -33,6 +34,24 @@ def _timed(fn, repeats: int) -> dict:
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
 
 
+def _timed_pair(ours, peer, repeats: int, peer_repeats: int | None = None) -> tuple[dict, dict]:
+    """Time ``ours`` and ``peer`` round by round (interleaved), so that load from other jobs falls on both alike."""
+    a, b = [], []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        ours()
+        a.append(time.perf_counter() - t0)
+        if peer_repeats is None or i < peer_repeats:
+            t0 = time.perf_counter()
+            peer()
+            b.append(time.perf_counter() - t0)
+
+    def stats(times):
+        return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": len(times)}
+
+    return stats(a), stats(b)
+
+
 def _clusters(n: int, seed: int = 0) -> np.ndarray:
     geometry = np.array([[0, 0, 0], [0.12, 0, 0], [0.03, 0.09, 0], [0.05, 0.04, 0.06], [0.10, 0.07, 0.02]])
     r = Rotation.random(n, random_state=seed).as_matrix()
@@ -45,14 +64,13 @@ def bench_frames(quick: bool) -> dict:
 
     n, n_peer = (20000, 1000) if quick else (100000, 5000)
     p, g = _clusters(n)
-    ours = _timed(lambda: fit_cluster(p, g), 3 if quick else 5)
 
     def peer():
         gc = g - g.mean(axis=0)
         for k in range(n_peer):
             Rotation.align_vectors(p[k] - p[k].mean(axis=0), gc)
 
-    scipy_ = _timed(peer, 3)
+    ours, scipy_ = _timed_pair(lambda: fit_cluster(p, g), peer, 3 if quick else 5)
     ours_rate = n / ours["median_s"]
     peer_rate = n_peer / scipy_["median_s"]
     return {"frames": n, "imurig_frames_per_s": ours_rate, "imurig": ours,
@@ -75,8 +93,6 @@ def bench_time_offset(quick: bool) -> dict:
 
     tr, s_imu, s_ref = _speeds()
     max_lag_s = 0.5
-    ours = _timed(lambda: align.estimate_time_offset(tr.t_s, s_imu, tr.t_s, s_ref, max_lag_s=max_lag_s),
-                  3 if quick else 5)
     found = align.estimate_time_offset(tr.t_s, s_imu, tr.t_s, s_ref, max_lag_s=max_lag_s).offset_s
     lags = np.arange(-int(max_lag_s * tr.rate_hz), int(max_lag_s * tr.rate_hz) + 1)
     ok_ref = np.isfinite(s_ref)
@@ -92,7 +108,8 @@ def bench_time_offset(quick: bool) -> dict:
                 best, best_lag = r, lag
         return best_lag
 
-    loop = _timed(peer, 1 if quick else 3)
+    ours, loop = _timed_pair(lambda: align.estimate_time_offset(tr.t_s, s_imu, tr.t_s, s_ref, max_lag_s=max_lag_s),
+                             peer, 3 if quick else 5, 1 if quick else 3)
     peer_lag_s = peer() / tr.rate_hz
     return {"samples": len(tr.t_s), "lags": len(lags), "imurig": ours, "corrcoef_loop": loop,
             "speedup": loop["median_s"] / ours["median_s"], "imurig_offset_s": found,
@@ -106,14 +123,12 @@ def bench_metrics(quick: bool) -> dict:
     q_ref = Rotation.random(n, random_state=1).as_quat(scalar_first=True)
     q_est = (Rotation.from_rotvec(np.random.default_rng(1).normal(0, 0.1, (n, 3)))
              * Rotation.from_quat(q_ref, scalar_first=True)).as_quat(scalar_first=True)
-    ours = _timed(lambda: metrics.error_angles(q_est, q_ref), 5)
-
     def peer():
         r = Rotation.from_quat(q_est, scalar_first=True) * Rotation.from_quat(q_ref, scalar_first=True).inv()
         z = r.apply([0.0, 0.0, 1.0])
         return r.magnitude(), np.arccos(np.clip(z[:, 2], -1, 1))
 
-    scipy_ = _timed(peer, 5)
+    ours, scipy_ = _timed_pair(lambda: metrics.error_angles(q_est, q_ref), peer, 5)
     return {"samples": n, "imurig": ours, "scipy_rotation": scipy_,
             "speedup": scipy_["median_s"] / ours["median_s"]}
 
@@ -122,19 +137,33 @@ def bench_check(quick: bool) -> dict:
     from imurig.commands.check import check_one
 
     opts = {"estimators": ["gyro"]}
+    check_one(TRIAL07, TRIAL07, opts)          # warm-up: compiled kernels, file cache
     whole = _timed(lambda: check_one(TRIAL07, TRIAL07, opts), 1 if quick else 3)
     return {"trial": TRIAL07.stem, "samples": 52518, "check_one": whole}
 
 
 def run(quick: bool = False) -> dict:
-    """Figures of the check pipeline and its peers (JSON-able)."""
-    return {"technical_frames": bench_frames(quick), "time_offset": bench_time_offset(quick),
-            "error_angles": bench_metrics(quick), "check_trial07": bench_check(quick)}
+    """Figures of the check pipeline and its peers (JSON-able). Headlines, each ``{"imurig": x, <peer>: y}``:
+    ``check_frames_per_s`` (faster is better), ``check_time_offset_ms`` and ``check_error_angles_ms`` (medians,
+    smaller is better); the details under ``check_technical_frames``, ``check_time_offset``,
+    ``check_error_angles`` and ``check_trial07``."""
+    f, o, e = bench_frames(quick), bench_time_offset(quick), bench_metrics(quick)
+    return {
+        "check_frames_per_s": {"imurig": f["imurig_frames_per_s"],
+                               "scipy_align_vectors": f["scipy_align_vectors_frames_per_s"]},
+        "check_time_offset_ms": {"imurig": o["imurig"]["median_s"] * 1e3,
+                                 "corrcoef_loop": o["corrcoef_loop"]["median_s"] * 1e3},
+        "check_error_angles_ms": {"imurig": e["imurig"]["median_s"] * 1e3,
+                                  "scipy_rotation": e["scipy_rotation"]["median_s"] * 1e3},
+        "check_technical_frames": f, "check_time_offset": o, "check_error_angles": e,
+        "check_trial07": bench_check(quick),
+    }
 
 
 def main(argv: list[str]) -> int:
     res = run(quick="--quick" in argv)
-    f, o, e, c = res["technical_frames"], res["time_offset"], res["error_angles"], res["check_trial07"]
+    f, o, e, c = (res["check_technical_frames"], res["check_time_offset"], res["check_error_angles"],
+                  res["check_trial07"])
     rows = [
         ("technical frames (5 markers)", f"{f['imurig_frames_per_s']:,.0f} frames/s",
          f"scipy align_vectors loop {f['scipy_align_vectors_frames_per_s']:,.0f} frames/s", f"{f['speedup']:.0f}x"),
