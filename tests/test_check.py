@@ -107,7 +107,7 @@ def test_check_scores_a_given_estimate_and_fits_the_reference_frame(cli, files, 
                comments="", fmt="%.17g")
     out = tmp_path / "out"
     proc = cli("check", str(files / "imu.csv"), "-r", str(files / "markers.c3d"), "--markers", "M1,M2,M3,M4",
-               "--estimate", str(est), "-o", str(out), "--no-ribbon", "--json")
+               "--static", "40,45", "--estimate", str(est), "-o", str(out), "--no-ribbon", "--json")
     m = json.loads(proc.stdout)
     assert list(m["estimators"]) == ["est"]
     assert m["rmse_total_deg"] < 1.0           # only marker noise and alignment residue are left
@@ -187,6 +187,7 @@ def bad_files(synthetic, files):
     ("imu.csv", "imu.csv", (), "not a reference file"),
     ("notes.txt", "markers.c3d", (), "not an IMU file"),
     ("imu.csv", "nope.c3d", (), "no such reference file"),
+    ("imu.csv", "markers.c3d", ("--static", "500,510"), "holds no marker frame"),
 ])
 def test_check_bad_input_is_one_clear_line(cli, bad_files, tmp_path, imu, ref, extra, message):
     proc = cli("check", str(bad_files / imu), "-r", str(bad_files / ref), *extra, "-o", str(tmp_path),

@@ -38,6 +38,9 @@ def add_parser(sub) -> None:
                    help="C3D/TRC/CSV markers, orientation CSV or BROAD HDF5 (default: the IMU file itself if BROAD)")
     p.add_argument("--markers", metavar="A,B,C[,...]",
                    help="cluster markers in order; the first three define the cluster frame (default: all)")
+    p.add_argument("--static", metavar="T0,T1",
+                   help="reference-clock window (s) to take the cluster geometry from (default: every frame "
+                        "where all the markers are visible)")
     p.add_argument("--marker-unit", choices=("m", "mm"), default=None,
                    help="unit of a marker CSV (and of a TRC without one); default m")
     p.add_argument("--lab-up", choices=("x", "y", "z"), default="z",
@@ -116,10 +119,12 @@ def load_imu(path: Path, protocol: str | None) -> SampleBlock:
     return block
 
 
-def load_reference(path: Path, marker_names: list[str] | None, marker_unit: str | None) -> Reference:
-    """Read REF by kind: BROAD HDF5, orientation CSV, or markers (C3D/TRC/CSV) turned into technical frames."""
+def load_reference(path: Path, marker_names: list[str] | None, marker_unit: str | None,
+                   static_s: tuple[float, float] | None = None) -> Reference:
+    """Read REF by kind: BROAD HDF5, orientation CSV, or markers (C3D/TRC/CSV) turned into technical frames
+    (cluster geometry from the ``static_s`` window when given)."""
     from rig.markers import is_marker_csv, read_markers
-    from rig.technical_frames import fit_cluster
+    from rig.technical_frames import cluster_geometry, fit_cluster
 
     if not path.is_file():
         raise InputError(f"{path}: no such reference file")
@@ -148,7 +153,14 @@ def load_reference(path: Path, marker_names: list[str] | None, marker_unit: str 
     if len(data.names) < 3:
         raise InputError(f"{path}: a technical frame needs at least 3 markers, got {len(data.names)} "
                          f"({', '.join(data.names)})")
-    fit = fit_cluster(data.positions_m)
+    geometry = None
+    if static_s is not None:
+        window = (data.t_s >= static_s[0]) & (data.t_s <= static_s[1])
+        if not window.any():
+            raise InputError(f"{path}: --static {static_s[0]:g},{static_s[1]:g} holds no marker frame; the "
+                             f"capture spans {data.t_s[0]:.6g}–{data.t_s[-1]:.6g} s")
+        geometry = cluster_geometry(data.positions_m, window)
+    fit = fit_cluster(data.positions_m, geometry)
     valid = fit.valid
     if valid.mean() < 0.5:
         raise InputError(f"{path}: too few visible markers: only {valid.sum()} of {len(valid)} frames have at "
@@ -223,7 +235,7 @@ def check_one(imu_path: Path, ref_path: Path, opts: dict, progress: Progress | N
             progress.step(what)
 
     block = load_imu(imu_path, opts.get("protocol"))
-    ref = load_reference(ref_path, opts.get("markers"), opts.get("marker_unit"))
+    ref = load_reference(ref_path, opts.get("markers"), opts.get("marker_unit"), opts.get("static"))
     step("inputs read")
     warnings: list[str] = []
     rate_imu = align.nominal_rate_hz(block.t_s)
@@ -437,11 +449,16 @@ def _reference_for(imu: Path, reference: str | None) -> Path:
 
 
 def run(args) -> int:
+    static = None
+    if args.static:
+        from imurig.commands._common import parse_floats
+
+        static = tuple(parse_floats(args.static, 2, "--static"))
     opts = {"protocol": args.protocol, "markers": args.markers.split(",") if args.markers else None,
             "marker_unit": args.marker_unit, "estimators": args.estimator, "estimate": args.estimate,
             "max_lag": args.max_lag, "drift": args.drift, "gyro_bias_term": args.gyro_bias_term,
             "no_ribbon": args.no_ribbon, "bias": args.bias, "time_offset": args.time_offset,
-            "lab_up": args.lab_up}
+            "lab_up": args.lab_up, "static": static}
     if args.estimator:
         from rig.estimators import ESTIMATORS
 
