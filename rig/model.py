@@ -1,0 +1,301 @@
+"""The rig model: a tree of bodies, each driven by one IMU, with lever arms, sensor mounts and points of interest.
+
+A rig file is TOML (read with ``tomllib``)::
+
+    name = "arm"                        # optional
+
+    [[body]]
+    name = "upper_arm"                  # required, unique
+    sensor = "imu0"                     # sensor id (Sample.sensor_id); optional on a child (rigid to its parent)
+    lever_arm_m = [0.0, 0.0, 0.0]       # joint position in the parent's body frame, m (root: in the world)
+    mount = "x->y, y->-x"               # axis remap sensor->body, or q_body_sensor = [w, x, y, z]
+    points = { elbow = [0.3, 0.0, 0.0] }   # m, in this body's frame; names unique over the rig
+
+    [[body]]
+    name = "forearm"
+    parent = "upper_arm"
+    sensor = "imu1"
+    lever_arm_m = [0.3, 0.0, 0.0]
+    points = { wrist = [0.25, 0.0, 0.0] }
+
+Mount remap syntax: comma-separated terms ``S->B`` where ``S`` is a sensor axis ``x``, ``y`` or ``z`` and ``B`` a
+body axis with an optional sign (``x``, ``-x``, ``+y`` …): "the sensor's S axis points along the body's B axis",
+i.e. ``R_body_sensor · e_S = ±e_B``. Give two or three terms; a missing third follows from right-handedness. The
+axes must form a right-handed frame (a mirror is refused). ``q_body_sensor`` is the same mount as a unit
+quaternion (scalar first). With neither, the sensor frame is the body frame.
+
+Poses: each sensor gives ``q_ref_sensor``; body orientation ``q_ref_body = q_ref_sensor ⊗ q_body_sensor⁻¹``. Walking
+the tree as a matrix stack, ``T_world_child = T_world_parent · T_parent_joint · R(q_parent_child)`` with
+``T_parent_joint`` the translation by the child's lever arm and ``q_parent_child = q_ref_parent⁻¹ ⊗ q_ref_child``
+(both IMU orientations are relative to the same reference). A root body's joint is at ``lever_arm_m`` in the world.
+"""
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from imurig.errors import InputError
+from rig import quat
+from rig.paths import pose_matrices, transform_point, translation
+
+BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points")
+TOP_KEYS = ("name", "description", "body")
+_AXES = {"x": 0, "y": 1, "z": 2}
+_TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
+
+
+@dataclass(frozen=True)
+class Body:
+    """One rigid body: ``lever_arm_m`` (3,) joint in the parent frame, ``q_body_sensor`` (4,) the mount,
+    ``points`` name -> (3,) m in this body's frame. ``sensor`` None = rigidly attached to the parent."""
+
+    name: str
+    parent: str | None
+    sensor: str | None
+    lever_arm_m: np.ndarray
+    q_body_sensor: np.ndarray
+    points: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """Bodies in tree order (every parent before its children)."""
+
+    bodies: tuple[Body, ...]
+    name: str = ""
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        return tuple(b.sensor for b in self.bodies if b.sensor is not None)
+
+    def body(self, name: str) -> Body:
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    def _orientations(self, q_ref_sensor) -> dict[str, np.ndarray]:
+        if not isinstance(q_ref_sensor, dict):
+            if len(self.sensors) != 1:
+                raise InputError(f"rig {self.name!r} has {len(self.sensors)} sensors; give one orientation series "
+                                 f"per sensor id ({', '.join(self.sensors)})")
+            q_ref_sensor = {self.sensors[0]: q_ref_sensor}
+        missing = [s for s in self.sensors if s not in q_ref_sensor]
+        if missing:
+            raise InputError(f"rig {self.name!r}: no orientations for sensor(s) {', '.join(missing)}; "
+                             f"got {', '.join(map(str, q_ref_sensor)) or 'none'}")
+        series = {s: np.asarray(q_ref_sensor[s], dtype=np.float64).reshape(-1, 4) for s in self.sensors}
+        lengths = {s: len(q) for s, q in series.items()}
+        if len(set(lengths.values())) > 1:
+            raise InputError(f"rig {self.name!r}: orientation series differ in length {lengths}; resample them to "
+                             f"common times first")
+        return series
+
+    def world_poses(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray) -> dict[str, np.ndarray]:
+        """Per body, ``T_world_body`` (N, 4, 4) from ``q_ref_sensor`` (N, 4) per sensor id (or one array when the
+        rig has one sensor). The reference frame of the IMUs is the world frame here."""
+        series = self._orientations(q_ref_sensor)
+        n = len(next(iter(series.values()))) if series else 0
+        q_ref_body: dict[str, np.ndarray] = {}
+        poses: dict[str, np.ndarray] = {}
+        for b in self.bodies:
+            if b.sensor is not None:
+                q_ref_body[b.name] = quat.multiply(series[b.sensor], quat.conjugate(b.q_body_sensor))
+            else:
+                q_ref_body[b.name] = (q_ref_body[b.parent] if b.parent is not None
+                                      else np.tile(quat.IDENTITY, (n, 1)))
+            if b.parent is None:
+                poses[b.name] = translation(b.lever_arm_m) @ pose_matrices(q_ref_body[b.name])
+            else:
+                q_parent_child = quat.multiply(quat.conjugate(q_ref_body[b.parent]), q_ref_body[b.name])
+                poses[b.name] = poses[b.parent] @ translation(b.lever_arm_m) @ pose_matrices(q_parent_child)
+        return poses
+
+    def traced_paths(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray | None = None, *,
+                     poses: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """World positions (N, 3) m of every point of interest, by point name (from orientations or poses)."""
+        if poses is None:
+            if q_ref_sensor is None:
+                raise ValueError("traced_paths needs q_ref_sensor or poses")
+            poses = self.world_poses(q_ref_sensor)
+        return {name: transform_point(poses[b.name], p) for b in self.bodies for name, p in b.points.items()}
+
+
+def default_rig(sensor_id: str = "imu") -> Rig:
+    """One body driven by one sensor (frames equal), one point ``tip`` at body x = 1 m: a unit pointer."""
+    return Rig((Body("body", None, sensor_id, np.zeros(3), quat.IDENTITY.copy(),
+                     {"tip": np.array([1.0, 0.0, 0.0])}),), name="default")
+
+
+def parse_mount(text: str) -> np.ndarray:
+    """``q_body_sensor`` of an axis remap like ``"x->-y, y->x"`` (see the module docstring); ValueError if bad."""
+    terms = [t for t in text.split(",") if t.strip()]
+    columns: dict[int, np.ndarray] = {}
+    for term in terms:
+        m = _TERM.match(term)
+        if not m:
+            raise ValueError(f"term {term.strip()!r} is not S->B (S in x,y,z; B in x,y,z with optional sign)")
+        s, sign, b = _AXES[m.group(1)], -1.0 if m.group(2) == "-" else 1.0, _AXES[m.group(3)]
+        if s in columns:
+            raise ValueError(f"sensor axis {m.group(1)} is mapped twice")
+        columns[s] = sign * np.eye(3)[b]
+    if len(columns) < 2:
+        raise ValueError("give at least two terms, e.g. \"x->y, y->-x\"")
+    if len(columns) == 2:
+        missing = ({0, 1, 2} - set(columns)).pop()
+        i, j = (missing + 1) % 3, (missing + 2) % 3
+        columns[missing] = np.cross(columns[i], columns[j])
+    r = np.column_stack([columns[0], columns[1], columns[2]])
+    det = np.linalg.det(r)
+    if not np.isclose(det, 1.0):
+        raise ValueError("the body axes are repeated or form a left-handed (mirrored) frame"
+                         if np.isclose(det, -1.0) else "two sensor axes map onto the same body axis")
+    return quat.from_matrix(r)
+
+
+class _Lines:
+    """Line numbers of keys in the TOML text (tomllib gives none): ``[[body]]`` tables in order, keys in them."""
+
+    def __init__(self, text: str) -> None:
+        self.lines = text.splitlines()
+        self.tables: list[int] = [i for i, line in enumerate(self.lines) if re.match(r"^\s*\[\[\s*body\s*\]\]", line)]
+
+    def body(self, index: int, key: str | None = None) -> int:
+        if index >= len(self.tables):   # inline array of tables: fall back to the key anywhere
+            return self.top(key or "body")
+        start = self.tables[index]
+        end = next((i for i in range(start + 1, len(self.lines)) if re.match(r"^\s*\[", self.lines[i])),
+                   len(self.lines))
+        if key is not None:
+            for i in range(start + 1, end):
+                if re.match(rf"^\s*{re.escape(key)}\s*=", self.lines[i]):
+                    return i + 1
+        return start + 1
+
+    def top(self, key: str) -> int:
+        for i, line in enumerate(self.lines):
+            if re.match(rf"^\s*{re.escape(key)}\s*=", line) or re.match(rf"^\s*\[\[?\s*{re.escape(key)}", line):
+                return i + 1
+        return 1
+
+
+def _vector(value, n: int) -> np.ndarray | None:
+    if not isinstance(value, list) or len(value) != n:
+        return None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        return None
+    arr = np.array(value, dtype=np.float64)
+    return arr if np.isfinite(arr).all() else None
+
+
+def load_rig(path: str | Path) -> Rig:
+    """Read and validate a rig TOML file; :class:`InputError` names the file, line, key and what is expected."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such rig file")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    return rig_from_dict(data, text, str(path))
+
+
+def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
+    """Validate parsed TOML (``text`` is only used for line numbers in the errors)."""
+    lines = _Lines(text)
+
+    def fail(line: int, message: str):
+        raise InputError(f"{source}:{line}: {message}")
+
+    for key in data:
+        if key not in TOP_KEYS:
+            fail(lines.top(key), f"unknown key {key!r}; expected {', '.join(TOP_KEYS)}")
+    raw = data.get("body")
+    if not isinstance(raw, list) or not raw or not all(isinstance(b, dict) for b in raw):
+        fail(lines.top("body"), "expected at least one [[body]] table with name, sensor, lever_arm_m, points")
+    bodies: list[Body] = []
+    names: dict[str, int] = {}
+    sensors: dict[str, str] = {}
+    point_owner: dict[str, str] = {}
+    for i, b in enumerate(raw):
+        where = f"body[{i}]"
+        for key in b:
+            if key not in BODY_KEYS:
+                fail(lines.body(i, key), f"{where}: unknown key {key!r}; expected one of {', '.join(BODY_KEYS)}")
+        name = b.get("name")
+        if not isinstance(name, str) or not name:
+            fail(lines.body(i, "name"), f"{where}: key 'name' is required, a non-empty string")
+        where = f"body {name!r}"
+        if name in names:
+            fail(lines.body(i, "name"), f"{where}: name used twice (first in body[{names[name]}])")
+        names[name] = i
+        parent = b.get("parent")
+        if parent is not None and not isinstance(parent, str):
+            fail(lines.body(i, "parent"), f"{where}: key 'parent' must be the name of another body")
+        sensor = b.get("sensor")
+        if sensor is not None:
+            if not isinstance(sensor, str) or not sensor:
+                fail(lines.body(i, "sensor"), f"{where}: key 'sensor' must be a sensor id string, e.g. \"imu0\"")
+            if sensor in sensors:
+                fail(lines.body(i, "sensor"), f"{where}: sensor {sensor!r} already drives body {sensors[sensor]!r}")
+            sensors[sensor] = name
+        elif parent is None:
+            fail(lines.body(i, "name"), f"{where}: a root body (no 'parent') needs key 'sensor'")
+        lever = _vector(b.get("lever_arm_m", [0.0, 0.0, 0.0]), 3)
+        if lever is None:
+            fail(lines.body(i, "lever_arm_m"), f"{where}: key 'lever_arm_m' must be 3 numbers in m, "
+                                               f"e.g. [0.3, 0.0, 0.0], got {b.get('lever_arm_m')!r}")
+        if "mount" in b and "q_body_sensor" in b:
+            fail(lines.body(i, "q_body_sensor"), f"{where}: give either 'mount' or 'q_body_sensor', not both")
+        q_bs = quat.IDENTITY.copy()
+        if "mount" in b:
+            if not isinstance(b["mount"], str):
+                fail(lines.body(i, "mount"), f"{where}: key 'mount' must be a string like \"x->-y, y->x\"")
+            try:
+                q_bs = parse_mount(b["mount"])
+            except ValueError as exc:
+                fail(lines.body(i, "mount"), f"{where}: key 'mount' {b['mount']!r}: {exc}")
+        if "q_body_sensor" in b:
+            q = _vector(b["q_body_sensor"], 4)
+            if q is None or not np.isclose(np.linalg.norm(q), 1.0, atol=1e-6):
+                fail(lines.body(i, "q_body_sensor"), f"{where}: key 'q_body_sensor' must be a unit quaternion "
+                                                     f"[w, x, y, z], got {b['q_body_sensor']!r}")
+            q_bs = quat.normalize(q)
+        points_raw = b.get("points", {})
+        if not isinstance(points_raw, dict):
+            fail(lines.body(i, "points"), f"{where}: key 'points' must be a table name = [x, y, z] in m")
+        points = {}
+        for pname, value in points_raw.items():
+            p = _vector(value, 3)
+            if p is None:
+                fail(lines.body(i, "points"), f"{where}: point {pname!r} must be 3 numbers in m, got {value!r}")
+            if pname in point_owner:
+                fail(lines.body(i, "points"), f"{where}: point name {pname!r} is already used by body "
+                                              f"{point_owner[pname]!r}")
+            point_owner[pname] = name
+            points[pname] = p
+        bodies.append(Body(name, parent, sensor, lever, q_bs, points))
+    # the tree: parents exist, no cycles; order parents first
+    by_name = {b.name: b for b in bodies}
+    for i, b in enumerate(bodies):
+        if b.parent is not None and b.parent not in by_name:
+            fail(lines.body(i, "parent"), f"body {b.name!r}: parent {b.parent!r} is not a body of this rig "
+                                          f"({', '.join(by_name)})")
+    ordered: list[Body] = []
+    placed: set[str] = set()
+    while len(ordered) < len(bodies):
+        ready = [b for b in bodies if b.name not in placed and (b.parent is None or b.parent in placed)]
+        if not ready:
+            stuck = next(b for b in bodies if b.name not in placed)
+            fail(lines.body(names[stuck.name], "parent"), f"body {stuck.name!r}: the parents form a cycle; "
+                                                           f"a rig is a tree")
+        for b in ready:
+            ordered.append(b)
+            placed.add(b.name)
+    name = data.get("name", "")
+    return Rig(tuple(ordered), name=name if isinstance(name, str) else "")
