@@ -1,0 +1,77 @@
+"""``imurig integrate`` as a user runs it: BROAD input, bias from rest, estimators, rig points, errors."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from conftest import BROAD, DATA
+
+TRIAL = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+
+
+def load(path):
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+    return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def test_broad_trial_gyro_from_reference_with_bias_from_rest(cli, tmp_path):
+    out = tmp_path / "q.csv"
+    proc = cli("integrate", str(TRIAL), "--bias", "auto", "--q0", "ref", "-o", str(out))
+    header, table = load(out)
+    assert header == ["t", "qw", "qx", "qy", "qz"] and len(table) == 52518
+    first = np.flatnonzero(np.isfinite(table[:, 1]))[0]
+    assert first == 791 and np.isnan(table[:first, 1:]).all()                  # first valid opt_quat
+    np.testing.assert_allclose(np.linalg.norm(table[first:, 1:], axis=1), 1.0, atol=1e-12)
+    assert "method centred4" in proc.stderr and "from rest 0.000-26.859 s" in proc.stderr
+    total = float(re.search(r"total ([0-9.]+)°", proc.stderr).group(1))
+    assert 3.0 < total < 4.5                                                   # see test_broad_integration
+
+
+def test_vqf_with_the_default_rig_pointer(cli, tmp_path):
+    out = tmp_path / "q.csv"
+    proc = cli("integrate", str(TRIAL), "--estimator", "vqf", "--rig", str(DATA / "rigs" / "pointer.toml"),
+               "-o", str(out))
+    header, table = load(out)
+    assert header == ["t", "qw", "qx", "qy", "qz", "tip_x", "tip_y", "tip_z"]
+    np.testing.assert_allclose(np.linalg.norm(table[:, 5:8], axis=1), 1.0, atol=1e-12)
+    assert float(re.search(r"total ([0-9.]+)°", proc.stderr).group(1)) < 3.0
+
+
+def samples_csv(tmp_path, t, w):
+    path = tmp_path / "s.csv"
+    np.savetxt(path, np.column_stack([t, w]), delimiter=",", header="t,gx,gy,gz", comments="")
+    return path
+
+
+def test_gaps_and_drops_are_reported_and_bias_given(cli, tmp_path):
+    t = np.arange(400) * 0.01
+    t[200:] += 0.3
+    t[50] = t[49]
+    w = np.tile([0.0, 0.0, 0.5], (400, 1))
+    out = tmp_path / "q.csv"
+    proc = cli("integrate", str(samples_csv(tmp_path, t, w)), "--bias", "0,0,0.5", "-o", str(out))
+    assert "1 gaps (longest 0.31 s)" in proc.stderr and "1 out-of-order/repeated" in proc.stderr
+    assert "(given)" in proc.stderr
+    _, table = load(out)
+    assert len(table) == 400 and np.isnan(table[50, 1:]).all()
+    np.testing.assert_allclose(table[np.arange(400) != 50, 1:], np.tile([1.0, 0, 0, 0], (399, 1)), atol=1e-15)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--bias", "auto"), "no rest phase of 1.0 s found"),
+    (("--bias", "1,2"), "--bias takes auto, none, X,Y,Z"),
+    (("--method", "deltaq"), "--method deltaq needs device increments"),
+    (("--estimator", "vqf"), "needs accelerometer columns ax,ay,az"),
+    (("--rig", "tests/data/rigs/arm.toml"), "rig has 2 sensors"),
+    (("--q0", "ref"), "--q0 ref needs a BROAD trial"),
+])
+def test_user_errors_are_one_line(cli, tmp_path, extra, message):
+    t = np.arange(300) * 0.01
+    w = np.column_stack([np.sin(t * 7), np.cos(t * 5), t])
+    proc = cli("integrate", str(samples_csv(tmp_path, t, w)), *extra, check=False)
+    assert proc.returncode == 1, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
