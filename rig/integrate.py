@@ -268,9 +268,21 @@ def _compose_dq_loop(q0, dq, out):
         out[k, 3] = z0
 
 
-def _stream_step(q, tb, wb, m, hold, mode, phi):
-    """One streaming step on the window ``tb`` (4,), ``wb`` (4, 3) whose last ``m`` rows are the stencil and whose
-    last two rows are the step; ``phi`` (3,) is scratch; updates ``q`` in place."""
+def _stream_push(q, tb, wb, t, gx, gy, gz, m, hold, mode, phi):
+    """Streaming: shift the window ``tb`` (4,), ``wb`` (4, 3) up one row, put the new sample last, and (``m`` > 0)
+    take the step between the last two rows with the last ``m`` rows as stencil; updates ``q`` in place.
+    ``phi`` (3,) is scratch."""
+    for i in range(3):
+        tb[i] = tb[i + 1]
+        wb[i, 0] = wb[i + 1, 0]
+        wb[i, 1] = wb[i + 1, 1]
+        wb[i, 2] = wb[i + 1, 2]
+    tb[3] = t
+    wb[3, 0] = gx
+    wb[3, 1] = gy
+    wb[3, 2] = gz
+    if m == 0:
+        return
     if hold or mode == 0:
         _phi_step(tb, wb, 2, 1, 2, 0, phi)
     else:
@@ -290,7 +302,7 @@ if os.environ.get("IMURIG_NO_NUMBA", "") not in ("1", "true", "yes"):
         _rates_loop = numba.njit(cache=True, error_model="numpy")(_rates_loop)
         _compose_dq_loop = numba.njit(cache=True, error_model="numpy")(_compose_dq_loop)
 
-        _stream_step = numba.njit(cache=True, error_model="numpy")(_stream_step)
+        _stream_push = numba.njit(cache=True, error_model="numpy")(_stream_push)
         _HAVE_NUMBA = True
 
 
@@ -638,7 +650,7 @@ class StreamingIntegrator:
         self.steps = 0
         self.gaps = 0
         self.dropped = 0
-        self._step = _stream_step
+        self._push = _stream_push
 
     @property
     def q(self) -> np.ndarray:
@@ -654,19 +666,8 @@ class StreamingIntegrator:
                                           and math.isfinite(gz)):
             self.dropped += 1
             return self._q
-        tb = self._tb
-        wb = self._wb
-        # shift the window one row up (4 rows: a few float copies, no allocation)
-        for i in range(3):
-            tb[i] = tb[i + 1]
-            wb[i, 0] = wb[i + 1, 0]
-            wb[i, 1] = wb[i + 1, 1]
-            wb[i, 2] = wb[i + 1, 2]
-        tb[3] = t
-        wb[3, 0] = gx
-        wb[3, 1] = gy
-        wb[3, 2] = gz
         if self._n == 0:
+            self._push(self._q, self._tb, self._wb, t, gx, gy, gz, 0, False, self._mode, self._phi)
             self._n = 1
             self._last_t = t
             return self._q
@@ -675,7 +676,7 @@ class StreamingIntegrator:
             self._learn_nominal(dt)
         hold = gap_before or dt > GAP_FACTOR * self.nominal_dt_s
         m = 1 if hold else min(4, self._n + 1)
-        self._step(self._q, tb, wb, m, hold, self._mode, self._phi)
+        self._push(self._q, self._tb, self._wb, t, gx, gy, gz, m, hold, self._mode, self._phi)
         self.steps += 1
         if hold:
             self.gaps += 1

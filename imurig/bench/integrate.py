@@ -133,3 +133,168 @@ def _vqf(t, w, q0):
 
 
 PEER_FUNCS = {"imurig": _imurig, "scipy": _scipy, "ahrs": _ahrs, "imufusion": _imufusion, "vqf": _vqf}
+
+
+def _random_motion(n: int, rate_hz: float = 1000.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` samples of a smooth random body rate (rad/s) at ``rate_hz``: what speed runs on."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate_hz
+    w = np.column_stack([np.sin(t * f + p) for f, p in zip(rng.uniform(1, 5, 3), rng.uniform(0, 6, 3))])
+    return t, w
+
+
+def _streaming_us(n: int, repeats: int) -> dict:
+    """µs per sample of one-sample updates: ours (causal4, zoh) and the peers that have a per-sample call."""
+    t, w = _random_motion(n)
+    tl, wl = t.tolist(), w.tolist()
+    out = {}
+    for method in ("causal4", "zoh"):
+        def ours(method=method):
+            s = StreamingIntegrator(method=method, nominal_dt_s=1e-3)
+            for i in range(n):
+                s.update(tl[i], wl[i])
+        out[f"imurig_{method}"] = _per_sample(_timed(ours, repeats), n)
+    try:
+        import imufusion
+
+        dps = np.degrees(w)
+        g = np.array([0.0, 0.0, 1.0])
+
+        def fusion():
+            settings = imufusion.AhrsSettings()
+            settings.gain = 0.0
+            settings.sample_rate = 1000.0
+            a = imufusion.Ahrs()
+            a.set_settings(settings)
+            a.skip_startup()
+            for i in range(n):
+                a.update_no_magnetometer(dps[i], g)
+                a.get_quaternion()
+        out["imufusion"] = _per_sample(_timed(fusion, repeats), n)
+    except ImportError:
+        pass
+    try:
+        from vqf import VQF
+
+        acc = np.zeros((n, 3))
+
+        def vqf_update():
+            v = VQF(1e-3)
+            for i in range(n):
+                v.update(w[i], acc[i])
+                v.getQuat6D()
+        out["vqf"] = _per_sample(_timed(vqf_update, repeats), n)
+    except ImportError:
+        pass
+    return out
+
+
+def _per_sample(timing: dict, n: int) -> dict:
+    return {"median_us": timing["median_s"] / n * 1e6, "min_us": timing["min_s"] / n * 1e6,
+            "max_us": timing["max_s"] / n * 1e6, "runs": timing["runs"], "samples": n}
+
+
+def _rate(timing: dict, n: int) -> dict:
+    return {"median": n / timing["median_s"], "min": n / timing["max_s"], "max": n / timing["min_s"],
+            "runs": timing["runs"], "samples": n}
+
+
+def run(quick: bool = False) -> dict:
+    """Measure everything; returns JSON-able figures (rates in samples/s: median with min and max of the runs).
+
+    ``integrate_samples_per_s`` compares imurig's default offline method with the peers; scipy and ahrs, which
+    loop in Python at tens of thousands of samples/s, are timed on fewer samples (their ``samples`` field).
+    """
+    from rig.integrate import have_numba
+
+    warm_up()   # compile or load the numba kernels now, so first-call JIT time is not counted
+    available = {}
+    for name in PEERS:
+        try:
+            PEER_FUNCS[name](np.arange(4) * 1e-3, np.zeros((4, 3)), quat.IDENTITY)
+            available[name] = True
+        except ImportError:
+            available[name] = False
+    sizes = [10**6] if quick else [10**6, 10**7]
+    slow_n = 20_000 if quick else 100_000
+    repeats = 3 if quick else 5
+    result: dict = {"numba": have_numba(), "quick": quick, "default_method": DEFAULT_RATE_METHOD}
+    # batch speed
+    t, w = _random_motion(sizes[0])
+    speed = {}
+    for name in PEERS:
+        if not available[name]:
+            continue
+        n = sizes[0] if name in ("imurig", "vqf", "imufusion") else slow_n
+        reps = repeats if name in ("imurig", "vqf") else 3 if name == "imufusion" else 2 if not quick else 1
+        speed[name] = _rate(_timed(lambda: PEER_FUNCS[name](t[:n], w[:n], quat.IDENTITY), reps), n)
+    result["integrate_samples_per_s"] = {k: v["median"] for k, v in speed.items()}
+    result["integrate_samples_per_s_detail"] = speed
+    per_method: dict = {}
+    for n in sizes:
+        tn, wn = (t, w) if n == sizes[0] else _random_motion(n)
+        for method in ("zoh", "causal4", "centred4"):
+            per_method.setdefault(method, {})[str(n)] = _rate(
+                _timed(lambda: integrate(tn, wn, method=method), repeats), n)
+        if available["vqf"]:
+            per_method.setdefault("vqf", {})[str(n)] = _rate(
+                _timed(lambda: PEER_FUNCS["vqf"](tn, wn, quat.IDENTITY), repeats), n)
+        del tn, wn
+    result["batch_samples_per_s_by_size"] = per_method
+    # accuracy on the coning oracle
+    errors: dict = {}
+    for case, (freq_hz, rate_hz) in CONING_CASES.items():
+        c = coning(freq_hz, CONING_HALF_ANGLE_DEG, rate_hz, CONING_DURATION_S)
+        row = {}
+        for name in PEERS:
+            if available[name]:
+                q = PEER_FUNCS[name](c.t_s, c.gyro_rad_s, c.q_true[0])
+                row[name] = float(np.degrees(quat.angle_between_rad(q, c.q_true[-1])))
+        for method in ("zoh", "causal4", "centred4"):
+            row[f"imurig_{method}"] = float(np.degrees(quat.angle_between_rad(
+                _imurig(c.t_s, c.gyro_rad_s, c.q_true[0], method), c.q_true[-1])))
+        q, _ = integrate(c.t_s, None, delta_theta_rad=c.delta_theta_rad, q0=c.q_true[0])
+        row["imurig_deltatheta"] = float(np.degrees(quat.angle_between_rad(q[-1], c.q_true[-1])))
+        q, _ = integrate(c.t_s, None, delta_q_wxyz=c.delta_q_wxyz, q0=c.q_true[0])
+        row["imurig_deltaq"] = float(np.degrees(quat.angle_between_rad(q[-1], c.q_true[-1])))
+        errors[case] = row
+    result["coning_final_error_deg"] = {k: v for k, v in errors["1Hz_100Hz"].items() if k in PEERS}
+    result["coning_final_error_deg_10Hz_1kHz"] = {k: v for k, v in errors["10Hz_1kHz"].items() if k in PEERS}
+    result["coning_final_error_deg_by_case"] = errors
+    result["streaming_us_per_sample"] = _streaming_us(20_000 if quick else 100_000, 3)
+    return result
+
+
+def _table(r: dict) -> str:
+    lines = [f"imurig integrator benchmark (numba: {r['numba']}, default offline method: {r['default_method']})",
+             "", "batch, samples/s (median of runs; min-max) — imurig = default method"]
+    ours = r["integrate_samples_per_s"].get("imurig", float("nan"))
+    for name, d in r["integrate_samples_per_s_detail"].items():
+        lines.append(f"  {name:10s} {d['median'] / 1e6:9.3f} M/s  ({d['min'] / 1e6:.3f}-{d['max'] / 1e6:.3f}) "
+                     f"on {d['samples']:.0e} samples; imurig/{name} = {ours / d['median']:.2f}")
+    lines.append("")
+    lines.append("batch by size, M samples/s")
+    for method, by_n in r["batch_samples_per_s_by_size"].items():
+        lines.append(f"  {method:10s} " + "  ".join(f"{n}: {d['median'] / 1e6:.2f} ({d['min'] / 1e6:.2f}-"
+                                                    f"{d['max'] / 1e6:.2f})" for n, d in by_n.items()))
+    lines.append("")
+    lines.append(f"coning final error after {CONING_DURATION_S:.0f} s, {CONING_HALF_ANGLE_DEG:.0f}° half-cone, degrees")
+    cases = list(r["coning_final_error_deg_by_case"])
+    lines.append("  " + " " * 18 + "".join(f"{c:>14s}" for c in cases))
+    names = list(r["coning_final_error_deg_by_case"][cases[0]])
+    for name in names:
+        lines.append(f"  {name:18s}" + "".join(f"{r['coning_final_error_deg_by_case'][c][name]:14.3g}"
+                                               for c in cases))
+    lines.append("")
+    lines.append("streaming, µs per sample (median; min-max)")
+    for name, d in r["streaming_us_per_sample"].items():
+        lines.append(f"  {name:16s} {d['median_us']:7.2f}  ({d['min_us']:.2f}-{d['max_us']:.2f})")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    figures = run(quick="--quick" in sys.argv)
+    if "--json" in sys.argv:
+        print(json.dumps(figures, indent=1))
+    else:
+        print(_table(figures))
