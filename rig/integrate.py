@@ -229,6 +229,15 @@ def _rates_loop(t, w, gap, seg_a, seg_b, mode, q0, out):
             if mode == 1:
                 m = min(4, k - a + 2)
                 s = k + 2 - m
+                if k == a + 2:
+                    # the stencil is full for the first time: redo the segment's first two (lower-order) steps
+                    # with it, from the segment's first orientation (rows a+1, a+2 keep what they showed)
+                    for i in range(4):
+                        q[i] = out[a, i]
+                    _phi_step(t, w, a, 4, a, mode, phi)
+                    _compose_rotvec(q, phi[0], phi[1], phi[2])
+                    _phi_step(t, w, a, 4, a + 1, mode, phi)
+                    _compose_rotvec(q, phi[0], phi[1], phi[2])
             else:
                 m = min(4, b - a + 1)
                 s = min(max(k - 1, a), b - m + 1)
@@ -268,10 +277,11 @@ def _compose_dq_loop(q0, dq, out):
         out[k, 3] = z0
 
 
-def _stream_push(q, tb, wb, t, gx, gy, gz, m, hold, mode, phi):
+def _stream_push(q, q_start, tb, wb, t, gx, gy, gz, m, hold, restart, mode, phi):
     """Streaming: shift the window ``tb`` (4,), ``wb`` (4, 3) up one row, put the new sample last, and (``m`` > 0)
     take the step between the last two rows with the last ``m`` rows as stencil; updates ``q`` in place.
-    ``phi`` (3,) is scratch."""
+    ``q_start`` (4,) is the orientation at the segment's first sample (set after a hold step); ``restart`` redoes
+    the segment's first steps (see :func:`_rates_loop`). ``phi`` (3,) is scratch."""
     for i in range(3):
         tb[i] = tb[i + 1]
         wb[i, 0] = wb[i + 1, 0]
@@ -286,8 +296,19 @@ def _stream_push(q, tb, wb, t, gx, gy, gz, m, hold, mode, phi):
     if hold or mode == 0:
         _phi_step(tb, wb, 2, 1, 2, 0, phi)
     else:
+        if restart:
+            # first full stencil of the segment: redo its first two steps from its first orientation
+            for i in range(4):
+                q[i] = q_start[i]
+            _phi_step(tb, wb, 0, 4, 0, mode, phi)
+            _compose_rotvec(q, phi[0], phi[1], phi[2])
+            _phi_step(tb, wb, 0, 4, 1, mode, phi)
+            _compose_rotvec(q, phi[0], phi[1], phi[2])
         _phi_step(tb, wb, 4 - m, m, 2, mode, phi)
     _compose_rotvec(q, phi[0], phi[1], phi[2])
+    if hold:
+        for i in range(4):
+            q_start[i] = q[i]
 
 
 _HAVE_NUMBA = False
@@ -407,31 +428,49 @@ def _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0):
             s = np.minimum(np.maximum(k - 1, a), b - m + 1)
         for order in (2, 3, 4):
             sel = np.flatnonzero((m == order) & ~gap)
-            if not len(sel):
-                continue
-            ks, ss, hs = k[sel], s[sel], h[sel]
-            nodes = t[ss[:, None] + np.arange(order)] - t[ks][:, None]          # (n, order)
-            rates = w[ss[:, None] + np.arange(order)]                           # (n, order, 3)
-            at = []
-            for x in (_G1 * hs, _G2 * hs):
-                lag = np.ones((len(sel), order))
-                for j in range(order):
-                    for i in range(order):
-                        if i != j:
-                            lag[:, j] *= (x - nodes[:, i]) / (nodes[:, j] - nodes[:, i])
-                at.append(np.einsum("nj,njc->nc", lag, rates))
-            wa, wb = at
-            if order == 4:
-                steps = np.diff(t[ss[:, None] + np.arange(4)], axis=1)
-                uni = (np.abs(steps - hs[:, None]) < UNIFORM_TOL * hs[:, None]).all(axis=1)
-                if uni.any():
-                    p = ks[uni] - ss[uni]
-                    r = rates[uni]
-                    wa[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 0], r)
-                    wb[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 1], r)
-            phi[sel] = 0.5 * hs[:, None] * (wa + wb) + _MAGNUS * (hs * hs)[:, None] * np.cross(wa, wb)
-    out[1:] = quat.normalize(quat.multiply(q0, prefix_product(quat.from_rotvec(phi))))
+            if len(sel):
+                phi[sel] = _phi_numpy(t, w, k[sel], s[sel], order)
+    dq = quat.from_rotvec(phi)
+    if mode == 1:
+        # the first full stencil of each segment redoes its first two steps (see _rates_loop): fold the
+        # correction into the third step's increment, so that rows a+1, a+2 keep their values
+        a = seg_a[:-1]
+        third = np.flatnonzero((k == a + 2) & ~gap)
+        if len(third):
+            first = third - 2
+            redo = quat.from_rotvec(np.concatenate([_phi_numpy(t, w, first, first, 4),
+                                                    _phi_numpy(t, w, first + 1, first, 4)]))
+            r0, r1 = redo[:len(third)], redo[len(third):]
+            old_two = quat.multiply(dq[first], dq[first + 1])
+            dq[third] = quat.multiply(quat.conjugate(old_two), quat.multiply(quat.multiply(r0, r1), dq[third]))
+    out[1:] = quat.normalize(quat.multiply(q0, prefix_product(dq)))
     return out
+
+
+def _phi_numpy(t, w, ks, ss, order):
+    """Gauss–Magnus rotation vectors (n, 3) of steps ``ks`` on the degree ``order-1`` interpolant of samples
+    ``ss … ss+order-1`` (vectorised :func:`_phi_step`)."""
+    hs = t[ks + 1] - t[ks]
+    nodes = t[ss[:, None] + np.arange(order)] - t[ks][:, None]          # (n, order)
+    rates = w[ss[:, None] + np.arange(order)]                           # (n, order, 3)
+    at = []
+    for x in (_G1 * hs, _G2 * hs):
+        lag = np.ones((len(ks), order))
+        for j in range(order):
+            for i in range(order):
+                if i != j:
+                    lag[:, j] *= (x - nodes[:, i]) / (nodes[:, j] - nodes[:, i])
+        at.append(np.einsum("nj,njc->nc", lag, rates))
+    wa, wb = at
+    if order == 4:
+        steps = np.diff(t[ss[:, None] + np.arange(4)], axis=1)
+        uni = (np.abs(steps - hs[:, None]) < UNIFORM_TOL * hs[:, None]).all(axis=1)
+        if uni.any():
+            p = ks[uni] - ss[uni]
+            r = rates[uni]
+            wa[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 0], r)
+            wb[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 1], r)
+    return 0.5 * hs[:, None] * (wa + wb) + _MAGNUS * (hs * hs)[:, None] * np.cross(wa, wb)
 
 
 def prefix_product(dq: np.ndarray) -> np.ndarray:
@@ -606,6 +645,7 @@ class StreamingState:
     """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically."""
 
     q: tuple[float, float, float, float]
+    q_segment_start: tuple[float, float, float, float]
     window_t: tuple[float, ...]
     window_w: tuple[tuple[float, float, float], ...]
     in_segment: int
@@ -642,6 +682,7 @@ class StreamingIntegrator:
         self._tb = np.zeros(4)
         self._wb = np.zeros((4, 3))
         self._phi = np.zeros(3)
+        self._q_start = self._q.copy()   # orientation at the current segment's first sample
         self._n = 0                      # samples in the current segment (window holds the last min(n, 4))
         self._last_t = -math.inf
         self._fixed_nominal = nominal_dt_s is not None
@@ -667,7 +708,9 @@ class StreamingIntegrator:
             self.dropped += 1
             return self._q
         if self._n == 0:
-            self._push(self._q, self._tb, self._wb, t, gx, gy, gz, 0, False, self._mode, self._phi)
+            self._push(self._q, self._q_start, self._tb, self._wb, t, gx, gy, gz, 0, False, False, self._mode,
+                       self._phi)
+            self._q_start[:] = self._q
             self._n = 1
             self._last_t = t
             return self._q
@@ -676,7 +719,9 @@ class StreamingIntegrator:
             self._learn_nominal(dt)
         hold = gap_before or dt > GAP_FACTOR * self.nominal_dt_s
         m = 1 if hold else min(4, self._n + 1)
-        self._push(self._q, self._tb, self._wb, t, gx, gy, gz, m, hold, self._mode, self._phi)
+        restart = self._mode == 1 and not hold and self._n == 3
+        self._push(self._q, self._q_start, self._tb, self._wb, t, gx, gy, gz, m, hold, restart, self._mode,
+                   self._phi)
         self.steps += 1
         if hold:
             self.gaps += 1
@@ -710,7 +755,7 @@ class StreamingIntegrator:
         """A snapshot to :meth:`restore` later (plain floats: picklable, JSON-able with ``asdict``)."""
         k = min(self._n, 4)
         return StreamingState(
-            q=tuple(float(x) for x in self._q),
+            q=tuple(float(x) for x in self._q), q_segment_start=tuple(float(x) for x in self._q_start),
             window_t=tuple(float(x) for x in self._tb[4 - k:]),
             window_w=tuple(tuple(float(v) for v in row) for row in self._wb[4 - k:]),
             in_segment=self._n, last_t=self._last_t, nominal_dt_s=self.nominal_dt_s,
@@ -719,6 +764,7 @@ class StreamingIntegrator:
     def restore(self, state: StreamingState) -> None:
         """Continue from a :meth:`state` snapshot."""
         self._q[:] = state.q
+        self._q_start[:] = state.q_segment_start
         k = len(state.window_t)
         self._tb[:] = 0.0
         self._wb[:] = 0.0
