@@ -277,11 +277,29 @@ def _compose_dq_loop(q0, dq, out):
         out[k, 3] = z0
 
 
-def _stream_push(q, q_start, tb, wb, t, gx, gy, gz, m, hold, restart, mode, phi):
-    """Streaming: shift the window ``tb`` (4,), ``wb`` (4, 3) up one row, put the new sample last, and (``m`` > 0)
-    take the step between the last two rows with the last ``m`` rows as stencil; updates ``q`` in place.
-    ``q_start`` (4,) is the orientation at the segment's first sample (set after a hold step); ``restart`` redoes
-    the segment's first steps (see :func:`_rates_loop`). ``phi`` (3,) is scratch."""
+# Streaming state vector layout (one float64 array, so one compiled call per sample and no allocation).
+_S_Q, _S_Q_START, _S_T, _S_W, _S_PHI = 0, 4, 8, 12, 24
+_S_N, _S_LAST_T, _S_NOMINAL, _S_FIXED, _S_WARM_N, _S_WARM = 27, 28, 29, 30, 31, 32
+_S_STEPS, _S_GAPS, _S_DROPPED, _S_MODE, _S_BIAS = 40, 41, 42, 43, 44
+_S_SIZE = 47
+
+
+def _stream_update(st, t, gx, gy, gz, gap_before):
+    """One streaming sample into the state vector ``st`` (layout ``_S_*``): drop checks, nominal step learning,
+    window shift, and the step (hold across gaps; for ``causal4`` the segment's first full stencil redoes its
+    first two steps, as :func:`_rates_loop` does)."""
+    gx -= st[_S_BIAS]
+    gy -= st[_S_BIAS + 1]
+    gz -= st[_S_BIAS + 2]
+    if not (t > st[_S_LAST_T]) or not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy)
+                                       and math.isfinite(gz)):
+        st[_S_DROPPED] += 1.0
+        return
+    q = st[_S_Q:_S_Q + 4]
+    q_start = st[_S_Q_START:_S_Q_START + 4]
+    tb = st[_S_T:_S_T + 4]
+    wb = st[_S_W:_S_W + 12].reshape((4, 3))
+    phi = st[_S_PHI:_S_PHI + 3]
     for i in range(3):
         tb[i] = tb[i + 1]
         wb[i, 0] = wb[i + 1, 0]
@@ -291,13 +309,35 @@ def _stream_push(q, q_start, tb, wb, t, gx, gy, gz, m, hold, restart, mode, phi)
     wb[3, 0] = gx
     wb[3, 1] = gy
     wb[3, 2] = gz
-    if m == 0:
+    n = int(st[_S_N])
+    if n == 0:
+        for i in range(4):
+            q_start[i] = q[i]
+        st[_S_N] = 1.0
+        st[_S_LAST_T] = t
         return
+    dt = t - st[_S_LAST_T]
+    if st[_S_FIXED] == 0.0 and st[_S_WARM_N] < NOMINAL_WARMUP_STEPS:
+        c = int(st[_S_WARM_N])
+        st[_S_WARM + c] = dt
+        c += 1
+        st[_S_WARM_N] = c
+        if c == NOMINAL_WARMUP_STEPS:
+            ordered = np.sort(st[_S_WARM:_S_WARM + NOMINAL_WARMUP_STEPS])   # once per integrator
+            mid = NOMINAL_WARMUP_STEPS // 2
+            st[_S_NOMINAL] = 0.5 * (ordered[mid - 1] + ordered[mid])
+        else:
+            smallest = st[_S_WARM]
+            for i in range(1, c):
+                smallest = min(smallest, st[_S_WARM + i])
+            st[_S_NOMINAL] = smallest
+    mode = int(st[_S_MODE])
+    hold = gap_before or dt > GAP_FACTOR * st[_S_NOMINAL]
     if hold or mode == 0:
         _phi_step(tb, wb, 2, 1, 2, 0, phi)
     else:
-        if restart:
-            # first full stencil of the segment: redo its first two steps from its first orientation
+        m = min(4, n + 1)
+        if mode == 1 and n == 3:
             for i in range(4):
                 q[i] = q_start[i]
             _phi_step(tb, wb, 0, 4, 0, mode, phi)
@@ -306,9 +346,15 @@ def _stream_push(q, q_start, tb, wb, t, gx, gy, gz, m, hold, restart, mode, phi)
             _compose_rotvec(q, phi[0], phi[1], phi[2])
         _phi_step(tb, wb, 4 - m, m, 2, mode, phi)
     _compose_rotvec(q, phi[0], phi[1], phi[2])
+    st[_S_STEPS] += 1.0
     if hold:
+        st[_S_GAPS] += 1.0
+        st[_S_N] = 1.0
         for i in range(4):
             q_start[i] = q[i]
+    else:
+        st[_S_N] = n + 1.0
+    st[_S_LAST_T] = t
 
 
 _HAVE_NUMBA = False
@@ -323,7 +369,7 @@ if os.environ.get("IMURIG_NO_NUMBA", "") not in ("1", "true", "yes"):
         _rates_loop = numba.njit(cache=True, error_model="numpy")(_rates_loop)
         _compose_dq_loop = numba.njit(cache=True, error_model="numpy")(_compose_dq_loop)
 
-        _stream_push = numba.njit(cache=True, error_model="numpy")(_stream_push)
+        _stream_update = numba.njit(cache=True, error_model="numpy")(_stream_update)
         _HAVE_NUMBA = True
 
 
@@ -642,27 +688,19 @@ def integrate_zoh(t_s: np.ndarray, gyro_rad_s: np.ndarray, q0: np.ndarray = quat
 
 @dataclass
 class StreamingState:
-    """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically."""
+    """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically.
+    Plain floats (picklable; ``dataclasses.asdict`` gives JSON)."""
 
-    q: tuple[float, float, float, float]
-    q_segment_start: tuple[float, float, float, float]
-    window_t: tuple[float, ...]
-    window_w: tuple[tuple[float, float, float], ...]
-    in_segment: int
-    last_t: float
-    nominal_dt_s: float
-    warmup_dts: tuple[float, ...]
-    steps: int
-    gaps: int
-    dropped: int
+    method: str
+    values: tuple[float, ...]
 
 
 class StreamingIntegrator:
     """Per-sample twin of :func:`integrate` for causal methods (``zoh``, ``causal4``).
 
-    ``update(t_s, gyro_rad_s)`` takes one sample (floats, rad/s body frame, s) and returns ``q_ref_body`` after
-    it, as a (4,) array owned by the integrator (overwritten by the next update; copy it to keep it). The first
-    sample returns ``q0``. The hot path creates no numpy arrays: the window and state are preallocated.
+    ``update(t_s, gyro_rad_s)`` takes one sample (s; rad/s, body frame) and returns ``q_ref_body`` after it, as a
+    (4,) view owned by the integrator (overwritten by the next update; copy it to keep it). The first sample
+    returns ``q0``. The hot path is one compiled call on a preallocated state vector: no array is created.
     Repeated/out-of-order or non-finite samples are dropped (``dropped``), returning the current orientation.
     Without ``nominal_dt_s`` the nominal step is the median of the first :data:`NOMINAL_WARMUP_STEPS` steps
     (the smallest step seen until then). ``gap_before=True`` marks a counter jump.
@@ -674,72 +712,49 @@ class StreamingIntegrator:
             raise ValueError(f"streaming method must be one of {', '.join(STREAMING_METHODS)} (causal), "
                              f"got {method!r}")
         self.method = method
-        self._mode = _MODE[method]
-        b = (0.0, 0.0, 0.0) if bias_rad_s is None else tuple(float(x) for x in np.reshape(bias_rad_s, 3))
-        self.bias_rad_s = b
-        self._bx, self._by, self._bz = b
-        self._q = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4)).copy()
-        self._tb = np.zeros(4)
-        self._wb = np.zeros((4, 3))
-        self._phi = np.zeros(3)
-        self._q_start = self._q.copy()   # orientation at the current segment's first sample
-        self._n = 0                      # samples in the current segment (window holds the last min(n, 4))
-        self._last_t = -math.inf
-        self._fixed_nominal = nominal_dt_s is not None
-        self.nominal_dt_s = float(nominal_dt_s) if nominal_dt_s is not None else math.inf
-        self._warmup: list[float] = []
-        self.steps = 0
-        self.gaps = 0
-        self.dropped = 0
-        self._push = _stream_push
+        st = np.zeros(_S_SIZE)
+        st[_S_Q:_S_Q + 4] = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4))
+        st[_S_Q_START:_S_Q_START + 4] = st[_S_Q:_S_Q + 4]
+        st[_S_LAST_T] = -math.inf
+        st[_S_NOMINAL] = math.inf if nominal_dt_s is None else float(nominal_dt_s)
+        st[_S_FIXED] = 0.0 if nominal_dt_s is None else 1.0
+        st[_S_MODE] = _MODE[method]
+        if bias_rad_s is not None:
+            st[_S_BIAS:_S_BIAS + 3] = np.reshape(bias_rad_s, 3)
+        self._st = st
+        self._q = st[_S_Q:_S_Q + 4]
+        self._update = _stream_update
 
     @property
     def q(self) -> np.ndarray:
+        """The current ``q_ref_body`` (4,) (a view: copy it to keep it)."""
         return self._q
+
+    @property
+    def bias_rad_s(self) -> tuple[float, float, float]:
+        return tuple(float(x) for x in self._st[_S_BIAS:_S_BIAS + 3])
+
+    @property
+    def nominal_dt_s(self) -> float:
+        return float(self._st[_S_NOMINAL])
+
+    @property
+    def steps(self) -> int:
+        return int(self._st[_S_STEPS])
+
+    @property
+    def gaps(self) -> int:
+        return int(self._st[_S_GAPS])
+
+    @property
+    def dropped(self) -> int:
+        return int(self._st[_S_DROPPED])
 
     def update(self, t_s: float, gyro_rad_s, gap_before: bool = False) -> np.ndarray:
         """Take one sample; return ``q_ref_body`` at ``t_s`` (the integrator's own (4,) buffer)."""
-        gx = gyro_rad_s[0] - self._bx
-        gy = gyro_rad_s[1] - self._by
-        gz = gyro_rad_s[2] - self._bz
-        t = float(t_s)
-        if not (t > self._last_t) or not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy)
-                                          and math.isfinite(gz)):
-            self.dropped += 1
-            return self._q
-        if self._n == 0:
-            self._push(self._q, self._q_start, self._tb, self._wb, t, gx, gy, gz, 0, False, False, self._mode,
-                       self._phi)
-            self._q_start[:] = self._q
-            self._n = 1
-            self._last_t = t
-            return self._q
-        dt = t - self._last_t
-        if not self._fixed_nominal:
-            self._learn_nominal(dt)
-        hold = gap_before or dt > GAP_FACTOR * self.nominal_dt_s
-        m = 1 if hold else min(4, self._n + 1)
-        restart = self._mode == 1 and not hold and self._n == 3
-        self._push(self._q, self._q_start, self._tb, self._wb, t, gx, gy, gz, m, hold, restart, self._mode,
-                   self._phi)
-        self.steps += 1
-        if hold:
-            self.gaps += 1
-            self._n = 1
-        else:
-            self._n += 1
-        self._last_t = t
+        self._update(self._st, float(t_s), float(gyro_rad_s[0]), float(gyro_rad_s[1]), float(gyro_rad_s[2]),
+                     bool(gap_before))
         return self._q
-
-    def _learn_nominal(self, dt: float) -> None:
-        if len(self._warmup) < NOMINAL_WARMUP_STEPS:
-            self._warmup.append(dt)
-            if len(self._warmup) == NOMINAL_WARMUP_STEPS:
-                ordered = sorted(self._warmup)
-                mid = NOMINAL_WARMUP_STEPS // 2
-                self.nominal_dt_s = 0.5 * (ordered[mid - 1] + ordered[mid])
-            else:
-                self.nominal_dt_s = min(self._warmup)
 
     def update_block(self, t_s: np.ndarray, gyro_rad_s: np.ndarray,
                      gap_before: np.ndarray | None = None) -> np.ndarray:
@@ -747,32 +762,19 @@ class StreamingIntegrator:
         t = np.asarray(t_s, dtype=np.float64)
         w = np.asarray(gyro_rad_s, dtype=np.float64)
         out = np.empty((len(t), 4))
+        update = self._update
+        st = self._st
         for i in range(len(t)):
-            out[i] = self.update(t[i], w[i], bool(gap_before[i]) if gap_before is not None else False)
+            update(st, t[i], w[i, 0], w[i, 1], w[i, 2], bool(gap_before[i]) if gap_before is not None else False)
+            out[i] = self._q
         return out
 
     def state(self) -> StreamingState:
-        """A snapshot to :meth:`restore` later (plain floats: picklable, JSON-able with ``asdict``)."""
-        k = min(self._n, 4)
-        return StreamingState(
-            q=tuple(float(x) for x in self._q), q_segment_start=tuple(float(x) for x in self._q_start),
-            window_t=tuple(float(x) for x in self._tb[4 - k:]),
-            window_w=tuple(tuple(float(v) for v in row) for row in self._wb[4 - k:]),
-            in_segment=self._n, last_t=self._last_t, nominal_dt_s=self.nominal_dt_s,
-            warmup_dts=tuple(self._warmup), steps=self.steps, gaps=self.gaps, dropped=self.dropped)
+        """A snapshot to :meth:`restore` later."""
+        return StreamingState(self.method, tuple(float(x) for x in self._st))
 
     def restore(self, state: StreamingState) -> None:
-        """Continue from a :meth:`state` snapshot."""
-        self._q[:] = state.q
-        self._q_start[:] = state.q_segment_start
-        k = len(state.window_t)
-        self._tb[:] = 0.0
-        self._wb[:] = 0.0
-        if k:
-            self._tb[4 - k:] = state.window_t
-            self._wb[4 - k:] = state.window_w
-        self._n = state.in_segment
-        self._last_t = state.last_t
-        self.nominal_dt_s = state.nominal_dt_s
-        self._warmup = list(state.warmup_dts)
-        self.steps, self.gaps, self.dropped = state.steps, state.gaps, state.dropped
+        """Continue from a :meth:`state` snapshot (of the same method)."""
+        if state.method != self.method or len(state.values) != _S_SIZE:
+            raise ValueError(f"state of a {state.method!r} integrator cannot be restored into a {self.method!r} one")
+        self._st[:] = state.values

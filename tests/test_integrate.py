@@ -206,3 +206,20 @@ def test_streaming_learns_the_nominal_step_and_drops_repeats():
 def test_unknown_method_is_refused():
     with pytest.raises(ValueError, match="expected one of"):
         I.integrate(np.arange(3.0), np.zeros((3, 3)), method="rk45")
+
+
+def test_streaming_pure_python_kernel_equals_the_compiled_one():
+    """Without numba the very same kernel source runs as Python: it must give the same orientations."""
+    if not I.have_numba():
+        pytest.skip("numba not installed: only the Python kernel exists")
+    c = coning(2.0, 30.0, 200.0, 2.0)
+    compiled = I.StreamingIntegrator().update_block(c.t_s, c.gyro_rad_s)
+    s = I.StreamingIntegrator()
+    s._update = I._stream_update.py_func
+    np.testing.assert_allclose(s.update_block(c.t_s, c.gyro_rad_s), compiled, atol=1e-14)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    assert doctest.testmod(I, raise_on_error=True).attempted >= 1
