@@ -78,6 +78,19 @@ def _timed(fn, repeats: int) -> dict:
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
 
 
+def _timed_interleaved(fns: dict, repeats: int) -> dict:
+    """Like :func:`_timed` for several functions, run in turn in each round, so that load from other processes
+    falls on all of them alike."""
+    times: dict = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeats}
+            for name, ts in times.items()}
+
+
 # Each peer: integrate (t, gyro, q0) -> final q (4,), gyro-only, zero-order hold.
 
 def _imurig(t, w, q0, method=DEFAULT_RATE_METHOD):
@@ -217,29 +230,30 @@ def run(quick: bool = False) -> dict:
             available[name] = False
     sizes = [10**6] if quick else [10**6, 10**7]
     slow_n = 20_000 if quick else 100_000
-    repeats = 3 if quick else 5
+    repeats = 3 if quick else 7
     result: dict = {"numba": have_numba(), "quick": quick, "default_method": DEFAULT_RATE_METHOD}
-    # batch speed
+    # batch speed: the fast ones interleaved round by round on the same 1e6 samples; the Python loops on fewer
     t, w = _random_motion(sizes[0])
-    speed = {}
-    for name in PEERS:
-        if not available[name]:
-            continue
-        n = sizes[0] if name in ("imurig", "vqf", "imufusion") else slow_n
-        reps = repeats if name in ("imurig", "vqf") else 3 if name == "imufusion" else 2 if not quick else 1
-        speed[name] = _rate(_timed(lambda: PEER_FUNCS[name](t[:n], w[:n], quat.IDENTITY), reps), n)
-    result["integrate_samples_per_s"] = {k: v["median"] for k, v in speed.items()}
-    result["integrate_samples_per_s_detail"] = speed
+    fast = [name for name in ("imurig", "vqf", "imufusion") if available[name]]
+    timings = _timed_interleaved({name: (lambda name=name: PEER_FUNCS[name](t, w, quat.IDENTITY))
+                                  for name in fast}, repeats)
+    speed = {name: _rate(timings[name], sizes[0]) for name in fast}
+    for name in ("scipy", "ahrs"):
+        if available[name]:
+            speed[name] = _rate(_timed(lambda: PEER_FUNCS[name](t[:slow_n], w[:slow_n], quat.IDENTITY),
+                                       1 if quick else 2), slow_n)
+    result["integrate_samples_per_s"] = {k: speed[k]["median"] for k in PEERS if k in speed}
+    result["integrate_samples_per_s_detail"] = {k: speed[k] for k in PEERS if k in speed}
     per_method: dict = {}
     for n in sizes:
         tn, wn = (t, w) if n == sizes[0] else _random_motion(n)
-        for method in ("zoh", "causal4", "centred4"):
-            per_method.setdefault(method, {})[str(n)] = _rate(
-                _timed(lambda: integrate(tn, wn, method=method), repeats), n)
+        fns = {method: (lambda method=method: integrate(tn, wn, method=method))
+               for method in ("zoh", "causal4", "centred4")}
         if available["vqf"]:
-            per_method.setdefault("vqf", {})[str(n)] = _rate(
-                _timed(lambda: PEER_FUNCS["vqf"](tn, wn, quat.IDENTITY), repeats), n)
-        del tn, wn
+            fns["vqf"] = lambda: PEER_FUNCS["vqf"](tn, wn, quat.IDENTITY)
+        for name, timing in _timed_interleaved(fns, repeats).items():
+            per_method.setdefault(name, {})[str(n)] = _rate(timing, n)
+        del tn, wn, fns
     result["batch_samples_per_s_by_size"] = per_method
     # accuracy on the coning oracle
     errors: dict = {}
