@@ -4,7 +4,8 @@
 a sample was dropped. All of them return the same frame, ``q_ENU_sensor`` for the fusion filters:
 
 ``gyro``
-    :func:`rig.integrate.integrate` (default method for the input), from ``q0`` (the reference is whatever
+    :func:`rig.integrate.integrate` from ``q0``: ``deltaq`` when the block has device increments (Xsens DeltaQ)
+    on every row after the first, else ``centred4`` (the reference is whatever
     ``q0`` is relative to). No gravity or heading correction: it drifts with the bias left in the data.
 ``vqf``
     Laidig & Seel's VQF (``vqf`` package): gyro rad/s, accel m/s², mag in any unit (it normalises), one fixed
@@ -89,8 +90,13 @@ def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
     bias = np.zeros(3) if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
     if name == "gyro":
         gap = (block.flags & FLAG_GAP_BEFORE) != 0 if len(block.flags) == len(block) else None
+        dq = block.delta_q_wxyz
+        if method is None and dq is not None and len(dq) > 1 and np.isfinite(dq[1:]).all():
+            method = "deltaq"   # the device's own increments compose exactly: the most accurate there is
+        if method == "deltaq" and dq is not None and not np.isfinite(dq[0]).all():
+            dq = np.vstack([quat.IDENTITY, dq[1:]])   # row 0's increment is never used
         q, report = integrate(block.t_s, block.gyro_rad_s, method=method, q0=q0, bias_rad_s=bias,
-                              gap_before=gap, delta_q_wxyz=block.delta_q_wxyz if method == "deltaq" else None)
+                              gap_before=gap, delta_q_wxyz=dq if method == "deltaq" else None)
         out[report.kept_indices] = q
         return out
     rows, dt = _valid_rows(block, True, name)

@@ -84,3 +84,16 @@ def test_filters_need_the_accelerometer(block, name):
         E.estimate(name, SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s))
     with pytest.raises(InputError, match="rate_hz"):
         E.StreamingEstimator(name)
+
+
+def test_gyro_estimator_uses_device_increments_when_every_row_has_one():
+    from imurig.bench.integrate import coning
+
+    c = coning(10.0, 30.0, 1000.0, 5.0)
+    dq = c.delta_q_wxyz.copy()
+    dq[0] = np.nan                                     # the first packet's increment predates the recording
+    b = SampleBlock(t_s=c.t_s, gyro_rad_s=c.gyro_rad_s, delta_q_wxyz=dq)
+    q = E.estimate("gyro", b, q0=c.q_true[0])
+    assert np.degrees(quat.angle_between_rad(q, c.q_true)).max() < 1e-9
+    rates_only = E.estimate("gyro", b, q0=c.q_true[0], method="centred4")
+    assert np.degrees(quat.angle_between_rad(rates_only, c.q_true)).max() > 1e-6
