@@ -204,28 +204,33 @@ def _compose_rotvec(q, px, py, pz):
     x1 = w0 * dx + x0 * dw + y0 * dz - z0 * dy
     y1 = w0 * dy - x0 * dz + y0 * dw + z0 * dx
     z1 = w0 * dz + x0 * dy - y0 * dx + z0 * dw
-    n = 1.0 / math.sqrt(w1 * w1 + x1 * x1 + y1 * y1 + z1 * z1)
+    # renormalise by one Newton step for 1/sqrt near 1 (|q|² = 1 + ε → 1 + O(ε²)): no sqrt or division on the
+    # serial path from one step to the next
+    n = 1.5 - 0.5 * (w1 * w1 + x1 * x1 + y1 * y1 + z1 * z1)
     q[0] = w1 * n
     q[1] = x1 * n
     q[2] = y1 * n
     q[3] = z1 * n
 
 
-def _rates_loop(t, w, gap, seg_a, seg_b, mode, q0, out):
-    """Batch loop over all steps (``gap`` (M-1,) bool; ``seg_a``/``seg_b`` first/last index of each sample's
-    segment); writes (M, 4) ``out``."""
+def _rates_loop(t, w, gap, starts, ends, mode, q0, out):
+    """Batch loop over all steps (``gap`` (M-1,) bool; ``starts``/``ends`` first/last sample index of each
+    gap-free segment, in order); writes (M, 4) ``out``."""
     q = np.empty(4)
     phi = np.empty(3)
     for i in range(4):
         q[i] = q0[i]
         out[0, i] = q0[i]
     n = t.shape[0]
+    seg = 0
     for k in range(n - 1):
+        while k > ends[seg]:
+            seg += 1
         if gap[k] or mode == 0:
             _phi_step(t, w, k, 1, k, 0, phi)
         else:
-            a = seg_a[k]
-            b = seg_b[k]
+            a = starts[seg]
+            b = ends[seg]
             if mode == 1:
                 m = min(4, k - a + 2)
                 s = k + 2 - m
@@ -445,18 +450,17 @@ def nominal_step_s(dt_s: np.ndarray) -> float:
 
 
 def _segments(gap: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """First and last sample index of the gap-free segment each of the ``n`` samples belongs to."""
-    if not gap.any():
-        return np.zeros(n, dtype=np.int64), np.full(n, n - 1, dtype=np.int64)
+    """First and last sample index of each gap-free segment of the ``n`` samples (``gap`` (n-1,) bool)."""
     starts = np.concatenate([[0], np.flatnonzero(gap) + 1]).astype(np.int64)
     ends = np.concatenate([starts[1:] - 1, [n - 1]]).astype(np.int64)
-    seg = np.cumsum(np.concatenate([[0], gap.astype(np.int64)]))
-    return starts[seg], ends[seg]
+    return starts, ends
 
 
-def _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0):
+def _rates_numpy(t, w, gap, starts, ends, mode, q0):
     """Vectorised twin of :func:`_rates_loop`: all step rotation vectors at once, then a doubling scan."""
     n = len(t)
+    seg = np.cumsum(np.concatenate([[0], gap.astype(np.int64)]))
+    seg_a, seg_b = starts[seg], ends[seg]
     out = np.empty((n, 4))
     out[0] = q0
     if n < 2:
@@ -655,14 +659,14 @@ def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray | None, *, method: str | N
         t, (w,), gap = _prepare(t_s, [w], gap_before, nominal_dt_s, report)
         if len(t) == 0:
             return np.empty((0, 4)), report
-        seg_a, seg_b = _segments(gap, len(t))
+        starts, ends = _segments(gap, len(t))
         mode = _MODE[method]
         if use_numba and _HAVE_NUMBA:
             out = np.empty((len(t), 4))
-            _rates_loop(t, np.ascontiguousarray(w), gap, seg_a, seg_b, mode, q0, out)
+            _rates_loop(t, np.ascontiguousarray(w), gap, starts, ends, mode, q0, out)
             report.compiled = True
             return out, report
-        return _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0), report
+        return _rates_numpy(t, w, gap, starts, ends, mode, q0), report
     if method == "deltaq":
         if delta_q_wxyz is None:
             raise ValueError("method 'deltaq' needs delta_q_wxyz (N, 4)")

@@ -87,8 +87,16 @@ def _timed_interleaved(fns: dict, repeats: int) -> dict:
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
-    return {name: {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeats}
-            for name, ts in times.items()}
+    return {name: {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeats,
+                   "times_s": ts} for name, ts in times.items()}
+
+
+def _round_ratios(timings: dict, ours: str) -> dict:
+    """Median over rounds of ``time(peer) / time(ours)`` from :func:`_timed_interleaved` (robust to load that
+    changes between rounds)."""
+    mine = timings[ours]["times_s"]
+    return {name: statistics.median(p / m for p, m in zip(t["times_s"], mine))
+            for name, t in timings.items() if name != ours}
 
 
 # Each peer: integrate (t, gyro, q0) -> final q (4,), gyro-only, zero-order hold.
@@ -238,6 +246,7 @@ def run(quick: bool = False) -> dict:
     timings = _timed_interleaved({name: (lambda name=name: PEER_FUNCS[name](t, w, quat.IDENTITY))
                                   for name in fast}, repeats)
     speed = {name: _rate(timings[name], sizes[0]) for name in fast}
+    result["imurig_speedup_per_round"] = _round_ratios(timings, "imurig") if "imurig" in timings else {}
     for name in ("scipy", "ahrs"):
         if available[name]:
             speed[name] = _rate(_timed(lambda: PEER_FUNCS[name](t[:slow_n], w[:slow_n], quat.IDENTITY),
@@ -251,8 +260,12 @@ def run(quick: bool = False) -> dict:
                for method in ("zoh", "causal4", "centred4")}
         if available["vqf"]:
             fns["vqf"] = lambda: PEER_FUNCS["vqf"](tn, wn, quat.IDENTITY)
-        for name, timing in _timed_interleaved(fns, repeats).items():
+        timings_n = _timed_interleaved(fns, repeats)
+        for name, timing in timings_n.items():
             per_method.setdefault(name, {})[str(n)] = _rate(timing, n)
+        if "vqf" in timings_n:
+            result.setdefault("centred4_speedup_vs_vqf_per_round", {})[str(n)] = \
+                _round_ratios({k: timings_n[k] for k in ("centred4", "vqf")}, "centred4")["vqf"]
         del tn, wn, fns
     result["batch_samples_per_s_by_size"] = per_method
     # accuracy on the coning oracle
@@ -286,11 +299,15 @@ def _table(r: dict) -> str:
     for name, d in r["integrate_samples_per_s_detail"].items():
         lines.append(f"  {name:10s} {d['median'] / 1e6:9.3f} M/s  ({d['min'] / 1e6:.3f}-{d['max'] / 1e6:.3f}) "
                      f"on {d['samples']:.0e} samples; imurig/{name} = {ours / d['median']:.2f}")
+    lines.append("  imurig speed-up, median over rounds of time(peer)/time(imurig): " + ", ".join(
+        f"{k} {v:.2f}×" for k, v in r.get("imurig_speedup_per_round", {}).items()))
     lines.append("")
     lines.append("batch by size, M samples/s")
     for method, by_n in r["batch_samples_per_s_by_size"].items():
         lines.append(f"  {method:10s} " + "  ".join(f"{n}: {d['median'] / 1e6:.2f} ({d['min'] / 1e6:.2f}-"
                                                     f"{d['max'] / 1e6:.2f})" for n, d in by_n.items()))
+    lines.append("  centred4 speed-up over vqf per round (median): " + ", ".join(
+        f"{n}: {v:.2f}×" for n, v in r.get("centred4_speedup_vs_vqf_per_round", {}).items()))
     lines.append("")
     lines.append(f"coning final error after {CONING_DURATION_S:.0f} s, {CONING_HALF_ANGLE_DEG:.0f}° half-cone, degrees")
     cases = list(r["coning_final_error_deg_by_case"])
