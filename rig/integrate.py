@@ -204,31 +204,45 @@ def _compose_rotvec(q, px, py, pz):
     x1 = w0 * dx + x0 * dw + y0 * dz - z0 * dy
     y1 = w0 * dy - x0 * dz + y0 * dw + z0 * dx
     z1 = w0 * dz + x0 * dy - y0 * dx + z0 * dw
-    n = 1.0 / math.sqrt(w1 * w1 + x1 * x1 + y1 * y1 + z1 * z1)
+    # renormalise by one Newton step for 1/sqrt near 1 (|q|² = 1 + ε → 1 + O(ε²)): no sqrt or division on the
+    # serial path from one step to the next
+    n = 1.5 - 0.5 * (w1 * w1 + x1 * x1 + y1 * y1 + z1 * z1)
     q[0] = w1 * n
     q[1] = x1 * n
     q[2] = y1 * n
     q[3] = z1 * n
 
 
-def _rates_loop(t, w, gap, seg_a, seg_b, mode, q0, out):
-    """Batch loop over all steps (``gap`` (M-1,) bool; ``seg_a``/``seg_b`` first/last index of each sample's
-    segment); writes (M, 4) ``out``."""
+def _rates_loop(t, w, gap, starts, ends, mode, q0, out):
+    """Batch loop over all steps (``gap`` (M-1,) bool; ``starts``/``ends`` first/last sample index of each
+    gap-free segment, in order); writes (M, 4) ``out``."""
     q = np.empty(4)
     phi = np.empty(3)
     for i in range(4):
         q[i] = q0[i]
         out[0, i] = q0[i]
     n = t.shape[0]
+    seg = 0
     for k in range(n - 1):
+        while k > ends[seg]:
+            seg += 1
         if gap[k] or mode == 0:
             _phi_step(t, w, k, 1, k, 0, phi)
         else:
-            a = seg_a[k]
-            b = seg_b[k]
+            a = starts[seg]
+            b = ends[seg]
             if mode == 1:
                 m = min(4, k - a + 2)
                 s = k + 2 - m
+                if k == a + 2:
+                    # the stencil is full for the first time: redo the segment's first two (lower-order) steps
+                    # with it, from the segment's first orientation (rows a+1, a+2 keep what they showed)
+                    for i in range(4):
+                        q[i] = out[a, i]
+                    _phi_step(t, w, a, 4, a, mode, phi)
+                    _compose_rotvec(q, phi[0], phi[1], phi[2])
+                    _phi_step(t, w, a, 4, a + 1, mode, phi)
+                    _compose_rotvec(q, phi[0], phi[1], phi[2])
             else:
                 m = min(4, b - a + 1)
                 s = min(max(k - 1, a), b - m + 1)
@@ -268,14 +282,84 @@ def _compose_dq_loop(q0, dq, out):
         out[k, 3] = z0
 
 
-def _stream_step(q, tb, wb, m, hold, mode, phi):
-    """One streaming step on the window ``tb`` (4,), ``wb`` (4, 3) whose last ``m`` rows are the stencil and whose
-    last two rows are the step; ``phi`` (3,) is scratch; updates ``q`` in place."""
+# Streaming state vector layout (one float64 array, so one compiled call per sample and no allocation).
+_S_Q, _S_Q_START, _S_T, _S_W, _S_PHI = 0, 4, 8, 12, 24
+_S_N, _S_LAST_T, _S_NOMINAL, _S_FIXED, _S_WARM_N, _S_WARM = 27, 28, 29, 30, 31, 32
+_S_STEPS, _S_GAPS, _S_DROPPED, _S_MODE, _S_BIAS = 40, 41, 42, 43, 44
+_S_SIZE = 47
+
+
+def _stream_update(st, t, gx, gy, gz, gap_before):
+    """One streaming sample into the state vector ``st`` (layout ``_S_*``): drop checks, nominal step learning,
+    window shift, and the step (hold across gaps; for ``causal4`` the segment's first full stencil redoes its
+    first two steps, as :func:`_rates_loop` does)."""
+    gx -= st[_S_BIAS]
+    gy -= st[_S_BIAS + 1]
+    gz -= st[_S_BIAS + 2]
+    if not (t > st[_S_LAST_T]) or not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy)
+                                       and math.isfinite(gz)):
+        st[_S_DROPPED] += 1.0
+        return
+    q = st[_S_Q:_S_Q + 4]
+    q_start = st[_S_Q_START:_S_Q_START + 4]
+    tb = st[_S_T:_S_T + 4]
+    wb = st[_S_W:_S_W + 12].reshape((4, 3))
+    phi = st[_S_PHI:_S_PHI + 3]
+    for i in range(3):
+        tb[i] = tb[i + 1]
+        wb[i, 0] = wb[i + 1, 0]
+        wb[i, 1] = wb[i + 1, 1]
+        wb[i, 2] = wb[i + 1, 2]
+    tb[3] = t
+    wb[3, 0] = gx
+    wb[3, 1] = gy
+    wb[3, 2] = gz
+    n = int(st[_S_N])
+    if n == 0:
+        for i in range(4):
+            q_start[i] = q[i]
+        st[_S_N] = 1.0
+        st[_S_LAST_T] = t
+        return
+    dt = t - st[_S_LAST_T]
+    if st[_S_FIXED] == 0.0 and st[_S_WARM_N] < NOMINAL_WARMUP_STEPS:
+        c = int(st[_S_WARM_N])
+        st[_S_WARM + c] = dt
+        c += 1
+        st[_S_WARM_N] = c
+        if c == NOMINAL_WARMUP_STEPS:
+            ordered = np.sort(st[_S_WARM:_S_WARM + NOMINAL_WARMUP_STEPS])   # once per integrator
+            mid = NOMINAL_WARMUP_STEPS // 2
+            st[_S_NOMINAL] = 0.5 * (ordered[mid - 1] + ordered[mid])
+        else:
+            smallest = st[_S_WARM]
+            for i in range(1, c):
+                smallest = min(smallest, st[_S_WARM + i])
+            st[_S_NOMINAL] = smallest
+    mode = int(st[_S_MODE])
+    hold = gap_before or dt > GAP_FACTOR * st[_S_NOMINAL]
     if hold or mode == 0:
         _phi_step(tb, wb, 2, 1, 2, 0, phi)
     else:
+        m = min(4, n + 1)
+        if mode == 1 and n == 3:
+            for i in range(4):
+                q[i] = q_start[i]
+            _phi_step(tb, wb, 0, 4, 0, mode, phi)
+            _compose_rotvec(q, phi[0], phi[1], phi[2])
+            _phi_step(tb, wb, 0, 4, 1, mode, phi)
+            _compose_rotvec(q, phi[0], phi[1], phi[2])
         _phi_step(tb, wb, 4 - m, m, 2, mode, phi)
     _compose_rotvec(q, phi[0], phi[1], phi[2])
+    st[_S_STEPS] += 1.0
+    if hold:
+        st[_S_GAPS] += 1.0
+        st[_S_N] = 1.0
+        for i in range(4):
+            q_start[i] = q[i]
+    else:
+        st[_S_N] = n + 1.0
+    st[_S_LAST_T] = t
 
 
 _HAVE_NUMBA = False
@@ -290,7 +374,7 @@ if os.environ.get("IMURIG_NO_NUMBA", "") not in ("1", "true", "yes"):
         _rates_loop = numba.njit(cache=True, error_model="numpy")(_rates_loop)
         _compose_dq_loop = numba.njit(cache=True, error_model="numpy")(_compose_dq_loop)
 
-        _stream_step = numba.njit(cache=True, error_model="numpy")(_stream_step)
+        _stream_update = numba.njit(cache=True, error_model="numpy")(_stream_update)
         _HAVE_NUMBA = True
 
 
@@ -366,18 +450,17 @@ def nominal_step_s(dt_s: np.ndarray) -> float:
 
 
 def _segments(gap: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """First and last sample index of the gap-free segment each of the ``n`` samples belongs to."""
-    if not gap.any():
-        return np.zeros(n, dtype=np.int64), np.full(n, n - 1, dtype=np.int64)
+    """First and last sample index of each gap-free segment of the ``n`` samples (``gap`` (n-1,) bool)."""
     starts = np.concatenate([[0], np.flatnonzero(gap) + 1]).astype(np.int64)
     ends = np.concatenate([starts[1:] - 1, [n - 1]]).astype(np.int64)
-    seg = np.cumsum(np.concatenate([[0], gap.astype(np.int64)]))
-    return starts[seg], ends[seg]
+    return starts, ends
 
 
-def _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0):
+def _rates_numpy(t, w, gap, starts, ends, mode, q0):
     """Vectorised twin of :func:`_rates_loop`: all step rotation vectors at once, then a doubling scan."""
     n = len(t)
+    seg = np.cumsum(np.concatenate([[0], gap.astype(np.int64)]))
+    seg_a, seg_b = starts[seg], ends[seg]
     out = np.empty((n, 4))
     out[0] = q0
     if n < 2:
@@ -395,31 +478,49 @@ def _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0):
             s = np.minimum(np.maximum(k - 1, a), b - m + 1)
         for order in (2, 3, 4):
             sel = np.flatnonzero((m == order) & ~gap)
-            if not len(sel):
-                continue
-            ks, ss, hs = k[sel], s[sel], h[sel]
-            nodes = t[ss[:, None] + np.arange(order)] - t[ks][:, None]          # (n, order)
-            rates = w[ss[:, None] + np.arange(order)]                           # (n, order, 3)
-            at = []
-            for x in (_G1 * hs, _G2 * hs):
-                lag = np.ones((len(sel), order))
-                for j in range(order):
-                    for i in range(order):
-                        if i != j:
-                            lag[:, j] *= (x - nodes[:, i]) / (nodes[:, j] - nodes[:, i])
-                at.append(np.einsum("nj,njc->nc", lag, rates))
-            wa, wb = at
-            if order == 4:
-                steps = np.diff(t[ss[:, None] + np.arange(4)], axis=1)
-                uni = (np.abs(steps - hs[:, None]) < UNIFORM_TOL * hs[:, None]).all(axis=1)
-                if uni.any():
-                    p = ks[uni] - ss[uni]
-                    r = rates[uni]
-                    wa[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 0], r)
-                    wb[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 1], r)
-            phi[sel] = 0.5 * hs[:, None] * (wa + wb) + _MAGNUS * (hs * hs)[:, None] * np.cross(wa, wb)
-    out[1:] = quat.normalize(quat.multiply(q0, prefix_product(quat.from_rotvec(phi))))
+            if len(sel):
+                phi[sel] = _phi_numpy(t, w, k[sel], s[sel], order)
+    dq = quat.from_rotvec(phi)
+    if mode == 1:
+        # the first full stencil of each segment redoes its first two steps (see _rates_loop): fold the
+        # correction into the third step's increment, so that rows a+1, a+2 keep their values
+        a = seg_a[:-1]
+        third = np.flatnonzero((k == a + 2) & ~gap)
+        if len(third):
+            first = third - 2
+            redo = quat.from_rotvec(np.concatenate([_phi_numpy(t, w, first, first, 4),
+                                                    _phi_numpy(t, w, first + 1, first, 4)]))
+            r0, r1 = redo[:len(third)], redo[len(third):]
+            old_two = quat.multiply(dq[first], dq[first + 1])
+            dq[third] = quat.multiply(quat.conjugate(old_two), quat.multiply(quat.multiply(r0, r1), dq[third]))
+    out[1:] = quat.normalize(quat.multiply(q0, prefix_product(dq)))
     return out
+
+
+def _phi_numpy(t, w, ks, ss, order):
+    """Gauss–Magnus rotation vectors (n, 3) of steps ``ks`` on the degree ``order-1`` interpolant of samples
+    ``ss … ss+order-1`` (vectorised :func:`_phi_step`)."""
+    hs = t[ks + 1] - t[ks]
+    nodes = t[ss[:, None] + np.arange(order)] - t[ks][:, None]          # (n, order)
+    rates = w[ss[:, None] + np.arange(order)]                           # (n, order, 3)
+    at = []
+    for x in (_G1 * hs, _G2 * hs):
+        lag = np.ones((len(ks), order))
+        for j in range(order):
+            for i in range(order):
+                if i != j:
+                    lag[:, j] *= (x - nodes[:, i]) / (nodes[:, j] - nodes[:, i])
+        at.append(np.einsum("nj,njc->nc", lag, rates))
+    wa, wb = at
+    if order == 4:
+        steps = np.diff(t[ss[:, None] + np.arange(4)], axis=1)
+        uni = (np.abs(steps - hs[:, None]) < UNIFORM_TOL * hs[:, None]).all(axis=1)
+        if uni.any():
+            p = ks[uni] - ss[uni]
+            r = rates[uni]
+            wa[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 0], r)
+            wb[uni] = np.einsum("nj,njc->nc", _W_UNIFORM[p, 1], r)
+    return 0.5 * hs[:, None] * (wa + wb) + _MAGNUS * (hs * hs)[:, None] * np.cross(wa, wb)
 
 
 def prefix_product(dq: np.ndarray) -> np.ndarray:
@@ -558,14 +659,14 @@ def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray | None, *, method: str | N
         t, (w,), gap = _prepare(t_s, [w], gap_before, nominal_dt_s, report)
         if len(t) == 0:
             return np.empty((0, 4)), report
-        seg_a, seg_b = _segments(gap, len(t))
+        starts, ends = _segments(gap, len(t))
         mode = _MODE[method]
         if use_numba and _HAVE_NUMBA:
             out = np.empty((len(t), 4))
-            _rates_loop(t, np.ascontiguousarray(w), gap, seg_a, seg_b, mode, q0, out)
+            _rates_loop(t, np.ascontiguousarray(w), gap, starts, ends, mode, q0, out)
             report.compiled = True
             return out, report
-        return _rates_numpy(t, w, gap, seg_a, seg_b, mode, q0), report
+        return _rates_numpy(t, w, gap, starts, ends, mode, q0), report
     if method == "deltaq":
         if delta_q_wxyz is None:
             raise ValueError("method 'deltaq' needs delta_q_wxyz (N, 4)")
@@ -591,26 +692,19 @@ def integrate_zoh(t_s: np.ndarray, gyro_rad_s: np.ndarray, q0: np.ndarray = quat
 
 @dataclass
 class StreamingState:
-    """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically."""
+    """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically.
+    Plain floats (picklable; ``dataclasses.asdict`` gives JSON)."""
 
-    q: tuple[float, float, float, float]
-    window_t: tuple[float, ...]
-    window_w: tuple[tuple[float, float, float], ...]
-    in_segment: int
-    last_t: float
-    nominal_dt_s: float
-    warmup_dts: tuple[float, ...]
-    steps: int
-    gaps: int
-    dropped: int
+    method: str
+    values: tuple[float, ...]
 
 
 class StreamingIntegrator:
     """Per-sample twin of :func:`integrate` for causal methods (``zoh``, ``causal4``).
 
-    ``update(t_s, gyro_rad_s)`` takes one sample (floats, rad/s body frame, s) and returns ``q_ref_body`` after
-    it, as a (4,) array owned by the integrator (overwritten by the next update; copy it to keep it). The first
-    sample returns ``q0``. The hot path creates no numpy arrays: the window and state are preallocated.
+    ``update(t_s, gyro_rad_s)`` takes one sample (s; rad/s, body frame) and returns ``q_ref_body`` after it, as a
+    (4,) view owned by the integrator (overwritten by the next update; copy it to keep it). The first sample
+    returns ``q0``. The hot path is one compiled call on a preallocated state vector: no array is created.
     Repeated/out-of-order or non-finite samples are dropped (``dropped``), returning the current orientation.
     Without ``nominal_dt_s`` the nominal step is the median of the first :data:`NOMINAL_WARMUP_STEPS` steps
     (the smallest step seen until then). ``gap_before=True`` marks a counter jump.
@@ -622,78 +716,49 @@ class StreamingIntegrator:
             raise ValueError(f"streaming method must be one of {', '.join(STREAMING_METHODS)} (causal), "
                              f"got {method!r}")
         self.method = method
-        self._mode = _MODE[method]
-        b = (0.0, 0.0, 0.0) if bias_rad_s is None else tuple(float(x) for x in np.reshape(bias_rad_s, 3))
-        self.bias_rad_s = b
-        self._bx, self._by, self._bz = b
-        self._q = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4)).copy()
-        self._tb = np.zeros(4)
-        self._wb = np.zeros((4, 3))
-        self._phi = np.zeros(3)
-        self._n = 0                      # samples in the current segment (window holds the last min(n, 4))
-        self._last_t = -math.inf
-        self._fixed_nominal = nominal_dt_s is not None
-        self.nominal_dt_s = float(nominal_dt_s) if nominal_dt_s is not None else math.inf
-        self._warmup: list[float] = []
-        self.steps = 0
-        self.gaps = 0
-        self.dropped = 0
-        self._step = _stream_step
+        st = np.zeros(_S_SIZE)
+        st[_S_Q:_S_Q + 4] = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4))
+        st[_S_Q_START:_S_Q_START + 4] = st[_S_Q:_S_Q + 4]
+        st[_S_LAST_T] = -math.inf
+        st[_S_NOMINAL] = math.inf if nominal_dt_s is None else float(nominal_dt_s)
+        st[_S_FIXED] = 0.0 if nominal_dt_s is None else 1.0
+        st[_S_MODE] = _MODE[method]
+        if bias_rad_s is not None:
+            st[_S_BIAS:_S_BIAS + 3] = np.reshape(bias_rad_s, 3)
+        self._st = st
+        self._q = st[_S_Q:_S_Q + 4]
+        self._update = _stream_update
 
     @property
     def q(self) -> np.ndarray:
+        """The current ``q_ref_body`` (4,) (a view: copy it to keep it)."""
         return self._q
+
+    @property
+    def bias_rad_s(self) -> tuple[float, float, float]:
+        return tuple(float(x) for x in self._st[_S_BIAS:_S_BIAS + 3])
+
+    @property
+    def nominal_dt_s(self) -> float:
+        return float(self._st[_S_NOMINAL])
+
+    @property
+    def steps(self) -> int:
+        return int(self._st[_S_STEPS])
+
+    @property
+    def gaps(self) -> int:
+        return int(self._st[_S_GAPS])
+
+    @property
+    def dropped(self) -> int:
+        return int(self._st[_S_DROPPED])
 
     def update(self, t_s: float, gyro_rad_s, gap_before: bool = False) -> np.ndarray:
         """Take one sample; return ``q_ref_body`` at ``t_s`` (the integrator's own (4,) buffer)."""
-        gx = gyro_rad_s[0] - self._bx
-        gy = gyro_rad_s[1] - self._by
-        gz = gyro_rad_s[2] - self._bz
-        t = float(t_s)
-        if not (t > self._last_t) or not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy)
-                                          and math.isfinite(gz)):
-            self.dropped += 1
-            return self._q
-        tb = self._tb
-        wb = self._wb
-        # shift the window one row up (4 rows: a few float copies, no allocation)
-        for i in range(3):
-            tb[i] = tb[i + 1]
-            wb[i, 0] = wb[i + 1, 0]
-            wb[i, 1] = wb[i + 1, 1]
-            wb[i, 2] = wb[i + 1, 2]
-        tb[3] = t
-        wb[3, 0] = gx
-        wb[3, 1] = gy
-        wb[3, 2] = gz
-        if self._n == 0:
-            self._n = 1
-            self._last_t = t
-            return self._q
-        dt = t - self._last_t
-        if not self._fixed_nominal:
-            self._learn_nominal(dt)
-        hold = gap_before or dt > GAP_FACTOR * self.nominal_dt_s
-        m = 1 if hold else min(4, self._n + 1)
-        self._step(self._q, tb, wb, m, hold, self._mode, self._phi)
-        self.steps += 1
-        if hold:
-            self.gaps += 1
-            self._n = 1
-        else:
-            self._n += 1
-        self._last_t = t
+        self._update(self._st, float(t_s), float(gyro_rad_s[0]), float(gyro_rad_s[1]), float(gyro_rad_s[2]),
+                     bool(gap_before))
         return self._q
-
-    def _learn_nominal(self, dt: float) -> None:
-        if len(self._warmup) < NOMINAL_WARMUP_STEPS:
-            self._warmup.append(dt)
-            if len(self._warmup) == NOMINAL_WARMUP_STEPS:
-                ordered = sorted(self._warmup)
-                mid = NOMINAL_WARMUP_STEPS // 2
-                self.nominal_dt_s = 0.5 * (ordered[mid - 1] + ordered[mid])
-            else:
-                self.nominal_dt_s = min(self._warmup)
 
     def update_block(self, t_s: np.ndarray, gyro_rad_s: np.ndarray,
                      gap_before: np.ndarray | None = None) -> np.ndarray:
@@ -701,31 +766,19 @@ class StreamingIntegrator:
         t = np.asarray(t_s, dtype=np.float64)
         w = np.asarray(gyro_rad_s, dtype=np.float64)
         out = np.empty((len(t), 4))
+        update = self._update
+        st = self._st
         for i in range(len(t)):
-            out[i] = self.update(t[i], w[i], bool(gap_before[i]) if gap_before is not None else False)
+            update(st, t[i], w[i, 0], w[i, 1], w[i, 2], bool(gap_before[i]) if gap_before is not None else False)
+            out[i] = self._q
         return out
 
     def state(self) -> StreamingState:
-        """A snapshot to :meth:`restore` later (plain floats: picklable, JSON-able with ``asdict``)."""
-        k = min(self._n, 4)
-        return StreamingState(
-            q=tuple(float(x) for x in self._q),
-            window_t=tuple(float(x) for x in self._tb[4 - k:]),
-            window_w=tuple(tuple(float(v) for v in row) for row in self._wb[4 - k:]),
-            in_segment=self._n, last_t=self._last_t, nominal_dt_s=self.nominal_dt_s,
-            warmup_dts=tuple(self._warmup), steps=self.steps, gaps=self.gaps, dropped=self.dropped)
+        """A snapshot to :meth:`restore` later."""
+        return StreamingState(self.method, tuple(float(x) for x in self._st))
 
     def restore(self, state: StreamingState) -> None:
-        """Continue from a :meth:`state` snapshot."""
-        self._q[:] = state.q
-        k = len(state.window_t)
-        self._tb[:] = 0.0
-        self._wb[:] = 0.0
-        if k:
-            self._tb[4 - k:] = state.window_t
-            self._wb[4 - k:] = state.window_w
-        self._n = state.in_segment
-        self._last_t = state.last_t
-        self.nominal_dt_s = state.nominal_dt_s
-        self._warmup = list(state.warmup_dts)
-        self.steps, self.gaps, self.dropped = state.steps, state.gaps, state.dropped
+        """Continue from a :meth:`state` snapshot (of the same method)."""
+        if state.method != self.method or len(state.values) != _S_SIZE:
+            raise ValueError(f"state of a {state.method!r} integrator cannot be restored into a {self.method!r} one")
+        self._st[:] = state.values
