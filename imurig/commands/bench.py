@@ -12,9 +12,9 @@ import platform
 import sys
 import time
 
-PARTS = ("integrate", "decode", "view", "live", "recording")
-PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s",)
-PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg",)
+PARTS = ("integrate", "decode", "view", "live", "recording", "check")
+PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
+PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg", "check_time_offset_ms", "check_error_angles_ms")
 
 
 def add_parser(sub) -> None:
