@@ -242,11 +242,13 @@ def run(quick: bool = False) -> dict:
     result: dict = {"numba": have_numba(), "quick": quick, "default_method": DEFAULT_RATE_METHOD}
     # batch speed: the fast ones interleaved round by round on the same 1e6 samples; the Python loops on fewer
     t, w = _random_motion(sizes[0])
-    fast = [name for name in ("imurig", "vqf", "imufusion") if available[name]]
+    fast = [name for name in ("imurig", "vqf") if available[name]]
     timings = _timed_interleaved({name: (lambda name=name: PEER_FUNCS[name](t, w, quat.IDENTITY))
                                   for name in fast}, repeats)
     speed = {name: _rate(timings[name], sizes[0]) for name in fast}
-    result["imurig_speedup_per_round"] = _round_ratios(timings, "imurig") if "imurig" in timings else {}
+    result["imurig_speedup_per_round"] = _round_ratios(timings, "imurig") if "vqf" in timings else {}
+    if available["imufusion"]:   # a Python loop of per-sample calls: timed on its own, after the compiled ones
+        speed["imufusion"] = _rate(_timed(lambda: PEER_FUNCS["imufusion"](t, w, quat.IDENTITY), 3), sizes[0])
     for name in ("scipy", "ahrs"):
         if available[name]:
             speed[name] = _rate(_timed(lambda: PEER_FUNCS[name](t[:slow_n], w[:slow_n], quat.IDENTITY),
