@@ -70,9 +70,11 @@ class Rig:
 
     @property
     def sensors(self) -> tuple[str, ...]:
+        """Sensor ids of the bodies that have one, in tree order."""
         return tuple(b.sensor for b in self.bodies if b.sensor is not None)
 
     def body(self, name: str) -> Body:
+        """The body called ``name`` (KeyError if none)."""
         for b in self.bodies:
             if b.name == name:
                 return b

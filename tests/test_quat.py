@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from rig import quat
@@ -63,3 +66,21 @@ def test_angle_between_is_robust_near_zero():
     q = quat.multiply(p, quat.from_rotvec([1e-9, 0, 0]))
     assert quat.angle_between_rad(p, q) == pytest.approx(1e-9, rel=1e-6)
     assert quat.angle_between_rad(p, -p) == pytest.approx(0.0, abs=1e-15)
+
+rotvecs = arrays(np.float64, 3, elements=st.floats(-1.8, 1.8, allow_nan=False))
+
+
+@settings(max_examples=200, deadline=None)
+@given(rotvecs, rotvecs, rotvecs)
+def test_exp_log_roundtrip_and_product_laws(a, b, c):
+    qa, qb, qc = quat.from_rotvec(a), quat.from_rotvec(b), quat.from_rotvec(c)
+    np.testing.assert_allclose(quat.as_rotvec(qa), a, atol=1e-12)
+    left = quat.multiply(quat.multiply(qa, qb), qc)
+    right = quat.multiply(qa, quat.multiply(qb, qc))
+    np.testing.assert_allclose(left, right, atol=1e-14)
+    np.testing.assert_allclose(quat.multiply(qa, quat.conjugate(qa)), quat.IDENTITY, atol=1e-15)
+    v = c * 3.0
+    np.testing.assert_allclose(np.linalg.norm(quat.rotate(qa, v)), np.linalg.norm(v), atol=1e-13)
+    # rotating by p ⊗ q is rotating by q first, then by p
+    np.testing.assert_allclose(quat.rotate(quat.multiply(qa, qb), v), quat.rotate(qa, quat.rotate(qb, v)),
+                               atol=1e-13)
