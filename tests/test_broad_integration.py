@@ -2,7 +2,7 @@
 
 Gyro-only starts at the first valid ``opt_quat`` with the bias of the first rest phase. The pinned figures are loose
 (a regression such as a sign or frame flip moves them by tens of degrees; float noise does not move them at all).
-Measured (total RMSE, degrees): gyro 3.49 / 3.71 / 2.26 / 2.76 / 5.09, vqf 1.38 / 1.76 / 1.80 / 1.55 / 3.75,
+Measured (total RMSE, degrees): gyro 3.48 / 3.71 / 2.26 / 2.76 / 5.09, vqf 1.38 / 1.76 / 1.80 / 1.55 / 3.75,
 fusion 1.37 / 3.41 / 5.36 / 1.87 / 8.23 for trials 02 / 07 / 10 / 24 / 33.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ from rig.metrics import broad_rmse_deg
 
 # trial: (gyro total RMSE, vqf, fusion), degrees, as measured (see the module docstring)
 MEASURED = {
-    "02_undisturbed_slow_rotation_B": (3.49, 1.38, 1.37),
+    "02_undisturbed_slow_rotation_B": (3.48, 1.38, 1.37),
     "07_undisturbed_fast_rotation_B": (3.71, 1.76, 3.41),
     "10_undisturbed_slow_translation_A": (2.26, 1.80, 5.36),
     "24_disturbed_tapping_A": (2.76, 1.55, 1.87),
