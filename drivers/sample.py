@@ -41,9 +41,10 @@ class Sample:
     quat_wxyz : (4,) tuple or None
         The device's own orientation estimate ``q_ref_sensor`` (scalar first), when it sends one.
     delta_q_wxyz : (4,) tuple or None
-        Device rotation increment over the sample interval (Xsens DeltaQ), ``q_k^-1 ⊗ q_{k+1}``.
+        Device rotation increment over the interval ENDING at this sample (Xsens DeltaQ):
+        ``q_ref_sensor(t_{k-1})⁻¹ ⊗ q_ref_sensor(t_k)``.
     delta_theta_rad : (3,) tuple or None
-        Device angle increment (VectorNav DeltaTheta), rad, over ``delta_t_s``.
+        Device angle increment (VectorNav DeltaTheta), rad, over the ``delta_t_s`` ending at this sample.
     delta_t_s : float or None
         Integration interval of ``delta_theta_rad``.
     counter : int or None
