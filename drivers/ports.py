@@ -1,0 +1,73 @@
+"""Serial ports on this machine, with their USB identity (``serial.tools.list_ports``).
+
+A USB serial adapter gets a new ``/dev/ttyUSBn`` each time it is plugged in; its USB serial number does not change,
+so that is how a source finds its device again after an unplug (or through a udev symlink whose path is stable).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PortInfo:
+    """One serial port. USB fields are None for ports that are not USB (built-in UARTs, ptys)."""
+
+    device: str
+    description: str = ""
+    hwid: str = ""
+    vid: int | None = None
+    pid: int | None = None
+    serial_number: str | None = None
+    manufacturer: str | None = None
+    product: str | None = None
+    location: str | None = None
+
+    @property
+    def usb_id(self) -> str:
+        """``"VID:PID"`` in hex (``"0403:6001"``), or ``""`` for a port that is not USB."""
+        if self.vid is None or self.pid is None:
+            return ""
+        return f"{self.vid:04x}:{self.pid:04x}"
+
+    def as_event_fields(self) -> dict:
+        """The identity of the port as JSON-able fields for an ``open`` event (only the known ones)."""
+        out = {"usb_id": self.usb_id, "serial_number": self.serial_number, "manufacturer": self.manufacturer,
+               "product": self.product, "description": self.description}
+        return {k: v for k, v in out.items() if v not in (None, "", "n/a")}
+
+
+def _from_pyserial(info) -> PortInfo:
+    return PortInfo(device=info.device, description=info.description or "", hwid=info.hwid or "",
+                    vid=info.vid, pid=info.pid, serial_number=info.serial_number,
+                    manufacturer=info.manufacturer, product=info.product, location=info.location)
+
+
+def list_ports(include_links: bool = True) -> list[PortInfo]:
+    """Every serial port pyserial can see, sorted by device path (symlinks such as udev names included)."""
+    from serial.tools import list_ports as lp
+
+    return sorted((_from_pyserial(p) for p in lp.comports(include_links=include_links)), key=lambda p: p.device)
+
+
+def port_info(path: str) -> PortInfo | None:
+    """The :class:`PortInfo` of ``path`` (a device or a symlink to one), or None if pyserial does not list it."""
+    real = os.path.realpath(path)
+    for info in list_ports():
+        if info.device == path or os.path.realpath(info.device) == real:
+            return info
+    return None
+
+
+def find_port_by_serial(serial_number: str, vid: int | None = None, pid: int | None = None) -> str | None:
+    """The device path of the USB port with this serial number (and VID/PID when given), or None."""
+    for info in list_ports(include_links=False):
+        if info.serial_number == serial_number and (vid is None or info.vid == vid) and \
+                (pid is None or info.pid == pid):
+            return info.device
+    return None
+
+
+def existing_port_names() -> list[str]:
+    """Device paths of the ports that exist now (for 'no such port' messages)."""
+    return [p.device for p in list_ports()]

@@ -1,0 +1,269 @@
+"""A fake serial device for tests and benchmarks: a pty pair fed with recorded chunks at their recorded times.
+
+The reader opens :attr:`PtyFeeder.port_path` exactly as it would open ``/dev/ttyUSB0`` (real pyserial, real
+termios, real ``read()``), while a thread writes the chunks to the master end. :meth:`PtyFeeder.unplug` closes the
+master, which makes pyserial raise ``SerialException: device reports readiness to read but returned no data``, like
+a pulled USB cable; :meth:`PtyFeeder.replug` opens a new pair. A new pty gets a new ``/dev/pts/N``, so give the
+feeder a ``link`` path: it is kept pointing at the current slave (removed while unplugged), like a udev symlink.
+
+The device clock keeps running while unplugged: chunks scheduled during an outage are dropped (a real IMU does not
+wait), and :attr:`PtyFeeder.written` lists exactly what reached the port. With ``device_baud`` set, the feeder
+looks at the baud rate the reader has set on the line and, when it differs, writes what a UART at that rate would
+have received instead (see :func:`uart_resample`), so wrong-baud handling and baud detection can be tested.
+"""
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import struct
+import termios
+import threading
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+
+#: termios speed constants -> baud, for the rates a reader may set
+_SPEEDS = {getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400,
+                                                  460800, 500000, 576000, 921600, 1000000, 1152000, 1500000,
+                                                  2000000, 3000000, 4000000) if hasattr(termios, f"B{b}")}
+
+
+def uart_resample(data: bytes, tx_baud: int, rx_baud: int) -> bytes:
+    """The bytes a UART receiving at ``rx_baud`` makes of ``data`` sent back to back at ``tx_baud`` (8N1).
+
+    The line idles high; each byte is a low start bit, 8 data bits LSB first and a high stop bit. The receiver
+    waits for a falling edge, samples the middle of each of its own bit times and keeps the byte even on a framing
+    error (as Linux does by default). Equal rates return ``data`` unchanged.
+    """
+    if tx_baud == rx_baud or not data:
+        return bytes(data)
+    frames = np.frombuffer(bytes(data), dtype=np.uint8)
+    bits = np.ones((len(frames), 10), dtype=np.uint8)
+    bits[:, 0] = 0
+    bits[:, 1:9] = (frames[:, None] >> np.arange(8)) & 1
+    line = bits.ravel()
+    n_bits = len(line)
+    duration = n_bits / tx_baud
+    # Falling edges of the line, as times; the receiver can only start a frame at one after its last frame ended.
+    level = np.concatenate(([1], line))
+    edges = np.flatnonzero((level[:-1] == 1) & (level[1:] == 0)) / tx_baud
+    out = bytearray()
+    t_free = 0.0
+    for t_edge in edges:
+        if t_edge < t_free:
+            continue
+        sample_t = t_edge + (np.arange(1, 10) + 0.5) / rx_baud
+        if sample_t[-1] >= duration:
+            break
+        sampled = line[(sample_t * tx_baud).astype(np.int64)]
+        out.append(int(np.dot(sampled[:8], 1 << np.arange(8))))
+        t_free = sample_t[-1]           # stop bit sampled: look for the next start bit from here
+    return bytes(out)
+
+
+class PtyFeeder:
+    """Write ``chunks`` (``[(t_s, bytes)]``, times from the start) to a pty at ``speed`` × their recorded pace.
+
+    Parameters
+    ----------
+    chunks : list of (float, bytes)
+        Receive time in s from the start of the stream, and the bytes of one write.
+    speed : float
+        Pace factor (2.0 = twice as fast); ``0`` writes everything as fast as the port takes it.
+    link : str or Path, optional
+        A symlink kept pointing at the current slave device (a stable path across :meth:`replug`).
+    wait_for_reader : bool
+        Start the clock (and restart it after a replug) only once another file descriptor has the slave open, plus
+        ``settle_s``: pyserial flushes the input queue when it opens a port, so bytes written before would be lost.
+    device_baud : int, optional
+        The baud the simulated device sends at; reads at another rate get :func:`uart_resample`'s garbage.
+    """
+
+    def __init__(self, chunks: list[tuple[float, bytes]], speed: float = 1.0, *, link: str | Path | None = None,
+                 wait_for_reader: bool = True, settle_s: float = 0.02, device_baud: int | None = None) -> None:
+        self.chunks = list(chunks)
+        self.speed = speed
+        self.link = Path(link) if link is not None else None
+        self.wait_for_reader = wait_for_reader
+        self.settle_s = settle_s
+        self.device_baud = device_baud
+        self.written: list[tuple[float, bytes]] = []   # (scheduled t_s, bytes that reached the port)
+        self.dropped_chunks = 0                          # scheduled while unplugged
+        self.overrun_bytes = 0                           # the port's queue was full (nobody reading)
+        self.plug_count = 0
+        self._lock = threading.Lock()
+        self._plugged = threading.Event()
+        self._stop = threading.Event()
+        self.done = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._master = self._slave = -1
+        self.slave_name = ""
+        self._open_pair()
+
+    # -- the pty pair --------------------------------------------------------------------------------------------
+    def _open_pair(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        tty.setraw(master)
+        flags = fcntl.fcntl(master, fcntl.F_GETFL)
+        fcntl.fcntl(master, fcntl.F_SETFL, flags | os.O_NONBLOCK)
+        self._master, self._slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        if self.link is not None:
+            tmp = self.link.with_name(self.link.name + ".new")
+            if tmp.is_symlink() or tmp.exists():
+                tmp.unlink()
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link)
+        self.plug_count += 1
+        self._plugged.set()
+
+    @property
+    def port_path(self) -> str:
+        """The path a reader opens: the link if there is one, else the slave device."""
+        return str(self.link) if self.link is not None else self.slave_name
+
+    def unplug(self, drain_timeout_s: float = 1.0) -> None:
+        """Pull the cable: wait (up to ``drain_timeout_s``) for the reader to take what was written, then close the
+        master (the reader's next read fails) and remove the link."""
+        with self._lock:
+            if not self._plugged.is_set():
+                return
+            deadline = time.monotonic() + drain_timeout_s
+            while self._input_queued() > 0 and time.monotonic() < deadline:
+                time.sleep(0.002)
+            self._plugged.clear()
+            if self.link is not None and self.link.is_symlink():
+                self.link.unlink()
+            os.close(self._master)
+            os.close(self._slave)
+            self._master = self._slave = -1
+
+    def replug(self) -> None:
+        """Plug a device in again: a new pty pair, the link pointed at it; writing resumes once a reader opens it."""
+        with self._lock:
+            if not self._plugged.is_set():
+                self._open_pair()
+
+    def _input_queued(self) -> int:
+        """Bytes written to the master that the reader has not read yet."""
+        buf = fcntl.ioctl(self._slave, termios.TIOCINQ, b"\0\0\0\0")
+        return struct.unpack("i", buf)[0]
+
+    def reader_attached(self) -> bool:
+        """True if a file descriptor other than the feeder's own has the slave open (this process or any other)."""
+        name = self.slave_name
+        own = f"/proc/{os.getpid()}/fd/{self._slave}"
+        pids = [str(os.getpid()), str(os.getppid())]
+        pids += [p for p in os.listdir("/proc") if p.isdigit() and p not in pids]
+        for pid in pids:
+            try:
+                fds = os.listdir(f"/proc/{pid}/fd")
+            except OSError:
+                continue
+            for fd in fds:
+                path = f"/proc/{pid}/fd/{fd}"
+                try:
+                    if os.readlink(path) == name and path != own:
+                        return True
+                except OSError:
+                    continue
+        return False
+
+    def line_baud(self) -> int | None:
+        """The baud rate the reader has set on the line (termios is shared by both ends of the tty)."""
+        try:
+            return _SPEEDS.get(termios.tcgetattr(self._slave)[4])
+        except (termios.error, OSError):
+            return None
+
+    # -- the writer thread -----------------------------------------------------------------------------------------
+    def start(self) -> "PtyFeeder":
+        self._thread = threading.Thread(target=self._run, name=f"pty-feeder {self.port_path}", daemon=True)
+        self._thread.start()
+        return self
+
+    def _wait_reader(self) -> None:
+        while not self._stop.is_set():
+            if self._plugged.is_set() and self.reader_attached():
+                self._stop.wait(self.settle_s)
+                return
+            self._stop.wait(0.005)
+
+    def _run(self) -> None:
+        try:
+            if self.wait_for_reader:
+                self._wait_reader()
+            t0 = time.monotonic()
+            first_t = self.chunks[0][0] if self.chunks else 0.0
+            plug_seen = self.plug_count
+            for t_s, data in self.chunks:
+                if self._stop.is_set():
+                    return
+                if self.speed > 0:
+                    delay = t0 + (t_s - first_t) / self.speed - time.monotonic()
+                    if delay > 0 and self._stop.wait(delay):
+                        return
+                with self._lock:
+                    plugged = self._plugged.is_set()
+                    fresh = plugged and self.plug_count != plug_seen
+                if fresh and self.wait_for_reader:
+                    self._wait_reader()   # a new device: the chunks go on at the device's clock
+                    plug_seen = self.plug_count
+                with self._lock:
+                    if not self._plugged.is_set():
+                        self.dropped_chunks += 1
+                        continue
+                    self._write(t_s, data)
+        finally:
+            self.done.set()
+
+    def _write(self, t_s: float, data: bytes) -> None:
+        if self.device_baud is not None:
+            line = self.line_baud()
+            if line is not None and line != self.device_baud:
+                data = uart_resample(data, self.device_baud, line)
+        view = memoryview(data)
+        sent = 0
+        deadline = time.monotonic() + 0.5
+        while sent < len(view):
+            try:
+                sent += os.write(self._master, view[sent:])
+            except BlockingIOError:
+                if time.monotonic() > deadline:    # nobody is reading: the rest is an overrun
+                    break
+                time.sleep(0.0005)
+            except OSError as exc:
+                if exc.errno in (errno.EIO, errno.EBADF):
+                    break
+                raise
+        if sent < len(view):
+            self.overrun_bytes += len(view) - sent
+        if sent:
+            self.written.append((t_s, bytes(view[:sent])))
+
+    def written_bytes(self) -> bytes:
+        """Everything that reached the port, in order."""
+        return b"".join(d for _, d in self.written)
+
+    def close(self) -> None:
+        """Stop writing and close the pty (and remove the link)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            if self._plugged.is_set():
+                self._plugged.clear()
+                os.close(self._master)
+                os.close(self._slave)
+            if self.link is not None and self.link.is_symlink():
+                self.link.unlink()
+
+    def __enter__(self) -> "PtyFeeder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

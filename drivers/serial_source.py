@@ -1,0 +1,563 @@
+"""The live serial source: a reader thread owns one port, taps the recorder and feeds a decoder.
+
+Modelled on pyserial's ``serial.threaded.ReaderThread``: the thread reads ``read(max(1, in_waiting))`` (never
+``readline``), stamps each read with ``time.monotonic()``, writes it verbatim to the recorder (one raw message per
+read) and feeds the protocol decoder; samples go into a bounded queue whose overflow is counted. Port errors and
+protocol garbage are kept apart: the decoder counts garbage and resynchronises; a port error (unplug) closes the
+port, records an event, backs off (0.5 s → 5 s, doubling), finds the device again (same path, or the same USB
+serial number) and reopens it, then marks the next sample with ``FLAG_GAP_BEFORE`` and emits a ``gap`` event.
+
+The GUI (or the ``record`` command) calls :meth:`SerialSource.drain` and :meth:`SerialSource.drain_events` once
+per frame and reads :attr:`SerialSource.status`, a snapshot dataclass.
+"""
+from __future__ import annotations
+
+import errno
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+from drivers.decoder import Decoder
+from drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
+from drivers.protocols import make_decoder
+from drivers.sample import FLAG_GAP_BEFORE, Sample
+from imurig.errors import InputError
+
+#: Rates tried by baud auto-detection, most common for IMUs first.
+COMMON_BAUDS = (115200, 921600, 460800, 230400, 2000000, 57600, 38400, 19200, 9600)
+READ_TIMEOUT_S = 0.05
+BACKOFF_INITIAL_S = 0.5
+BACKOFF_MAX_S = 5.0
+STALE_AFTER_S = 1.0
+#: After this many bytes with no valid frame at all, the source reports a probable wrong baud rate.
+NO_FRAMES_AFTER_BYTES = 4096
+
+DIALOUT_HINT = "add yourself to the dialout group (sudo usermod -aG dialout $USER, then log in again)"
+
+
+@dataclass(frozen=True)
+class SourceEvent:
+    """Something that happened to the port: ``kind`` is open, close, error, reconnect, gap, stale, resumed,
+    no_frames or overflow; ``t_s`` is host monotonic time (s); ``fields`` are the details, JSON-able."""
+
+    kind: str
+    t_s: float
+    text: str
+    fields: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SourceStatus:
+    """A snapshot of a source's health (the HUD and the ``record`` progress line print it)."""
+
+    port: str
+    connected: bool
+    bytes_in: int
+    reads: int
+    samples: int
+    queue_dropped: int
+    reconnects: int
+    gaps: int
+    checksum_errors: int
+    bytes_skipped: int
+    sample_rate_hz: float        # over the last ~1 s of samples; NaN before there are two
+    last_error: str
+    stale: bool                  # connected, but nothing arrived for ``stale_after_s``
+    baud: int | None = None
+    protocol: str = ""
+
+    def summary(self) -> str:
+        state = "connected" if self.connected else "disconnected"
+        if self.stale:
+            state = "stale (no data)"
+        rate = "-" if math.isnan(self.sample_rate_hz) else f"{self.sample_rate_hz:.0f} Hz"
+        return (f"{self.port} {state}: {self.samples} samples ({rate}), {self.bytes_in} bytes in {self.reads} reads, "
+                f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps, "
+                f"{self.reconnects} reconnects, {self.queue_dropped} dropped")
+
+
+class LockedRecorder:
+    """Serialises the calls of several reader threads (and the main thread) into one ``RecordingWriter``."""
+
+    def __init__(self, writer) -> None:
+        self.writer = writer
+        self.lock = threading.Lock()
+
+    def write_raw(self, port: str, data: bytes, rx_time_s: float) -> None:
+        with self.lock:
+            self.writer.write_raw(port, data, rx_time_s)
+
+    def write_event(self, kind: str, rx_time_s: float | None = None, **fields) -> None:
+        with self.lock:
+            self.writer.write_event(kind, rx_time_s, **fields)
+
+    def write_sample(self, sensor_id: str, sample_json: dict, rx_time_s: float) -> None:
+        with self.lock:
+            self.writer.write_sample(sensor_id, sample_json, rx_time_s)
+
+
+def sample_to_json(sample: Sample) -> dict:
+    """The JSON convenience copy of a sample for the recording's ``/samples/<sensor>`` channel (SI units)."""
+    out: dict = {"t_s": sample.t_s, "flags": sample.flags}
+    for name in ("gyro_rad_s", "accel_m_s2", "mag", "quat_wxyz", "delta_q_wxyz", "delta_theta_rad"):
+        value = getattr(sample, name)
+        if value is not None:
+            out[name] = list(value)
+    if sample.mag is not None:
+        out["mag_unit"] = sample.mag_unit
+    if sample.counter is not None:
+        out["counter"] = sample.counter
+    return out
+
+
+def open_error(port: str, exc: Exception, baud: int | None = None) -> InputError:
+    """Turn a failure to open ``port`` into an :class:`InputError` that says what to do."""
+    code = getattr(exc, "errno", None)
+    if code == errno.ENOENT or code == errno.ENODEV or code == errno.ENXIO:
+        names = existing_port_names()
+        have = ", ".join(names) if names else "none found"
+        return InputError(f"{port}: no such serial port (ports on this machine: {have}); "
+                          f"check the cable, or run 'imurig devices'")
+    if code in (errno.EACCES, errno.EPERM):
+        return InputError(f"{port}: permission denied; {DIALOUT_HINT}")
+    if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY):
+        return InputError(f"{port}: port is busy (another process holds it open); close the other program "
+                          f"(check with 'fuser {port}') and try again")
+    if code == errno.EINVAL and baud is not None:
+        return InputError(f"{port}: the port refused baud {baud}; give a rate it supports with --baud")
+    return InputError(f"{port}: cannot open ({exc})")
+
+
+def _open_serial(port: str, baud: int, exclusive: bool, timeout_s: float):
+    import serial
+
+    try:
+        return serial.Serial(port, baud, timeout=timeout_s, exclusive=exclusive)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise open_error(port, exc, baud) from exc
+
+
+@dataclass(frozen=True)
+class BaudDetection:
+    """What :func:`detect_baud` found: the best ``baud`` (None if no rate gave valid frames), its ``protocol``,
+    and the valid frames seen at each rate tried."""
+
+    port: str
+    baud: int | None
+    protocol: str
+    frames_by_baud: dict[int, int]
+    bytes_by_baud: dict[int, int]
+    note: str
+
+
+def _count_frames(data: bytes, protocol: str | None) -> tuple[str, int]:
+    """(protocol, valid frames) in ``data``: ``drivers.detect`` when that module exists, else the named decoder."""
+    if protocol in (None, "auto"):
+        try:
+            from drivers.detect import detect_protocol
+        except ImportError:
+            protocol = "xsens"
+        else:
+            found = detect_protocol(data)
+            return (found.protocol or ""), int(found.frames)
+    decoder = make_decoder(protocol)
+    decoder.feed(data, 0.0)
+    return protocol, decoder.stats.frames
+
+
+def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] = COMMON_BAUDS,
+                listen_s: float = 0.3, exclusive: bool = True, min_frames: int = 2) -> BaudDetection:
+    """Open ``port`` at each rate in turn, listen ``listen_s`` s, and pick the rate whose bytes hold the most valid
+    frames (of ``protocol``, or of any known protocol when None/"auto"). Stops early at a rate with clearly valid
+    traffic. Raises :class:`InputError` if the port cannot be opened."""
+    frames_by_baud: dict[int, int] = {}
+    bytes_by_baud: dict[int, int] = {}
+    protocols: dict[int, str] = {}
+    for baud in rates:
+        ser = _open_serial(port, baud, exclusive, READ_TIMEOUT_S)
+        data = bytearray()
+        try:
+            end = time.monotonic() + listen_s
+            while time.monotonic() < end:
+                data += ser.read(max(1, ser.in_waiting))
+        finally:
+            ser.close()
+        found, frames = _count_frames(bytes(data), protocol)
+        frames_by_baud[baud], bytes_by_baud[baud], protocols[baud] = frames, len(data), found
+        if frames >= 10 and frames * 8 >= len(data) // 64:    # plenty of frames: no need to try the rest
+            break
+    best = max(frames_by_baud, key=lambda b: frames_by_baud[b])
+    if frames_by_baud[best] < min_frames:
+        tried = ", ".join(f"{b}: {n} bytes" for b, n in bytes_by_baud.items())
+        silent = all(n == 0 for n in bytes_by_baud.values())
+        why = "no bytes arrived at any rate (is the device sending? does it need --configure?)" if silent else \
+            "bytes arrived but held no valid frames at any rate"
+        return BaudDetection(port, None, "", frames_by_baud, bytes_by_baud, f"{port}: {why} (tried {tried})")
+    return BaudDetection(port, best, protocols[best], frames_by_baud, bytes_by_baud,
+                         f"{port}: {frames_by_baud[best]} valid {protocols[best]} frames at {best} baud")
+
+
+class SerialSource:
+    """One serial port read by a thread, decoded live.
+
+    Parameters
+    ----------
+    port : str
+        Device path (``/dev/ttyUSB0``, a udev symlink, a pty).
+    baud : int or None or "auto"
+        Line rate; None/"auto" runs :func:`detect_baud` in :meth:`start`.
+    protocol : str
+        A name of ``drivers.protocols.PROTOCOLS`` (or "auto" with auto baud: the detected one).
+    sensor_id : str, optional
+        Id put on the samples (default: the port's file name).
+    recorder : RecordingWriter or LockedRecorder, optional
+        Gets every read verbatim, every event and every sample (JSON copy, if ``record_samples``).
+    queue_size : int
+        Bound of the sample queue; on overflow the oldest samples are dropped, counted in ``queue_dropped``, and
+        the next sample kept is flagged ``FLAG_GAP_BEFORE``.
+    exclusive : bool
+        Lock the port (POSIX ``flock``) so a second reader is refused instead of silently stealing bytes.
+    reconnect : bool
+        Reopen after an unplug (else the source stops and reports the error).
+    configure : bool
+        Send the protocol's start command after opening (Xsens GoToMeasurement).
+    decoder_options : dict, optional
+        Keyword options for the decoder.
+    """
+
+    def __init__(self, port: str, baud: int | str | None, protocol: str, *, sensor_id: str | None = None,
+                 recorder=None, queue_size: int = 1 << 16, exclusive: bool = True, reconnect: bool = True,
+                 configure: bool = False, decoder_options: dict | None = None, record_samples: bool = True,
+                 read_timeout_s: float = READ_TIMEOUT_S, stale_after_s: float = STALE_AFTER_S,
+                 backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S) -> None:
+        self.port = str(port)
+        self.baud = None if baud in (None, "auto") else int(baud)
+        self.protocol = protocol
+        self.sensor_id = sensor_id or self.port.rstrip("/").rsplit("/", 1)[-1]
+        if recorder is not None and not isinstance(recorder, LockedRecorder):
+            recorder = LockedRecorder(recorder)
+        self.recorder = recorder
+        self.queue_size = queue_size
+        self.exclusive = exclusive
+        self.reconnect = reconnect
+        self.configure = configure
+        self.decoder_options = dict(decoder_options or {})
+        self.record_samples = record_samples
+        self.read_timeout_s = read_timeout_s
+        self.stale_after_s = stale_after_s
+        self.backoff_initial_s = backoff_initial_s
+        self.backoff_max_s = backoff_max_s
+        self.detection: BaudDetection | None = None
+        self.port_identity: PortInfo | None = None
+        self.decoder: Decoder | None = None
+        self.thread_cpu_s = 0.0           # CPU time of the reader thread, set when it ends
+
+        self._serial = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._queue: deque[Sample] = deque()
+        self._events: deque[SourceEvent] = deque()
+        self._event_log: list[SourceEvent] = []
+        self._event_cond = threading.Condition(self._lock)
+        self._connected = False
+        self._bytes_in = self._reads = self._samples = 0
+        self._queue_dropped = self._reconnects = self._gaps = 0
+        self._last_error = ""
+        self._last_rx_s = math.nan
+        self._stale = False
+        self._gap_pending = False
+        self._no_frames_reported = False
+        self._bytes_since_open = 0
+        self._frames_at_open = 0
+        self._rate_times: deque[float] = deque()
+
+    # -- lifecycle -----------------------------------------------------------------------------------------------
+    def start(self) -> "SerialSource":
+        """Open the port (in the caller's thread, so a wrong path, permission or busy port raises
+        :class:`InputError` here) and start the reader thread."""
+        if self.baud is None:
+            self.detection = detect_baud(self.port, self.protocol, exclusive=self.exclusive)
+            if self.detection.baud is None:
+                raise InputError(f"{self.detection.note}; give --baud and --protocol if you know them")
+            self.baud = self.detection.baud
+            if self.protocol in (None, "auto"):
+                self.protocol = self.detection.protocol
+            self._event("detected", time.monotonic(), self.detection.note, baud=self.baud, protocol=self.protocol)
+        elif self.protocol in (None, "auto"):
+            found, frames = _count_frames(self._listen(0.5), None)
+            if frames < 2:
+                raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
+                                 f"try --baud auto, or give --protocol")
+            self.protocol = found
+        self.decoder = make_decoder(self.protocol, sensor_id=self.sensor_id, **self.decoder_options)
+        self._open(self.port, first=True)
+        self._thread = threading.Thread(target=self._run, name=f"serial {self.port}", daemon=True)
+        self._thread.start()
+        return self
+
+    def _listen(self, seconds: float) -> bytes:
+        ser = _open_serial(self.port, self.baud, self.exclusive, self.read_timeout_s)
+        data = bytearray()
+        try:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                data += ser.read(max(1, ser.in_waiting))
+        finally:
+            ser.close()
+        return bytes(data)
+
+    def stop(self) -> None:
+        """Stop the thread, join it, flush the decoder and close the port (records a ``close`` event)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self.decoder is not None:
+            self._put(self.decoder.flush(), time.monotonic())
+        self._close("stopped")
+
+    def __enter__(self) -> "SerialSource":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- what the GUI thread calls -------------------------------------------------------------------------------
+    def drain(self) -> list[Sample]:
+        """Every pending sample, oldest first (non-blocking)."""
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+        return out
+
+    def drain_events(self) -> list[SourceEvent]:
+        """Every pending event, oldest first (non-blocking)."""
+        with self._lock:
+            out = list(self._events)
+            self._events.clear()
+        return out
+
+    def wait_for_event(self, kind: str, timeout_s: float, after: int = 0) -> SourceEvent | None:
+        """Block until the ``after``-th-or-later event of ``kind`` has happened (counting from 0 since the start);
+        return it, or None on timeout. For tests and scripts: events, not sleeps."""
+        deadline = time.monotonic() + timeout_s
+        with self._event_cond:
+            while True:
+                seen = [e for e in self._event_log if e.kind == kind]
+                if len(seen) > after:
+                    return seen[after]
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._event_cond.wait(remaining)
+
+    @property
+    def events(self) -> list[SourceEvent]:
+        """All events since the start (a copy)."""
+        with self._lock:
+            return list(self._event_log)
+
+    @property
+    def status(self) -> SourceStatus:
+        stats = self.decoder.stats if self.decoder is not None else None
+        with self._lock:
+            times = self._rate_times
+            rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] \
+                else math.nan
+            return SourceStatus(
+                port=self.port, connected=self._connected, bytes_in=self._bytes_in, reads=self._reads,
+                samples=self._samples, queue_dropped=self._queue_dropped, reconnects=self._reconnects,
+                gaps=self._gaps + (stats.gaps if stats else 0),
+                checksum_errors=stats.checksum_errors if stats else 0,
+                bytes_skipped=stats.bytes_skipped if stats else 0, sample_rate_hz=rate,
+                last_error=self._last_error, stale=self._stale, baud=self.baud, protocol=self.protocol or "")
+
+    # -- internals -----------------------------------------------------------------------------------------------
+    def _event(self, kind: str, t_s: float, text: str, **fields) -> None:
+        event = SourceEvent(kind, t_s, text, fields)
+        with self._event_cond:
+            self._events.append(event)
+            self._event_log.append(event)
+            self._event_cond.notify_all()
+        if self.recorder is not None:
+            self.recorder.write_event(kind, t_s, port=self.port, text=text, **fields)
+
+    def _open(self, path: str, first: bool) -> None:
+        ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
+        now = time.monotonic()
+        identity = port_info(path)
+        if identity is not None:
+            self.port_identity = identity
+        self._serial = ser
+        with self._lock:
+            self._connected = True
+            self._stale = False
+            self._last_rx_s = now
+        self._bytes_since_open = 0
+        self._frames_at_open = self.decoder.stats.frames
+        fields = {"baud": self.baud, "protocol": self.protocol, "device": path, "parity": "N", "bytesize": 8,
+                  "stopbits": 1, "exclusive": self.exclusive}
+        if self.port_identity is not None:
+            fields.update(self.port_identity.as_event_fields())
+        self._event("open", now, f"opened {path} at {self.baud} baud ({self.protocol})", **fields)
+        if self.configure:
+            command = self._configure_command()
+            if command:
+                ser.write(command)
+                self._event("configure", time.monotonic(), f"sent {self.protocol} start command",
+                            command=command.hex())
+
+    def _configure_command(self) -> bytes:
+        if self.protocol == "xsens":
+            from drivers.xsens import GO_TO_MEASUREMENT
+            return GO_TO_MEASUREMENT
+        return b""
+
+    def _close(self, reason: str) -> None:
+        ser, self._serial = self._serial, None
+        if ser is None:
+            return
+        try:
+            ser.close()
+        except Exception:  # noqa: BLE001 - a port that just vanished may fail to close; it is gone either way
+            pass
+        with self._lock:
+            self._connected = False
+        self._event("close", time.monotonic(), f"closed {self.port} ({reason})", reason=reason)
+
+    def _run(self) -> None:
+        import serial
+
+        try:
+            while not self._stop.is_set():
+                if self._serial is None:
+                    if not self.reconnect or not self._reopen():
+                        break
+                    continue
+                ser = self._serial
+                try:
+                    waiting = ser.in_waiting
+                    data = ser.read(waiting if waiting > 0 else 1)
+                except (serial.SerialException, OSError) as exc:
+                    self._lost(exc)
+                    continue
+                now = time.monotonic()
+                if data:
+                    self._handle(data, now)
+                elif not self._stale and now - self._last_rx_s > self.stale_after_s:
+                    with self._lock:
+                        self._stale = True
+                    self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
+                                f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+        finally:
+            self.thread_cpu_s = time.thread_time()
+
+    def _handle(self, data: bytes, now: float) -> None:
+        if self.recorder is not None:
+            self.recorder.write_raw(self.port, data, now)
+        if self._stale:
+            silent = now - self._last_rx_s
+            with self._lock:
+                self._stale = False
+            self._event("resumed", now, f"{self.port}: data again after {silent:.1f} s", silent_s=round(silent, 3))
+        self._last_rx_s = now
+        self._bytes_since_open += len(data)
+        samples = self.decoder.feed(data, now)
+        with self._lock:
+            self._bytes_in += len(data)
+            self._reads += 1
+        if samples:
+            self._put(samples, now)
+        if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
+                self.decoder.stats.frames == self._frames_at_open:
+            self._no_frames_reported = True
+            text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
+                    f"{self.baud} baud: wrong baud rate or protocol? try --baud auto")
+            with self._lock:
+                self._last_error = text
+            self._event("no_frames", now, text, bytes=self._bytes_since_open)
+
+    def _put(self, samples: list[Sample], now: float) -> None:
+        if not samples:
+            return
+        if self._gap_pending:
+            self._gap_pending = False
+            first = samples[0]
+            samples[0] = replace(first, flags=first.flags | FLAG_GAP_BEFORE)
+            with self._lock:
+                self._gaps += 1
+            self._event("gap", now, f"{self.port}: samples resume after a reconnect at t = {first.t_s:.6f} s",
+                        sample_t_s=first.t_s, counter=first.counter)
+        if self.recorder is not None and self.record_samples:
+            for s in samples:
+                self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+        dropped = 0
+        with self._lock:
+            queue = self._queue
+            queue.extend(samples)
+            while len(queue) > self.queue_size:
+                queue.popleft()
+                dropped += 1
+            if dropped:
+                head = queue[0]
+                queue[0] = replace(head, flags=head.flags | FLAG_GAP_BEFORE)
+                self._queue_dropped += dropped
+                self._gaps += 1
+            self._samples += len(samples)
+            times = self._rate_times
+            times.append(now)
+            while len(times) > 2 and now - times[0] > 1.0:
+                times.popleft()
+        if dropped:
+            self._event("overflow", now, f"{self.port}: sample queue full, dropped {dropped} oldest samples "
+                        f"(nobody drained it)", dropped=dropped)
+
+    def _lost(self, exc: Exception) -> None:
+        now = time.monotonic()
+        text = f"{self.port}: {exc}"
+        with self._lock:
+            self._last_error = text
+        self._event("error", now, text, error=type(exc).__name__)
+        if self.decoder is not None:
+            self._put(self.decoder.flush(), now)   # a partial frame cut by the unplug is counted as skipped
+        self._close("port error")
+        self._gap_pending = True
+
+    def _find_device(self) -> str | None:
+        import os
+
+        if os.path.exists(self.port):
+            return self.port
+        ident = self.port_identity
+        if ident is not None and ident.serial_number:
+            return find_port_by_serial(ident.serial_number, ident.vid, ident.pid)
+        return None
+
+    def _reopen(self) -> bool:
+        """Back off and retry until the device is back (True) or the source is stopped (False)."""
+        delay = self.backoff_initial_s
+        attempts = 0
+        while not self._stop.wait(delay):
+            attempts += 1
+            path = self._find_device()
+            if path is not None:
+                try:
+                    self._open(path, first=False)
+                except InputError as exc:
+                    with self._lock:
+                        self._last_error = str(exc)
+                else:
+                    with self._lock:
+                        self._reconnects += 1
+                    self._event("reconnect", time.monotonic(), f"{self.port}: reopened {path} after "
+                                f"{attempts} attempts", device=path, attempts=attempts)
+                    return True
+            delay = min(delay * 2, self.backoff_max_s)
+        return False
