@@ -37,8 +37,12 @@ class PortInfo:
         return {k: v for k, v in out.items() if v not in (None, "", "n/a")}
 
 
+def _known(text: str | None) -> str:
+    return "" if text in (None, "n/a") else text
+
+
 def _from_pyserial(info) -> PortInfo:
-    return PortInfo(device=info.device, description=info.description or "", hwid=info.hwid or "",
+    return PortInfo(device=info.device, description=_known(info.description), hwid=_known(info.hwid),
                     vid=info.vid, pid=info.pid, serial_number=info.serial_number,
                     manufacturer=info.manufacturer, product=info.product, location=info.location)
 

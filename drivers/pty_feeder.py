@@ -91,6 +91,7 @@ class PtyFeeder:
         self.settle_s = settle_s
         self.device_baud = device_baud
         self.written: list[tuple[float, bytes]] = []   # (scheduled t_s, bytes that reached the port)
+        self.written_plug: list[int] = []                # which plug-in (1, 2, ...) each written chunk went to
         self.dropped_chunks = 0                          # scheduled while unplugged
         self.overrun_bytes = 0                           # the port's queue was full (nobody reading)
         self.plug_count = 0
@@ -244,6 +245,33 @@ class PtyFeeder:
             self.overrun_bytes += len(view) - sent
         if sent:
             self.written.append((t_s, bytes(view[:sent])))
+            self.written_plug.append(self.plug_count)
+
+    def write(self, data: bytes) -> None:
+        """Write ``data`` now (from the caller's thread), as the device would; recorded in :attr:`written`."""
+        with self._lock:
+            if not self._plugged.is_set():
+                raise RuntimeError("write() while unplugged")
+            self._write(time.monotonic(), data)
+
+    def read_from_reader(self, timeout_s: float = 1.0, size: int = 4096) -> bytes:
+        """What the reader wrote to the port (configuration commands), waiting up to ``timeout_s`` for the first
+        byte."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return os.read(self._master, size)
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    return b""
+                time.sleep(0.002)
+
+    def written_segments(self) -> list[list[tuple[float, bytes]]]:
+        """:attr:`written`, split by plug-in: what each connection of the reader could have seen."""
+        out: dict[int, list[tuple[float, bytes]]] = {}
+        for chunk, plug in zip(self.written, self.written_plug):
+            out.setdefault(plug, []).append(chunk)
+        return [out[k] for k in sorted(out)]
 
     def written_bytes(self) -> bytes:
         """Everything that reached the port, in order."""

@@ -272,7 +272,7 @@ class SerialSource:
         self._no_frames_reported = False
         self._bytes_since_open = 0
         self._frames_at_open = 0
-        self._rate_times: deque[float] = deque()
+        self._rate_times: deque[tuple[float, int]] = deque()
 
     # -- lifecycle -----------------------------------------------------------------------------------------------
     def start(self) -> "SerialSource":
@@ -368,9 +368,9 @@ class SerialSource:
     def status(self) -> SourceStatus:
         stats = self.decoder.stats if self.decoder is not None else None
         with self._lock:
-            times = self._rate_times
-            rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] \
-                else math.nan
+            times = self._rate_times          # (receive time, samples so far)
+            rate = (times[-1][1] - times[0][1]) / (times[-1][0] - times[0][0]) \
+                if len(times) > 1 and times[-1][0] > times[0][0] else math.nan
             return SourceStatus(
                 port=self.port, connected=self._connected, bytes_in=self._bytes_in, reads=self._reads,
                 samples=self._samples, queue_dropped=self._queue_dropped, reconnects=self._reconnects,
@@ -512,8 +512,8 @@ class SerialSource:
                 self._gaps += 1
             self._samples += len(samples)
             times = self._rate_times
-            times.append(now)
-            while len(times) > 2 and now - times[0] > 1.0:
+            times.append((now, self._samples))
+            while len(times) > 2 and now - times[0][0] > 1.0:
                 times.popleft()
         if dropped:
             self._event("overflow", now, f"{self.port}: sample queue full, dropped {dropped} oldest samples "
