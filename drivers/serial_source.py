@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import errno
 import math
+import os
+import select
 import threading
 import time
 from collections import deque
@@ -197,6 +199,16 @@ def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] =
         return BaudDetection(port, None, "", frames_by_baud, bytes_by_baud, f"{port}: {why} (tried {tried})")
     return BaudDetection(port, best, protocols[best], frames_by_baud, bytes_by_baud,
                          f"{port}: {frames_by_baud[best]} valid {protocols[best]} frames at {best} baud")
+
+
+def _posix_fd(ser) -> int | None:
+    """The file descriptor of an open POSIX serial port, or None where ``select`` cannot wait on it."""
+    if os.name != "posix":
+        return None
+    try:
+        return ser.fileno()
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 class SerialSource:
@@ -435,6 +447,7 @@ class SerialSource:
     def _run(self) -> None:
         import serial
 
+        fd_owner, fd = None, -1       # fd None: no select (non-POSIX), plain read(max(1, in_waiting))
         try:
             while not self._stop.is_set():
                 if self._serial is None:
@@ -443,9 +456,18 @@ class SerialSource:
                     continue
                 ser = self._serial
                 try:
-                    waiting = ser.in_waiting
-                    data = ser.read(waiting if waiting > 0 else 1)
-                except (serial.SerialException, OSError) as exc:
+                    if fd is not None and ser is not fd_owner:
+                        fd_owner, fd = ser, _posix_fd(ser)
+                    # Wait for the first byte without taking it, so that one read takes what arrived together
+                    # (read(1) first would split every burst in two). An unplugged port selects readable and
+                    # then fails in read(): pyserial's "readiness to read but returned no data".
+                    ready = fd is None or select.select([fd], [], [], self.read_timeout_s)[0]
+                    if ready:
+                        waiting = ser.in_waiting
+                        data = ser.read(waiting if waiting > 0 else 1)
+                    else:
+                        data = b""
+                except (serial.SerialException, OSError, ValueError) as exc:
                     self._lost(exc)
                     continue
                 now = time.monotonic()
@@ -531,8 +553,6 @@ class SerialSource:
         self._gap_pending = True
 
     def _find_device(self) -> str | None:
-        import os
-
         if os.path.exists(self.port):
             return self.port
         ident = self.port_identity
