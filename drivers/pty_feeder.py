@@ -83,7 +83,7 @@ class PtyFeeder:
     """
 
     def __init__(self, chunks: list[tuple[float, bytes]], speed: float = 1.0, *, link: str | Path | None = None,
-                 wait_for_reader: bool = True, settle_s: float = 0.02, device_baud: int | None = None) -> None:
+                 wait_for_reader: bool = True, settle_s: float = 0.1, device_baud: int | None = None) -> None:
         self.chunks = list(chunks)
         self.speed = speed
         self.link = Path(link) if link is not None else None
@@ -133,8 +133,17 @@ class PtyFeeder:
         with self._lock:
             if not self._plugged.is_set():
                 return
+            # The kernel moves written bytes to the reader's queue a moment later (the tty flip buffer), so the
+            # queue must stay empty for a while before the reader has surely taken everything.
             deadline = time.monotonic() + drain_timeout_s
-            while self._input_queued() > 0 and time.monotonic() < deadline:
+            empty_since = None
+            while time.monotonic() < deadline:
+                if self._input_queued() > 0:
+                    empty_since = None
+                elif empty_since is None:
+                    empty_since = time.monotonic()
+                elif time.monotonic() - empty_since > 0.03:
+                    break
                 time.sleep(0.002)
             self._plugged.clear()
             if self.link is not None and self.link.is_symlink():

@@ -43,13 +43,14 @@ def test_repeated_unplug_replug(tmp_path):
     the port delivered, every byte in the recording."""
     link = tmp_path / "ttyIMU"
     out = tmp_path / "r.mcap"
-    feeder = PtyFeeder(broad_chunks(150), speed=2.0, link=link)
+    feeder = PtyFeeder(broad_chunks(400), speed=2.0, link=link)
     with RecordingWriter(out) as writer:
         src = SerialSource(str(link), 115200, "xsens", sensor_id="imu", recorder=writer, **FAST_BACKOFF).start()
         feeder.start()
         try:
             for cycle in range(5):
-                assert wait_until(lambda: len(feeder.written) >= 10 * (cycle + 1))
+                before = len(feeder.written)
+                assert wait_until(lambda: len(feeder.written) >= before + 10)
                 feeder.unplug()
                 assert src.wait_for_event("error", 5.0, after=cycle) is not None
                 feeder.replug()

@@ -154,9 +154,13 @@ def test_record_command_ctrl_c_closes_the_file(tmp_path):
     assert rec.metadata["imurig_version"] and rec.metadata["host"]
     raw = b"".join(d for _, d in rec.raw[str(link).strip("/")])
     sent = feeder.written_bytes()
-    assert len(raw) >= len(b"".join(d for _, d in feeder.written[:100])) and sent.startswith(raw)
+    # pyserial flushes the input queue when it opens the port, so a few bytes sent just before may never arrive;
+    # from the first read on, the recording is an unbroken run of what was sent.
+    assert len(raw) >= len(b"".join(d for _, d in feeder.written[:50])) and raw in sent
     decoded = reference_samples([[(0.0, raw)]], "ttyIMU")
-    assert [s["counter"] for _, s in rec.samples["ttyIMU"]] == [s.counter for s in decoded]
+    counters = [s["counter"] for _, s in rec.samples["ttyIMU"]]
+    assert counters == [s.counter for s in decoded]
+    assert counters == list(range(counters[0], counters[0] + len(counters)))
 
 
 def test_record_command_duration_auto_and_unplug_without_reconnect(tmp_path):
