@@ -80,16 +80,21 @@ class PtyFeeder:
         ``settle_s``: pyserial flushes the input queue when it opens a port, so bytes written before would be lost.
     device_baud : int, optional
         The baud the simulated device sends at; reads at another rate get :func:`uart_resample`'s garbage.
+    keep_written : bool
+        Keep every written chunk in :attr:`written` (tests); False counts :attr:`bytes_written` only (soaks).
     """
 
     def __init__(self, chunks: list[tuple[float, bytes]], speed: float = 1.0, *, link: str | Path | None = None,
-                 wait_for_reader: bool = True, settle_s: float = 0.1, device_baud: int | None = None) -> None:
+                 wait_for_reader: bool = True, settle_s: float = 0.1, device_baud: int | None = None,
+                 keep_written: bool = True) -> None:
         self.chunks = list(chunks)
         self.speed = speed
         self.link = Path(link) if link is not None else None
         self.wait_for_reader = wait_for_reader
         self.settle_s = settle_s
         self.device_baud = device_baud
+        self.keep_written = keep_written                 # False: count bytes only (long soaks)
+        self.bytes_written = 0
         self.written: list[tuple[float, bytes]] = []   # (scheduled t_s, bytes that reached the port)
         self.written_plug: list[int] = []                # which plug-in (1, 2, ...) each written chunk went to
         self.dropped_chunks = 0                          # scheduled while unplugged
@@ -252,7 +257,8 @@ class PtyFeeder:
                 raise
         if sent < len(view):
             self.overrun_bytes += len(view) - sent
-        if sent:
+        self.bytes_written += sent
+        if sent and self.keep_written:
             self.written.append((t_s, bytes(view[:sent])))
             self.written_plug.append(self.plug_count)
 
@@ -304,3 +310,73 @@ class PtyFeeder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# -- simulated 1 kHz sensors in a separate process (bench and soak) -----------------------------------------------
+
+class SimulatedXsens:
+    """Xsens MTData2 frames as an MTi sends them at ``rate_hz``: PacketCounter, SampleTimeFine, RateOfTurn and
+    Acceleration (float32). The rates and forces are BROAD trial 07's (real motion), looped, re-stamped on the
+    simulated clock; the counter wraps at 2^16 like the device's."""
+
+    def __init__(self, rate_hz: float, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> None:
+        from drivers.xsens import (XDI_ACCELERATION, XDI_PACKET_COUNTER, XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE,
+                                   encode_mtdata2)
+
+        self.rate_hz = rate_hz
+        self.ticks_per_sample = round(10_000 / rate_hz)
+        self._encode = encode_mtdata2
+        self._xdi = (XDI_PACKET_COUNTER, XDI_SAMPLE_TIME_FINE, XDI_RATE_OF_TURN, XDI_ACCELERATION)
+        self._gyro = [struct.pack(">3f", *g) for g in gyro_rad_s]
+        self._accel = [struct.pack(">3f", *a) for a in accel_m_s2]
+        self.sent = 0
+
+    def frames(self, n: int) -> bytes:
+        """The next ``n`` frames, concatenated."""
+        out = bytearray()
+        xc, xt, xg, xa = self._xdi
+        for _ in range(n):
+            k = self.sent
+            i = k % len(self._gyro)
+            out += self._encode([(xc, struct.pack(">H", k & 0xFFFF)),
+                                 (xt, struct.pack(">I", (k * self.ticks_per_sample) & 0xFFFFFFFF)),
+                                 (xg, self._gyro[i]), (xa, self._accel[i])])
+            self.sent += 1
+        return bytes(out)
+
+
+def _broad_motion(path: str) -> tuple[np.ndarray, np.ndarray]:
+    from drivers.capture import decode_capture, open_capture
+    from drivers.xsens import XsensDecoder
+
+    samples = decode_capture(open_capture(path), XsensDecoder())[:20000]
+    return (np.array([s.gyro_rad_s for s in samples]), np.array([s.accel_m_s2 for s in samples]))
+
+
+def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, write_period_s: float,
+                         motion_log: str) -> None:
+    """Body of the feeder process: make ``n_sensors`` ptys, send their paths on ``conn``, wait for ``"go"``, write
+    each sensor's frames every ``write_period_s`` for ``seconds``, send per-sensor counts (frames sent, bytes
+    overrun), and keep the ptys open until ``"close"`` so the reader can take the last bytes."""
+    gyro, accel = _broad_motion(motion_log)
+    feeders = [PtyFeeder([], wait_for_reader=False, keep_written=False) for _ in range(n_sensors)]
+    sims = [SimulatedXsens(rate_hz, np.roll(gyro, 1000 * i, axis=0), accel) for i in range(n_sensors)]
+    conn.send([f.port_path for f in feeders])
+    assert conn.recv() == "go"
+    t0 = time.monotonic()
+    cpu0 = time.process_time()
+    end = t0 + seconds
+    while True:
+        now = time.monotonic()
+        due = int((min(now, end) - t0) * rate_hz)
+        for feeder, sim in zip(feeders, sims):
+            if due > sim.sent:
+                feeder.write(sim.frames(due - sim.sent))
+        if now >= end:
+            break
+        time.sleep(max(0.0, write_period_s - (time.monotonic() - now)))
+    conn.send({"sent": [s.sent for s in sims], "overrun_bytes": [f.overrun_bytes for f in feeders],
+               "feeder_cpu_s": time.process_time() - cpu0, "seconds": time.monotonic() - t0})
+    conn.recv()
+    for f in feeders:
+        f.close()
