@@ -97,6 +97,7 @@ class PtyFeeder:
         self.bytes_written = 0
         self.written: list[tuple[float, bytes]] = []   # (scheduled t_s, bytes that reached the port)
         self.written_plug: list[int] = []                # which plug-in (1, 2, ...) each written chunk went to
+        self.write_times: list[float] = []               # time.monotonic() of each write in ``written``
         self.dropped_chunks = 0                          # scheduled while unplugged
         self.overrun_bytes = 0                           # the port's queue was full (nobody reading)
         self.plug_count = 0
@@ -261,6 +262,7 @@ class PtyFeeder:
         if sent and self.keep_written:
             self.written.append((t_s, bytes(view[:sent])))
             self.written_plug.append(self.plug_count)
+            self.write_times.append(time.monotonic())
 
     def write(self, data: bytes) -> None:
         """Write ``data`` now (from the caller's thread), as the device would; recorded in :attr:`written`."""

@@ -154,26 +154,26 @@ class BaudDetection:
     note: str
 
 
-def _count_frames(data: bytes, protocol: str | None) -> tuple[str, int]:
-    """(protocol, valid frames) in ``data``: ``drivers.detect`` when that module exists, else the named decoder."""
+def _count_frames(data: bytes, protocol: str | None) -> tuple[str, int, bool]:
+    """(protocol, valid frames, clear match) for ``data``: ``drivers.detect.detect_protocol`` when the protocol is
+    None/"auto", else the named decoder (a clear match: frames cover at least half of the bytes)."""
     if protocol in (None, "auto"):
-        try:
-            from drivers.detect import detect_protocol
-        except ImportError:
-            protocol = "xsens"
-        else:
-            found = detect_protocol(data)
-            return (found.protocol or ""), int(found.frames)
+        from drivers.detect import detect_protocol
+
+        found = detect_protocol(data)
+        return (found.protocol or ""), int(found.frames), found.protocol is not None
     decoder = make_decoder(protocol)
     decoder.feed(data, 0.0)
-    return protocol, decoder.stats.frames
+    st = decoder.stats
+    covered = st.bytes_in - st.bytes_skipped
+    return protocol, st.frames, st.frames >= 3 and covered * 2 >= len(data)
 
 
 def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] = COMMON_BAUDS,
                 listen_s: float = 0.3, exclusive: bool = True, min_frames: int = 2) -> BaudDetection:
     """Open ``port`` at each rate in turn, listen ``listen_s`` s, and pick the rate whose bytes hold the most valid
-    frames (of ``protocol``, or of any known protocol when None/"auto"). Stops early at a rate with clearly valid
-    traffic. Raises :class:`InputError` if the port cannot be opened."""
+    frames (of ``protocol``, or of any known protocol when None/"auto", via ``drivers.detect``). Stops at the first
+    rate with a clear match. Raises :class:`InputError` if the port cannot be opened."""
     frames_by_baud: dict[int, int] = {}
     bytes_by_baud: dict[int, int] = {}
     protocols: dict[int, str] = {}
@@ -186,12 +186,12 @@ def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] =
                 data += ser.read(max(1, ser.in_waiting))
         finally:
             ser.close()
-        found, frames = _count_frames(bytes(data), protocol)
+        found, frames, clear = _count_frames(bytes(data), protocol)
         frames_by_baud[baud], bytes_by_baud[baud], protocols[baud] = frames, len(data), found
-        if frames >= 10 and frames * 8 >= len(data) // 64:    # plenty of frames: no need to try the rest
+        if clear:
             break
     best = max(frames_by_baud, key=lambda b: frames_by_baud[b])
-    if frames_by_baud[best] < min_frames:
+    if frames_by_baud[best] < min_frames or not protocols[best]:
         tried = ", ".join(f"{b}: {n} bytes" for b, n in bytes_by_baud.items())
         silent = all(n == 0 for n in bytes_by_baud.values())
         why = "no bytes arrived at any rate (is the device sending? does it need --configure?)" if silent else \
@@ -299,8 +299,8 @@ class SerialSource:
                 self.protocol = self.detection.protocol
             self._event("detected", time.monotonic(), self.detection.note, baud=self.baud, protocol=self.protocol)
         elif self.protocol in (None, "auto"):
-            found, frames = _count_frames(self._listen(0.5), None)
-            if frames < 2:
+            found, _, _ = _count_frames(self._listen(0.5), None)
+            if not found:
                 raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
                                  f"try --baud auto, or give --protocol")
             self.protocol = found
@@ -553,12 +553,12 @@ class SerialSource:
         self._gap_pending = True
 
     def _find_device(self) -> str | None:
-        if os.path.exists(self.port):
-            return self.port
+        """Where the device is now: by its USB serial number when it has one (the path may now belong to another
+        device, or the adapter may come back as ttyUSB1), else the same path (a udev symlink, a fixed UART)."""
         ident = self.port_identity
         if ident is not None and ident.serial_number:
             return find_port_by_serial(ident.serial_number, ident.vid, ident.pid)
-        return None
+        return self.port if os.path.exists(self.port) else None
 
     def _reopen(self) -> bool:
         """Back off and retry until the device is back (True) or the source is stopped (False)."""

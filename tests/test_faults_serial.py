@@ -253,3 +253,46 @@ def test_queue_overflow_is_counted_and_flagged():
     assert len(kept) == 10 and src.status.queue_dropped == 40
     assert kept[0].flags & FLAG_GAP_BEFORE
     assert [s.counter for s in kept] == [s.counter for s in reference_samples([[(0, b"".join(frames))]], "x")][-10:]
+
+
+def test_reconnect_finds_the_device_by_usb_serial_number_on_a_new_path(monkeypatch):
+    """A USB adapter comes back as another device node, and its old node now belongs to something else: the source
+    follows the USB serial number, not the path. The USB enumeration is the only simulated layer (a pty has no USB
+    descriptor): ``serial.tools.list_ports.comports`` reports the current pty with the adapter's identity."""
+    from serial.tools import list_ports, list_ports_common
+
+    feeder = PtyFeeder(broad_chunks(300), speed=2.0)
+    first_path = feeder.slave_name
+
+    def comports(include_links=False):
+        ours = list_ports_common.ListPortInfo(feeder.slave_name, skip_link_detection=True)
+        ours.vid, ours.pid, ours.serial_number, ours.description = 0x0403, 0x6001, "FT9XK2QA", "FT232R USB UART"
+        return [ours] if os.path.exists(feeder.slave_name) else []
+
+    monkeypatch.setattr(list_ports, "comports", comports)
+    src = SerialSource(first_path, 115200, "xsens", sensor_id="imu", **FAST_BACKOFF).start()
+    assert src.port_identity.serial_number == "FT9XK2QA"
+    opened = src.events[0].fields
+    assert opened["usb_id"] == "0403:6001" and opened["serial_number"] == "FT9XK2QA"
+    feeder.start()
+    blocker = None
+    try:
+        assert wait_until(lambda: len(feeder.written) >= 20)
+        feeder.unplug()
+        assert src.wait_for_event("error", 5.0) is not None
+        assert wait_until(lambda: not os.path.exists(first_path) or not src.status.connected)
+        blocker = os.openpty()          # another device takes the old node name (the lowest free pts number)
+        feeder.replug()
+        assert feeder.slave_name != first_path
+        reconnect = src.wait_for_event("reconnect", 5.0)
+        assert reconnect is not None and reconnect.fields["device"] == feeder.slave_name
+        assert feeder.done.wait(15.0)
+        assert wait_until(lambda: src.status.bytes_in == len(feeder.written_bytes()))
+    finally:
+        src.stop()
+        feeder.close()
+        if blocker:
+            os.close(blocker[0])
+            os.close(blocker[1])
+    got = src.drain()
+    assert without_gap_flag(got) == without_gap_flag(reference_samples(feeder.written_segments(), "imu"))

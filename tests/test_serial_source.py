@@ -82,8 +82,11 @@ def test_status_while_streaming_and_rate_estimate():
     assert status.samples == len(drained) == len(reference_samples([feeder.written], "x"))
     assert status.checksum_errors == 0 and status.queue_dropped == 0
     # The bundled recording is paced by its 115200-baud line (≈3 frames every 16 ms), slower than BROAD's 285.7 Hz
-    # device clock: the host-side estimate must follow the pace the samples really arrived at.
-    pace_hz = status.samples / (feeder.written[-1][0] - feeder.written[0][0])
+    # device clock: the host-side estimate must follow the pace the samples really arrived at over its last ~1 s.
+    t_end = feeder.write_times[-1]
+    recent = [(t, len(d)) for t, (_, d) in zip(feeder.write_times, feeder.written) if t > t_end - 1.0]
+    bytes_per_sample = len(feeder.written_bytes()) / status.samples
+    pace_hz = sum(n for _, n in recent[1:]) / bytes_per_sample / (recent[-1][0] - recent[0][0])
     assert status.sample_rate_hz == pytest.approx(pace_hz, rel=0.15)
     assert status.baud == 115200 and status.protocol == "xsens"
 
@@ -119,6 +122,42 @@ def test_source_with_auto_baud_decodes_valid_samples():
         feeder.close()
     counters = [s.counter for s in samples]
     assert counters == list(range(counters[0], counters[0] + len(counters)))   # no frame lost once at the rate
+
+
+def test_source_with_auto_baud_and_auto_protocol():
+    """Nothing given but the port: the rate and the protocol are both found from the bytes (drivers.detect)."""
+    feeder = PtyFeeder(broad_chunks(400), device_baud=921600, wait_for_reader=False).start()
+    try:
+        with SerialSource(feeder.port_path, "auto", "auto") as src:
+            assert wait_until(lambda: src.status.samples > 30)
+            assert (src.baud, src.protocol) == (921600, "xsens")
+            assert src.detection.frames_by_baud[115200] == 0
+    finally:
+        feeder.close()
+
+
+def test_record_command_two_ports_in_one_file(tmp_path):
+    feeders = [PtyFeeder(broad_chunks(200, start=500 * i), speed=2.0, link=tmp_path / f"ttyIMU{i}")
+               for i in range(2)]
+    for f in feeders:
+        f.start()
+    out = tmp_path / "two.mcap"
+    try:
+        proc = run_cli("record", "--port", feeders[0].port_path, "--port", feeders[1].port_path, "--baud", "115200",
+                       "--protocol", "xsens", "-o", str(out), "--duration", "1.5", "--quiet")
+    finally:
+        for f in feeders:
+            f.close()
+    rec = read_recording(out)
+    assert not rec.truncated and set(rec.samples) == {"ttyIMU0", "ttyIMU1"}
+    for i, f in enumerate(feeders):
+        raw = b"".join(d for _, d in rec.raw[f.port_path.strip("/")])
+        assert raw and raw in f.written_bytes()
+        counters = [s["counter"] for _, s in rec.samples[f"ttyIMU{i}"]]
+        assert counters == list(range(counters[0], counters[0] + len(counters)))
+    opens = [e["port"] for _, e in rec.events if e["event"] == "open"]
+    assert sorted(opens) == sorted(f.port_path for f in feeders)
+    assert proc.stderr.count("recording closed (duration)") == 1
 
 
 def _record_cmd(*args):
