@@ -221,7 +221,8 @@ class SerialSource:
     baud : int or None or "auto"
         Line rate; None/"auto" runs :func:`detect_baud` in :meth:`start`.
     protocol : str
-        A name of ``drivers.protocols.PROTOCOLS`` (or "auto" with auto baud: the detected one).
+        A name of ``drivers.protocols.PROTOCOLS``, or "auto": detected from the bytes (``drivers.detect``) while
+        trying rates, or in a 0.5 s listen at the given baud.
     sensor_id : str, optional
         Id put on the samples (default: the port's file name).
     recorder : RecordingWriter or LockedRecorder, optional
@@ -305,7 +306,7 @@ class SerialSource:
                                  f"try --baud auto, or give --protocol")
             self.protocol = found
         self.decoder = make_decoder(self.protocol, sensor_id=self.sensor_id, **self.decoder_options)
-        self._open(self.port, first=True)
+        self._open(self.port)
         self._thread = threading.Thread(target=self._run, name=f"serial {self.port}", daemon=True)
         self._thread.start()
         return self
@@ -401,7 +402,7 @@ class SerialSource:
         if self.recorder is not None:
             self.recorder.write_event(kind, t_s, port=self.port, text=text, **fields)
 
-    def _open(self, path: str, first: bool) -> None:
+    def _open(self, path: str) -> None:
         ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
         now = time.monotonic()
         identity = port_info(path)
@@ -569,7 +570,7 @@ class SerialSource:
             path = self._find_device()
             if path is not None:
                 try:
-                    self._open(path, first=False)
+                    self._open(path)
                 except InputError as exc:
                     with self._lock:
                         self._last_error = str(exc)
