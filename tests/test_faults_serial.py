@@ -86,15 +86,18 @@ def test_garbage_bursts_keep_every_valid_sample(tmp_path):
         clean += frame
     stream += resync
     feeder = PtyFeeder([(0.0, bytes(stream[i:i + 97])) for i in range(0, len(stream), 97)], speed=0)
-    src = SerialSource(feeder.port_path, 115200, "xsens", sensor_id="imu").start()
-    feeder.start()
-    try:
-        assert feeder.done.wait(5.0)
-        assert wait_until(lambda: src.status.bytes_in == len(stream))
-        assert src.running and src.status.connected
-    finally:
-        src.stop()
-        feeder.close()
+    out = tmp_path / "r.mcap"
+    with RecordingWriter(out) as writer:
+        src = SerialSource(feeder.port_path, 115200, "xsens", sensor_id="imu", recorder=writer).start()
+        feeder.start()
+        try:
+            assert feeder.done.wait(5.0)
+            assert wait_until(lambda: src.status.bytes_in == len(stream))
+            assert src.running and src.status.connected
+        finally:
+            src.stop()
+            feeder.close()
+    assert b"".join(recorded_bytes(out, feeder.port_path)) == bytes(stream)
     got = src.drain()
     expected = reference_samples([[(0.0, bytes(clean))]], "imu")
     offline = XsensDecoder()
@@ -127,20 +130,24 @@ def test_device_that_stops_sending_is_reported_stale():
     assert [s.counter for s in src.drain()] == [s.counter for s in reference_samples([[(0, b"".join(frames))]], "x")]
 
 
-def test_wrong_baud_is_reported_and_the_source_keeps_running():
+def test_wrong_baud_is_reported_and_the_source_keeps_running(tmp_path):
     """The device sends at 460800; read at 115200 the line gives garbage: no sample, a no_frames event that
-    suggests --baud auto, and the source stays up."""
+    suggests --baud auto, the source stays up, and the garbage is recorded as it came."""
     feeder = PtyFeeder(broad_chunks(300), speed=4.0, device_baud=460800)
-    src = SerialSource(feeder.port_path, 115200, "xsens").start()
-    feeder.start()
-    try:
-        event = src.wait_for_event("no_frames", 10.0)
-        assert event is not None and "--baud auto" in event.text and "115200" in event.text
-        assert src.running and src.status.samples == 0 and src.status.bytes_in >= 4096
-        assert "wrong baud" in src.status.last_error
-    finally:
-        src.stop()
-        feeder.close()
+    out = tmp_path / "r.mcap"
+    with RecordingWriter(out) as writer:
+        src = SerialSource(feeder.port_path, 115200, "xsens", recorder=writer).start()
+        feeder.start()
+        try:
+            event = src.wait_for_event("no_frames", 10.0)
+            assert event is not None and "--baud auto" in event.text and "115200" in event.text
+            assert src.running and src.status.samples == 0 and src.status.bytes_in >= 4096
+            assert "wrong baud" in src.status.last_error
+        finally:
+            src.stop()
+            feeder.close()
+    recorded = b"".join(recorded_bytes(out, feeder.port_path))
+    assert len(recorded) == src.status.bytes_in and recorded in feeder.written_bytes()
 
 
 def test_uart_resample_models_a_receiver():

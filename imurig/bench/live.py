@@ -154,10 +154,12 @@ def run(quick: bool = False) -> dict:
     """Sustained no-loss capacity at 1 kHz per sensor, with per-sensor CPU, and the decode-only peer."""
     seconds = 2.0 if quick else 10.0
     repeats = 2 if quick else 3
-    loads = (1, 4) if quick else (1, 2, 4, 6, 8)
+    loads = (1, 4) if quick else (1, 2, 4, 8, 12, 16)
     per_load = {}
     best = 0
     for n in loads:
+        if per_load and not all(f["no_loss"] for f in per_load.values()):
+            break                                       # a lighter load already lost samples
         runs = [run_load(n, seconds) for _ in range(repeats)]
         ok = all(no_loss(r) for r in runs)
         per_load[str(n)] = {
@@ -168,12 +170,14 @@ def run(quick: bool = False) -> dict:
         }
         if ok:
             best = max(best, n)
+    loads = tuple(int(n) for n in per_load)
     # CPU % of one core per sensor at RATE_HZ -> µs of CPU per sample
     live_us = {n: f["process_cpu_pct_per_sensor"]["median"] * 1e4 / RATE_HZ for n, f in per_load.items()}
     peer = decode_only_cpu_us_per_sample(2000 if quick else 20000, repeats)
     one = live_us[str(loads[0])]
     return {
         "sensors_1khz_no_loss": best,
+        "no_loss_at_every_load_tried": best == loads[-1],    # then the capacity is at least this
         "sensors_tried": list(loads),
         "seconds_per_run": seconds,
         "loads": per_load,
@@ -185,7 +189,8 @@ def run(quick: bool = False) -> dict:
 
 
 def _table(figures: dict) -> str:
-    lines = [f"sensors at 1 kHz kept with no loss: {figures['sensors_1khz_no_loss']} "
+    at_least = "at least " if figures["no_loss_at_every_load_tried"] else ""
+    lines = [f"sensors at 1 kHz kept with no loss: {at_least}{figures['sensors_1khz_no_loss']} "
              f"(tried {figures['sensors_tried']}, {figures['seconds_per_run']} s runs)",
              f"{'sensors':>8} {'no loss':>8} {'reader CPU %/sensor':>20} {'process CPU %/sensor':>21} {'reads/s':>9}"]
     for n, f in figures["loads"].items():
