@@ -216,22 +216,25 @@ class PtyFeeder:
             t0 = time.monotonic()
             first_t = self.chunks[0][0] if self.chunks else 0.0
             plug_seen = self.plug_count
+            resumed_at = t0
             for t_s, data in self.chunks:
                 if self._stop.is_set():
                     return
+                due = t0 + (t_s - first_t) / self.speed if self.speed > 0 else t0
                 if self.speed > 0:
-                    delay = t0 + (t_s - first_t) / self.speed - time.monotonic()
+                    delay = due - time.monotonic()
                     if delay > 0 and self._stop.wait(delay):
                         return
                 with self._lock:
                     plugged = self._plugged.is_set()
                     fresh = plugged and self.plug_count != plug_seen
                 if fresh and self.wait_for_reader:
-                    self._wait_reader()   # a new device: the chunks go on at the device's clock
+                    self._wait_reader()       # a new device: its clock went on while nobody had it open
                     plug_seen = self.plug_count
+                    resumed_at = time.monotonic()
                 with self._lock:
-                    if not self._plugged.is_set():
-                        self.dropped_chunks += 1
+                    if not self._plugged.is_set() or (self.speed > 0 and due < resumed_at):
+                        self.dropped_chunks += 1   # sent while unplugged, or before the port was reopened
                         continue
                     self._write(t_s, data)
         finally:

@@ -50,7 +50,7 @@ def test_end_to_end_recorded_pace_unplug_replug(tmp_path):
     segments = feeder.written_segments()
     assert len(segments) == 2 and feeder.dropped_chunks > 0
     expected = reference_samples(segments, "imu")
-    assert len(expected) > 300
+    assert len(expected) > 0.5 * len(reference_samples([chunks], "imu"))     # most of the stream got through
     assert without_gap_flag(got) == without_gap_flag(expected)
     n_before = len(reference_samples(segments[:1], "imu"))
     assert got[n_before].flags & FLAG_GAP_BEFORE                     # the first sample after the replug
@@ -225,7 +225,9 @@ def test_record_command_duration_auto_and_unplug_without_reconnect(tmp_path):
     assert last.startswith("imurig record: error:") and "--no-reconnect" in last
     rec = read_recording(out)
     assert not rec.truncated
-    assert [e["event"] for _, e in rec.events][-2:] == ["error", "close"]
+    kinds = [e["event"] for _, e in rec.events]
+    assert kinds[:2] == ["detected", "open"] and kinds[-2:] == ["error", "close"]
+    assert rec.events[0][1]["baud"] == 115200 and rec.events[0][1]["frames_by_baud"]["115200"] > 0
 
 
 @pytest.mark.parametrize("args, message", [

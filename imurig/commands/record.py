@@ -74,6 +74,7 @@ def run(args) -> int:
         raise InputError("--port: the same port is given twice")
 
     settings = []   # (port, baud, protocol)
+    detections = []
     for port in args.port:
         port_baud, protocol = baud, args.protocol
         if port_baud is None:
@@ -82,6 +83,7 @@ def run(args) -> int:
             if found.baud is None:
                 raise InputError(f"{found.note}; give --baud and --protocol if you know them")
             port_baud, protocol = found.baud, found.protocol
+            detections.append(found)
         settings.append((port, port_baud, protocol))
 
     metadata = {"imurig_version": __version__, "host": socket.gethostname(),
@@ -92,6 +94,9 @@ def run(args) -> int:
                 "protocol": ",".join(p for _, _, p in settings)}
     writer = RecordingWriter(out, metadata=metadata)
     recorder = LockedRecorder(writer)
+    for found in detections:
+        recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud, protocol=found.protocol,
+                             frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
     sources: list[SerialSource] = []
     stopped_by = "duration"
     status = 0
