@@ -230,6 +230,23 @@ def test_record_command_duration_auto_and_unplug_without_reconnect(tmp_path):
     assert rec.events[0][1]["baud"] == 115200 and rec.events[0][1]["frames_by_baud"]["115200"] > 0
 
 
+def test_record_command_wrong_baud_suggests_the_right_one(tmp_path):
+    """Recorded at 115200 from a 460800 device: the bytes are kept, the wrong rate is reported while recording,
+    and at the end the command tries the other rates and names the one that works."""
+    feeder = PtyFeeder(broad_chunks(600), speed=1.0, device_baud=460800, wait_for_reader=False)
+    feeder.start()
+    out = tmp_path / "r.mcap"
+    try:
+        proc = run_cli("record", "--port", feeder.port_path, "--baud", "115200", "--protocol", "xsens",
+                       "-o", str(out), "--duration", "1.5")
+    finally:
+        feeder.close()
+    assert "wrong baud rate or protocol? try --baud auto" in proc.stderr
+    assert "no valid xsens frame at 115200 baud, but" in proc.stderr and "use --baud 460800" in proc.stderr
+    rec = read_recording(out)
+    assert sum(len(d) for _, d in rec.raw[feeder.port_path.strip("/")]) > 4096 and not rec.samples
+
+
 @pytest.mark.parametrize("args, message", [
     (("--port", "/dev/ttyNOPE0", "--baud", "115200", "--protocol", "xsens"), "/dev/ttyNOPE0: no such serial port"),
     (("--port", "/dev/ttyNOPE0"), "/dev/ttyNOPE0: no such serial port"),

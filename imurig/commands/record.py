@@ -144,10 +144,29 @@ def run(args) -> int:
     for src in sources:
         print(f"imurig record: {src.status.summary()}", file=sys.stderr)
     print(f"imurig record: {out}: recording closed ({stopped_by})", file=sys.stderr)
+    for src in sources:
+        _suggest_baud(src)
     if status:
         lost = "; ".join(s.status.last_error for s in sources if not s.running and s.status.last_error)
         raise InputError(f"{lost} (recording kept in {out}; drop --no-reconnect to reopen the port on its own)")
     return 0
+
+
+def _suggest_baud(src: SerialSource) -> None:
+    """Bytes came but never a valid frame: try the other rates now that the port is free, and say what works."""
+    st = src.status
+    if st.samples or not st.bytes_in:
+        return
+    try:
+        found = detect_baud(src.port, src.protocol)
+    except InputError:
+        return                                      # the port has gone: nothing more to learn
+    if found.baud is not None and found.baud != src.baud:
+        print(f"imurig record: {src.port}: no valid {src.protocol} frame at {src.baud} baud, but {found.note}: "
+              f"use --baud {found.baud}", file=sys.stderr)
+    else:
+        print(f"imurig record: {src.port}: no valid {src.protocol} frame at {src.baud} baud; {found.note}",
+              file=sys.stderr)
 
 
 def _raise_interrupt(signum, frame) -> None:
