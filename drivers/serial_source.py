@@ -268,6 +268,7 @@ class SerialSource:
         self.thread_cpu_s = 0.0           # CPU time of the reader thread, set when it ends
 
         self._serial = None
+        self._fd: int | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -408,6 +409,7 @@ class SerialSource:
         identity = port_info(path)
         if identity is not None:
             self.port_identity = identity
+        self._fd = _posix_fd(ser)     # None: no select (not POSIX), plain read(max(1, in_waiting))
         self._serial = ser
         with self._lock:
             self._connected = True
@@ -448,17 +450,14 @@ class SerialSource:
     def _run(self) -> None:
         import serial
 
-        fd_owner, fd = None, -1       # fd None: no select (non-POSIX), plain read(max(1, in_waiting))
         try:
             while not self._stop.is_set():
                 if self._serial is None:
                     if not self.reconnect or not self._reopen():
                         break
                     continue
-                ser = self._serial
+                ser, fd = self._serial, self._fd
                 try:
-                    if fd is not None and ser is not fd_owner:
-                        fd_owner, fd = ser, _posix_fd(ser)
                     # Wait for the first byte without taking it, so that one read takes what arrived together
                     # (read(1) first would split every burst in two). An unplugged port selects readable and
                     # then fails in read(): pyserial's "readiness to read but returned no data".

@@ -11,6 +11,7 @@ from __future__ import annotations
 import multiprocessing
 import resource
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -37,15 +38,17 @@ def peak_rss_mb() -> float:
 
 
 def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_period_s: float = 0.001,
-             progress=None, progress_every_s: float = 60.0) -> dict:
+             progress=None, progress_every_s: float = 60.0, record_to: str | Path | None = None) -> dict:
     """Feed ``n_sensors`` ptys at ``rate_hz`` for ``seconds`` and read them live; return the counts and costs.
+    With ``record_to``, every source also records into that MCAP file (raw reads, events, sample copies).
 
     Figures: ``sent``/``received``/``lost`` (summed over sensors), ``gaps`` (samples flagged gap-before),
     ``queue_dropped``, ``checksum_errors``, ``reader_cpu_pct_per_sensor`` (reader thread CPU / wall time),
     ``process_cpu_pct_per_sensor`` (all of this process, drain loop included), RSS at start and end (MB).
     """
     from drivers.pty_feeder import feed_sensors_process
-    from drivers.serial_source import SerialSource
+    from drivers.recording import RecordingWriter
+    from drivers.serial_source import LockedRecorder, SerialSource
 
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
@@ -53,11 +56,14 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
                        args=(child, n_sensors, rate_hz, seconds, write_period_s, MOTION_LOG), daemon=True)
     proc.start()
     sources = []
+    writer = RecordingWriter(record_to) if record_to is not None else None
+    recorder = LockedRecorder(writer) if writer is not None else None
     try:
         if not parent.poll(60):
             raise RuntimeError("feeder process did not start")
         paths = parent.recv()
-        sources = [SerialSource(p, 115200, "xsens", sensor_id=f"s{i}").start() for i, p in enumerate(paths)]
+        sources = [SerialSource(p, 115200, "xsens", sensor_id=f"s{i}", recorder=recorder).start()
+                   for i, p in enumerate(paths)]
         received = [0] * n_sensors
         last_counter = [None] * n_sensors
         breaks = 0
@@ -104,6 +110,8 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         for src in sources:
             if src.running:
                 src.stop()
+        if writer is not None:
+            writer.close()
         if proc.is_alive():
             proc.kill()
     sent = sum(counts["sent"])
@@ -171,6 +179,15 @@ def run(quick: bool = False) -> dict:
         if ok:
             best = max(best, n)
     loads = tuple(int(n) for n in per_load)
+    # Peer: the same 4-sensor load with every source recording to one MCAP file.
+    with tempfile.TemporaryDirectory() as tmp:
+        rec_runs = [run_load(4, seconds, record_to=Path(tmp) / f"bench{i}.mcap") for i in range(repeats)]
+        recording_mb = (Path(tmp) / "bench0.mcap").stat().st_size / 1e6
+    recording = {
+        "no_loss": all(no_loss(r) for r in rec_runs), "lost": [r["lost"] for r in rec_runs],
+        "process_cpu_pct_per_sensor": _stat([r["process_cpu_pct_per_sensor"] for r in rec_runs]),
+        "file_mb_per_min_per_sensor": round(recording_mb / seconds * 60 / 4, 2),
+    }
     # CPU % of one core per sensor at RATE_HZ -> µs of CPU per sample
     live_us = {n: f["process_cpu_pct_per_sensor"]["median"] * 1e4 / RATE_HZ for n, f in per_load.items()}
     peer = decode_only_cpu_us_per_sample(2000 if quick else 20000, repeats)
@@ -184,6 +201,10 @@ def run(quick: bool = False) -> dict:
         "live_cpu_us_per_sample": {"imurig_live_1_sensor": round(one, 2),
                                    "by_load": {n: round(v, 2) for n, v in live_us.items()}},
         "decode_only_cpu_us_per_sample": _stat(peer),
+        "recording_4_sensors": recording,
+        "recording_over_not_recording_cpu": round(recording["process_cpu_pct_per_sensor"]["median"]
+                                                  / per_load["4"]["process_cpu_pct_per_sensor"]["median"], 2)
+        if "4" in per_load else None,
         "live_over_decode_only": round(one / statistics.median(peer), 2),
     }
 
@@ -200,6 +221,11 @@ def _table(figures: dict) -> str:
     lines.append(f"CPU per sample: live {figures['live_cpu_us_per_sample']['imurig_live_1_sensor']} µs, decode only "
                  f"{peer['median']} µs (min {peer['min']}, max {peer['max']}): live/decode-only = "
                  f"{figures['live_over_decode_only']}x")
+    rec = figures["recording_4_sensors"]
+    lines.append(f"4 sensors recording to MCAP: no loss {rec['no_loss']}, process CPU "
+                 f"{rec['process_cpu_pct_per_sensor']['median']} %/sensor "
+                 f"({figures['recording_over_not_recording_cpu']}x not recording), "
+                 f"{rec['file_mb_per_min_per_sensor']} MB per minute per sensor")
     return "\n".join(lines)
 
 
