@@ -259,6 +259,14 @@ def test_record_command_user_errors(tmp_path, args, message):
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr
 
 
+def test_record_command_keeps_an_existing_recording(tmp_path):
+    out = tmp_path / "session.mcap"
+    out.write_bytes(b"an earlier session")
+    proc = run_cli("record", "--port", "/dev/ttyNOPE0", "-o", str(out), check=False)
+    assert proc.returncode == 1 and "already exists; give another -o, or --overwrite" in proc.stderr
+    assert out.read_bytes() == b"an earlier session"
+
+
 def test_devices_command_lists_what_pyserial_sees():
     proc = run_cli("devices", "--json")
     listed = [json.loads(line) for line in proc.stdout.splitlines()]

@@ -36,6 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-reconnect", action="store_true", help="stop when a port is lost instead of reopening")
     p.add_argument("--configure", action="store_true",
                    help="send the protocol's start command after opening (Xsens GoToMeasurement)")
+    p.add_argument("--overwrite", action="store_true", help="replace F.mcap if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(run=run)
 
@@ -67,6 +68,10 @@ def run(args) -> int:
     out = Path(args.output)
     if not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
+    if out.is_dir():
+        raise InputError(f"{out}: is a folder; give a file name such as {out / 'session.mcap'}")
+    if out.exists() and not args.overwrite:
+        raise InputError(f"{out}: already exists; give another -o, or --overwrite to replace it")
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     baud = _parse_baud(args.baud)
@@ -92,7 +97,10 @@ def run(args) -> int:
                 "ports": ",".join(p for p, _, _ in settings),
                 "baud": ",".join(str(b) for _, b, _ in settings),
                 "protocol": ",".join(p for _, _, p in settings)}
-    writer = RecordingWriter(out, metadata=metadata)
+    try:
+        writer = RecordingWriter(out, metadata=metadata)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot write the recording ({exc.strerror})") from exc
     recorder = LockedRecorder(writer)
     for found in detections:
         recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud, protocol=found.protocol,
