@@ -564,8 +564,10 @@ class SerialSource:
         """Back off and retry until the device is back (True) or the source is stopped (False)."""
         delay = self.backoff_initial_s
         attempts = 0
+        delays: list[float] = []
         while not self._stop.wait(delay):
             attempts += 1
+            delays.append(delay)
             path = self._find_device()
             if path is not None:
                 try:
@@ -577,7 +579,8 @@ class SerialSource:
                     with self._lock:
                         self._reconnects += 1
                     self._event("reconnect", time.monotonic(), f"{self.port}: reopened {path} after "
-                                f"{attempts} attempts", device=path, attempts=attempts)
+                                f"{attempts} attempts", device=path, attempts=attempts,
+                                retry_delays_s=[round(d, 3) for d in delays])
                     return True
             delay = min(delay * 2, self.backoff_max_s)
         return False

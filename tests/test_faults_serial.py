@@ -9,6 +9,7 @@ import os
 import random
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -303,3 +304,33 @@ def test_reconnect_finds_the_device_by_usb_serial_number_on_a_new_path(monkeypat
             os.close(blocker[1])
     got = src.drain()
     assert without_gap_flag(got) == without_gap_flag(reference_samples(feeder.written_segments(), "imu"))
+
+
+def test_backoff_doubles_up_to_its_cap_and_stop_ends_the_wait(tmp_path):
+    """The cable stays out for a while: retries wait 0.04, 0.08, 0.16, 0.16 … s (doubling, capped), the port is
+    reopened once it is back; a second outage that never ends does not keep stop() waiting."""
+    link = tmp_path / "ttyIMU"
+    feeder = PtyFeeder(broad_chunks(400), speed=1.0, link=link)
+    src = SerialSource(str(link), 115200, "xsens", backoff_initial_s=0.04, backoff_max_s=0.16).start()
+    feeder.start()
+    try:
+        assert wait_until(lambda: src.status.samples > 0)
+        feeder.unplug()
+        assert src.wait_for_event("error", 5.0) is not None
+        time.sleep(0.8)                       # the outage: a few retries find nothing
+        feeder.replug()
+        reconnect = src.wait_for_event("reconnect", 5.0)
+        assert reconnect is not None
+        delays = reconnect.fields["retry_delays_s"]
+        assert len(delays) >= 5 and delays[:4] == [0.04, 0.08, 0.16, 0.16] and set(delays[2:]) == {0.16}
+        assert wait_until(lambda: src.wait_for_event("gap", 0.01) is not None)
+        feeder.unplug()                       # and now for good
+        assert src.wait_for_event("error", 5.0, after=1) is not None
+        t = time.monotonic()
+        src.stop()
+        assert time.monotonic() - t < 1.0
+    finally:
+        src.stop()
+        feeder.close()
+    kinds = [e.kind for e in src.events]
+    assert kinds.count("reconnect") == 1 and kinds[-1] == "close" and not src.status.connected
