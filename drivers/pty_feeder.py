@@ -360,15 +360,16 @@ def _broad_motion(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, write_period_s: float,
                          motion_log: str) -> None:
-    """Body of the feeder process: make ``n_sensors`` ptys, send their paths on ``conn``, wait for ``"go"``, write
-    each sensor's frames every ``write_period_s`` for ``seconds``, send per-sensor counts (frames sent, bytes
-    overrun), and keep the ptys open until ``"close"`` so the reader can take the last bytes."""
+    """Body of the feeder process: make ``n_sensors`` ptys, send their paths on ``conn``, wait for ``("go", t0)``
+    (``t0`` from ``time.monotonic``, one clock for every process: frame k is due at ``t0 + (k + 1) / rate_hz``),
+    write each sensor's frames every ``write_period_s`` for ``seconds``, send per-sensor counts (frames sent,
+    bytes overrun), and keep the ptys open until ``"close"`` so the reader can take the last bytes."""
     gyro, accel = _broad_motion(motion_log)
     feeders = [PtyFeeder([], wait_for_reader=False, keep_written=False) for _ in range(n_sensors)]
     sims = [SimulatedXsens(rate_hz, np.roll(gyro, 1000 * i, axis=0), accel) for i in range(n_sensors)]
     conn.send([f.port_path for f in feeders])
-    assert conn.recv() == "go"
-    t0 = time.monotonic()
+    go, t0 = conn.recv()          # ("go", start time): time.monotonic is one clock for every process
+    assert go == "go"
     cpu0 = time.process_time()
     end = t0 + seconds
     while True:
@@ -380,7 +381,7 @@ def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, w
         if now >= end:
             break
         time.sleep(max(0.0, write_period_s - (time.monotonic() - now)))
-    conn.send({"sent": [s.sent for s in sims], "overrun_bytes": [f.overrun_bytes for f in feeders],
+    conn.send({"t0": t0, "sent": [s.sent for s in sims], "overrun_bytes": [f.overrun_bytes for f in feeders],
                "feeder_cpu_s": time.process_time() - cpu0, "seconds": time.monotonic() - t0})
     conn.recv()
     for f in feeders:

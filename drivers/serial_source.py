@@ -238,13 +238,18 @@ class SerialSource:
         Send the protocol's start command after opening (Xsens GoToMeasurement).
     decoder_options : dict, optional
         Keyword options for the decoder.
+    tap : callable, optional
+        ``tap(samples, rx_time_s)``, called in the reader thread with the samples each read completed and that
+        read's host receive time (s, ``time.monotonic``), before they are queued. Keep it quick: it runs on the
+        reader's time (latency measurements, a per-sample consumer that must not wait for the next frame).
     """
 
     def __init__(self, port: str, baud: int | str | None, protocol: str, *, sensor_id: str | None = None,
                  recorder=None, queue_size: int = 1 << 16, exclusive: bool = True, reconnect: bool = True,
                  configure: bool = False, decoder_options: dict | None = None, record_samples: bool = True,
                  read_timeout_s: float = READ_TIMEOUT_S, stale_after_s: float = STALE_AFTER_S,
-                 backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S) -> None:
+                 backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S,
+                 tap=None) -> None:
         self.port = str(port)
         self.baud = None if baud in (None, "auto") else int(baud)
         self.protocol = protocol
@@ -258,6 +263,7 @@ class SerialSource:
         self.configure = configure
         self.decoder_options = dict(decoder_options or {})
         self.record_samples = record_samples
+        self.tap = tap
         self.read_timeout_s = read_timeout_s
         self.stale_after_s = stale_after_s
         self.backoff_initial_s = backoff_initial_s
@@ -520,6 +526,8 @@ class SerialSource:
         if self.recorder is not None and self.record_samples:
             for s in samples:
                 self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+        if self.tap is not None:
+            self.tap(samples, now)
         dropped = 0
         with self._lock:
             queue = self._queue

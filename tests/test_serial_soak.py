@@ -18,3 +18,5 @@ def test_short_soak_four_sensors_at_1khz_loses_nothing():
     assert figures["counter_breaks"] == 0 and figures["gaps"] == 0 and figures["queue_dropped"] == 0
     assert figures["rss_end_mb"] < figures["rss_start_mb"] + 20       # no per-sample growth
     assert 0 < figures["reader_cpu_pct_per_sensor"] < 50
+    latency = figures["latency_ms"]          # device due time -> sample ready, over every read
+    assert latency["reads"] > 4 * 12 * 100 and 0 <= latency["median"] <= latency["p99"] <= latency["max"]

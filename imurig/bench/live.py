@@ -15,10 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from drivers.sample import FLAG_GAP_BEFORE
 
 RATE_HZ = 1000.0
 DRAIN_PERIOD_S = 1 / 60
+LATENCY_BINS = 100_000            # 10 µs bins up to 1 s
 MOTION_LOG = str(Path(__file__).resolve().parents[2] / "replay_logs" / "broad07_xsens.mcap")
 
 
@@ -62,7 +65,15 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         if not parent.poll(60):
             raise RuntimeError("feeder process did not start")
         paths = parent.recv()
-        sources = [SerialSource(p, 115200, "xsens", sensor_id=f"s{i}", recorder=recorder).start()
+        # Latency of the last sample of each read, device due time -> received, in 10 µs bins (bounded memory).
+        histogram = np.zeros(LATENCY_BINS, dtype=np.int64)
+        period_s = 1.0 / rate_hz
+
+        def tap(samples, rx_time_s: float) -> None:
+            latency_s = rx_time_s - (t_start + (samples[-1].counter + 1) * period_s)
+            histogram[min(max(int(latency_s * 1e5), 0), LATENCY_BINS - 1)] += 1
+
+        sources = [SerialSource(p, 115200, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=tap).start()
                    for i, p in enumerate(paths)]
         received = [0] * n_sensors
         last_counter = [None] * n_sensors
@@ -71,7 +82,8 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         rss_start = rss_mb()
         peak_start = peak_rss_mb()
         cpu0, t0 = time.process_time(), time.monotonic()
-        parent.send("go")
+        t_start = time.monotonic() + 0.02          # the feeder's clock starts here (read by tap at call time)
+        parent.send(("go", t_start))
         counts = None
         next_progress = t0 + progress_every_s
         while True:
@@ -125,9 +137,21 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         "reader_cpu_pct_per_sensor": round(100 * statistics.mean(reader_cpu) / wall, 2),
         "process_cpu_pct_per_sensor": round(100 * cpu / wall / n_sensors, 2),
         "feeder_cpu_pct": round(100 * counts["feeder_cpu_s"] / wall, 1),
+        "latency_ms": _percentiles(histogram),
         "rss_start_mb": round(rss_start, 1), "rss_end_mb": round(rss_mb(), 1),
         "peak_rss_start_mb": round(peak_start, 1), "peak_rss_end_mb": round(peak_rss_mb(), 1),
     }
+
+
+def _percentiles(histogram: np.ndarray) -> dict:
+    """Median, 99th percentile and max (ms) of a latency histogram in 10 µs bins."""
+    total = int(histogram.sum())
+    if not total:
+        return {"median": float("nan"), "p99": float("nan"), "max": float("nan"), "reads": 0}
+    cum = np.cumsum(histogram)
+    at = lambda q: round(float(np.searchsorted(cum, q * total)) * 0.01, 2)   # noqa: E731
+    return {"median": at(0.5), "p99": at(0.99), "max": round(float(np.flatnonzero(histogram)[-1]) * 0.01, 2),
+            "reads": total}
 
 
 def no_loss(figures: dict) -> bool:
@@ -175,6 +199,8 @@ def run(quick: bool = False) -> dict:
             "reader_cpu_pct_per_sensor": _stat([r["reader_cpu_pct_per_sensor"] for r in runs]),
             "process_cpu_pct_per_sensor": _stat([r["process_cpu_pct_per_sensor"] for r in runs]),
             "reads_per_s_per_sensor": _stat([r["reads_per_s_per_sensor"] for r in runs]),
+            "latency_ms_median": _stat([r["latency_ms"]["median"] for r in runs]),
+            "latency_ms_p99": _stat([r["latency_ms"]["p99"] for r in runs]),
         }
         if ok:
             best = max(best, n)
@@ -194,6 +220,9 @@ def run(quick: bool = False) -> dict:
     one = live_us[str(loads[0])]
     return {
         "sensors_1khz_no_loss": best,
+        # device -> sample ready to drain, 4 sensors at 1 kHz (frames written by the device every ~1 ms)
+        "latency_ms": {"median": per_load[str(4 if "4" in per_load else loads[0])]["latency_ms_median"]["median"],
+                       "p99": per_load[str(4 if "4" in per_load else loads[0])]["latency_ms_p99"]["median"]},
         "no_loss_at_every_load_tried": best == loads[-1],    # then the capacity is at least this
         "sensors_tried": list(loads),
         "seconds_per_run": seconds,
@@ -213,10 +242,12 @@ def _table(figures: dict) -> str:
     at_least = "at least " if figures["no_loss_at_every_load_tried"] else ""
     lines = [f"sensors at 1 kHz kept with no loss: {at_least}{figures['sensors_1khz_no_loss']} "
              f"(tried {figures['sensors_tried']}, {figures['seconds_per_run']} s runs)",
-             f"{'sensors':>8} {'no loss':>8} {'reader CPU %/sensor':>20} {'process CPU %/sensor':>21} {'reads/s':>9}"]
+             f"{'sensors':>8} {'no loss':>8} {'reader CPU %/sensor':>20} {'process CPU %/sensor':>21} {'reads/s':>9}"
+             f" {'latency ms median':>18} {'p99':>7}"]
     for n, f in figures["loads"].items():
         lines.append(f"{n:>8} {str(f['no_loss']):>8} {f['reader_cpu_pct_per_sensor']['median']:>20} "
-                     f"{f['process_cpu_pct_per_sensor']['median']:>21} {f['reads_per_s_per_sensor']['median']:>9}")
+                     f"{f['process_cpu_pct_per_sensor']['median']:>21} {f['reads_per_s_per_sensor']['median']:>9}"
+                     f" {f['latency_ms_median']['median']:>18} {f['latency_ms_p99']['median']:>7}")
     peer = figures["decode_only_cpu_us_per_sample"]
     lines.append(f"CPU per sample: live {figures['live_cpu_us_per_sample']['imurig_live_1_sensor']} µs, decode only "
                  f"{peer['median']} µs (min {peer['min']}, max {peer['max']}): live/decode-only = "
