@@ -1,7 +1,8 @@
-"""The pyvista scene: a frame-driven ribbon along the traced path, the body axes, a colour bar."""
-from __future__ import annotations
+"""The pyvista scene: the sphere of reach, the body frame, swept ribbons, the colour bar, HUD and help.
 
-from pathlib import Path
+Only this module and :mod:`viz.view` import pyvista, lazily. Everything here takes numpy arrays.
+"""
+from __future__ import annotations
 
 import numpy as np
 
@@ -9,6 +10,11 @@ from viz.offscreen import prefer_offscreen
 from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
 
 RIBBON_CMAP = "viridis"
+BACKGROUND_TOP = "#f7f9fc"
+BACKGROUND_BOTTOM = "#dfe6ee"
+AXIS_COLOURS = ("#d62728", "#2ca02c", "#1f5fd6")   # body x, y, z
+TEXT_COLOUR = "#1b2733"
+FIXED_CAMERA = [(3.1, -3.3, 2.3), (0.0, 0.0, 0.05), (0.0, 0.0, 1.0)]
 
 
 def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
@@ -22,31 +28,63 @@ def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
     return mesh
 
 
-def render_orientations(t_s: np.ndarray, q_ref_body: np.ndarray, screenshot: str | Path | None = None,
-                        window_size: tuple[int, int] = (1024, 768), title: str = "imurig") -> None:
-    """Show (or, with ``screenshot``, render offscreen to a PNG) the ribbon of an orientation series."""
+def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), title: str = "imurig"):
+    """A plotter set up for the view (EGL offscreen when there is no display; MSAA off offscreen)."""
     prefer_offscreen()
     import pyvista as pv
 
-    off_screen = screenshot is not None
-    plotter = pv.Plotter(off_screen=off_screen, window_size=window_size, title=title)
+    plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title)
     if off_screen:
         plotter.ren_win.SetMultiSamples(0)   # MSAA costs 3-4x in software rendering
-    plotter.set_background("white")
-    mesh = ribbon_mesh(t_s, q_ref_body)
-    plotter.add_mesh(mesh, scalars="time_s", cmap=RIBBON_CMAP, ambient=0.45, diffuse=0.6, specular=0.1,
-                     scalar_bar_args={"title": "time (s)", "color": "black", "vertical": True,
-                                      "position_x": 0.88, "position_y": 0.2, "height": 0.6})
-    plotter.add_mesh(pv.Sphere(radius=0.02), color="grey")
-    end = q_ref_body[-1]
-    from rig import quat
-    for axis, colour in zip(np.eye(3), ("red", "green", "blue")):
-        tip = quat.rotate(end, axis) * 0.6
-        plotter.add_mesh(pv.Arrow(start=(0, 0, 0), direction=tip, scale=0.6), color=colour)
-    plotter.add_axes(color="black")
-    plotter.camera_position = [(2.6, -2.6, 2.0), (0, 0, 0), (0, 0, 1)]
-    if off_screen:
-        plotter.screenshot(str(screenshot))
-        plotter.close()
-    else:
-        plotter.show()
+    return plotter
+
+
+def add_reach(plotter, radius: float = 1.0) -> None:
+    """The sphere a unit pointer's tip can reach: its inside faintly shaded (front faces culled, so it never
+    hides the ribbon), latitude/longitude lines every 30°, the equator and the world z axis a little stronger."""
+    import pyvista as pv
+
+    shell = pv.Sphere(radius=radius * 1.002, theta_resolution=72, phi_resolution=36)
+    plotter.add_mesh(shell, color="#e9eef5", culling="front", ambient=0.6, diffuse=0.4, specular=0.0,
+                     name="reach_shell", pickable=False)
+    lines = []
+    phi = np.linspace(0, 2 * np.pi, 121)
+    for lat_deg in (-60, -30, 30, 60):
+        lat = np.radians(lat_deg)
+        lines.append(radius * np.stack([np.cos(lat) * np.cos(phi), np.cos(lat) * np.sin(phi),
+                                        np.full_like(phi, np.sin(lat))], axis=1))
+    theta = np.linspace(-np.pi / 2, np.pi / 2, 61)
+    for lon_deg in range(0, 180, 30):
+        lon = np.radians(lon_deg)
+        half = np.stack([np.cos(theta) * np.cos(lon), np.cos(theta) * np.sin(lon), np.sin(theta)], axis=1)
+        lines.append(radius * np.vstack([half, -half[::-1] * [1, 1, -1]]))
+    grid = pv.MultipleLines(lines[0])
+    for pts in lines[1:]:
+        grid = grid.merge(pv.MultipleLines(pts))
+    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="reach_grid", pickable=False, lighting=False)
+    equator = pv.MultipleLines(radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1))
+    plotter.add_mesh(equator, color="#8d9bb0", line_width=2, name="reach_equator", lighting=False)
+    zaxis = pv.Line((0, 0, -radius * 1.15), (0, 0, radius * 1.15))
+    plotter.add_mesh(zaxis, color="#8d9bb0", line_width=1, name="world_z", lighting=False)
+
+
+def body_frame_meshes(length: float = 1.0):
+    """Arrows along body x (the pointer, full length), y and z (shorter), at identity; move them with
+    ``actor.user_matrix``. Returns (mesh, colour) pairs."""
+    import pyvista as pv
+
+    out = []
+    for axis, colour, scale in zip(np.eye(3), AXIS_COLOURS, (length, 0.45 * length, 0.45 * length)):
+        arrow = pv.Arrow(start=(0, 0, 0), direction=axis, scale=scale, tip_length=0.12 / (scale / length),
+                         tip_radius=0.035 / (scale / length), shaft_radius=0.012 / (scale / length))
+        out.append((arrow, colour))
+    return out
+
+
+def pose_matrix(rotation: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+    """4×4 homogeneous transform from a 3×3 rotation (columns: body axes in world) and an origin."""
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    if origin is not None:
+        m[:3, 3] = origin
+    return m

@@ -1,34 +1,54 @@
-"""``imurig replay LOG [--speed X] [--screenshot PNG] [--movie MP4]``: a recording through the decoder to the view."""
+"""``imurig replay LOG``: a recording through the live decoder into the ribbon view (window, PNG or movie)."""
 from __future__ import annotations
 
 import sys
 
-from drivers.capture import decode_capture, open_capture
+from drivers.capture import open_capture
 from drivers.protocols import PROTOCOLS, make_decoder
-from drivers.sample import samples_to_block
-from imurig.errors import InputError, NotYetAvailable
-from rig.integrate import integrate
+from imurig.errors import InputError
+
+COLOURS = ("time", "speed")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("replay", help="replay a recording in the ribbon view (or render it to a PNG)",
+    p = sub.add_parser("replay", help="replay a recording in the ribbon view (or render it to a PNG or movie)",
                        description="Replay a recording (.mcap) or a raw byte capture through the same decoder "
-                                   "as live, integrate it and show the ribbon swept by the body.")
+                                   "as live, integrate it and show the ribbon swept by the body. Times (--at) are "
+                                   "replay positions: seconds from the start of the recording, at the pace the "
+                                   "bytes were received.")
     p.add_argument("log", metavar="LOG", help=".mcap recording or raw byte capture")
     p.add_argument("--protocol", choices=sorted(PROTOCOLS),
                    help="wire protocol (default: the one the recording names)")
     p.add_argument("--port", help="raw channel of a recording with several ports")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1: real time)")
-    p.add_argument("--screenshot", metavar="PNG", help="render offscreen after the whole log, save PNG, exit")
-    p.add_argument("--movie", metavar="MP4", help="render the replay offscreen to a movie")
+    p.add_argument("--screenshot", metavar="PNG", help="render offscreen at --at (default: the end), save, exit")
+    p.add_argument("--movie", metavar="MP4|GIF", help="render the replay offscreen to a movie (paced by --speed)")
+    p.add_argument("--at", type=float, metavar="T", help="replay position in s for --screenshot; end of --movie")
+    p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
+    p.add_argument("--size", default="1024x768", metavar="WxH", help="window/image size in pixels (default 1024x768)")
+    p.add_argument("--colour", choices=COLOURS, default="time", help="colour the ribbon by time or angular speed")
+    p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
+    p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
     p.set_defaults(run=run)
 
 
+def parse_size(text: str) -> tuple[int, int]:
+    """``"800x600"`` -> (800, 600), or an InputError naming --size."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        w = h = 0
+    if w < 64 or h < 64:
+        raise InputError(f"--size takes WIDTHxHEIGHT in pixels, each at least 64 (e.g. 1024x768), got {text!r}")
+    return w, h
+
+
 def run(args) -> int:
-    if args.movie:
-        raise NotYetAvailable("--movie is not yet available (issue 5); use --screenshot PNG")
     if args.speed <= 0:
         raise InputError(f"--speed must be > 0, got {args.speed}")
+    if args.fps <= 0:
+        raise InputError(f"--fps must be > 0, got {args.fps}")
+    size = parse_size(args.size)
     capture = open_capture(args.log, port=args.port)
     protocol = args.protocol
     if protocol is None:
@@ -36,17 +56,36 @@ def run(args) -> int:
         if protocol is None:
             raise InputError(f"{args.log}: the log does not name its protocol; give --protocol "
                              f"({', '.join(sorted(PROTOCOLS))})")
-    decoder = make_decoder(protocol, sensor_id=capture.port)
-    samples = decode_capture(capture, decoder)
-    block = samples_to_block(samples)
-    if len(block) < 2:
-        raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} ({decoder.stats.summary()})")
-    q, report = integrate(block.t_s, block.gyro_rad_s)
-    t = block.t_s[report.kept_indices]
-    print(f"imurig replay: {args.log}: {decoder.stats.summary()}; {report.summary()}", file=sys.stderr)
-    from viz.scene import render_orientations
+    from viz.sources import ReplayClock, ReplaySource
 
-    render_orientations(t, q, screenshot=args.screenshot, title=f"imurig replay {args.log}")
+    offscreen = bool(args.screenshot or args.movie)
+    clock = ReplayClock(args.speed)
+    source = ReplaySource(capture, make_decoder(protocol, sensor_id=capture.port), clock)
+    gyro = sum(1 for s in source._samples if s.gyro_rad_s is not None)
+    if gyro < 2:
+        raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} "
+                         f"({source.decoder_stats.summary()})")
+    print(f"imurig replay: {args.log}: {source.decoder_stats.summary()}; {source.duration_s:.2f} s",
+          file=sys.stderr)
+    from viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
+    from viz.scene import new_plotter
+    from viz.view import RibbonView, ViewOptions
+
+    options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow,
+                          title=f"imurig replay {capture.path.name}")
+    if offscreen:
+        options.frozen_budget = 1_000_000   # a still can afford every ring
+    plotter = new_plotter(offscreen, size, options.title)
+    view = RibbonView(plotter, source, options, clock=clock)
     if args.screenshot:
+        screenshot_at(view, source, args.at, args.screenshot)
         print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
+    if args.movie:
+        n = write_movie(view, source, args.movie, args.speed, fps=args.fps, end_s=args.at)
+        print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
+    if offscreen:
+        plotter.close()
+        return 0
+    bind_replay_keys(view, source)
+    run_window(view)
     return 0

@@ -1,0 +1,300 @@
+"""The real-time ribbon view: one loop for live ports and replays.
+
+Once per frame :meth:`RibbonView.step` drains every pending sample from the source (on the GUI thread),
+integrates each sensor's new rates, appends only the new rings to its trail (:class:`viz.trail.StreamingSweep`),
+moves the body frame and rewrites the HUD; the caller renders. The same view renders offscreen for screenshots,
+movies, tests and the benchmark.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from drivers.sample import Sample
+from viz import scene
+from viz.ribbon import BODY_X, pointer_tip_path, quat_to_matrices, ribbon_profile, tube_profile
+from viz.stream import SensorTrack
+from viz.trail import StreamingSweep
+
+COLOUR_MODES = {"time": "time (s)", "speed": "angular speed (deg/s)", "error": "error vs reference (deg)"}
+
+HELP_TEXT = ("space  play / pause\n"
+             "+ / -  speed x2 / x0.5\n"
+             ". / ,  step 0.1 s (paused)\n"
+             "right / left  seek +/-5 s\n"
+             "home  restart\n"
+             "f  follow the body / fixed camera\n"
+             "h  this help\n"
+             "q  quit")
+
+
+@dataclass
+class ViewOptions:
+    """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer."""
+
+    colour: str = "time"
+    width: float = 0.09
+    tube: bool = False
+    tube_radius: float = 0.03
+    follow: bool = False
+    recent_capacity: int = 2048
+    frozen_budget: int = 6000
+    title: str = "imurig"
+    show_help: bool = False
+    reference: Callable[[np.ndarray], np.ndarray] | None = None   # t (rel. s) -> q_ref_body (N, 4), NaN rows
+    speed_range_dps: float = 720.0
+
+
+@dataclass
+class _Body:
+    track: SensorTrack
+    sweep: StreamingSweep
+    actors: list = field(default_factory=list)
+    tip_actor: object = None
+    last_error_deg: float = float("nan")
+
+
+class RibbonView:
+    """The scene and its per-frame update for any source with ``drain()`` and ``status``.
+
+    Parameters
+    ----------
+    plotter : a ``pyvista.Plotter`` (see :func:`viz.scene.new_plotter`).
+    source : the sample source, drained once per :meth:`step`.
+    options : :class:`ViewOptions`.
+    clock : the replay clock, when the source is a replay (the HUD shows its speed and pause state).
+    """
+
+    def __init__(self, plotter, source, options: ViewOptions | None = None, clock=None):
+        self.plotter = plotter
+        self.source = source
+        self.options = options or ViewOptions()
+        if self.options.colour not in COLOUR_MODES:
+            raise ValueError(f"colour must be one of {', '.join(COLOUR_MODES)}, got {self.options.colour!r}")
+        self.clock = clock
+        self.bodies: dict[str, _Body] = {}
+        self.frames = 0
+        self._t_zero: float | None = None
+        self._value_max = 1e-3
+        self._build_scene()
+
+    # ------------------------------------------------------------------ scene
+    def _build_scene(self) -> None:
+        import pyvista as pv
+
+        pl = self.plotter
+        pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
+        scene.add_reach(pl)
+        self._lut = pv.LookupTable(cmap=scene.RIBBON_CMAP)
+        self._lut.scalar_range = (0.0, 1.0)
+        self._title = pl.add_text(self.options.title, position="upper_left", font_size=12,
+                                  color=scene.TEXT_COLOUR, name="title")
+        self._hud = pl.add_text("", position="upper_right", font_size=9, color=scene.TEXT_COLOUR, name="hud",
+                                font="courier")
+        self._help = pl.add_text(HELP_TEXT if self.options.show_help else "h: help", position="lower_left",
+                                 font_size=9, color=scene.TEXT_COLOUR, name="help", font="courier")
+        pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2)
+        pl.camera_position = scene.FIXED_CAMERA
+        pl.camera.view_angle = 30.0
+        self._bar_added = False
+
+    def _body(self, sensor_id: str) -> _Body:
+        body = self.bodies.get(sensor_id)
+        if body is not None:
+            return body
+        import pyvista as pv
+
+        o = self.options
+        if o.tube:
+            profile = tube_profile(o.tube_radius, sides=10)
+            sweep = StreamingSweep(profile, closed=True, normals_profile=profile / o.tube_radius,
+                                   recent_capacity=o.recent_capacity, frozen_budget=o.frozen_budget)
+        else:
+            sweep = StreamingSweep(ribbon_profile(o.width), recent_capacity=o.recent_capacity,
+                                   frozen_budget=o.frozen_budget)
+        body = _Body(SensorTrack(sensor_id), sweep)
+        style = dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.55, diffuse=0.55,
+                     specular=0.2, specular_power=25, show_scalar_bar=False)
+        a1 = self.plotter.add_mesh(sweep.frozen, name=f"frozen_{sensor_id}", **style)
+        a2 = self.plotter.add_mesh(sweep.recent, name=f"recent_{sensor_id}", **style)
+        for a in (a1, a2):
+            a.mapper.lookup_table = self._lut
+            a.mapper.scalar_range = self._lut.scalar_range
+            a.prop.backface_culling = False
+        body.ribbon_actors = (a1, a2)
+        for mesh, colour in scene.body_frame_meshes():
+            body.actors.append(self.plotter.add_mesh(mesh, color=colour, ambient=0.3, specular=0.4,
+                                                     name=f"axis_{sensor_id}_{len(body.actors)}"))
+        body.tip_actor = self.plotter.add_mesh(pv.Sphere(radius=0.035), color="#111111", specular=0.5,
+                                               name=f"tip_{sensor_id}")
+        if not self._bar_added:
+            self.plotter.add_scalar_bar(COLOUR_MODES[o.colour], mapper=a2.mapper, color=scene.TEXT_COLOUR,
+                                        vertical=True, position_x=0.9, position_y=0.12, width=0.05, height=0.5,
+                                        n_labels=5, fmt="%.0f", title_font_size=14, label_font_size=12)
+            self._bar_added = True
+        self.bodies[sensor_id] = body
+        return body
+
+    # ----------------------------------------------------------------- update
+    def step(self) -> int:
+        """Drain the source once and update the scene (not render). Returns how many samples arrived."""
+        samples = self.source.drain()
+        self.ingest(samples)
+        self._update_hud()
+        self.frames += 1
+        return len(samples)
+
+    def ingest(self, samples: list[Sample]) -> None:
+        """Integrate and draw new samples (any number, any mix of sensors)."""
+        by_sensor: dict[str, list[Sample]] = {}
+        for s in samples:
+            by_sensor.setdefault(s.sensor_id, []).append(s)
+        for sensor_id, rows in by_sensor.items():
+            body = self._body(sensor_id)
+            t, q, speed = body.track.ingest(rows)
+            if not len(t):
+                continue
+            if self._t_zero is None:
+                self._t_zero = float(t[0])
+            t_rel = t - self._t_zero
+            values = self._colour_values(body, t_rel, q, speed)
+            body.sweep.append(pointer_tip_path(q), quat_to_matrices(q), values)
+            if np.isfinite(values).any():
+                self._value_max = max(self._value_max, float(np.nanmax(values)))
+            self._move_body(body)
+        if by_sensor:
+            self._update_colour_range()
+            self._update_camera()
+
+    def _colour_values(self, body: _Body, t_rel: np.ndarray, q: np.ndarray, speed_rad_s: np.ndarray) -> np.ndarray:
+        mode = self.options.colour
+        if mode == "speed":
+            return np.degrees(speed_rad_s)
+        ref = self.options.reference
+        if ref is not None:
+            from rig import quat
+
+            err = np.degrees(quat.angle_between_rad(ref(t_rel), q))
+            finite = np.isfinite(err)
+            if finite.any():
+                body.last_error_deg = float(err[finite][-1])
+            if mode == "error":
+                return err
+        return t_rel
+
+    def _update_colour_range(self) -> None:
+        if self.options.colour == "speed":
+            hi = self.options.speed_range_dps
+        else:
+            hi = self._value_max
+        rng = (0.0, max(hi, 1e-3))
+        self._lut.scalar_range = rng
+        for body in self.bodies.values():
+            for a in body.ribbon_actors:
+                a.mapper.scalar_range = rng
+
+    def _move_body(self, body: _Body) -> None:
+        rot = quat_to_matrices(body.track.q[None])[0]
+        m = scene.pose_matrix(rot)
+        for a in body.actors:
+            a.user_matrix = m
+        body.tip_actor.position = rot @ BODY_X
+
+    def _update_camera(self) -> None:
+        if not self.options.follow or not self.bodies:
+            return
+        body = next(iter(self.bodies.values()))
+        tip = quat_to_matrices(body.track.q[None])[0] @ BODY_X
+        direction = tip + np.array([0.0, 0.0, 0.7])
+        direction /= np.linalg.norm(direction)
+        self.plotter.camera_position = [tuple(4.4 * direction), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
+
+    def aim_camera(self, distance: float = 4.7) -> None:
+        """Fixed camera looking at the origin from the side of the sphere where the trails are (world z up)."""
+        pts = [b.sweep.frozen_vertices() for b in self.bodies.values()]
+        pts += [b.sweep.recent_vertices() for b in self.bodies.values()]
+        pts = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 3))]).astype(np.float64)
+        centre = pts.mean(axis=0)
+        horizontal = np.array([centre[0], centre[1], 0.0])
+        if np.linalg.norm(horizontal) < 0.15:
+            self.plotter.camera_position = scene.FIXED_CAMERA
+            return
+        horizontal /= np.linalg.norm(horizontal)
+        # Look from 35° to the side of the trail and 30° above it, so the trail sits off-centre on the near side.
+        side = np.cross([0.0, 0.0, 1.0], horizontal)
+        direction = np.cos(np.radians(35)) * horizontal + np.sin(np.radians(35)) * side
+        elevation = np.clip(centre[2], -0.6, 0.6) + 0.55
+        eye = direction * np.cos(elevation) + np.array([0.0, 0.0, np.sin(elevation)])
+        self.plotter.camera_position = [tuple(distance * eye), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
+
+    def toggle_follow(self) -> None:
+        self.options.follow = not self.options.follow
+        if not self.options.follow:
+            self.plotter.camera_position = scene.FIXED_CAMERA
+        self._update_camera()
+
+    def toggle_help(self) -> None:
+        self.options.show_help = not self.options.show_help
+        self._help.SetText(0, HELP_TEXT if self.options.show_help else "h: help")
+
+    def reset(self) -> None:
+        """Forget every trail and orientation (before a seek): the next samples start from the beginning."""
+        for body in self.bodies.values():
+            body.sweep.clear()
+            body.track = SensorTrack(body.track.sensor_id)
+        self._t_zero = None
+        self._value_max = 1e-3
+
+    # -------------------------------------------------------------------- HUD
+    def hud_text(self) -> str:
+        """The HUD as text (also what the window shows, top right)."""
+        lines = []
+        t_now = None
+        for sid, body in self.bodies.items():
+            tr = body.track
+            if tr.t_last_s is not None and self._t_zero is not None:
+                t_now = tr.t_last_s - self._t_zero
+            rate = tr.sample_rate_hz
+            bias = tr.integrator.bias_rad_s
+            lines.append(f"{sid}: {rate:7.1f} Hz  {tr.samples} samples")
+            lines.append(f"  gaps {tr.integrator.gaps + tr.flagged_gaps}  late/dropped {tr.integrator.dropped}")
+            lines.append(f"  bias [{bias[0]:+.4f} {bias[1]:+.4f} {bias[2]:+.4f}] rad/s")
+            if math.isfinite(body.last_error_deg):
+                lines.append(f"  error {body.last_error_deg:6.2f} deg")
+        st = getattr(self.source, "status", None)
+        if st is not None:
+            port = getattr(st, "port", "")
+            conn = "" if getattr(st, "connected", True) else "  DISCONNECTED"
+            lines.append(f"{port}{conn}")
+            lines.append(f"  checksum errors {getattr(st, 'checksum_errors', 0)}  "
+                         f"skipped {getattr(st, 'bytes_skipped', 0)} B")
+            dropped = getattr(st, "queue_dropped", 0)
+            reconnects = getattr(st, "reconnects", 0)
+            if dropped or reconnects:
+                lines.append(f"  queue dropped {dropped}  reconnects {reconnects}")
+            err = getattr(st, "last_error", "")
+            if err:
+                lines.append(f"  {err[:48]}")
+        if t_now is not None:
+            clock = ""
+            if self.clock is not None:
+                clock = "  paused" if self.clock.paused else f"  x{self.clock.speed:g}"
+            lines.append(f"t = {t_now:8.2f} s{clock}")
+        if hasattr(self.source, "position_s"):
+            lines.append(f"replay {self.source.position_s:7.1f} / {self.source.duration_s:.1f} s")
+        return "\n".join(lines)
+
+    def _update_hud(self) -> None:
+        self._hud.SetText(3, self.hud_text())   # 3: upper right corner
+
+    # -------------------------------------------------------------- offscreen
+    def render(self) -> None:
+        self.plotter.render()
+
+    def save_screenshot(self, path: str | Path) -> None:
+        """Render and write a PNG."""
+        self.plotter.screenshot(str(path))
