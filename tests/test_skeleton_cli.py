@@ -77,11 +77,14 @@ def test_replay_screenshot_shows_the_ribbon(cli, tmp_path):
     png = tmp_path / "replay.png"
     cli("replay", str(BUNDLED_LOG), "--screenshot", str(png))
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
-    assert img.shape[0] > 100 and img.shape[1] > 100
-    background = np.all(img == 255, axis=-1)
-    assert 0.05 < 1 - background.mean() < 0.9, "image is blank or all ribbon"
-    # The ribbon is coloured by time with viridis: both its dark-purple start and its late green-yellow
-    # must be present as shaded colours (purple: blue > red > green; yellow-green: green dominant).
-    purple = (img[..., 2] > img[..., 0] + 20) & (img[..., 0] > img[..., 1]) & ~background
-    green_yellow = (img[..., 1] > img[..., 2] + 30) & (img[..., 1] > 90) & ~background
-    assert purple.mean() > 0.002 and green_yellow.mean() > 0.002
+    assert img.shape == (768, 1024, 3)
+    # Background, sphere and text are greys; the ribbon (viridis) is what is saturated.
+    saturation = (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1)
+    ribbon = saturation > 0.35
+    assert 0.05 < ribbon.mean() < 0.6, "image has no ribbon, or is all ribbon"
+    # Coloured by time with viridis: both its dark-purple start and its late green-yellow must be present as
+    # shaded colours (purple: blue > red > green; yellow-green: green dominant), each far more than the small
+    # green body-axis arrow could cover.
+    purple = (img[..., 2] > img[..., 0] + 20) & (img[..., 0] > img[..., 1]) & ribbon
+    green_yellow = (img[..., 1] > img[..., 2] + 30) & (img[..., 1] > 90) & ribbon
+    assert purple.mean() > 0.004 and green_yellow.mean() > 0.015
