@@ -143,8 +143,8 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
-def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = None,
-                              closed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = None, closed: bool = False,
+                              correct_holonomy: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotation-minimising frames along a position-only path (e.g. a marker trajectory).
 
     Each normal is the previous one turned by the minimal rotation taking ``t_{i-1}`` to ``t_i`` (the discrete
@@ -157,7 +157,9 @@ def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = N
     ----------
     points : (N, 3) positions, any length unit.
     normal0 : (3,) first normal (projected perpendicular to the first tangent); default: any perpendicular.
-    closed : the path is a loop.
+    closed : the path is a loop (its tangents wrap round).
+    correct_holonomy : for a closed path, spread the closing angle along it (False: leave it all in the
+        closing step, to measure it).
 
     Returns
     -------
@@ -175,7 +177,7 @@ def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = N
         # n_k = m_{k-1} ⊗ … ⊗ m_0 applied to n_0: new steps multiply on the left, so scan the conjugates.
         q[1:] = quat.normalize(quat.conjugate(prefix_product(quat.conjugate(steps))))
     normals = quat.rotate(q, np.broadcast_to(n0, (len(p), 3)))
-    if closed and len(p) > 2:
+    if closed and correct_holonomy and len(p) > 2:
         wrap = minimal_rotations(t[-1:], t[:1])[0]
         back = quat.rotate(wrap, normals[-1])
         holonomy = np.arctan2(np.dot(np.cross(n0, back), t[0]), np.dot(n0, back))

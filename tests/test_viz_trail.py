@@ -1,0 +1,131 @@
+"""The streaming trail and the view's integrator and replay source, against the batch results on real data."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import BUNDLED_LOG
+from drivers.capture import decode_capture, open_capture
+from drivers.protocols import make_decoder
+from drivers.sample import samples_to_block
+from rig.integrate import integrate_zoh
+from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, quat_to_matrices, ribbon_profile
+from viz.sources import ReplayClock, ReplaySource
+from viz.stream import ZohStream
+from viz.trail import StreamingSweep, decimate_indices
+
+
+@pytest.fixture(scope="module")
+def broad07():
+    """The bundled recording decoded and integrated in one batch: (t, gyro, q)."""
+    cap = open_capture(BUNDLED_LOG)
+    block = samples_to_block(decode_capture(cap, make_decoder("xsens", sensor_id=cap.port)))
+    q, _ = integrate_zoh(block.t_s, block.gyro_rad_s)
+    return block.t_s, block.gyro_rad_s, q
+
+
+def test_streaming_integrator_in_any_split_equals_the_batch(broad07):
+    t, w, q_batch = broad07
+    z = ZohStream()
+    edges = [0, 1, 2, 17, 1000, 1001, 30000, len(t)]
+    q = np.vstack([z.update_block(t[a:b], w[a:b])[0] for a, b in zip(edges[:-1], edges[1:])])
+    np.testing.assert_allclose(q, q_batch, atol=1e-12)
+    assert z.gaps == 0 and z.dropped == 0
+
+
+def test_streaming_integrator_drops_late_samples_and_counts_gaps():
+    z = ZohStream()
+    t = np.array([0.0, 0.01, 0.02, 0.015, 0.03, 0.10, 0.11])
+    q, keep = z.update_block(t, np.tile([0.0, 0.0, 1.0], (7, 1)))
+    assert keep.tolist() == [True, True, True, False, True, True, True]
+    assert z.dropped == 1 and z.gaps == 1 and len(q) == 6
+    np.testing.assert_allclose(q[-1], [np.cos(0.055), 0, 0, np.sin(0.055)], atol=1e-12)   # 0.11 rad about z
+
+
+def ribbon_inputs(q):
+    return pointer_tip_path(q), quat_to_matrices(q)
+
+
+@pytest.mark.parametrize("block", [1, 7, 500, 5000])
+def test_trail_recent_part_is_the_newest_samples_at_full_resolution(broad07, block):
+    _, _, q = broad07
+    q = q[10000:16000]
+    c, f = ribbon_inputs(q)
+    sweep = StreamingSweep(ribbon_profile(0.08), recent_capacity=1024, frozen_budget=100000, meshes=False)
+    for a in range(0, len(q), block):
+        sweep.append(c[a:a + block], f[a:a + block], np.arange(a, min(a + block, len(q)), dtype=float))
+    assert sweep.n_samples == len(q)
+    n = sweep.n_recent
+    expected = frame_ribbon_vertices(c[-n:], q[-n:], 0.08).astype(np.float32)
+    np.testing.assert_allclose(sweep.recent_vertices(), expected, atol=1e-6)
+    # The frozen part ends on the ring the recent part starts with (the two meshes join), and starts at sample 0.
+    frozen = sweep.frozen_vertices()
+    np.testing.assert_array_equal(frozen[-2:], sweep.recent_vertices()[:2])
+    np.testing.assert_allclose(frozen[:2], frame_ribbon_vertices(c[:1], q[:1], 0.08), atol=1e-6)
+    assert sweep.freezes == (len(q) - 1024) // 511 + 1
+
+
+def test_decimation_keeps_twists_and_thins_steady_runs():
+    n = 1000
+    s = np.linspace(0, 1, n)
+    centres = np.stack([s, 0 * s, 0 * s], axis=1)                         # straight 1 m run
+    steady = np.tile(np.eye(3), (n, 1, 1))
+    keep = decimate_indices(centres, steady, max_step=0.05)
+    assert keep[0] == 0 and keep[-1] == n - 1 and 20 <= len(keep) <= 23   # one sample per 5 cm
+    roll = np.linspace(0, 8 * np.pi, n)                                   # four turns of roll on the same run
+    c, sn = np.cos(roll), np.sin(roll)
+    rolling = np.zeros((n, 3, 3))
+    rolling[:, 0, 0] = 1
+    rolling[:, 1, 1], rolling[:, 1, 2], rolling[:, 2, 1], rolling[:, 2, 2] = c, -sn, sn, c
+    keep_roll = decimate_indices(centres, rolling, turn_tol_rad=np.radians(3), max_step=0.05)
+    assert len(keep_roll) > 8 * 180 / 3 * 0.95                            # ≥ one sample per 3° of roll
+
+
+def test_trail_stays_bounded_however_long(broad07):
+    _, _, q = broad07
+    c, f = ribbon_inputs(q)
+    sweep = StreamingSweep(ribbon_profile(0.08), recent_capacity=2048, frozen_budget=6000, meshes=False)
+    for _ in range(4):                                                    # 210k samples of fast rotation
+        for a in range(0, len(q), 4096):
+            sweep.append(c[a:a + 4096], f[a:a + 4096], np.zeros(len(c[a:a + 4096])))
+    assert sweep.n_samples == 4 * len(q)
+    assert sweep.thinnings > 0 and sweep.drawn_rings <= 6000 + 2048
+
+
+def test_trail_meshes_see_every_write(broad07):
+    """The VTK arrays are what the renderer draws: they must hold the appended rings and be marked modified."""
+    _, _, q = broad07
+    c, f = ribbon_inputs(q[20000:23000])
+    sweep = StreamingSweep(ribbon_profile(0.08), recent_capacity=1024, frozen_budget=100000)
+    sweep.append(c[:100], f[:100], np.arange(100.0))
+    before = sweep.recent.GetPoints().GetData().GetMTime()
+    sweep.append(c[100:110], f[100:110], np.arange(100.0, 110.0))
+    assert sweep.recent.GetPoints().GetData().GetMTime() > before
+    pts = np.asarray(sweep.recent.points)
+    np.testing.assert_array_equal(pts[:220], sweep.recent_vertices())
+    np.testing.assert_array_equal(pts[220:], np.tile(pts[218:220], (1024 - 110, 1)))   # tail collapsed
+    sweep.append(c[110:], f[110:], np.arange(110.0, 3000.0))
+    assert sweep.frozen.n_points == 2 * sweep.n_frozen and sweep.frozen.n_cells == sweep.n_frozen - 1
+    np.testing.assert_array_equal(np.asarray(sweep.frozen.points), sweep.frozen_vertices())
+    np.testing.assert_array_equal(np.asarray(sweep.frozen.point_data["value"])[-2:], [sweep._values[0]] * 2)
+
+
+def test_replay_source_releases_samples_at_their_receive_times():
+    cap = open_capture(BUNDLED_LOG)
+    now = [0.0]
+    clock = ReplayClock(speed=2.0, time_fn=lambda: now[0])
+    src = ReplaySource(cap, make_decoder("xsens", sensor_id=cap.port), clock)
+    all_samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))
+    got = []
+    for wall in np.arange(0.0, src.duration_s / 2 + 1.0, 0.5):
+        now[0] = wall
+        got.extend(src.drain())
+        assert src.position_s <= src.duration_s
+    assert got == all_samples and src.finished
+    assert src.status.samples == len(all_samples) and src.status.checksum_errors == 0
+    src.seek(10.0)
+    again = src.drain()
+    assert again == all_samples[:len(again)] and 0 < len(again) < len(all_samples)
+    clock.pause()
+    now[0] += 100.0
+    assert src.drain() == []
