@@ -8,10 +8,11 @@ from conftest import BUNDLED_LOG
 from drivers.capture import decode_capture, open_capture
 from drivers.protocols import make_decoder
 from drivers.sample import samples_to_block
-from rig.integrate import integrate_zoh
+from rig.integrate import integrate, integrate_zoh
 from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, quat_to_matrices, ribbon_profile
-from viz.sources import ReplayClock, ReplaySource
-from viz.stream import ZohStream
+from drivers.replay import ReplayClock
+from viz.sources import ReplaySource
+from viz.stream import SensorTrack
 from viz.trail import StreamingSweep, decimate_indices
 
 
@@ -24,21 +25,30 @@ def broad07():
     return block.t_s, block.gyro_rad_s, q
 
 
-def test_streaming_integrator_in_any_split_equals_the_batch(broad07):
-    t, w, q_batch = broad07
-    z = ZohStream()
-    edges = [0, 1, 2, 17, 1000, 1001, 30000, len(t)]
-    q = np.vstack([z.update_block(t[a:b], w[a:b])[0] for a, b in zip(edges[:-1], edges[1:])])
-    np.testing.assert_allclose(q, q_batch, atol=1e-12)
-    assert z.gaps == 0 and z.dropped == 0
+def test_sensor_track_in_any_split_equals_the_batch_integrator(broad07):
+    """The view integrates frame by frame; split anyhow, it gives the batch causal4 orientations."""
+    t, w, _ = broad07
+    cap = open_capture(BUNDLED_LOG)
+    samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))[:20000]
+    q_batch, _ = integrate(t[:20000], w[:20000], method="causal4")
+    track = SensorTrack(cap.port, method="causal4")
+    edges = [0, 1, 2, 17, 1000, 1001, 15000, 20000]
+    out = [track.ingest(samples[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+    np.testing.assert_allclose(np.concatenate([o[0] for o in out]), t[:20000])
+    np.testing.assert_allclose(np.vstack([o[1] for o in out]), q_batch, atol=1e-12)
+    np.testing.assert_allclose(np.concatenate([o[2] for o in out]), np.linalg.norm(w[:20000], axis=1))
+    assert track.gaps == 0 and track.dropped == 0
+    assert abs(track.sample_rate_hz - 1 / 0.0035) < 1e-6
 
 
-def test_streaming_integrator_drops_late_samples_and_counts_gaps():
-    z = ZohStream()
-    t = np.array([0.0, 0.01, 0.02, 0.015, 0.03, 0.10, 0.11])
-    q, keep = z.update_block(t, np.tile([0.0, 0.0, 1.0], (7, 1)))
-    assert keep.tolist() == [True, True, True, False, True, True, True]
-    assert z.dropped == 1 and z.gaps == 1 and len(q) == 6
+def test_sensor_track_drops_late_samples_and_counts_gaps():
+    from drivers.sample import Sample
+
+    track = SensorTrack("imu", method="zoh")
+    times = [0.0, 0.01, 0.02, 0.015, 0.03, 0.04, 0.10, 0.11]
+    t, q, _ = track.ingest([Sample("imu", ti, gyro_rad_s=(0.0, 0.0, 1.0)) for ti in times])
+    assert t.tolist() == [0.0, 0.01, 0.02, 0.03, 0.04, 0.10, 0.11]
+    assert track.dropped == 1 and track.gaps == 1
     np.testing.assert_allclose(q[-1], [np.cos(0.055), 0, 0, np.sin(0.055)], atol=1e-12)   # 0.11 rad about z
 
 
@@ -113,15 +123,16 @@ def test_trail_meshes_see_every_write(broad07):
 def test_replay_source_releases_samples_at_their_receive_times():
     cap = open_capture(BUNDLED_LOG)
     now = [0.0]
-    clock = ReplayClock(speed=2.0, time_fn=lambda: now[0])
-    src = ReplaySource(cap, make_decoder("xsens", sensor_id=cap.port), clock)
+    clock = ReplayClock(speed=2.0, time_source=lambda: now[0])
+    src = ReplaySource(cap, lambda: make_decoder("xsens", sensor_id=cap.port), clock)
     all_samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))
     got = []
     for wall in np.arange(0.0, src.duration_s / 2 + 1.0, 0.5):
         now[0] = wall
-        got.extend(src.drain())
-        assert src.position_s <= src.duration_s
-    assert got == all_samples and src.finished
+        new = src.drain()
+        assert all(s.t_s >= got[-1].t_s for s in new[:1]) if got else True
+        got.extend(new)
+    assert got == all_samples and src.finished and src.position_s == src.duration_s
     assert src.status.samples == len(all_samples) and src.status.checksum_errors == 0
     src.seek(10.0)
     again = src.drain()

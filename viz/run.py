@@ -34,7 +34,7 @@ def bind_replay_keys(view, source: ReplaySource) -> None:
             clock.seek(min(target, source.duration_s))
             clock.pause()
 
-    pl.add_key_event("space", clock.toggle)
+    pl.add_key_event("space", lambda: clock.resume() if clock.paused else clock.pause())
     pl.add_key_event("plus", lambda: clock.set_speed(clock.speed * 2))
     pl.add_key_event("minus", lambda: clock.set_speed(clock.speed / 2))
     pl.add_key_event("period", lambda: step(STEP_S))

@@ -17,6 +17,7 @@ import numpy as np
 from drivers.sample import Sample
 from viz import scene
 from viz.ribbon import BODY_X, pointer_tip_path, quat_to_matrices, ribbon_profile, tube_profile
+from rig.integrate import DEFAULT_STREAMING_METHOD
 from viz.stream import SensorTrack
 from viz.trail import StreamingSweep
 
@@ -47,6 +48,9 @@ class ViewOptions:
     show_help: bool = False
     reference: Callable[[np.ndarray], np.ndarray] | None = None   # t (rel. s) -> q_ref_body (N, 4), NaN rows
     speed_range_dps: float = 720.0
+    method: str = DEFAULT_STREAMING_METHOD
+    q0: np.ndarray | None = None
+    bias_rad_s: np.ndarray | None = None
 
 
 @dataclass
@@ -102,6 +106,10 @@ class RibbonView:
         pl.camera.view_angle = 30.0
         self._bar_added = False
 
+    def _new_track(self, sensor_id: str) -> SensorTrack:
+        o = self.options
+        return SensorTrack(sensor_id, method=o.method, q0=o.q0, bias_rad_s=o.bias_rad_s)
+
     def _body(self, sensor_id: str) -> _Body:
         body = self.bodies.get(sensor_id)
         if body is not None:
@@ -116,7 +124,7 @@ class RibbonView:
         else:
             sweep = StreamingSweep(ribbon_profile(o.width), recent_capacity=o.recent_capacity,
                                    frozen_budget=o.frozen_budget)
-        body = _Body(SensorTrack(sensor_id), sweep)
+        body = _Body(self._new_track(sensor_id), sweep)
         style = dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.55, diffuse=0.55,
                      specular=0.2, specular_power=25, show_scalar_bar=False)
         a1 = self.plotter.add_mesh(sweep.frozen, name=f"frozen_{sensor_id}", **style)
@@ -245,7 +253,7 @@ class RibbonView:
         """Forget every trail and orientation (before a seek): the next samples start from the beginning."""
         for body in self.bodies.values():
             body.sweep.clear()
-            body.track = SensorTrack(body.track.sensor_id)
+            body.track = self._new_track(body.track.sensor_id)
         self._t_zero = None
         self._value_max = 1e-3
 
@@ -261,7 +269,7 @@ class RibbonView:
             rate = tr.sample_rate_hz
             bias = tr.integrator.bias_rad_s
             lines.append(f"{sid}: {rate:7.1f} Hz  {tr.samples} samples")
-            lines.append(f"  gaps {tr.integrator.gaps + tr.flagged_gaps}  late/dropped {tr.integrator.dropped}")
+            lines.append(f"  gaps {tr.gaps}  late/dropped {tr.dropped}")
             lines.append(f"  bias [{bias[0]:+.4f} {bias[1]:+.4f} {bias[2]:+.4f}] rad/s")
             if math.isfinite(body.last_error_deg):
                 lines.append(f"  error {body.last_error_deg:6.2f} deg")

@@ -56,16 +56,18 @@ def run(args) -> int:
         if protocol is None:
             raise InputError(f"{args.log}: the log does not name its protocol; give --protocol "
                              f"({', '.join(sorted(PROTOCOLS))})")
-    from viz.sources import ReplayClock, ReplaySource
+    from drivers.capture import decode_capture
+    from drivers.replay import ReplayClock
+    from viz.sources import ReplaySource
 
     offscreen = bool(args.screenshot or args.movie)
-    clock = ReplayClock(args.speed)
-    source = ReplaySource(capture, make_decoder(protocol, sensor_id=capture.port), clock)
-    gyro = sum(1 for s in source._samples if s.gyro_rad_s is not None)
+    check = make_decoder(protocol, sensor_id=capture.port)
+    gyro = sum(1 for s in decode_capture(capture, check) if s.gyro_rad_s is not None)
     if gyro < 2:
-        raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} "
-                         f"({source.decoder_stats.summary()})")
-    print(f"imurig replay: {args.log}: {source.decoder_stats.summary()}; {source.duration_s:.2f} s",
+        raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} ({check.stats.summary()})")
+    clock = ReplayClock(args.speed, paused=offscreen)
+    source = ReplaySource(capture, lambda: make_decoder(protocol, sensor_id=capture.port), clock)
+    print(f"imurig replay: {args.log}: {check.stats.summary()}; {source.duration_s:.2f} s of log",
           file=sys.stderr)
     from viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
     from viz.scene import new_plotter
