@@ -21,9 +21,7 @@ def bind_replay_keys(view, source: ReplaySource) -> None:
     """Keyboard shortcuts and the time slider of a replay window (see ``viz.view.HELP_TEXT``)."""
     pl, clock = view.plotter, source.clock
 
-    def seek(t_s: float) -> None:
-        view.reset()
-        source.seek(t_s)
+    seek = view.seek
 
     def step(dt: float) -> None:
         clock.pause()
@@ -82,7 +80,7 @@ def screenshot_at(view, source: ReplaySource, t_s: float | None, path: str | Pat
     if not 0.0 <= t <= source.duration_s + 1e-9:
         raise InputError(f"--at {t_s:g} is outside the replay (0 to {source.duration_s:.2f} s)")
     _check_output(path)
-    source.seek(t)
+    view.seek(t)
     source.clock.pause()
     view.step()
     view.aim_camera()
@@ -103,11 +101,10 @@ def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps:
     suffix = Path(path).suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise InputError(f"{path}: --movie takes a .mp4 or .gif file name")
-    source.seek(end)
+    view.seek(end)
     view.step()
     view.aim_camera()
-    view.reset()
-    source.seek(0.0)
+    view.seek(0.0)
     n = int(np.floor(end * fps / speed)) + 1
     kwargs = {"fps": fps, "macro_block_size": 8} if suffix == ".mp4" else {"duration": 1000.0 / fps, "loop": 0}
     with imageio.get_writer(str(path), **kwargs) as writer:
@@ -115,8 +112,7 @@ def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps:
             source.clock.seek(min(k * speed / fps, end))
             source.clock.pause()
             view.step()
-            view.render()
-            writer.append_data(view.plotter.screenshot(None, return_img=True))
+            writer.append_data(view.image())
     return n
 
 

@@ -249,6 +249,11 @@ class RibbonView:
         self.options.show_help = not self.options.show_help
         self._help.SetText(0, HELP_TEXT if self.options.show_help else "h: help")
 
+    def seek(self, t_s: float) -> None:
+        """Replay sources: clear the trails and jump to log time ``t_s``; the next :meth:`step` redraws up to it."""
+        self.reset()
+        self.source.seek(t_s)
+
     def reset(self) -> None:
         """Forget every trail and orientation (before a seek): the next samples start from the beginning."""
         for body in self.bodies.values():
@@ -301,8 +306,16 @@ class RibbonView:
 
     # -------------------------------------------------------------- offscreen
     def render(self) -> None:
-        self.plotter.render()
+        """Draw a frame now (offscreen too: pyvista's ``render()`` does nothing before ``show()``, and its
+        ``screenshot()`` renders only the first time)."""
+        self.plotter.render_window.Render()
+
+    def image(self) -> np.ndarray:
+        """Render and return the frame as an (H, W, 3) uint8 array."""
+        self.render()
+        return np.asarray(self.plotter.screenshot(None, return_img=True))
 
     def save_screenshot(self, path: str | Path) -> None:
         """Render and write a PNG."""
+        self.render()
         self.plotter.screenshot(str(path))

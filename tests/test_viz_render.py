@@ -1,0 +1,134 @@
+"""Offscreen renders of the bundled replay through the real view: not blank, the ribbon's colours where its
+samples project, pictures that change as the replay advances, and the HUD's figures."""
+from __future__ import annotations
+
+import colorsys
+
+import numpy as np
+import pytest
+
+from conftest import BUNDLED_LOG
+from drivers.capture import open_capture
+from drivers.protocols import make_decoder
+from drivers.replay import ReplayClock
+
+SIZE = (480, 360)
+
+
+@pytest.fixture
+def replay_view():
+    from viz.scene import new_plotter
+    from viz.sources import ReplaySource
+    from viz.view import RibbonView, ViewOptions
+
+    made = []
+
+    def make(**options):
+        cap = open_capture(BUNDLED_LOG)
+        clock = ReplayClock(1.0, paused=True)
+        source = ReplaySource(cap, lambda: make_decoder("xsens", sensor_id=cap.port), clock)
+        plotter = new_plotter(True, SIZE)
+        view = RibbonView(plotter, source, ViewOptions(frozen_budget=1_000_000, **options), clock=clock)
+        made.append(plotter)
+        return view, source
+
+    yield make
+    for p in made:
+        p.close()
+
+
+def frame_at(view, source, t_s):
+    view.seek(t_s)
+    view.step()
+    view.plotter.camera_position = [(0.6, -4.4, 1.9), (0, 0, 0), (0, 0, 1)]
+    return view.image().astype(int)
+
+
+def saturated(img):
+    return (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1) > 0.35
+
+
+def test_frames_are_not_blank_and_change_as_the_replay_advances(replay_view):
+    view, source = replay_view()
+    scene = np.s_[:, : int(0.85 * SIZE[0])]                   # left of the colour bar
+    empty = view.image().astype(int)[scene]
+    early = frame_at(view, source, 60.0)[scene]
+    late = frame_at(view, source, 200.0)[scene]
+    assert saturated(empty).mean() < 0.01    # greys (and the small world-axes widget) before any sample
+    assert saturated(early).mean() > saturated(empty).mean() + 0.01
+    assert saturated(late).mean() > saturated(early).mean() + 0.04
+    changed = np.any(np.abs(late - early) > 30, axis=-1)
+    assert changed.mean() > 0.05
+
+
+def display_coords(plotter, points):
+    import vtk
+
+    c = vtk.vtkCoordinate()
+    c.SetCoordinateSystemToWorld()
+    out = []
+    for p in points:
+        c.SetValue(*map(float, p))
+        out.append(c.GetComputedDoubleDisplayValue(plotter.renderer))
+    return np.array(out)
+
+
+def hue_deg(rgb):
+    return np.array([colorsys.rgb_to_hsv(*(np.asarray(c) / 255.0))[0] * 360.0 for c in rgb])
+
+
+def test_ribbon_shows_its_colour_map_where_its_samples_are(replay_view):
+    """Project ring centres of the trail into the image: the pixel there has the hue of the colour map at that
+    ring's time (old rings purple-blue, new ones green-yellow), for most rings (some are hidden by others)."""
+    view, source = replay_view()
+    img = frame_at(view, source, 120.0)
+    body = next(iter(view.bodies.values()))
+    sweep = body.sweep
+    verts = np.vstack([sweep.frozen_vertices(), sweep.recent_vertices()]).astype(float)
+    values = np.concatenate([np.asarray(sweep.frozen.point_data["value"]),
+                             np.asarray(sweep.recent.point_data["value"])])[0::2]
+    centres = 0.5 * (verts[0::2] + verts[1::2])
+    pick = np.linspace(0, len(centres) - 1, 400).astype(int)
+    xy = display_coords(view.plotter, centres[pick])
+    lo, hi = view._lut.scalar_range
+    h, w = img.shape[:2]
+    col = np.clip(np.round(xy[:, 0]).astype(int), 0, w - 1)
+    row = np.clip(h - 1 - np.round(xy[:, 1]).astype(int), 0, h - 1)
+    pixels = img[row, col]
+    expected = 255 * np.array([np.asarray(view._lut.map_value(float(v)))[:3] for v in values[pick]])
+    visible = saturated(pixels[None])[0]
+    assert visible.mean() > 0.5
+
+    def match(colours):
+        d = np.abs((hue_deg(pixels[visible]) - hue_deg(colours[visible]) + 180) % 360 - 180)
+        return np.mean(d < 25)
+
+    # Most rings show their own colour; far fewer would if the map ran the other way (time reversed).
+    reversed_map = 255 * np.array([np.asarray(view._lut.map_value(float(hi - v)))[:3] for v in values[pick]])
+    assert match(expected) > 0.5 and match(expected) > 2 * match(reversed_map), (match(expected), match(reversed_map))
+    # And the map spans purple to yellow-green over the picture: both ends are drawn.
+    assert hue_deg(expected[:20]).mean() > 200 and hue_deg(expected[-20:]).mean() < 140
+
+
+def test_hud_reports_rate_health_and_time(replay_view):
+    view, source = replay_view()
+    view.seek(100.0)
+    view.step()
+    hud = view.hud_text()
+    assert "285.7 Hz" in hud                                      # BROAD 07 runs at 285.714 Hz
+    assert "checksum errors 0" in hud and "gaps 0" in hud and "paused" in hud
+    assert "replay   100.0 / 282.6 s" in hud
+
+
+def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):
+    from drivers.capture import decode_capture
+
+    view, source = replay_view(colour="speed")
+    view.seek(30.0)
+    view.step()
+    sweep = next(iter(view.bodies.values())).sweep
+    n = sweep.n_samples
+    cap = open_capture(BUNDLED_LOG)
+    gyro = np.array([s.gyro_rad_s for s in decode_capture(cap, make_decoder("xsens"))][:n])
+    newest = np.asarray(sweep.recent.point_data["value"])[0:2 * sweep.n_recent:2]
+    np.testing.assert_allclose(newest, np.degrees(np.linalg.norm(gyro[n - sweep.n_recent:], axis=1)), rtol=1e-5)
