@@ -33,20 +33,25 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
     prefer_offscreen()
     import pyvista as pv
 
-    plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title)
+    # One headlight: software rendering pays per light per fragment (pyvista's default light kit has five, and
+    # made the sphere of reach alone cost 33 ms a frame at 800×600 on llvmpipe; one light: 8 ms).
+    plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title, lighting="none")
+    plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
     if off_screen:
         plotter.ren_win.SetMultiSamples(0)   # MSAA costs 3-4x in software rendering
     return plotter
 
 
-def add_reach(plotter, radius: float = 1.0) -> None:
-    """The sphere a unit pointer's tip can reach: its inside faintly shaded (front faces culled, so it never
-    hides the ribbon), latitude/longitude lines every 30°, the equator and the world z axis a little stronger."""
+def add_reach(plotter, radius: float = 1.0, shell: bool = True) -> None:
+    """The sphere a unit pointer's tip can reach: latitude/longitude lines every 30°, the equator and the world
+    z axis a little stronger, and (``shell``) its inside faintly shaded (front faces culled, so it never hides the
+    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600)."""
     import pyvista as pv
 
-    shell = pv.Sphere(radius=radius * 1.002, theta_resolution=72, phi_resolution=36)
-    plotter.add_mesh(shell, color="#e9eef5", culling="front", ambient=0.6, diffuse=0.4, specular=0.0,
-                     name="reach_shell", pickable=False)
+    if shell:
+        sphere = pv.Sphere(radius=radius * 1.002, theta_resolution=72, phi_resolution=36)
+        plotter.add_mesh(sphere, color="#e3e9f1", culling="front", ambient=0.55, diffuse=0.45, specular=0.0,
+                         name="reach_shell", pickable=False)
     lines = []
     phi = np.linspace(0, 2 * np.pi, 121)
     for lat_deg in (-60, -30, 30, 60):

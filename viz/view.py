@@ -42,10 +42,11 @@ class ViewOptions:
     tube: bool = False
     tube_radius: float = 0.03
     follow: bool = False
-    recent_capacity: int = 2048
-    frozen_budget: int = 6000
+    recent_capacity: int = 1024     # rings at full resolution (the newest ~1 s at 1 kHz)
+    frozen_budget: int = 3000       # decimated rings drawn before the older trail is thinned: keeps a frame flat
     title: str = "imurig"
     show_help: bool = False
+    lean: bool = False        # no shaded sphere, no gradient: ~14 ms less a frame in software rendering
     reference: Callable[[np.ndarray], np.ndarray] | None = None   # t (rel. s) -> q_ref_body (N, 4), NaN rows
     speed_range_dps: float = 720.0
     method: str = DEFAULT_STREAMING_METHOD
@@ -91,8 +92,11 @@ class RibbonView:
         import pyvista as pv
 
         pl = self.plotter
-        pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
-        scene.add_reach(pl)
+        if self.options.lean:
+            pl.set_background(scene.BACKGROUND_TOP)
+        else:
+            pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
+        scene.add_reach(pl, shell=not self.options.lean)
         self._lut = pv.LookupTable(cmap=scene.RIBBON_CMAP)
         self._lut.scalar_range = (0.0, 1.0)
         self._title = pl.add_text(self.options.title, position="upper_left", font_size=12,
@@ -109,6 +113,14 @@ class RibbonView:
     def _new_track(self, sensor_id: str) -> SensorTrack:
         o = self.options
         return SensorTrack(sensor_id, method=o.method, q0=o.q0, bias_rad_s=o.bias_rad_s)
+
+    def add_sensor(self, sensor_id: str) -> None:
+        """Create a sensor's trail and frame before its first sample (else that happens at the first sample, and the
+        first render of new actors compiles their shaders, and the integrator's kernels compile: slow once)."""
+        from rig.integrate import warm_up
+
+        warm_up()
+        self._body(sensor_id)
 
     def _body(self, sensor_id: str) -> _Body:
         body = self.bodies.get(sensor_id)
