@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from drivers.sample import Sample
+from rig import quat
 from viz import scene
 from viz.ribbon import BODY_X, pointer_tip_path, quat_to_matrices, ribbon_profile, tube_profile
 from rig.integrate import DEFAULT_STREAMING_METHOD
@@ -52,6 +53,7 @@ class ViewOptions:
     method: str = DEFAULT_STREAMING_METHOD
     q0: np.ndarray | None = None
     bias_rad_s: np.ndarray | None = None
+    mount_q_body_sensor: np.ndarray | None = None   # (4,): the body is q_ref_sensor ⊗ q_body_sensor⁻¹
 
 
 @dataclass
@@ -178,6 +180,8 @@ class RibbonView:
             t, q, speed = body.track.ingest(rows)
             if not len(t):
                 continue
+            if self.options.mount_q_body_sensor is not None:
+                q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
             if self._t_zero is None:
                 self._t_zero = float(t[0])
             t_rel = t - self._t_zero
@@ -196,8 +200,6 @@ class RibbonView:
             return np.degrees(speed_rad_s)
         ref = self.options.reference
         if ref is not None:
-            from rig import quat
-
             err = np.degrees(quat.angle_between_rad(ref(t_rel), q))
             finite = np.isfinite(err)
             if finite.any():
@@ -217,8 +219,15 @@ class RibbonView:
             for a in body.ribbon_actors:
                 a.mapper.scalar_range = rng
 
+    def body_q(self, body: _Body) -> np.ndarray:
+        """Newest ``q_ref_body`` (4,) of a sensor's body (its mount applied)."""
+        q = body.track.q
+        if self.options.mount_q_body_sensor is not None:
+            q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
+        return q
+
     def _move_body(self, body: _Body) -> None:
-        rot = quat_to_matrices(body.track.q[None])[0]
+        rot = quat_to_matrices(self.body_q(body)[None])[0]
         m = scene.pose_matrix(rot)
         for a in body.actors:
             a.user_matrix = m
@@ -228,7 +237,7 @@ class RibbonView:
         if not self.options.follow or not self.bodies:
             return
         body = next(iter(self.bodies.values()))
-        tip = quat_to_matrices(body.track.q[None])[0] @ BODY_X
+        tip = quat_to_matrices(self.body_q(body)[None])[0] @ BODY_X
         direction = tip + np.array([0.0, 0.0, 0.7])
         direction /= np.linalg.norm(direction)
         self.plotter.camera_position = [tuple(4.4 * direction), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]

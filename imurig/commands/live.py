@@ -1,13 +1,166 @@
-"""``imurig live``: show live IMUs from a serial port or rig file in the ribbon view."""
+"""``imurig live --port P``: live IMUs in the ribbon view, recorded while shown."""
 from __future__ import annotations
 
-from imurig.errors import NotYetAvailable
+import shlex
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+from drivers.protocols import PROTOCOLS
+from imurig import __version__
+from imurig.errors import InputError
+
+FRAME_S = 1.0 / 60.0
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("live", help="show live IMUs from a serial port or rig file in the ribbon view", description="Show live IMUs from a serial port or rig file in the ribbon view. Not yet available: lands with issue 5.")
+    p = sub.add_parser("live", help="show a live IMU in the ribbon view (and record it)",
+                       description="Read a serial port, decode it, integrate the gyro and show the ribbon swept by "
+                                   "the body as the samples arrive, recording every byte to an .mcap file unless "
+                                   "--no-record. With --screenshot it runs offscreen for --duration seconds and "
+                                   "saves the last frame. Keys in the window: f follow/fixed camera, h help, q quit.")
+    p.add_argument("--port", required=True, metavar="PORT", help="serial device (/dev/ttyUSB0, a udev symlink)")
+    p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
+    p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
+                   help="wire protocol (default auto: detected from the bytes)")
+    p.add_argument("--rig", metavar="RIG.toml", help="rig file: mounts of the sensor (default: a unit pointer)")
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument("-o", "--output", metavar="REC.mcap",
+                     help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
+    rec.add_argument("--no-record", action="store_true", help="show only, record nothing")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
+    p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
+    p.add_argument("--size", default="1024x768", metavar="WxH", help="window/image size (default 1024x768)")
+    p.add_argument("--colour", choices=("time", "speed"), default="time", help="colour by time or angular speed")
+    p.add_argument("--tube", action="store_true", help="sweep a tube instead of a ribbon")
+    p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
+    p.add_argument("--lean", action="store_true",
+                   help="no shaded sphere or gradient: cheaper frames in software rendering")
     p.set_defaults(run=run)
 
 
+def _parse_baud(text: str) -> int | None:
+    if text == "auto":
+        return None
+    try:
+        baud = int(text)
+    except ValueError:
+        baud = 0
+    if baud <= 0:
+        raise InputError(f"--baud takes a positive rate (e.g. 115200) or 'auto', got {text!r}")
+    return baud
+
+
+def default_output(now: float | None = None) -> Path:
+    """``imurig-live-YYYYmmdd-HHMMSS.mcap`` in the working folder (local time)."""
+    return Path(time.strftime("imurig-live-%Y%m%d-%H%M%S.mcap", time.localtime(now)))
+
+
+def _mount(rig_path: str | None, sensor_id: str):
+    """The sensor's mount ``q_body_sensor`` from a rig file (identity without one)."""
+    if rig_path is None:
+        return None
+    from rig.model import load_rig
+
+    rig = load_rig(rig_path)
+    for body in rig.bodies:
+        if body.sensor is not None:
+            if len(rig.sensors) > 1:
+                print(f"imurig live: {rig_path}: one port shows one sensor; using body {body.name!r} "
+                      f"(sensor {body.sensor!r})", file=sys.stderr)
+            return body.q_body_sensor
+    raise InputError(f"{rig_path}: the rig has no body with a sensor")
+
+
 def run(args) -> int:
-    raise NotYetAvailable("'imurig live' is not yet available (issue 5)")
+    from drivers.recording import RecordingWriter
+    from drivers.serial_source import SerialSource, detect_baud
+    from imurig.commands.replay import parse_size
+
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
+    if args.screenshot and args.duration is None:
+        raise InputError("--screenshot needs --duration S (how long to run before the picture)")
+    if args.screenshot and not Path(args.screenshot).parent.exists():
+        raise InputError(f"{args.screenshot}: folder {Path(args.screenshot).parent} does not exist")
+    size = parse_size(args.size)
+    out = None if args.no_record else Path(args.output) if args.output else default_output()
+    if out is not None and not out.parent.exists():
+        raise InputError(f"{out}: folder {out.parent} does not exist")
+    baud, protocol = _parse_baud(args.baud), args.protocol
+    if baud is None:
+        found = detect_baud(args.port, None if protocol == "auto" else protocol)
+        print(f"imurig live: {found.note}", file=sys.stderr)
+        if found.baud is None:
+            raise InputError(f"{found.note}; give --baud and --protocol if you know them")
+        baud, protocol = found.baud, found.protocol
+    elif protocol == "auto":
+        raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
+    sensor_id = args.port.rstrip("/").rsplit("/", 1)[-1]
+    mount = _mount(args.rig, sensor_id)
+
+    writer = None
+    if out is not None:
+        metadata = {"imurig_version": __version__, "host": socket.gethostname(),
+                    "command_line": shlex.join(["imurig", *sys.argv[1:]]),
+                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                    "ports": args.port, "baud": str(baud), "protocol": protocol}
+        writer = RecordingWriter(out, metadata=metadata)
+    from viz.run import run_window
+    from viz.scene import new_plotter
+    from viz.view import RibbonView, ViewOptions
+
+    offscreen = bool(args.screenshot)
+    options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
+                          title=f"imurig live {args.port}", mount_q_body_sensor=mount)
+    source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer)
+    previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    stopped_by = "closed"
+    plotter = None
+    try:
+        plotter = new_plotter(offscreen, size, options.title)
+        view = RibbonView(plotter, source, options)
+        view.add_sensor(sensor_id)
+        source.start()
+        try:
+            if offscreen:
+                _run_offscreen(view, args.duration)
+                view.aim_camera()
+                view.save_screenshot(args.screenshot)
+                stopped_by = "duration"
+            else:
+                run_window(view, seconds=args.duration)
+        except KeyboardInterrupt:
+            stopped_by = "Ctrl-C"
+    finally:
+        source.stop()
+        if writer is not None:
+            writer.close()
+        if plotter is not None:
+            plotter.close()
+        signal.signal(signal.SIGTERM, previous_term)
+    print(f"imurig live: {source.status.summary()}", file=sys.stderr)
+    if args.screenshot:
+        print(f"imurig live: wrote {args.screenshot}", file=sys.stderr)
+    if out is not None:
+        print(f"imurig live: {out}: recording closed ({stopped_by})", file=sys.stderr)
+    return 0
+
+
+def _run_offscreen(view, duration_s: float) -> None:
+    """Drain and update at 60 frames/s for ``duration_s`` (no rendering until the picture)."""
+    t_end = time.monotonic() + duration_s
+    next_frame = time.monotonic()
+    while time.monotonic() < t_end:
+        view.step()
+        next_frame += FRAME_S
+        pause = next_frame - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+    view.step()
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt

@@ -1,0 +1,39 @@
+"""`imurig live` end to end without hardware: recorded Xsens bytes written to a pty at their recorded pace, the
+command reading the other end, recording while it shows, and saving the last frame."""
+from __future__ import annotations
+
+import numpy as np
+
+from _serial_helpers import broad_chunks, recorded_bytes, reference_samples
+from drivers.pty_feeder import PtyFeeder
+
+
+def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
+    from PIL import Image
+
+    link = tmp_path / "ttyIMU"
+    chunks = broad_chunks(500, start=3000)          # 8 s of BROAD trial 07 in motion, sent at 4x
+    feeder = PtyFeeder(chunks, speed=4.0, link=link).start()
+    out, png = tmp_path / "live.mcap", tmp_path / "live.png"
+    try:
+        proc = cli("live", "--port", str(link), "--baud", "115200", "--protocol", "xsens", "-o", str(out),
+                   "--screenshot", str(png), "--duration", "3.5", "--size", "640x480", timeout=120)
+        assert feeder.done.wait(10.0)
+    finally:
+        feeder.close()
+    expected = reference_samples(feeder.written_segments(), "ttyIMU")
+    assert len(expected) > 1000
+    assert f"{len(expected)} samples" in proc.stderr and "0 checksum errors" in proc.stderr
+    assert b"".join(recorded_bytes(out, str(link))) == feeder.written_bytes()
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert img.shape == (480, 640, 3)
+    saturation = (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1)
+    assert (saturation[:, :540] > 0.35).mean() > 0.02     # the ribbon, left of the colour bar
+
+
+def test_live_user_errors_are_one_line(cli, tmp_path):
+    proc = cli("live", "--port", str(tmp_path / "nope"), "--baud", "115200", "--protocol", "xsens",
+               "--no-record", "--screenshot", str(tmp_path / "x.png"), "--duration", "1", check=False)
+    assert proc.returncode == 1 and "nope" in proc.stderr and "Traceback" not in proc.stderr
+    proc = cli("live", "--port", "/dev/null", "--screenshot", str(tmp_path / "x.png"), check=False)
+    assert proc.returncode == 1 and "--screenshot needs --duration" in proc.stderr
