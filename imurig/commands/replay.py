@@ -79,6 +79,7 @@ def run(args) -> int:
         options.frozen_budget = 1_000_000   # a still can afford every ring
     plotter = new_plotter(offscreen, size, options.title)
     view = RibbonView(plotter, source, options, clock=clock)
+    view.add_sensor(capture.port)
     if args.screenshot:
         screenshot_at(view, source, args.at, args.screenshot)
         print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
@@ -89,5 +90,6 @@ def run(args) -> int:
         plotter.close()
         return 0
     bind_replay_keys(view, source)
+    clock.seek(0.0)                          # start the clock once the window is ready
     run_window(view)
     return 0
