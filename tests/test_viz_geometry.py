@@ -161,3 +161,21 @@ def test_ribbon_normals_are_perpendicular_to_the_ribbon():
     np.testing.assert_allclose(np.sum(nrm[0::2] * across, axis=1), 0.0, atol=1e-12)
     tangent = path_tangents(c)
     np.testing.assert_allclose(np.sum(nrm[0::2] * tangent, axis=1), 0.0, atol=1e-9)
+
+
+def test_path_ribbon_mesh_on_a_closed_marker_loop():
+    from viz.scene import path_ribbon_mesh
+
+    s = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    p = np.stack([np.sin(s) + 2 * np.sin(2 * s), np.cos(s) - 2 * np.cos(2 * s), -np.sin(3 * s)], axis=1)
+    mesh = path_ribbon_mesh(p, 0.2, values=s, closed=True)
+    v = np.asarray(mesh.points, dtype=float)
+    np.testing.assert_allclose(np.linalg.norm(v[1::2] - v[0::2], axis=1), 0.2, rtol=1e-5)   # float32 vertices
+    np.testing.assert_allclose(0.5 * (v[0::2] + v[1::2]), p, atol=1e-6)
+    assert mesh.n_cells == 300                                  # the loop is closed by a last quad
+    across = v[1::2] - v[0::2]
+    t = path_tangents(p, closed=True)
+    np.testing.assert_allclose(np.sum(across * t, axis=1), 0.0, atol=1e-6)
+    # Neighbouring cross-sections never flip (the closing quad included).
+    a = across / np.linalg.norm(across, axis=1, keepdims=True)
+    assert np.min(np.sum(a * np.roll(a, -1, axis=0), axis=1)) > 0.9

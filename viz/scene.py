@@ -93,3 +93,32 @@ def pose_matrix(rotation: np.ndarray, origin: np.ndarray | None = None) -> np.nd
     if origin is not None:
         m[:3, 3] = origin
     return m
+
+
+def path_ribbon_mesh(points: np.ndarray, width: float, values: np.ndarray | None = None, closed: bool = False,
+                     normal0: np.ndarray | None = None):
+    """A ribbon along a position-only path (e.g. a marker trajectory, m) on its parallel-transport frame.
+
+    The cross-section does not spin: vertex pair ``p_i ± (w/2)·n_i`` with ``n_i`` the rotation-minimising normal
+    (:func:`viz.ribbon.parallel_transport_frames`; a ``closed`` loop has its holonomy spread along it, so the
+    ribbon joins itself). ``values`` (N,) go to point data ``value`` for colouring. Normals are the binormals.
+    """
+    import pyvista as pv
+
+    from viz.ribbon import parallel_transport_frames, sweep_faces
+
+    p = np.asarray(points, dtype=np.float64)
+    _, n, b = parallel_transport_frames(p, normal0=normal0, closed=closed)
+    verts = np.empty((2 * len(p), 3))
+    verts[0::2] = p - 0.5 * width * n
+    verts[1::2] = p + 0.5 * width * n
+    faces = sweep_faces(len(p), 2, closed=False)
+    if closed and len(p) > 2:
+        last = 2 * (len(p) - 1)
+        faces = np.concatenate([faces, [4, last, last + 1, 1, 0]])
+    mesh = pv.PolyData(verts.astype(np.float32), faces=faces)
+    mesh.point_data["Normals"] = np.repeat(b, 2, axis=0).astype(np.float32)
+    mesh.point_data.active_normals_name = "Normals"
+    if values is not None:
+        mesh.point_data["value"] = np.repeat(np.asarray(values, dtype=np.float32), 2)
+    return mesh
