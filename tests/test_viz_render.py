@@ -132,3 +132,43 @@ def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):
     gyro = np.array([s.gyro_rad_s for s in decode_capture(cap, make_decoder("xsens"))][:n])
     newest = np.asarray(sweep.recent.point_data["value"])[0:2 * sweep.n_recent:2]
     np.testing.assert_allclose(newest, np.degrees(np.linalg.norm(gyro[n - sweep.n_recent:], axis=1)), rtol=1e-5)
+
+
+def test_reference_error_matches_the_batch_integrator_against_broad():
+    """With the BROAD trial the log was made from as reference, the view starts at its first orientation and
+    its error (HUD and colour) is the angle between the batch causal4 orientation and ``opt_quat``."""
+    from conftest import BROAD
+    from drivers.broad import read_broad
+    from drivers.capture import decode_capture
+    from drivers.sample import samples_to_block
+    from imurig.commands.replay import load_reference
+    from rig import quat
+    from rig.integrate import integrate
+    from viz.scene import new_plotter
+    from viz.sources import ReplaySource
+    from viz.view import RibbonView, ViewOptions
+
+    trial_path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+    reference, q0 = load_reference(str(trial_path))
+    cap = open_capture(BUNDLED_LOG)
+    source = ReplaySource(cap, lambda: make_decoder("xsens", sensor_id=cap.port), ReplayClock(1.0, paused=True))
+    plotter = new_plotter(True, SIZE)
+    try:
+        view = RibbonView(plotter, source, ViewOptions(colour="error", reference=reference, q0=q0,
+                                                       frozen_budget=1_000_000))
+        view.seek(90.0)
+        view.step()
+        body = next(iter(view.bodies.values()))
+        n = body.track.samples
+        block = samples_to_block(decode_capture(cap, make_decoder("xsens")))
+        q, _ = integrate(block.t_s[:n], block.gyro_rad_s[:n], method="causal4", q0=q0)
+        opt = read_broad(trial_path).opt_quat[:n]
+        err_deg = np.degrees(quat.angle_between_rad(opt, q))
+        last = np.flatnonzero(np.isfinite(err_deg))[-1]
+        assert abs(body.last_error_deg - err_deg[last]) < 1e-6
+        assert f"error {err_deg[last]:6.2f} deg" in view.hud_text()
+        first = np.flatnonzero(np.isfinite(err_deg))[0]           # tracking starts 2.8 s in, at rest
+        assert err_deg[first] < 1e-6                               # … where the view meets the reference
+        assert 5.0 < err_deg[last] < 90.0                          # gyro-only drift after ~58 s of fast motion
+    finally:
+        plotter.close()

@@ -51,7 +51,7 @@ def add_reach(plotter, radius: float = 1.0, shell: bool = True) -> None:
     if shell:
         sphere = pv.Sphere(radius=radius * 1.002, theta_resolution=72, phi_resolution=36)
         plotter.add_mesh(sphere, color="#e3e9f1", culling="front", ambient=0.55, diffuse=0.45, specular=0.0,
-                         name="reach_shell", pickable=False)
+                         smooth_shading=True, name="reach_shell", pickable=False)
     lines = []
     phi = np.linspace(0, 2 * np.pi, 121)
     for lat_deg in (-60, -30, 30, 60):

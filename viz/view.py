@@ -22,7 +22,7 @@ from rig.integrate import DEFAULT_STREAMING_METHOD
 from viz.stream import SensorTrack
 from viz.trail import StreamingSweep
 
-COLOUR_MODES = {"time": "time (s)", "speed": "angular speed (deg/s)", "error": "error vs reference (deg)"}
+COLOUR_MODES = {"time": "time (s)", "speed": "speed (deg/s)", "error": "error (deg)"}
 
 HELP_TEXT = ("space  play / pause\n"
              "+ / -  speed x2 / x0.5\n"
@@ -155,7 +155,7 @@ class RibbonView:
                                                name=f"tip_{sensor_id}")
         if not self._bar_added:
             self.plotter.add_scalar_bar(COLOUR_MODES[o.colour], mapper=a2.mapper, color=scene.TEXT_COLOUR,
-                                        vertical=True, position_x=0.9, position_y=0.12, width=0.05, height=0.5,
+                                        vertical=True, position_x=0.89, position_y=0.12, width=0.05, height=0.5,
                                         n_labels=5, fmt="%.0f", title_font_size=14, label_font_size=12)
             self._bar_added = True
         self.bodies[sensor_id] = body

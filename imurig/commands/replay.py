@@ -7,7 +7,7 @@ from drivers.capture import open_capture
 from drivers.protocols import PROTOCOLS, make_decoder
 from imurig.errors import InputError
 
-COLOURS = ("time", "speed")
+COLOURS = ("time", "speed", "error")
 
 
 def add_parser(sub) -> None:
@@ -27,6 +27,12 @@ def add_parser(sub) -> None:
     p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
     p.add_argument("--size", default="1024x768", metavar="WxH", help="window/image size in pixels (default 1024x768)")
     p.add_argument("--colour", choices=COLOURS, default="time", help="colour the ribbon by time or angular speed")
+    p.add_argument("--reference", metavar="BROAD.hdf5",
+                   help="reference orientations (a BROAD trial, the one the log was made from): the integrator "
+                        "starts at its first valid orientation, the HUD shows the current error, --colour error "
+                        "colours by it")
+    p.add_argument("--lean", action="store_true",
+                   help="no shaded sphere or gradient: cheaper frames in software rendering")
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
     p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
     p.set_defaults(run=run)
@@ -41,6 +47,36 @@ def parse_size(text: str) -> tuple[int, int]:
     if w < 64 or h < 64:
         raise InputError(f"--size takes WIDTHxHEIGHT in pixels, each at least 64 (e.g. 1024x768), got {text!r}")
     return w, h
+
+
+def load_reference(path: str):
+    """A BROAD trial's ``opt_quat`` as a function of time from the first sample (s) -> (N, 4), NaN where the
+    optical tracking was lost or past the end, and the integrator's start ``q0``: chosen so that the trial's own
+    gyro, integrated (causal4) from it, meets the reference exactly at its first valid row."""
+    import numpy as np
+
+    from drivers.broad import is_broad, read_broad
+    from rig import quat
+    from rig.integrate import integrate
+
+    if not is_broad(path):
+        raise InputError(f"{path}: not a BROAD trial (HDF5 with imu_gyr, opt_quat, ...)")
+    trial = read_broad(path)
+    ref = trial.opt_quat
+    valid = np.flatnonzero(np.all(np.isfinite(ref), axis=1))
+    if not len(valid):
+        raise InputError(f"{path}: opt_quat has no valid row")
+
+    def at(t_rel_s: np.ndarray) -> np.ndarray:
+        i = np.rint(np.asarray(t_rel_s) * trial.rate_hz).astype(np.int64)
+        out = np.full((len(i), 4), np.nan)
+        ok = (i >= 0) & (i < len(ref))
+        out[ok] = ref[i[ok]]
+        return out
+
+    v = int(valid[0])
+    q_rel, _ = integrate(trial.t_s[:v + 1], trial.block.gyro_rad_s[:v + 1], method="causal4")
+    return at, quat.normalize(quat.multiply(ref[v], quat.conjugate(q_rel[-1])))
 
 
 def run(args) -> int:
@@ -73,8 +109,12 @@ def run(args) -> int:
     from viz.scene import new_plotter
     from viz.view import RibbonView, ViewOptions
 
-    options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow,
+    options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig replay {capture.path.name}")
+    if args.reference:
+        options.reference, options.q0 = load_reference(args.reference)
+    elif args.colour == "error":
+        raise InputError("--colour error needs --reference BROAD.hdf5")
     if offscreen:
         options.frozen_budget = 1_000_000   # a still can afford every ring
     plotter = new_plotter(offscreen, size, options.title)
