@@ -8,6 +8,7 @@ movies, tests and the benchmark.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -47,7 +48,8 @@ class ViewOptions:
     frozen_budget: int = 3000       # decimated rings drawn before the older trail is thinned: keeps a frame flat
     title: str = "imurig"
     show_help: bool = False
-    lean: bool = False        # no shaded sphere, no gradient: ~14 ms less a frame in software rendering
+    lean: bool = False        # no shaded sphere, no gradient, unlit trail: cheaper frames in software rendering
+    hud_interval_s: float = 0.1   # the HUD text is re-rasterised at most this often
     reference: Callable[[np.ndarray], np.ndarray] | None = None   # t (rel. s) -> q_ref_body (N, 4), NaN rows
     speed_range_dps: float = 720.0
     method: str = DEFAULT_STREAMING_METHOD
@@ -87,6 +89,7 @@ class RibbonView:
         self.frames = 0
         self._t_zero: float | None = None
         self._value_max = 1e-3
+        self._hud_time = -math.inf
         self._build_scene()
 
     # ------------------------------------------------------------------ scene
@@ -139,14 +142,16 @@ class RibbonView:
             sweep = StreamingSweep(ribbon_profile(o.width), recent_capacity=o.recent_capacity,
                                    frozen_budget=o.frozen_budget)
         body = _Body(self._new_track(sensor_id), sweep)
-        style = dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.55, diffuse=0.55,
-                     specular=0.2, specular_power=25, show_scalar_bar=False)
+        style = dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.7, diffuse=0.45,
+                     specular=0.15, specular_power=25, show_scalar_bar=False)
         a1 = self.plotter.add_mesh(sweep.frozen, name=f"frozen_{sensor_id}", **style)
         a2 = self.plotter.add_mesh(sweep.recent, name=f"recent_{sensor_id}", **style)
         for a in (a1, a2):
             a.mapper.lookup_table = self._lut
             a.mapper.scalar_range = self._lut.scalar_range
             a.prop.backface_culling = False
+            if o.lean:
+                a.prop.lighting = False
         body.ribbon_actors = (a1, a2)
         for mesh, colour in scene.body_frame_meshes():
             body.actors.append(self.plotter.add_mesh(mesh, color=colour, ambient=0.3, specular=0.4,
@@ -166,7 +171,10 @@ class RibbonView:
         """Drain the source once and update the scene (not render). Returns how many samples arrived."""
         samples = self.source.drain()
         self.ingest(samples)
-        self._update_hud()
+        now = time.monotonic()
+        if now - self._hud_time >= self.options.hud_interval_s:
+            self._update_hud()
+            self._hud_time = now
         self.frames += 1
         return len(samples)
 
@@ -332,11 +340,13 @@ class RibbonView:
         self.plotter.render_window.Render()
 
     def image(self) -> np.ndarray:
-        """Render and return the frame as an (H, W, 3) uint8 array."""
+        """Render and return the frame as an (H, W, 3) uint8 array (the HUD brought up to date first)."""
+        self._update_hud()
         self.render()
         return np.asarray(self.plotter.screenshot(None, return_img=True))
 
     def save_screenshot(self, path: str | Path) -> None:
-        """Render and write a PNG."""
+        """Render and write a PNG (the HUD brought up to date first)."""
+        self._update_hud()
         self.render()
         self.plotter.screenshot(str(path))
