@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
     p.add_argument("--tube", action="store_true", help="sweep a tube instead of a ribbon")
     p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
     p.add_argument("--lean", action="store_true",
-                   help="no shaded sphere or gradient: cheaper frames in software rendering")
+                   help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.set_defaults(run=run)
 
 

@@ -26,13 +26,13 @@ def add_parser(sub) -> None:
     p.add_argument("--at", type=float, metavar="T", help="replay position in s for --screenshot; end of --movie")
     p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
     p.add_argument("--size", default="1024x768", metavar="WxH", help="window/image size in pixels (default 1024x768)")
-    p.add_argument("--colour", choices=COLOURS, default="time", help="colour the ribbon by time or angular speed")
+    p.add_argument("--colour", choices=COLOURS, default="time", help="colour the ribbon by time, angular speed or error against --reference (default time)")
     p.add_argument("--reference", metavar="BROAD.hdf5",
-                   help="reference orientations (a BROAD trial, the one the log was made from): the integrator "
-                        "starts at its first valid orientation, the HUD shows the current error, --colour error "
-                        "colours by it")
+                   help="reference orientations (the BROAD trial the log was made from): the integrator starts so "
+                        "that it meets the reference at its first valid row, the HUD shows the current error, "
+                        "--colour error colours by it")
     p.add_argument("--lean", action="store_true",
-                   help="no shaded sphere or gradient: cheaper frames in software rendering")
+                   help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
     p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
     p.set_defaults(run=run)
