@@ -17,7 +17,8 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
     out, png = tmp_path / "live.mcap", tmp_path / "live.png"
     try:
         proc = cli("live", "--port", str(link), "--baud", "115200", "--protocol", "xsens", "-o", str(out),
-                   "--screenshot", str(png), "--duration", "3.5", "--size", "640x480", timeout=120)
+                   "--screenshot", str(png), "--duration", "3.5", "--size", "640x480",
+                   "--rig", "tests/data/rigs/pointer.toml", timeout=120)
         assert feeder.done.wait(10.0)
     finally:
         feeder.close()

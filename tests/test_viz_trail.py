@@ -41,6 +41,21 @@ def test_sensor_track_in_any_split_equals_the_batch_integrator(broad07):
     assert abs(track.sample_rate_hz - 1 / 0.0035) < 1e-6
 
 
+def test_sensor_track_subtracts_the_bias_like_the_batch(broad07):
+    """With the bias of the log's first rest phase (BROAD trials start at rest), as ``replay --bias auto``."""
+    from rig.bias import estimate_bias
+
+    t, w, _ = broad07
+    bias = estimate_bias(t, w).bias_rad_s
+    assert 0 < np.linalg.norm(bias) < 0.05
+    cap = open_capture(BUNDLED_LOG)
+    samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))[:8000]
+    track = SensorTrack(cap.port, bias_rad_s=bias)
+    q = np.vstack([track.ingest(samples[a:a + 999])[1] for a in range(0, 8000, 999)])
+    q_batch, _ = integrate(t[:8000], w[:8000], method="causal4", bias_rad_s=bias)
+    np.testing.assert_allclose(q, q_batch, atol=1e-12)
+
+
 def test_sensor_track_drops_late_samples_and_counts_gaps():
     from drivers.sample import Sample
 

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from drivers.protocols import PROTOCOLS
 from imurig import __version__
 from imurig.errors import InputError
@@ -36,6 +38,8 @@ def add_parser(sub) -> None:
     p.add_argument("--colour", choices=("time", "speed"), default="time", help="colour by time or angular speed")
     p.add_argument("--tube", action="store_true", help="sweep a tube instead of a ribbon")
     p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
+    p.add_argument("--bias", default="none", metavar="X,Y,Z",
+                   help="gyro bias subtracted before integrating, rad/s (default none)")
     p.add_argument("--lean", action="store_true",
                    help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.set_defaults(run=run)
@@ -98,6 +102,11 @@ def run(args) -> int:
         baud, protocol = found.baud, found.protocol
     elif protocol == "auto":
         raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
+    bias = None
+    if args.bias != "none":
+        from imurig.commands._common import parse_floats
+
+        bias = parse_floats(args.bias, 3, "--bias")
     sensor_id = args.port.rstrip("/").rsplit("/", 1)[-1]
     mount = _mount(args.rig, sensor_id)
 
@@ -114,7 +123,8 @@ def run(args) -> int:
 
     offscreen = bool(args.screenshot)
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
-                          title=f"imurig live {args.port}", mount_q_body_sensor=mount)
+                          title=f"imurig live {args.port}", mount_q_body_sensor=mount,
+                          bias_rad_s=None if bias is None else np.array(bias))
     source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer)
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     stopped_by = "closed"

@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
                    help="reference orientations (the BROAD trial the log was made from): the integrator starts so "
                         "that it meets the reference at its first valid row, the HUD shows the current error, "
                         "--colour error colours by it")
+    p.add_argument("--bias", default="none", metavar="SPEC",
+                   help="gyro bias subtracted before integrating: none (default), auto (the log's first rest "
+                        "phase), X,Y,Z in rad/s, or rest:T0,T1 (a window in device time, s)")
     p.add_argument("--lean", action="store_true",
                    help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
@@ -49,10 +52,10 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def load_reference(path: str):
+def load_reference(path: str, bias_rad_s=None):
     """A BROAD trial's ``opt_quat`` as a function of time from the first sample (s) -> (N, 4), NaN where the
     optical tracking was lost or past the end, and the integrator's start ``q0``: chosen so that the trial's own
-    gyro, integrated (causal4) from it, meets the reference exactly at its first valid row."""
+    gyro, integrated (causal4, less ``bias_rad_s``) from it, meets the reference exactly at its first valid row."""
     import numpy as np
 
     from drivers.broad import is_broad, read_broad
@@ -75,7 +78,8 @@ def load_reference(path: str):
         return out
 
     v = int(valid[0])
-    q_rel, _ = integrate(trial.t_s[:v + 1], trial.block.gyro_rad_s[:v + 1], method="causal4")
+    q_rel, _ = integrate(trial.t_s[:v + 1], trial.block.gyro_rad_s[:v + 1], method="causal4",
+                         bias_rad_s=bias_rad_s)
     return at, quat.normalize(quat.multiply(ref[v], quat.conjugate(q_rel[-1])))
 
 
@@ -94,11 +98,14 @@ def run(args) -> int:
                              f"({', '.join(sorted(PROTOCOLS))})")
     from drivers.capture import decode_capture
     from drivers.replay import ReplayClock
+    from drivers.sample import samples_to_block
+    from rig.bias import resolve_bias
     from viz.sources import ReplaySource
 
     offscreen = bool(args.screenshot or args.movie)
     check = make_decoder(protocol, sensor_id=capture.port)
-    gyro = sum(1 for s in decode_capture(capture, check) if s.gyro_rad_s is not None)
+    block = samples_to_block(decode_capture(capture, check))
+    gyro = len(block)
     if gyro < 2:
         raise InputError(f"{args.log}: fewer than 2 gyro samples decoded as {protocol} ({check.stats.summary()})")
     clock = ReplayClock(args.speed, paused=offscreen)
@@ -111,8 +118,12 @@ def run(args) -> int:
 
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig replay {capture.path.name}")
+    bias = resolve_bias(args.bias, block.t_s, block.gyro_rad_s)
+    if bias.source != "none":
+        options.bias_rad_s = bias.bias_rad_s
+        print(f"imurig replay: {bias.summary()}", file=sys.stderr)
     if args.reference:
-        options.reference, options.q0 = load_reference(args.reference)
+        options.reference, options.q0 = load_reference(args.reference, options.bias_rad_s)
     elif args.colour == "error":
         raise InputError("--colour error needs --reference BROAD.hdf5")
     if offscreen:
