@@ -172,3 +172,18 @@ def test_reference_error_matches_the_batch_integrator_against_broad():
         assert 5.0 < err_deg[last] < 90.0                          # gyro-only drift after ~58 s of fast motion
     finally:
         plotter.close()
+
+
+def test_replay_movie_frames_follow_the_replay(cli, tmp_path):
+    """``--movie`` frame k shows log time k·speed/fps: 0, 30, 60, 90 s here, and the trail grows frame by frame."""
+    import imageio.v2 as imageio
+
+    gif = tmp_path / "r.gif"
+    proc = cli("replay", str(BUNDLED_LOG), "--movie", str(gif), "--speed", "150", "--fps", "5", "--at", "90",
+               "--size", "320x240", "--lean")
+    assert "(4 frames)" in proc.stderr
+    frames = [np.asarray(f)[..., :3].astype(int) for f in imageio.mimread(gif)]
+    assert len(frames) == 4 and frames[0].shape == (240, 320, 3)
+    scene = np.s_[:, :270]
+    ribbon = [saturated(f[scene]).mean() for f in frames]
+    assert ribbon[2] > ribbon[0] + 0.005 and ribbon[3] > ribbon[2]    # (the first 27 s are at rest)
