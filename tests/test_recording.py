@@ -91,6 +91,22 @@ def test_mcap_library_reads_it_back_with_json_schemas(tmp_path):
             seen["sample" if channel.topic == "/samples/imu0" else "event"] += 1
         assert seen["raw"] == 100 and seen["event"] == 2 and seen["sample"] > 250
         assert [m.metadata["protocol"] for m in reader.iter_metadata()] == ["xsens"]
+        assert sum(summary.statistics.channel_message_counts.values()) == summary.statistics.message_count
+    # mcap's stream reader walks every record to the footer, checking the structure
+    from mcap.records import Footer
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True).records)
+    assert isinstance(records[-1], Footer)
+    # the summary CRC covers the summary section and the footer up to the CRC field (MCAP spec)
+    data = path.read_bytes()
+    footer_at = len(data) - len(MCAP_MAGIC) - (1 + 8 + 20)
+    summary_start, _, crc = struct.unpack_from("<QQI", data, footer_at + 9)
+    assert data[footer_at] == 0x02 and summary_start == records[-1].summary_start
+    import zlib
+
+    assert zlib.crc32(data[summary_start:footer_at + 9 + 16]) == crc
     assert json.loads(json.dumps(SAMPLE_SCHEMA))["properties"]["gyro_rad_s"]["maxItems"] == 3
     check_json_schema({"event": "open"}, EVENT_SCHEMA)
 
@@ -280,6 +296,34 @@ def test_sample_json_round_trip_keeps_every_field():
     assert sample_from_json("imu", {"gyro_rad_s": [1, 2, 3]}) is None
 
 
+def test_nan_in_a_sample_is_written_as_json_null(tmp_path):
+    import math
+
+    from drivers.sample import Sample
+
+    path = tmp_path / "nan.mcap"
+    with RecordingWriter(path) as w:
+        w.write_decoded(Sample("imu", 0.5, gyro_rad_s=(0.1, math.nan, math.inf)), 1.0)
+    (_, obj), = read_recording(path).samples["imu"]
+    assert obj["gyro_rad_s"] == [0.1, None, None]
+    check_json_schema(obj, SAMPLE_SCHEMA)
+    back = sample_from_json("imu", obj)
+    assert back.gyro_rad_s[0] == 0.1 and math.isnan(back.gyro_rad_s[1]) and math.isnan(back.gyro_rad_s[2])
+
+
 def test_unreadable_rig_file_names_it(tmp_path):
     with pytest.raises(InputError, match="nope.toml: cannot read the rig file"):
         session_metadata(rig_path=tmp_path / "nope.toml")
+
+
+def test_protocol_of_each_port(tmp_path):
+    path = tmp_path / "ports.mcap"
+    meta = {"ports": "/dev/ttyUSB0,/dev/ttyUSB1", "protocol": "xsens,witmotion"}
+    with RecordingWriter(path, metadata=meta, flush_thread=False) as w:
+        w.write_raw("/dev/ttyUSB0", b"a", 1.0)
+        w.write_raw("/dev/ttyUSB1", b"b", 1.0)
+        w.write_raw("/dev/ttyUSB2", b"c", 1.0)
+        w.write_event("open", 1.0, port="/dev/ttyUSB2", protocol="vectornav")
+    rec = read_recording(path)
+    assert sorted(rec.raw) == ["dev/ttyUSB0", "dev/ttyUSB1", "dev/ttyUSB2"]
+    assert [rec.protocol_for(p) for p in sorted(rec.raw)] == ["xsens", "witmotion", "vectornav"]
