@@ -187,3 +187,31 @@ def test_replay_movie_frames_follow_the_replay(cli, tmp_path):
     scene = np.s_[:, :270]
     ribbon = [saturated(f[scene]).mean() for f in frames]
     assert ribbon[2] > ribbon[0] + 0.005 and ribbon[3] > ribbon[2]    # (the first 27 s are at rest)
+
+
+def test_rig_points_sweep_their_traced_paths(replay_view):
+    """With a one-sensor rig (lever arm, mount, a rigid child body) every point of interest sweeps a ribbon whose
+    centre line is ``Rig.traced_paths`` of the batch orientations, sample by sample."""
+    from conftest import DATA
+    from drivers.capture import decode_capture
+    from drivers.sample import samples_to_block
+    from rig.integrate import integrate
+    from rig.model import load_rig
+
+    rig = load_rig(DATA / "viz" / "stick.toml")
+    view, source = replay_view(rig=rig)
+    view.seek(80.0)
+    view.step()
+    track = next(iter(view.bodies.values())).track
+    block = samples_to_block(decode_capture(open_capture(BUNDLED_LOG), make_decoder("xsens")))
+    q, _ = integrate(block.t_s[:track.samples], block.gyro_rad_s[:track.samples], method="causal4")
+    paths = rig.traced_paths(q)
+    assert set(view.rig_scene.sweeps) == {"tip", "blade_end"}
+    for name, sweep in view.rig_scene.sweeps.items():
+        v = sweep.recent_vertices().astype(float)
+        centres = 0.5 * (v[0::2] + v[1::2])
+        np.testing.assert_allclose(centres, paths[name][-sweep.n_recent:], atol=2e-6)
+    np.testing.assert_allclose(np.linalg.norm(paths["blade_end"] - [0, 0, 0.5], axis=1), np.hypot(0.6, 0.1),
+                               rtol=1e-9)
+    img = view.image()
+    assert saturated(img[:, :400].astype(int)).mean() > 0.02

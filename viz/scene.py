@@ -42,14 +42,16 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
     return plotter
 
 
-def add_reach(plotter, radius: float = 1.0, shell: bool = True) -> None:
+def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0, 0.0)) -> None:
     """The sphere a unit pointer's tip can reach: latitude/longitude lines every 30°, the equator and the world
     z axis a little stronger, and (``shell``) its inside faintly shaded (front faces culled, so it never hides the
-    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600)."""
+    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). ``centre`` in m."""
     import pyvista as pv
 
+    c = np.asarray(centre, dtype=np.float64)
+
     if shell:
-        sphere = pv.Sphere(radius=radius * 1.002, theta_resolution=72, phi_resolution=36)
+        sphere = pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36)
         plotter.add_mesh(sphere, color="#e3e9f1", culling="front", ambient=0.55, diffuse=0.45, specular=0.0,
                          smooth_shading=True, name="reach_shell", pickable=False)
     lines = []
@@ -63,13 +65,13 @@ def add_reach(plotter, radius: float = 1.0, shell: bool = True) -> None:
         lon = np.radians(lon_deg)
         half = np.stack([np.cos(theta) * np.cos(lon), np.cos(theta) * np.sin(lon), np.sin(theta)], axis=1)
         lines.append(radius * np.vstack([half, -half[::-1] * [1, 1, -1]]))
-    grid = pv.MultipleLines(lines[0])
+    grid = pv.MultipleLines(lines[0] + c)
     for pts in lines[1:]:
-        grid = grid.merge(pv.MultipleLines(pts))
+        grid = grid.merge(pv.MultipleLines(pts + c))
     plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="reach_grid", pickable=False, lighting=False)
-    equator = pv.MultipleLines(radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1))
+    equator = pv.MultipleLines(c + radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1))
     plotter.add_mesh(equator, color="#8d9bb0", line_width=2, name="reach_equator", lighting=False)
-    zaxis = pv.Line((0, 0, -radius * 1.15), (0, 0, radius * 1.15))
+    zaxis = pv.Line(c + (0, 0, -radius * 1.15), c + (0, 0, radius * 1.15))
     plotter.add_mesh(zaxis, color="#8d9bb0", line_width=1, name="world_z", lighting=False)
 
 

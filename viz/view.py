@@ -56,6 +56,7 @@ class ViewOptions:
     q0: np.ndarray | None = None
     bias_rad_s: np.ndarray | None = None
     mount_q_body_sensor: np.ndarray | None = None   # (4,): the body is q_ref_sensor ⊗ q_body_sensor⁻¹
+    rig: object = None        # a rig.model.Rig: its points' ribbons and bodies' frames instead of the pointer
 
 
 @dataclass
@@ -101,9 +102,17 @@ class RibbonView:
             pl.set_background(scene.BACKGROUND_TOP)
         else:
             pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
-        scene.add_reach(pl, shell=not self.options.lean)
         self._lut = pv.LookupTable(cmap=scene.RIBBON_CMAP)
         self._lut.scalar_range = (0.0, 1.0)
+        self.rig_scene = None
+        if self.options.rig is not None:
+            from viz.rig_scene import RigScene
+
+            o = self.options
+            self.rig_scene = RigScene(pl, o.rig, self._lut, self._trail_style(), o.recent_capacity, o.frozen_budget)
+            scene.add_reach(pl, radius=self.rig_scene.radius, shell=not o.lean, centre=self.rig_scene.centre)
+        else:
+            scene.add_reach(pl, shell=not self.options.lean)
         self._title = pl.add_text(self.options.title, position="upper_left", font_size=12,
                                   color=scene.TEXT_COLOUR, name="title")
         self._hud = pl.add_text("", position="upper_right", font_size=9, color=scene.TEXT_COLOUR, name="hud",
@@ -127,6 +136,10 @@ class RibbonView:
         warm_up()
         self._body(sensor_id)
 
+    def _trail_style(self) -> dict:
+        return dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.7, diffuse=0.45,
+                    specular=0.15, specular_power=25, show_scalar_bar=False)
+
     def _body(self, sensor_id: str) -> _Body:
         body = self.bodies.get(sensor_id)
         if body is not None:
@@ -134,6 +147,12 @@ class RibbonView:
         import pyvista as pv
 
         o = self.options
+        if self.rig_scene is not None:           # the rig draws the trails and frames; the sensor has a track
+            body = _Body(self._new_track(sensor_id), None)
+            body.ribbon_actors = tuple(self.rig_scene.actors)
+            self.bodies[sensor_id] = body
+            self._add_bar(self.rig_scene.actors[-1])
+            return body
         if o.tube:
             profile = tube_profile(o.tube_radius, sides=10)
             sweep = StreamingSweep(profile, closed=True, normals_profile=profile / o.tube_radius,
@@ -142,8 +161,7 @@ class RibbonView:
             sweep = StreamingSweep(ribbon_profile(o.width), recent_capacity=o.recent_capacity,
                                    frozen_budget=o.frozen_budget)
         body = _Body(self._new_track(sensor_id), sweep)
-        style = dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.7, diffuse=0.45,
-                     specular=0.15, specular_power=25, show_scalar_bar=False)
+        style = self._trail_style()
         a1 = self.plotter.add_mesh(sweep.frozen, name=f"frozen_{sensor_id}", **style)
         a2 = self.plotter.add_mesh(sweep.recent, name=f"recent_{sensor_id}", **style)
         for a in (a1, a2):
@@ -158,13 +176,17 @@ class RibbonView:
                                                      name=f"axis_{sensor_id}_{len(body.actors)}"))
         body.tip_actor = self.plotter.add_mesh(pv.Sphere(radius=0.035), color="#111111", specular=0.5,
                                                name=f"tip_{sensor_id}")
-        if not self._bar_added:
-            self.plotter.add_scalar_bar(COLOUR_MODES[o.colour], mapper=a2.mapper, color=scene.TEXT_COLOUR,
-                                        vertical=True, position_x=0.89, position_y=0.12, width=0.05, height=0.5,
-                                        n_labels=5, fmt="%.0f", title_font_size=14, label_font_size=12)
-            self._bar_added = True
+        self._add_bar(a2)
         self.bodies[sensor_id] = body
         return body
+
+    def _add_bar(self, actor) -> None:
+        if not self._bar_added:
+            self.plotter.add_scalar_bar(COLOUR_MODES[self.options.colour], mapper=actor.mapper,
+                                        color=scene.TEXT_COLOUR, vertical=True, position_x=0.89, position_y=0.12,
+                                        width=0.05, height=0.5, n_labels=5, fmt="%.0f", title_font_size=14,
+                                        label_font_size=12)
+            self._bar_added = True
 
     # ----------------------------------------------------------------- update
     def step(self) -> int:
@@ -188,6 +210,14 @@ class RibbonView:
             t, q, speed = body.track.ingest(rows)
             if not len(t):
                 continue
+            if self.rig_scene is not None:
+                if self._t_zero is None:
+                    self._t_zero = float(t[0])
+                values = self._colour_values(body, t - self._t_zero, q, speed)
+                self.rig_scene.append(sensor_id, q, values)
+                if np.isfinite(values).any():
+                    self._value_max = max(self._value_max, float(np.nanmax(values)))
+                continue
             if self.options.mount_q_body_sensor is not None:
                 q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
             if self._t_zero is None:
@@ -199,6 +229,8 @@ class RibbonView:
                 self._value_max = max(self._value_max, float(np.nanmax(values)))
             self._move_body(body)
         if by_sensor:
+            if self.rig_scene is not None:
+                self.rig_scene.end_frame(self._value_max)
             self._update_colour_range()
             self._update_camera()
 
@@ -235,6 +267,8 @@ class RibbonView:
         return q
 
     def _move_body(self, body: _Body) -> None:
+        if body.sweep is None:
+            return
         rot = quat_to_matrices(self.body_q(body)[None])[0]
         m = scene.pose_matrix(rot)
         for a in body.actors:
@@ -242,7 +276,7 @@ class RibbonView:
         body.tip_actor.position = rot @ BODY_X
 
     def _update_camera(self) -> None:
-        if not self.options.follow or not self.bodies:
+        if not self.options.follow or not self.bodies or self.rig_scene is not None:
             return
         body = next(iter(self.bodies.values()))
         tip = quat_to_matrices(self.body_q(body)[None])[0] @ BODY_X
@@ -252,13 +286,18 @@ class RibbonView:
 
     def aim_camera(self, distance: float = 4.7) -> None:
         """Fixed camera looking at the origin from the side of the sphere where the trails are (world z up)."""
-        pts = [b.sweep.frozen_vertices() for b in self.bodies.values()]
-        pts += [b.sweep.recent_vertices() for b in self.bodies.values()]
-        pts = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 3))]).astype(np.float64)
-        centre = pts.mean(axis=0)
+        pts = [b.sweep.frozen_vertices() for b in self.bodies.values() if b.sweep is not None]
+        pts += [b.sweep.recent_vertices() for b in self.bodies.values() if b.sweep is not None]
+        origin, scale = np.zeros(3), 1.0
+        if self.rig_scene is not None:
+            pts.append(self.rig_scene.vertices())
+            origin, scale = self.rig_scene.centre, self.rig_scene.radius
+        pts = np.vstack([p for p in pts if len(p)] or [origin[None]]).astype(np.float64)
+        centre = (pts.mean(axis=0) - origin) / scale
         horizontal = np.array([centre[0], centre[1], 0.0])
         if np.linalg.norm(horizontal) < 0.15:
-            self.plotter.camera_position = scene.FIXED_CAMERA
+            eye = np.asarray(scene.FIXED_CAMERA[0]) / np.linalg.norm(scene.FIXED_CAMERA[0])
+            self.plotter.camera_position = [tuple(origin + scale * distance * eye), tuple(origin), (0.0, 0.0, 1.0)]
             return
         horizontal /= np.linalg.norm(horizontal)
         # Look from 35° to the side of the trail and 30° above it, so the trail sits off-centre on the near side.
@@ -266,7 +305,7 @@ class RibbonView:
         direction = np.cos(np.radians(35)) * horizontal + np.sin(np.radians(35)) * side
         elevation = np.clip(centre[2], -0.6, 0.6) + 0.55
         eye = direction * np.cos(elevation) + np.array([0.0, 0.0, np.sin(elevation)])
-        self.plotter.camera_position = [tuple(distance * eye), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
+        self.plotter.camera_position = [tuple(origin + scale * distance * eye), tuple(origin), (0.0, 0.0, 1.0)]
 
     def toggle_follow(self) -> None:
         self.options.follow = not self.options.follow
@@ -286,8 +325,11 @@ class RibbonView:
     def reset(self) -> None:
         """Forget every trail and orientation (before a seek): the next samples start from the beginning."""
         for body in self.bodies.values():
-            body.sweep.clear()
+            if body.sweep is not None:
+                body.sweep.clear()
             body.track = self._new_track(body.track.sensor_id)
+        if self.rig_scene is not None:
+            self.rig_scene.clear()
         self._t_zero = None
         self._value_max = 1e-3
 

@@ -27,7 +27,9 @@ def add_parser(sub) -> None:
     p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
     p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
                    help="wire protocol (default auto: detected from the bytes)")
-    p.add_argument("--rig", metavar="RIG.toml", help="rig file: mounts of the sensor (default: a unit pointer)")
+    p.add_argument("--rig", metavar="RIG.toml",
+                   help="rig file: every point of interest sweeps a ribbon, every body shows its frame (default: a "
+                        "unit pointer along the sensor's x axis); a rig with several sensors needs their ids")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("-o", "--output", metavar="REC.mcap",
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
@@ -62,22 +64,6 @@ def default_output(now: float | None = None) -> Path:
     return Path(time.strftime("imurig-live-%Y%m%d-%H%M%S.mcap", time.localtime(now)))
 
 
-def _mount(rig_path: str | None, sensor_id: str):
-    """The sensor's mount ``q_body_sensor`` from a rig file (identity without one)."""
-    if rig_path is None:
-        return None
-    from rig.model import load_rig
-
-    rig = load_rig(rig_path)
-    for body in rig.bodies:
-        if body.sensor is not None:
-            if len(rig.sensors) > 1:
-                print(f"imurig live: {rig_path}: one port shows one sensor; using body {body.name!r} "
-                      f"(sensor {body.sensor!r})", file=sys.stderr)
-            return body.q_body_sensor
-    raise InputError(f"{rig_path}: the rig has no body with a sensor")
-
-
 def run(args) -> int:
     from drivers.recording import RecordingWriter
     from drivers.serial_source import SerialSource, detect_baud
@@ -108,7 +94,11 @@ def run(args) -> int:
 
         bias = parse_floats(args.bias, 3, "--bias")
     sensor_id = args.port.rstrip("/").rsplit("/", 1)[-1]
-    mount = _mount(args.rig, sensor_id)
+    rig = None
+    if args.rig:
+        from rig.model import load_rig
+
+        rig = load_rig(args.rig)
 
     writer = None
     if out is not None:
@@ -123,7 +113,7 @@ def run(args) -> int:
 
     offscreen = bool(args.screenshot)
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
-                          title=f"imurig live {args.port}", mount_q_body_sensor=mount,
+                          title=f"imurig live {args.port}", rig=rig,
                           bias_rad_s=None if bias is None else np.array(bias))
     source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer)
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)

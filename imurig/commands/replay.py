@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
     p.add_argument("--bias", default="none", metavar="SPEC",
                    help="gyro bias subtracted before integrating: none (default), auto (the log's first rest "
                         "phase), X,Y,Z in rad/s, or rest:T0,T1 (a window in device time, s)")
+    p.add_argument("--rig", metavar="RIG.toml",
+                   help="rig file: every point of interest sweeps a ribbon, every body shows its frame "
+                        "(default: a unit pointer along the sensor's x axis)")
     p.add_argument("--lean", action="store_true",
                    help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
@@ -118,6 +121,14 @@ def run(args) -> int:
 
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig replay {capture.path.name}")
+    if args.rig:
+        from rig.model import load_rig
+
+        options.rig = load_rig(args.rig)
+        sensors = options.rig.sensors
+        if len(sensors) > 1:
+            raise InputError(f"{args.rig}: the rig has {len(sensors)} sensors ({', '.join(sensors)}) and the log one "
+                             f"port ({capture.port}); replay takes a rig with one sensor")
     bias = resolve_bias(args.bias, block.t_s, block.gyro_rad_s)
     if bias.source != "none":
         options.bias_rad_s = bias.bias_rad_s
