@@ -43,7 +43,7 @@ def bind_replay_keys(view, source: ReplaySource) -> None:
     pl.add_key_event("f", view.toggle_follow)
     pl.add_key_event("h", view.toggle_help)
     view.slider = pl.add_slider_widget(lambda value: seek(float(value)), [0.0, max(source.duration_s, 1e-3)],
-                                       value=0.0, title="replay (s)", pointa=(0.25, 0.93), pointb=(0.7, 0.93),
+                                       value=0.0, title="replay (s)", pointa=(0.32, 0.07), pointb=(0.8, 0.07),
                                        interaction_event="end", style="modern", fmt="%.1f",
                                        color="#1b2733", title_height=0.02)
 

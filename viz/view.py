@@ -119,7 +119,7 @@ class RibbonView:
                                 font="courier")
         self._help = pl.add_text(HELP_TEXT if self.options.show_help else "h: help", position="lower_left",
                                  font_size=9, color=scene.TEXT_COLOUR, name="help", font="courier")
-        pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2)
+        pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2, viewport=(0.0, 0.74, 0.13, 0.92))
         pl.camera_position = scene.FIXED_CAMERA
         pl.camera.view_angle = 30.0
         self._bar_added = False
