@@ -248,12 +248,21 @@ class RibbonView:
                 return err
         return t_rel
 
-    def _update_colour_range(self) -> None:
+    def _update_colour_range(self, exact: bool = False) -> None:
+        """Fit the colour map to the values drawn. Changing it re-maps every drawn vertex (~3 ms a frame in
+        software rendering), so while streaming it grows in 5 % steps; ``exact`` (stills) fits it tightly."""
         if self.options.colour == "speed":
             hi = self.options.speed_range_dps
         else:
-            hi = self._value_max
+            hi = max(self._value_max, 1e-3)
+            current = self._lut.scalar_range[1]
+            if not exact and hi <= current <= 1.1 * hi:
+                return
+            if not exact:
+                hi *= 1.05
         rng = (0.0, max(hi, 1e-3))
+        if tuple(self._lut.scalar_range) == rng:
+            return
         self._lut.scalar_range = rng
         for body in self.bodies.values():
             for a in body.ribbon_actors:
@@ -384,11 +393,13 @@ class RibbonView:
     def image(self) -> np.ndarray:
         """Render and return the frame as an (H, W, 3) uint8 array (the HUD brought up to date first)."""
         self._update_hud()
+        self._update_colour_range(exact=True)
         self.render()
         return np.asarray(self.plotter.screenshot(None, return_img=True))
 
     def save_screenshot(self, path: str | Path) -> None:
-        """Render and write a PNG (the HUD brought up to date first)."""
+        """Render and write a PNG (the HUD and the colour map brought up to date first)."""
         self._update_hud()
+        self._update_colour_range(exact=True)
         self.render()
         self.plotter.screenshot(str(path))
