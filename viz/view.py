@@ -17,9 +17,9 @@ import numpy as np
 
 from drivers.sample import Sample
 from rig import quat
+from rig.integrate import DEFAULT_STREAMING_METHOD
 from viz import scene
 from viz.ribbon import BODY_X, pointer_tip_path, quat_to_matrices, ribbon_profile, tube_profile
-from rig.integrate import DEFAULT_STREAMING_METHOD
 from viz.stream import SensorTrack
 from viz.trail import StreamingSweep
 
@@ -37,7 +37,8 @@ HELP_TEXT = ("space  play / pause\n"
 
 @dataclass
 class ViewOptions:
-    """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer."""
+    """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer (or m with a rig);
+    ``method``, ``q0`` (4,), ``bias_rad_s`` (3,, body frame) configure each sensor's streaming integrator."""
 
     colour: str = "time"
     width: float = 0.09
@@ -61,9 +62,12 @@ class ViewOptions:
 
 @dataclass
 class _Body:
+    """One sensor in the view: its track, its trail (None when a rig draws the trails) and its actors."""
+
     track: SensorTrack
-    sweep: StreamingSweep
+    sweep: StreamingSweep | None
     actors: list = field(default_factory=list)
+    ribbon_actors: tuple = ()
     tip_actor: object = None
     last_error_deg: float = float("nan")
 
@@ -235,17 +239,20 @@ class RibbonView:
             self._update_camera()
 
     def _colour_values(self, body: _Body, t_rel: np.ndarray, q: np.ndarray, speed_rad_s: np.ndarray) -> np.ndarray:
+        """Colour scalars of new samples: time (s from the first sample), |ω| (deg/s) or the error against the
+        reference (deg, NaN where it has none); the newest error goes to the HUD whatever the colouring."""
         mode = self.options.colour
-        if mode == "speed":
-            return np.degrees(speed_rad_s)
         ref = self.options.reference
+        err = None
         if ref is not None:
             err = np.degrees(quat.angle_between_rad(ref(t_rel), q))
             finite = np.isfinite(err)
             if finite.any():
                 body.last_error_deg = float(err[finite][-1])
-            if mode == "error":
-                return err
+        if mode == "speed":
+            return np.degrees(speed_rad_s)
+        if mode == "error" and err is not None:
+            return err
         return t_rel
 
     def _update_colour_range(self, exact: bool = False) -> None:
