@@ -42,3 +42,39 @@ def test_live_user_errors_are_one_line(cli, tmp_path):
     assert proc.returncode == 1 and "nope" in proc.stderr and "Traceback" not in proc.stderr
     proc = cli("live", "--port", "/dev/null", "--screenshot", str(tmp_path / "x.png"), check=False)
     assert proc.returncode == 1 and "--screenshot needs --duration" in proc.stderr
+
+
+def test_hud_shows_the_port_health_live(tmp_path):
+    """The view drains a live SerialSource; pulling the cable shows DISCONNECTED, plugging back clears it, and the
+    counts the HUD prints are the source's."""
+    from _serial_helpers import FAST_BACKOFF, wait_until
+    from drivers.serial_source import SerialSource
+    from viz.scene import new_plotter
+    from viz.view import RibbonView, ViewOptions
+
+    link = tmp_path / "ttyIMU"
+    feeder = PtyFeeder(broad_chunks(200, start=3000), speed=2.0, link=link)
+    src = SerialSource(str(link), 115200, "xsens", sensor_id="imu", **FAST_BACKOFF)
+    plotter = new_plotter(True, (320, 240))
+    view = RibbonView(plotter, src, ViewOptions(lean=True))
+    def frames_until(condition):
+        """Run view frames (drain + update) until ``condition()`` holds."""
+        return wait_until(lambda: (view.step(), condition())[1])
+
+    try:
+        src.start()
+        feeder.start()
+        assert frames_until(lambda: "imu" in view.bodies and view.bodies["imu"].track.samples > 50)
+        assert "DISCONNECTED" not in view.hud_text() and "imu:" in view.hud_text()
+        feeder.unplug()
+        assert frames_until(lambda: not src.status.connected)
+        assert "DISCONNECTED" in view.hud_text()
+        feeder.replug()
+        assert frames_until(lambda: src.status.connected and src.status.reconnects == 1)
+        hud = view.hud_text()
+        assert "DISCONNECTED" not in hud and "reconnects 1" in hud
+        assert f"checksum errors {src.status.checksum_errors}" in hud
+    finally:
+        src.stop()
+        feeder.close()
+        plotter.close()
