@@ -14,7 +14,8 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
 
     link = tmp_path / "ttyIMU"
     chunks = broad_chunks(500, start=3000)          # 8 s of BROAD trial 07 in motion, sent at 8x: done well
-    feeder = PtyFeeder(chunks, speed=8.0, link=link).start()   # within the 3.5 s the command runs
+    # settle_s: pyserial flushes the input when it has opened the port; give the other process time for that.
+    feeder = PtyFeeder(chunks, speed=8.0, link=link, settle_s=0.3).start()   # done within the 3.5 s run
     out, png = tmp_path / "live.mcap", tmp_path / "live.png"
     try:
         proc = cli("live", "--port", str(link), "--baud", "115200", "--protocol", "xsens", "-o", str(out),
