@@ -3,7 +3,7 @@
 
 The IMU data of the trial (gyro rad/s, accel m/s², mag µT; 285.714 Hz) is encoded as the Xbus messages an Xsens
 MTi would send (PacketCounter, SampleTimeFine at 10 kHz ticks, Acceleration, RateOfTurn, MagneticField, float32
-big-endian), sent at 115200 baud and received in chunks the way a USB-serial adapter delivers them (every 16 ms,
+big-endian), sent at 460800 baud and received in chunks the way a USB-serial adapter delivers them (every 16 ms,
 the FTDI latency timer). So a replay runs the very decoder a live MTi would.
 
     python replay_logs/make_broad_recording.py replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5 \
@@ -26,7 +26,7 @@ from drivers.xsens import (XDI_ACCELERATION, XDI_MAGNETIC_FIELD, XDI_PACKET_COUN
                            XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE, encode_mtdata2)
 
 LATENCY_TIMER_S = 0.016
-BAUD = 115200
+BAUD = 460800   # 62-byte messages at 285.7 Hz need 177 kbit/s: a 115200 line could not carry them
 PORT = "ttyUSB0"
 
 

@@ -113,7 +113,7 @@ def test_mcap_library_reads_it_back_with_json_schemas(tmp_path):
 
 def test_bundled_log_reads_complete():
     rec = read_recording(BUNDLED_LOG)
-    assert not rec.truncated and len(rec.raw[PORT]) == 17666 and rec.protocol_for(PORT) == "xsens"
+    assert not rec.truncated and len(rec.raw[PORT]) == 11489 and rec.protocol_for(PORT) == "xsens"
     assert 180 < rec.span_s < 300
 
 

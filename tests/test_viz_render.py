@@ -52,8 +52,8 @@ def test_frames_are_not_blank_and_change_as_the_replay_advances(replay_view):
     view, source = replay_view()
     scene = np.s_[:, : int(0.85 * SIZE[0])]                   # left of the colour bar
     empty = view.image().astype(int)[scene]
-    early = frame_at(view, source, 60.0)[scene]
-    late = frame_at(view, source, 200.0)[scene]
+    early = frame_at(view, source, 40.0)[scene]
+    late = frame_at(view, source, 183.0)[scene]
     assert saturated(empty).mean() < 0.01    # greys (and the small world-axes widget) before any sample
     assert saturated(early).mean() > saturated(empty).mean() + 0.01
     assert saturated(late).mean() > saturated(early).mean() + 0.04
@@ -117,7 +117,7 @@ def test_hud_reports_rate_health_and_time(replay_view):
     hud = view.hud_text()
     assert "285.7 Hz" in hud                                      # BROAD 07 runs at 285.714 Hz
     assert "checksum errors 0" in hud and "gaps 0" in hud and "paused" in hud
-    assert "replay   100.0 / 282.6 s" in hud
+    assert "replay   100.0 / 183.8 s" in hud
 
 
 def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):

@@ -141,6 +141,9 @@ def run(quick: bool = False) -> dict:
     for fig in out["protocols"].values():
         fig["vs_xsens"] = fig["samples_s"]["median"] / ref
         fig["sensors_at_400hz"] = fig["samples_s"]["median"] / RATE_HZ
+    # headline figures for `imurig bench` (medians)
+    out["decode_mb_per_s"] = {p: f["mb_s"]["median"] for p, f in out["protocols"].items()}
+    out["decode_samples_per_s"] = {p: f["samples_s"]["median"] for p, f in out["protocols"].items()}
     return out
 
 

@@ -79,14 +79,14 @@ def table(result: dict) -> str:
             continue
         ours = figures["imurig"]
         lines.append(f"\n{key}")
-        lines.append(f"  {'':12s} {'value':>12s} {'imurig advantage':>18s}")
+        lines.append(f"  {'':22s} {'value':>12s} {'imurig advantage':>18s}")
         for name, value in figures.items():
             if not isinstance(value, (int, float)) or not value:
-                lines.append(f"  {name:12s} {_fmt(value):>12s}")
+                lines.append(f"  {name:22s} {_fmt(value):>12s}")
                 continue
             ratio = ours / value if key in PEERS_FASTER_IS_BETTER else value / ours if ours else float("inf")
-            lines.append(f"  {name:12s} {_fmt(value):>12s} {ratio:>17.3g}x")
-    for key in ("decode_mb_per_s", "view_fps", "latency_ms", "sensors_1khz_no_loss"):
+            lines.append(f"  {name:22s} {_fmt(value):>12s} {ratio:>17.3g}x")
+    for key in ("decode_mb_per_s", "decode_samples_per_s", "view_fps", "latency_ms", "sensors_1khz_no_loss"):
         if key in result:
             value = result[key]
             text = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) if isinstance(value, dict) else _fmt(value)
