@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import re
 
-from drivers.decoder import Decoder, GapDetector, Unwrapper
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
+from drivers.decoder import Decoder, GapDetector, Unwrapper, host_time
+from drivers.sample import Sample
 from imurig.errors import InputError
 
 STANDARD_GRAVITY_M_S2 = 9.80665
@@ -142,18 +142,14 @@ class CsvLineDecoder(Decoder):
             return
         v = dict(zip(self._used, values))
         self.stats.frames += 1
-        flags = 0
         if self._t is not None:
             raw_t = v[self._t]
             if self._integer_clock and raw_t.is_integer() and 0 <= raw_t < ARDUINO_CLOCK_WRAP:
                 raw_t = float(self._clock.update(int(raw_t))[0])
             t_s = raw_t * self._k_time
-            if self._gaps.update(t_s):
-                flags |= FLAG_GAP_BEFORE
-                self.stats.gaps += 1
+            flags = self._gap_flag(self._gaps, t_s)
         else:
-            t_s = float("nan") if rx_time_s is None else rx_time_s
-            flags |= FLAG_HOST_TIME
+            t_s, flags = host_time(rx_time_s)
         kg, ka = self._k_gyro, self._k_accel
         g = self._g
         accel = mag = quat = None

@@ -10,7 +10,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-from drivers.sample import Sample
+from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
 
 
 @dataclass
@@ -46,6 +46,20 @@ class Decoder(ABC):
     def flush(self) -> list[Sample]:
         """End of input: return any sample still held back (the trailing partial frame is counted as skipped)."""
         return []
+
+    def _gap_flag(self, gaps: "GapDetector", t_s: float) -> int:
+        """``FLAG_GAP_BEFORE`` (counted in ``stats.gaps``) if ``gaps`` finds samples missing before device time
+        ``t_s`` (s), else 0."""
+        if gaps.update(t_s):
+            self.stats.gaps += 1
+            return FLAG_GAP_BEFORE
+        return 0
+
+
+def host_time(rx_time_s: float | None) -> tuple[float, int]:
+    """``(t_s, flags)`` of a sample with no device clock: the host receive time (NaN when the caller gave none)
+    and ``FLAG_HOST_TIME``."""
+    return (float("nan") if rx_time_s is None else rx_time_s), FLAG_HOST_TIME
 
 
 class Unwrapper:

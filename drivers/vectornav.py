@@ -15,8 +15,8 @@ import math
 import struct
 from binascii import crc_hqx
 
-from drivers.decoder import Decoder, GapDetector, quat_from_ypr_deg
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
+from drivers.decoder import Decoder, GapDetector, host_time, quat_from_ypr_deg
+from drivers.sample import FLAG_HOST_TIME, Sample
 
 BINARY_SYNC = 0xFA
 ASCII_START = ord("$")
@@ -322,15 +322,11 @@ class VectorNavDecoder(Decoder):
         if gyro is None and accel is None and mag is None and quat is None:
             return None
         ns = get(COMMON_TIME_STARTUP, _U64) or get(TIME_STARTUP, _U64)
-        flags = 0
         if ns is not None:
             t_s = ns[0] / NS_PER_S
-            if self._gaps.update(t_s):
-                flags |= FLAG_GAP_BEFORE
-                self.stats.gaps += 1
+            flags = self._gap_flag(self._gaps, t_s)
         else:
-            t_s = float("nan") if rx_time_s is None else rx_time_s
-            flags |= FLAG_HOST_TIME
+            t_s, flags = host_time(rx_time_s)
         return Sample(
             sensor_id=self.sensor_id, t_s=t_s,
             gyro_rad_s=_floats(gyro), accel_m_s2=_floats(accel),

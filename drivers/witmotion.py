@@ -18,7 +18,7 @@ import math
 import struct
 
 from drivers.decoder import Decoder, GapDetector, quat_from_ypr_deg
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
+from drivers.sample import FLAG_HOST_TIME, Sample
 
 HEADER = 0x55
 FRAME_BYTES = 11
@@ -176,16 +176,13 @@ class WitmotionDecoder(Decoder):
             return
         rx = self._cycle_rx
         self._cycle_rx = None
-        flags = 0
         t_s = device_time_s(cycle[TYPE_TIME]) if TYPE_TIME in cycle else None
         if t_s is not None:
             if rx is not None:
                 self._host_offset_s = t_s - rx
-            if self._gaps.update(t_s):
-                flags |= FLAG_GAP_BEFORE
-                self.stats.gaps += 1
+            flags = self._gap_flag(self._gaps, t_s)
         else:
-            flags |= FLAG_HOST_TIME
+            flags = FLAG_HOST_TIME
             t_s = float("nan") if rx is None else rx + (self._host_offset_s or 0.0)
         gx, gy, gz, _ = _WORDS.unpack(gyro)
         accel = mag = quat = None

@@ -12,7 +12,7 @@ import math
 import struct
 
 from drivers.decoder import Decoder, GapDetector
-from drivers.sample import FLAG_GAP_BEFORE, Sample
+from drivers.sample import Sample
 
 TERMINATOR = 0x0A
 ESCAPE = 0xDB
@@ -218,10 +218,7 @@ class Ximu3Decoder(Decoder):
 
     def _sample(self, timestamp_us: int, gyro_dps, accel_g) -> Sample:
         t_s = timestamp_us / US_PER_S
-        flags = 0
-        if self._gaps.update(t_s):
-            flags |= FLAG_GAP_BEFORE
-            self.stats.gaps += 1
+        flags = self._gap_flag(self._gaps, t_s)
         k, g = RAD_PER_DEG, STANDARD_GRAVITY_M_S2
         return Sample(
             sensor_id=self.sensor_id, t_s=t_s,

@@ -20,18 +20,12 @@ from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+from imurig.bench._timing import timed as _timed
 
 ROOT = Path(__file__).resolve().parents[2]
 TRIAL07 = ROOT / "replay_logs" / "broad" / "07_undisturbed_fast_rotation_B.hdf5"
 
 
-def _timed(fn, repeats: int) -> dict:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
 
 
 def _timed_pair(ours, peer, repeats: int, peer_repeats: int | None = None) -> tuple[dict, dict]:

@@ -23,6 +23,7 @@ import numpy as np
 
 from rig import quat
 from rig.integrate import DEFAULT_RATE_METHOD, StreamingIntegrator, integrate, warm_up
+from imurig.bench._timing import timed as _timed
 
 PEERS = ("imurig", "scipy", "ahrs", "imufusion", "vqf")
 CONING_CASES = {"1Hz_100Hz": (1.0, 100.0), "1Hz_400Hz": (1.0, 400.0), "10Hz_1kHz": (10.0, 1000.0)}
@@ -68,14 +69,6 @@ def coning(freq_hz: float, half_angle_deg: float, rate_hz: float, duration_s: fl
     return Coning(t, gyro, q_true, theta, dq)
 
 
-def _timed(fn, repeats: int) -> dict:
-    """Median, min and max wall time (s) of ``repeats`` calls of ``fn``."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
 
 
 def _timed_interleaved(fns: dict, repeats: int) -> dict:

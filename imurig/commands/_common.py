@@ -21,6 +21,19 @@ def open_output(path: str | None):
         yield f
 
 
+def parse_baud(text: str) -> int | None:
+    """``--baud``: a positive line rate, or None for ``auto`` (detect it)."""
+    if text == "auto":
+        return None
+    try:
+        baud = int(text)
+    except ValueError:
+        baud = 0
+    if baud <= 0:
+        raise InputError(f"--baud takes a positive rate (e.g. 115200) or 'auto', got {text!r}")
+    return baud
+
+
 def parse_floats(text: str, count: int, option: str) -> list[float]:
     """``"1,2,3"`` -> floats, or an InputError naming the option and the expected form."""
     try:

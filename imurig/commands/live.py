@@ -12,6 +12,7 @@ import numpy as np
 
 from drivers.protocols import PROTOCOLS
 from imurig import __version__
+from imurig.commands._common import parse_baud
 from imurig.errors import InputError
 
 FRAME_S = 1.0 / 60.0
@@ -47,16 +48,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _parse_baud(text: str) -> int | None:
-    if text == "auto":
-        return None
-    try:
-        baud = int(text)
-    except ValueError:
-        baud = 0
-    if baud <= 0:
-        raise InputError(f"--baud takes a positive rate (e.g. 115200) or 'auto', got {text!r}")
-    return baud
 
 
 def default_output(now: float | None = None) -> Path:
@@ -79,7 +70,7 @@ def run(args) -> int:
     out = None if args.no_record else Path(args.output) if args.output else default_output()
     if out is not None and not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
-    baud, protocol = _parse_baud(args.baud), args.protocol
+    baud, protocol = parse_baud(args.baud), args.protocol
     if baud is None:
         found = detect_baud(args.port, None if protocol == "auto" else protocol)
         print(f"imurig live: {found.note}", file=sys.stderr)

@@ -13,6 +13,7 @@ from drivers.protocols import PROTOCOLS
 from drivers.recording import RecordingWriter
 from drivers.serial_source import LockedRecorder, SerialSource, detect_baud
 from imurig import __version__
+from imurig.commands._common import parse_baud
 from imurig.errors import InputError
 
 PROGRESS_INTERVAL_S = 0.5      # on a terminal (rewritten in place); 2 s to a log file
@@ -41,16 +42,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _parse_baud(text: str) -> int | None:
-    if text == "auto":
-        return None
-    try:
-        baud = int(text)
-    except ValueError:
-        baud = 0
-    if baud <= 0:
-        raise InputError(f"--baud takes a positive rate (e.g. 115200) or 'auto', got {text!r}")
-    return baud
 
 
 def _progress(sources: list[SerialSource], elapsed_s: float) -> str:
@@ -74,7 +65,7 @@ def run(args) -> int:
         raise InputError(f"{out}: already exists; give another -o, or --overwrite to replace it")
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
-    baud = _parse_baud(args.baud)
+    baud = parse_baud(args.baud)
     if len(set(args.port)) != len(args.port):
         raise InputError("--port: the same port is given twice")
 

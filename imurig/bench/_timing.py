@@ -1,0 +1,15 @@
+"""Timing shared by the benchmarks."""
+from __future__ import annotations
+
+import statistics
+import time
+
+
+def timed(fn, repeats: int) -> dict:
+    """Median, min and max wall time (s) of ``repeats`` calls of ``fn``."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
