@@ -5,6 +5,7 @@ integrate, append) and one ``plotter.update()`` (events + render) per frame.
 """
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -15,6 +16,36 @@ from viz.sources import ReplaySource
 
 STEP_S = 0.1
 SEEK_S = 5.0
+
+
+class FramePacer:
+    """Paces a live view loop: a frame as soon as new samples arrive, but no more often than ``max_fps``, and at
+    least ``idle_fps`` so the window stays responsive with no data.
+
+    A fixed 60 Hz grid makes a sample wait up to a whole frame period before its frame even starts; waking on
+    arrival bounds the wait by the frame already being drawn. Give :meth:`notify` to the source as its
+    ``tap(samples, rx_time_s)`` (it runs on the reader thread and only sets an event).
+    """
+
+    def __init__(self, max_fps: float = 120.0, idle_fps: float = 30.0) -> None:
+        self.min_interval_s = 1.0 / max_fps
+        self.idle_interval_s = 1.0 / idle_fps
+        self._wake = threading.Event()
+        self._last_frame = float("-inf")
+
+    def notify(self, samples=None, rx_time_s=None) -> None:
+        """New data: wake the loop (thread-safe)."""
+        self._wake.set()
+
+    def wait(self) -> None:
+        """Block until the next frame is due; call once before each frame."""
+        now = time.monotonic()
+        earliest = self._last_frame + self.min_interval_s
+        if earliest > now:
+            time.sleep(earliest - now)
+        self._wake.wait(max(0.0, self._last_frame + self.idle_interval_s - time.monotonic()))
+        self._wake.clear()
+        self._last_frame = time.monotonic()
 
 
 def bind_replay_keys(view, source: ReplaySource) -> None:
@@ -48,13 +79,18 @@ def bind_replay_keys(view, source: ReplaySource) -> None:
                                        color="#1b2733", title_height=0.02)
 
 
-def run_window(view, seconds: float | None = None, on_frame=None) -> int:
-    """Run the interactive loop until the window is closed (or ``seconds`` pass). Returns frames drawn."""
+def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePacer | None = None) -> int:
+    """Run the interactive loop until the window is closed (or ``seconds`` pass). Returns frames drawn.
+
+    With a ``pacer`` (live sources) a frame is drawn when data arrive (see :class:`FramePacer`); without one
+    (replay) frames follow each other as fast as the machine draws them."""
     pl = view.plotter
     pl.show(interactive_update=True, auto_close=False)
     t_end = None if seconds is None else time.monotonic() + seconds
     frames = 0
     while not _closed(pl):
+        if pacer is not None:
+            pacer.wait()
         view.step()
         if on_frame is not None:
             on_frame(view)

@@ -8,8 +8,9 @@ approach (one full-resolution ``pyvista.PolyData`` of all N samples rebuilt and 
 skeleton drew it), in the same scene.
 
 ``latency_ms``: an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz) written to the
-master of a pty; a ``SerialSource`` reads the slave; the view loop runs paced at 60 frames/s. For each message
-the time from its ``write()`` to the end of the render of the first frame whose drain held its sample.
+master of a pty; a ``SerialSource`` reads the slave; the view loop is paced as the live window is
+(``viz.run.FramePacer``: a frame when data arrive, at most 120/s). For each message the time from its
+``write()`` to the end of the render of the first frame whose drain held its sample.
 
 Run ``python -m imurig.bench.view [--quick]`` for a table.
 """
@@ -26,6 +27,7 @@ import numpy as np
 LENGTHS = (1000, 10000, 100000, 1000000)
 RATE_HZ = 1000.0
 FRAME_HZ = 60.0
+MAX_FPS = 120.0         # latency: the live loop's frame cap (viz.run.FramePacer)
 WINDOW = (800, 600)
 WARMUP_S = 0.5          # latency: the first messages are not counted (the reader and the loop settle)
 
@@ -183,7 +185,11 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     master, slave = os.openpty()
     tty.setraw(slave)
     port = os.ttyname(slave)
-    source = SerialSource(port, 115200, "xsens", sensor_id="pty", exclusive=False, reconnect=False)
+    from viz.run import FramePacer
+
+    pacer = FramePacer(max_fps=MAX_FPS)
+    source = SerialSource(port, 115200, "xsens", sensor_id="pty", exclusive=False, reconnect=False,
+                          tap=pacer.notify)
     source.start()
     written: list[float] = []
     stop = threading.Event()
@@ -207,20 +213,17 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     shown: list[float] = []
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
-    next_frame = time.monotonic()
     t_stop = time.monotonic() + duration_s + 0.6
+    frames = 0
+    t_first = time.monotonic()
     try:
         while time.monotonic() < t_stop:
-            next_frame += 1 / FRAME_HZ
+            pacer.wait()                  # the live loop's pacing: draw when data arrive, at most MAX_FPS
             got = view.step()
             rw.Render()
             rw.WaitForCompletion()
+            frames += 1
             shown.extend([time.monotonic()] * got)
-            sleep = next_frame - time.monotonic()
-            if sleep > 0:
-                time.sleep(sleep)
-            else:
-                next_frame = time.monotonic()
     finally:
         stop.set()
         feeder.join()
@@ -233,7 +236,8 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     lat = (np.array(shown[skip:k]) - np.array(written[skip:k])) * 1e3
     return {"median": round(float(np.median(lat)), 3), "p99": round(float(np.percentile(lat, 99)), 3),
             "max": round(float(lat.max()), 3), "samples": int(k - skip), "written": len(written),
-            "frame_hz": FRAME_HZ, "message_hz": rate_hz}
+            "frame_hz": round(frames / (time.monotonic() - t_first), 1), "max_fps": MAX_FPS,
+            "message_hz": rate_hz}
 
 
 def run(quick: bool = False) -> dict:

@@ -98,7 +98,7 @@ def run(args) -> int:
                     "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                     "ports": args.port, "baud": str(baud), "protocol": protocol}
         writer = RecordingWriter(out, metadata=metadata)
-    from viz.run import run_window
+    from viz.run import FramePacer, run_window
     from viz.scene import new_plotter
     from viz.view import RibbonView, ViewOptions
 
@@ -106,7 +106,8 @@ def run(args) -> int:
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig live {args.port}", rig=rig,
                           bias_rad_s=None if bias is None else np.array(bias))
-    source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer)
+    pacer = FramePacer()
+    source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer, tap=pacer.notify)
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     stopped_by = "closed"
     plotter = None
@@ -122,7 +123,7 @@ def run(args) -> int:
                 view.save_screenshot(args.screenshot)
                 stopped_by = "duration"
             else:
-                run_window(view, seconds=args.duration)
+                run_window(view, seconds=args.duration, pacer=pacer)
         except KeyboardInterrupt:
             stopped_by = "Ctrl-C"
     finally:
