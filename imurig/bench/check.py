@@ -16,14 +16,14 @@ import json
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from imurig.bench._data import bundled_file
 from imurig.bench._timing import timed as _timed
 
-ROOT = Path(__file__).resolve().parents[2]
-TRIAL07 = ROOT / "replay_logs" / "broad" / "07_undisturbed_fast_rotation_B.hdf5"
+TRIAL07 = bundled_file("replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5")
 
 
 

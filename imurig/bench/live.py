@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from drivers.sample import FLAG_GAP_BEFORE
+from imurig.bench._data import bundled_file
 
 RATE_HZ = 1000.0
 DRAIN_PERIOD_S = 1 / 60
 LATENCY_BINS = 100_000            # 10 µs bins up to 1 s
-MOTION_LOG = str(Path(__file__).resolve().parents[2] / "replay_logs" / "broad07_xsens.mcap")
+MOTION_LOG = str(bundled_file("replay_logs/broad07_xsens.mcap"))
 
 
 def rss_mb() -> float:

@@ -17,8 +17,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-BUNDLED_LOG = ROOT / "replay_logs" / "broad07_xsens.mcap"
+from imurig.bench._data import bundled_file
+
+BUNDLED_LOG = bundled_file("replay_logs/broad07_xsens.mcap")
 
 
 def _stats(values: list[float], scale: float = 1.0) -> dict:

@@ -156,11 +156,11 @@ def frame_time_rebuild(n: int, frames: int) -> dict:
 
 def _bundled_messages(n: int) -> list[bytes]:
     """The first n complete Xbus messages of the bundled recording (one sample each)."""
-    from pathlib import Path
-
     from drivers.capture import open_capture
 
-    log = Path(__file__).resolve().parents[2] / "replay_logs" / "broad07_xsens.mcap"
+    from imurig.bench._data import bundled_file
+
+    log = bundled_file("replay_logs/broad07_xsens.mcap")
     data = b"".join(chunk for _, chunk in open_capture(log).chunks[: 4 * n + 50])
     out, i = [], data.find(b"\xfa\xff\x36")
     while len(out) < n and i >= 0:
