@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import re
 
-from drivers.decoder import Decoder, GapDetector, Unwrapper, host_time
+from drivers.decoder import DelimitedDecoder, GapDetector, Unwrapper, host_time
 from drivers.sample import Sample
 from imurig.errors import InputError
 
@@ -56,7 +56,7 @@ def parse_columns(columns: str) -> list[str]:
     return names
 
 
-class CsvLineDecoder(Decoder):
+class CsvLineDecoder(DelimitedDecoder):
     """Incremental decoder of numeric text lines, one :class:`Sample` per well-formed line.
 
     A line is well formed when it has exactly as many fields as ``columns`` and every field is a finite number.
@@ -68,6 +68,7 @@ class CsvLineDecoder(Decoder):
     """
 
     protocol = "csv"
+    max_segment_bytes = MAX_LINE_BYTES
 
     def __init__(self, sensor_id: str = "imu", columns: str = DEFAULT_COLUMNS, gyro_unit: str = "dps",
                  accel_unit: str = "g", time_unit: str = "s") -> None:
@@ -86,44 +87,10 @@ class CsvLineDecoder(Decoder):
         self._m = (idx["mx"], idx["my"], idx["mz"]) if "mx" in idx else None
         self._q = (idx["qw"], idx["qx"], idx["qy"], idx["qz"]) if "qw" in idx else None
         self._used = sorted(idx.values())
-        self._buffer = bytearray()
         self._clock = Unwrapper(ARDUINO_CLOCK_WRAP)
         self._gaps = GapDetector()
-        self._last_rx: float | None = None
 
-    def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
-        self.stats.bytes_in += len(data)
-        buf = self._buffer
-        buf += data
-        self._last_rx = rx_time_s
-        out: list[Sample] = []
-        pos = 0
-        while True:
-            end = buf.find(b"\n", pos)
-            if end < 0:
-                excess = len(buf) - pos - MAX_LINE_BYTES
-                if excess > 0:
-                    self.stats.bytes_skipped += excess
-                    pos += excess
-                break
-            start = max(pos, end - MAX_LINE_BYTES)
-            self.stats.bytes_skipped += start - pos
-            self._line(bytes(buf[start:end]), end + 1 - start, rx_time_s, out)
-            pos = end + 1
-        del buf[:pos]
-        self.stats.samples += len(out)
-        return out
-
-    def flush(self) -> list[Sample]:
-        """End of input: a last line without its line end is decoded too (a file need not end with one)."""
-        out: list[Sample] = []
-        if self._buffer:
-            self._line(bytes(self._buffer), len(self._buffer), self._last_rx, out)
-            self._buffer.clear()
-        self.stats.samples += len(out)
-        return out
-
-    def _line(self, line: bytes, n_bytes: int, rx_time_s: float | None, out: list[Sample]) -> None:
+    def _segment(self, line: bytes, n_bytes: int, rx_time_s: float | None, out: list[Sample]) -> None:
         text = line.strip()
         if not text:
             self.stats.bytes_skipped += n_bytes

@@ -56,6 +56,58 @@ class Decoder(ABC):
         return 0
 
 
+class DelimitedDecoder(Decoder):
+    """Base for protocols framed by a terminator byte (text lines, x-IMU3 messages): splits the stream at
+    ``terminator``, keeps the unterminated tail (at most ``max_segment_bytes``; older bytes are skipped, since only
+    the last ones before a terminator can hold a message) and hands each segment to :meth:`_segment`."""
+
+    terminator: int = 0x0A
+    max_segment_bytes: int = 1024
+
+    def __init__(self, sensor_id: str = "imu") -> None:
+        super().__init__(sensor_id)
+        self._buffer = bytearray()
+        self._last_rx: float | None = None
+
+    def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
+        self.stats.bytes_in += len(data)
+        buf = self._buffer
+        buf += data
+        self._last_rx = rx_time_s
+        out: list[Sample] = []
+        pos = 0
+        limit = self.max_segment_bytes
+        while True:
+            end = buf.find(self.terminator, pos)
+            if end < 0:
+                excess = len(buf) - pos - limit
+                if excess > 0:
+                    self.stats.bytes_skipped += excess
+                    pos += excess
+                break
+            start = max(pos, end - limit)
+            self.stats.bytes_skipped += start - pos
+            self._segment(bytes(buf[start:end]), end + 1 - start, rx_time_s, out)
+            pos = end + 1
+        del buf[:pos]
+        self.stats.samples += len(out)
+        return out
+
+    def flush(self) -> list[Sample]:
+        """End of input: a last segment without its terminator is decoded too (a file need not end with one)."""
+        out: list[Sample] = []
+        if self._buffer:
+            self._segment(bytes(self._buffer), len(self._buffer), self._last_rx, out)
+            self._buffer.clear()
+        self.stats.samples += len(out)
+        return out
+
+    @abstractmethod
+    def _segment(self, segment: bytes, n_bytes: int, rx_time_s: float | None, out: list[Sample]) -> None:
+        """Decode one segment (terminator excluded; ``n_bytes`` counts it) and append its sample(s) to ``out``,
+        or count the bytes as skipped."""
+
+
 def host_time(rx_time_s: float | None) -> tuple[float, int]:
     """``(t_s, flags)`` of a sample with no device clock: the host receive time (NaN when the caller gave none)
     and ``FLAG_HOST_TIME``."""

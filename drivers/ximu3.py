@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import struct
 
-from drivers.decoder import Decoder, GapDetector
+from drivers.decoder import DelimitedDecoder, GapDetector
 from drivers.sample import Sample
 
 TERMINATOR = 0x0A
@@ -89,7 +89,7 @@ def encode_inertial_ascii(timestamp_us: int, gyro_dps: tuple[float, float, float
     return f"I,{timestamp_us},{values}\r\n".encode("ascii")
 
 
-class Ximu3Decoder(Decoder):
+class Ximu3Decoder(DelimitedDecoder):
     """Incremental x-IMU3 decoder: one :class:`Sample` per inertial message, ASCII or binary (mixed is fine).
 
     Time is the device's µs timestamp (u64, no wrap); a step that is not a plausible sample interval (the clock
@@ -104,48 +104,14 @@ class Ximu3Decoder(Decoder):
     """
 
     protocol = "ximu3"
+    terminator = TERMINATOR
+    max_segment_bytes = MAX_MESSAGE_BYTES
 
     def __init__(self, sensor_id: str = "imu") -> None:
         super().__init__(sensor_id)
-        self._buffer = bytearray()
         self._gaps = GapDetector()
-        self._last_rx: float | None = None
 
-    def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
-        self.stats.bytes_in += len(data)
-        buf = self._buffer
-        buf += data
-        self._last_rx = rx_time_s
-        out: list[Sample] = []
-        pos = 0
-        while True:
-            end = buf.find(TERMINATOR, pos)
-            if end < 0:
-                excess = len(buf) - pos - MAX_MESSAGE_BYTES
-                if excess > 0:      # only the last MAX_MESSAGE_BYTES before a terminator can hold a message
-                    self.stats.bytes_skipped += excess
-                    pos += excess
-                break
-            excess = end - pos - MAX_MESSAGE_BYTES
-            if excess > 0:
-                self.stats.bytes_skipped += excess
-                pos += excess
-            self._message(bytes(buf[pos:end]), end + 1 - pos, out)
-            pos = end + 1
-        del buf[:pos]
-        self.stats.samples += len(out)
-        return out
-
-    def flush(self) -> list[Sample]:
-        """End of input: a last message whose 0x0A is missing is still decoded if it is whole otherwise."""
-        out: list[Sample] = []
-        if self._buffer:
-            self._message(bytes(self._buffer), len(self._buffer), out)
-            self._buffer.clear()
-        self.stats.samples += len(out)
-        return out
-
-    def _message(self, msg: bytes, n_bytes: int, out: list[Sample]) -> None:
+    def _segment(self, msg: bytes, n_bytes: int, rx_time_s: float | None, out: list[Sample]) -> None:
         """Decode one terminated segment; if it is no valid message, look for an inertial message at its end
         (garbage before a message ends up in front of it, as there is no start marker)."""
         if not msg or msg == b"\r":

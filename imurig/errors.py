@@ -12,8 +12,3 @@ class ImurigError(Exception):
 class InputError(ImurigError):
     """A file, port or option that is not what was expected."""
 
-
-class NotYetAvailable(ImurigError):
-    """A subcommand or option whose issue has not landed; the CLI exits with status 2."""
-
-    exit_code = 2
