@@ -113,7 +113,7 @@ def test_vendor_binary_example_time_startup_and_ypr():
 
 def test_vnqmr_quaternion_is_scalar_last_on_the_wire():
     q = Rotation.from_euler("ZYX", [40, -20, 10], degrees=True)
-    x, y, z, w = q.as_quat()                          # scipy default order is scalar last, like VectorNav
+    w, x, y, z = q.as_quat(scalar_first=True)          # written to the wire scalar last, as VectorNav sends it
     line = vn.ascii_message(f"VNQMR,{x:+.6f},{y:+.6f},{z:+.6f},{w:+.6f},+0.2,+0.0,+0.4,+0.1,-0.2,-9.8,+0.01,+0.02,"
                             "+0.03")
     (s,) = decode_chunks(vn.VectorNavDecoder(), line)
