@@ -77,7 +77,8 @@ class PtyFeeder:
         A symlink kept pointing at the current slave device (a stable path across :meth:`replug`).
     wait_for_reader : bool
         Start the clock (and restart it after a replug) only once another file descriptor has the slave open, plus
-        ``settle_s``: pyserial flushes the input queue when it opens a port, so bytes written before would be lost.
+        ``settle_s``: plain pyserial flushes the input queue when it opens a port, so bytes written before would be
+        lost (imurig's own source keeps them).
     device_baud : int, optional
         The baud the simulated device sends at; reads at another rate get :func:`uart_resample`'s garbage.
     keep_written : bool

@@ -132,11 +132,48 @@ def open_error(port: str, exc: Exception, baud: int | None = None) -> InputError
     return InputError(f"{port}: cannot open ({exc})")
 
 
+def _serial_class():
+    """pyserial's ``Serial``, except that opening a POSIX port keeps what the kernel already holds for it.
+
+    pyserial's ``open()`` ends with ``tcflush(TCIFLUSH)``: bytes the device sent between our ``open()`` and that
+    flush (and, after a replug, everything queued since the device came back) would vanish from the stream and
+    from the recording without a trace. The decoders resynchronise on any stale partial frame, so keeping those
+    bytes costs nothing and loses nothing. ``reset_input_buffer()`` called later still flushes.
+    """
+    import serial
+
+    global _KeepInputSerial
+    if _KeepInputSerial is None:
+        base = serial.Serial
+        if not hasattr(base, "_reset_input_buffer"):      # not the POSIX implementation: nothing to change
+            _KeepInputSerial = base
+        else:
+            class KeepInputSerial(base):
+                _opening = False
+
+                def open(self):
+                    self._opening = True
+                    try:
+                        super().open()
+                    finally:
+                        self._opening = False
+
+                def _reset_input_buffer(self):
+                    if not self._opening:
+                        super()._reset_input_buffer()
+
+            _KeepInputSerial = KeepInputSerial
+    return _KeepInputSerial
+
+
+_KeepInputSerial = None
+
+
 def _open_serial(port: str, baud: int, exclusive: bool, timeout_s: float):
     import serial
 
     try:
-        return serial.Serial(port, baud, timeout=timeout_s, exclusive=exclusive)
+        return _serial_class()(port, baud, timeout=timeout_s, exclusive=exclusive)
     except (serial.SerialException, OSError, ValueError) as exc:
         raise open_error(port, exc, baud) from exc
 

@@ -281,3 +281,22 @@ def test_port_info_usb_id_format():
     assert info.usb_id == "0403:6001"
     assert info.as_event_fields() == {"usb_id": "0403:6001", "serial_number": "A10K5Q3B"}
     assert PortInfo("/dev/ttyS0").usb_id == ""
+
+
+def test_bytes_queued_before_open_are_kept():
+    """pyserial flushes the port's input queue when it opens it; the source must not: bytes the device sent before
+    (or while) the port was opened are data that arrived, and belong in the stream and the recording."""
+    frames = b"".join(d for _, d in broad_chunks(40))
+    feeder = PtyFeeder([], wait_for_reader=False)
+    try:
+        os.write(feeder._master, frames)                 # queued in the kernel before anyone opens the slave
+        src = SerialSource(feeder.port_path, 115200, "xsens", sensor_id="imu").start()
+        try:
+            assert wait_until(lambda: src.status.bytes_in == len(frames), timeout_s=5.0), src.status
+        finally:
+            src.stop()
+        got = src.drain()
+        assert got == reference_samples([[(0.0, frames)]], "imu")
+        assert len(got) > 100
+    finally:
+        feeder.close()

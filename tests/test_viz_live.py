@@ -14,8 +14,7 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
 
     link = tmp_path / "ttyIMU"
     chunks = broad_chunks(500, start=3000)          # 8 s of BROAD trial 07 in motion, sent at 8x: done well
-    # settle_s: pyserial flushes the input when it has opened the port; give the other process time for that.
-    feeder = PtyFeeder(chunks, speed=8.0, link=link, settle_s=0.3).start()   # done within the 3.5 s run
+    feeder = PtyFeeder(chunks, speed=8.0, link=link).start()   # done within the 3.5 s run
     out, png = tmp_path / "live.mcap", tmp_path / "live.png"
     try:
         proc = cli("live", "--port", str(link), "--baud", "115200", "--protocol", "xsens", "-o", str(out),
@@ -26,9 +25,8 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
         feeder.close()
     recorded = b"".join(recorded_bytes(out, str(link)))
     written = feeder.written_bytes()
-    # Every byte the reader got is recorded, in order: one contiguous run of what was written (now and then,
-    # under load, the first few kB written to the pty never reach pyserial; most runs get all of it).
-    assert len(recorded) > len(written) // 2 and written.find(recorded) >= 0
+    # Every byte that reached the port is recorded, in order (the source keeps what was queued while it opened).
+    assert recorded == written
     decoder = XsensDecoder(sensor_id="ttyIMU")
     expected = decoder.feed(recorded, 0.0) + decoder.flush()
     assert len(expected) > 1000
