@@ -215,3 +215,31 @@ def test_rig_points_sweep_their_traced_paths(replay_view):
                                rtol=1e-9)
     img = view.image()
     assert saturated(img[:, :400].astype(int)).mean() > 0.02
+
+
+def test_streaming_colour_range_grows_through_round_values(replay_view):
+    """While streaming, the time colour range covers every drawn value, steps through 1, 2, 5 × 10^k (each change
+    re-maps the trail and re-rasterises the bar's labels) and its labels fall on round steps."""
+    from viz.view import round_ceiling
+
+    view, source = replay_view()
+    cap = open_capture(BUNDLED_LOG)
+    decoder = make_decoder("xsens", sensor_id=cap.port)
+    samples = [s for _, data in cap.chunks[:2000] for s in decoder.feed(data, 0.0)]
+    assert len(samples) > 5000                              # ~20 s at the trial's 286 Hz
+    tops = []
+    for k in range(0, len(samples), 5):                     # ~60 frames a second
+        view.ingest(samples[k:k + 5])
+        top = view._lut.scalar_range[1]
+        drawn = samples[min(k + 5, len(samples)) - 1].t_s - samples[0].t_s
+        assert top >= drawn
+        if not tops or top != tops[-1]:
+            tops.append(top)
+    assert all(top == round_ceiling(top) for top in tops)
+    assert len(tops) <= 3 * 5                               # from ms to ~20 s: under five decades
+    assert tops[-1] < 2.5 * (samples[-1].t_s - samples[0].t_s)
+    bar = view._bar
+    n_labels, fmt = bar.GetNumberOfLabels(), bar.GetLabelFormat()
+    steps = [fmt % (tops[-1] * i / (n_labels - 1)) for i in range(n_labels)]
+    assert len(set(steps)) == n_labels and steps[-1] == fmt % tops[-1]
+    assert all(float(a) == pytest.approx(i * float(steps[1])) for i, a in enumerate(steps))

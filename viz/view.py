@@ -35,6 +35,29 @@ HELP_TEXT = ("space  play / pause\n"
              "q  quit")
 
 
+def round_ceiling(value: float) -> float:
+    """The smallest of 1, 2, 5 × 10^k that is ≥ ``value`` (> 0): the colour range's steps while streaming."""
+    exponent = math.floor(math.log10(value))
+    for mantissa in (1.0, 2.0, 5.0, 10.0):
+        candidate = mantissa * 10.0 ** exponent
+        if candidate >= value * (1 - 1e-12):
+            return candidate
+    return 10.0 ** (exponent + 1)
+
+
+def bar_labels(top: float) -> tuple[int, str]:
+    """(number of labels, printf format) for a colour bar from 0 to ``top``. A round ``top`` (1, 2, 5 × 10^k) gets
+    labels at round steps (a fifth of 1 and 5 × 10^k, a quarter of 2 × 10^k); any other, five labels with two
+    significant digits at the top."""
+    exponent = math.floor(math.log10(top))
+    mantissa = top / 10.0 ** exponent
+    if not any(abs(mantissa - m) < 1e-9 for m in (1.0, 2.0, 5.0)):
+        return 5, f"%.{max(0, 1 - exponent)}f"
+    n_steps = 4 if abs(mantissa - 2.0) < 1e-9 else 5
+    step_exponent = exponent - 1 if mantissa < 5 else exponent   # 1 -> 0.2, 2 -> 0.5, 5 -> 1 (× 10^k)
+    return n_steps + 1, f"%.{max(0, -step_exponent)}f"
+
+
 @dataclass
 class ViewOptions:
     """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer (or m with a rig);
@@ -127,6 +150,7 @@ class RibbonView:
         pl.camera_position = scene.FIXED_CAMERA
         pl.camera.view_angle = 30.0
         self._bar_added = False
+        self._bar = None
 
     def _new_track(self, sensor_id: str) -> SensorTrack:
         o = self.options
@@ -186,10 +210,10 @@ class RibbonView:
 
     def _add_bar(self, actor) -> None:
         if not self._bar_added:
-            self.plotter.add_scalar_bar(COLOUR_MODES[self.options.colour], mapper=actor.mapper,
-                                        color=scene.TEXT_COLOUR, vertical=True, position_x=0.89, position_y=0.12,
-                                        width=0.05, height=0.5, n_labels=5, fmt="%.0f", title_font_size=14,
-                                        label_font_size=12)
+            self._bar = self.plotter.add_scalar_bar(
+                COLOUR_MODES[self.options.colour], mapper=actor.mapper, color=scene.TEXT_COLOUR, vertical=True,
+                position_x=0.89, position_y=0.12, width=0.05, height=0.5, n_labels=5, fmt="%.0f",
+                title_font_size=14, label_font_size=12)
             self._bar_added = True
 
     # ----------------------------------------------------------------- update
@@ -256,17 +280,19 @@ class RibbonView:
         return t_rel
 
     def _update_colour_range(self, exact: bool = False) -> None:
-        """Fit the colour map to the values drawn. Changing it re-maps every drawn vertex (~3 ms a frame in
-        software rendering), so while streaming it grows in 5 % steps; ``exact`` (stills) fits it tightly."""
+        """Fit the colour map to the values drawn. A change re-maps every drawn vertex and re-rasterises the colour
+        bar's labels (together ~2.5 ms a frame in software rendering), so while streaming the range grows through
+        round values (1, 2, 5 × 10^k, labelled at round steps): a handful of changes per decade of time instead of
+        one every few frames. ``exact`` (stills) fits it tightly."""
         if self.options.colour == "speed":
             hi = self.options.speed_range_dps
         else:
             hi = max(self._value_max, 1e-3)
-            current = self._lut.scalar_range[1]
-            if not exact and hi <= current <= 1.1 * hi:
-                return
             if not exact:
-                hi *= 1.05
+                current = self._lut.scalar_range[1]
+                if hi <= current:
+                    return
+                hi = round_ceiling(hi)
         rng = (0.0, max(hi, 1e-3))
         if tuple(self._lut.scalar_range) == rng:
             return
@@ -274,6 +300,10 @@ class RibbonView:
         for body in self.bodies.values():
             for a in body.ribbon_actors:
                 a.mapper.scalar_range = rng
+        if self._bar is not None:
+            n_labels, fmt = bar_labels(rng[1])
+            self._bar.SetNumberOfLabels(n_labels)
+            self._bar.SetLabelFormat(fmt)
 
     def body_q(self, body: _Body) -> np.ndarray:
         """Newest ``q_ref_body`` (4,) of a sensor's body (its mount applied)."""
