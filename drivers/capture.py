@@ -65,6 +65,47 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
     return Capture(path, port or path.stem, chunks, synthetic_times=True)
 
 
+def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capture]:
+    """Several raw channels of one recording (``ports``, default all), their times from one origin: the first
+    read of any of them, so that their receive times stay comparable (one replay clock drives them all)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if not is_mcap(path):
+        raise InputError(f"{path}: not an .mcap recording; a raw byte capture holds one port")
+    rec = read_recording(path)
+    if not rec.raw:
+        raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
+    ports = list(rec.raw) if ports is None else list(ports)
+    missing = [p for p in ports if p not in rec.raw]
+    if missing:
+        raise InputError(f"{path}: no port {', '.join(map(repr, missing))} in the recording; it has "
+                         f"{', '.join(rec.raw)}")
+    firsts = [rec.raw[p][0][0] for p in ports if rec.raw[p]]
+    t0 = min(firsts) if firsts else 0
+    notes = [rec.describe()] if rec.truncated or rec.notes else []
+    return [Capture(path, p, [((t - t0) * 1e-9, data) for t, data in rec.raw[p]], synthetic_times=False,
+                    recording=rec, notes=notes) for p in ports]
+
+
+def channel_protocols(rec: Recording) -> dict[str, str]:
+    """The protocol of each raw channel of a recording: from its ``open`` events, else from the metadata
+    (``protocol``, comma-separated in the order of ``ports`` when the recorder had several)."""
+    out: dict[str, str] = {}
+    for _, event in rec.events:
+        if event.get("event") == "open" and event.get("protocol") and event.get("port") is not None:
+            out.setdefault(str(event["port"]).strip("/"), str(event["protocol"]))
+    meta = rec.metadata
+    protocols = [p.strip() for p in meta.get("protocol", "").split(",") if p.strip()]
+    ports = [p.strip().strip("/") for p in (meta.get("ports") or meta.get("port") or "").split(",") if p.strip()]
+    if len(protocols) == 1:
+        for channel in rec.raw:
+            out.setdefault(channel, protocols[0])
+    for port, protocol in zip(ports, protocols):
+        out.setdefault(port, protocol)
+    return {channel: out[channel] for channel in rec.raw if channel in out}
+
+
 def decode_capture(capture: Capture, decoder: Decoder) -> list[Sample]:
     """Feed every chunk through ``decoder`` in order, then flush it; return all samples."""
     samples: list[Sample] = []

@@ -21,6 +21,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 
+from drivers.clockmap import HostClockMap
 from drivers.decoder import Decoder
 from drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
 from drivers.protocols import make_decoder
@@ -326,6 +327,9 @@ class SerialSource:
         self._last_rx_s = math.nan
         self._stale = False
         self._gap_pending = False
+        #: device clock -> host monotonic clock (s), from each read's newest sample: puts several sensors on one
+        #: time line (``clock_map.to_host(sample.t_s)``)
+        self.clock_map = HostClockMap()
         self._no_frames_reported = False
         self._bytes_since_open = 0
         self._frames_at_open = 0
@@ -563,6 +567,7 @@ class SerialSource:
         if self.recorder is not None and self.record_samples:
             for s in samples:
                 self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+        self.clock_map.update(samples[-1].t_s, now)
         if self.tap is not None:
             self.tap(samples, now)
         dropped = 0

@@ -1,13 +1,19 @@
 #!/usr/bin/env python3
-"""Turn a BROAD trial (HDF5) into an imurig MCAP recording of Xsens MTData2 bytes.
+"""Turn BROAD trials (HDF5) into an imurig MCAP recording of Xsens MTData2 bytes.
 
-The IMU data of the trial (gyro rad/s, accel m/s², mag µT; 285.714 Hz) is encoded as the Xbus messages an Xsens
+The IMU data of a trial (gyro rad/s, accel m/s², mag µT; 285.714 Hz) is encoded as the Xbus messages an Xsens
 MTi would send (PacketCounter, SampleTimeFine at 10 kHz ticks, Acceleration, RateOfTurn, MagneticField, float32
 big-endian), sent at 460800 baud and received in chunks the way a USB-serial adapter delivers them (every 16 ms,
 the FTDI latency timer). So a replay runs the very decoder a live MTi would.
 
     python replay_logs/make_broad_recording.py replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5 \
         replay_logs/broad07_xsens.mcap
+
+Several trials make a recording of several ports (ttyUSB0, ttyUSB1, ...), as ``imurig record`` would write for a
+rig: each port has its own device clock (its own SampleTimeFine origin) and its own latency-timer phase.
+
+    python replay_logs/make_broad_recording.py replay_logs/broad/02_undisturbed_slow_rotation_B.hdf5 \
+        replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5 replay_logs/arm_pair_xsens.mcap --seconds 60
 """
 from __future__ import annotations
 
@@ -28,24 +34,23 @@ from drivers.xsens import (XDI_ACCELERATION, XDI_MAGNETIC_FIELD, XDI_PACKET_COUN
 LATENCY_TIMER_S = 0.016
 BAUD = 460800   # 62-byte messages at 285.7 Hz need 177 kbit/s: a 115200 line could not carry them
 PORT = "ttyUSB0"
+FIRST_TICKS = 1_000_000           # SampleTimeFine of the first sample of the first port (100 s after power-on)
+TICKS_APART = 3_700_000           # each further port's device was switched on 370 s earlier
+PHASE_APART_S = 0.0053            # and its adapter's latency timer runs 5.3 ms later
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("trial", type=Path)
-    ap.add_argument("output", type=Path)
-    ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds")
-    args = ap.parse_args()
-    with h5py.File(args.trial, "r") as f:
+def _stream(trial: Path, seconds: float | None, first_ticks: int) -> tuple[bytes, np.ndarray, float, int]:
+    """(bytes, time each byte has arrived (s from the first sample), rate Hz, samples) of one trial."""
+    with h5py.File(trial, "r") as f:
         rate_hz = float(f.attrs["sampling_rate"])
         gyr, acc, mag = (np.asarray(f[k], dtype=np.float64) for k in ("imu_gyr", "imu_acc", "imu_mag"))
-    n = len(gyr) if args.seconds is None else min(len(gyr), int(args.seconds * rate_hz))
+    n = len(gyr) if seconds is None else min(len(gyr), int(seconds * rate_hz))
     ticks_per_sample = 10_000.0 / rate_hz  # 35.0 for BROAD
     messages = []
     for i in range(n):
         items = [
             (XDI_PACKET_COUNTER, struct.pack(">H", i & 0xFFFF)),
-            (XDI_SAMPLE_TIME_FINE, struct.pack(">I", int(round(1_000_000 + i * ticks_per_sample)) & 0xFFFFFFFF)),
+            (XDI_SAMPLE_TIME_FINE, struct.pack(">I", int(round(first_ticks + i * ticks_per_sample)) & 0xFFFFFFFF)),
             (XDI_ACCELERATION, struct.pack(">3f", *acc[i])),
             (XDI_RATE_OF_TURN, struct.pack(">3f", *gyr[i])),
             (XDI_MAGNETIC_FIELD, struct.pack(">3f", *mag[i])),
@@ -59,28 +64,49 @@ def main() -> int:
         byte_s = 10.0 / BAUD
         ready_s.extend(t_start + byte_s * (k + 1) for k in range(len(msg)))
         stream += msg
-    ready = np.array(ready_s)
+    return bytes(stream), np.array(ready_s), rate_hz, n
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("trial", type=Path, nargs="+", help="BROAD trial(s): one port each")
+    ap.add_argument("output", type=Path)
+    ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds")
+    args = ap.parse_args()
+    ports = [PORT] if len(args.trial) == 1 else [f"ttyUSB{k}" for k in range(len(args.trial))]
+    streams = [_stream(trial, args.seconds, FIRST_TICKS + k * TICKS_APART) for k, trial in enumerate(args.trial)]
+    rate_hz = streams[0][2]
+    names = ", ".join((f"{p} = " if len(ports) > 1 else "") + f"BROAD trial {t.stem}"
+                      for p, t in zip(ports, args.trial))
     metadata = {
-        "protocol": "xsens",
-        "port": PORT,
-        "source": f"BROAD trial {args.trial.stem} (Laidig et al., Data 6(7):72, 2021), CC BY 4.0; IMU data "
-                  f"re-encoded as Xsens MTData2 float32 (MagneticField carries BROAD's µT)",
+        "protocol": ",".join("xsens" for _ in ports),
+        "port" if len(ports) == 1 else "ports": ",".join(ports),
+        "source": f"{names} (Laidig et al., Data 6(7):72, 2021), CC BY 4.0; IMU data re-encoded as Xsens MTData2 "
+                  f"float32 (MagneticField carries BROAD's µT)",
         "sample_rate_hz": f"{rate_hz:.6f}",
         "made_by": "replay_logs/make_broad_recording.py",
     }
     start_mono_s = 1000.0
-    with RecordingWriter(args.output, metadata=metadata) as rec:
-        rec.write_event("open", start_mono_s, port=PORT, baud=BAUD, protocol="xsens", device="BROAD (re-encoded)")
-        read_at = LATENCY_TIMER_S
+    reads = []        # (rx time s, port, bytes), all ports
+    for k, (port, (stream, ready, _, _)) in enumerate(zip(ports, streams)):
+        read_at = LATENCY_TIMER_S + k * PHASE_APART_S
         begin = 0
         while begin < len(stream):
             end = int(np.searchsorted(ready, read_at, side="right"))
             if end > begin:
-                rec.write_raw(PORT, bytes(stream[begin:end]), start_mono_s + read_at)
+                reads.append((read_at, port, bytes(stream[begin:end])))
                 begin = end
             read_at += LATENCY_TIMER_S
-        rec.write_event("close", start_mono_s + read_at, port=PORT)
-    print(f"{args.output}: {n} samples, {len(stream)} bytes")
+    reads.sort(key=lambda r: r[0])
+    with RecordingWriter(args.output, metadata=metadata) as rec:
+        for port in ports:
+            rec.write_event("open", start_mono_s, port=port, baud=BAUD, protocol="xsens", device="BROAD (re-encoded)")
+        for t, port, data in reads:
+            rec.write_raw(port, data, start_mono_s + t)
+        for port in ports:
+            rec.write_event("close", start_mono_s + reads[-1][0] + LATENCY_TIMER_S, port=port)
+    for port, (stream, _, _, n) in zip(ports, streams):
+        print(f"{args.output}: {port}: {n} samples, {len(stream)} bytes")
     return 0
 
 

@@ -2,9 +2,12 @@
 command reading the other end, recording while it shows, and saving the last frame."""
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 
-from _serial_helpers import broad_chunks, recorded_bytes
+from _serial_helpers import broad_chunks, recorded_bytes, wait_until
 from drivers.pty_feeder import PtyFeeder
 from drivers.xsens import XsensDecoder
 
@@ -80,3 +83,73 @@ def test_hud_shows_the_port_health_live(tmp_path):
         src.stop()
         feeder.close()
         plotter.close()
+
+
+def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_path):
+    """Two ptys, one per IMU of ``two_imus.toml`` (the second's device clock 100 s ahead), read by one
+    ``imurig live``: both byte streams recorded whole, the ribbons drawn, and the recording replays the rig with
+    the two sensors on one time line (b stays aligned with a: both feel the same motion)."""
+    from PIL import Image
+
+    from _xsens_restamp import restamp_chunks
+    from drivers.capture import open_captures
+    from drivers.protocols import make_decoder
+    from drivers.replay import ReplayClock
+    from rig import quat
+    from rig.model import load_rig
+    from viz.scene import new_plotter
+    from viz.sources import MultiReplaySource
+    from viz.view import RibbonView, ViewOptions
+
+    rig_path = "tests/data/rigs/two_imus.toml"
+    chunks = broad_chunks(160, start=3000)                    # 2.6 s of BROAD trial 07 in motion, real pace
+    late = [(t, d) for (t, _), d in zip(chunks, restamp_chunks(chunks, 1_000_000))]
+    link_a, link_b = tmp_path / "ttyA", tmp_path / "ttyB"
+    # Both IMUs feel the motion at the same moment: start both streams together, once both ports are open.
+    feeders = [PtyFeeder(chunks, speed=1.0, link=link_a, wait_for_reader=False),
+               PtyFeeder(late, speed=1.0, link=link_b, wait_for_reader=False)]
+
+    def start_together():
+        wait_until(lambda: all(f.reader_attached() for f in feeders), timeout_s=60.0)
+        time.sleep(0.3)
+        for f in feeders:
+            f.start()
+
+    starter = threading.Thread(target=start_together, daemon=True)
+    starter.start()
+    out, png = tmp_path / "pair.mcap", tmp_path / "pair.png"
+    try:
+        proc = cli("live", "--port", f"imu0={link_a}", "--port", f"imu1={link_b}", "--baud", "115200",
+                   "--protocol", "xsens", "--rig", rig_path, "-o", str(out), "--screenshot", str(png),
+                   "--duration", "4.5", "--size", "480x360", timeout=120)
+        assert all(f.done.wait(10.0) for f in feeders)
+    finally:
+        for f in feeders:
+            f.close()
+    assert proc.stderr.count("imurig live: ") >= 3
+    for link, feeder in ((link_a, feeders[0]), (link_b, feeders[1])):
+        assert b"".join(recorded_bytes(out, str(link))) == feeder.written_bytes()
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    saturation = (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1)
+    assert (saturation[:, :400] > 0.35).mean() > 0.005
+
+    caps = open_captures(out, [str(link_a).strip("/"), str(link_b).strip("/")])
+    clock = ReplayClock(1.0, paused=True)
+    source = MultiReplaySource({s: (c, lambda s=s: make_decoder("xsens", sensor_id=s))
+                                for s, c in zip(("imu0", "imu1"), caps)}, clock)
+    plotter = new_plotter(True, (320, 240))
+    try:
+        view = RibbonView(plotter, source, ViewOptions(rig=load_rig(rig_path)), clock=clock)
+        poses = []
+        original = view.rig_scene._draw
+        view.rig_scene._draw = lambda p, v: (poses.append(p), original(p, v))
+        for k in range(1, 30):
+            clock.seek(k * 0.1)
+            view.step()
+    finally:
+        plotter.close()
+    a = np.concatenate([p["a"] for p in poses])
+    b = np.concatenate([p["b"] for p in poses])
+    assert len(a) > 400
+    mismatch_deg = np.degrees(quat.angle_between_rad(quat.from_matrix(a[:, :3, :3]), quat.from_matrix(b[:, :3, :3])))
+    assert np.median(mismatch_deg) < 1.5

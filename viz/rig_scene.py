@@ -1,17 +1,56 @@
 """A rig in the view: every point of interest sweeps its own ribbon, every body shows its frame, bones join the
 joints.
 
-Poses come from ``rig.model.Rig.world_poses``. A rig with one sensor is posed sample by sample (the ribbons have
-the sensor's full rate); with several sensors, whose samples arrive at their own times, the rig is posed once per
-frame from each sensor's newest orientation (the ribbons have the frame rate).
+Poses come from ``rig.model.Rig.world_poses``. A rig with one sensor is posed sample by sample. With several
+sensors, each sample comes with its time on the host clock (``drivers.clockmap``: every device has its own clock),
+and the rig is posed at every sample of its first sensor (the *lead*): the other sensors' orientations are
+slerped to that time. A lead sample is posed once every other sensor has a sample at or after it; a sensor that
+lags more than :data:`MAX_LAG_S` behind the lead (stopped, unplugged, not started) is held at its newest
+orientation (identity before its first sample), so the view never stalls on one lost sensor; those poses are
+counted in ``held_poses``.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from rig import quat
 from viz import scene
 from viz.ribbon import ribbon_profile
 from viz.trail import StreamingSweep
+
+#: longest wait (s, host clock) for a sensor's samples before the lead's are posed with its newest orientation
+MAX_LAG_S = 0.5
+
+
+class _Pending:
+    """One sensor's orientations not yet posed (times on the host clock, s)."""
+
+    def __init__(self) -> None:
+        self.t = np.zeros(0)
+        self.q = np.zeros((0, 4))
+        self.values = np.zeros(0)
+        self.last_t = -np.inf
+
+    def add(self, t: np.ndarray, q: np.ndarray, values: np.ndarray) -> None:
+        # The live clock map may step back a little as it learns the offset: keep the time line monotonic.
+        t = np.maximum.accumulate(np.maximum(t, self.last_t))
+        self.last_t = float(t[-1])
+        self.t = np.concatenate([self.t, t])
+        self.q = np.concatenate([self.q, q])
+        self.values = np.concatenate([self.values, values])
+
+    def keep_from(self, k: int) -> None:
+        self.t, self.q, self.values = self.t[k:], self.q[k:], self.values[k:]
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Orientations (M, 4) slerped to times ``t``, held at the ends."""
+        if len(self.t) == 1:
+            return np.repeat(self.q, len(t), axis=0)
+        t = np.clip(t, self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+        dt = self.t[k + 1] - self.t[k]
+        u = np.where(dt > 0, (t - self.t[k]) / np.where(dt > 0, dt, 1.0), 1.0)
+        return quat.slerp(self.q[k], self.q[k + 1], u)
 
 
 def rig_reach(rig) -> tuple[np.ndarray, float]:
@@ -40,6 +79,9 @@ class RigScene:
         self.centre, self.radius = rig_reach(rig)
         self.single = len(rig.sensors) == 1
         self.newest: dict[str, np.ndarray] = {}
+        self.lead = rig.sensors[0]
+        self.pending = {s: _Pending() for s in rig.sensors}
+        self.held_poses = 0        # lead samples posed with a lagging sensor held at its newest orientation
         width = 0.06 * self.radius
         self.sweeps: dict[str, StreamingSweep] = {}
         self.actors = []
@@ -74,20 +116,51 @@ class RigScene:
             return self.rig.sensors[0]
         return sensor_id if sensor_id in self.rig.sensors else None
 
-    def append(self, sensor_id: str, q_ref_sensor: np.ndarray, values: np.ndarray) -> None:
-        """New orientations (K, 4) of one sensor with their colour values (K,)."""
+    def append(self, sensor_id: str, q_ref_sensor: np.ndarray, values: np.ndarray,
+               t_host_s: np.ndarray | None = None) -> None:
+        """New orientations (K, 4) of one sensor with their colour values (K,); a rig with several sensors also
+        needs their times on the host clock ``t_host_s`` (K,) s and is drawn by :meth:`end_frame`."""
         key = self.sensor_key(sensor_id)
         if key is None or not len(q_ref_sensor):
             return
         self.newest[key] = q_ref_sensor[-1]
         if self.single:
             self._draw(self.rig.world_poses(q_ref_sensor), values)
-
-    def end_frame(self, value: float) -> None:
-        """Several sensors: pose the rig once from each sensor's newest orientation (when all have one)."""
-        if self.single or len(self.newest) < len(self.rig.sensors):
             return
-        self._draw(self.rig.world_poses({s: q[None] for s, q in self.newest.items()}), np.array([value]))
+        if t_host_s is None:
+            raise ValueError("a rig with several sensors needs each sample's host time")
+        self.pending[key].add(np.asarray(t_host_s, dtype=np.float64), q_ref_sensor, values)
+
+    def end_frame(self) -> None:
+        """Several sensors: pose the rig at every lead sample the others cover (see the module docstring)."""
+        if self.single:
+            return
+        lead = self.pending[self.lead]
+        others = [s for s in self.rig.sensors if s != self.lead]
+        if not len(lead.t):
+            return
+        limit = lead.t[-1] - MAX_LAG_S
+        covered = min((self.pending[s].t[-1] if len(self.pending[s].t) else -np.inf) for s in others)
+        n = int(np.searchsorted(lead.t, max(covered, limit), side="right"))
+        if n == 0:
+            return
+        t = lead.t[:n]
+        series = {self.lead: lead.q[:n]}
+        for s in others:
+            p = self.pending[s]
+            if len(p.t):
+                series[s] = p.at(t)
+                self.held_poses += int(np.count_nonzero(t > p.t[-1]))
+            else:                 # nothing from it yet (or ever): its newest orientation, identity before any
+                q_hold = self.newest.get(s, np.array([1.0, 0.0, 0.0, 0.0]))
+                series[s] = np.repeat(q_hold[None], n, axis=0)
+                self.held_poses += n
+        self._draw(self.rig.world_poses(series), lead.values[:n])
+        lead.keep_from(n)
+        for s in others:     # keep the last orientation at or before the newest posed time, for the next slerp
+            p = self.pending[s]
+            if len(p.t):
+                p.keep_from(max(0, int(np.searchsorted(p.t, t[-1], side="right")) - 1))
 
     def _draw(self, poses: dict[str, np.ndarray], values: np.ndarray) -> None:
         for name, (body, p) in self.point_body.items():
@@ -111,5 +184,7 @@ class RigScene:
 
     def clear(self) -> None:
         self.newest.clear()
+        self.pending = {s: _Pending() for s in self.rig.sensors}
+        self.held_poses = 0
         for s in self.sweeps.values():
             s.clear()

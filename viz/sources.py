@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
+import numpy as np
+
 from drivers.capture import Capture
 from drivers.decoder import Decoder
 from drivers.replay import ReplayClock, Replayer
@@ -82,3 +84,88 @@ class ReplaySource:
         t = min(max(t_s, 0.0), self.duration_s)
         self.clock.seek(t)
         self._pending = self.replayer.seek(t)
+
+
+class MultiSource:
+    """Several sources (one sensor each) as one: :meth:`drain` returns what every source has, ``statuses`` lists
+    their health for the HUD, and :meth:`host_time` puts each sensor's device times on the host clock.
+
+    Parameters
+    ----------
+    sources : dict
+        sensor id -> a source whose samples carry that id (``SerialSource``, :class:`ReplaySource`).
+    to_host : dict, optional
+        sensor id -> a function from device times to host times (s); default: the source's
+        ``clock_map.to_host`` (a live ``SerialSource``).
+    """
+
+    def __init__(self, sources: dict[str, object], to_host: dict[str, Callable] | None = None) -> None:
+        if not sources:
+            raise ValueError("MultiSource needs at least one source")
+        self.sources = dict(sources)
+        self._to_host = dict(to_host) if to_host is not None else {
+            sid: src.clock_map.to_host for sid, src in self.sources.items()}
+
+    @property
+    def status(self):
+        """The first source's status (one-source code paths); the HUD prints :attr:`statuses`."""
+        return next(iter(self.sources.values())).status
+
+    @property
+    def statuses(self) -> list:
+        return [src.status for src in self.sources.values()]
+
+    def drain(self) -> list[Sample]:
+        out: list[Sample] = []
+        for src in self.sources.values():
+            out.extend(src.drain())
+        return out
+
+    def host_time(self, sensor_id: str, t_device_s):
+        """Host-clock time(s), s, of a sensor's device time(s)."""
+        return self._to_host[sensor_id](t_device_s)
+
+
+class MultiReplaySource(MultiSource):
+    """Several raw channels of one recording replayed together on one clock (their receive times share an origin:
+    ``drivers.capture.open_captures``). Each channel's device clock is mapped to the receive clock from the whole
+    recording (``drivers.clockmap.offline_clock_map``), so the sensors are posed at matching times.
+
+    ``channels`` maps sensor id -> (capture, decoder factory).
+    """
+
+    def __init__(self, channels: dict[str, tuple[Capture, Callable[[], Decoder]]],
+                 clock: ReplayClock | None = None) -> None:
+        from drivers.clockmap import offline_clock_map
+
+        self.clock = clock or ReplayClock()
+        sources, to_host = {}, {}
+        for sid, (capture, factory) in channels.items():
+            sources[sid] = ReplaySource(capture, factory, self.clock)
+            decoder = factory()
+            t_dev, t_host = [], []
+            for rx_time_s, data in capture.chunks:
+                new = decoder.feed(data, rx_time_s)
+                if new:
+                    t_dev.append(new[-1].t_s)
+                    t_host.append(rx_time_s)
+            if not t_dev:
+                raise ValueError(f"{capture.path}: port {capture.port} has no samples to replay")
+            to_host[sid] = offline_clock_map(np.array(t_dev), np.array(t_host))
+        super().__init__(sources, to_host)
+        self.duration_s = max(src.duration_s for src in sources.values())
+
+    @property
+    def position_s(self) -> float:
+        now = self.clock.now()
+        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+
+    @property
+    def finished(self) -> bool:
+        return all(src.finished for src in self.sources.values())
+
+    def seek(self, t_s: float) -> None:
+        t = min(max(t_s, 0.0), self.duration_s)
+        for src in self.sources.values():
+            src.seek(t)
+        self.clock.seek(t)

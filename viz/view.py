@@ -61,7 +61,8 @@ def bar_labels(top: float) -> tuple[int, str]:
 @dataclass
 class ViewOptions:
     """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer (or m with a rig);
-    ``method``, ``q0`` (4,), ``bias_rad_s`` (3,, body frame) configure each sensor's streaming integrator."""
+    ``method``, ``q0`` (4,), ``bias_rad_s`` (3,, sensor frame; or a dict sensor id -> (3,)) configure each
+    sensor's streaming integrator."""
 
     colour: str = "time"
     width: float = 0.09
@@ -154,7 +155,8 @@ class RibbonView:
 
     def _new_track(self, sensor_id: str) -> SensorTrack:
         o = self.options
-        return SensorTrack(sensor_id, method=o.method, q0=o.q0, bias_rad_s=o.bias_rad_s)
+        bias = o.bias_rad_s.get(sensor_id) if isinstance(o.bias_rad_s, dict) else o.bias_rad_s
+        return SensorTrack(sensor_id, method=o.method, q0=o.q0, bias_rad_s=bias)
 
     def add_sensor(self, sensor_id: str) -> None:
         """Create a sensor's trail and frame before its first sample (else that happens at the first sample, and the
@@ -238,19 +240,18 @@ class RibbonView:
             t, q, speed = body.track.ingest(rows)
             if not len(t):
                 continue
+            t_line = self.time_line(sensor_id, t)
+            if self._t_zero is None:
+                self._t_zero = float(t_line[0])
             if self.rig_scene is not None:
-                if self._t_zero is None:
-                    self._t_zero = float(t[0])
-                values = self._colour_values(body, t - self._t_zero, q, speed)
-                self.rig_scene.append(sensor_id, q, values)
+                values = self._colour_values(body, t_line - self._t_zero, q, speed)
+                self.rig_scene.append(sensor_id, q, values, t_line)
                 if np.isfinite(values).any():
                     self._value_max = max(self._value_max, float(np.nanmax(values)))
                 continue
             if self.options.mount_q_body_sensor is not None:
                 q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
-            if self._t_zero is None:
-                self._t_zero = float(t[0])
-            t_rel = t - self._t_zero
+            t_rel = t_line - self._t_zero
             values = self._colour_values(body, t_rel, q, speed)
             body.sweep.append(pointer_tip_path(q), quat_to_matrices(q), values)
             if np.isfinite(values).any():
@@ -258,9 +259,15 @@ class RibbonView:
             self._move_body(body)
         if by_sensor:
             if self.rig_scene is not None:
-                self.rig_scene.end_frame(self._value_max)
+                self.rig_scene.end_frame()
             self._update_colour_range()
             self._update_camera()
+
+    def time_line(self, sensor_id: str, t_device_s):
+        """The view's time line (s) for a sensor's device times: the device clock itself with one source, the host
+        clock when the source merges several (``host_time``: each device has its own clock)."""
+        to_host = getattr(self.source, "host_time", None)
+        return t_device_s if to_host is None else to_host(sensor_id, t_device_s)
 
     def _colour_values(self, body: _Body, t_rel: np.ndarray, q: np.ndarray, speed_rad_s: np.ndarray) -> np.ndarray:
         """Colour scalars of new samples: time (s from the first sample), |ω| (deg/s) or the error against the
@@ -387,7 +394,7 @@ class RibbonView:
         for sid, body in self.bodies.items():
             tr = body.track
             if tr.t_last_s is not None and self._t_zero is not None:
-                t_now = tr.t_last_s - self._t_zero
+                t_now = max(t_now or -math.inf, float(self.time_line(sid, tr.t_last_s)) - self._t_zero)
             rate = tr.sample_rate_hz
             bias = tr.integrator.bias_rad_s
             lines.append(f"{sid}: {rate:7.1f} Hz  {tr.samples} samples")
@@ -395,8 +402,11 @@ class RibbonView:
             lines.append(f"  bias [{bias[0]:+.4f} {bias[1]:+.4f} {bias[2]:+.4f}] rad/s")
             if math.isfinite(body.last_error_deg):
                 lines.append(f"  error {body.last_error_deg:6.2f} deg")
-        st = getattr(self.source, "status", None)
-        if st is not None:
+        statuses = getattr(self.source, "statuses", None)
+        if statuses is None:
+            st = getattr(self.source, "status", None)
+            statuses = [] if st is None else [st]
+        for st in statuses:
             port = getattr(st, "port", "")
             conn = "" if getattr(st, "connected", True) else "  DISCONNECTED"
             lines.append(f"{port}{conn}")

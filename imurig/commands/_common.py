@@ -44,3 +44,44 @@ def parse_floats(text: str, count: int, option: str) -> list[float]:
         example = ",".join(["0"] * count)
         raise InputError(f"{option} takes {count} comma-separated numbers (e.g. {example}), got {text!r}")
     return values
+
+
+def parse_sensor_ports(items: list[str]) -> dict[str, str]:
+    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
+    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``)."""
+    out: dict[str, str] = {}
+    for item in items:
+        sensor, sep, port = item.partition("=")
+        if not sep:
+            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
+        if not sensor or not port:
+            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
+        if sensor in out:
+            raise InputError(f"--port: sensor {sensor!r} is given twice")
+        out[sensor] = port
+    if len(set(out.values())) != len(out):
+        raise InputError("--port: the same port is given twice")
+    return out
+
+
+def match_rig_sensors(given: dict[str, str], rig, rig_path: str | None,
+                      by_name: dict[str, str] | None = None) -> dict[str, str]:
+    """{rig sensor id: port} for a rig with several sensors: the ``--port SENSOR=PORT`` given, and for the others a
+    port of ``by_name`` (name -> port) called like the sensor. Raises :class:`InputError` saying what to write."""
+    sensors = rig.sensors
+    unknown = [s for s in given if s not in sensors]
+    if unknown:
+        raise InputError(f"--port: {', '.join(unknown)} is not a sensor of {rig_path} (its sensors: "
+                         f"{', '.join(sensors)}); write SENSOR=PORT")
+    out = dict(given)
+    for sensor in sensors:
+        if sensor not in out and by_name and sensor in by_name and by_name[sensor] not in out.values():
+            out[sensor] = by_name[sensor]
+    missing = [s for s in sensors if s not in out]
+    if missing:
+        names = list(by_name.values()) if by_name else ["PORT"] * len(sensors)
+        example = " ".join(f"--port {s}={n}" for s, n in zip(sensors, names))
+        have = f"; the recording has {', '.join(by_name.values())}" if by_name else ""
+        raise InputError(f"{rig_path}: no port for sensor(s) {', '.join(missing)}{have}: say which port drives "
+                         f"which sensor, e.g. {example}")
+    return {s: out[s] for s in sensors}

@@ -19,18 +19,22 @@ FRAME_S = 1.0 / 60.0
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("live", help="show a live IMU in the ribbon view (and record it)",
-                       description="Read a serial port, decode it, integrate the gyro and show the ribbon swept by "
-                                   "the body as the samples arrive, recording every byte to an .mcap file unless "
+    p = sub.add_parser("live", help="show live IMUs in the ribbon view (and record them)",
+                       description="Read serial ports, decode them, integrate the gyro and show the ribbon swept by "
+                                   "each body as the samples arrive, recording every byte to an .mcap file unless "
                                    "--no-record. With --screenshot it runs offscreen for --duration seconds and "
-                                   "saves the last frame. Keys in the window: f follow/fixed camera, h help, q quit.")
-    p.add_argument("--port", required=True, metavar="PORT", help="serial device (/dev/ttyUSB0, a udev symlink)")
+                                   "saves the last frame. Keys in the window: f follow/fixed camera, h help, q quit. "
+                                   "A rig with several sensors takes one --port per sensor; each device's clock is "
+                                   "mapped to the host's receive clock so that the rig is posed at matching times.")
+    p.add_argument("--port", required=True, action="append", metavar="[SENSOR=]PORT",
+                   help="serial device (/dev/ttyUSB0, a udev symlink); repeat for several sensors, as SENSOR=PORT "
+                        "to say which rig sensor it is (default sensor id: the device's file name)")
     p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
     p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
                    help="wire protocol (default auto: detected from the bytes)")
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file: every point of interest sweeps a ribbon, every body shows its frame (default: a "
-                        "unit pointer along the sensor's x axis); a rig with several sensors needs their ids")
+                        "unit pointer along the sensor's x axis); a rig with several sensors needs a --port each")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("-o", "--output", metavar="REC.mcap",
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
@@ -58,6 +62,7 @@ def default_output(now: float | None = None) -> Path:
 def run(args) -> int:
     from drivers.recording import RecordingWriter
     from drivers.serial_source import SerialSource, detect_baud
+    from imurig.commands._common import match_rig_sensors, parse_sensor_ports
     from imurig.commands.replay import parse_size
 
     if args.duration is not None and args.duration <= 0:
@@ -70,52 +75,72 @@ def run(args) -> int:
     out = None if args.no_record else Path(args.output) if args.output else default_output()
     if out is not None and not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
-    baud, protocol = parse_baud(args.baud), args.protocol
-    if baud is None:
-        found = detect_baud(args.port, None if protocol == "auto" else protocol)
-        print(f"imurig live: {found.note}", file=sys.stderr)
-        if found.baud is None:
-            raise InputError(f"{found.note}; give --baud and --protocol if you know them")
-        baud, protocol = found.baud, found.protocol
-    elif protocol == "auto":
-        raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
-    bias = None
-    if args.bias != "none":
-        from imurig.commands._common import parse_floats
-
-        bias = parse_floats(args.bias, 3, "--bias")
-    sensor_id = args.port.rstrip("/").rsplit("/", 1)[-1]
+    ports = parse_sensor_ports(args.port)            # sensor id -> port
     rig = None
     if args.rig:
         from rig.model import load_rig
 
         rig = load_rig(args.rig)
+        if len(rig.sensors) > 1:
+            ports = match_rig_sensors(ports, rig, args.rig)
+        elif len(ports) > 1:
+            raise InputError(f"{args.rig}: the rig has one sensor ({rig.sensors[0]}) and {len(ports)} ports are "
+                             f"given; give one --port, or a rig with a sensor per port")
+    baud, protocol = parse_baud(args.baud), args.protocol
+    if baud is not None and protocol == "auto":
+        raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
+    settings = {}                                    # sensor id -> (port, baud, protocol)
+    for sensor, port in ports.items():
+        if baud is None:
+            found = detect_baud(port, None if protocol == "auto" else protocol)
+            print(f"imurig live: {found.note}", file=sys.stderr)
+            if found.baud is None:
+                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
+            settings[sensor] = (port, found.baud, found.protocol)
+        else:
+            settings[sensor] = (port, baud, protocol)
+    bias = None
+    if args.bias != "none":
+        from imurig.commands._common import parse_floats
+
+        bias = parse_floats(args.bias, 3, "--bias")
 
     writer = None
     if out is not None:
         metadata = {"imurig_version": __version__, "host": socket.gethostname(),
                     "command_line": shlex.join(["imurig", *sys.argv[1:]]),
                     "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                    "ports": args.port, "baud": str(baud), "protocol": protocol}
+                    "ports": ",".join(p for p, _, _ in settings.values()),
+                    "baud": ",".join(str(b) for _, b, _ in settings.values()),
+                    "protocol": ",".join(pr for _, _, pr in settings.values()),
+                    "sensors": ",".join(settings)}
         writer = RecordingWriter(out, metadata=metadata)
     from viz.run import FramePacer, run_window
     from viz.scene import new_plotter
+    from viz.sources import MultiSource
     from viz.view import RibbonView, ViewOptions
 
     offscreen = bool(args.screenshot)
+    title = "imurig live " + " ".join(p for p, _, _ in settings.values())
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
-                          title=f"imurig live {args.port}", rig=rig,
-                          bias_rad_s=None if bias is None else np.array(bias))
+                          title=title, rig=rig, bias_rad_s=None if bias is None else np.array(bias))
     pacer = FramePacer()
-    source = SerialSource(args.port, baud, protocol, sensor_id=sensor_id, recorder=writer, tap=pacer.notify)
+    sources = {sensor: SerialSource(port, port_baud, port_protocol, sensor_id=sensor, recorder=writer,
+                                    tap=pacer.notify)
+               for sensor, (port, port_baud, port_protocol) in settings.items()}
+    source = next(iter(sources.values())) if len(sources) == 1 else MultiSource(sources)
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     stopped_by = "closed"
     plotter = None
+    started = []
     try:
         plotter = new_plotter(offscreen, size, options.title)
         view = RibbonView(plotter, source, options)
-        view.add_sensor(sensor_id)
-        source.start()
+        for sensor in sources:
+            view.add_sensor(sensor)
+        for src in sources.values():
+            src.start()
+            started.append(src)
         try:
             if offscreen:
                 _run_offscreen(view, args.duration)
@@ -127,13 +152,15 @@ def run(args) -> int:
         except KeyboardInterrupt:
             stopped_by = "Ctrl-C"
     finally:
-        source.stop()
+        for src in started:
+            src.stop()
         if writer is not None:
             writer.close()
         if plotter is not None:
             plotter.close()
         signal.signal(signal.SIGTERM, previous_term)
-    print(f"imurig live: {source.status.summary()}", file=sys.stderr)
+    for src in started:
+        print(f"imurig live: {src.status.summary()}", file=sys.stderr)
     if args.screenshot:
         print(f"imurig live: wrote {args.screenshot}", file=sys.stderr)
     if out is not None:

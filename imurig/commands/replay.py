@@ -19,7 +19,10 @@ def add_parser(sub) -> None:
     p.add_argument("log", metavar="LOG", help=".mcap recording or raw byte capture")
     p.add_argument("--protocol", choices=sorted(PROTOCOLS),
                    help="wire protocol (default: the one the recording names)")
-    p.add_argument("--port", help="raw channel of a recording with several ports")
+    p.add_argument("--port", action="append", metavar="[SENSOR=]PORT",
+                   help="raw channel of a recording with several ports; repeat to replay several together, and "
+                        "give SENSOR=PORT to say which rig sensor a port drives (default: the rig's sensor ids "
+                        "matched to the ports' names)")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1: real time)")
     p.add_argument("--screenshot", metavar="PNG", help="render offscreen at --at (default: the end), save, exit")
     p.add_argument("--movie", metavar="MP4|GIF", help="render the replay offscreen to a movie (paced by --speed)")
@@ -36,7 +39,8 @@ def add_parser(sub) -> None:
                         "phase), X,Y,Z in rad/s, or rest:T0,T1 (a window in device time, s)")
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file: every point of interest sweeps a ribbon, every body shows its frame "
-                        "(default: a unit pointer along the sensor's x axis)")
+                        "(default: a unit pointer along the sensor's x axis); a rig with several sensors replays "
+                        "one port per sensor, its device clocks put on the recording's receive clock")
     p.add_argument("--lean", action="store_true",
                    help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
@@ -92,10 +96,126 @@ def run(args) -> int:
     if args.fps <= 0:
         raise InputError(f"--fps must be > 0, got {args.fps}")
     size = parse_size(args.size)
-    capture = open_capture(args.log, port=args.port)
+    rig = None
+    if args.rig:
+        from rig.model import load_rig
+
+        rig = load_rig(args.rig)
+    channels = sensor_channels(args.log, args.port or [], rig, args.rig)
+    if channels is None:
+        port = args.port[0].split("=", 1)[-1] if args.port else None
+        return _run_one(args, size, rig, port)
+    return _run_several(args, size, rig, channels)
+
+
+def _match_channel(log: str, names: list[str], port: str) -> str:
+    """The recording's channel for a --port value: exact, without leading '/', or the one ending in that name."""
+    for candidate in (port, port.strip("/")):
+        if candidate in names:
+            return candidate
+    tails = [n for n in names if n.rsplit("/", 1)[-1] == port.strip("/").rsplit("/", 1)[-1]]
+    if len(tails) == 1:
+        return tails[0]
+    raise InputError(f"{log}: no port {port!r} in the recording; it has {', '.join(names)}")
+
+
+def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> dict[str, str] | None:
+    """Sensor id -> recording channel when several channels replay together (several --port, or a rig with several
+    sensors); None for the one-channel replay. Raises :class:`InputError` saying how to map what is missing."""
+    from drivers.recording import is_mcap, read_recording
+    from imurig.commands._common import match_rig_sensors, parse_sensor_ports
+
+    sensors = rig.sensors if rig is not None else ()
+    if len(sensors) <= 1 and len(ports) <= 1:
+        return None
+    if len(sensors) == 1:
+        raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
+                         f"sensor per port")
+    if not is_mcap(log):
+        raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+    names = list(read_recording(log).raw)
+    given = {sensor: _match_channel(log, names, port) for sensor, port in parse_sensor_ports(ports).items()}
+    if len(set(given.values())) != len(given):
+        raise InputError("--port: the same port drives two sensors")
+    if not sensors:
+        return given
+    return match_rig_sensors(given, rig, rig_path, {n.rsplit("/", 1)[-1]: n for n in names})
+
+
+def _show(args, view, source, plotter, offscreen: bool) -> int:
+    """Screenshot, movie or the interactive window of a prepared replay view."""
+    from viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
+
+    if args.screenshot:
+        screenshot_at(view, source, args.at, args.screenshot)
+        print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
+    if args.movie:
+        n = write_movie(view, source, args.movie, args.speed, fps=args.fps, end_s=args.at)
+        print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
+    if offscreen:
+        plotter.close()
+        return 0
+    bind_replay_keys(view, source)
+    source.clock.seek(0.0)                   # start the clock once the window is ready
+    run_window(view)
+    return 0
+
+
+def _run_several(args, size, rig, channels: dict[str, str]) -> int:
+    """Several channels on one replay clock (a rig with several sensors, or pointers side by side)."""
+    from drivers.capture import channel_protocols, decode_capture, open_captures
+    from drivers.replay import ReplayClock
+    from drivers.sample import samples_to_block
+    from rig.bias import resolve_bias
+    from viz.scene import new_plotter
+    from viz.sources import MultiReplaySource
+    from viz.view import RibbonView, ViewOptions
+
+    if args.reference or args.colour == "error":
+        raise InputError("--reference and --colour error take a replay of one sensor (a BROAD trial's log)")
+    captures = open_captures(args.log, list(channels.values()))
+    protocols = channel_protocols(captures[0].recording)
+    offscreen = bool(args.screenshot or args.movie)
+    clock = ReplayClock(args.speed, paused=offscreen)
+    inputs, biases = {}, {}
+    for (sensor, channel), capture in zip(channels.items(), captures):
+        protocol = args.protocol or protocols.get(channel)
+        if protocol is None:
+            raise InputError(f"{args.log}: the recording does not name the protocol of port {channel}; give "
+                             f"--protocol ({', '.join(sorted(PROTOCOLS))})")
+        check = make_decoder(protocol, sensor_id=sensor)
+        block = samples_to_block(decode_capture(capture, check))
+        if len(block) < 2:
+            raise InputError(f"{args.log}: port {channel}: fewer than 2 gyro samples decoded as {protocol} "
+                             f"({check.stats.summary()})")
+        name = channel if sensor == channel else f"{sensor} = {channel}"
+        print(f"imurig replay: {args.log}: {name} ({protocol}): {check.stats.summary()}", file=sys.stderr)
+        bias = resolve_bias(args.bias, block.t_s, block.gyro_rad_s)
+        if bias.source != "none":
+            biases[sensor] = bias.bias_rad_s
+            print(f"imurig replay: {sensor}: {bias.summary()}", file=sys.stderr)
+        inputs[sensor] = (capture, lambda protocol=protocol, sensor=sensor: make_decoder(protocol, sensor_id=sensor))
+    source = MultiReplaySource(inputs, clock)
+    print(f"imurig replay: {len(inputs)} ports, {source.duration_s:.2f} s of log", file=sys.stderr)
+    options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
+                          title=f"imurig replay {captures[0].path.name}", rig=rig, bias_rad_s=biases or None)
+    if offscreen:
+        options.frozen_budget = 1_000_000   # a still can afford every ring
+    plotter = new_plotter(offscreen, size, options.title)
+    view = RibbonView(plotter, source, options, clock=clock)
+    for sensor in inputs:
+        view.add_sensor(sensor)
+    return _show(args, view, source, plotter, offscreen)
+
+
+def _run_one(args, size, rig, port: str | None) -> int:
+    capture = open_capture(args.log, port=port)
     protocol = args.protocol
     if protocol is None:
-        protocol = capture.recording.metadata.get("protocol") if capture.recording else None
+        if capture.recording is not None:
+            from drivers.capture import channel_protocols
+
+            protocol = channel_protocols(capture.recording).get(capture.port)
         if protocol is None:
             raise InputError(f"{args.log}: the log does not name its protocol; give --protocol "
                              f"({', '.join(sorted(PROTOCOLS))})")
@@ -115,20 +235,12 @@ def run(args) -> int:
     source = ReplaySource(capture, lambda: make_decoder(protocol, sensor_id=capture.port), clock)
     print(f"imurig replay: {args.log}: {check.stats.summary()}; {source.duration_s:.2f} s of log",
           file=sys.stderr)
-    from viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
     from viz.scene import new_plotter
     from viz.view import RibbonView, ViewOptions
 
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig replay {capture.path.name}")
-    if args.rig:
-        from rig.model import load_rig
-
-        options.rig = load_rig(args.rig)
-        sensors = options.rig.sensors
-        if len(sensors) > 1:
-            raise InputError(f"{args.rig}: the rig has {len(sensors)} sensors ({', '.join(sensors)}) and the log one "
-                             f"port ({capture.port}); replay takes a rig with one sensor")
+    options.rig = rig
     bias = resolve_bias(args.bias, block.t_s, block.gyro_rad_s)
     if bias.source != "none":
         options.bias_rad_s = bias.bias_rad_s
@@ -142,16 +254,4 @@ def run(args) -> int:
     plotter = new_plotter(offscreen, size, options.title)
     view = RibbonView(plotter, source, options, clock=clock)
     view.add_sensor(capture.port)
-    if args.screenshot:
-        screenshot_at(view, source, args.at, args.screenshot)
-        print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
-    if args.movie:
-        n = write_movie(view, source, args.movie, args.speed, fps=args.fps, end_s=args.at)
-        print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
-    if offscreen:
-        plotter.close()
-        return 0
-    bind_replay_keys(view, source)
-    clock.seek(0.0)                          # start the clock once the window is ready
-    run_window(view)
-    return 0
+    return _show(args, view, source, plotter, offscreen)
