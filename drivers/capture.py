@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from drivers.decoder import Decoder
 from drivers.recording import Recording, is_mcap, read_recording
 from drivers.sample import Sample
@@ -104,6 +106,18 @@ def channel_protocols(rec: Recording) -> dict[str, str]:
     for port, protocol in zip(ports, protocols):
         out.setdefault(port, protocol)
     return {channel: out[channel] for channel in rec.raw if channel in out}
+
+
+def clock_pairs(capture: Capture, decoder: Decoder) -> tuple[np.ndarray, np.ndarray]:
+    """For every read that completed a sample: (device time of its newest sample, the read's receive time), s.
+    What ``drivers.clockmap`` needs to put the device clock on the receive clock."""
+    t_dev, t_host = [], []
+    for rx_time_s, data in capture.chunks:
+        new = decoder.feed(data, rx_time_s)
+        if new:
+            t_dev.append(new[-1].t_s)
+            t_host.append(rx_time_s)
+    return np.array(t_dev, dtype=np.float64), np.array(t_host, dtype=np.float64)
 
 
 def decode_capture(capture: Capture, decoder: Decoder) -> list[Sample]:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import BUNDLED_LOG
-from drivers.capture import open_capture
+from drivers.capture import clock_pairs, open_capture
 from drivers.clockmap import HostClockMap, offline_clock_map
 from drivers.protocols import make_decoder
 
@@ -14,15 +14,7 @@ from drivers.protocols import make_decoder
 @pytest.fixture(scope="module")
 def read_pairs():
     """(device time of each read's newest sample, the read's receive time), s, for the whole bundled log."""
-    cap = open_capture(BUNDLED_LOG)
-    dec = make_decoder("xsens")
-    t_dev, t_host = [], []
-    for rx, data in cap.chunks:
-        new = dec.feed(data, rx)
-        if new:
-            t_dev.append(new[-1].t_s)
-            t_host.append(rx)
-    return np.array(t_dev), np.array(t_host)
+    return clock_pairs(open_capture(BUNDLED_LOG), make_decoder("xsens"))
 
 
 @pytest.mark.parametrize("ppm", [-100.0, 0.0, 100.0])

@@ -6,7 +6,6 @@ file was cut and recover the rest.
 """
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess

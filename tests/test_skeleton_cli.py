@@ -6,7 +6,7 @@ import csv
 import numpy as np
 import pytest
 
-from conftest import BUNDLED_LOG, DATA
+from conftest import BUNDLED_LOG
 
 
 def test_help_and_version(cli):

@@ -10,9 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
-import numpy as np
-
-from drivers.capture import Capture
+from drivers.capture import Capture, clock_pairs
 from drivers.decoder import Decoder
 from drivers.replay import ReplayClock, Replayer
 from drivers.sample import Sample
@@ -142,23 +140,14 @@ class MultiReplaySource(MultiSource):
         sources, to_host = {}, {}
         for sid, (capture, factory) in channels.items():
             sources[sid] = ReplaySource(capture, factory, self.clock)
-            decoder = factory()
-            t_dev, t_host = [], []
-            for rx_time_s, data in capture.chunks:
-                new = decoder.feed(data, rx_time_s)
-                if new:
-                    t_dev.append(new[-1].t_s)
-                    t_host.append(rx_time_s)
-            if not t_dev:
+            t_dev, t_host = clock_pairs(capture, factory())
+            if not len(t_dev):
                 raise ValueError(f"{capture.path}: port {capture.port} has no samples to replay")
-            to_host[sid] = offline_clock_map(np.array(t_dev), np.array(t_host))
+            to_host[sid] = offline_clock_map(t_dev, t_host)
         super().__init__(sources, to_host)
         self.duration_s = max(src.duration_s for src in sources.values())
 
-    @property
-    def position_s(self) -> float:
-        now = self.clock.now()
-        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+    position_s = ReplaySource.position_s
 
     @property
     def finished(self) -> bool:

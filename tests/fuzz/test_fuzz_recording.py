@@ -20,7 +20,6 @@ FUZZ = settings(max_examples=300, deadline=1000, database=None, suppress_health_
 @lru_cache(maxsize=1)
 def _valid():
     """A small real recording (40 reads, an event, a sample) and where each message record ends."""
-    import io
     import os
     import tempfile
 
