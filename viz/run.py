@@ -124,11 +124,11 @@ def screenshot_at(view, source: ReplaySource, t_s: float | None, path: str | Pat
 
 
 def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps: int = 30,
-                end_s: float | None = None) -> int:
+                end_s: float | None = None, progress=None) -> int:
     """Render the replay from 0 to ``end_s`` (default: the end) at ``speed`` × real time to an MP4 or GIF.
 
     Frame k shows replay position ``k·speed/fps``. The camera is aimed once, at the whole replay's trail.
-    Returns the number of frames.
+    ``progress(frames_done, frames_total)`` is called after each frame. Returns the number of frames.
     """
     import imageio.v2 as imageio
 
@@ -149,6 +149,8 @@ def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps:
             source.clock.pause()
             view.step()
             writer.append_data(view.image())
+            if progress is not None:
+                progress(k + 1, n)
     return n
 
 

@@ -142,6 +142,27 @@ def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> di
     return match_rig_sensors(given, rig, rig_path, {n.rsplit("/", 1)[-1]: n for n in names})
 
 
+def _movie_progress(path: str):
+    """A progress callback printing ``frame k/n`` to stderr every 2 s (in place on a terminal)."""
+    import time
+
+    interactive = sys.stderr.isatty()
+    state = {"next": time.monotonic() + 2.0}
+
+    def report(done: int, total: int) -> None:
+        now = time.monotonic()
+        if now < state["next"] and done < total:
+            return
+        state["next"] = now + 2.0
+        line = f"imurig replay: {path}: frame {done}/{total}"
+        if interactive:
+            print("\r" + line + ("\n" if done == total else ""), end="", file=sys.stderr, flush=True)
+        elif done < total:
+            print(line, file=sys.stderr, flush=True)
+
+    return report
+
+
 def _show(args, view, source, plotter, offscreen: bool) -> int:
     """Screenshot, movie or the interactive window of a prepared replay view."""
     from viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
@@ -150,7 +171,8 @@ def _show(args, view, source, plotter, offscreen: bool) -> int:
         screenshot_at(view, source, args.at, args.screenshot)
         print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
     if args.movie:
-        n = write_movie(view, source, args.movie, args.speed, fps=args.fps, end_s=args.at)
+        n = write_movie(view, source, args.movie, args.speed, fps=args.fps, end_s=args.at,
+                        progress=_movie_progress(args.movie))
         print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
     if offscreen:
         plotter.close()
