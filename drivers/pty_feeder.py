@@ -83,11 +83,14 @@ class PtyFeeder:
         The baud the simulated device sends at; reads at another rate get :func:`uart_resample`'s garbage.
     keep_written : bool
         Keep every written chunk in :attr:`written` (tests); False counts :attr:`bytes_written` only (soaks).
+    start_at_s : float, optional
+        ``time.monotonic()`` at which the first chunk is due (instead of when the thread starts): several feeders
+        given the same value play devices that sample on one clock (with ``wait_for_reader=False``).
     """
 
     def __init__(self, chunks: list[tuple[float, bytes]], speed: float = 1.0, *, link: str | Path | None = None,
                  wait_for_reader: bool = True, settle_s: float = 0.1, device_baud: int | None = None,
-                 keep_written: bool = True) -> None:
+                 keep_written: bool = True, start_at_s: float | None = None) -> None:
         self.chunks = list(chunks)
         self.speed = speed
         self.link = Path(link) if link is not None else None
@@ -95,6 +98,7 @@ class PtyFeeder:
         self.settle_s = settle_s
         self.device_baud = device_baud
         self.keep_written = keep_written                 # False: count bytes only (long soaks)
+        self.start_at_s = start_at_s
         self.bytes_written = 0
         self.written: list[tuple[float, bytes]] = []   # (scheduled t_s, bytes that reached the port)
         self.written_plug: list[int] = []                # which plug-in (1, 2, ...) each written chunk went to
@@ -214,7 +218,7 @@ class PtyFeeder:
         try:
             if self.wait_for_reader:
                 self._wait_reader()
-            t0 = time.monotonic()
+            t0 = time.monotonic() if self.start_at_s is None else self.start_at_s
             first_t = self.chunks[0][0] if self.chunks else 0.0
             plug_seen = self.plug_count
             resumed_at = t0

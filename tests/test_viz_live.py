@@ -105,14 +105,15 @@ def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_pat
     chunks = broad_chunks(160, start=3000)                    # 2.6 s of BROAD trial 07 in motion, real pace
     late = [(t, d) for (t, _), d in zip(chunks, restamp_chunks(chunks, 1_000_000))]
     link_a, link_b = tmp_path / "ttyA", tmp_path / "ttyB"
-    # Both IMUs feel the motion at the same moment: start both streams together, once both ports are open.
+    # Both IMUs feel the motion at the same moment: both streams on one schedule, once both ports are open.
     feeders = [PtyFeeder(chunks, speed=1.0, link=link_a, wait_for_reader=False),
                PtyFeeder(late, speed=1.0, link=link_b, wait_for_reader=False)]
 
     def start_together():
         wait_until(lambda: all(f.reader_attached() for f in feeders), timeout_s=60.0)
-        time.sleep(0.3)
+        start_at_s = time.monotonic() + 0.3
         for f in feeders:
+            f.start_at_s = start_at_s
             f.start()
 
     starter = threading.Thread(target=start_together, daemon=True)
@@ -134,6 +135,9 @@ def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_pat
     assert (saturation[:, :400] > 0.35).mean() > 0.005
 
     caps = open_captures(out, [str(link_a).strip("/"), str(link_b).strip("/")])
+    # The clock map is as good as each port's fastest reads: the reader must have read as the bytes came (a reader
+    # starved of CPU for seconds reads the backlog in a few large reads, and no map can align those).
+    assert all(len(c.chunks) > 0.5 * len(chunks) for c in caps), [len(c.chunks) for c in caps]
     clock = ReplayClock(1.0, paused=True)
     source = MultiReplaySource({s: (c, lambda s=s: make_decoder("xsens", sensor_id=s))
                                 for s, c in zip(("imu0", "imu1"), caps)}, clock)
