@@ -48,6 +48,16 @@ class FramePacer:
         self._last_frame = time.monotonic()
 
 
+def settle_heap() -> None:
+    """Collect once and move every object alive now (VTK, pyvista and the scene: ~265k) out of the garbage
+    collector's reach (``gc.freeze``). A full collection over them takes ~80 ms here, five frames of stall at a
+    random moment of a live view; afterwards a full collection only walks what the loop itself made."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def bind_replay_keys(view, source: ReplaySource) -> None:
     """Keyboard shortcuts and the time slider of a replay window (see ``viz.view.HELP_TEXT``)."""
     pl, clock = view.plotter, source.clock
@@ -86,6 +96,7 @@ def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePa
     (replay) frames follow each other as fast as the machine draws them."""
     pl = view.plotter
     pl.show(interactive_update=True, auto_close=False)
+    settle_heap()
     t_end = None if seconds is None else time.monotonic() + seconds
     frames = 0
     while not _closed(pl):

@@ -30,6 +30,7 @@ FRAME_HZ = 60.0
 MAX_FPS = 120.0         # latency: the live loop's frame cap (viz.run.FramePacer)
 WINDOW = (800, 600)
 WARMUP_S = 0.5          # latency: the first messages are not counted (the reader and the loop settle)
+LATENCY_RUNS = 5        # latency: a shared machine stalls now and then; the p99 of one 4 s run is its 4th worst
 
 
 def _timing(values_s: list[float], cpu_s: list[float] | None = None) -> dict:
@@ -185,7 +186,7 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     master, slave = os.openpty()
     tty.setraw(slave)
     port = os.ttyname(slave)
-    from viz.run import FramePacer
+    from viz.run import FramePacer, settle_heap
 
     pacer = FramePacer(max_fps=MAX_FPS)
     source = SerialSource(port, 115200, "xsens", sensor_id="pty", exclusive=False, reconnect=False,
@@ -210,6 +211,7 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     rw = plotter.render_window
     for _ in range(3):                # compile the shaders before the first byte
         view.image()
+    settle_heap()                     # as the live window loop does before its first frame
     shown: list[float] = []
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
@@ -257,7 +259,13 @@ def run(quick: bool = False) -> dict:
     out = {"view_fps": fps, "rebuild_fps": peer_fps, "view_frame": view_times, "rebuild_frame": rebuild_times,
            "window": f"{WINDOW[0]}x{WINDOW[1]}", "input_hz": RATE_HZ}
     out["view_vs_rebuild"] = {k: round(fps[k] / peer_fps[k], 2) for k in fps}
-    out["latency_ms"] = latency_ms(duration_s=1.5 if quick else 4.0)
+    runs = [latency_ms(duration_s=1.5 if quick else 4.0) for _ in range(1 if quick else LATENCY_RUNS)]
+    by_p99 = sorted(runs, key=lambda r: r["p99"])
+    out["latency_ms"] = dict(by_p99[len(by_p99) // 2])          # the run with the median p99
+    for key in ("median", "p99"):
+        values = [r[key] for r in runs]
+        out["latency_ms"][f"{key}_runs"] = {"median": round(statistics.median(values), 3), "min": min(values),
+                                            "max": max(values), "runs": len(values)}
     return out
 
 
