@@ -158,16 +158,18 @@ def _random_motion(n: int, rate_hz: float = 1000.0, seed: int = 0) -> tuple[np.n
 
 
 def _streaming_us(n: int, repeats: int) -> dict:
-    """µs per sample of one-sample updates: ours (causal4, zoh) and the peers that have a per-sample call."""
+    """µs per sample of one-sample updates: ours (causal4, zoh) and the peers that have a per-sample call, in
+    interleaved rounds (a slow phase of the shared machine falls on all of them alike); ``imurig_speedup_per_round``
+    is the median over rounds of each peer's time over causal4's."""
     t, w = _random_motion(n)
     tl, wl = t.tolist(), w.tolist()
-    out = {}
+    fns = {}
     for method in ("causal4", "zoh"):
         def ours(method=method):
             s = StreamingIntegrator(method=method, nominal_dt_s=1e-3)
             for i in range(n):
                 s.update(tl[i], wl[i])
-        out[f"imurig_{method}"] = _per_sample(_timed(ours, repeats), n)
+        fns[f"imurig_{method}"] = ours
     try:
         import imufusion
 
@@ -184,7 +186,7 @@ def _streaming_us(n: int, repeats: int) -> dict:
             for i in range(n):
                 a.update_no_magnetometer(dps[i], g)
                 a.get_quaternion()
-        out["imufusion"] = _per_sample(_timed(fusion, repeats), n)
+        fns["imufusion"] = fusion
     except ImportError:
         pass
     try:
@@ -197,9 +199,12 @@ def _streaming_us(n: int, repeats: int) -> dict:
             for i in range(n):
                 v.update(w[i], acc[i])
                 v.getQuat6D()
-        out["vqf"] = _per_sample(_timed(vqf_update, repeats), n)
+        fns["vqf"] = vqf_update
     except ImportError:
         pass
+    timings = _timed_interleaved(fns, repeats)
+    out = {name: _per_sample(timing, n) for name, timing in timings.items()}
+    out["imurig_speedup_per_round"] = {k: round(v, 3) for k, v in _round_ratios(timings, "imurig_causal4").items()}
     return out
 
 
@@ -283,7 +288,7 @@ def run(quick: bool = False) -> dict:
     result["coning_final_error_deg"] = {k: v for k, v in errors["1Hz_100Hz"].items() if k in PEERS}
     result["coning_final_error_deg_10Hz_1kHz"] = {k: v for k, v in errors["10Hz_1kHz"].items() if k in PEERS}
     result["coning_final_error_deg_by_case"] = errors
-    result["streaming_us_per_sample"] = _streaming_us(20_000 if quick else 100_000, 3)
+    result["streaming_us_per_sample"] = _streaming_us(20_000 if quick else 100_000, 3 if quick else 7)
     return result
 
 
@@ -314,7 +319,10 @@ def _table(r: dict) -> str:
     lines.append("")
     lines.append("streaming, µs per sample (median; min-max)")
     for name, d in r["streaming_us_per_sample"].items():
-        lines.append(f"  {name:16s} {d['median_us']:7.2f}  ({d['min_us']:.2f}-{d['max_us']:.2f})")
+        if "median_us" in d:
+            lines.append(f"  {name:16s} {d['median_us']:7.2f}  ({d['min_us']:.2f}-{d['max_us']:.2f})")
+    lines.append("  peers' time / causal4's, per round: " + ", ".join(
+        f"{k} {v:.2f}×" for k, v in r["streaming_us_per_sample"].get("imurig_speedup_per_round", {}).items()))
     return "\n".join(lines)
 
 
