@@ -53,8 +53,7 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
             if len(rec.raw) > 1:
                 raise InputError(f"{path}: recording has several ports ({', '.join(rec.raw)}); choose one with --port")
             port = next(iter(rec.raw))
-        if port not in rec.raw:
-            raise InputError(f"{path}: no port {port!r} in the recording; it has {', '.join(rec.raw)}")
+        port = find_channel(rec, port, path)
         raw = rec.raw[port]
         t0 = raw[0][0] if raw else 0
         chunks = [((t - t0) * 1e-9, data) for t, data in raw]
@@ -65,6 +64,18 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
         raise InputError(f"{path}: file is empty")
     chunks = [(i * 10.0 / baud, data[i:i + chunk_bytes]) for i in range(0, len(data), chunk_bytes)]
     return Capture(path, port or path.stem, chunks, synthetic_times=True)
+
+
+def find_channel(rec: Recording, port: str, path: str | Path) -> str:
+    """The recording's raw channel for a port name as a user writes it: exact, without the leading ``/``
+    (``/dev/ttyUSB0`` is recorded as ``dev/ttyUSB0``), or the one channel with that file name (``ttyUSB0``)."""
+    for candidate in (port, port.strip("/")):
+        if candidate in rec.raw:
+            return candidate
+    tails = [n for n in rec.raw if n.rsplit("/", 1)[-1] == port.strip("/").rsplit("/", 1)[-1]]
+    if len(tails) == 1:
+        return tails[0]
+    raise InputError(f"{path}: no port {port!r} in the recording; it has {', '.join(rec.raw)}")
 
 
 def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capture]:
@@ -78,11 +89,7 @@ def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capt
     rec = read_recording(path)
     if not rec.raw:
         raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
-    ports = list(rec.raw) if ports is None else list(ports)
-    missing = [p for p in ports if p not in rec.raw]
-    if missing:
-        raise InputError(f"{path}: no port {', '.join(map(repr, missing))} in the recording; it has "
-                         f"{', '.join(rec.raw)}")
+    ports = list(rec.raw) if ports is None else [find_channel(rec, p, path) for p in ports]
     firsts = [rec.raw[p][0][0] for p in ports if rec.raw[p]]
     t0 = min(firsts) if firsts else 0
     notes = [rec.describe()] if rec.truncated or rec.notes else []
@@ -111,19 +118,23 @@ def channel_protocols(rec: Recording) -> dict[str, str]:
 def clock_pairs(capture: Capture, decoder: Decoder) -> tuple[np.ndarray, np.ndarray]:
     """For every read that completed a sample: (device time of its newest sample, the read's receive time), s.
     What ``drivers.clockmap`` needs to put the device clock on the receive clock."""
-    t_dev, t_host = [], []
+    pairs: list[tuple[float, float]] = []
+    decode_capture(capture, decoder, pairs)
+    arr = np.array(pairs, dtype=np.float64).reshape(-1, 2)
+    return arr[:, 0], arr[:, 1]
+
+
+def decode_capture(capture: Capture, decoder: Decoder,
+                   pairs: list[tuple[float, float]] | None = None) -> list[Sample]:
+    """Feed every chunk through ``decoder`` in order, then flush it; return all samples. With ``pairs`` (a list),
+    also append (device time of the newest sample, receive time) for each read that completed a sample (see
+    :func:`clock_pairs`), in the same pass."""
+    samples: list[Sample] = []
     for rx_time_s, data in capture.chunks:
         new = decoder.feed(data, rx_time_s)
         if new:
-            t_dev.append(new[-1].t_s)
-            t_host.append(rx_time_s)
-    return np.array(t_dev, dtype=np.float64), np.array(t_host, dtype=np.float64)
-
-
-def decode_capture(capture: Capture, decoder: Decoder) -> list[Sample]:
-    """Feed every chunk through ``decoder`` in order, then flush it; return all samples."""
-    samples: list[Sample] = []
-    for rx_time_s, data in capture.chunks:
-        samples.extend(decoder.feed(data, rx_time_s))
+            samples.extend(new)
+            if pairs is not None:
+                pairs.append((new[-1].t_s, rx_time_s))
     samples.extend(decoder.flush())
     return samples

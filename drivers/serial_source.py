@@ -13,6 +13,7 @@ per frame and reads :attr:`SerialSource.status`, a snapshot dataclass.
 from __future__ import annotations
 
 import errno
+import functools
 import math
 import os
 import select
@@ -81,26 +82,6 @@ class SourceStatus:
                 f"{self.reconnects} reconnects, {self.queue_dropped} dropped")
 
 
-class LockedRecorder:
-    """Serialises the calls of several reader threads (and the main thread) into one ``RecordingWriter``."""
-
-    def __init__(self, writer) -> None:
-        self.writer = writer
-        self.lock = threading.Lock()
-
-    def write_raw(self, port: str, data: bytes, rx_time_s: float) -> None:
-        with self.lock:
-            self.writer.write_raw(port, data, rx_time_s)
-
-    def write_event(self, kind: str, rx_time_s: float | None = None, **fields) -> None:
-        with self.lock:
-            self.writer.write_event(kind, rx_time_s, **fields)
-
-    def write_sample(self, sensor_id: str, sample_json: dict, rx_time_s: float) -> None:
-        with self.lock:
-            self.writer.write_sample(sensor_id, sample_json, rx_time_s)
-
-
 def sample_to_json(sample: Sample) -> dict:
     """The JSON convenience copy of a sample for the recording's ``/samples/<sensor>`` channel (SI units)."""
     out: dict = {"t_s": sample.t_s, "flags": sample.flags}
@@ -133,6 +114,7 @@ def open_error(port: str, exc: Exception, baud: int | None = None) -> InputError
     return InputError(f"{port}: cannot open ({exc})")
 
 
+@functools.cache
 def _serial_class():
     """pyserial's ``Serial``, except that opening a POSIX port keeps what the kernel already holds for it.
 
@@ -143,31 +125,25 @@ def _serial_class():
     """
     import serial
 
-    global _KeepInputSerial
-    if _KeepInputSerial is None:
-        base = serial.Serial
-        if not hasattr(base, "_reset_input_buffer"):      # not the POSIX implementation: nothing to change
-            _KeepInputSerial = base
-        else:
-            class KeepInputSerial(base):
-                _opening = False
+    base = serial.Serial
+    if not hasattr(base, "_reset_input_buffer"):      # not the POSIX implementation: nothing to change
+        return base
 
-                def open(self):
-                    self._opening = True
-                    try:
-                        super().open()
-                    finally:
-                        self._opening = False
+    class KeepInputSerial(base):
+        _opening = False
 
-                def _reset_input_buffer(self):
-                    if not self._opening:
-                        super()._reset_input_buffer()
+        def open(self):
+            self._opening = True
+            try:
+                super().open()
+            finally:
+                self._opening = False
 
-            _KeepInputSerial = KeepInputSerial
-    return _KeepInputSerial
+        def _reset_input_buffer(self):
+            if not self._opening:
+                super()._reset_input_buffer()
 
-
-_KeepInputSerial = None
+    return KeepInputSerial
 
 
 def _open_serial(port: str, baud: int, exclusive: bool, timeout_s: float):
@@ -263,7 +239,7 @@ class SerialSource:
         trying rates, or in a 0.5 s listen at the given baud.
     sensor_id : str, optional
         Id put on the samples (default: the port's file name).
-    recorder : RecordingWriter or LockedRecorder, optional
+    recorder : RecordingWriter, optional
         Gets every read verbatim, every event and every sample (JSON copy, if ``record_samples``).
     queue_size : int
         Bound of the sample queue; on overflow the oldest samples are dropped, counted in ``queue_dropped``, and
@@ -292,9 +268,7 @@ class SerialSource:
         self.baud = None if baud in (None, "auto") else int(baud)
         self.protocol = protocol
         self.sensor_id = sensor_id or self.port.rstrip("/").rsplit("/", 1)[-1]
-        if recorder is not None and not isinstance(recorder, LockedRecorder):
-            recorder = LockedRecorder(recorder)
-        self.recorder = recorder
+        self.recorder = recorder      # RecordingWriter locks each write: several sources may share one
         self.queue_size = queue_size
         self.exclusive = exclusive
         self.reconnect = reconnect

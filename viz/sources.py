@@ -129,21 +129,23 @@ class MultiReplaySource(MultiSource):
     ``drivers.capture.open_captures``). Each channel's device clock is mapped to the receive clock from the whole
     recording (``drivers.clockmap.offline_clock_map``), so the sensors are posed at matching times.
 
-    ``channels`` maps sensor id -> (capture, decoder factory).
+    ``channels`` maps sensor id -> (capture, decoder factory); ``to_host`` (sensor id -> device-to-host time
+    function) may be given when the caller has already decoded the channels, else each is decoded once for it.
     """
 
     def __init__(self, channels: dict[str, tuple[Capture, Callable[[], Decoder]]],
-                 clock: ReplayClock | None = None) -> None:
+                 clock: ReplayClock | None = None, to_host: dict[str, Callable] | None = None) -> None:
         from drivers.clockmap import offline_clock_map
 
         self.clock = clock or ReplayClock()
-        sources, to_host = {}, {}
+        sources, to_host = {}, dict(to_host or {})
         for sid, (capture, factory) in channels.items():
             sources[sid] = ReplaySource(capture, factory, self.clock)
-            t_dev, t_host = clock_pairs(capture, factory())
-            if not len(t_dev):
-                raise ValueError(f"{capture.path}: port {capture.port} has no samples to replay")
-            to_host[sid] = offline_clock_map(t_dev, t_host)
+            if sid not in to_host:
+                t_dev, t_host = clock_pairs(capture, factory())
+                if not len(t_dev):
+                    raise ValueError(f"{capture.path}: port {capture.port} has no samples to replay")
+                to_host[sid] = offline_clock_map(t_dev, t_host)
         super().__init__(sources, to_host)
         self.duration_s = max(src.duration_s for src in sources.values())
 

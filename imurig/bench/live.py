@@ -52,7 +52,7 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
     """
     from drivers.pty_feeder import feed_sensors_process
     from drivers.recording import RecordingWriter
-    from drivers.serial_source import LockedRecorder, SerialSource
+    from drivers.serial_source import SerialSource
 
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
@@ -61,7 +61,7 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
     proc.start()
     sources = []
     writer = RecordingWriter(record_to) if record_to is not None else None
-    recorder = LockedRecorder(writer) if writer is not None else None
+    recorder = writer
     try:
         if not parent.poll(60):
             raise RuntimeError("feeder process did not start")

@@ -85,3 +85,39 @@ def match_rig_sensors(given: dict[str, str], rig, rig_path: str | None,
         raise InputError(f"{rig_path}: no port for sensor(s) {', '.join(missing)}{have}: say which port drives "
                          f"which sensor, e.g. {example}")
     return {s: out[s] for s in sensors}
+
+
+def port_settings(ports: list[str], baud: int | None, protocol: str, command: str) -> tuple[list, list]:
+    """``[(port, baud, protocol)]`` for each port, detecting the baud (and protocol) where ``baud`` is None, and the
+    detections made (``drivers.serial_source.BaudDetection``); each detection's note goes to stderr."""
+    from drivers.serial_source import detect_baud
+
+    settings, detections = [], []
+    for port in ports:
+        if baud is None:
+            found = detect_baud(port, None if protocol == "auto" else protocol)
+            print(f"imurig {command}: {found.note}", file=sys.stderr)
+            if found.baud is None:
+                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
+            settings.append((port, found.baud, found.protocol))
+            detections.append(found)
+        else:
+            settings.append((port, baud, protocol))
+    return settings, detections
+
+
+def recording_metadata(settings: list, **extra: str) -> dict[str, str]:
+    """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
+    the ports with their baud and protocol (comma-separated, in order)."""
+    import shlex
+    import socket
+    import time
+
+    from imurig import __version__
+
+    return {"imurig_version": __version__, "host": socket.gethostname(),
+            "command_line": shlex.join(["imurig", *sys.argv[1:]]),
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "ports": ",".join(p for p, _, _ in settings),
+            "baud": ",".join(str(b) for _, b, _ in settings),
+            "protocol": ",".join(p for _, _, p in settings), **extra}

@@ -1,9 +1,7 @@
 """``imurig live --port P``: live IMUs in the ribbon view, recorded while shown."""
 from __future__ import annotations
 
-import shlex
 import signal
-import socket
 import sys
 import time
 from pathlib import Path
@@ -11,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from drivers.protocols import PROTOCOLS
-from imurig import __version__
 from imurig.commands._common import parse_baud
 from imurig.errors import InputError
 
@@ -61,8 +58,8 @@ def default_output(now: float | None = None) -> Path:
 
 def run(args) -> int:
     from drivers.recording import RecordingWriter
-    from drivers.serial_source import SerialSource, detect_baud
-    from imurig.commands._common import match_rig_sensors, parse_sensor_ports
+    from drivers.serial_source import SerialSource
+    from imurig.commands._common import match_rig_sensors, parse_sensor_ports, port_settings, recording_metadata
     from imurig.commands.replay import parse_size
 
     if args.duration is not None and args.duration <= 0:
@@ -89,16 +86,8 @@ def run(args) -> int:
     baud, protocol = parse_baud(args.baud), args.protocol
     if baud is not None and protocol == "auto":
         raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
-    settings = {}                                    # sensor id -> (port, baud, protocol)
-    for sensor, port in ports.items():
-        if baud is None:
-            found = detect_baud(port, None if protocol == "auto" else protocol)
-            print(f"imurig live: {found.note}", file=sys.stderr)
-            if found.baud is None:
-                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
-            settings[sensor] = (port, found.baud, found.protocol)
-        else:
-            settings[sensor] = (port, baud, protocol)
+    found, _ = port_settings(list(ports.values()), baud, protocol, "live")
+    settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
     bias = None
     if args.bias != "none":
         from imurig.commands._common import parse_floats
@@ -107,13 +96,7 @@ def run(args) -> int:
 
     writer = None
     if out is not None:
-        metadata = {"imurig_version": __version__, "host": socket.gethostname(),
-                    "command_line": shlex.join(["imurig", *sys.argv[1:]]),
-                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                    "ports": ",".join(p for p, _, _ in settings.values()),
-                    "baud": ",".join(str(b) for _, b, _ in settings.values()),
-                    "protocol": ",".join(pr for _, _, pr in settings.values()),
-                    "sensors": ",".join(settings)}
+        metadata = recording_metadata(list(settings.values()), sensors=",".join(settings))
         writer = RecordingWriter(out, metadata=metadata)
     from viz.run import FramePacer, run_window
     from viz.scene import new_plotter

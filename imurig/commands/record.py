@@ -2,18 +2,15 @@
 from __future__ import annotations
 
 import math
-import shlex
 import signal
-import socket
 import sys
 import time
 from pathlib import Path
 
 from drivers.protocols import PROTOCOLS
 from drivers.recording import RecordingWriter
-from drivers.serial_source import LockedRecorder, SerialSource, detect_baud
-from imurig import __version__
-from imurig.commands._common import parse_baud
+from drivers.serial_source import SerialSource, detect_baud
+from imurig.commands._common import parse_baud, port_settings, recording_metadata
 from imurig.errors import InputError
 
 PROGRESS_INTERVAL_S = 0.5      # on a terminal (rewritten in place); 2 s to a log file
@@ -69,30 +66,13 @@ def run(args) -> int:
     if len(set(args.port)) != len(args.port):
         raise InputError("--port: the same port is given twice")
 
-    settings = []   # (port, baud, protocol)
-    detections = []
-    for port in args.port:
-        port_baud, protocol = baud, args.protocol
-        if port_baud is None:
-            found = detect_baud(port, protocol)
-            print(f"imurig record: {found.note}", file=sys.stderr)
-            if found.baud is None:
-                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
-            port_baud, protocol = found.baud, found.protocol
-            detections.append(found)
-        settings.append((port, port_baud, protocol))
-
-    metadata = {"imurig_version": __version__, "host": socket.gethostname(),
-                "command_line": shlex.join(["imurig", *sys.argv[1:]]),
-                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "ports": ",".join(p for p, _, _ in settings),
-                "baud": ",".join(str(b) for _, b, _ in settings),
-                "protocol": ",".join(p for _, _, p in settings)}
+    settings, detections = port_settings(args.port, baud, args.protocol, "record")   # [(port, baud, protocol)]
+    metadata = recording_metadata(settings)
     try:
         writer = RecordingWriter(out, metadata=metadata)
     except OSError as exc:
         raise InputError(f"{out}: cannot write the recording ({exc.strerror})") from exc
-    recorder = LockedRecorder(writer)
+    recorder = writer
     for found in detections:
         recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud, protocol=found.protocol,
                              frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})

@@ -108,20 +108,10 @@ def run(args) -> int:
     return _run_several(args, size, rig, channels)
 
 
-def _match_channel(log: str, names: list[str], port: str) -> str:
-    """The recording's channel for a --port value: exact, without leading '/', or the one ending in that name."""
-    for candidate in (port, port.strip("/")):
-        if candidate in names:
-            return candidate
-    tails = [n for n in names if n.rsplit("/", 1)[-1] == port.strip("/").rsplit("/", 1)[-1]]
-    if len(tails) == 1:
-        return tails[0]
-    raise InputError(f"{log}: no port {port!r} in the recording; it has {', '.join(names)}")
-
-
 def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> dict[str, str] | None:
     """Sensor id -> recording channel when several channels replay together (several --port, or a rig with several
     sensors); None for the one-channel replay. Raises :class:`InputError` saying how to map what is missing."""
+    from drivers.capture import find_channel
     from drivers.recording import is_mcap, read_recording
     from imurig.commands._common import match_rig_sensors, parse_sensor_ports
 
@@ -133,8 +123,9 @@ def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> di
                          f"sensor per port")
     if not is_mcap(log):
         raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
-    names = list(read_recording(log).raw)
-    given = {sensor: _match_channel(log, names, port) for sensor, port in parse_sensor_ports(ports).items()}
+    rec = read_recording(log)
+    names = list(rec.raw)
+    given = {sensor: find_channel(rec, port, log) for sensor, port in parse_sensor_ports(ports).items()}
     if len(set(given.values())) != len(given):
         raise InputError("--port: the same port drives two sensors")
     if not sensors:
@@ -185,7 +176,10 @@ def _show(args, view, source, plotter, offscreen: bool) -> int:
 
 def _run_several(args, size, rig, channels: dict[str, str]) -> int:
     """Several channels on one replay clock (a rig with several sensors, or pointers side by side)."""
+    import numpy as np
+
     from drivers.capture import channel_protocols, decode_capture, open_captures
+    from drivers.clockmap import offline_clock_map
     from drivers.replay import ReplayClock
     from drivers.sample import samples_to_block
     from rig.bias import resolve_bias
@@ -199,14 +193,14 @@ def _run_several(args, size, rig, channels: dict[str, str]) -> int:
     protocols = channel_protocols(captures[0].recording)
     offscreen = bool(args.screenshot or args.movie)
     clock = ReplayClock(args.speed, paused=offscreen)
-    inputs, biases = {}, {}
+    inputs, biases, to_host = {}, {}, {}
     for (sensor, channel), capture in zip(channels.items(), captures):
         protocol = args.protocol or protocols.get(channel)
         if protocol is None:
             raise InputError(f"{args.log}: the recording does not name the protocol of port {channel}; give "
                              f"--protocol ({', '.join(sorted(PROTOCOLS))})")
-        check = make_decoder(protocol, sensor_id=sensor)
-        block = samples_to_block(decode_capture(capture, check))
+        check, pairs = make_decoder(protocol, sensor_id=sensor), []
+        block = samples_to_block(decode_capture(capture, check, pairs))
         if len(block) < 2:
             raise InputError(f"{args.log}: port {channel}: fewer than 2 gyro samples decoded as {protocol} "
                              f"({check.stats.summary()})")
@@ -217,7 +211,8 @@ def _run_several(args, size, rig, channels: dict[str, str]) -> int:
             biases[sensor] = bias.bias_rad_s
             print(f"imurig replay: {sensor}: {bias.summary()}", file=sys.stderr)
         inputs[sensor] = (capture, lambda protocol=protocol, sensor=sensor: make_decoder(protocol, sensor_id=sensor))
-    source = MultiReplaySource(inputs, clock)
+        to_host[sensor] = offline_clock_map(*np.array(pairs).T)
+    source = MultiReplaySource(inputs, clock, to_host)
     print(f"imurig replay: {len(inputs)} ports, {source.duration_s:.2f} s of log", file=sys.stderr)
     options = ViewOptions(colour=args.colour, tube=args.tube, follow=args.follow, lean=args.lean,
                           title=f"imurig replay {captures[0].path.name}", rig=rig, bias_rad_s=biases or None)
