@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.sample import SampleBlock
+from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
 
 BROAD_KEYS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "opt_pos", "movement")
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 
 
 @dataclass(frozen=True)
@@ -33,12 +34,17 @@ class BroadTrial:
         return self.block.t_s
 
 
+def is_hdf5(path: str | Path) -> bool:
+    """True if ``path`` starts with the HDF5 signature (at offset 0, where h5py writes it)."""
+    with open(path, "rb") as f:
+        return f.read(len(HDF5_MAGIC)) == HDF5_MAGIC
+
+
 def is_broad(path: str | Path) -> bool:
     """True if ``path`` is an HDF5 file with the BROAD datasets."""
     path = Path(path)
-    with open(path, "rb") as f:
-        if f.read(8) != b"\x89HDF\r\n\x1a\n":
-            return False
+    if not is_hdf5(path):
+        return False
     import h5py
 
     with h5py.File(path, "r") as f:

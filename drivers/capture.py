@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.decoder import Decoder
-from drivers.recording import Recording, is_mcap, read_recording
-from drivers.sample import Sample
+from imurig.drivers.decoder import Decoder
+from imurig.drivers.recording import Recording, is_mcap, read_recording
+from imurig.drivers.sample import Sample
 from imurig.errors import InputError
 
 #: A plain capture has no receive times; pace it as a 115200-baud 8N1 line would (10 bits a byte).
@@ -31,6 +31,15 @@ class Capture:
     def n_bytes(self) -> int:
         return sum(len(c) for _, c in self.chunks)
 
+    def head(self, n_bytes: int) -> bytes:
+        """The first ``n_bytes`` bytes of the port (fewer if it holds fewer), e.g. for ``drivers.detect``."""
+        out = bytearray()
+        for _, data in self.chunks:
+            out += data
+            if len(out) >= n_bytes:
+                break
+        return bytes(out[:n_bytes])
+
 
 def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETIC_BAUD,
                  chunk_bytes: int = SYNTHETIC_CHUNK_BYTES) -> Capture:
@@ -40,8 +49,9 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
     (10 bits a byte) would have delivered its first byte. Raises :class:`InputError` naming the file when it is
     missing, empty or has no such port.
     """
-    if baud <= 0 or chunk_bytes <= 0:
-        raise InputError(f"baud and chunk size must be > 0, got {baud} and {chunk_bytes}")
+    for name, value in (("baud", baud), ("chunk_bytes", chunk_bytes)):
+        if value <= 0:
+            raise InputError(f"{name} must be > 0, got {value}", param=name)
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
@@ -51,7 +61,8 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
             raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
         if port is None:
             if len(rec.raw) > 1:
-                raise InputError(f"{path}: recording has several ports ({', '.join(rec.raw)}); choose one with --port")
+                raise InputError(f"{path}: recording has several ports ({', '.join(rec.raw)}); choose one as port",
+                                 param="port")
             port = next(iter(rec.raw))
         port = find_channel(rec, port, path)
         raw = rec.raw[port]
@@ -75,7 +86,7 @@ def find_channel(rec: Recording, port: str, path: str | Path) -> str:
     tails = [n for n in rec.raw if n.rsplit("/", 1)[-1] == port.strip("/").rsplit("/", 1)[-1]]
     if len(tails) == 1:
         return tails[0]
-    raise InputError(f"{path}: no port {port!r} in the recording; it has {', '.join(rec.raw)}")
+    raise InputError(f"{path}: no port {port!r} in the recording; it has {', '.join(rec.raw)}", param="port")
 
 
 def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capture]:
@@ -98,21 +109,10 @@ def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capt
 
 
 def channel_protocols(rec: Recording) -> dict[str, str]:
-    """The protocol of each raw channel of a recording: from its ``open`` events, else from the metadata
-    (``protocol``, comma-separated in the order of ``ports`` when the recorder had several)."""
-    out: dict[str, str] = {}
-    for _, event in rec.events:
-        if event.get("event") == "open" and event.get("protocol") and event.get("port") is not None:
-            out.setdefault(str(event["port"]).strip("/"), str(event["protocol"]))
-    meta = rec.metadata
-    protocols = [p.strip() for p in meta.get("protocol", "").split(",") if p.strip()]
-    ports = [p.strip().strip("/") for p in (meta.get("ports") or meta.get("port") or "").split(",") if p.strip()]
-    if len(protocols) == 1:
-        for channel in rec.raw:
-            out.setdefault(channel, protocols[0])
-    for port, protocol in zip(ports, protocols):
-        out.setdefault(port, protocol)
-    return {channel: out[channel] for channel in rec.raw if channel in out}
+    """The protocol of each raw channel that names one, by :meth:`Recording.protocol_for` (the one place that
+    reads it). Kept for ``imurig replay`` until it asks ``rec.protocol_for(port)`` itself."""
+    named = {channel: rec.protocol_for(channel) for channel in rec.raw}
+    return {channel: protocol for channel, protocol in named.items() if protocol}
 
 
 def clock_pairs(capture: Capture, decoder: Decoder) -> tuple[np.ndarray, np.ndarray]:

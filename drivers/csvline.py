@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import re
 
-from drivers.decoder import DelimitedDecoder, GapDetector, Unwrapper, host_time
-from drivers.sample import Sample
+from imurig.drivers.decoder import DelimitedDecoder, GapDetector, Unwrapper, host_time
+from imurig.drivers.sample import Sample
 from imurig.errors import InputError
 
 STANDARD_GRAVITY_M_S2 = 9.80665
@@ -30,11 +30,11 @@ DEFAULT_COLUMNS = "t,gx,gy,gz,ax,ay,az"
 _SPLIT = re.compile(rb"[,;\t ]+")
 
 
-def _choice(value: str, table: dict, option: str) -> float:
+def _choice(value: str, table: dict, param: str) -> float:
     try:
         return table[value]
     except KeyError:
-        raise InputError(f"{option} {value!r} is not known; expected one of {', '.join(table)}") from None
+        raise InputError(f"{param} {value!r} is not known; expected one of {', '.join(table)}", param=param) from None
 
 
 def parse_columns(columns: str) -> list[str]:
@@ -42,17 +42,19 @@ def parse_columns(columns: str) -> list[str]:
     names = [c.strip() for c in columns.split(",")]
     unknown = [c for c in names if c not in COLUMN_NAMES]
     if unknown:
-        raise InputError(f"--columns {columns!r}: unknown column(s) {', '.join(unknown)}; "
-                         f"use {', '.join(COLUMN_NAMES)} (_ skips a column)")
+        raise InputError(f"columns {columns!r}: unknown column(s) {', '.join(unknown)}; "
+                         f"use {', '.join(COLUMN_NAMES)} (_ skips a column)", param="columns")
     repeated = sorted({c for c in names if c != "_" and names.count(c) > 1})
     if repeated:
-        raise InputError(f"--columns {columns!r}: column(s) {', '.join(repeated)} given twice")
+        raise InputError(f"columns {columns!r}: column(s) {', '.join(repeated)} given twice", param="columns")
     for group in (("gx", "gy", "gz"), ("ax", "ay", "az"), ("mx", "my", "mz"), ("qw", "qx", "qy", "qz")):
         present = [c for c in group if c in names]
         if group[0] == "gx" and len(present) != 3:
-            raise InputError(f"--columns {columns!r}: needs gx,gy,gz (the gyro is what imurig integrates)")
+            raise InputError(f"columns {columns!r}: needs gx,gy,gz (the gyro is what imurig integrates)",
+                             param="columns")
         if present and len(present) != len(group):
-            raise InputError(f"--columns {columns!r}: has {','.join(present)} but not all of {','.join(group)}")
+            raise InputError(f"columns {columns!r}: has {','.join(present)} but not all of {','.join(group)}",
+                             param="columns")
     return names
 
 
@@ -68,6 +70,7 @@ class CsvLineDecoder(DelimitedDecoder):
     """
 
     protocol = "csv"
+    detect_preference = 90          # any lines of numbers: the weakest evidence
     max_segment_bytes = MAX_LINE_BYTES
 
     def __init__(self, sensor_id: str = "imu", columns: str = DEFAULT_COLUMNS, gyro_unit: str = "dps",
@@ -76,9 +79,9 @@ class CsvLineDecoder(DelimitedDecoder):
         names = parse_columns(columns)
         self.columns = names
         self._n = len(names)
-        self._k_gyro = _choice(gyro_unit, GYRO_RAD_S_PER_UNIT, "--gyro-unit")
-        self._k_accel = _choice(accel_unit, ACCEL_M_S2_PER_UNIT, "--accel-unit")
-        self._k_time = _choice(time_unit, S_PER_TIME_UNIT, "--time-unit")
+        self._k_gyro = _choice(gyro_unit, GYRO_RAD_S_PER_UNIT, "gyro_unit")
+        self._k_accel = _choice(accel_unit, ACCEL_M_S2_PER_UNIT, "accel_unit")
+        self._k_time = _choice(time_unit, S_PER_TIME_UNIT, "time_unit")
         self._integer_clock = time_unit in ("ms", "us")
         idx = {c: i for i, c in enumerate(names) if c != "_"}
         self._t = idx.get("t")

@@ -10,7 +10,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
 
 
 @dataclass
@@ -29,11 +29,39 @@ class DecoderStats:
                 f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps")
 
 
-class Decoder(ABC):
-    """Base class: subclasses implement :meth:`feed` (and :meth:`flush` if they hold a pending sample)."""
+#: Every protocol, by name: each concrete decoder class that sets ``protocol`` adds itself when it is defined
+#: (:meth:`Decoder.__init_subclass__`). ``drivers.protocols.PROTOCOLS`` is this dict, with every module imported.
+REGISTRY: dict[str, type["Decoder"]] = {}
 
-    #: protocol name as used on the command line
+#: ``detect_preference`` of a decoder that does not say: after every protocol that does.
+LAST_PREFERENCE = 1000
+
+
+class Decoder(ABC):
+    """Base class: subclasses implement :meth:`feed` (and :meth:`flush` if they hold a pending sample).
+
+    A subclass that sets ``protocol`` in its own body is a protocol: it is registered under that name (in
+    :data:`REGISTRY`), and what the rest of imurig needs to know of it are these class attributes, read nowhere
+    else: the name, its rank in detection and the bytes that start it.
+    """
+
+    #: protocol name, as the ``protocol`` parameter and the command line take it
     protocol: str = ""
+    #: rank on equal coverage in ``drivers.detect`` (lower wins): the strongest frame check first
+    detect_preference: int = LAST_PREFERENCE
+    #: bytes a serial source sends after opening the port to make the device stream (empty: none needed)
+    start_command: bytes = b""
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        name = cls.__dict__.get("protocol")
+        if not name:
+            return                  # a shared base (DelimitedDecoder) or a subclass that keeps its parent's name
+        known = REGISTRY.get(name)
+        if known is not None and (known.__module__, known.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise TypeError(f"protocol {name!r} is already registered by {known.__module__}.{known.__qualname__}; "
+                            f"{cls.__module__}.{cls.__qualname__} needs another name")
+        REGISTRY[name] = cls        # the same class defined again (a module reload) replaces itself
 
     def __init__(self, sensor_id: str = "imu") -> None:
         self.sensor_id = sensor_id

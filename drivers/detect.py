@@ -9,7 +9,7 @@ import re
 from collections import Counter
 from dataclasses import dataclass
 
-from drivers.protocols import PROTOCOLS
+from imurig.drivers.protocols import PROTOCOLS
 
 #: bytes examined at most
 DETECT_MAX_BYTES = 8192
@@ -17,8 +17,6 @@ DETECT_MAX_BYTES = 8192
 MIN_FRAMES = 3
 #: … covering at least this share of the bytes examined (other traffic may be interleaved)
 MIN_COVERAGE = 0.25
-#: order of preference on equal coverage: strongest frame check first
-PREFERENCE = ("xsens", "vectornav", "witmotion", "ximu3", "witmotion-ble", "csv")
 
 _NUMBER = re.compile(rb"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 _SPLIT = re.compile(rb"[,;\t ]+")
@@ -39,6 +37,12 @@ class _Score:
     frames: int
     coverage: float
     detail: str = ""
+
+
+def preference() -> tuple[str, ...]:
+    """Every registered protocol in the order that wins on equal coverage: the strongest frame check first, by
+    each decoder class's ``detect_preference`` (then by name, so the order never depends on import order)."""
+    return tuple(sorted(PROTOCOLS, key=lambda p: (PROTOCOLS[p].detect_preference, p)))
 
 
 def _score_decoder(protocol: str, data: bytes) -> _Score:
@@ -73,11 +77,12 @@ def detect_protocol(data: bytes) -> Detection:
     Every registered decoder runs on the bytes (csv is probed for lines of numbers, its columns being the user's
     to give); the protocol whose valid frames cover the largest share of the bytes wins, provided it found at least
     :data:`MIN_FRAMES` frames covering :data:`MIN_COVERAGE` of the bytes. Equal coverage goes to the stronger frame
-    check (:data:`PREFERENCE`). ``note`` says what was found, or what was tried.
+    check (:func:`preference`). ``note`` says what was found, or what was tried.
     """
     data = bytes(data[:DETECT_MAX_BYTES])
-    scores = [_score_csv(data) if p == "csv" else _score_decoder(p, data) for p in PREFERENCE if p in PROTOCOLS]
-    rank = {p: i for i, p in enumerate(PREFERENCE)}
+    order = preference()
+    scores = [_score_csv(data) if p == "csv" else _score_decoder(p, data) for p in order]
+    rank = {p: i for i, p in enumerate(order)}
     ok = [s for s in scores if s.frames >= MIN_FRAMES and s.coverage >= MIN_COVERAGE]
     ok.sort(key=lambda s: (-round(s.coverage, 2), rank[s.protocol]))
     tried = ", ".join(f"{s.protocol} {s.frames} frames" for s in scores)

@@ -210,8 +210,10 @@ class PtyFeeder:
     def _wait_reader(self) -> None:
         while not self._stop.is_set():
             if self._plugged.is_set() and self.reader_attached():
-                self._stop.wait(self.settle_s)
-                return
+                # A child this process is forking holds a copy of the slave until it execs: only a reader still
+                # there after the settle time counts (else the device would start for a command still starting).
+                if self._stop.wait(self.settle_s) or self.reader_attached():
+                    return
             self._stop.wait(0.005)
 
     def _run(self) -> None:
@@ -330,7 +332,7 @@ class SimulatedXsens:
     simulated clock; the counter wraps at 2^16 like the device's."""
 
     def __init__(self, rate_hz: float, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> None:
-        from drivers.xsens import (XDI_ACCELERATION, XDI_PACKET_COUNTER, XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE,
+        from imurig.drivers.xsens import (XDI_ACCELERATION, XDI_PACKET_COUNTER, XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE,
                                    encode_mtdata2)
 
         self.rate_hz = rate_hz
@@ -356,8 +358,8 @@ class SimulatedXsens:
 
 
 def _broad_motion(path: str) -> tuple[np.ndarray, np.ndarray]:
-    from drivers.capture import decode_capture, open_capture
-    from drivers.xsens import XsensDecoder
+    from imurig.drivers.capture import decode_capture, open_capture
+    from imurig.drivers.xsens import XsensDecoder
 
     samples = decode_capture(open_capture(path), XsensDecoder())[:20000]
     return (np.array([s.gyro_rad_s for s in samples]), np.array([s.accel_m_s2 for s in samples]))

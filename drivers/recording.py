@@ -13,6 +13,7 @@ into garbage part way is read up to the garbage. Both are reported (:attr:`Recor
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import mmap
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, BinaryIO
 from imurig.errors import InputError
 
 if TYPE_CHECKING:   # numpy comes with drivers.sample: keep the recorder's import light for the serial edge
-    from drivers.sample import Sample
+    from imurig.drivers.sample import Sample
 
 RAW_TOPIC_PREFIX = "/raw/"
 SAMPLES_TOPIC_PREFIX = "/samples/"
@@ -97,6 +98,16 @@ EVENT_SCHEMA = {
     "required": ["event"],
 }
 
+@dataclass(frozen=True)
+class ChannelSchema:
+    """The schema of a channel: ``name`` (``sensor_msgs/msg/Imu``), ``encoding`` (``ros2msg``, ``jsonschema``)
+    and its text as ``data``, as MCAP and the Foxglove WebSocket protocol carry it."""
+
+    name: str
+    encoding: str
+    data: bytes
+
+
 _VECTOR_FIELDS = ("gyro_rad_s", "accel_m_s2", "mag", "quat_wxyz", "delta_q_wxyz", "delta_theta_rad")
 
 
@@ -119,7 +130,7 @@ def sample_to_json(sample: Sample) -> dict:
 
 def sample_from_json(sensor_id: str, obj: dict) -> Sample | None:
     """The :class:`Sample` of a ``/samples/<sensor>`` message, or None when the object is not one."""
-    from drivers.sample import Sample
+    from imurig.drivers.sample import Sample
 
     try:
         kwargs = {"sensor_id": sensor_id, "t_s": float(obj["t_s"]), "flags": int(obj.get("flags", 0))}
@@ -172,17 +183,30 @@ def session_metadata(protocol: str | None = None, port: str | None = None, rig_p
 
 
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")   # opcode, length, channel, sequence, log_time, publish_time
+_CHUNK_RECORD_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, uncompressed size, crc, name length
+_OP_MESSAGE_INDEX = 0x07
+#: chunk compression of a recording: zstd (level 1: about 1.8× on raw IMU bytes at ~150 MB/s, see recording.md)
+DEFAULT_COMPRESSION = "zstd"
+ZSTD_LEVEL = 1
+#: a chunk is closed at every flush (≤ flush_interval_s) or when its messages reach this many bytes
+CHUNK_BYTES = 1 << 20
+#: What a failing file raises: OSError (disk full, I/O error, removed), ValueError (file object closed underneath).
+_FILE_ERRORS = (OSError, ValueError)
 
 
 class _McapStream:
-    """An unchunked MCAP file written record by record, with the summary (schemas, channels, statistics,
-    metadata index) and the footer that indexed readers use.
+    """An MCAP file written as compressed chunks, each followed by its message indexes, with the summary (schemas,
+    channels, statistics, metadata index, chunk indexes) and the footer that indexed readers use.
 
-    ``mcap``'s own record classes serialise every record but the message, which is packed here in one
-    ``struct`` call: it is the hot path (one per ``read()`` of every port).
+    Messages are appended to the open chunk in memory (one ``struct`` call each: the hot path, one per ``read()``
+    of every port); :meth:`take_chunk` hands it over and :meth:`write_chunk` compresses and writes it with one
+    MessageIndex record per channel, so that what is on disk is always whole chunks. Schema, Channel and Metadata records go to the file at once, at
+    the top level, before any chunk that holds messages of theirs. ``mcap``'s own record classes serialise the
+    rare records.
     """
 
-    def __init__(self, file: BinaryIO, library: str) -> None:
+    def __init__(self, file: BinaryIO, library: str, compression: str = DEFAULT_COMPRESSION,
+                 chunk_bytes: int = CHUNK_BYTES) -> None:
         from mcap.records import Header
 
         self._file = file
@@ -190,9 +214,15 @@ class _McapStream:
         self._schemas: list = []
         self._channels: list = []
         self._metadata_index: list = []
+        self._chunk_indexes: list = []
+        self.compression, self._compress = _compressor(compression)
+        self.chunk_bytes = chunk_bytes
         self.channel_counts: dict[int, int] = {}
         self.message_count = 0
         self.start_time = self.end_time = None
+        self._chunk = bytearray()
+        self._index: dict[int, list[int]] = {}      # channel -> [log_time, offset, log_time, offset, ...]
+        self._chunk_start = self._chunk_end = 0
         self._raw(MCAP_MAGIC)
         self._put(Header(profile="", library=library))
 
@@ -234,33 +264,95 @@ class _McapStream:
         offset, length = self._put(Metadata(name=name, metadata=values))
         self._metadata_index.append(MetadataIndex(offset=offset, length=length, name=name))
 
-    def message(self, channel: int, sequence: int, log_time_ns: int, data: bytes) -> None:
-        self._file.write(_MESSAGE_RECORD.pack(_OP_MESSAGE, 22 + len(data), channel, sequence & 0xFFFFFFFF,
-                                              log_time_ns, log_time_ns))
-        self._file.write(data)
-        self._pos += _MESSAGE_RECORD.size + len(data)
+    def message(self, channel: int, sequence: int, log_time_ns: int, data: bytes) -> int:
+        """Append one message to the open chunk (it reaches the file with :meth:`write_chunk`); returns the bytes
+        now pending in the chunk."""
+        chunk = self._chunk
+        at = len(chunk)
+        index = self._index.get(channel)
+        if index is None:
+            index = self._index[channel] = []
+        if not at:
+            self._chunk_start = self._chunk_end = log_time_ns
+        elif log_time_ns < self._chunk_start:
+            self._chunk_start = log_time_ns
+        elif log_time_ns > self._chunk_end:
+            self._chunk_end = log_time_ns
+        index += (log_time_ns, at)
+        chunk += _MESSAGE_RECORD.pack(_OP_MESSAGE, 22 + len(data), channel, sequence & 0xFFFFFFFF, log_time_ns,
+                                      log_time_ns)
+        chunk += data
         self.channel_counts[channel] += 1
         self.message_count += 1
-        if self.start_time is None or log_time_ns < self.start_time:
-            self.start_time = log_time_ns
-        if self.end_time is None or log_time_ns > self.end_time:
-            self.end_time = log_time_ns
+        return at + 31 + len(data)
+
+    @property
+    def chunk_pending(self) -> int:
+        """Bytes of messages not yet written (the open chunk, uncompressed)."""
+        return len(self._chunk)
+
+    def take_chunk(self) -> "_OpenChunk | None":
+        """The open chunk, handed over for :meth:`write_chunk` (None when empty); a new one is opened."""
+        if not self._chunk:
+            return None
+        chunk = _OpenChunk(self._chunk, self._index, self._chunk_start, self._chunk_end)
+        self._chunk = bytearray()
+        self._index = {}
+        return chunk
+
+    def write_chunk(self, chunk: "_OpenChunk | None") -> None:
+        """Compress a chunk from :meth:`take_chunk` and write it, then its message indexes. Chunks must be written
+        in the order they were taken (the caller's lock sees to it)."""
+        from mcap.records import ChunkIndex
+
+        if chunk is None:
+            return
+        records = chunk.records
+        compression = self.compression
+        compressed = self._compress(records) if compression else records
+        if len(compressed) >= len(records):        # incompressible: store it (readers need no codec then)
+            compressed, compression = records, ""
+        name = compression.encode()
+        head = _CHUNK_RECORD_HEAD.pack(_OP_CHUNK, 8 + 8 + 8 + 4 + 4 + len(name) + 8 + len(compressed),
+                                       chunk.start, chunk.end, len(records),
+                                       0 if compression else zlib.crc32(records), len(name))
+        start = self._pos
+        chunk_length = len(head) + len(name) + 8 + len(compressed)
+        indexes, offsets, at = [], {}, start + chunk_length
+        for channel, flat in chunk.index.items():
+            n = len(flat) // 2
+            record = struct.pack(f"<BQHI{len(flat)}Q", _OP_MESSAGE_INDEX, 2 + 4 + 16 * n, channel, 16 * n, *flat)
+            offsets[channel] = at
+            at += len(record)
+            indexes.append(record)
+        for part in (head, name, _U64.pack(len(compressed)), compressed, *indexes):   # no copy of the chunk
+            self._file.write(part)
+        self._pos = at
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=chunk.start, message_end_time=chunk.end, chunk_start_offset=start,
+            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=at - start - chunk_length,
+            compression=compression, compressed_size=len(compressed), uncompressed_size=len(records)))
+        if self.start_time is None or chunk.start < self.start_time:
+            self.start_time = chunk.start
+        if self.end_time is None or chunk.end > self.end_time:
+            self.end_time = chunk.end
 
     def finish(self) -> None:
         from mcap.data_stream import RecordBuilder
         from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
 
+        self.write_chunk(self.take_chunk())
         self._put(DataEnd(data_section_crc=0))
         summary_start = self._pos
         builder = RecordBuilder()
         offsets = []
         stats = Statistics(attachment_count=0, channel_count=len(self._channels),
-                           channel_message_counts=dict(self.channel_counts), chunk_count=0,
+                           channel_message_counts=dict(self.channel_counts), chunk_count=len(self._chunk_indexes),
                            message_count=self.message_count, message_end_time=self.end_time or 0,
                            message_start_time=self.start_time or 0, metadata_count=len(self._metadata_index),
                            schema_count=len(self._schemas))
         for opcode, group in ((_OP_SCHEMA, self._schemas), (_OP_CHANNEL, self._channels), (0x0B, [stats]),
-                              (0x0D, self._metadata_index)):
+                              (0x0D, self._metadata_index), (0x08, self._chunk_indexes)):
             if group:
                 start = builder.count
                 for record in group:
@@ -278,6 +370,33 @@ class _McapStream:
         self._raw(MCAP_MAGIC)
 
 
+@dataclass
+class _OpenChunk:
+    """Message records of a chunk not yet written, with their index (channel -> [log_time, offset, ...]) and the
+    time range they span (ns)."""
+
+    records: bytearray
+    index: dict[int, list[int]]
+    start: int
+    end: int
+
+
+def _compressor(name: str):
+    """``(compression name, function bytes -> bytes)`` for a chunk compression: ``zstd``, ``lz4`` or ``""``."""
+    if name == "zstd":
+        import zstandard
+
+        # the frame's own checksum (xxhash) finds a damaged chunk: the chunk's CRC field is left 0 (MCAP: "none")
+        return name, zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=True).compress
+    if name == "lz4":
+        import lz4.frame
+
+        return name, lambda data: lz4.frame.compress(data, content_checksum=True)
+    if name == "":
+        return name, bytes
+    raise ValueError(f"chunk compression {name!r}: expected zstd, lz4 or '' (none)")
+
+
 class RecordingWriter:
     """Write a session to MCAP. Times passed in are host monotonic seconds (``time.monotonic()``).
 
@@ -286,19 +405,32 @@ class RecordingWriter:
     events. A timer thread flushes the file every ``flush_interval_s`` (0.1 s) when something is pending, so a
     killed process loses at most that much; ``fsync=True`` also pushes each flush to the disk (power loss).
     Writes after :meth:`close` are counted in ``dropped_after_close``, never raised.
+
+    A file that fails while recording (disk full, the file removed or closed underneath, any ``OSError``, in a
+    write or in the flush thread) is never raised to the writer's callers either: the first failure is kept in
+    :attr:`error` (:attr:`error_text` says it in one line, ``"<file>: <reason>"``), nothing more is written, and
+    later writes are counted in ``dropped_after_error``. The sources sharing the writer look at :attr:`error` and
+    report it; the data they read goes on. Such a file gets no footer: it reads back, cut short, to its last
+    whole message.
     """
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, flush_interval_s: float = 0.1,
-                 *, fsync: bool = False, flush_thread: bool = True):
+                 *, fsync: bool = False, flush_thread: bool = True, compression: str = DEFAULT_COMPRESSION,
+                 chunk_bytes: int = CHUNK_BYTES):
         from imurig import __version__
 
         self.path = Path(path)
+        _compressor(compression)                        # a bad name is the caller's mistake: before the file exists
         try:
             self._file: BinaryIO = open(self.path, "wb")
         except OSError as exc:
             raise InputError(f"{self.path}: cannot create the recording ({exc.strerror})") from None
-        self._lock = threading.Lock()
-        self._writer = _McapStream(self._file, library=f"imurig {__version__}")
+        self._lock = threading.Lock()            # the open chunk, the counters, the state
+        self._file_lock = threading.Lock()       # the file, taken after _lock: chunks compress outside _lock
+        self._writer = _McapStream(self._file, library=f"imurig {__version__}", compression=compression,
+                                   chunk_bytes=chunk_bytes)
+        self._chunk_bytes = chunk_bytes
+        self._schema_ids: dict[ChannelSchema, int] = {}
         self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._channels: dict[str, int] = {}
         self._sequence = 0
@@ -315,37 +447,87 @@ class RecordingWriter:
         self._closed = False
         self.messages = 0
         self.dropped_after_close = 0
-        self.flush_error: OSError | None = None
+        self.error: Exception | None = None     # the first failure of the file; see the class docstring
+        self.error_text = ""
+        self.dropped_after_error = 0
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._flusher: threading.Thread | None = None
+        self._inline_flush_s = flush_interval_s
         if flush_thread and flush_interval_s > 0:
+            self._inline_flush_s = 2 * flush_interval_s
             self._flusher = threading.Thread(target=self._flush_loop, name=f"flush {self.path.name}", daemon=True)
             self._flusher.start()
 
     def _flush_loop(self) -> None:
-        while not self._stop.wait(self._flush_interval_s):
+        """Every ``flush_interval_s``: take the open chunk and write it. The chunk is compressed and written
+        holding only the file lock, so the threads that write messages go on meanwhile (the codecs release the
+        GIL: the compression runs on another core)."""
+        while True:
+            self._wake.wait(self._flush_interval_s)   # an interval, or sooner when a chunk is full
+            self._wake.clear()
+            if self._stop.is_set():
+                return
             with self._lock:
-                if self._closed:
+                if self._closed or self.error is not None:
                     return
-                if self._dirty:
-                    try:
-                        self._flush_locked(time.monotonic())
-                    except OSError as exc:     # disk full, device gone: the next write raises it to its caller
-                        self.flush_error = exc
-                        return
+                if not self._dirty:
+                    continue
+                chunk = self._writer.take_chunk()
+                self._dirty = False
+                self._last_flush = time.monotonic()
+                self._file_lock.acquire()        # before _lock is let go: chunks reach the file in their order
+            failure = None
+            try:
+                self._write_out(chunk)
+            except _FILE_ERRORS as exc:
+                failure = exc
+            finally:
+                self._file_lock.release()
+            if failure is not None:
+                with self._lock:
+                    self._latch(failure)
+                return
 
     def _flush_locked(self, now: float) -> None:
+        """Write the open chunk and flush, in the calling thread (``_lock`` held)."""
+        chunk = self._writer.take_chunk()        # what is on disk is whole chunks: close the open one first
+        self._dirty = False
+        self._last_flush = now
+        with self._file_lock:
+            self._write_out(chunk)
+
+    def _write_out(self, chunk: _OpenChunk | None) -> None:
+        """Write a taken chunk and push the file to the OS (``_file_lock`` held)."""
+        self._writer.write_chunk(chunk)
         self._file.flush()
         if self._fsync:
             os.fsync(self._file.fileno())
-        self._dirty = False
-        self._last_flush = now
+        # Writes to a removed file succeed and go nowhere: say so instead of recording into the void.
+        if os.fstat(self._file.fileno()).st_nlink == 0:
+            raise FileNotFoundError(errno.ENOENT, "the file was removed while recording")
+
+    def _latch(self, exc: Exception) -> None:
+        """Keep the first failure of the file (lock held); a ValueError that is not a closed file is a bug."""
+        if isinstance(exc, ValueError) and not self._file.closed:
+            raise exc
+        if self.error is None:
+            reason = "the file was closed while recording" if isinstance(exc, ValueError) else \
+                (exc.strerror or str(exc) or type(exc).__name__)
+            self.error = exc
+            self.error_text = f"{self.path}: {reason}"
 
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channels[topic] = self._writer.channel(topic, encoding, schema_id)
+            with self._file_lock:
+                channel = self._channels[topic] = self._writer.channel(topic, encoding, schema_id)
         return channel
+
+    @property
+    def clock_offset_ns(self) -> int:
+        """``log_time`` minus host monotonic time, ns: the wall clock at start minus the monotonic clock."""
+        return self._wall_minus_mono_ns
 
     def log_time_ns(self, rx_time_s: float) -> int:
         """Map a host monotonic time (s) to the file's ``log_time`` (ns since the Unix epoch)."""
@@ -392,6 +574,25 @@ class RecordingWriter:
         self._add(SAMPLES_TOPIC_PREFIX + sensor_id.strip("/"), "json", self._sample_schema, int(log_time_ns),
                   text.encode())
 
+    def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str,
+                      schema: ChannelSchema | None = None) -> None:
+        """Record one message of any channel: ``topic`` with its ``message_encoding`` (``cdr``, ``json``, ...) and
+        ``schema`` (None: schemaless), at ``log_time`` (ns). A channel is defined by its first message; the same
+        topic with another encoding or schema later keeps the first. How the standard channels (ROS 2 messages of
+        ``imurig.rig.ros2``) and the channels of other tools reach a recording."""
+        with self._lock:
+            schema_id = 0
+            if schema is not None and topic not in self._channels:
+                schema_id = self._schema_ids.get(schema, 0)
+                if not schema_id and self.error is None and not self._closed:
+                    try:
+                        with self._file_lock:
+                            schema_id = self._schema_ids[schema] = self._writer.schema(schema.name, schema.encoding,
+                                                                                       schema.data)
+                    except _FILE_ERRORS as exc:
+                        self._latch(exc)
+        self._add(topic, message_encoding, schema_id, int(log_time_ns), bytes(data))
+
     def write_decoded(self, sample: Sample, rx_time_s: float) -> None:
         """Record a decoded :class:`Sample` on ``/samples/<sample.sensor_id>`` (a convenience copy)."""
         self.write_sample(sample.sensor_id, sample_to_json(sample), rx_time_s)
@@ -401,24 +602,44 @@ class RecordingWriter:
             if self._closed:
                 self.dropped_after_close += 1
                 return
-            channel = self._channel(topic, encoding, schema_id)
-            self._writer.message(channel, self._sequence, log_time_ns, data)
-            self._sequence += 1
-            self.messages += 1
-            self._dirty = True
-            now = time.monotonic()
-            if now - self._last_flush >= self._flush_interval_s:
-                self._flush_locked(now)
+            if self.error is not None:
+                self.dropped_after_error += 1
+                return
+            try:
+                channel = self._channels.get(topic) or self._channel(topic, encoding, schema_id)
+                pending = self._writer.message(channel, self._sequence, log_time_ns, data)
+                self._sequence += 1
+                self.messages += 1
+                self._dirty = True
+                now = time.monotonic()
+                # the flush thread writes every interval; here only if it is late (or there is none)
+                if now - self._last_flush >= self._inline_flush_s:
+                    self._flush_locked(now)
+                elif pending >= self._chunk_bytes:
+                    if self._flusher is not None and pending < 4 * self._chunk_bytes:
+                        self._wake.set()              # the flush thread compresses it, on the other core
+                    else:                             # no flush thread, or it cannot keep up: write it here
+                        chunk = self._writer.take_chunk()
+                        with self._file_lock:
+                            self._writer.write_chunk(chunk)
+            except _FILE_ERRORS as exc:
+                self._latch(exc)
 
     def flush(self) -> None:
-        """Push everything written so far to the operating system (and to disk with ``fsync=True``)."""
+        """Push everything written so far to the operating system (and to disk with ``fsync=True``); a failure
+        is kept in :attr:`error`, not raised."""
         with self._lock:
-            if not self._closed:
-                self._flush_locked(time.monotonic())
+            if not self._closed and self.error is None:
+                try:
+                    self._flush_locked(time.monotonic())
+                except _FILE_ERRORS as exc:
+                    self._latch(exc)
 
     def close(self) -> None:
-        """Write the summary and footer and close the file (idempotent)."""
+        """Write the summary and footer and close the file (idempotent). After a failure (:attr:`error`) there
+        is no footer to write: the file is only closed. A failure now is kept in :attr:`error`, not raised."""
         self._stop.set()
+        self._wake.set()
         if self._flusher is not None and self._flusher is not threading.current_thread():
             self._flusher.join()
         with self._lock:
@@ -426,15 +647,33 @@ class RecordingWriter:
                 return
             self._closed = True
             try:
-                self._writer.finish()
-            finally:
+                if self.error is None:
+                    with self._file_lock:
+                        self._writer.finish()
+                        self._file.flush()
+            except _FILE_ERRORS as exc:
+                self._latch(exc)
+            try:
                 self._file.close()
+            except _FILE_ERRORS as exc:       # what was buffered cannot be written: the file ends before it
+                self._latch(exc)
 
     def __enter__(self) -> "RecordingWriter":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@dataclass
+class ChannelInfo:
+    """One channel of a recording as read back: its message encoding, its schema (None: schemaless) and how many
+    of its messages were recovered."""
+
+    topic: str
+    message_encoding: str
+    schema: ChannelSchema | None
+    messages: int = 0
 
 
 @dataclass
@@ -458,7 +697,9 @@ class Recording:
     recovered_bytes: int = 0           # bytes from the start up to the end of the last whole record
     first_log_time_ns: int | None = None
     last_log_time_ns: int | None = None
-    other_messages: int = 0            # messages on topics imurig does not know (kept out of the lists)
+    other_messages: int = 0            # messages on the other channels (ROS 2, ...): in ``other``
+    other: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
+    channels: dict[str, ChannelInfo] = field(default_factory=dict)            # topic -> what it is, how many
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -469,8 +710,10 @@ class Recording:
         return (self.last_log_time_ns - self.first_log_time_ns) * 1e-9
 
     def protocol_for(self, port: str) -> str | None:
-        """The wire protocol of ``port``: the ``protocol`` of its last open event, else the metadata's
-        (``protocol:<port>``, ``protocol`` matched by position with a comma-separated ``ports``, or ``protocol``)."""
+        """The wire protocol of ``port`` (a raw channel, with or without its leading ``/``), or None when the
+        recording does not say. The one place that reads it, in this order: the ``protocol`` of the port's last
+        open event; the metadata's ``protocol:<port>``; its comma-separated ``protocol`` matched by position with
+        ``ports`` (or ``port``); a ``protocol`` that names one protocol for every port."""
         key = port.strip("/")
         for _, event in reversed(self.events):
             if isinstance(event, dict) and event.get("event") == "open" \
@@ -481,10 +724,11 @@ class Recording:
         if meta.get(f"protocol:{key}"):
             return meta[f"protocol:{key}"]
         protocols = [p.strip() for p in meta.get("protocol", "").split(",")]
-        ports = [p.strip().strip("/") for p in meta.get("ports", "").split(",")]
+        ports = [p.strip().strip("/") for p in (meta.get("ports") or meta.get("port") or "").split(",")]
         if len(protocols) > 1 and len(protocols) == len(ports) and key in ports:
             return protocols[ports.index(key)] or None
-        return meta.get("protocol") or None
+        named = {p for p in protocols if p}
+        return named.pop() if len(named) == 1 else None   # "xsens,xsens" is xsens; two names and no match: unknown
 
     def describe(self) -> str:
         """One line: messages per port and, for a damaged file, what was cut and how much was recovered."""
@@ -520,8 +764,8 @@ def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT)
         with open(path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             if size < len(MCAP_MAGIC) or f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise InputError(f"{path}: not an MCAP recording (no MCAP magic); for a plain byte capture give "
-                                 f"--protocol and the raw file")
+                raise InputError(f"{path}: not an MCAP recording (no MCAP magic); a plain byte capture is read "
+                                 f"with its protocol given", param="protocol")
             out = Recording(path=path, file_bytes=size)
             with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
                 _Parser(out, record_size_limit).parse(buf, size)
@@ -553,7 +797,8 @@ class _Parser:
         self.out = out
         self.limit = record_size_limit
         self.topics: dict[int, str] = {}
-        self.schemas: set[int] = set()
+        self.schemas: dict[int, ChannelSchema] = {}
+        self.infos: dict[int, ChannelInfo] = {}
 
     def parse(self, buf, size: int) -> None:
         out = self.out
@@ -617,19 +862,23 @@ class _Parser:
                 if channel_id is None:
                     raise _Damage(f"Channel record at byte {start - 9} is too short")
                 topic, pos = _string(buf, start + 4, end)
-                _encoding, pos = _string(buf, pos, end)
+                encoding, pos = _string(buf, pos, end)
                 _string_map(buf, pos, end)
                 if schema_id != 0 and schema_id not in self.schemas:
                     raise _Damage(f"Channel {topic!r} at byte {start - 9} names schema {schema_id}, never defined")
                 self.topics[channel_id] = topic
+                info = self.out.channels.get(topic)
+                if info is None:          # a topic defined twice (two writers' files joined) is one channel here
+                    info = self.out.channels[topic] = ChannelInfo(topic, encoding, self.schemas.get(schema_id))
+                self.infos[channel_id] = info
             elif op == _OP_SCHEMA:
                 if end - start < 2:
                     raise _Damage(f"Schema record at byte {start - 9} is too short")
                 (schema_id,) = _U16.unpack_from(buf, start)
-                _name, pos = _string(buf, start + 2, end)
-                _encoding, pos = _string(buf, pos, end)
-                _bytes(buf, pos, end)
-                self.schemas.add(schema_id)
+                name, pos = _string(buf, start + 2, end)
+                encoding, pos = _string(buf, pos, end)
+                data, _ = _bytes(buf, pos, end)
+                self.schemas[schema_id] = ChannelSchema(name, encoding, data)
             elif op == _OP_METADATA:
                 name, pos = _string(buf, start, end)
                 meta, _ = _string_map(buf, pos, end)
@@ -650,6 +899,7 @@ class _Parser:
         data = bytes(buf[start + _MESSAGE_HEAD.size:end])
         out = self.out
         out.messages += 1
+        self.infos[channel_id].messages += 1
         if out.first_log_time_ns is None or log_time < out.first_log_time_ns:
             out.first_log_time_ns = log_time
         if out.last_log_time_ns is None or log_time > out.last_log_time_ns:
@@ -662,6 +912,7 @@ class _Parser:
             out.samples.setdefault(topic[len(SAMPLES_TOPIC_PREFIX):], []).append((log_time, _json_or_raw(data)))
         else:
             out.other_messages += 1
+            out.other.setdefault(topic, []).append((log_time, data))
 
     def _chunk(self, buf, start: int, end: int) -> None:
         if end - start < _CHUNK_HEAD.size:

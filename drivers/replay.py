@@ -21,9 +21,9 @@ import math
 import time
 from typing import Callable
 
-from drivers.capture import Capture
-from drivers.decoder import Decoder, DecoderStats
-from drivers.sample import Sample
+from imurig.drivers.capture import Capture
+from imurig.drivers.decoder import Decoder, DecoderStats
+from imurig.drivers.sample import Sample
 
 
 #: Decoder state is saved every this many chunks (about 8 s of 16 ms reads) so that a seek decodes at most that.

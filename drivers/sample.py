@@ -73,7 +73,8 @@ class SampleBlock:
 
     ``t_s`` (N,) s; ``gyro_rad_s`` (N, 3) rad/s sensor frame; ``accel_m_s2`` (N, 3) m/s² or None;
     ``mag`` (N, 3) in ``mag_unit`` or None; ``delta_q_wxyz`` (N, 4) or None; ``flags`` (N,) int.
-    Missing values inside a present column are NaN.
+    Missing values inside a present column are NaN. ``notes``: what the loader had to say (the decoder's health,
+    a detected protocol, a recording that was cut), one line each, for a command to print.
     """
 
     t_s: np.ndarray
@@ -84,6 +85,7 @@ class SampleBlock:
     delta_q_wxyz: np.ndarray | None = None
     flags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     sensor_id: str = ""
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
@@ -98,6 +100,18 @@ class SampleBlock:
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+    def rows(self, start, stop: int | None = None) -> "SampleBlock":
+        """The samples ``start:stop`` as a block of their own (views of these arrays, same sensor and notes); or,
+        with ``start`` an index array, a mask or a slice, those rows (copies for an index array or mask)."""
+        cut = slice(start, stop) if isinstance(start, (int, np.integer)) or start is None else start
+
+        def part(a):
+            return None if a is None else a[cut]
+
+        return SampleBlock(t_s=self.t_s[cut], gyro_rad_s=self.gyro_rad_s[cut], accel_m_s2=part(self.accel_m_s2),
+                           mag=part(self.mag), mag_unit=self.mag_unit, delta_q_wxyz=part(self.delta_q_wxyz),
+                           flags=self.flags[cut], sensor_id=self.sensor_id, notes=self.notes)
 
 
 def _column(samples: Sequence[Sample], name: str, width: int) -> np.ndarray | None:

@@ -7,7 +7,7 @@ from typing import IO, Iterable
 
 import numpy as np
 
-from drivers.sample import Sample, SampleBlock
+from imurig.drivers.sample import Sample, SampleBlock
 from imurig.errors import InputError
 
 GYRO_COLUMNS = ("gx", "gy", "gz")
@@ -38,6 +38,20 @@ def write_samples_csv(out: IO[str], samples: Iterable[Sample]) -> int:
 
 OPTIONAL_GROUPS = (ACCEL_COLUMNS, MAG_COLUMNS)
 EXPECTED = "t,gx,gy,gz[,ax,ay,az][,mx,my,mz] in s, rad/s, m/s²"
+
+
+def is_samples_csv(path: str | Path) -> bool:
+    """True if the file's first line is a samples CSV header (it names ``t``, ``gx``, ``gy`` and ``gz``)."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    line, newline, _ = head.partition(b"\n")
+    if not newline and len(head) == 4096:
+        return False                     # no line break in 4 kB: not a header, bytes
+    try:
+        fields = {c.strip() for c in line.decode("utf-8-sig").split(",")}
+    except UnicodeDecodeError:
+        return False
+    return {"t", *GYRO_COLUMNS} <= fields
 
 
 def read_samples_csv(path: str | Path) -> SampleBlock:

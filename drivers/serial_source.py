@@ -7,6 +7,18 @@ protocol garbage are kept apart: the decoder counts garbage and resynchronises; 
 port, records an event, backs off (0.5 s → 5 s, doubling), finds the device again (same path, or the same USB
 serial number) and reopens it, then marks the next sample with ``FLAG_GAP_BEFORE`` and emits a ``gap`` event.
 
+The source contains its failures. A decoder or a ``tap`` that raises is a bug, not an unplug: it ends in one
+``error`` event, a status that says what raised (``connected=False``, ``failure`` and ``last_error``), the port
+closed and the thread ended, with no reconnect. A recorder that fails (disk full, file removed: the
+:class:`~imurig.drivers.recording.RecordingWriter` keeps its first error) only stops the recording: one
+``recording_stopped`` event and ``recording_error`` in the status, while the source goes on reading, decoding and
+queueing.
+
+Recording can be paused and resumed (:meth:`SerialSource.pause_recording`, :meth:`SerialSource.resume_recording`):
+while paused the reads and samples are not written (the source still reads, decodes and queues them), events still
+are, and a ``record_paused`` and a ``record_resumed`` event say where the hole in the recording is. The writer knows
+nothing of it.
+
 The GUI (or the ``record`` command) calls :meth:`SerialSource.drain` and :meth:`SerialSource.drain_events` once
 per frame and reads :attr:`SerialSource.status`, a snapshot dataclass.
 """
@@ -22,16 +34,23 @@ import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-from drivers.clockmap import HostClockMap
-from drivers.decoder import Decoder
-from drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
-from drivers.protocols import make_decoder
-from drivers.sample import FLAG_GAP_BEFORE, Sample
+from imurig.drivers.clockmap import HostClockMap
+from imurig.drivers.decoder import Decoder
+from imurig.drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
+from imurig.drivers.protocols import PROTOCOLS, make_decoder
+from imurig.drivers.recording import sample_to_json
+from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
 from imurig.errors import InputError
 
 #: Rates tried by baud auto-detection, most common for IMUs first.
 COMMON_BAUDS = (115200, 921600, 460800, 230400, 2000000, 57600, 38400, 19200, 9600)
 READ_TIMEOUT_S = 0.05
+#: the least time from one read to the next (s). Each read costs the reader thread a wake-up (~60 µs of CPU on a
+#: 2-core VM, whatever it holds); a 1 kHz device read as soon as each frame arrives makes 1000 of them a second, a
+#: 2 ms gap halves that for ≤ 2 ms more latency. A slower device (≥ 2 ms between frames) is read as before.
+READ_INTERVAL_S = 0.002
+#: the most one read takes from the port (s: 1.4 s of a 460800-baud line)
+READ_MAX_BYTES = 65536
 BACKOFF_INITIAL_S = 0.5
 BACKOFF_MAX_S = 5.0
 STALE_AFTER_S = 1.0
@@ -44,7 +63,8 @@ DIALOUT_HINT = "add yourself to the dialout group (sudo usermod -aG dialout $USE
 @dataclass(frozen=True)
 class SourceEvent:
     """Something that happened to the port: ``kind`` is open, close, error, reconnect, gap, stale, resumed,
-    no_frames or overflow; ``t_s`` is host monotonic time (s); ``fields`` are the details, JSON-able."""
+    no_frames, overflow, recording_stopped, record_paused or record_resumed; ``t_s`` is host monotonic time (s); ``fields`` are the details,
+    JSON-able (an error from inside the source has ``origin``: decoder, tap or reader)."""
 
     kind: str
     t_s: float
@@ -71,29 +91,30 @@ class SourceStatus:
     stale: bool                  # connected, but nothing arrived for ``stale_after_s``
     baud: int | None = None
     protocol: str = ""
+    failure: str = ""            # what ended the reader on its own ("decoder xsens raised ...", "tap raised ...")
+    recording_error: str = ""    # "recording stopped: <file>: <reason>" once the recorder failed; data go on
+    record_paused: bool = False  # reads and samples are not being written (pause_recording)
 
     def summary(self) -> str:
         state = "connected" if self.connected else "disconnected"
         if self.stale:
             state = "stale (no data)"
+        if self.failure:
+            state = f"stopped ({self.failure})"
         rate = "-" if math.isnan(self.sample_rate_hz) else f"{self.sample_rate_hz:.0f} Hz"
-        return (f"{self.port} {state}: {self.samples} samples ({rate}), {self.bytes_in} bytes in {self.reads} reads, "
+        text = (f"{self.port} {state}: {self.samples} samples ({rate}), {self.bytes_in} bytes in {self.reads} reads, "
                 f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps, "
                 f"{self.reconnects} reconnects, {self.queue_dropped} dropped")
+        return text + (f"; {self.recording_error}" if self.recording_error else "")
 
 
-def sample_to_json(sample: Sample) -> dict:
-    """The JSON convenience copy of a sample for the recording's ``/samples/<sensor>`` channel (SI units)."""
-    out: dict = {"t_s": sample.t_s, "flags": sample.flags}
-    for name in ("gyro_rad_s", "accel_m_s2", "mag", "quat_wxyz", "delta_q_wxyz", "delta_theta_rad"):
-        value = getattr(sample, name)
-        if value is not None:
-            out[name] = list(value)
-    if sample.mag is not None:
-        out["mag_unit"] = sample.mag_unit
-    if sample.counter is not None:
-        out["counter"] = sample.counter
-    return out
+class _Fault(Exception):
+    """A decoder, a tap or the reader itself raised inside the source: ``origin`` names which, the text says what
+    (the cause is chained). Ends the reader thread; never leaves the source."""
+
+    def __init__(self, origin: str, text: str) -> None:
+        super().__init__(text)
+        self.origin = origin
 
 
 def open_error(port: str, exc: Exception, baud: int | None = None) -> InputError:
@@ -110,7 +131,7 @@ def open_error(port: str, exc: Exception, baud: int | None = None) -> InputError
         return InputError(f"{port}: port is busy (another process holds it open); close the other program "
                           f"(check with 'fuser {port}') and try again")
     if code == errno.EINVAL and baud is not None:
-        return InputError(f"{port}: the port refused baud {baud}; give a rate it supports with --baud")
+        return InputError(f"{port}: the port refused baud {baud}; give a baud it supports", param="baud")
     return InputError(f"{port}: cannot open ({exc})")
 
 
@@ -172,7 +193,7 @@ def _count_frames(data: bytes, protocol: str | None) -> tuple[str, int, bool]:
     """(protocol, valid frames, clear match) for ``data``: ``drivers.detect.detect_protocol`` when the protocol is
     None/"auto", else the named decoder (a clear match: frames cover at least half of the bytes)."""
     if protocol in (None, "auto"):
-        from drivers.detect import detect_protocol
+        from imurig.drivers.detect import detect_protocol
 
         found = detect_protocol(data)
         return (found.protocol or ""), int(found.frames), found.protocol is not None
@@ -208,7 +229,7 @@ def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] =
     if frames_by_baud[best] < min_frames or not protocols[best]:
         tried = ", ".join(f"{b}: {n} bytes" for b, n in bytes_by_baud.items())
         silent = all(n == 0 for n in bytes_by_baud.values())
-        why = "no bytes arrived at any rate (is the device sending? does it need --configure?)" if silent else \
+        why = "no bytes arrived at any rate (is the device sending? does it need configure?)" if silent else \
             "bytes arrived but held no valid frames at any rate"
         return BaudDetection(port, None, "", frames_by_baud, bytes_by_baud, f"{port}: {why} (tried {tried})")
     return BaudDetection(port, best, protocols[best], frames_by_baud, bytes_by_baud,
@@ -240,7 +261,9 @@ class SerialSource:
     sensor_id : str, optional
         Id put on the samples (default: the port's file name).
     recorder : RecordingWriter, optional
-        Gets every read verbatim, every event and every sample (JSON copy, if ``record_samples``).
+        Gets every read verbatim, every event and every sample (JSON copy, if ``record_samples``). When it fails
+        (its ``error`` is set, or it raises) the source stops recording, reports it once (a ``recording_stopped``
+        event, ``status.recording_error``) and goes on reading.
     queue_size : int
         Bound of the sample queue; on overflow the oldest samples are dropped, counted in ``queue_dropped``, and
         the next sample kept is flagged ``FLAG_GAP_BEFORE``.
@@ -252,16 +275,20 @@ class SerialSource:
         Send the protocol's start command after opening (Xsens GoToMeasurement).
     decoder_options : dict, optional
         Keyword options for the decoder.
+    read_interval_s : float
+        The least time between two reads, s (:data:`READ_INTERVAL_S`; 0: read every byte as it comes).
     tap : callable, optional
         ``tap(samples, rx_time_s)``, called in the reader thread with the samples each read completed and that
         read's host receive time (s, ``time.monotonic``), before they are queued. Keep it quick: it runs on the
-        reader's time (latency measurements, a per-sample consumer that must not wait for the next frame).
+        reader's time (latency measurements, a per-sample consumer that must not wait for the next frame). A tap
+        that raises stops the source (one ``error`` event; ``status.failure`` says so).
     """
 
     def __init__(self, port: str, baud: int | str | None, protocol: str, *, sensor_id: str | None = None,
                  recorder=None, queue_size: int = 1 << 16, exclusive: bool = True, reconnect: bool = True,
                  configure: bool = False, decoder_options: dict | None = None, record_samples: bool = True,
-                 read_timeout_s: float = READ_TIMEOUT_S, stale_after_s: float = STALE_AFTER_S,
+                 read_timeout_s: float = READ_TIMEOUT_S, read_interval_s: float = READ_INTERVAL_S,
+                 stale_after_s: float = STALE_AFTER_S,
                  backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S,
                  tap=None) -> None:
         self.port = str(port)
@@ -269,6 +296,8 @@ class SerialSource:
         self.protocol = protocol
         self.sensor_id = sensor_id or self.port.rstrip("/").rsplit("/", 1)[-1]
         self.recorder = recorder      # RecordingWriter locks each write: several sources may share one
+        self._recording = recorder is not None     # False once the recorder has failed: nothing more goes to it
+        self._record_paused = False                 # reads and samples skip the recorder (events still go)
         self.queue_size = queue_size
         self.exclusive = exclusive
         self.reconnect = reconnect
@@ -277,6 +306,7 @@ class SerialSource:
         self.record_samples = record_samples
         self.tap = tap
         self.read_timeout_s = read_timeout_s
+        self.read_interval_s = read_interval_s
         self.stale_after_s = stale_after_s
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
@@ -298,6 +328,8 @@ class SerialSource:
         self._bytes_in = self._reads = self._samples = 0
         self._queue_dropped = self._reconnects = self._gaps = 0
         self._last_error = ""
+        self._failure = ""
+        self._recording_error = ""
         self._last_rx_s = math.nan
         self._stale = False
         self._gap_pending = False
@@ -316,7 +348,7 @@ class SerialSource:
         if self.baud is None:
             self.detection = detect_baud(self.port, self.protocol, exclusive=self.exclusive)
             if self.detection.baud is None:
-                raise InputError(f"{self.detection.note}; give --baud and --protocol if you know them")
+                raise InputError(f"{self.detection.note}; give baud and protocol if you know them", param="baud")
             self.baud = self.detection.baud
             if self.protocol in (None, "auto"):
                 self.protocol = self.detection.protocol
@@ -325,7 +357,7 @@ class SerialSource:
             found, _, _ = _count_frames(self._listen(0.5), None)
             if not found:
                 raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
-                                 f"try --baud auto, or give --protocol")
+                                 f"try baud auto, or give the protocol", param="baud")
             self.protocol = found
         self.decoder = make_decoder(self.protocol, sensor_id=self.sensor_id, **self.decoder_options)
         self._open(self.port)
@@ -350,8 +382,13 @@ class SerialSource:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        if self.decoder is not None:
-            self._put(self.decoder.flush(), time.monotonic())
+        if self.decoder is not None and not self._failure:
+            now = time.monotonic()
+            try:
+                self._put(self._flush_decoder(), now)
+            except _Fault as fault:
+                self._fail(fault)
+        self._check_recorder()
         self._close("stopped")
 
     def __enter__(self) -> "SerialSource":
@@ -393,6 +430,29 @@ class SerialSource:
                     return None
                 self._event_cond.wait(remaining)
 
+    def pause_recording(self) -> bool:
+        """Stop writing reads and samples to the recorder (the source goes on reading, decoding and queueing; events
+        are still written), with a ``record_paused`` event. False, and nothing done, when there is nothing to pause
+        (no recorder, a failed one, or already paused)."""
+        if not self._recording or self._record_paused:
+            return False
+        self._record_paused = True
+        self._event("record_paused", time.monotonic(), f"{self.port}: recording paused")
+        return True
+
+    def resume_recording(self) -> bool:
+        """Write reads and samples again, with a ``record_resumed`` event (False when not paused)."""
+        if not self._record_paused:
+            return False
+        self._record_paused = False
+        if self._recording:
+            self._event("record_resumed", time.monotonic(), f"{self.port}: recording resumed")
+        return True
+
+    @property
+    def record_paused(self) -> bool:
+        return self._record_paused
+
     @property
     def events(self) -> list[SourceEvent]:
         """All events since the start (a copy)."""
@@ -412,7 +472,8 @@ class SerialSource:
                 gaps=self._gaps + (stats.gaps if stats else 0),
                 checksum_errors=stats.checksum_errors if stats else 0,
                 bytes_skipped=stats.bytes_skipped if stats else 0, sample_rate_hz=rate,
-                last_error=self._last_error, stale=self._stale, baud=self.baud, protocol=self.protocol or "")
+                last_error=self._last_error, stale=self._stale, baud=self.baud, protocol=self.protocol or "",
+                failure=self._failure, recording_error=self._recording_error, record_paused=self._record_paused)
 
     # -- internals -----------------------------------------------------------------------------------------------
     def _event(self, kind: str, t_s: float, text: str, **fields) -> None:
@@ -421,8 +482,11 @@ class SerialSource:
             self._events.append(event)
             self._event_log.append(event)
             self._event_cond.notify_all()
-        if self.recorder is not None:
-            self.recorder.write_event(kind, t_s, port=self.port, text=text, **fields)
+        if self._recording:
+            try:
+                self.recorder.write_event(kind, t_s, port=self.port, text=text, **fields)
+            except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
+                self._recorder_raised(exc)
 
     def _open(self, path: str) -> None:
         ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
@@ -451,10 +515,9 @@ class SerialSource:
                             command=command.hex())
 
     def _configure_command(self) -> bytes:
-        if self.protocol == "xsens":
-            from drivers.xsens import GO_TO_MEASUREMENT
-            return GO_TO_MEASUREMENT
-        return b""
+        """The protocol's start command (its decoder class's ``start_command``), empty when it needs none."""
+        decoder_class = PROTOCOLS.get(self.protocol)
+        return decoder_class.start_command if decoder_class is not None else b""
 
     def _close(self, reason: str) -> None:
         ser, self._serial = self._serial, None
@@ -473,6 +536,7 @@ class SerialSource:
 
         try:
             while not self._stop.is_set():
+                self._check_recorder()
                 if self._serial is None:
                     if not self.reconnect or not self._reopen():
                         break
@@ -482,10 +546,20 @@ class SerialSource:
                     # Wait for the first byte without taking it, so that one read takes what arrived together
                     # (read(1) first would split every burst in two). An unplugged port selects readable and
                     # then fails in read(): pyserial's "readiness to read but returned no data".
-                    ready = fd is None or select.select([fd], [], [], self.read_timeout_s)[0]
-                    if ready:
+                    if fd is None:
                         waiting = ser.in_waiting
                         data = ser.read(waiting if waiting > 0 else 1)
+                    elif select.select([fd], [], [], self.read_timeout_s)[0]:
+                        # Straight from the (non-blocking) descriptor: everything that is there, in one system
+                        # call. pyserial's read() would select again and ask in_waiting first: three system calls
+                        # and its Python loop, per read, at 1 kHz per sensor.
+                        try:
+                            data = os.read(fd, READ_MAX_BYTES)
+                        except BlockingIOError:      # readable, yet nothing there after all: wait again
+                            continue
+                        if not data:
+                            raise serial.SerialException("device reports readiness to read but returned no data "
+                                                         "(device disconnected or multiple access on port?)")
                     else:
                         data = b""
                 except (serial.SerialException, OSError, ValueError) as exc:
@@ -494,17 +568,29 @@ class SerialSource:
                 now = time.monotonic()
                 if data:
                     self._handle(data, now)
+                    pause = self.read_interval_s - (time.monotonic() - now)
+                    if pause > 0:
+                        time.sleep(pause)          # (an Event wait costs more than the wake-up it saves)
                 elif not self._stale and now - self._last_rx_s > self.stale_after_s:
                     with self._lock:
                         self._stale = True
                     self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
                                 f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+        except _Fault as fault:
+            self._fail(fault)
+        except Exception as exc:  # noqa: BLE001 - a bug of the source itself ends the same way, never silently
+            fault = _Fault("reader", f"reader thread raised {type(exc).__name__}: {exc}")
+            fault.__cause__ = exc
+            self._fail(fault)
         finally:
             self.thread_cpu_s = time.thread_time()
 
     def _handle(self, data: bytes, now: float) -> None:
-        if self.recorder is not None:
-            self.recorder.write_raw(self.port, data, now)
+        if self._recording and not self._record_paused:
+            try:
+                self.recorder.write_raw(self.port, data, now)
+            except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
+                self._recorder_raised(exc)
         if self._stale:
             silent = now - self._last_rx_s
             with self._lock:
@@ -512,7 +598,10 @@ class SerialSource:
             self._event("resumed", now, f"{self.port}: data again after {silent:.1f} s", silent_s=round(silent, 3))
         self._last_rx_s = now
         self._bytes_since_open += len(data)
-        samples = self.decoder.feed(data, now)
+        try:
+            samples = self.decoder.feed(data, now)
+        except Exception as exc:
+            raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__}: {exc}") from exc
         with self._lock:
             self._bytes_in += len(data)
             self._reads += 1
@@ -522,7 +611,7 @@ class SerialSource:
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
             text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
-                    f"{self.baud} baud: wrong baud rate or protocol? try --baud auto")
+                    f"{self.baud} baud: wrong baud rate or protocol? try baud auto")
             with self._lock:
                 self._last_error = text
             self._event("no_frames", now, text, bytes=self._bytes_since_open)
@@ -538,12 +627,20 @@ class SerialSource:
                 self._gaps += 1
             self._event("gap", now, f"{self.port}: samples resume after a reconnect at t = {first.t_s:.6f} s",
                         sample_t_s=first.t_s, counter=first.counter)
-        if self.recorder is not None and self.record_samples:
-            for s in samples:
-                self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+        if self._recording and self.record_samples and not self._record_paused:
+            try:
+                for s in samples:
+                    self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+            except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
+                self._recorder_raised(exc)
         self.clock_map.update(samples[-1].t_s, now)
+        fault = None
         if self.tap is not None:
-            self.tap(samples, now)
+            try:
+                self.tap(samples, now)
+            except Exception as exc:  # noqa: BLE001 - the samples are good: queue them, then stop the source
+                fault = _Fault("tap", f"tap raised {type(exc).__name__}: {exc}")
+                fault.__cause__ = exc
         dropped = 0
         with self._lock:
             queue = self._queue
@@ -564,6 +661,8 @@ class SerialSource:
         if dropped:
             self._event("overflow", now, f"{self.port}: sample queue full, dropped {dropped} oldest samples "
                         f"(nobody drained it)", dropped=dropped)
+        if fault is not None:
+            raise fault
 
     def _lost(self, exc: Exception) -> None:
         now = time.monotonic()
@@ -572,9 +671,47 @@ class SerialSource:
             self._last_error = text
         self._event("error", now, text, error=type(exc).__name__)
         if self.decoder is not None:
-            self._put(self.decoder.flush(), now)   # a partial frame cut by the unplug is counted as skipped
+            self._put(self._flush_decoder(), now)   # a partial frame cut by the unplug is counted as skipped
         self._close("port error")
         self._gap_pending = True
+
+    def _flush_decoder(self) -> list[Sample]:
+        try:
+            return self.decoder.flush()
+        except Exception as exc:
+            raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__} in flush: {exc}") \
+                from exc
+
+    def _fail(self, fault: _Fault) -> None:
+        """A decoder, a tap or the reader itself raised: one error event, a status that says so, the port closed;
+        no reconnect (a bug does not go away by reopening the port)."""
+        text = f"{self.port}: {fault}"
+        with self._lock:
+            self._failure = str(fault)
+            self._last_error = text
+        cause = fault.__cause__
+        self._event("error", time.monotonic(), text, origin=fault.origin,
+                    error=type(cause).__name__ if cause is not None else "")
+        self._close(f"{fault.origin} error")
+
+    def _check_recorder(self) -> None:
+        """Report, once, a recorder that has failed (a RecordingWriter keeps its first error in ``error``)."""
+        if self._recording and getattr(self.recorder, "error", None) is not None:
+            rec = self.recorder
+            self._recording_stopped(getattr(rec, "error_text", "") or f"{getattr(rec, 'path', 'recorder')}: "
+                                    f"{rec.error}")
+
+    def _recorder_raised(self, exc: Exception) -> None:
+        self._recording_stopped(f"{getattr(self.recorder, 'path', 'recorder')}: recorder raised "
+                                f"{type(exc).__name__}: {exc}")
+
+    def _recording_stopped(self, reason: str) -> None:
+        self._recording = False      # first: the event below cannot go to the failed file
+        text = f"recording stopped: {reason}"
+        with self._lock:
+            self._recording_error = text
+            self._last_error = text
+        self._event("recording_stopped", time.monotonic(), text, file=str(getattr(self.recorder, "path", "")))
 
     def _find_device(self) -> str | None:
         """Where the device is now: by its USB serial number when it has one (the path may now belong to another
@@ -590,6 +727,7 @@ class SerialSource:
         attempts = 0
         delays: list[float] = []
         while not self._stop.wait(delay):
+            self._check_recorder()
             attempts += 1
             delays.append(delay)
             path = self._find_device()

@@ -15,8 +15,8 @@ import math
 import struct
 from binascii import crc_hqx
 
-from drivers.decoder import Decoder, GapDetector, host_time, quat_from_ypr_deg
-from drivers.sample import FLAG_HOST_TIME, Sample
+from imurig.drivers.decoder import Decoder, GapDetector, host_time, quat_from_ypr_deg
+from imurig.drivers.sample import FLAG_HOST_TIME, Sample
 
 BINARY_SYNC = 0xFA
 ASCII_START = ord("$")
@@ -150,6 +150,7 @@ class VectorNavDecoder(Decoder):
     """
 
     protocol = "vectornav"
+    detect_preference = 20          # CRC16 (binary) or checksum (ASCII)
     MAX_KEPT_MESSAGES = 64
 
     def __init__(self, sensor_id: str = "imu") -> None:
@@ -194,7 +195,8 @@ class VectorNavDecoder(Decoder):
     # -- framing ---------------------------------------------------------------------------------------------------
 
     def _candidate(self, s: int) -> tuple[str, int]:
-        """Judge the candidate starting at buffer index ``s``: ``("valid"|"invalid"|"waiting", end index)``."""
+        """Judge the candidate starting at buffer index ``s``: ``("valid"|"invalid"|"failed"|"waiting", end
+        index)``; "failed": whole, but its CRC or checksum does not match (counted by :meth:`_scan`)."""
         buf = self._buffer
         n = len(buf)
         if self._base + s in self._crc_failed:
@@ -220,9 +222,7 @@ class VectorNavDecoder(Decoder):
             if end > n:
                 return "waiting", 0
             if crc_hqx(memoryview(buf)[s + 1:end], 0):
-                self._crc_failed.add(self._base + s)
-                self.stats.checksum_errors += 1
-                return "invalid", 0
+                return "failed", 0
             return "valid", end
         # ASCII
         if n - s < 3:
@@ -234,9 +234,7 @@ class VectorNavDecoder(Decoder):
             return ("waiting", 0) if n - s < MAX_ASCII_BYTES else ("invalid", 0)
         line = bytes(buf[s:nl]).rstrip(b"\r")
         if not _ascii_ok(line):
-            self._crc_failed.add(self._base + s)
-            self.stats.checksum_errors += 1
-            return "invalid", 0
+            return "failed", 0
         return "valid", nl + 1
 
     def _scan(self, rx_time_s: float | None) -> list[Sample]:
@@ -247,6 +245,7 @@ class VectorNavDecoder(Decoder):
             n = len(buf)
             best_start = best_end = -1
             first_waiting = -1
+            failed: list[int] = []
             s = _next_start(buf, pos, n)
             while s >= 0 and (best_end < 0 or s < best_end):
                 verdict, end = self._candidate(s)
@@ -255,9 +254,18 @@ class VectorNavDecoder(Decoder):
                         best_start, best_end = s, end
                 elif verdict == "waiting" and first_waiting < 0:
                     first_waiting = s
+                elif verdict == "failed":
+                    failed.append(s)
                 s = _next_start(buf, s + 1, n)
+            # A failed check is a checksum error only where its bytes are skipped: a sync byte inside the payload of
+            # the frame that is taken (or of one still arriving) starts no frame, whatever its check says.
+            skip_to = best_start if best_end >= 0 else (first_waiting if first_waiting >= 0 else n)
+            for f in failed:
+                if f < skip_to:
+                    self._crc_failed.add(self._base + f)
+                    self.stats.checksum_errors += 1
             if best_end < 0:
-                keep = first_waiting if first_waiting >= 0 else n
+                keep = skip_to
                 self.stats.bytes_skipped += keep - pos
                 pos = keep
                 break

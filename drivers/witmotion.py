@@ -17,8 +17,8 @@ import datetime
 import math
 import struct
 
-from drivers.decoder import Decoder, GapDetector, quat_from_ypr_deg
-from drivers.sample import FLAG_HOST_TIME, Sample
+from imurig.drivers.decoder import Decoder, GapDetector, quat_from_ypr_deg
+from imurig.drivers.sample import FLAG_HOST_TIME, Sample
 
 HEADER = 0x55
 FRAME_BYTES = 11
@@ -97,6 +97,7 @@ class WitmotionDecoder(Decoder):
     """
 
     protocol = "witmotion"
+    detect_preference = 30          # an 8-bit sum a frame
 
     def __init__(self, sensor_id: str = "imu") -> None:
         super().__init__(sensor_id)
@@ -255,6 +256,7 @@ class WitmotionBleDecoder(Decoder):
     """
 
     protocol = "witmotion-ble"
+    detect_preference = 50          # structure only, no checksum
 
     def __init__(self, sensor_id: str = "imu") -> None:
         super().__init__(sensor_id)

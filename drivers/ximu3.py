@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import struct
 
-from drivers.decoder import DelimitedDecoder, GapDetector
-from drivers.sample import Sample
+from imurig.drivers.decoder import DelimitedDecoder, GapDetector
+from imurig.drivers.sample import Sample
 
 TERMINATOR = 0x0A
 ESCAPE = 0xDB
@@ -104,6 +104,7 @@ class Ximu3Decoder(DelimitedDecoder):
     """
 
     protocol = "ximu3"
+    detect_preference = 40          # no checksum: length or field count
     terminator = TERMINATOR
     max_segment_bytes = MAX_MESSAGE_BYTES
 

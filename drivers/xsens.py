@@ -9,8 +9,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
-from drivers.decoder import Decoder, Unwrapper
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample
+from imurig.drivers.decoder import Decoder, Unwrapper
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample
 
 PREAMBLE = 0xFA
 MID_MTDATA2 = 0x36
@@ -86,8 +86,76 @@ class MTData2:
     malformed: bool = False                                  # an item ran past the end of the payload
 
 
+_SCALAR_KEYS = {XDI_PACKET_COUNTER: (2, "H"), XDI_SAMPLE_TIME_FINE: (4, "I"), XDI_STATUS_WORD: (4, "I"),
+                XDI_BARO_PRESSURE: (4, "I")}
+_REAL_KEYS = (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES, XDI_DELTA_V, XDI_ACCELERATION,
+              XDI_FREE_ACCELERATION, XDI_RATE_OF_TURN, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_TEMPERATURE)
+_ORIENTATION_KEYS = (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES)
+#: item headers of an MTData2 payload -> (one struct for all its values, [(key, number of values)], frame bits), or
+#: None when the payload needs the item-by-item parse (raw items, FP16.32, FP12.20, sizes that do not divide)
+_LAYOUTS: dict[bytes, tuple | None] = {}
+_MAX_LAYOUTS = 64
+
+
+def _layout(signature: bytes) -> tuple | None:
+    """The struct of a payload whose item headers (3 bytes each, in order) are ``signature``, if it has one."""
+    fmt, fields, frame_bits = [">"], [], 0
+    for i in range(0, len(signature), 3):
+        xdi = (signature[i] << 8) | signature[i + 1]
+        size = signature[i + 2]
+        key = xdi & 0xFFF0
+        fmt.append("3x")
+        if key in _SCALAR_KEYS and size == _SCALAR_KEYS[key][0]:
+            fmt.append(_SCALAR_KEYS[key][1])
+            fields.append((key, 0))
+        elif key in _REAL_KEYS and xdi & 0x3 in (_FORMAT_FLOAT32, _FORMAT_FLOAT64) \
+                and size % _ELEMENT_BYTES[xdi & 0x3] == 0:
+            count = size // _ELEMENT_BYTES[xdi & 0x3]
+            fmt.append(f"{count}{'f' if xdi & 0x3 == _FORMAT_FLOAT32 else 'd'}")
+            fields.append((key, count))
+            if key in _ORIENTATION_KEYS:
+                frame_bits = xdi & 0x000C
+        else:
+            return None
+    return struct.Struct("".join(fmt)), fields, frame_bits
+
+
 def parse_mtdata2(payload: bytes | memoryview) -> MTData2:
-    """Parse an MTData2 payload by its TLV structure (never by fixed offsets: the output set is configurable)."""
+    """Parse an MTData2 payload by its TLV structure (never by fixed offsets: the output set is configurable).
+
+    A device sends the same items message after message, so the layout of a payload (its item headers) is looked
+    up once and its values then come out of one ``struct.unpack_from``; a payload the layout cannot hold (raw
+    items, fixed-point numbers, a malformed end) takes the item-by-item parse."""
+    pos, end = 0, len(payload)
+    heads = []
+    while pos + 3 <= end:
+        heads.append(payload[pos:pos + 3])
+        pos += 3 + payload[pos + 2]
+    if pos == end and heads:
+        signature = b"".join(heads)
+        layout = _LAYOUTS.get(signature, False)
+        if layout is False:
+            layout = _layout(signature)
+            if len(_LAYOUTS) < _MAX_LAYOUTS:
+                _LAYOUTS[signature] = layout
+        if layout is not None:
+            unpacker, fields, frame_bits = layout
+            values = unpacker.unpack_from(payload)
+            out = MTData2(frame_bits=frame_bits)
+            items = out.items
+            i = 0
+            for key, count in fields:
+                if count:
+                    items[key] = values[i:i + count]
+                    i += count
+                else:
+                    items[key] = values[i]
+                    i += 1
+            return out
+    return _parse_items(payload)
+
+
+def _parse_items(payload: bytes | memoryview) -> MTData2:
     out = MTData2()
     pos, end = 0, len(payload)
     while pos + 3 <= end:
@@ -137,6 +205,8 @@ class XsensDecoder(Decoder):
     """
 
     protocol = "xsens"
+    detect_preference = 10          # a checksum over every message
+    start_command = GO_TO_MEASUREMENT   # an MTi may wait in config mode after power-up
     MAX_KEPT_MESSAGES = 64
 
     def __init__(self, sensor_id: str = "imu") -> None:
@@ -265,9 +335,10 @@ class XsensDecoder(Decoder):
 
 
 def _vec(values, width: int):
+    """A ``width``-tuple of floats (struct gives floats already), or None."""
     if values is None or len(values) != width:
         return None
-    return tuple(float(v) for v in values)
+    return values if type(values) is tuple else tuple(float(v) for v in values)
 
 
 def encode_mtdata2(items: list[tuple[int, bytes]]) -> bytes:

@@ -1,9 +1,12 @@
 """Aligning an IMU with an optical reference: time offset, sensor-to-cluster rotation, reference-frame rotation.
 
 - **Time offset**: the angular-speed norm is the same in every frame, so ``|ω_imu|`` and ``|ω_ref|`` (both
-  low-passed ~10 Hz, zero phase) are cross-correlated (masked Pearson correlation over every lag, by FFT) and
-  the peak refined by a parabola. The offset is the time to ADD to IMU timestamps to put them on the reference
-  clock. Optional linear clock drift from the offsets of successive windows.
+  low-passed ~10 Hz, zero phase) are cross-correlated (masked Pearson correlation, by FFT) in two passes: a coarse
+  one at :data:`COARSE_RATE_HZ` over every lag at which the two recordings overlap (so clocks that differ by
+  minutes, a device clock against a capture that starts at frame 0, need no hint), then a fine one at the full
+  rate within ±``max_lag_s`` of the coarse peak, refined by a parabola. The offset is the time to ADD to IMU
+  timestamps to put them on the reference clock. Optional linear clock drift from the offsets of successive
+  windows.
 - **Sensor-to-cluster** ``q_cluster_sensor``: body rates satisfy ``ω_cluster ≈ R·ω_sensor``; Wahba's problem
   solved by SVD over moving samples (optionally with a constant gyro bias term).
 - **Reference alignment** ``q_refomc_refimu``: the constant earth-frame rotation between an estimator's frame
@@ -20,13 +23,17 @@ from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import InputError
-from rig import quat
+from imurig.rig import quat
 
 LOWPASS_HZ = 10.0
 MOVING_RATE_RAD_S = 0.3          # a sample is "moving" above this angular speed
 MIN_MOVING_SAMPLES = 50
 MIN_OVERLAP_S = 5.0
 MIN_PEAK_CORRELATION = 0.3      # below this the speeds do not match at any lag: an error, not a guess
+COARSE_RATE_HZ = 20.0            # the coarse search's grid: twice the low-pass, so the peak is within a step
+#: the coarse search only takes lags at which the recordings overlap by this share of the shorter one: a short
+#: overlap at the edge can correlate well by chance
+COARSE_MIN_OVERLAP_SHARE = 0.5
 ONE_AXIS_RATIO = 0.05            # second/first singular value below this: rotation about one axis only
 
 
@@ -132,51 +139,115 @@ def _on_grid(t: np.ndarray, x: np.ndarray, grid: np.ndarray, gap_s: float) -> tu
     return np.where(valid, y, 0.0), valid.astype(np.float64)
 
 
+def _masked_correlation(a: np.ndarray, ma: np.ndarray, b: np.ndarray, mb: np.ndarray,
+                        max_lag: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pearson correlation of ``a`` (valid where ``ma``) against ``b`` shifted by every lag, over the samples both
+    have (by FFT): ``(lags, r, n)``, ``r[k]`` pairing ``a[i + lags[k]]`` with ``b[i]`` over ``n[k]`` common samples
+    (``r`` is NaN where the variance is zero). ``max_lag`` keeps ``|lag| <= max_lag`` only."""
+    def corr(x, y):
+        return signal.correlate(x, y, mode="full", method="fft")
+
+    lags = signal.correlation_lags(len(a), len(b), mode="full")
+    keep = slice(None) if max_lag is None else np.abs(lags) <= max_lag
+    n = np.rint(corr(ma, mb)[keep])
+    sa, sb = corr(a, mb)[keep], corr(ma, b)[keep]
+    saa, sbb = corr(a * a, mb)[keep], corr(ma, b * b)[keep]
+    sab = corr(a, b)[keep]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nn = np.where(n > 0, n, 1.0)
+        cov = sab - sa * sb / nn
+        var = (saa - sa * sa / nn) * (sbb - sb * sb / nn)
+        r = np.where((n > 1) & (var > 0), cov / np.sqrt(np.where(var > 0, var, 1.0)), np.nan)
+    return lags[keep], r, n
+
+
+def _clock_span(t_imu: np.ndarray, t_ref: np.ndarray) -> str:
+    return (f"the IMU clock ({t_imu[0]:.6g}–{t_imu[-1]:.6g} s) and the reference clock "
+            f"({t_ref[0]:.6g}–{t_ref[-1]:.6g} s)")
+
+
+def coarse_time_offset(t_imu_s: np.ndarray, speed_imu_rad_s: np.ndarray, t_ref_s: np.ndarray,
+                       speed_ref_rad_s: np.ndarray, min_overlap_s: float = MIN_OVERLAP_S,
+                       rate_hz: float = COARSE_RATE_HZ) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The lag of the IMU speed norm against the reference's over the whole overlap of the two recordings, at
+    ``rate_hz``: each series on a grid of its own (so clocks any distance apart cost nothing more), every lag at
+    which they share ``min_overlap_s`` and :data:`COARSE_MIN_OVERLAP_SHARE` of the shorter one's valid samples.
+
+    Returns ``(offset_s, peak_correlation, offsets_s, correlation)``: the time to add to the IMU clock, within
+    one grid step (1 / ``rate_hz``), and the correlation at every candidate offset (NaN where not searched).
+    Raises :class:`InputError` when no lag leaves that much overlap.
+    """
+    t_imu = np.asarray(t_imu_s, dtype=np.float64)
+    t_ref = np.asarray(t_ref_s, dtype=np.float64)
+    dt = 1.0 / rate_hz
+    grid_ref = t_ref[0] + dt * np.arange(int(np.floor((t_ref[-1] - t_ref[0]) / dt)) + 1)
+    grid_imu = t_imu[0] + dt * np.arange(int(np.floor((t_imu[-1] - t_imu[0]) / dt)) + 1)
+    a, ma = _on_grid(t_ref, np.asarray(speed_ref_rad_s, dtype=np.float64), grid_ref,
+                     max(2.5 * np.median(np.diff(t_ref)), 1.5 * dt))
+    b, mb = _on_grid(t_imu, np.asarray(speed_imu_rad_s, dtype=np.float64), grid_imu,
+                     max(2.5 * np.median(np.diff(t_imu)), 1.5 * dt))
+    lags, r, n = _masked_correlation(a, ma, b, mb)
+    need = max(min_overlap_s / dt, COARSE_MIN_OVERLAP_SHARE * min(ma.sum(), mb.sum()))
+    r = np.where(n >= need, r, np.nan)
+    offsets = t_ref[0] - t_imu[0] + lags * dt      # IMU grid sample i meets reference grid sample i + lag
+    if not np.isfinite(r).any():
+        raise InputError(f"{_clock_span(t_imu, t_ref)}: the recordings are too short to overlap by "
+                         f"{need * dt:.3g} s at any time offset; record longer, with motion", param="min_overlap_s")
+    i = int(np.nanargmax(r))
+    return float(offsets[i]), float(r[i]), offsets, r
+
+
 def estimate_time_offset(t_imu_s: np.ndarray, speed_imu_rad_s: np.ndarray, t_ref_s: np.ndarray,
                          speed_ref_rad_s: np.ndarray, max_lag_s: float = 2.0,
-                         min_overlap_s: float = MIN_OVERLAP_S) -> TimeOffset:
-    """Lag of the IMU angular-speed norm against the reference's, by masked Pearson correlation over every lag.
+                         min_overlap_s: float = MIN_OVERLAP_S, coarse: bool = True) -> TimeOffset:
+    """Lag of the IMU angular-speed norm against the reference's, by masked Pearson correlation.
 
     Parameters
     ----------
     t_imu_s, speed_imu_rad_s : (N,) IMU times (IMU clock, s) and low-passed ``|ω|`` (rad/s).
     t_ref_s, speed_ref_rad_s : (M,) reference times (reference clock, s) and low-passed ``|ω|`` (NaN in gaps).
-    max_lag_s : offsets searched in ``[-max_lag_s, max_lag_s]``.
+    max_lag_s : the fine search looks within ±max_lag_s of the coarse peak (of 0 without ``coarse``).
+    coarse : first search the whole overlap of the two recordings at :data:`COARSE_RATE_HZ`
+        (:func:`coarse_time_offset`); False: only the fine search, about the clocks as they are.
 
-    Raises InputError when no lag leaves ``min_overlap_s`` of common valid data (clocks that do not overlap).
+    Raises InputError when no lag leaves ``min_overlap_s`` of common valid data, or the speeds match nowhere.
     """
     t_imu = np.asarray(t_imu_s, dtype=np.float64)
     t_ref = np.asarray(t_ref_s, dtype=np.float64)
+    speed_imu = np.asarray(speed_imu_rad_s, dtype=np.float64)
+    speed_ref = np.asarray(speed_ref_rad_s, dtype=np.float64)
+    centre = 0.0
+    if coarse:
+        centre, r_coarse, _, _ = coarse_time_offset(t_imu, speed_imu, t_ref, speed_ref, min_overlap_s)
+        if not r_coarse >= MIN_PEAK_CORRELATION:
+            raise InputError(f"no time offset found: the IMU and reference angular speeds do not match at any "
+                             f"lag over the whole overlap of the recordings (best correlation {r_coarse:.2f}); "
+                             f"are they the same motion?", param="max_lag_s")
+    found = _fine_time_offset(t_imu + centre, speed_imu, t_ref, speed_ref, max_lag_s, min_overlap_s)
+    found.offset_s += centre
+    found.lags_s = found.lags_s + centre
+    found.t0_imu_s -= centre
+    return found
+
+
+def _fine_time_offset(t_imu: np.ndarray, speed_imu: np.ndarray, t_ref: np.ndarray, speed_ref: np.ndarray,
+                      max_lag_s: float, min_overlap_s: float) -> TimeOffset:
+    """The search within ±``max_lag_s`` on one grid at the finer of the two rates, refined by a parabola."""
     dt = min(float(np.median(np.diff(t_imu))), float(np.median(np.diff(t_ref))))
     lo = min(t_imu[0], t_ref[0])
     hi = max(t_imu[-1], t_ref[-1])
     if hi - lo > 1e7 * dt:
-        raise InputError(f"the IMU clock ({t_imu[0]:.6g}–{t_imu[-1]:.6g} s) and the reference clock "
-                         f"({t_ref[0]:.6g}–{t_ref[-1]:.6g} s) do not overlap; put them on a common time base")
+        raise InputError(f"{_clock_span(t_imu, t_ref)} do not overlap; put them on a common time base")
     grid = lo + dt * np.arange(int(np.floor((hi - lo) / dt)) + 1)
-    a, ma = _on_grid(t_ref, np.asarray(speed_ref_rad_s, dtype=np.float64), grid, 2.5 * np.median(np.diff(t_ref)))
-    b, mb = _on_grid(t_imu, np.asarray(speed_imu_rad_s, dtype=np.float64), grid, 2.5 * np.median(np.diff(t_imu)))
-
-    def corr(x, y):
-        return signal.correlate(x, y, mode="full", method="fft")
-
-    lags = signal.correlation_lags(len(a), len(b), mode="full")
-    keep = np.abs(lags) <= int(np.ceil(max_lag_s / dt))
-    n = corr(ma, mb)[keep]
-    sa, sb = corr(a, mb)[keep], corr(ma, b)[keep]
-    saa, sbb = corr(a * a, mb)[keep], corr(ma, b * b)[keep]
-    sab = corr(a, b)[keep]
-    lags = lags[keep]
+    a, ma = _on_grid(t_ref, speed_ref, grid, 2.5 * np.median(np.diff(t_ref)))
+    b, mb = _on_grid(t_imu, speed_imu, grid, 2.5 * np.median(np.diff(t_imu)))
+    lags, r, n = _masked_correlation(a, ma, b, mb, int(np.ceil(max_lag_s / dt)))
     enough = n >= min_overlap_s / dt
     if not enough.any():
-        raise InputError(f"the IMU clock ({t_imu[0]:.6g}–{t_imu[-1]:.6g} s) and the reference clock "
-                         f"({t_ref[0]:.6g}–{t_ref[-1]:.6g} s) do not overlap by {min_overlap_s:g} s within "
-                         f"±{max_lag_s:g} s of lag; put them on a common time base (or raise --max-lag)")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        nn = np.where(enough, n, 1.0)
-        cov = sab - sa * sb / nn
-        var = (saa - sa * sa / nn) * (sbb - sb * sb / nn)
-        r = np.where(enough & (var > 0), cov / np.sqrt(np.where(var > 0, var, 1.0)), -np.inf)
+        raise InputError(f"{_clock_span(t_imu, t_ref)} do not overlap by {min_overlap_s:g} s within "
+                         f"±{max_lag_s:g} s of lag; put them on a common time base (or raise max_lag_s)",
+                         param="max_lag_s")
+    r = np.where(enough & np.isfinite(r), r, -np.inf)
     i = int(np.argmax(r))
     frac = 0.0
     if 0 < i < len(r) - 1 and np.isfinite(r[i - 1]) and np.isfinite(r[i + 1]):
@@ -186,14 +257,14 @@ def estimate_time_offset(t_imu_s: np.ndarray, speed_imu_rad_s: np.ndarray, t_ref
     offset = (lags[i] + frac) * dt
     if not np.isfinite(r[i]) or r[i] < MIN_PEAK_CORRELATION:
         raise InputError(f"no time offset found within ±{max_lag_s:g} s: the IMU and reference angular speeds do "
-                         f"not match at any lag (best correlation {r[i]:.2f}); the IMU clock "
-                         f"({t_imu[0]:.6g}–{t_imu[-1]:.6g} s) and the reference clock ({t_ref[0]:.6g}–{t_ref[-1]:.6g} s) "
-                         f"may differ by more: give --time-offset S (added to the IMU times) or raise --max-lag")
+                         f"not match at any lag (best correlation {r[i]:.2f}); {_clock_span(t_imu, t_ref)} "
+                         f"may differ by more: shift the IMU times by a coarse offset first, or raise max_lag_s",
+                         param="max_lag_s")
     warnings = []
     if r[i] < 0.7:
         warnings.append(f"time offset poorly determined: peak correlation {r[i]:.2f} of the angular speeds")
     if abs(lags[i]) >= np.ceil(max_lag_s / dt) - 1:
-        warnings.append(f"time offset at the edge of the search range (±{max_lag_s:g} s); raise --max-lag")
+        warnings.append(f"time offset at the edge of the search range (±{max_lag_s:g} s); raise max_lag_s")
     r_out = np.where(np.isfinite(r), r, np.nan)
     return TimeOffset(float(offset), float(r[i]), dt, lags * dt, r_out, t0_imu_s=float(t_imu[0]),
                       warnings=warnings)
@@ -210,7 +281,7 @@ def estimate_time_offset_with_drift(t_imu_s, speed_imu_rad_s, t_ref_s, speed_ref
         sel = (t_imu >= s) & (t_imu < s + window_s)
         try:
             w = estimate_time_offset(t_imu[sel] + whole.offset_s, speed_imu_rad_s[sel], t_ref_s, speed_ref_rad_s,
-                                     max_lag_s=0.25, min_overlap_s=0.5 * window_s)
+                                     max_lag_s=0.25, min_overlap_s=0.5 * window_s, coarse=False)
         except InputError:
             continue
         if w.peak_correlation > 0.8:

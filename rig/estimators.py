@@ -1,40 +1,48 @@
-"""Orientation estimators behind one interface: our gyro integrator, and (when installed) vqf and imufusion.
+"""Orientation estimators behind one registry: each class has a streaming form and a batch form that agree.
 
-``estimate(name, block, q0, bias_rad_s)`` returns ``q_ref_body`` (N, 4) at every sample of the block, NaN rows where
-a sample was dropped. All of them return the same frame, ``q_ENU_sensor`` for the fusion filters:
+Every estimator gives ``q_ref_sensor`` (N, 4) at every sample it keeps. ``Estimator.batch(block, ...)`` runs a whole
+:class:`~imurig.drivers.sample.SampleBlock` at once (NaN rows where a sample was dropped); an instance's
+:meth:`Estimator.update` takes the rows of one read at a time (live, replay) and gives the same orientations to
+1e-12 when started alike (same ``q0``, sample rate and method). The registry :data:`ESTIMATOR_CLASSES` is filled by
+the subclasses themselves (their ``name``); :data:`ESTIMATORS` lists the names usable here (``gyro`` always).
 
 ``gyro``
-    :func:`rig.integrate.integrate` from ``q0``: ``deltaq`` when the block has device increments (Xsens DeltaQ)
-    on every row after the first, else ``centred4`` (the reference is whatever
-    ``q0`` is relative to). No gravity or heading correction: it drifts with the bias left in the data.
+    The gyro integrator (:mod:`imurig.rig.integrate`) from ``q0``: ``deltaq`` when the samples carry device
+    increments (Xsens DeltaQ), else the rate methods (batch default ``centred4``, one sample of look-ahead;
+    streaming default ``causal4``). No gravity or heading correction: it drifts with the bias left in the data.
 ``vqf``
     Laidig & Seel's VQF (``vqf`` package): gyro rad/s, accel m/s², mag in any unit (it normalises), one fixed
-    sample time (the median step). With mag, ``quat9D`` is already ``q_ENU_sensor`` (earth x east, y north, z
-    up, heading from magnetic north; checked against BROAD's ``opt_quat``). Without mag, ``quat6D``: z up, heading
-    arbitrary. ``q0`` is not used (vqf finds its orientation from gravity and the field).
+    sample time. With mag (finite in the first kept sample), ``quat9D`` is ``q_ENU_sensor`` (earth x east, y north,
+    z up, heading from magnetic north; checked against BROAD's ``opt_quat``); a later sample without mag is an
+    update without it. Without mag, ``quat6D``: z up, heading arbitrary. ``q0`` is not used.
 ``fusion``
     x-io's Fusion AHRS (``imufusion``): gyro °/s, accel g, mag in any unit; run with ``CONVENTION_ENU`` so its
     quaternion is ``q_ENU_sensor`` (its default NWU would need a +90° turn about z). Its float32 state is cast to
     float64. ``q0`` is not used.
 
-:data:`ESTIMATORS` lists the names available here (``gyro`` always).
+Which samples are kept is decided once, by :func:`valid_rows`, for both forms: a finite time later than every
+earlier kept one, a finite gyro, and (for the filters) a finite accelerometer. Bias is subtracted by the caller's
+pipeline (``bias_rad_s`` here: one (3,) value or one row per sample).
 """
 from __future__ import annotations
 
 import importlib.util
+import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from drivers.sample import FLAG_GAP_BEFORE, SampleBlock
+from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
-from rig import quat
-from rig.integrate import DEFAULT_STREAMING_METHOD, StreamingIntegrator, integrate, nominal_step_s
+from imurig.rig import quat
+from imurig.rig.integrate import (DEFAULT_STREAMING_METHOD, RATE_METHODS, STREAMING_METHODS, StreamingIntegrator,
+                                  compose_increments, integrate, nominal_step_s)
 
 STANDARD_GRAVITY_M_S2 = 9.80665
-ALL_ESTIMATORS = ("gyro", "vqf", "fusion")
-_PACKAGE = {"vqf": "vqf", "fusion": "imufusion"}
-ESTIMATORS = tuple(n for n in ALL_ESTIMATORS if n == "gyro" or importlib.util.find_spec(_PACKAGE[n]) is not None)
+
+#: name -> estimator class, filled by :meth:`Estimator.__init_subclass__` in definition order
+ESTIMATOR_CLASSES: dict[str, type["Estimator"]] = {}
 
 
 @dataclass(frozen=True)
@@ -48,82 +56,229 @@ class FusionParams:
     rejection_timeout_s: float = 5.0
 
 
-def _check(name: str) -> None:
-    if name not in ALL_ESTIMATORS:
-        raise InputError(f"unknown estimator {name!r}; expected one of {', '.join(ALL_ESTIMATORS)}")
-    if name not in ESTIMATORS:
-        raise InputError(f"estimator {name!r} needs the {_PACKAGE[name]} package: pip install {_PACKAGE[name]}")
+def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
+               last_t_s: float = -math.inf) -> np.ndarray:
+    """(N,) bool: the rows an estimator keeps. Time finite and later than every earlier kept row (and than
+    ``last_t_s``, the newest time kept before these rows), gyro finite, and ``accel_m_s2`` finite when given."""
+    t = np.asarray(t_s, dtype=np.float64)
+    ok = np.isfinite(t) & np.isfinite(gyro_rad_s).all(axis=1)
+    if accel_m_s2 is not None:
+        ok &= np.isfinite(accel_m_s2).all(axis=1)
+    if len(t):
+        prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t, -math.inf)]))
+        ok &= t > prior[:-1]
+    return ok
 
 
-def _valid_rows(block: SampleBlock, need_accel: bool, name: str) -> tuple[np.ndarray, float]:
-    if need_accel and block.accel_m_s2 is None:
-        raise InputError(f"estimator {name!r} needs accelerometer columns ax,ay,az (m/s²); use --estimator gyro")
-    ok = np.isfinite(block.t_s) & np.isfinite(block.gyro_rad_s).all(axis=1)
-    if need_accel:
-        ok &= np.isfinite(block.accel_m_s2).all(axis=1)
-    if len(block) > 1:
-        prior = np.maximum.accumulate(np.where(ok, block.t_s, -np.inf))
-        ok[1:] &= block.t_s[1:] > prior[:-1]
-    rows = np.flatnonzero(ok)
-    if len(rows) < 2:
-        raise InputError(f"estimator {name!r}: fewer than 2 valid samples")
-    return rows, nominal_step_s(np.diff(block.t_s[rows]))
+class Estimator:
+    """Base of the registry. Subclasses set ``name`` (registers them), ``needs_accel`` and ``package`` (the Python
+    package they need, "" for none), and implement :meth:`update`; :meth:`batch` loops it unless overridden.
 
-
-def _mag_rows(block: SampleBlock, rows: np.ndarray) -> np.ndarray | None:
-    if block.mag is None:
-        return None
-    mag = block.mag[rows]
-    return mag if np.isfinite(mag).all() else None
-
-
-def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
-             bias_rad_s: np.ndarray | None = None, *, method: str | None = None,
-             fusion: FusionParams = FusionParams()) -> np.ndarray:
-    """Orientation (N, 4) at every sample of ``block`` by estimator ``name`` (see the module docstring).
-
-    ``bias_rad_s`` (3,) is subtracted from the gyro first (all estimators). ``method`` picks the gyro integration
-    method. Rows of dropped samples (non-finite, repeated or out-of-order time) are NaN.
+    An instance is one sensor's running estimate at a fixed nominal sample rate ``rate_hz``.
     """
-    _check(name)
-    out = np.full((len(block), 4), np.nan)
-    bias = np.zeros(3) if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
-    if name == "gyro":
+
+    name: ClassVar[str] = ""
+    needs_accel: ClassVar[bool] = False
+    package: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.name:
+            ESTIMATOR_CLASSES[cls.name] = cls
+
+    def __init__(self, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, method: str | None = None,
+                 fusion: FusionParams = FusionParams()) -> None:
+        if not rate_hz > 0:
+            raise InputError(f"estimator {self.name!r}: the sample rate must be > 0 Hz, got {rate_hz}",
+                             param="rate_hz")
+        self.rate_hz = float(rate_hz)
+        self.q0 = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4))
+
+    @classmethod
+    def available(cls) -> bool:
+        return not cls.package or importlib.util.find_spec(cls.package) is not None
+
+    def describe(self) -> str:
+        """A few words for the HUD (the name and the mode)."""
+        return self.name
+
+    def update(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
+               mag: np.ndarray | None = None, gap_before: np.ndarray | None = None,
+               delta_q_wxyz: np.ndarray | None = None) -> np.ndarray:
+        """Take ``n`` kept rows (see :func:`valid_rows`; bias already removed): times (n,) s, gyro (n, 3) rad/s,
+        accel (n, 3) m/s², mag (n, 3) any unit, all in the sensor frame; ``gap_before`` (n,) bool;
+        ``delta_q_wxyz`` (n, 4) device increments. Returns ``q_ref_sensor`` (n, 4) after each row (a new array)."""
+        raise NotImplementedError
+
+    @classmethod
+    def batch(cls, block: SampleBlock, *, q0: np.ndarray = quat.IDENTITY, bias_rad_s: np.ndarray | None = None,
+              method: str | None = None, rate_hz: float | None = None,
+              fusion: FusionParams = FusionParams()) -> np.ndarray:
+        """Orientation (N, 4) at every row of ``block``; NaN rows where a sample was dropped. ``bias_rad_s`` (3,)
+        or (N, 3) rad/s is subtracted from the gyro first; ``rate_hz`` defaults to the median step's."""
+        rows, rate = _kept(cls, block, rate_hz)
+        est = cls(rate, q0=q0, method=method, fusion=fusion)
+        out = np.full((len(block), 4), np.nan)
+        out[rows] = est.update(*_rows(block, rows, bias_rad_s))
+        return out
+
+
+def _kept(cls, block: SampleBlock, rate_hz: float | None) -> tuple[np.ndarray, float]:
+    if cls.needs_accel and block.accel_m_s2 is None:
+        raise InputError(f"estimator {cls.name!r} needs accelerometer columns ax,ay,az (m/s²); use the gyro "
+                         f"estimator", param="estimator")
+    rows = np.flatnonzero(valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None))
+    if len(rows) < 2:
+        raise InputError(f"estimator {cls.name!r}: fewer than 2 valid samples")
+    rate = rate_hz if rate_hz is not None else 1.0 / nominal_step_s(np.diff(block.t_s[rows]))
+    return rows, rate
+
+
+def _rows(block: SampleBlock, rows: np.ndarray, bias_rad_s) -> tuple:
+    """The kept rows as :meth:`Estimator.update` takes them, bias removed."""
+    gyro = block.gyro_rad_s[rows]
+    if bias_rad_s is not None:
+        bias = np.asarray(bias_rad_s, dtype=np.float64)
+        gyro = gyro - (bias[rows] if bias.ndim == 2 else bias.reshape(3))
+    gap = ((block.flags & FLAG_GAP_BEFORE) != 0)[rows] if len(block.flags) == len(block) else None
+
+    def cut(a):
+        return None if a is None else a[rows]
+
+    return block.t_s[rows], gyro, cut(block.accel_m_s2), cut(block.mag), gap, cut(block.delta_q_wxyz)
+
+
+class GyroEstimator(Estimator):
+    """Gyro integration (see the module docstring); ``method`` one of :data:`imurig.rig.integrate.METHODS`."""
+
+    name = "gyro"
+
+    def __init__(self, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, method: str | None = None,
+                 fusion: FusionParams = FusionParams()) -> None:
+        super().__init__(rate_hz, q0=q0)
+        if method is not None and method not in (*STREAMING_METHODS, "deltaq"):
+            raise InputError(f"method {method!r} is not causal: live and replay take "
+                             f"{', '.join((*STREAMING_METHODS, 'deltaq'))}", param="method")
+        self.method = method            # None: deltaq when the first row has an increment, else causal4
+        self._integrator: StreamingIntegrator | None = None
+        self._q = self.q0.copy()
+        self._started = False
+
+    def describe(self) -> str:
+        return f"gyro {self.method or DEFAULT_STREAMING_METHOD}"
+
+    def update(self, t_s, gyro_rad_s, accel_m_s2=None, mag=None, gap_before=None, delta_q_wxyz=None):
+        n = len(t_s)
+        if self.method is None and n:
+            has_dq = delta_q_wxyz is not None and bool(np.isfinite(delta_q_wxyz[0]).all())
+            self.method = "deltaq" if has_dq else DEFAULT_STREAMING_METHOD
+        if self.method == "deltaq":
+            return self._compose(delta_q_wxyz, n)
+        if self._integrator is None:
+            self._integrator = StreamingIntegrator(self.method, q0=self.q0, nominal_dt_s=1.0 / self.rate_hz)
+        return self._integrator.update_block(t_s, gyro_rad_s, gap_before)
+
+    def _compose(self, dq, n: int) -> np.ndarray:
+        """Device increments: ``q_k = q_{k-1} ⊗ Δq_k``, the first row ever at ``q0`` (its increment predates it)."""
+        if dq is None or not np.isfinite(dq[0 if self._started else 1:]).all():
+            raise InputError("method 'deltaq' needs a device increment on every sample (Xsens DeltaQ)",
+                             param="method")
+        steps = np.empty((n + 1, 4))
+        steps[1:] = quat.normalize(dq)
+        if not self._started and n:
+            steps[1] = quat.IDENTITY          # the first sample's orientation is q0
+            self._started = True
+        out = compose_increments(self._q, steps)
+        self._q = out[-1].copy()
+        return out[1:]
+
+    @classmethod
+    def batch(cls, block, *, q0=quat.IDENTITY, bias_rad_s=None, method=None, rate_hz=None,
+              fusion=FusionParams()):
         gap = (block.flags & FLAG_GAP_BEFORE) != 0 if len(block.flags) == len(block) else None
         dq = block.delta_q_wxyz
         if method is None and dq is not None and len(dq) > 1 and np.isfinite(dq[1:]).all():
             method = "deltaq"   # the device's own increments compose exactly: the most accurate there is
         if method == "deltaq" and dq is not None and not np.isfinite(dq[0]).all():
             dq = np.vstack([quat.IDENTITY, dq[1:]])   # row 0's increment is never used
-        q, report = integrate(block.t_s, block.gyro_rad_s, method=method, q0=q0, bias_rad_s=bias,
-                              gap_before=gap, delta_q_wxyz=dq if method == "deltaq" else None)
+        gyro = block.gyro_rad_s
+        bias = None if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64)
+        if bias is not None and bias.ndim == 2:
+            gyro, bias = gyro - bias, None
+        q, report = integrate(block.t_s, gyro, method=method, q0=q0, bias_rad_s=bias, gap_before=gap,
+                              delta_q_wxyz=dq if method == "deltaq" else None,
+                              nominal_dt_s=None if rate_hz is None else 1.0 / rate_hz)
+        out = np.full((len(block), 4), np.nan)
         out[report.kept_indices] = q
         return out
-    rows, dt = _valid_rows(block, True, name)
-    gyr = np.ascontiguousarray(block.gyro_rad_s[rows] - bias)
-    acc = np.ascontiguousarray(block.accel_m_s2[rows])
-    mag = _mag_rows(block, rows)
-    if name == "vqf":
+
+
+class VqfEstimator(Estimator):
+    """VQF (see the module docstring): its own C++ update, one block of rows per call."""
+
+    name = "vqf"
+    needs_accel = True
+    package = "vqf"
+
+    def __init__(self, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, method: str | None = None,
+                 fusion: FusionParams = FusionParams()) -> None:
+        super().__init__(rate_hz, q0=q0)
         from vqf import VQF
 
-        v = VQF(dt)
-        if mag is None:
-            out[rows] = v.updateBatch(gyr, acc)["quat6D"]
-        else:
-            out[rows] = v.updateBatch(gyr, acc, np.ascontiguousarray(mag))["quat9D"]
+        self._vqf = VQF(1.0 / self.rate_hz)
+        self._nine_d: bool | None = None     # decided by the first row
+
+    def describe(self) -> str:
+        return "vqf" if self._nine_d is None else f"vqf {'9D' if self._nine_d else '6D'}"
+
+    def update(self, t_s, gyro_rad_s, accel_m_s2=None, mag=None, gap_before=None, delta_q_wxyz=None):
+        n = len(t_s)
+        if not n:
+            return np.zeros((0, 4))
+        has_mag = np.zeros(n, dtype=bool) if mag is None else np.isfinite(mag).all(axis=1)
+        if self._nine_d is None:
+            self._nine_d = bool(has_mag[0])
+        gyr = np.ascontiguousarray(gyro_rad_s, dtype=np.float64)
+        acc = np.ascontiguousarray(accel_m_s2, dtype=np.float64)
+        key = "quat9D" if self._nine_d else "quat6D"
+        out = np.empty((n, 4))
+        # Runs of rows with and without mag: one updateBatch call each (it loops VQF.update in C++).
+        edges = np.flatnonzero(np.diff(has_mag.astype(np.int8))) + 1 if self._nine_d else np.zeros(0, np.int64)
+        for a, b in zip(np.r_[0, edges], np.r_[edges, n]):
+            if self._nine_d and has_mag[a]:
+                res = self._vqf.updateBatch(gyr[a:b], acc[a:b], np.ascontiguousarray(mag[a:b], dtype=np.float64))
+            else:
+                res = self._vqf.updateBatch(gyr[a:b], acc[a:b])
+            out[a:b] = res[key]
         return out
-    ahrs = _fusion_ahrs(1.0 / dt, fusion)
-    dps = np.degrees(gyr)
-    acc_g = acc / STANDARD_GRAVITY_M_S2
-    q = np.empty((len(rows), 4))
-    for i in range(len(rows)):
-        if mag is None:
-            ahrs.update_no_magnetometer(dps[i], acc_g[i])
-        else:
-            ahrs.update(dps[i], acc_g[i], mag[i])
-        q[i] = ahrs.get_quaternion()
-    out[rows] = quat.normalize(q)
-    return out
+
+
+class FusionEstimator(Estimator):
+    """x-io Fusion (see the module docstring), one sample per call into imufusion."""
+
+    name = "fusion"
+    needs_accel = True
+    package = "imufusion"
+
+    def __init__(self, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, method: str | None = None,
+                 fusion: FusionParams = FusionParams()) -> None:
+        super().__init__(rate_hz, q0=q0)
+        self._ahrs = _fusion_ahrs(self.rate_hz, fusion)
+
+    def update(self, t_s, gyro_rad_s, accel_m_s2=None, mag=None, gap_before=None, delta_q_wxyz=None):
+        n = len(t_s)
+        dps = np.degrees(gyro_rad_s)
+        acc_g = np.asarray(accel_m_s2) / STANDARD_GRAVITY_M_S2
+        has_mag = np.zeros(n, dtype=bool) if mag is None else np.isfinite(mag).all(axis=1)
+        out = np.empty((n, 4))
+        ahrs = self._ahrs
+        for i in range(n):
+            if has_mag[i]:
+                ahrs.update(dps[i], acc_g[i], mag[i])
+            else:
+                ahrs.update_no_magnetometer(dps[i], acc_g[i])
+            out[i] = ahrs.get_quaternion()
+        return quat.normalize(out)
 
 
 def _fusion_ahrs(rate_hz: float, p: FusionParams):
@@ -142,62 +297,39 @@ def _fusion_ahrs(rate_hz: float, p: FusionParams):
     return ahrs
 
 
-class StreamingEstimator:
-    """The live twin of :func:`estimate`: one sample at a time, ``update(t_s, gyro, accel, mag) -> q (4,)``.
+ALL_ESTIMATORS = tuple(ESTIMATOR_CLASSES)
+ESTIMATORS = tuple(n for n, c in ESTIMATOR_CLASSES.items() if c.available())
 
-    ``gyro`` runs :class:`rig.integrate.StreamingIntegrator` (causal method); ``vqf`` and ``fusion`` need
-    ``rate_hz`` (their fixed sample rate) and the accelerometer of every sample (mag optional).
-    The returned array is owned by the estimator (copy it to keep it).
+
+def estimator_class(name: str) -> type[Estimator]:
+    """The registered class of ``name``; :class:`InputError` names the choices or the package to install."""
+    cls = ESTIMATOR_CLASSES.get(name)
+    if cls is None:
+        raise InputError(f"unknown estimator {name!r}; expected one of {', '.join(ALL_ESTIMATORS)}",
+                         param="estimator")
+    if not cls.available():
+        raise InputError(f"estimator {name!r} needs the {cls.package} package: pip install {cls.package}",
+                         param="estimator")
+    return cls
+
+
+def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
+             bias_rad_s: np.ndarray | None = None, *, method: str | None = None, rate_hz: float | None = None,
+             fusion: FusionParams = FusionParams()) -> np.ndarray:
+    """Orientation (N, 4) at every sample of ``block`` by estimator ``name``: its batch form (module docstring).
+
+    ``bias_rad_s`` (3,) or (N, 3) is subtracted from the gyro first (all estimators). ``method`` picks the gyro
+    integration method. Rows of dropped samples (non-finite, repeated or out-of-order time) are NaN.
     """
+    return estimator_class(name).batch(block, q0=q0, bias_rad_s=bias_rad_s, method=method, rate_hz=rate_hz,
+                                       fusion=fusion)
 
-    def __init__(self, name: str = "gyro", *, rate_hz: float | None = None, q0: np.ndarray = quat.IDENTITY,
-                 bias_rad_s: np.ndarray | None = None, method: str = DEFAULT_STREAMING_METHOD,
-                 fusion: FusionParams = FusionParams()) -> None:
-        _check(name)
-        self.name = name
-        self._bias = np.zeros(3) if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
-        self._q = np.array(quat.IDENTITY)
-        self._gyr = np.zeros(3)
-        self._acc = np.zeros(3)
-        self._mag = np.zeros(3)
-        if name == "gyro":
-            self._integrator = StreamingIntegrator(method=method, q0=q0, bias_rad_s=self._bias,
-                                                   nominal_dt_s=None if rate_hz is None else 1.0 / rate_hz)
-            return
-        if rate_hz is None:
-            raise InputError(f"streaming estimator {name!r} needs the sample rate (rate_hz)")
-        if name == "vqf":
-            from vqf import VQF
 
-            self._vqf = VQF(1.0 / rate_hz)
-        else:
-            self._ahrs = _fusion_ahrs(rate_hz, fusion)
+def new_estimator(name: str, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, method: str | None = None,
+                  fusion: FusionParams = FusionParams()) -> Estimator:
+    """A streaming instance of estimator ``name`` at ``rate_hz`` (see :meth:`Estimator.update`)."""
+    return estimator_class(name)(rate_hz, q0=q0, method=method, fusion=fusion)
 
-    def update(self, t_s: float, gyro_rad_s, accel_m_s2=None, mag=None) -> np.ndarray:
-        """One sample (s; rad/s, m/s², mag in any unit, sensor frame); returns the current ``q`` (4,)."""
-        if self.name == "gyro":
-            return self._integrator.update(t_s, gyro_rad_s)
-        if accel_m_s2 is None:
-            raise InputError(f"estimator {self.name!r} needs the accelerometer of every sample")
-        g, a, m = self._gyr, self._acc, self._mag
-        g[0] = gyro_rad_s[0] - self._bias[0]
-        g[1] = gyro_rad_s[1] - self._bias[1]
-        g[2] = gyro_rad_s[2] - self._bias[2]
-        a[:] = accel_m_s2
-        if mag is not None:
-            m[:] = mag
-        if self.name == "vqf":
-            if mag is None:
-                self._vqf.update(g, a)
-                self._q[:] = self._vqf.getQuat6D()
-            else:
-                self._vqf.update(g, a, m)
-                self._q[:] = self._vqf.getQuat9D()
-            return self._q
-        if mag is None:
-            self._ahrs.update_no_magnetometer(np.degrees(g), a / STANDARD_GRAVITY_M_S2)
-        else:
-            self._ahrs.update(np.degrees(g), a / STANDARD_GRAVITY_M_S2, m)
-        self._q[:] = self._ahrs.get_quaternion()
-        self._q /= np.sqrt(self._q @ self._q)
-        return self._q
+
+__all__ = ["ALL_ESTIMATORS", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
+           "estimator_class", "new_estimator", "valid_rows", "RATE_METHODS"]

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig import quat
+from imurig.rig import quat
 
 METHODS = ("zoh", "causal4", "centred4", "deltaq", "deltatheta")
 RATE_METHODS = ("zoh", "causal4", "centred4")
@@ -362,12 +362,21 @@ def _stream_update(st, t, gx, gy, gz, gap_before):
     st[_S_LAST_T] = t
 
 
+def _stream_block(st, t, w, gap, out):
+    """:func:`_stream_update` over the rows of one block (``gap`` (n,) bool), ``out[i]`` the orientation after
+    row i: one compiled call per block instead of one per sample."""
+    for i in range(t.shape[0]):
+        _stream_update(st, t[i], w[i, 0], w[i, 1], w[i, 2], gap[i])
+        for j in range(4):
+            out[i, j] = st[_S_Q + j]
+
+
 _HAVE_NUMBA = False
 if os.environ.get("IMURIG_NO_NUMBA", "") not in ("1", "true", "yes"):
     try:
         import numba
-    except ImportError:   # numba is an optional extra: the numpy path below does the same
-        numba = None
+    except ImportError:   # a core dependency, but a platform without its wheels still runs: the numpy path does
+        numba = None      # the same
     if numba is not None:
         _phi_step = numba.njit(cache=True, error_model="numpy")(_phi_step)
         _compose_rotvec = numba.njit(cache=True, error_model="numpy")(_compose_rotvec)
@@ -375,12 +384,29 @@ if os.environ.get("IMURIG_NO_NUMBA", "") not in ("1", "true", "yes"):
         _compose_dq_loop = numba.njit(cache=True, error_model="numpy")(_compose_dq_loop)
 
         _stream_update = numba.njit(cache=True, error_model="numpy")(_stream_update)
+        _stream_block = numba.njit(cache=True, error_model="numpy")(_stream_block)
         _HAVE_NUMBA = True
 
 
 def have_numba() -> bool:
     """True when the compiled kernels are in use."""
     return _HAVE_NUMBA
+
+
+def _entry_point(kernel, *example_args):
+    """The compiled function of ``kernel`` for the argument types of ``example_args``, called without the
+    dispatcher (which resolves the types of every argument on every call: ~0.3 µs, more than the kernel's own
+    work for one sample). The caller must pass exactly those types; here that is the state vector (the
+    integrator's own float64 array) and scalars, which are converted (``float``/``bool``) by the entry point itself
+    and raise ``TypeError`` when they cannot be. Without numba, or where the compiled function is not found (a
+    numba that keeps it elsewhere), the kernel itself."""
+    if not _HAVE_NUMBA:
+        return kernel
+    kernel(*example_args)                       # compile it, or load it from numba's cache
+    try:
+        return kernel.overloads[tuple(numba.typeof(a) for a in example_args)].entry_point
+    except (AttributeError, KeyError):
+        return kernel
 
 
 def warm_up() -> None:
@@ -393,6 +419,7 @@ def warm_up() -> None:
     s = StreamingIntegrator()
     s.update(0.0, (0.0, 0.0, 0.0))
     s.update(0.01, (0.0, 0.0, 0.0))
+    s.update_block(np.array([0.02, 0.03]), np.zeros((2, 3)))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -547,6 +574,14 @@ def _compose_dq(q0: np.ndarray, dq: np.ndarray, use_numba: bool) -> np.ndarray:
     return out
 
 
+def compose_increments(q0: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Chain device rotation increments: ``out[0] = q0``, ``out[k] = normalize(out[k-1] ⊗ dq[k])`` for k ≥ 1 (row
+    0 of ``dq`` (N, 4) is not used). The loop the batch ``deltaq`` method runs, for callers that continue a chain
+    block by block."""
+    q0 = quat.normalize(np.asarray(q0, dtype=np.float64).reshape(4))
+    return _compose_dq(q0, np.asarray(dq, dtype=np.float64).reshape(-1, 4), True)
+
+
 def ignagni_rotvecs(theta: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-row rotation vectors of angle increments with Ignagni's 3-sample coning correction.
 
@@ -690,6 +725,21 @@ def integrate_zoh(t_s: np.ndarray, gyro_rad_s: np.ndarray, q0: np.ndarray = quat
 # ----------------------------------------------------------------------------------------------------------------
 # Streaming (live view).
 
+_KERNELS: tuple | None = None
+
+
+def _streaming_kernels() -> tuple:
+    """``(update, block)``: the per-sample and per-block streaming kernels as :class:`StreamingIntegrator` calls
+    them (compiled entry points, see :func:`_entry_point`), found once per process."""
+    global _KERNELS
+    if _KERNELS is None:
+        st = np.zeros(_S_SIZE)
+        st[_S_LAST_T] = -math.inf
+        _KERNELS = (_entry_point(_stream_update, st, 0.0, 0.0, 0.0, 0.0, False),
+                    _entry_point(_stream_block, st, np.zeros(1), np.zeros((1, 3)), np.zeros(1, dtype=np.bool_),
+                                 np.empty((1, 4))))
+    return _KERNELS
+
 @dataclass
 class StreamingState:
     """Everything a :class:`StreamingIntegrator` needs to continue: save it, restore it, continue identically.
@@ -704,7 +754,8 @@ class StreamingIntegrator:
 
     ``update(t_s, gyro_rad_s)`` takes one sample (s; rad/s, body frame) and returns ``q_ref_body`` after it, as a
     (4,) view owned by the integrator (overwritten by the next update; copy it to keep it). The first sample
-    returns ``q0``. The hot path is one compiled call on a preallocated state vector: no array is created.
+    returns ``q0``. The hot path is one call of the compiled kernel's entry point (no per-call type dispatch) on a
+    preallocated state vector: no array is created.
     Repeated/out-of-order or non-finite samples are dropped (``dropped``), returning the current orientation.
     Without ``nominal_dt_s`` the nominal step is the median of the first :data:`NOMINAL_WARMUP_STEPS` steps
     (the smallest step seen until then). ``gap_before=True`` marks a counter jump.
@@ -727,7 +778,7 @@ class StreamingIntegrator:
             st[_S_BIAS:_S_BIAS + 3] = np.reshape(bias_rad_s, 3)
         self._st = st
         self._q = st[_S_Q:_S_Q + 4]
-        self._update = _stream_update
+        self._update, self._block = _streaming_kernels()
 
     @property
     def q(self) -> np.ndarray:
@@ -755,22 +806,28 @@ class StreamingIntegrator:
         return int(self._st[_S_DROPPED])
 
     def update(self, t_s: float, gyro_rad_s, gap_before: bool = False) -> np.ndarray:
-        """Take one sample; return ``q_ref_body`` at ``t_s`` (the integrator's own (4,) buffer)."""
-        self._update(self._st, float(t_s), float(gyro_rad_s[0]), float(gyro_rad_s[1]), float(gyro_rad_s[2]),
-                     bool(gap_before))
+        """Take one sample (``gyro_rad_s``: any 3-sequence, a numpy row or a tuple); return ``q_ref_body`` at
+        ``t_s`` (the integrator's own (4,) buffer). The hot path of a per-sample live loop: one call of the compiled
+        kernel, which converts the scalars itself."""
+        self._update(self._st, t_s, gyro_rad_s[0], gyro_rad_s[1], gyro_rad_s[2], gap_before)
         return self._q
 
     def update_block(self, t_s: np.ndarray, gyro_rad_s: np.ndarray,
                      gap_before: np.ndarray | None = None) -> np.ndarray:
         """Take (n,) times and (n, 3) rates; return (n, 4) orientations after each (dropped rows repeat)."""
-        t = np.asarray(t_s, dtype=np.float64)
-        w = np.asarray(gyro_rad_s, dtype=np.float64)
-        out = np.empty((len(t), 4))
-        update = self._update
-        st = self._st
-        for i in range(len(t)):
-            update(st, t[i], w[i, 0], w[i, 1], w[i, 2], bool(gap_before[i]) if gap_before is not None else False)
-            out[i] = self._q
+        t = np.ascontiguousarray(t_s, dtype=np.float64).reshape(-1)
+        w = np.ascontiguousarray(gyro_rad_s, dtype=np.float64).reshape(-1, 3)
+        n = len(t)
+        if len(w) != n:
+            raise ValueError(f"update_block: {n} times but {len(w)} rate rows")
+        if gap_before is None:
+            gap = np.zeros(n, dtype=np.bool_)
+        else:
+            gap = np.ascontiguousarray(gap_before, dtype=np.bool_).reshape(-1)
+            if len(gap) != n:
+                raise ValueError(f"update_block: {n} times but {len(gap)} gap_before flags")
+        out = np.empty((n, 4))
+        self._block(self._st, t, w, gap, out)   # every array made just above, with the entry point's types
         return out
 
     def state(self) -> StreamingState:

@@ -43,19 +43,32 @@ class MarkerData:
         """
         if not names:
             return self
-        missing = [n for n in names if n not in self.names]
+        idx = [self.index(n) for n in names]
+        missing = [n for n, i in zip(names, idx) if i is None]
         if missing:
             raise InputError(f"{self.source}: no marker(s) {', '.join(missing)}; "
-                             f"the file has {', '.join(self.names)}; choose with --markers A,B,C[,...]")
-        idx = [self.names.index(n) for n in names]
+                             f"the file has {', '.join(self.names)}; choose them as markers A,B,C[,...]",
+                             param="markers")
         return MarkerData(self.t_s, tuple(names), self.positions_m[:, idx], self.source)
+
+    def index(self, name: str) -> int | None:
+        """The column of marker ``name``: its exact label, else the one label that is ``name`` behind a subject
+        prefix (``Subject:NAME``, as Vicon and Qualisys write them), else the one that matches ignoring case."""
+        if name in self.names:
+            return self.names.index(name)
+        for match in (lambda label: label.rsplit(":", 1)[-1] == name,
+                      lambda label: label.rsplit(":", 1)[-1].lower() == name.lower()):
+            hits = [i for i, label in enumerate(self.names) if match(label)]
+            if len(hits) == 1:
+                return hits[0]
+        return None
 
 
 def _scale(unit: str, path: Path, option_unit: str | None) -> float:
     unit = (unit or option_unit or "m").strip().lower()
     if unit not in UNIT_SCALE_TO_M:
         raise InputError(f"{path}: marker unit {unit!r} not understood; expected one of "
-                         f"{', '.join(UNIT_SCALE_TO_M)} (give --marker-unit)")
+                         f"{', '.join(UNIT_SCALE_TO_M)} (give marker_unit)", param="marker_unit")
     return UNIT_SCALE_TO_M[unit]
 
 
@@ -79,6 +92,14 @@ def read_c3d(path: str | Path) -> MarkerData:
     scale = _scale(units[0] if len(units) else "mm", path, None)
     pts = np.asarray(c["data"]["points"], dtype=np.float64)          # (4, M, N)
     positions = np.transpose(pts[:3], (2, 1, 0)) * scale               # (N, M, 3)
+    # A marker not seen: NaN or a negative residual (and exactly (0, 0, 0), see read_markers).
+    missing = ~np.isfinite(positions).all(axis=2)
+    try:
+        residuals = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)[0].T   # (N, M)
+        missing |= residuals < 0
+    except (KeyError, IndexError, ValueError):
+        pass
+    positions[missing] = np.nan
     first = int(c["header"]["points"]["first_frame"])
     t_s = (first + np.arange(positions.shape[0])) / rate_hz
     return MarkerData(t_s, names, positions, str(path))
@@ -171,4 +192,10 @@ def read_markers(path: str | Path, unit: str | None = None) -> MarkerData:
         raise InputError(f"{path}: not a marker file; expected {', '.join(MARKER_SUFFIXES)}")
     if len(data.t_s) < 2 or not np.all(np.diff(data.t_s) > 0):
         raise InputError(f"{path}: marker times must be at least 2 and strictly increasing")
+    # Several exporters (C3D, TRC) write a marker they did not see as exactly (0, 0, 0): a gap, not a position.
+    unseen = (data.positions_m == 0.0).all(axis=2)
+    if unseen.any():
+        positions = data.positions_m.copy()
+        positions[unseen] = np.nan
+        data = MarkerData(data.t_s, data.names, positions, data.source)
     return data

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig import quat
+from imurig.rig import quat
 
 
 @dataclass(frozen=True)

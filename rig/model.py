@@ -10,6 +10,8 @@ A rig file is TOML (read with ``tomllib``)::
     lever_arm_m = [0.0, 0.0, 0.0]       # joint position in the parent's body frame, m (root: in the world)
     mount = "x->y, y->-x"               # axis remap sensor->body, or q_body_sensor = [w, x, y, z]
     points = { elbow = [0.3, 0.0, 0.0] }   # m, in this body's frame; names unique over the rig
+    markers = ["UA1", "UA2", "UA3"]     # optional: its marker cluster in a C3D/TRC/CSV reference (3 or more)
+    pose = [1.0, 0.0, 0.0, 0.0]         # optional: q_ref_body in the static calibration pose (N-/T-pose)
 
     [[body]]
     name = "forearm"
@@ -17,6 +19,9 @@ A rig file is TOML (read with ``tomllib``)::
     sensor = "imu1"
     lever_arm_m = [0.3, 0.0, 0.0]
     points = { wrist = [0.25, 0.0, 0.0] }
+    reference = "FA"                    # or: quaternion columns FA_qw, FA_qx, FA_qy, FA_qz of a reference CSV
+    angles = "zxy"                      # joint angles of this body relative to its parent: intrinsic Cardan
+    # hinge = true                      # ... or one flexion angle about hinge_axis (default [0, 0, 1])
 
 Mount remap syntax: comma-separated terms ``S->B`` where ``S`` is a sensor axis ``x``, ``y`` or ``z`` and ``B`` a
 body axis with an optional sign (``x``, ``-x``, ``+y`` …): "the sensor's S axis points along the body's B axis",
@@ -28,6 +33,14 @@ Poses: each sensor gives ``q_ref_sensor``; body orientation ``q_ref_body = q_ref
 the tree as a matrix stack, ``T_world_child = T_world_parent · T_parent_joint · R(q_parent_child)`` with
 ``T_parent_joint`` the translation by the child's lever arm and ``q_parent_child = q_ref_parent⁻¹ ⊗ q_ref_child``
 (both IMU orientations are relative to the same reference). A root body's joint is at ``lever_arm_m`` in the world.
+
+The check of a rig (``rig.rig_check``) reads each body's reference: ``markers`` (a cluster in a marker file; the
+technical frame from the first three, all of them in the fit) or ``reference`` (the quaternion columns
+``NAME_qw … NAME_qz`` of a reference CSV). Joint angles (``rig.joints``) of a child relative to its parent:
+``angles`` an intrinsic Cardan sequence of three distinct axes (ISB style, e.g. ``"zxy"``: flexion about z first),
+or ``hinge = true``: one angle about ``hinge_axis`` (a unit vector, the same in both bodies' frames; default z).
+``pose`` is the body's orientation in the rig's static calibration pose (``Body.q_ref_body_pose``), which
+``imurig calibrate`` and a tare read.
 """
 from __future__ import annotations
 
@@ -39,10 +52,11 @@ from pathlib import Path
 import numpy as np
 
 from imurig.errors import InputError
-from rig import quat
-from rig.paths import pose_matrices, transform_point, translation
+from imurig.rig import quat
+from imurig.rig.paths import pose_matrices, transform_point, translation
 
-BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points")
+BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points", "markers", "reference",
+             "angles", "hinge", "hinge_axis", "pose")
 TOP_KEYS = ("name", "description", "body")
 _AXES = {"x": 0, "y": 1, "z": 2}
 _TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
@@ -51,7 +65,13 @@ _TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
 @dataclass(frozen=True)
 class Body:
     """One rigid body: ``lever_arm_m`` (3,) joint in the parent frame, ``q_body_sensor`` (4,) the mount,
-    ``points`` name -> (3,) m in this body's frame. ``sensor`` None = rigidly attached to the parent."""
+    ``points`` name -> (3,) m in this body's frame. ``sensor`` None = rigidly attached to the parent.
+
+    The rest is optional: ``markers`` (its cluster's marker names, the first three define the cluster frame) or
+    ``reference`` (the name of its quaternion columns in a reference CSV); ``angles`` (an intrinsic Cardan sequence
+    like ``"zxy"``) or ``hinge`` with ``hinge_axis`` (3,) unit, for the joint to its parent; ``q_ref_body_pose``
+    (4,) the body's orientation in the static calibration pose (identity by default; ``pose_given`` when the rig
+    file states it: the gyro estimator of its sensor then starts with the body in that pose)."""
 
     name: str
     parent: str | None
@@ -59,6 +79,18 @@ class Body:
     lever_arm_m: np.ndarray
     q_body_sensor: np.ndarray
     points: dict[str, np.ndarray] = field(default_factory=dict)
+    markers: tuple[str, ...] | None = None
+    reference: str | None = None
+    angles: str | None = None
+    hinge: bool = False
+    hinge_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    q_ref_body_pose: np.ndarray = field(default_factory=lambda: quat.IDENTITY.copy())
+    pose_given: bool = False
+
+    @property
+    def has_angles(self) -> bool:
+        """Whether the joint to the parent has an angle convention (``angles`` or ``hinge``)."""
+        return self.parent is not None and (self.angles is not None or self.hinge)
 
 
 @dataclass(frozen=True)
@@ -100,6 +132,12 @@ class Rig:
     def world_poses(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray) -> dict[str, np.ndarray]:
         """Per body, ``T_world_body`` (N, 4, 4) from ``q_ref_sensor`` (N, 4) per sensor id (or one array when the
         rig has one sensor). The reference frame of the IMUs is the world frame here."""
+        return self.pose(q_ref_sensor)[1]
+
+    def pose(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray) -> tuple[dict[str, np.ndarray],
+                                                                              dict[str, np.ndarray]]:
+        """Per body, its orientation ``q_ref_body`` (N, 4) and its pose ``T_world_body`` (N, 4, 4) (see
+        :meth:`world_poses`)."""
         series = self._orientations(q_ref_sensor)
         n = len(next(iter(series.values()))) if series else 0
         q_ref_body: dict[str, np.ndarray] = {}
@@ -115,7 +153,7 @@ class Rig:
             else:
                 q_parent_child = quat.multiply(quat.conjugate(q_ref_body[b.parent]), q_ref_body[b.name])
                 poses[b.name] = poses[b.parent] @ translation(b.lever_arm_m) @ pose_matrices(q_parent_child)
-        return poses
+        return q_ref_body, poses
 
     def traced_paths(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray | None = None, *,
                      poses: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
@@ -131,6 +169,13 @@ def default_rig(sensor_id: str = "imu") -> Rig:
     """One body driven by one sensor (frames equal), one point ``tip`` at body x = 1 m: a unit pointer."""
     return Rig((Body("body", None, sensor_id, np.zeros(3), quat.IDENTITY.copy(),
                      {"tip": np.array([1.0, 0.0, 0.0])}),), name="default")
+
+
+def pointers_rig(sensor_ids) -> Rig:
+    """One unit pointer per sensor, all pivoting at the origin: body ``SENSOR`` with point ``SENSOR_tip`` at body x
+    = 1 m (several sensors seen side by side when there is no rig file)."""
+    return Rig(tuple(Body(s, None, s, np.zeros(3), quat.IDENTITY.copy(), {f"{s}_tip": np.array([1.0, 0.0, 0.0])})
+                     for s in sensor_ids), name="pointers")
 
 
 def parse_mount(text: str) -> np.ndarray:
@@ -192,6 +237,54 @@ def _vector(value, n: int) -> np.ndarray | None:
         return None
     arr = np.array(value, dtype=np.float64)
     return arr if np.isfinite(arr).all() else None
+
+
+def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
+    """The optional keys of a body table: reference (markers/reference), joint angles (angles/hinge), pose."""
+    out: dict = {}
+    if "markers" in b and "reference" in b:
+        fail(lines.body(i, "reference"), f"{where}: give either 'markers' or 'reference', not both")
+    if "markers" in b:
+        m = b["markers"]
+        if (not isinstance(m, list) or len(m) < 3 or not all(isinstance(x, str) and x for x in m)
+                or len(set(m)) != len(m)):
+            fail(lines.body(i, "markers"), f"{where}: key 'markers' must be 3 or more distinct marker names, "
+                                           f"e.g. [\"A1\", \"A2\", \"A3\"], got {m!r}")
+        out["markers"] = tuple(m)
+    if "reference" in b:
+        if not isinstance(b["reference"], str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", b["reference"]):
+            fail(lines.body(i, "reference"), f"{where}: key 'reference' must be the name of its quaternion columns "
+                                             f"(NAME_qw, NAME_qx, NAME_qy, NAME_qz), got {b['reference']!r}")
+        out["reference"] = b["reference"]
+    if ("angles" in b or "hinge" in b or "hinge_axis" in b) and b.get("parent") is None:
+        key = next(k for k in ("angles", "hinge", "hinge_axis") if k in b)
+        fail(lines.body(i, key), f"{where}: key {key!r} describes the joint to a parent; a root body has none")
+    if "angles" in b and b.get("hinge"):
+        fail(lines.body(i, "hinge"), f"{where}: give either 'angles' or 'hinge = true', not both")
+    if "angles" in b:
+        seq = b["angles"]
+        if not isinstance(seq, str) or len(seq) != 3 or set(seq.lower()) - set("xyz") or len(set(seq.lower())) != 3:
+            fail(lines.body(i, "angles"), f"{where}: key 'angles' must be an intrinsic Cardan sequence of three "
+                                          f"distinct axes, e.g. \"zxy\", got {seq!r}")
+        out["angles"] = seq.lower()
+    if "hinge" in b:
+        if not isinstance(b["hinge"], bool):
+            fail(lines.body(i, "hinge"), f"{where}: key 'hinge' must be true or false, got {b['hinge']!r}")
+        out["hinge"] = b["hinge"]
+    if "hinge_axis" in b:
+        axis = _vector(b["hinge_axis"], 3)
+        if axis is None or np.linalg.norm(axis) < 1e-9:
+            fail(lines.body(i, "hinge_axis"), f"{where}: key 'hinge_axis' must be 3 numbers (a direction in the "
+                                              f"body frame), e.g. [0, 0, 1], got {b['hinge_axis']!r}")
+        out["hinge_axis"] = axis / np.linalg.norm(axis)
+    if "pose" in b:
+        q = _vector(b["pose"], 4)
+        if q is None or not np.isclose(np.linalg.norm(q), 1.0, atol=1e-3):
+            fail(lines.body(i, "pose"), f"{where}: key 'pose' must be a unit quaternion [w, x, y, z] (the body's "
+                                        f"orientation in the calibration pose), got {b['pose']!r}")
+        out["q_ref_body_pose"] = quat.normalize(q)
+        out["pose_given"] = True
+    return out
 
 
 def load_rig(path: str | Path) -> Rig:
@@ -281,7 +374,8 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
                                               f"{point_owner[pname]!r}")
             point_owner[pname] = name
             points[pname] = p
-        bodies.append(Body(name, parent, sensor, lever, q_bs, points))
+        extra = _reference_keys(b, i, where, lines, fail)
+        bodies.append(Body(name, parent, sensor, lever, q_bs, points, **extra))
     # the tree: parents exist, no cycles; order parents first
     by_name = {b.name: b for b in bodies}
     for i, b in enumerate(bodies):
@@ -301,3 +395,45 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
             placed.add(b.name)
     name = data.get("name", "")
     return Rig(tuple(ordered), name=name if isinstance(name, str) else "")
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value))
+
+
+def dump_rig(rig: Rig, header: str = "") -> str:
+    """The TOML text of ``rig`` (every key it holds, mounts as ``q_body_sensor``), which :func:`load_rig` reads
+    back to the same rig; ``header`` lines go first as comments."""
+    out = [f"# {line}" if line else "#" for line in header.splitlines()]
+    if rig.name:
+        out.append(f"name = {_toml_value(rig.name)}")
+    for b in rig.bodies:
+        out += ["", "[[body]]", f"name = {_toml_value(b.name)}"]
+        if b.parent is not None:
+            out.append(f"parent = {_toml_value(b.parent)}")
+        if b.sensor is not None:
+            out.append(f"sensor = {_toml_value(b.sensor)}")
+        out.append(f"lever_arm_m = {_toml_value(b.lever_arm_m)}")
+        if b.sensor is not None:
+            out.append(f"q_body_sensor = {_toml_value(quat.normalize(b.q_body_sensor))}")
+        if b.points:
+            out.append("points = { " + ", ".join(f"{_toml_value(k) if not re.fullmatch(r'[A-Za-z0-9_-]+', k) else k}"
+                                                 f" = {_toml_value(v)}" for k, v in b.points.items()) + " }")
+        if b.markers is not None:
+            out.append(f"markers = {_toml_value(list(b.markers))}")
+        if b.reference is not None:
+            out.append(f"reference = {_toml_value(b.reference)}")
+        if b.angles is not None:
+            out.append(f"angles = {_toml_value(b.angles)}")
+        if b.hinge:
+            out.append("hinge = true")
+            out.append(f"hinge_axis = {_toml_value(b.hinge_axis)}")
+        if b.pose_given or not np.allclose(b.q_ref_body_pose, quat.IDENTITY):
+            out.append(f"pose = {_toml_value(b.q_ref_body_pose)}")
+    return "\n".join(out) + "\n"

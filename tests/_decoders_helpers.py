@@ -7,8 +7,8 @@ import struct
 import numpy as np
 
 from conftest import DATA
-from drivers import vectornav, witmotion, ximu3
-from drivers.decoder import Decoder
+from imurig.drivers import vectornav, witmotion, ximu3
+from imurig.drivers.decoder import Decoder
 
 FUSION_CSV = DATA / "ximu3" / "fusion_sensor_data.csv"
 VN_PACKETS = DATA / "vectornav" / "vn100_binary_packets_F00294.bin"

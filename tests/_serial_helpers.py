@@ -6,10 +6,10 @@ import time
 from dataclasses import replace
 
 from conftest import BUNDLED_LOG
-from drivers.capture import open_capture
-from drivers.recording import read_recording
-from drivers.sample import FLAG_GAP_BEFORE, Sample
-from drivers.xsens import XsensDecoder
+from imurig.drivers.capture import open_capture
+from imurig.drivers.recording import read_recording
+from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
+from imurig.drivers.xsens import XsensDecoder
 
 FAST_BACKOFF = dict(backoff_initial_s=0.02, backoff_max_s=0.2)
 

@@ -14,16 +14,21 @@ REPLAY_LOGS = ROOT / "replay_logs"
 BROAD = REPLAY_LOGS / "broad"
 BUNDLED_LOG = REPLAY_LOGS / "broad07_xsens.mcap"
 
+try:
+    import imurig.rig  # noqa: F401
+except ModuleNotFoundError as exc:   # the checkout's imurig/ folder shadows a regular install
+    raise pytest.UsageError(f"{exc}: the tests import the package from this checkout; install it editable first: "
+                            f"pip install -e \".[all]\"") from None
+
 # Offscreen rendering for every test that imports pyvista (no X server on CI).
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 
 def run_cli(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
-    """Run ``python -m imurig ARGS`` in a subprocess from the repository root (works installed or not)."""
+    """Run ``python -m imurig.cli ARGS`` in a subprocess from the repository root, as the installed package."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "imurig", *args], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "imurig.cli", *args], capture_output=True, text=True,
                           env=env, cwd=ROOT, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"imurig {' '.join(args)} exited {proc.returncode}\n{proc.stdout}\n{proc.stderr}")

@@ -6,9 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import BROAD
-from drivers.broad import read_broad
+from imurig.drivers.broad import read_broad
 from imurig.errors import InputError
-from rig import align, quat
+from imurig.rig import align, quat
 
 TRIALS = sorted(BROAD.glob("*.hdf5"))
 
@@ -65,10 +65,30 @@ def test_clock_drift_is_recovered():
     assert np.max(np.abs(mapped - (t + base))) < 1.0 / tr.rate_hz
 
 
-def test_clocks_that_do_not_overlap():
-    t = np.arange(0, 30, 0.01)
-    s = np.abs(np.sin(t))
+def test_clocks_minutes_apart_need_no_hint():
+    """The coarse pass searches every lag at which the recordings overlap: an IMU clock 371 s (or 1e5 s) ahead of
+    the reference is found as exactly as the unshifted one, where the fine search alone (±2 s) finds nothing."""
+    tr = read_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
+    t, w_imu, w_ref = _speeds(tr)
+    s_imu, s_ref = np.linalg.norm(w_imu, axis=1), np.linalg.norm(w_ref, axis=1)
+    own = align.estimate_time_offset(t, s_imu, t, s_ref).offset_s
+    for shift in (371.2345, -100.0, 1e5):
+        found = align.estimate_time_offset(t + shift, s_imu, t, s_ref)
+        assert abs(found.offset_s - (own - shift)) < 0.1 / tr.rate_hz      # a tenth of a sample
+        assert found.peak_correlation > 0.99 and not found.warnings
+        assert found.lags_s.min() <= found.offset_s <= found.lags_s.max()   # candidate offsets, on the IMU's clock
+    # Only a part of the IMU log: a 40 s piece from the middle, on a clock that starts at 0 (a capture's frame 0).
+    piece = (t >= 90.0) & (t < 130.0)
+    found = align.estimate_time_offset(t[piece] - 90.0, s_imu[piece], t, s_ref)
+    assert abs(found.offset_s - (own + 90.0)) < 0.1 / tr.rate_hz
     with pytest.raises(InputError, match="do not overlap"):
+        align.estimate_time_offset(t + 371.2345, s_imu, t, s_ref, coarse=False)
+
+
+def test_recordings_too_short_to_overlap():
+    t = np.arange(0, 3, 0.01)
+    s = np.abs(np.sin(t))
+    with pytest.raises(InputError, match="too short to overlap"):
         align.estimate_time_offset(t + 100.0, s, t, s)
 
 

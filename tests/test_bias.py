@@ -6,7 +6,7 @@ import pytest
 
 from conftest import BROAD
 from imurig.errors import InputError
-from rig.bias import estimate_bias, find_rest, resolve_bias
+from imurig.rig.bias import estimate_bias, find_rest, resolve_bias
 
 
 def synthetic(rate_hz=200.0, rest_s=3.0, seed=0):
@@ -57,7 +57,7 @@ def test_bad_bias_option(spec):
 
 
 def test_broad_trials_start_with_a_long_rest():
-    from drivers.broad import read_broad
+    from imurig.drivers.broad import read_broad
 
     trial = read_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
     est = estimate_bias(trial.t_s, trial.block.gyro_rad_s)

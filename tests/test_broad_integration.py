@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from conftest import BROAD
-from drivers.broad import read_broad
-from drivers.sample import SampleBlock
-from rig import estimators as E
-from rig import quat
-from rig.bias import estimate_bias
-from rig.metrics import broad_rmse_deg
+from imurig.drivers.broad import read_broad
+from imurig.drivers.sample import SampleBlock
+from imurig.rig import estimators as E
+from imurig.rig import quat
+from imurig.rig.bias import estimate_bias
+from imurig.rig.metrics import broad_rmse_deg
 
 # trial: (gyro total RMSE, vqf, fusion), degrees, as measured (see the module docstring)
 MEASURED = {

@@ -7,10 +7,10 @@ import pytest
 
 from _recording_helpers import PORT, bundled_chunks
 from conftest import DATA
-from drivers.capture import SYNTHETIC_BAUD, decode_capture, open_capture
-from drivers.protocols import make_decoder
-from drivers.recording import RecordingWriter
-from drivers.sample import FLAG_HOST_TIME
+from imurig.drivers.capture import SYNTHETIC_BAUD, decode_capture, open_capture
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.recording import RecordingWriter
+from imurig.drivers.sample import FLAG_HOST_TIME
 from imurig.errors import InputError
 
 
@@ -20,16 +20,19 @@ def _two_ports(path):
         for t, data in chunks:
             w.write_raw("ttyUSB0", data, 10.0 + t)
             w.write_raw("ttyUSB1", data[::-1], 10.0 + t + 0.001)
+            w.flush()                       # a chunk per pair of reads, as a live recording flushes every 0.1 s
     return chunks
 
 
 def test_recording_port_choice(tmp_path):
     path = tmp_path / "two.mcap"
     chunks = _two_ports(path)
-    with pytest.raises(InputError, match=r"several ports \(ttyUSB0, ttyUSB1\); choose one with --port"):
+    with pytest.raises(InputError, match=r"several ports \(ttyUSB0, ttyUSB1\); choose one as port") as info:
         open_capture(path)
-    with pytest.raises(InputError, match="no port 'ttyACM0' in the recording; it has ttyUSB0, ttyUSB1"):
+    assert info.value.param == "port"
+    with pytest.raises(InputError, match="no port 'ttyACM0' in the recording; it has ttyUSB0, ttyUSB1") as info:
         open_capture(path, port="ttyACM0")
+    assert info.value.param == "port"
     cap = open_capture(path, port="ttyUSB1")
     assert cap.port == "ttyUSB1" and not cap.synthetic_times and cap.notes == []
     assert [d for _, d in cap.chunks] == [d[::-1] for _, d in chunks]

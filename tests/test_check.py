@@ -12,11 +12,10 @@ import pytest
 
 from _check_helpers import TRIAL07, make_synthetic, rot, write_c3d, write_samples_csv
 from conftest import BROAD
-from drivers.broad import read_broad
-from imurig.commands.check import _sub_block
-from rig import align, metrics, quat
-from rig.bias import estimate_bias
-from rig.estimators import ESTIMATORS, estimate
+from imurig.drivers.broad import read_broad
+from imurig.rig import align, metrics, quat
+from imurig.rig.bias import estimate_bias
+from imurig.rig.estimators import ESTIMATORS, estimate
 
 RATE_HZ = read_broad(TRIAL07).rate_hz
 
@@ -72,7 +71,7 @@ def test_check_recovers_time_offset_and_mount_from_c3d(cli, files, synthetic, un
     q = np.full_like(tr.opt_quat, np.nan)
     bias = estimate_bias(tr.t_s[sel], tr.block.gyro_rad_s[sel]).bias_rad_s      # check's default: --bias auto
     np.testing.assert_allclose(m["gyro_bias_rad_s"], bias, atol=1e-12)
-    q[k0:] = estimate("gyro", _sub_block(tr.block, k0), q0=tr.opt_quat[k0], bias_rad_s=bias)
+    q[k0:] = estimate("gyro", tr.block.rows(k0), q0=tr.opt_quat[k0], bias_rad_s=bias)
     # Both scored over the movement found in the data (a marker capture has no movement mask of its own), and
     # with the gyro's own delay taken out as check does (at 300°/s, 4 ms is over 1°).
     t = tr.t_s[sel]
@@ -173,6 +172,8 @@ def bad_files(synthetic, files):
     write_c3d(d / "still.c3d", s.t_ref_s, still)
     write_samples_csv(d / "still_imu.csv", s.t_imu_s, np.zeros((n, 3)) + 1e-3)
     write_samples_csv(d / "late_imu.csv", s.t_imu_s + 500.0, s.gyro_rad_s)
+    short = s.t_imu_s < s.t_imu_s[0] + 3.0
+    write_samples_csv(d / "short_imu.csv", s.t_imu_s[short], s.gyro_rad_s[short])
     (d / "notes.txt").write_text("hello\n")
     return d
 
@@ -182,7 +183,7 @@ def bad_files(synthetic, files):
     ("imu.csv", "few.c3d", ("--markers", "M1,M2,M3"), "too few visible markers"),
     ("imu.csv", "markers.c3d", ("--markers", "M1,M2"), "at least 3 markers"),
     ("still_imu.csv", "still.c3d", (), "no motion to align on"),
-    ("late_imu.csv", "markers.c3d", (), "do not overlap"),
+    ("short_imu.csv", "markers.c3d", (), "too short to overlap"),
     ("imu.csv", "notes.txt", (), "not a reference file"),
     ("imu.csv", "imu.csv", (), "not a reference file"),
     ("notes.txt", "markers.c3d", (), "not an IMU file"),
@@ -196,14 +197,24 @@ def test_check_bad_input_is_one_clear_line(cli, bad_files, tmp_path, imu, ref, e
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_check_finds_a_clock_500_s_late_with_no_hint(cli, bad_files, synthetic, unshifted_offset_s, tmp_path):
+    """An IMU clock 500 s behind the markers' (the clocks differ by far more than the fine search's ±2 s)."""
+    proc = cli("check", str(bad_files / "late_imu.csv"), "-r", str(bad_files / "markers.c3d"), "-o", str(tmp_path),
+               "--no-ribbon", "--estimator", "gyro", "--json")
+    m = json.loads(proc.stdout)
+    assert abs(m["time_offset_s"] - (unshifted_offset_s + synthetic.shift_s - 500.0)) < 1.0 / RATE_HZ
+    assert m["rmse_total_deg"] < 10.0
+
+
 def test_check_a_recording_against_its_broad_trial(cli, tmp_path):
-    """The bundled Xsens recording of trial 07 runs on the device clock, which starts 100 s in."""
+    """The bundled Xsens recording of trial 07 runs on the device clock, which starts 100 s in: the clock search
+    covers the whole overlap of the two recordings, so no --time-offset is needed (and one given still works)."""
     from conftest import BUNDLED_LOG
 
     args = ("check", str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", str(tmp_path), "--no-ribbon", "--estimator", "gyro")
-    proc = cli(*args, check=False)
-    assert proc.returncode == 1 and "no time offset found within ±2 s" in proc.stderr and "--time-offset" in proc.stderr
-    m = json.loads(cli(*args, "--time-offset", "-100", "--json").stdout)
+    m = json.loads(cli(*args, "--json").stdout)
+    hinted = json.loads(cli(*args, "--time-offset", "-100", "--json").stdout)
+    assert abs(hinted["time_offset_s"] - m["time_offset_s"]) < 1e-9
     tr = read_broad(TRIAL07)
     t = tr.t_s
     w_ref = align.lowpass(align.body_rate_from_orientation(t, tr.opt_quat), RATE_HZ)

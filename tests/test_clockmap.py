@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import BUNDLED_LOG
-from drivers.capture import clock_pairs, open_capture
-from drivers.clockmap import HostClockMap, offline_clock_map
-from drivers.protocols import make_decoder
+from imurig.drivers.capture import clock_pairs, open_capture
+from imurig.drivers.clockmap import HostClockMap, offline_clock_map
+from imurig.drivers.protocols import make_decoder
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from drivers.protocols import make_decoder
-from imurig.bench import decode as bench
+from imurig.drivers.protocols import make_decoder
+from imurig.cli.bench import decode as bench
 
 
 @pytest.mark.parametrize("stream", bench.STREAMS)

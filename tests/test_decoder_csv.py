@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from _decoders_helpers import FUSION_CSV, decode_chunks, fusion_rows
-from drivers.csvline import CsvLineDecoder
-from drivers.protocols import make_decoder
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
+from imurig.drivers.csvline import CsvLineDecoder
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 from imurig.errors import InputError
 
 G = 9.80665
@@ -70,12 +70,13 @@ def test_last_line_without_line_end_is_kept_and_non_finite_lines_are_skipped():
     ({"columns": "gx,gy,gz,ax,ay"}, "not all of ax,ay,az"),
     ({"columns": "gx,gy,gz,temp"}, "unknown column(s) temp"),
     ({"columns": "gx,gy,gz,gx"}, "given twice"),
-    ({"gyro_unit": "deg"}, "--gyro-unit 'deg'"),
-    ({"time_unit": "min"}, "--time-unit 'min'"),
+    ({"gyro_unit": "deg"}, "gyro_unit 'deg'"),
+    ({"time_unit": "min"}, "time_unit 'min'"),
 ])
 def test_option_mistakes_name_the_option(options, message):
-    with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")) as info:
         make_decoder("csv", **options)
+    assert info.value.param == next(iter(options))          # the command line puts its flag for it in front
 
 
 def test_decode_cli_passes_csv_options(tmp_path, cli):
@@ -87,5 +88,7 @@ def test_decode_cli_passes_csv_options(tmp_path, cli):
     assert header.startswith("t,gx,gy,gz,ax,ay,az")
     assert float(first.split(",")[1]) == pytest.approx(math.radians(0.01644619))
     bad = cli("decode", str(FUSION_CSV), "--protocol", "xsens", "--time-unit", "ms", check=False)
-    assert bad.returncode == 1 and "--time-unit: not an option of protocol 'xsens'" in bad.stderr
+    assert bad.returncode == 1 and "error: --time-unit: time_unit: not an option of protocol 'xsens'" in bad.stderr
+    bad = cli("decode", str(FUSION_CSV), "--protocol", "csv", "--columns", "t,gx,gy,temp", check=False)
+    assert bad.returncode == 1 and "error: --columns: columns 't,gx,gy,temp': unknown column(s) temp" in bad.stderr
     assert "Traceback" not in bad.stderr

@@ -8,7 +8,7 @@ import pytest
 from _decoders_helpers import (FUSION_CSV, VN_PACKETS, csv_stream, vectornav_stream, witmotion_ble_stream,
                                witmotion_stream, ximu3_stream)
 from conftest import BUNDLED_LOG, DATA
-from drivers.detect import detect_protocol
+from imurig.drivers.detect import detect_protocol
 
 CASES = {
     "xsens": DATA / "xsens" / "resync_test_garbage_prefix.bin",

@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 from _decoders_helpers import (csv_stream, decode_chunks, vectornav_stream, witmotion_ble_stream,
                                witmotion_stream, ximu3_stream)
 from conftest import DATA
-from drivers.protocols import PROTOCOLS, make_decoder
+from imurig.drivers.protocols import PROTOCOLS, make_decoder
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True)
 

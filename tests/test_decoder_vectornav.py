@@ -12,8 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from _decoders_helpers import VN_PACKET_BYTES, VN_PACKETS, decode_chunks, vn_binary_packet
 from conftest import DATA
-from drivers import vectornav as vn
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
+from imurig.drivers import vectornav as vn
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 
 VN = DATA / "vectornav"
 
@@ -174,3 +174,24 @@ def test_a_last_ascii_line_without_its_line_end_is_kept():
     assert dec.feed(b"\xfa\x01" + line, 3.0) == []
     (s,) = dec.flush()
     assert s.t_s == 3.0 and dec.stats.frames == 1 and dec.stats.bytes_skipped == 2
+
+
+def test_a_sync_byte_inside_a_packet_is_no_checksum_error_at_any_read_boundary():
+    """Packets of real motion (TimeStartup, quaternion, rates, accel, mag/pressure, DeltaTheta) hold 0xFA bytes in
+    their payload that parse as a header; cut into two reads anywhere, the decoder used to CRC-check such a start
+    while its packet was still arriving and count a checksum error (on 24437 of 24479 cut points). Skipped bytes
+    are what counts, so whole packets give none, wherever the read boundary falls."""
+    from imurig.drivers.vectornav import VectorNavDecoder
+    from test_recording_live import _vectornav_stream
+
+    data = _vectornav_stream(240)
+    for k in range(1, len(data), 97):
+        dec = VectorNavDecoder()
+        n = len(dec.feed(data[:k])) + len(dec.feed(data[k:])) + len(dec.flush())
+        assert (n, dec.stats.checksum_errors, dec.stats.bytes_skipped) == (240, 0, 0), k
+    # a packet really damaged is still one checksum error, and the packets after it still come
+    bad = bytearray(data)
+    bad[102 * 5 + 40] ^= 0x55
+    dec = VectorNavDecoder()
+    got = dec.feed(bytes(bad[:3000])) + dec.feed(bytes(bad[3000:])) + dec.flush()
+    assert dec.stats.checksum_errors == 1 and len(got) == 239

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from _decoders_helpers import decode_chunks, fusion_rows, witmotion_cycle
 from conftest import DATA
-from drivers import witmotion as wm
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
+from imurig.drivers import witmotion as wm
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 
 G = 9.80665
 BLE_FRAMES = DATA / "witmotion" / "wt901blecl50_ble_0x61_frames.bin"

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from _decoders_helpers import decode_chunks, fusion_rows
-from drivers import ximu3
-from drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
+from imurig.drivers import ximu3
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 
 G = 9.80665
 

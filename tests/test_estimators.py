@@ -1,16 +1,16 @@
-"""The estimator interface: names, NaN rows for dropped samples, streaming twins equal to the batch."""
+"""The estimator registry: names, NaN rows for dropped samples, streaming forms equal to the batch forms."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from conftest import BROAD
-from drivers.broad import read_broad
-from drivers.sample import FLAG_GAP_BEFORE, SampleBlock
+from imurig.drivers.broad import read_broad
+from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
-from rig import estimators as E
-from rig import quat
-from rig.integrate import integrate
+from imurig.rig import estimators as E
+from imurig.rig import quat
+from imurig.rig.integrate import integrate
 
 
 @pytest.fixture(scope="module")
@@ -24,9 +24,24 @@ def block():
 
 def test_available_names():
     assert E.ESTIMATORS[0] == "gyro"
-    assert set(E.ESTIMATORS) <= set(E.ALL_ESTIMATORS)
+    assert set(E.ESTIMATORS) <= set(E.ALL_ESTIMATORS) == {"gyro", "vqf", "fusion"}
     with pytest.raises(InputError, match="expected one of gyro, vqf, fusion"):
         E.estimate("kalman", SampleBlock(t_s=np.zeros(1), gyro_rad_s=np.zeros((1, 3))))
+
+
+def test_a_new_estimator_class_registers_itself():
+    class Still(E.Estimator):
+        name = "still-test"
+
+        def update(self, t_s, gyro_rad_s, *rest):
+            return np.tile(self.q0, (len(t_s), 1))
+
+    try:
+        assert E.estimator_class("still-test") is Still
+        q = E.estimate("still-test", SampleBlock(t_s=np.arange(4.0), gyro_rad_s=np.ones((4, 3))), q0=[0, 1, 0, 0])
+        np.testing.assert_array_equal(q, np.tile([0, 1.0, 0, 0], (4, 1)))
+    finally:
+        del E.ESTIMATOR_CLASSES["still-test"]
 
 
 def test_gyro_estimate_is_the_integrator_with_nan_rows_for_dropped_samples(block):
@@ -54,8 +69,8 @@ def test_gyro_streaming_equals_batch_causal(block):
     batch = E.estimate("gyro", block, method="causal4")
     batch_nominal, _ = integrate(block.t_s, block.gyro_rad_s, method="causal4", nominal_dt_s=1 / rate_hz)
     np.testing.assert_allclose(batch, batch_nominal, atol=1e-15)
-    s = E.StreamingEstimator("gyro", rate_hz=rate_hz)
-    live = np.array([s.update(t, w).copy() for t, w in zip(block.t_s, block.gyro_rad_s)])
+    s = E.new_estimator("gyro", rate_hz, method="causal4")
+    live = np.vstack([s.update(block.t_s[i:i + 1], block.gyro_rad_s[i:i + 1]) for i in range(len(block))])
     np.testing.assert_allclose(live, batch, atol=1e-12)
 
 
@@ -65,10 +80,10 @@ def test_filter_streaming_equals_batch(block, name):
         pytest.skip(f"{name} not installed")
     rate_hz = 1.0 / np.median(np.diff(block.t_s))
     batch = E.estimate(name, block)
-    s = E.StreamingEstimator(name, rate_hz=rate_hz)
-    live = np.array([s.update(t, w, a, m).copy()
-                     for t, w, a, m in zip(block.t_s, block.gyro_rad_s, block.accel_m_s2, block.mag)])
-    np.testing.assert_allclose(quat.canonical(live), quat.canonical(batch), atol=1e-6)
+    s = E.new_estimator(name, rate_hz)
+    rows = [slice(i, i + 1) for i in range(len(block))]
+    live = np.vstack([s.update(block.t_s[r], block.gyro_rad_s[r], block.accel_m_s2[r], block.mag[r]) for r in rows])
+    np.testing.assert_allclose(quat.canonical(live), quat.canonical(batch), atol=1e-12)
     # without a magnetometer the filters still give an upright orientation (6D)
     no_mag = SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s, accel_m_s2=block.accel_m_s2)
     q6 = E.estimate(name, no_mag)
@@ -82,12 +97,12 @@ def test_filters_need_the_accelerometer(block, name):
         pytest.skip(f"{name} not installed")
     with pytest.raises(InputError, match="accelerometer"):
         E.estimate(name, SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s))
-    with pytest.raises(InputError, match="rate_hz"):
-        E.StreamingEstimator(name)
+    with pytest.raises(InputError, match="sample rate must be > 0"):
+        E.new_estimator(name, 0.0)
 
 
 def test_gyro_estimator_uses_device_increments_when_every_row_has_one():
-    from imurig.bench.integrate import coning
+    from imurig.cli.bench.integrate import coning
 
     c = coning(10.0, 30.0, 1000.0, 5.0)
     dq = c.delta_q_wxyz.copy()

@@ -16,11 +16,11 @@ import pytest
 from _serial_helpers import (FAST_BACKOFF, broad_chunks, recorded_bytes, reference_samples, wait_until,
                              without_gap_flag)
 from conftest import DATA, ROOT
-from drivers.pty_feeder import PtyFeeder, uart_resample
-from drivers.recording import RecordingWriter
-from drivers.sample import FLAG_GAP_BEFORE
-from drivers.serial_source import SerialSource, open_error
-from drivers.xsens import XsensDecoder
+from imurig.drivers.pty_feeder import PtyFeeder, uart_resample
+from imurig.drivers.recording import RecordingWriter, read_recording
+from imurig.drivers.sample import FLAG_GAP_BEFORE
+from imurig.drivers.serial_source import SerialSource, open_error
+from imurig.drivers.xsens import XsensDecoder
 from imurig.errors import InputError
 
 XSENS = DATA / "xsens"
@@ -133,7 +133,7 @@ def test_device_that_stops_sending_is_reported_stale():
 
 def test_wrong_baud_is_reported_and_the_source_keeps_running(tmp_path):
     """The device sends at 460800; read at 115200 the line gives garbage: no sample, a no_frames event that
-    suggests --baud auto, the source stays up, and the garbage is recorded as it came."""
+    suggests baud auto, the source stays up, and the garbage is recorded as it came."""
     feeder = PtyFeeder(broad_chunks(300), speed=4.0, device_baud=460800)
     out = tmp_path / "r.mcap"
     with RecordingWriter(out) as writer:
@@ -141,7 +141,7 @@ def test_wrong_baud_is_reported_and_the_source_keeps_running(tmp_path):
         feeder.start()
         try:
             event = src.wait_for_event("no_frames", 10.0)
-            assert event is not None and "--baud auto" in event.text and "115200" in event.text
+            assert event is not None and "try baud auto" in event.text and "115200" in event.text
             assert src.running and src.status.samples == 0 and src.status.bytes_in >= 4096
             assert "wrong baud" in src.status.last_error
         finally:
@@ -226,7 +226,7 @@ def test_permission_denied_names_the_dialout_group():
             "except Exception as exc:\n    print(type(exc).__name__, exc)\n")
     try:
         proc = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, cwd=ROOT,
-                              env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=30)
+                              env=dict(os.environ), timeout=30)
     finally:
         feeder.close()
     if proc.stdout.startswith("NOSETUID"):
@@ -334,3 +334,98 @@ def test_backoff_doubles_up_to_its_cap_and_stop_ends_the_wait(tmp_path):
         feeder.close()
     kinds = [e.kind for e in src.events]
     assert kinds.count("reconnect") == 1 and kinds[-1] == "close" and not src.status.connected
+
+
+# -- failures inside the source: a tap or a decoder that raises is a bug, contained, never a reconnect loop ----------
+
+def _one_error_then_closed(src, feeder, error) -> None:
+    """What every contained failure ends in: one error event, then the port closed and the thread ended, for good."""
+    assert error is not None
+    assert wait_until(lambda: not src.running, timeout_s=2.0)
+    status = src.status
+    assert not status.connected and status.last_error == error.text
+    assert not feeder.reader_attached()                  # the port is really closed, not only marked so
+    kinds = [e.kind for e in src.events]
+    assert kinds.count("error") == 1 and "reconnect" not in kinds and kinds[-1] == "close"
+
+
+def test_a_raising_tap_ends_in_one_error_event_and_a_truthful_status(tmp_path):
+    """The tap raises on its 5th call. The samples of that read are still queued, then the source stops: one error
+    event naming the tap (recorded too), connected=False, the port closed, no reconnect although reconnect is on."""
+    calls = []
+
+    def tap(samples, rx_time_s):
+        calls.append(len(samples))
+        if len(calls) == 5:
+            raise ValueError("tap bug on its 5th call")
+
+    feeder = PtyFeeder(broad_chunks(200), speed=2.0)
+    out = tmp_path / "r.mcap"
+    with RecordingWriter(out) as writer:
+        src = SerialSource(feeder.port_path, 115200, "xsens", sensor_id="imu", recorder=writer, tap=tap,
+                           **FAST_BACKOFF).start()
+        feeder.start()
+        try:
+            error = src.wait_for_event("error", 10.0)
+            _one_error_then_closed(src, feeder, error)
+        finally:
+            src.stop()
+            feeder.close()
+    assert error.text == f"{feeder.port_path}: tap raised ValueError: tap bug on its 5th call"
+    assert error.fields == {"origin": "tap", "error": "ValueError"}
+    assert src.status.failure == "tap raised ValueError: tap bug on its 5th call"
+    assert "stopped (tap raised ValueError" in src.status.summary()
+    assert len(calls) == 5
+    got = src.drain()
+    assert len(got) == sum(calls) and got == reference_samples([feeder.written], "imu")[:len(got)]
+    assert [e["event"] for _, e in read_recording(out).events] == [e.kind for e in src.events]
+    assert [e.kind for e in src.events].count("error") == 1      # stop() after the failure added none
+
+
+class _BuggyXsensDecoder(XsensDecoder):
+    """The Xsens decoder with a bug: its ``fail_on``-th feed raises, or (``fail_on="flush"``) its flush does."""
+
+    def __init__(self, sensor_id: str = "imu", fail_on=None) -> None:
+        super().__init__(sensor_id)
+        self.fail_on = fail_on
+        self.feeds = 0
+
+    def feed(self, data, rx_time_s=None):
+        self.feeds += 1
+        if self.feeds == self.fail_on:
+            raise ValueError(f"bad length field in read {self.feeds}")
+        return super().feed(data, rx_time_s)
+
+    def flush(self):
+        if self.fail_on == "flush":
+            raise ValueError("bad state at the end")
+        return super().flush()
+
+
+@pytest.mark.parametrize("fail_on", [3, "flush"])
+def test_a_raising_decoder_ends_in_one_error_event_and_a_truthful_status(monkeypatch, fail_on):
+    """A decoder that raises in its 3rd feed (in the reader thread), or in the flush of stop() (in the caller's
+    thread): one error event naming the decoder, connected=False, the port closed, and stop() returns normally."""
+    import imurig.drivers.serial_source as serial_source
+
+    monkeypatch.setattr(serial_source, "make_decoder",
+                        lambda protocol, **options: _BuggyXsensDecoder(fail_on=fail_on, **options))
+    feeder = PtyFeeder(broad_chunks(200), speed=2.0)
+    src = SerialSource(feeder.port_path, 115200, "xsens", sensor_id="imu", **FAST_BACKOFF).start()
+    feeder.start()
+    try:
+        if fail_on == "flush":
+            assert wait_until(lambda: src.status.samples > 10)
+            src.stop()                                      # raises nothing
+        error = src.wait_for_event("error", 10.0)
+        _one_error_then_closed(src, feeder, error)
+    finally:
+        src.stop()
+        feeder.close()
+    if fail_on == "flush":
+        what = "decoder xsens raised ValueError in flush: bad state at the end"
+    else:
+        what = "decoder xsens raised ValueError: bad length field in read 3"
+        assert src.decoder.feeds == 3                       # nothing more was fed once it had raised
+    assert error.text == f"{feeder.port_path}: {what}" and src.status.failure == what
+    assert error.fields == {"origin": "decoder", "error": "ValueError"}

@@ -6,9 +6,9 @@ import pickle
 import numpy as np
 import pytest
 
-from imurig.bench.integrate import coning
-from rig import integrate as I
-from rig import quat
+from imurig.cli.bench.integrate import coning
+from imurig.rig import integrate as I
+from imurig.rig import quat
 
 
 def final_error_deg(q, q_true):
@@ -213,10 +213,73 @@ def test_streaming_pure_python_kernel_equals_the_compiled_one():
     if not I.have_numba():
         pytest.skip("numba not installed: only the Python kernel exists")
     c = coning(2.0, 30.0, 200.0, 2.0)
-    compiled = I.StreamingIntegrator().update_block(c.t_s, c.gyro_rad_s)
-    s = I.StreamingIntegrator()
-    s._update = I._stream_update.py_func
-    np.testing.assert_allclose(s.update_block(c.t_s, c.gyro_rad_s), compiled, atol=1e-14)
+    compiled = I.StreamingIntegrator(q0=c.q_true[0]).update_block(c.t_s, c.gyro_rad_s)
+    s = I.StreamingIntegrator(q0=c.q_true[0])
+    s._update = I._stream_update.py_func          # the per-sample path, as Python
+    python = np.array([s.update(t, w).copy() for t, w in zip(c.t_s, c.gyro_rad_s)])
+    np.testing.assert_allclose(python, compiled, atol=1e-14)
+    assert np.degrees(quat.angle_between_rad(python[-1], c.q_true[-1])) < 1e-3   # and it integrates the cone
+
+
+def test_per_sample_update_takes_numpy_rows_tuples_and_lists_alike():
+    """The compiled entry point converts the scalars itself: every input form gives the same orientations, equal
+    to the block update's, and a value that is no number is a TypeError (not garbage)."""
+    c = coning(1.0, 20.0, 100.0, 1.0)
+    block = I.StreamingIntegrator().update_block(c.t_s, c.gyro_rad_s)
+    strided = np.asfortranarray(c.gyro_rad_s)             # rows that are not contiguous
+    for rows in (c.gyro_rad_s, map(tuple, c.gyro_rad_s), c.gyro_rad_s.tolist(), strided):
+        s = I.StreamingIntegrator()
+        got = np.array([s.update(t, w).copy() for t, w in zip(c.t_s.tolist(), rows)])
+        np.testing.assert_array_equal(got, block)
+    with pytest.raises(TypeError):
+        I.StreamingIntegrator().update(0.0, ("a", 0.0, 0.0))
+    with pytest.raises(ValueError, match="rate rows"):
+        I.StreamingIntegrator().update_block(c.t_s, c.gyro_rad_s[:-1])
+
+
+NO_NUMBA_CHILD = r"""
+import sys
+import numpy as np
+from imurig.rig import integrate as I
+assert not I.have_numba()
+ref = np.load(sys.argv[1])
+t, w = ref["t"], ref["w"]
+out = {m: I.integrate(t, w, method=m)[0] for m in I.RATE_METHODS}
+out["deltaq"] = I.integrate(t, None, method="deltaq", delta_q_wxyz=ref["dq"])[0]
+s = I.StreamingIntegrator()
+out["stream"] = np.array([s.update(a, b).copy() for a, b in zip(t, w)])
+out["stream_block"] = I.StreamingIntegrator().update_block(t, w)
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_the_numpy_fallback_without_numba_gives_the_compiled_results(tmp_path):
+    """numba is a core dependency, but a platform without its wheels runs the numpy path (``IMURIG_NO_NUMBA=1``
+    forces it): in a fresh process every method, batch and streaming, matches the compiled kernels."""
+    import os
+    import subprocess
+    import sys
+
+    if not I.have_numba():
+        pytest.skip("numba not installed: nothing compiled to compare with")
+    c = coning(2.0, 30.0, 200.0, 5.0)
+    t, w = c.t_s.copy(), c.gyro_rad_s.copy()
+    t[500:] += 0.05                                       # and a gap
+    np.savez(tmp_path / "in.npz", t=t, w=w, dq=c.delta_q_wxyz)
+    env = dict(os.environ, IMURIG_NO_NUMBA="1")
+    proc = subprocess.run([sys.executable, "-c", NO_NUMBA_CHILD, str(tmp_path / "in.npz"), str(tmp_path / "out.npz")],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    got = np.load(tmp_path / "out.npz")
+    for m in I.RATE_METHODS:
+        np.testing.assert_allclose(got[m], I.integrate(t, w, method=m)[0], atol=1e-12, err_msg=m)
+    np.testing.assert_allclose(got["deltaq"], I.integrate(t, None, method="deltaq", delta_q_wxyz=c.delta_q_wxyz)[0],
+                               atol=1e-12)
+    compiled = I.StreamingIntegrator().update_block(t, w)
+    np.testing.assert_allclose(got["stream"], compiled, atol=1e-12)
+    np.testing.assert_allclose(got["stream_block"], compiled, atol=1e-12)
+    # batch ≡ stream holds on the fallback too (causal4 is the stream's default)
+    np.testing.assert_allclose(got["stream"], got["causal4"], atol=1e-12)
 
 
 def test_docstring_examples_run():

@@ -40,6 +40,25 @@ def test_vqf_with_the_default_rig_pointer(cli, tmp_path):
     assert float(re.search(r"total ([0-9.]+)°", proc.stderr).group(1)) < 3.0
 
 
+def test_a_recording_integrates_as_the_trial_it_was_made_from(cli, tmp_path):
+    """The bundled recording carries trial 07 as Xsens float32 on a device clock 100 s in: integrated from the same
+    start it gives the trial's own orientations, to float32 rounding of the rates."""
+    from conftest import BUNDLED_LOG
+
+    q0 = "0.5,0.5,-0.5,0.5"
+    rec, trial = tmp_path / "rec.csv", tmp_path / "trial.csv"
+    proc = cli("integrate", str(BUNDLED_LOG), "--q0", q0, "-o", str(rec))
+    assert "52518 gyro samples decoded as xsens" in proc.stderr and "0 checksum errors" in proc.stderr
+    cli("integrate", str(TRIAL), "--q0", q0, "-o", str(trial))
+    (_, a), (_, b) = load(rec), load(trial)
+    assert len(a) == len(b) == 52518
+    np.testing.assert_allclose(a[:, 0] - 100.0, b[:, 0], atol=1e-9)
+    angle_deg = np.degrees(2 * np.arccos(np.clip(np.abs((a[:, 1:] * b[:, 1:]).sum(axis=1)), 0, 1)))
+    assert angle_deg.max() < 1e-3
+    two_ports = cli("integrate", str(BUNDLED_LOG.parent / "arm_pair_xsens.mcap"), check=False)
+    assert two_ports.returncode == 1 and "error: --port: " in two_ports.stderr
+
+
 def samples_csv(tmp_path, t, w):
     path = tmp_path / "s.csv"
     np.savetxt(path, np.column_stack([t, w]), delimiter=",", header="t,gx,gy,gz", comments="")
@@ -62,7 +81,7 @@ def test_gaps_and_drops_are_reported_and_bias_given(cli, tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     (("--bias", "auto"), "no rest phase of 1.0 s found"),
-    (("--bias", "1,2"), "--bias takes auto, none, X,Y,Z"),
+    (("--bias", "1,2"), "--bias: bias takes none, auto, online, X,Y,Z"),
     (("--method", "deltaq"), "--method deltaq needs device increments"),
     (("--estimator", "vqf"), "needs accelerometer columns ax,ay,az"),
     (("--rig", "tests/data/rigs/arm.toml"), "rig has 2 sensors"),

@@ -7,9 +7,9 @@ from scipy.spatial.transform import Rotation
 
 from _check_helpers import GEOMETRY_M, MARKER_NAMES, make_synthetic, write_c3d
 from imurig.errors import InputError
-from rig import quat
-from rig.markers import read_markers
-from rig.technical_frames import cluster_geometry, fit_cluster, three_marker_frame
+from imurig.rig import quat
+from imurig.rig.markers import read_markers
+from imurig.rig.technical_frames import cluster_geometry, fit_cluster, three_marker_frame
 
 
 @pytest.fixture(scope="module")

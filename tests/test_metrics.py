@@ -6,9 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import BROAD
-from drivers.broad import read_broad
-from rig import metrics
-from rig.estimators import estimate
+from imurig.drivers.broad import read_broad
+from imurig.rig import metrics
+from imurig.rig.estimators import estimate
 
 TRIALS = sorted(BROAD.glob("*.hdf5"))
 
@@ -33,11 +33,9 @@ def scipy_error_angles(q_est: np.ndarray, q_ref: np.ndarray):
 
 
 def _gyro_estimate(tr):
-    from imurig.commands.check import _sub_block
-
     k0 = int(np.flatnonzero(np.isfinite(tr.opt_quat).all(axis=1))[0])
     q = np.full_like(tr.opt_quat, np.nan)
-    q[k0:] = estimate("gyro", _sub_block(tr.block, k0), q0=tr.opt_quat[k0])
+    q[k0:] = estimate("gyro", tr.block.rows(k0), q0=tr.opt_quat[k0])
     return q
 
 

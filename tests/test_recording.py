@@ -1,6 +1,7 @@
 """MCAP recordings: round trip, what other MCAP readers see, files cut short or damaged, threads, flushing."""
 from __future__ import annotations
 
+import errno
 import json
 import os
 import random
@@ -11,10 +12,11 @@ import tracemalloc
 
 import pytest
 
-from _recording_helpers import PORT, bundled_chunks, check_json_schema, write_with_sizes
+from _recording_helpers import (FILE_FAILURES, ONE_MESSAGE_INDEX, PORT, bundled_chunks, check_indexed,
+                                check_json_schema, fail_file, write_with_sizes)
 from conftest import BUNDLED_LOG
-from drivers.protocols import make_decoder
-from drivers.recording import (EVENT_SCHEMA, MCAP_MAGIC, SAMPLE_SCHEMA, RecordingWriter, is_mcap, read_recording,
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.recording import (EVENT_SCHEMA, MCAP_MAGIC, SAMPLE_SCHEMA, RecordingWriter, is_mcap, read_recording,
                                read_recording_bytes, sample_from_json, sample_to_json, session_metadata)
 from imurig.errors import InputError
 
@@ -92,6 +94,9 @@ def test_mcap_library_reads_it_back_with_json_schemas(tmp_path):
         assert seen["raw"] == 100 and seen["event"] == 2 and seen["sample"] > 250
         assert [m.metadata["protocol"] for m in reader.iter_metadata()] == ["xsens"]
         assert sum(summary.statistics.channel_message_counts.values()) == summary.statistics.message_count
+        # compressed with zstd, but a chunk too small to shrink (an event alone) is stored as it is
+        assert {"zstd"} <= {c.compression for c in summary.chunk_indexes} <= {"zstd", ""}
+    check_indexed(path, read_recording(path).messages)              # time-ranged reads through the index
     # mcap's stream reader walks every record to the footer, checking the structure
     from mcap.records import Footer
     from mcap.stream_reader import StreamReader
@@ -118,14 +123,16 @@ def test_bundled_log_reads_complete():
 
 
 def test_every_cut_recovers_every_whole_message(small_recording):
-    """A file cut at any byte reads back to exactly the messages whose records ended before the cut."""
+    """A file cut at any byte reads back to exactly the messages whose chunks ended before the cut (a chunk is
+    whole without the message index behind it)."""
     path, chunks, sizes = small_recording
     full = path.read_bytes()
     data_end = sizes[-1]
-    cuts = sorted(set(range(len(MCAP_MAGIC), data_end + 1, 7)) | {s + d for s in sizes for d in (-1, 0, 1)})
+    ends = [s - ONE_MESSAGE_INDEX for s in sizes]
+    cuts = sorted(set(range(len(MCAP_MAGIC), data_end + 1, 7)) | {s + d for s in sizes + ends for d in (-1, 0, 1)})
     for cut in cuts:
         rec = read_recording_bytes(full[:cut])
-        expected = sum(1 for s in sizes if s <= cut)
+        expected = sum(1 for s in ends if s <= cut)
         got = rec.raw.get(PORT, [])
         assert len(got) == expected, cut
         assert [d for _, d in got] == [d for _, d in chunks[:expected]]
@@ -173,8 +180,8 @@ def test_garbage_body_reads_up_to_the_garbage(small_recording, tail):
 def test_corrupt_length_field_allocates_nothing_big(small_recording, tmp_path):
     path, chunks, sizes = small_recording
     full = bytearray(path.read_bytes())
-    at = sizes[29]                         # the record after message 30: overwrite its u64 length
-    assert full[at] == 0x05
+    at = sizes[29]                         # the record after message 30 (the next chunk): overwrite its u64 length
+    assert full[at] == 0x06
     for length in (2 ** 63, 2 ** 40, 2 ** 31, len(full)):
         full[at + 1:at + 9] = struct.pack("<Q", length)
         bad = tmp_path / "bad.mcap"
@@ -194,11 +201,11 @@ def test_corrupt_length_field_allocates_nothing_big(small_recording, tmp_path):
 
 
 def test_message_on_undefined_channel_is_garbage(small_recording):
+    """A message record (top-level, as an unchunked writer puts it) on a channel never defined, after 10 reads."""
     path, chunks, sizes = small_recording
-    full = bytearray(path.read_bytes())
-    at = sizes[9]
-    full[at + 9:at + 11] = struct.pack("<H", 777)
-    rec = read_recording_bytes(bytes(full))
+    full = path.read_bytes()
+    stray = struct.pack("<BQHIQQ", 0x05, 22 + 4, 777, 0, 1, 1) + b"data"
+    rec = read_recording_bytes(full[:sizes[9]] + stray + full[sizes[9]:])
     assert len(rec.raw[PORT]) == 10 and "channel 777, never defined" in rec.truncation_reason
 
 
@@ -284,8 +291,61 @@ def test_flushed_within_100ms_even_when_nothing_more_arrives(tmp_path):
     assert w.dropped_after_close == 1 and read_recording(path).messages == 1
 
 
+REASONS = {"disk full": "No space left on device", "removed": "the file was removed while recording",
+           "closed": "the file was closed while recording"}
+
+
+@pytest.mark.parametrize("how", FILE_FAILURES)
+def test_a_failing_file_is_kept_as_the_writers_error_never_raised(tmp_path, how):
+    """The file fails after 20 flushed reads. One more read is all it takes: left in the buffer, the flush thread
+    (nothing else writes) meets the failure (a closed file object fails that write itself) and keeps it in
+    ``error``; every later write and close() return quietly, the writes counted; a file still there reads back,
+    cut short, with every read flushed before the failure."""
+    path = tmp_path / "r.mcap"
+    chunks = bundled_chunks()[:21]
+    w = RecordingWriter(path, flush_interval_s=0.05)
+    for t, data in chunks[:20]:
+        w.write_raw(PORT, data, 1000.0 + t)
+    w.flush()
+    fail_file(w, how)
+    w.write_raw(PORT, chunks[20][1], 1001.0)
+    deadline = time.monotonic() + 2.0
+    while w.error is None:
+        assert time.monotonic() < deadline, "the flush thread never met the failure"
+        time.sleep(0.005)
+    assert w.error_text == f"{path}: {REASONS[how]}"
+    assert isinstance(w.error, FileNotFoundError if how == "removed" else ValueError if how == "closed" else OSError)
+    for t, data in chunks[:10]:
+        w.write_raw(PORT, data, 1002.0 + t)
+    w.write_event("mark", 1003.0, text="after the failure")
+    w.flush()
+    w.close()
+    assert w.dropped_after_error == 11 and w.messages == 21      # the 21st went into the chunk the flush lost
+    if how == "removed":
+        assert not path.exists()
+        return
+    rec = read_recording(path)
+    assert rec.truncated and [d for _, d in rec.raw[PORT]][:20] == [d for _, d in chunks[:20]]
+
+
+def test_disk_full_inside_a_write_is_kept_not_raised(tmp_path):
+    """A read larger than the chunk size closes its chunk inside write_raw, straight to the kernel, which answers
+    ENOSPC there."""
+    path = tmp_path / "r.mcap"
+    with RecordingWriter(path, flush_thread=False, chunk_bytes=32 * 1024) as w:
+        w.write_raw(PORT, b"\xfa" * 100, 1000.0)
+        w.flush()
+        fail_file(w, "disk full")
+        w.write_raw(PORT, random.Random(1).randbytes(64 * 1024), 1000.1)     # incompressible: 64 KiB to write
+        assert w.error_text == f"{path}: No space left on device" and w.error.errno == errno.ENOSPC
+        w.write_raw(PORT, b"\xfa", 1000.2)
+    assert w.dropped_after_error == 1
+    rec = read_recording(path)
+    assert rec.truncated and rec.raw[PORT][0][1] == b"\xfa" * 100
+
+
 def test_sample_json_round_trip_keeps_every_field():
-    from drivers.sample import FLAG_GAP_BEFORE, Sample
+    from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
 
     s = Sample("imu", 1.25, gyro_rad_s=(0.1, -0.2, 0.3), accel_m_s2=(0.0, 0.0, 9.81), mag=(20.0, 1.0, -40.0),
                mag_unit="uT", quat_wxyz=(1.0, 0.0, 0.0, 0.0), delta_q_wxyz=(1.0, 1e-4, 0.0, 0.0),
@@ -299,7 +359,7 @@ def test_sample_json_round_trip_keeps_every_field():
 def test_nan_in_a_sample_is_written_as_json_null(tmp_path):
     import math
 
-    from drivers.sample import Sample
+    from imurig.drivers.sample import Sample
 
     path = tmp_path / "nan.mcap"
     with RecordingWriter(path) as w:
@@ -327,3 +387,24 @@ def test_protocol_of_each_port(tmp_path):
     rec = read_recording(path)
     assert sorted(rec.raw) == ["dev/ttyUSB0", "dev/ttyUSB1", "dev/ttyUSB2"]
     assert [rec.protocol_for(p) for p in sorted(rec.raw)] == ["xsens", "witmotion", "vectornav"]
+    assert rec.protocol_for("/dev/ttyUSB1") == "witmotion"          # a port as the user writes it
+    from imurig.drivers.capture import channel_protocols
+
+    assert channel_protocols(rec) == {"dev/ttyUSB0": "xsens", "dev/ttyUSB1": "witmotion", "dev/ttyUSB2": "vectornav"}
+
+
+@pytest.mark.parametrize("meta, expected", [
+    ({"protocol": "xsens"}, {"a": "xsens", "b": "xsens"}),                   # one protocol for every port
+    ({"protocol": "xsens,xsens", "ports": "a"}, {"a": "xsens", "b": "xsens"}),   # the same name twice is one
+    ({"protocol": "xsens,witmotion", "port": "b,a"}, {"a": "witmotion", "b": "xsens"}),
+    ({"protocol": "xsens,witmotion", "ports": "c,d"}, {"a": None, "b": None}),   # two names, no match: unknown
+    ({"protocol:b": "csv", "protocol": "xsens"}, {"a": "xsens", "b": "csv"}),
+    ({}, {"a": None, "b": None}),
+])
+def test_protocol_from_the_metadata(tmp_path, meta, expected):
+    path = tmp_path / "m.mcap"
+    with RecordingWriter(path, metadata=meta, flush_thread=False) as w:
+        w.write_raw("a", b"1", 1.0)
+        w.write_raw("b", b"2", 1.0)
+    rec = read_recording(path)
+    assert {p: rec.protocol_for(p) for p in rec.raw} == expected

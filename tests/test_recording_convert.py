@@ -6,11 +6,11 @@ import pytest
 
 from _recording_helpers import PORT, bundled_chunks, write_with_sizes
 from conftest import DATA
-from drivers.capture import SYNTHETIC_BAUD, SYNTHETIC_CHUNK_BYTES, decode_capture, open_capture
-from drivers.protocols import make_decoder
-from drivers.recording import read_recording, sample_from_json
-from drivers.samples_csv import read_samples_csv
-from drivers.sample import samples_to_block
+from imurig.drivers.capture import SYNTHETIC_BAUD, SYNTHETIC_CHUNK_BYTES, decode_capture, open_capture
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.recording import read_recording, sample_from_json
+from imurig.drivers.samples_csv import read_samples_csv
+from imurig.drivers.sample import samples_to_block
 
 
 @pytest.fixture
@@ -82,15 +82,17 @@ def test_cut_recording_to_clean_copy(cli, short_recording, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (("convert", "{capture}", "-o", "{tmp}/x.mcap"), "which protocol? the capture has no metadata; give --protocol"),
+    (("convert", "{capture}", "-o", "{tmp}/x.mcap"),
+     ("error: --protocol: ", "which protocol? the capture has no metadata; give protocol")),
     (("convert", "{capture}", "--protocol", "xsens", "-o", "{tmp}/x.txt"), "output must end with .csv"),
     (("convert", "{tmp}/nope.mcap", "-o", "{tmp}/x.csv"), "nope.mcap: no such file"),
     (("convert", "{capture}", "--protocol", "xsens", "-o", "{tmp}/no/dir.csv"), "does not exist"),
-    (("convert", "{capture}", "--protocol", "xsens", "--baud", "0", "-o", "{tmp}/x.mcap"), "must be > 0"),
+    (("convert", "{capture}", "--protocol", "xsens", "--baud", "0", "-o", "{tmp}/x.mcap"), "error: --baud: baud must be > 0"),
 ])
 def test_user_errors_are_one_line(cli, tmp_path, args, message):
     capture = tmp_path / "c.bin"
     capture.write_bytes(b"\xfa\xff\x36\x00\xcb")
     argv = [a.format(capture=capture, tmp=tmp_path) for a in args]
     proc = cli(*argv, check=False)
-    assert proc.returncode == 1 and message in proc.stderr and "Traceback" not in proc.stderr
+    messages = (message,) if isinstance(message, str) else message
+    assert proc.returncode == 1 and all(m in proc.stderr for m in messages) and "Traceback" not in proc.stderr

@@ -15,9 +15,9 @@ import time
 
 import pytest
 
-from _recording_helpers import PORT, bundled_chunks, write_with_sizes
+from _recording_helpers import PORT, bundled_chunks, check_indexed, write_with_sizes
 from conftest import ROOT, run_cli
-from drivers.recording import read_recording
+from imurig.drivers.recording import read_recording
 
 MAX_LOSS_S = 0.2
 KILLS = 24
@@ -25,7 +25,7 @@ KILLS = 24
 CHILD = textwrap.dedent("""
     import os, sys, time
     sys.path.insert(0, sys.argv[3])
-    from drivers.recording import RecordingWriter, read_recording, session_metadata
+    from imurig.drivers.recording import RecordingWriter, read_recording, session_metadata
     source = read_recording(sys.argv[1]).raw[sys.argv[4]]
     w = RecordingWriter(sys.argv[2], metadata=session_metadata(protocol="xsens", port=sys.argv[4]))
     t0_ns = source[0][0]
@@ -115,10 +115,21 @@ def test_sigkill_at_random_moments_loses_at_most_200ms(source, tmp_path):
     proc = run_cli("convert", str(out), "-o", str(csv_path))
     assert "cut short" in proc.stderr and f"recovered {n_reads + 1} whole messages" in proc.stderr
     rows = csv_path.read_text().splitlines()
-    from drivers.capture import decode_capture, open_capture
-    from drivers.protocols import make_decoder
+    from imurig.drivers.capture import decode_capture, open_capture
+    from imurig.drivers.protocols import make_decoder
 
     direct = [s for s in decode_capture(open_capture(out), make_decoder("xsens")) if s.gyro_rad_s is not None]
     assert len(rows) - 1 == len(direct) > 0
     proc = run_cli("decode", str(out), "--protocol", "xsens", "-o", str(tmp_path / "d.csv"))
     assert "cut short" in proc.stderr and f"{len(direct)} gyro samples" in proc.stderr
+
+    # convert repairs it into an indexed file that mcap's own reader reads, time ranges included, with the
+    # standard channels of what was recovered
+    repaired = tmp_path / "repaired.mcap"
+    proc = run_cli("convert", str(out), "-o", str(repaired))
+    assert "cut short" in proc.stderr and "with the standard channels" in proc.stderr
+    rec = read_recording(repaired)
+    assert not rec.truncated and [d for _, d in rec.raw[PORT]] == [d for _, d in chunks[:n_reads]]
+    assert "ended mid-record" in rec.metadata["converted_from_cut_file"] or rec.metadata["converted_from_cut_file"]
+    assert rec.channels[f"/imu/{PORT}"].messages == len(direct)
+    check_indexed(repaired, rec.messages)

@@ -9,9 +9,9 @@ import pytest
 
 from _recording_helpers import PORT, bundled_chunks, write_with_sizes
 from conftest import DATA
-from drivers.capture import decode_capture, open_capture
-from drivers.protocols import make_decoder
-from drivers.replay import Replayer, ReplayClock
+from imurig.drivers.capture import decode_capture, open_capture
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.replay import Replayer, ReplayClock
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ def long_capture(tmp_path_factory):
 
 
 def test_seek_back_uses_the_cache_and_a_checkpoint(long_capture):
-    from drivers.replay import CHECKPOINT_EVERY_CHUNKS
+    from imurig.drivers.replay import CHECKPOINT_EVERY_CHUNKS
 
     per_chunk, tail = _per_chunk(long_capture)
     times = [t for t, _ in long_capture.chunks]

@@ -7,9 +7,9 @@ from scipy.spatial.transform import Rotation
 
 from conftest import DATA
 from imurig.errors import InputError
-from rig import quat
-from rig.model import default_rig, load_rig, parse_mount
-from rig.paths import path_length_m, pointer_path
+from imurig.rig import quat
+from imurig.rig.model import default_rig, load_rig, parse_mount
+from imurig.rig.paths import path_length_m, pointer_path
 
 RIGS = DATA / "rigs"
 

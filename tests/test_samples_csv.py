@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from _recording_helpers import PORT, bundled_chunks
-from drivers.protocols import make_decoder
-from drivers.sample import Sample, samples_to_block
-from drivers.samples_csv import read_samples_csv, write_samples_csv
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.sample import Sample, samples_to_block
+from imurig.drivers.samples_csv import read_samples_csv, write_samples_csv
 from imurig.errors import InputError
 
 

@@ -14,12 +14,12 @@ import pytest
 from _serial_helpers import (FAST_BACKOFF, broad_chunks, recorded_bytes, reference_samples, wait_until,
                              without_gap_flag)
 from conftest import ROOT, run_cli
-from drivers.ports import PortInfo, list_ports
-from drivers.pty_feeder import PtyFeeder
-from drivers.recording import RecordingWriter, read_recording
-from drivers.sample import FLAG_GAP_BEFORE
-from drivers.serial_source import SerialSource, detect_baud
-from drivers.xsens import GO_TO_MEASUREMENT
+from imurig.drivers.ports import PortInfo, list_ports
+from imurig.drivers.pty_feeder import PtyFeeder
+from imurig.drivers.recording import RecordingWriter, read_recording
+from imurig.drivers.sample import FLAG_GAP_BEFORE
+from imurig.drivers.serial_source import SerialSource, detect_baud
+from imurig.drivers.xsens import GO_TO_MEASUREMENT
 
 
 def test_end_to_end_recorded_pace_unplug_replug(tmp_path):
@@ -161,13 +161,14 @@ def test_record_command_two_ports_in_one_file(tmp_path):
 
 
 def _record_cmd(*args):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return [sys.executable, "-m", "imurig", "record", *args], env
+    env = dict(os.environ)
+    return [sys.executable, "-m", "imurig.cli", "record", *args], env
 
 
 def test_record_command_ctrl_c_closes_the_file(tmp_path):
-    """`imurig record` runs until Ctrl-C (SIGINT), then closes the file with its footer; the recording holds every
-    byte, the open event with baud and protocol, the samples and the metadata."""
+    """`imurig record` runs until Ctrl-C (SIGINT), then closes the file with its footer and exits 130; the recording
+    holds every byte, the open event with baud and protocol, the samples and the metadata. (tests/test_stop_signals.py
+    does this with SIGINT inherited as ignored, at random moments, under load.)"""
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(400), speed=2.0, link=link)    # starts sending once the port is opened
     feeder.start()
@@ -182,8 +183,8 @@ def test_record_command_ctrl_c_closes_the_file(tmp_path):
         if proc.poll() is None:
             proc.kill()
         feeder.close()
-    assert proc.returncode == 0, stderr
-    assert "recording closed (Ctrl-C)" in stderr
+    assert proc.returncode == 130, stderr             # 128 + SIGINT: the file is closed, as for SIGTERM (143)
+    assert "recording closed (SIGINT)" in stderr
     rec = read_recording(out)
     assert not rec.truncated
     opened = rec.events[0][1]
@@ -241,7 +242,7 @@ def test_record_command_wrong_baud_suggests_the_right_one(tmp_path):
                        "-o", str(out), "--duration", "1.5")
     finally:
         feeder.close()
-    assert "wrong baud rate or protocol? try --baud auto" in proc.stderr
+    assert "wrong baud rate or protocol? try baud auto" in proc.stderr
     assert "no valid xsens frame at 115200 baud, but" in proc.stderr and "use --baud 460800" in proc.stderr
     rec = read_recording(out)
     assert sum(len(d) for _, d in rec.raw[feeder.port_path.strip("/")]) > 4096 and not rec.samples

@@ -57,8 +57,10 @@ def test_integrate_writes_one_row_per_sample(cli, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (("decode", "nope.bin", "--protocol", "xsens"), "nope.bin: no such file"),
-    (("integrate", "tests/data/xsens/mtmanager_packets.md"), "missing column"),
-    (("integrate", "nope.csv"), "no such samples file"),
+    # integrate reads any IMU file: a text file that is none of them says which kinds it takes
+    (("integrate", "tests/data/xsens/mtmanager_packets.md"), "not an IMU file imurig reads by itself"),
+    (("integrate", "nope.csv"), "nope.csv: no such IMU file"),
+    (("integrate", "tests/data/ximu3/fusion_sensor_data.csv"), "fusion_sensor_data.csv:1: missing column(s) t"),
 ])
 def test_user_errors_are_one_line(cli, args, message):
     proc = cli(*args, check=False)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rig import quat
-from viz.ribbon import (frame_ribbon_vertices, minimal_rotations, parallel_transport_frames, path_tangents,
-                        pointer_tip_path, profile_vertices, quat_to_matrices, ribbon_normals, sweep_faces,
+from imurig.rig import quat
+from imurig.viz.ribbon import (frame_ribbon_vertices, minimal_rotations, parallel_transport_frames, path_tangents,
+                        pointer_tip_path, profile_vertices, ribbon_normals, sweep_faces,
                         tube_normals, tube_profile)
 
 
@@ -50,7 +50,7 @@ def test_frame_ribbon_twist_equals_the_body_roll():
 def test_tube_ring_is_a_circle_round_the_centre_with_frame_normals():
     _, q = coning(500)
     c = pointer_tip_path(q)
-    frames = quat_to_matrices(q)
+    frames = quat.as_matrix(q)
     prof = tube_profile(0.03, sides=8)
     v = profile_vertices(c, frames, prof).reshape(len(c), 8, 3)
     np.testing.assert_allclose(np.linalg.norm(v - c[:, None], axis=2), 0.03, rtol=1e-12)
@@ -164,7 +164,7 @@ def test_ribbon_normals_are_perpendicular_to_the_ribbon():
 
 
 def test_path_ribbon_mesh_on_a_closed_marker_loop():
-    from viz.scene import path_ribbon_mesh
+    from imurig.viz.scene import path_ribbon_mesh
 
     s = np.linspace(0, 2 * np.pi, 300, endpoint=False)
     p = np.stack([np.sin(s) + 2 * np.sin(2 * s), np.cos(s) - 2 * np.cos(2 * s), -np.sin(3 * s)], axis=1)

@@ -8,8 +8,8 @@ import time
 import numpy as np
 
 from _serial_helpers import broad_chunks, recorded_bytes, wait_until
-from drivers.pty_feeder import PtyFeeder
-from drivers.xsens import XsensDecoder
+from imurig.drivers.pty_feeder import PtyFeeder
+from imurig.drivers.xsens import XsensDecoder
 
 
 def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
@@ -22,7 +22,7 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
     try:
         proc = cli("live", "--port", str(link), "--baud", "115200", "--protocol", "xsens", "-o", str(out),
                    "--screenshot", str(png), "--duration", "3.5", "--size", "640x480",
-                   "--rig", "tests/data/rigs/pointer.toml", timeout=120)
+                   "--rig", "tests/data/rigs/pointer.toml", "--estimator", "vqf", timeout=120)
         assert feeder.done.wait(10.0)
     finally:
         feeder.close()
@@ -35,6 +35,7 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
     assert len(expected) > 1000
     assert f"{len(expected)} samples" in proc.stderr
     assert f"{decoder.stats.checksum_errors} checksum errors" in proc.stderr
+    assert f"imu: {len(expected)} samples posed by vqf" in proc.stderr         # any estimator runs live
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert img.shape == (480, 640, 3)
     saturation = (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1)
@@ -53,15 +54,18 @@ def test_hud_shows_the_port_health_live(tmp_path):
     """The view drains a live SerialSource; pulling the cable shows DISCONNECTED, plugging back clears it, and the
     counts the HUD prints are the source's."""
     from _serial_helpers import FAST_BACKOFF, wait_until
-    from drivers.serial_source import SerialSource
-    from viz.scene import new_plotter
-    from viz.view import RibbonView, ViewOptions
+    from imurig.drivers.serial_source import SerialSource
+    from imurig.rig.model import default_rig
+    from imurig.rig.stream import RigStream
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView, ViewOptions
 
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(200, start=3000), speed=2.0, link=link)
     src = SerialSource(str(link), 115200, "xsens", sensor_id="imu", **FAST_BACKOFF)
     plotter = new_plotter(True, (320, 240))
-    view = RibbonView(plotter, src, ViewOptions(lean=True))
+    rig = default_rig("imu")
+    view = RibbonView(plotter, rig, ViewOptions(lean=True), frames=RigStream(rig, {"imu": src}).step)
     def frames_until(condition):
         """Run view frames (drain + update) until ``condition()`` holds."""
         return wait_until(lambda: (view.step(), condition())[1])
@@ -69,8 +73,8 @@ def test_hud_shows_the_port_health_live(tmp_path):
     try:
         src.start()
         feeder.start()
-        assert frames_until(lambda: "imu" in view.bodies and view.bodies["imu"].track.samples > 50)
-        assert "DISCONNECTED" not in view.hud_text() and "imu:" in view.hud_text()
+        assert frames_until(lambda: view.status and view.status[0].samples > 50)
+        assert "DISCONNECTED" not in view.hud_text() and "imu (" in view.hud_text()
         feeder.unplug()
         assert frames_until(lambda: not src.status.connected)
         assert "DISCONNECTED" in view.hud_text()
@@ -91,15 +95,11 @@ def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_pat
     the two sensors on one time line (b stays aligned with a: both feel the same motion)."""
     from PIL import Image
 
+    from _view_helpers import replay_stream
     from _xsens_restamp import restamp_chunks
-    from drivers.capture import open_captures
-    from drivers.protocols import make_decoder
-    from drivers.replay import ReplayClock
-    from rig import quat
-    from rig.model import load_rig
-    from viz.scene import new_plotter
-    from viz.sources import MultiReplaySource
-    from viz.view import RibbonView, ViewOptions
+    from imurig.drivers.capture import open_captures
+    from imurig.rig import quat
+    from imurig.rig.model import load_rig
 
     rig_path = "tests/data/rigs/two_imus.toml"
     chunks = broad_chunks(160, start=3000)                    # 2.6 s of BROAD trial 07 in motion, real pace
@@ -138,22 +138,14 @@ def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_pat
     # The clock map is as good as each port's fastest reads: the reader must have read as the bytes came (a reader
     # starved of CPU for seconds reads the backlog in a few large reads, and no map can align those).
     assert all(len(c.chunks) > 0.5 * len(chunks) for c in caps), [len(c.chunks) for c in caps]
-    clock = ReplayClock(1.0, paused=True)
-    source = MultiReplaySource({s: (c, lambda s=s: make_decoder("xsens", sensor_id=s))
-                                for s, c in zip(("imu0", "imu1"), caps)}, clock)
-    plotter = new_plotter(True, (320, 240))
-    try:
-        view = RibbonView(plotter, source, ViewOptions(rig=load_rig(rig_path)), clock=clock)
-        poses = []
-        original = view.rig_scene._draw
-        view.rig_scene._draw = lambda p, v: (poses.append(p), original(p, v))
-        for k in range(1, 30):
-            clock.seek(k * 0.1)
-            view.step()
-    finally:
-        plotter.close()
-    a = np.concatenate([p["a"] for p in poses])
-    b = np.concatenate([p["b"] for p in poses])
+    stream, replay = replay_stream(out, load_rig(rig_path), {"imu0": str(link_a).strip("/"),
+                                                             "imu1": str(link_b).strip("/")})
+    frames = []
+    for k in range(1, 30):
+        replay.clock.seek(k * 0.1)
+        frames.append(stream.step())
+    a = np.vstack([f.q_ref_body["a"] for f in frames])
+    b = np.vstack([f.q_ref_body["b"] for f in frames])
     assert len(a) > 400
-    mismatch_deg = np.degrees(quat.angle_between_rad(quat.from_matrix(a[:, :3, :3]), quat.from_matrix(b[:, :3, :3])))
+    mismatch_deg = np.degrees(quat.angle_between_rad(a, b))
     assert np.median(mismatch_deg) < 1.5

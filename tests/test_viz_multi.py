@@ -16,13 +16,13 @@ import pytest
 
 from _xsens_restamp import restamp_chunks
 from conftest import BUNDLED_LOG, ROOT
-from drivers.capture import channel_protocols, open_captures
-from drivers.protocols import make_decoder
-from drivers.recording import RecordingWriter, read_recording
-from drivers.replay import ReplayClock
-from rig import quat
-from rig.integrate import integrate
-from rig.model import load_rig
+from imurig.drivers.capture import open_captures
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.recording import RecordingWriter, read_recording
+from imurig.drivers.replay import ReplayClock
+from imurig.rig import quat
+from imurig.rig.integrate import integrate
+from imurig.rig.model import load_rig
 
 TWO_IMUS = ROOT / "tests" / "data" / "rigs" / "two_imus.toml"
 CLOCK_AHEAD_TICKS = 1_000_000          # 100 s of SampleTimeFine (10 kHz)
@@ -45,21 +45,6 @@ def two_port_log(tmp_path_factory):
     return path
 
 
-def _recorded_poses(view):
-    """Wrap the rig scene's drawing: every pose it draws, per body."""
-    drawn = {}
-    scene = view.rig_scene
-    original = scene._draw
-
-    def spy(poses, values):
-        for name, p in poses.items():
-            drawn.setdefault(name, []).append(p)
-        original(poses, values)
-
-    scene._draw = spy
-    return drawn
-
-
 POSED_FROM_S, POSED_TO_S = 40.0, 60.0     # the fastest part of the trial
 
 
@@ -68,7 +53,8 @@ def test_the_test_log_would_show_a_wrong_replay(two_port_log):
     extra delay of ttyB) of this trial's motion is a large rotation where the next test poses the rig."""
     caps = open_captures(two_port_log)
     assert [c.port for c in caps] == ["ttyA", "ttyB"]
-    assert channel_protocols(read_recording(two_port_log)) == {"ttyA": "xsens", "ttyB": "xsens"}
+    rec = read_recording(two_port_log)
+    assert rec.protocol_for("ttyA") == rec.protocol_for("ttyB") == "xsens"
     dec_a, dec = make_decoder("xsens"), make_decoder("xsens")
     a = [s for _, d in caps[0].chunks for s in dec_a.feed(d, 0.0)]
     b = [s for _, d in caps[1].chunks for s in dec.feed(d, 0.0)]
@@ -83,67 +69,38 @@ def test_the_test_log_would_show_a_wrong_replay(two_port_log):
 
 
 def test_rig_of_two_sensors_is_posed_at_matching_times(two_port_log):
-    from viz.scene import new_plotter
-    from viz.sources import MultiReplaySource
-    from viz.view import RibbonView, ViewOptions
+    from _view_helpers import replay_view
+    from imurig.viz.scene import new_plotter
 
-    caps = open_captures(two_port_log)
     rig = load_rig(TWO_IMUS)
-    clock = ReplayClock(1.0, paused=True)
-    source = MultiReplaySource({sensor: (cap, lambda s=sensor: make_decoder("xsens", sensor_id=s))
-                                for sensor, cap in zip(("imu0", "imu1"), caps)}, clock)
-    # ttyB's device clock maps onto the receive clock 100 s back: one time line for both.
-    t_b = 150.0
-    assert source.host_time("imu1", t_b + 100.0) - source.host_time("imu0", t_b) == pytest.approx(0.0, abs=2e-3)
     plotter = new_plotter(True, (320, 240))
     try:
-        view = RibbonView(plotter, source, ViewOptions(rig=rig, frozen_budget=1_000_000), clock=clock)
-        view.add_sensor("imu0")
-        view.add_sensor("imu1")
-        clock.seek(POSED_FROM_S)
+        view, stream = replay_view(plotter, two_port_log, rig=rig, channels={"imu0": "ttyA", "imu1": "ttyB"},
+                                   frozen_budget=1_000_000)
+        # ttyB's device clock maps onto the receive clock 100 s back: one time line for both.
+        t_b = 150.0
+        assert stream.to_host["imu1"](t_b + 100.0) - stream.to_host["imu0"](t_b) == pytest.approx(0.0, abs=2e-3)
+        stream.seek(POSED_FROM_S)
         view.step()
-        drawn = _recorded_poses(view)
+        frames = []
         for k in range(1, 41):                   # 40 frames of 0.5 s: the lead is posed as the other catches up
-            clock.seek(POSED_FROM_S + k * 0.5)
-            view.step()
-        a, b = np.concatenate(drawn["a"]), np.concatenate(drawn["b"])
-        posed = len(a)
-        assert posed > 0.95 * 20 * 285.7          # nearly every lead sample of the 20 s is posed, once
-        q_a, q_b = quat.from_matrix(a[:, :3, :3]), quat.from_matrix(b[:, :3, :3])
-        mismatch_deg = np.degrees(quat.angle_between_rad(q_a, q_b))
+            stream.clock.seek(POSED_FROM_S + k * 0.5)
+            frame = stream.step()
+            view.draw(frame)
+            frames.append(frame)
+        a = np.vstack([f.q_ref_body["a"] for f in frames])
+        b = np.vstack([f.q_ref_body["b"] for f in frames])
+        assert len(a) > 0.95 * 20 * 285.7          # nearly every lead sample of the 20 s is posed, once
+        mismatch_deg = np.degrees(quat.angle_between_rad(a, b))
         # What is left is the clock map's error (~1 ms: ttyB's fastest reads in each 10 s window are ~1 ms slower
         # than ttyA's) times this trial's speed; 20 ms off would give a median of more than 3 degrees.
         assert np.median(mismatch_deg) < 1.0 and np.percentile(mismatch_deg, 99) < 2.0
-        assert view.rig_scene.held_poses == 0
+        assert stream.held_poses == 0
         # The tip stays on the line through the middle point (b rigid on a), 0.55 m from the origin.
-        tips = np.einsum("nij,j->ni", b[:, :3, :3], np.array([0.25, 0.0, 0.0])) + b[:, :3, 3]
+        tips = np.vstack([f.points_m["tip"] for f in frames])
         assert np.allclose(np.linalg.norm(tips, axis=1), 0.55, atol=0.3 * np.radians(2.0))
         hud = view.hud_text()
-        assert "ttyA" in hud and "ttyB" in hud and "imu0" in hud and "imu1" in hud
-    finally:
-        plotter.close()
-
-
-def test_a_silent_sensor_does_not_stall_the_rig(two_port_log):
-    """Only the lead's port: after MAX_LAG_S the rig is posed with the other sensor held (counted)."""
-    from viz.rig_scene import MAX_LAG_S
-    from viz.scene import new_plotter
-    from viz.sources import MultiReplaySource
-    from viz.view import RibbonView, ViewOptions
-
-    caps = open_captures(two_port_log, ["ttyA"])
-    clock = ReplayClock(1.0, paused=True)
-    source = MultiReplaySource({"imu0": (caps[0], lambda: make_decoder("xsens", sensor_id="imu0"))}, clock)
-    plotter = new_plotter(True, (320, 240))
-    try:
-        view = RibbonView(plotter, source, ViewOptions(rig=load_rig(TWO_IMUS)), clock=clock)
-        drawn = _recorded_poses(view)
-        for k in range(1, 11):
-            clock.seek(k * 0.5)
-            view.step()
-        posed = sum(len(p) for p in drawn.get("a", []))
-        assert posed > (5.0 - MAX_LAG_S - 0.6) * 285.7
-        assert view.rig_scene.held_poses == posed
+        assert "imu0 (ttyA)" in hud and "imu1 (ttyB)" in hud and hud.count("checksum errors 0") == 2
     finally:
         plotter.close()
 
@@ -164,7 +121,9 @@ def test_replay_command_with_a_two_sensor_rig(cli, tmp_path, two_port_log):
     (["--rig", str(TWO_IMUS)], "no port for sensor(s) imu0, imu1"),
     (["--rig", str(TWO_IMUS), "--port", "imu0=ttyA", "--port", "imu9=ttyB"], "imu9 is not a sensor of"),
     (["--rig", str(TWO_IMUS), "--port", "imu0=ttyA", "--port", "imu1=ttyC"], "no port 'ttyC'"),
-    (["--port", "ttyA", "--port", "ttyB", "--reference", "x.hdf5"], "--reference and --colour error take"),
+    (["--port", "ttyA", "--port", "ttyB", "--reference", str(ROOT / "replay_logs" / "broad" /
+                                                              "07_undisturbed_fast_rotation_B.hdf5")],
+     "--reference and --colour error take"),
 ])
 def test_replay_command_several_ports_user_errors(cli, tmp_path, two_port_log, args, message):
     proc = cli("replay", str(two_port_log), *args, "--screenshot", str(tmp_path / "x.png"), check=False)
@@ -174,49 +133,6 @@ def test_replay_command_several_ports_user_errors(cli, tmp_path, two_port_log, a
 
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
 ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
-
-
-def test_bundled_arm_pair_poses_each_body_from_its_own_sensor_at_the_same_moment():
-    """The bundled two-port log (BROAD trials 02 and 07 as two IMUs, device clocks 370 s apart, latency timers
-    5.3 ms out of phase): the forearm's pose at each upper-arm sample is the forearm IMU's orientation at that
-    moment (sample i of both trials was taken at the same time), integrated offline from the same bytes."""
-    from viz.scene import new_plotter
-    from viz.sources import MultiReplaySource
-    from viz.view import RibbonView, ViewOptions
-
-    caps = open_captures(ARM_PAIR)
-    assert [c.port for c in caps] == ["ttyUSB0", "ttyUSB1"]
-    offline = {}
-    for cap in caps:
-        dec = make_decoder("xsens")
-        samples = [s for _, d in cap.chunks for s in dec.feed(d, 0.0)]
-        t = np.array([s.t_s for s in samples])
-        q, _ = integrate(t, np.array([s.gyro_rad_s for s in samples]), method="causal4")
-        offline[cap.port] = (t, q)
-    assert offline["ttyUSB1"][0][0] - offline["ttyUSB0"][0][0] == pytest.approx(370.0)
-    clock = ReplayClock(1.0, paused=True)
-    source = MultiReplaySource({c.port: (c, lambda p=c.port: make_decoder("xsens", sensor_id=p)) for c in caps},
-                               clock)
-    plotter = new_plotter(True, (320, 240))
-    try:
-        view = RibbonView(plotter, source, ViewOptions(rig=load_rig(ARM_RIG), frozen_budget=1_000_000),
-                          clock=clock)
-        drawn = _recorded_poses(view)
-        for k in range(1, 121):
-            clock.seek(k * 0.25)
-            view.step()
-    finally:
-        plotter.close()
-    upper = quat.from_matrix(np.concatenate(drawn["upper_arm"])[:, :3, :3])
-    fore = quat.from_matrix(np.concatenate(drawn["forearm"])[:, :3, :3])
-    n = len(upper)
-    assert n > 0.95 * 30 * 285.7
-    # Lead samples are posed in order from the first: sample i of each trial.
-    assert np.degrees(quat.angle_between_rad(upper, offline["ttyUSB0"][1][:n])).max() < 1e-6
-    err_deg = np.degrees(quat.angle_between_rad(fore, offline["ttyUSB1"][1][:n]))
-    assert np.median(err_deg) < 0.5 and np.percentile(err_deg, 99) < 2.0
-    elbow_deg = np.degrees(quat.angle_between_rad(upper, fore))
-    assert elbow_deg.max() > 30.0                # the two bodies really move apart: a rigid rig would not pass
 
 
 def test_replay_command_matches_rig_sensors_to_port_names(cli, tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import threading
 import time
 
-from viz.run import FramePacer
+from imurig.viz.run import FramePacer
 
 
 def test_wakes_when_data_arrive_not_on_a_fixed_grid():

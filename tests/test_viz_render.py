@@ -7,38 +7,37 @@ import colorsys
 import numpy as np
 import pytest
 
+from _view_helpers import replay_view as make_replay_view
 from conftest import BUNDLED_LOG
-from drivers.capture import open_capture
-from drivers.protocols import make_decoder
-from drivers.replay import ReplayClock
+from imurig.drivers.capture import open_capture
+from imurig.drivers.protocols import make_decoder
 
 SIZE = (480, 360)
 
 
 @pytest.fixture
 def replay_view():
-    from viz.scene import new_plotter
-    from viz.sources import ReplaySource
-    from viz.view import RibbonView, ViewOptions
+    from imurig.viz.scene import new_plotter
 
     made = []
 
-    def make(**options):
-        cap = open_capture(BUNDLED_LOG)
-        clock = ReplayClock(1.0, paused=True)
-        source = ReplaySource(cap, lambda: make_decoder("xsens", sensor_id=cap.port), clock)
+    def make(rig=None, setups=None, **options):
         plotter = new_plotter(True, SIZE)
-        view = RibbonView(plotter, source, ViewOptions(frozen_budget=1_000_000, **options), clock=clock)
         made.append(plotter)
-        return view, source
+        return make_replay_view(plotter, BUNDLED_LOG, rig=rig, setups=setups, frozen_budget=1_000_000, **options)
 
     yield make
     for p in made:
         p.close()
 
 
-def frame_at(view, source, t_s):
-    view.seek(t_s)
+def trail(view):
+    """The one traced point's sweep of a pointer view."""
+    return next(iter(view.rig_scene.sweeps.values()))
+
+
+def frame_at(view, stream, t_s):
+    stream.seek(t_s)
     view.step()
     view.plotter.camera_position = [(0.6, -4.4, 1.9), (0, 0, 0), (0, 0, 1)]
     return view.image().astype(int)
@@ -82,8 +81,7 @@ def test_ribbon_shows_its_colour_map_where_its_samples_are(replay_view):
     ring's time (old rings purple-blue, new ones green-yellow), for most rings (some are hidden by others)."""
     view, source = replay_view()
     img = frame_at(view, source, 120.0)
-    body = next(iter(view.bodies.values()))
-    sweep = body.sweep
+    sweep = trail(view)
     verts = np.vstack([sweep.frozen_vertices(), sweep.recent_vertices()]).astype(float)
     values = np.concatenate([np.asarray(sweep.frozen.point_data["value"]),
                              np.asarray(sweep.recent.point_data["value"])])[0::2]
@@ -111,8 +109,8 @@ def test_ribbon_shows_its_colour_map_where_its_samples_are(replay_view):
 
 
 def test_hud_reports_rate_health_and_time(replay_view):
-    view, source = replay_view()
-    view.seek(100.0)
+    view, stream = replay_view()
+    stream.seek(100.0)
     view.step()
     hud = view.hud_text()
     assert "285.7 Hz" in hud                                      # BROAD 07 runs at 285.714 Hz
@@ -121,12 +119,12 @@ def test_hud_reports_rate_health_and_time(replay_view):
 
 
 def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):
-    from drivers.capture import decode_capture
+    from imurig.drivers.capture import decode_capture
 
-    view, source = replay_view(colour="speed")
-    view.seek(30.0)
+    view, stream = replay_view(colour="speed")
+    stream.seek(30.0)
     view.step()
-    sweep = next(iter(view.bodies.values())).sweep
+    sweep = trail(view)
     n = sweep.n_samples
     cap = open_capture(BUNDLED_LOG)
     gyro = np.array([s.gyro_rad_s for s in decode_capture(cap, make_decoder("xsens"))][:n])
@@ -134,44 +132,41 @@ def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):
     np.testing.assert_allclose(newest, np.degrees(np.linalg.norm(gyro[n - sweep.n_recent:], axis=1)), rtol=1e-5)
 
 
-def test_reference_error_matches_the_batch_integrator_against_broad():
-    """With the BROAD trial the log was made from as reference, the view starts at its first orientation and
+def test_reference_error_matches_the_batch_integrator_against_broad(replay_view):
+    """With the BROAD trial the log was made from as reference, the stream starts at its first orientation and
     its error (HUD and colour) is the angle between the batch causal4 orientation and ``opt_quat``."""
+    from _view_helpers import PARAMS
     from conftest import BROAD
-    from drivers.broad import read_broad
-    from drivers.capture import decode_capture
-    from drivers.sample import samples_to_block
-    from imurig.commands.replay import load_reference
-    from rig import quat
-    from rig.integrate import integrate
-    from viz.scene import new_plotter
-    from viz.sources import ReplaySource
-    from viz.view import RibbonView, ViewOptions
+    from imurig.cli.commands.replay import broad_reference
+    from imurig.drivers.broad import read_broad
+    from imurig.drivers.capture import decode_capture
+    from imurig.drivers.sample import samples_to_block
+    from imurig.rig import quat
+    from imurig.rig.integrate import integrate
+    from imurig.rig.stream import SensorSetup, block_rate_hz
 
     trial_path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
-    reference, q0 = load_reference(str(trial_path))
     cap = open_capture(BUNDLED_LOG)
-    source = ReplaySource(cap, lambda: make_decoder("xsens", sensor_id=cap.port), ReplayClock(1.0, paused=True))
-    plotter = new_plotter(True, SIZE)
-    try:
-        view = RibbonView(plotter, source, ViewOptions(colour="error", reference=reference, q0=q0,
-                                                       frozen_budget=1_000_000))
-        view.seek(90.0)
-        view.step()
-        body = next(iter(view.bodies.values()))
-        n = body.track.samples
-        block = samples_to_block(decode_capture(cap, make_decoder("xsens")))
-        q, _ = integrate(block.t_s[:n], block.gyro_rad_s[:n], method="causal4", q0=q0)
-        opt = read_broad(trial_path).opt_quat[:n]
-        err_deg = np.degrees(quat.angle_between_rad(opt, q))
-        last = np.flatnonzero(np.isfinite(err_deg))[-1]
-        assert abs(body.last_error_deg - err_deg[last]) < 1e-6
-        assert f"error {err_deg[last]:6.2f} deg" in view.hud_text()
-        first = np.flatnonzero(np.isfinite(err_deg))[0]           # tracking starts 2.8 s in, at rest
-        assert err_deg[first] < 1e-6                               # … where the view meets the reference
-        assert 5.0 < err_deg[last] < 90.0                          # gyro-only drift after ~58 s of fast motion
-    finally:
-        plotter.close()
+    block = samples_to_block(decode_capture(cap, make_decoder("xsens")))
+    rate = block_rate_hz(block)
+    reference, q0 = broad_reference(str(trial_path), block, PARAMS, rate)
+    view, stream = replay_view(setups={"ttyUSB0": SensorSetup(q0=q0, rate_hz=rate, reference=reference)},
+                               colour="error")
+    stream.seek(90.0)
+    view.step()
+    st = view.status[0]
+    n = st.samples
+    q, _ = integrate(block.t_s[:n], block.gyro_rad_s[:n], method="causal4", q0=q0, nominal_dt_s=1 / rate)
+    opt = read_broad(trial_path).opt_quat[:n]
+    err_deg = np.degrees(quat.angle_between_rad(opt, q))
+    last = np.flatnonzero(np.isfinite(err_deg))[-1]
+    assert abs(st.error_deg - err_deg[last]) < 1e-6
+    assert f"error {err_deg[last]:6.2f} deg" in view.hud_text()
+    first = np.flatnonzero(np.isfinite(err_deg))[0]           # tracking starts 2.8 s in, at rest
+    assert err_deg[first] < 1e-6                               # … where the stream meets the reference
+    assert 5.0 < err_deg[last] < 90.0                          # gyro-only drift after ~58 s of fast motion
+    drawn = np.asarray(trail(view).recent.point_data["value"])[0:2 * trail(view).n_recent:2]
+    np.testing.assert_allclose(drawn, err_deg[n - trail(view).n_recent:], atol=1e-4)
 
 
 def test_replay_movie_frames_follow_the_replay(cli, tmp_path):
@@ -193,18 +188,18 @@ def test_rig_points_sweep_their_traced_paths(replay_view):
     """With a one-sensor rig (lever arm, mount, a rigid child body) every point of interest sweeps a ribbon whose
     centre line is ``Rig.traced_paths`` of the batch orientations, sample by sample."""
     from conftest import DATA
-    from drivers.capture import decode_capture
-    from drivers.sample import samples_to_block
-    from rig.integrate import integrate
-    from rig.model import load_rig
+    from imurig.drivers.capture import decode_capture
+    from imurig.drivers.sample import samples_to_block
+    from imurig.rig.integrate import integrate
+    from imurig.rig.model import load_rig
 
     rig = load_rig(DATA / "viz" / "stick.toml")
-    view, source = replay_view(rig=rig)
-    view.seek(80.0)
+    view, stream = replay_view(rig=rig)
+    stream.seek(80.0)
     view.step()
-    track = next(iter(view.bodies.values())).track
+    n = view.status[0].samples
     block = samples_to_block(decode_capture(open_capture(BUNDLED_LOG), make_decoder("xsens")))
-    q, _ = integrate(block.t_s[:track.samples], block.gyro_rad_s[:track.samples], method="causal4")
+    q, _ = integrate(block.t_s[:n], block.gyro_rad_s[:n], method="causal4")
     paths = rig.traced_paths(q)
     assert set(view.rig_scene.sweeps) == {"tip", "blade_end"}
     for name, sweep in view.rig_scene.sweeps.items():
@@ -220,21 +215,39 @@ def test_rig_points_sweep_their_traced_paths(replay_view):
 def test_streaming_colour_range_grows_through_round_values(replay_view):
     """While streaming, the time colour range covers every drawn value, steps through 1, 2, 5 × 10^k (each change
     re-maps the trail and re-rasterises the bar's labels) and its labels fall on round steps."""
-    from viz.view import round_ceiling
+    from imurig.viz.view import round_ceiling
 
-    view, source = replay_view()
+    from imurig.rig.model import default_rig
+    from imurig.rig.stream import RigStream, SensorSetup
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView
+
     cap = open_capture(BUNDLED_LOG)
     decoder = make_decoder("xsens", sensor_id=cap.port)
     samples = [s for _, data in cap.chunks[:2000] for s in decoder.feed(data, 0.0)]
     assert len(samples) > 5000                              # ~20 s at the trial's 286 Hz
+
+    class FivePerFrame:                                     # ~60 frames a second
+        status = None
+        i = 0
+
+        def drain(self):
+            self.i += 5
+            return samples[self.i - 5:self.i]
+
+    rig = default_rig("imu")
+    stream = RigStream(rig, {"imu": FivePerFrame()}, setups={"imu": SensorSetup(rate_hz=1 / 0.0035)})
+    plotter = new_plotter(True, SIZE)
+    view = RibbonView(plotter, rig, frames=stream.step)
     tops = []
-    for k in range(0, len(samples), 5):                     # ~60 frames a second
-        view.ingest(samples[k:k + 5])
+    for k in range(0, len(samples), 5):
+        view.step()
         top = view._lut.scalar_range[1]
         drawn = samples[min(k + 5, len(samples)) - 1].t_s - samples[0].t_s
         assert top >= drawn
         if not tops or top != tops[-1]:
             tops.append(top)
+    plotter.close()
     assert all(top == round_ceiling(top) for top in tops)
     assert len(tops) <= 3 * 5                               # from ms to ~20 s: under five decades
     assert tops[-1] < 2.5 * (samples[-1].t_s - samples[0].t_s)

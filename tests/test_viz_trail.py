@@ -1,19 +1,19 @@
-"""The streaming trail and the view's integrator and replay source, against the batch results on real data."""
+"""The streaming trail and the replay source, against the batch results on real data."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from conftest import BUNDLED_LOG
-from drivers.capture import decode_capture, open_capture
-from drivers.protocols import make_decoder
-from drivers.sample import samples_to_block
-from rig.integrate import integrate, integrate_zoh
-from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, quat_to_matrices, ribbon_profile
-from drivers.replay import ReplayClock
-from viz.sources import ReplaySource
-from viz.stream import SensorTrack
-from viz.trail import StreamingSweep, decimate_indices
+from imurig.drivers.capture import decode_capture, open_capture
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.sample import samples_to_block
+from imurig.rig.integrate import integrate_zoh
+from imurig.rig.quat import as_matrix as quat_to_matrices
+from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile
+from imurig.drivers.replay import ReplayClock
+from imurig.drivers.sources import ReplaySource
+from imurig.viz.trail import StreamingSweep, decimate_indices
 
 
 @pytest.fixture(scope="module")
@@ -23,48 +23,6 @@ def broad07():
     block = samples_to_block(decode_capture(cap, make_decoder("xsens", sensor_id=cap.port)))
     q, _ = integrate_zoh(block.t_s, block.gyro_rad_s)
     return block.t_s, block.gyro_rad_s, q
-
-
-def test_sensor_track_in_any_split_equals_the_batch_integrator(broad07):
-    """The view integrates frame by frame; split anyhow, it gives the batch causal4 orientations."""
-    t, w, _ = broad07
-    cap = open_capture(BUNDLED_LOG)
-    samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))[:20000]
-    q_batch, _ = integrate(t[:20000], w[:20000], method="causal4")
-    track = SensorTrack(cap.port, method="causal4")
-    edges = [0, 1, 2, 17, 1000, 1001, 15000, 20000]
-    out = [track.ingest(samples[a:b]) for a, b in zip(edges[:-1], edges[1:])]
-    np.testing.assert_allclose(np.concatenate([o[0] for o in out]), t[:20000])
-    np.testing.assert_allclose(np.vstack([o[1] for o in out]), q_batch, atol=1e-12)
-    np.testing.assert_allclose(np.concatenate([o[2] for o in out]), np.linalg.norm(w[:20000], axis=1))
-    assert track.gaps == 0 and track.dropped == 0
-    assert abs(track.sample_rate_hz - 1 / 0.0035) < 1e-6
-
-
-def test_sensor_track_subtracts_the_bias_like_the_batch(broad07):
-    """With the bias of the log's first rest phase (BROAD trials start at rest), as ``replay --bias auto``."""
-    from rig.bias import estimate_bias
-
-    t, w, _ = broad07
-    bias = estimate_bias(t, w).bias_rad_s
-    assert 0 < np.linalg.norm(bias) < 0.05
-    cap = open_capture(BUNDLED_LOG)
-    samples = decode_capture(cap, make_decoder("xsens", sensor_id=cap.port))[:8000]
-    track = SensorTrack(cap.port, bias_rad_s=bias)
-    q = np.vstack([track.ingest(samples[a:a + 999])[1] for a in range(0, 8000, 999)])
-    q_batch, _ = integrate(t[:8000], w[:8000], method="causal4", bias_rad_s=bias)
-    np.testing.assert_allclose(q, q_batch, atol=1e-12)
-
-
-def test_sensor_track_drops_late_samples_and_counts_gaps():
-    from drivers.sample import Sample
-
-    track = SensorTrack("imu", method="zoh")
-    times = [0.0, 0.01, 0.02, 0.015, 0.03, 0.04, 0.10, 0.11]
-    t, q, _ = track.ingest([Sample("imu", ti, gyro_rad_s=(0.0, 0.0, 1.0)) for ti in times])
-    assert t.tolist() == [0.0, 0.01, 0.02, 0.03, 0.04, 0.10, 0.11]
-    assert track.dropped == 1 and track.gaps == 1
-    np.testing.assert_allclose(q[-1], [np.cos(0.055), 0, 0, np.sin(0.055)], atol=1e-12)   # 0.11 rad about z
 
 
 def ribbon_inputs(q):

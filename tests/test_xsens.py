@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import DATA
-from drivers.sample import FLAG_SATURATED
-from drivers.xsens import XsensDecoder, build_message, checksum_ok, parse_mtdata2, XDI_PACKET_COUNTER
+from imurig.drivers.sample import FLAG_SATURATED
+from imurig.drivers.xsens import XsensDecoder, build_message, checksum_ok, parse_mtdata2, XDI_PACKET_COUNTER
 
 XSENS = DATA / "xsens"
 

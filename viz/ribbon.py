@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig import quat
-from rig.integrate import prefix_product
+from imurig.rig import quat
+from imurig.rig.integrate import prefix_product
 
 BODY_X = np.array([1.0, 0.0, 0.0])
 BODY_Y = np.array([0.0, 1.0, 0.0])
@@ -167,19 +167,11 @@ def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = N
     """
     p = np.asarray(points, dtype=np.float64)
     t = path_tangents(p, closed=closed)
-    n0 = _perpendicular(t[0]) if normal0 is None else np.asarray(normal0, dtype=np.float64)
-    n0 = n0 - np.dot(n0, t[0]) * t[0]
-    n0 /= np.linalg.norm(n0)
-    steps = minimal_rotations(t[:-1], t[1:])
-    q = np.empty((len(p), 4))
-    q[0] = quat.IDENTITY
-    if len(p) > 1:
-        # n_k = m_{k-1} ⊗ … ⊗ m_0 applied to n_0: new steps multiply on the left, so scan the conjugates.
-        q[1:] = quat.normalize(quat.conjugate(prefix_product(quat.conjugate(steps))))
-    normals = quat.rotate(q, np.broadcast_to(n0, (len(p), 3)))
+    normals = transport_normals(t, first_normal(t[0], normal0))
     if closed and correct_holonomy and len(p) > 2:
         wrap = minimal_rotations(t[-1:], t[:1])[0]
         back = quat.rotate(wrap, normals[-1])
+        n0 = normals[0]
         holonomy = np.arctan2(np.dot(np.cross(n0, back), t[0]), np.dot(n0, back))
         seg = np.linalg.norm(np.diff(np.vstack([p, p[:1]]), axis=0), axis=1)
         s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
@@ -187,6 +179,108 @@ def parallel_transport_frames(points: np.ndarray, normal0: np.ndarray | None = N
     normals -= np.sum(normals * t, axis=1, keepdims=True) * t
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     return t, normals, np.cross(t, normals)
+
+
+def first_normal(t0: np.ndarray, normal0: np.ndarray | None = None) -> np.ndarray:
+    """The first normal of a transported frame: ``normal0`` made perpendicular to the unit tangent ``t0`` (default:
+    any perpendicular)."""
+    n0 = _perpendicular(t0) if normal0 is None else np.asarray(normal0, dtype=np.float64)
+    n0 = n0 - np.dot(n0, t0) * t0
+    norm = np.linalg.norm(n0)
+    return n0 / norm if norm > 1e-12 else _perpendicular(t0)
+
+
+def transport_normals(tangents: np.ndarray, n0: np.ndarray, t_before: np.ndarray | None = None) -> np.ndarray:
+    """Normals (N, 3) carried along unit ``tangents`` (N, 3) by the minimal rotation between consecutive ones (the
+    discrete parallel transport), all steps at once and composed by a prefix product.
+
+    ``n0`` is the normal at ``tangents[0]``; or, with ``t_before`` (the tangent before the block, of a longer path
+    drawn in pieces), the normal there, carried to ``tangents[0]`` by the first step.
+    """
+    t = np.asarray(tangents, dtype=np.float64)
+    if t_before is not None:
+        t = np.vstack([t_before, t])
+    steps = minimal_rotations(t[:-1], t[1:])
+    q = np.empty((len(t), 4))
+    q[0] = quat.IDENTITY
+    if len(t) > 1:
+        # n_k = m_{k-1} ⊗ … ⊗ m_0 applied to n_0: new steps multiply on the left, so scan the conjugates.
+        q[1:] = quat.normalize(quat.conjugate(prefix_product(quat.conjugate(steps))))
+    normals = quat.rotate(q, np.broadcast_to(n0, (len(t), 3)))
+    return normals[1:] if t_before is not None else normals
+
+
+class StreamingTransport:
+    """Parallel-transport frames of a path that grows, block by block: the streaming twin of
+    :func:`parallel_transport_frames` on an open path (equal to it, to rounding, at every point but the last).
+
+    A point's tangent is the central difference of its neighbours, so its frame comes once the next point is known:
+    :meth:`push` returns the points completed so far (one late) with their frames. Where the path stands still the
+    last tangent is carried on; points before the first defined tangent wait for it (the batch fills them back
+    with it). ``normal0``: the first normal, as in the batch form.
+    """
+
+    def __init__(self, normal0: np.ndarray | None = None) -> None:
+        self.normal0 = normal0
+        self._prev: np.ndarray | None = None      # the point before the waiting ones (central differences)
+        self._waiting = np.zeros((0, 3))          # points whose tangent needs the next point (or a defined one)
+        self._t: np.ndarray | None = None         # the last tangent, and its normal
+        self._n: np.ndarray | None = None
+
+    def continue_from(self, point: np.ndarray, tangent: np.ndarray, normal: np.ndarray) -> None:
+        """Go on after a path drawn otherwise (the batch form): its last point, tangent and normal."""
+        self._prev = np.asarray(point, dtype=np.float64)
+        self._waiting = np.zeros((0, 3))
+        self._t, self._n = np.asarray(tangent, dtype=np.float64), np.asarray(normal, dtype=np.float64)
+
+    def push(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add points (K, 3); returns ``(points, frames)`` completed by them: (J, 3) and (J, 3, 3) with columns
+        ``[t, n, b]`` (:func:`frames_to_matrices`)."""
+        p = np.vstack([self._waiting, np.asarray(points, dtype=np.float64).reshape(-1, 3)])
+        ext = p if self._prev is None else np.vstack([self._prev[None], p])
+        off = 0 if self._prev is None else 1
+        done = len(p) - 1                           # every point with a next one
+        if done <= 0:
+            self._waiting = p
+            return np.zeros((0, 3)), np.zeros((0, 3, 3))
+        idx = np.arange(done) + off
+        lower = np.maximum(idx - 1, 0)              # the path's first point: one-sided
+        d = ext[idx + 1] - ext[lower]
+        norm = np.linalg.norm(d, axis=1)
+        ok = norm > 1e-15
+        t = np.empty_like(d)
+        t[ok] = d[ok] / norm[ok][:, None]
+        last = np.maximum.accumulate(np.where(ok, np.arange(done), -1))
+        have = last >= 0
+        t[have] = t[last[have]]
+        if self._t is not None:
+            t[~have] = self._t
+            have[:] = True
+        elif not have.any():                        # nothing defined yet: keep waiting
+            self._waiting = p
+            return np.zeros((0, 3)), np.zeros((0, 3, 3))
+        else:
+            t[~have] = t[np.flatnonzero(have)[0]]   # filled back, as the batch does
+        if self._n is None:
+            n = transport_normals(t, first_normal(t[0], self.normal0))
+        else:
+            n = transport_normals(t, self._n, t_before=self._t)
+        n -= np.sum(n * t, axis=1, keepdims=True) * t
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        self._t, self._n = t[-1], n[-1]
+        self._prev = p[done - 1]
+        self._waiting = p[done:]
+        return p[:done], frames_to_matrices(t, n, np.cross(t, n))
+
+
+def is_closed_path(points: np.ndarray, tolerance: float = 0.02) -> bool:
+    """True when a path (N, 3) ends where it starts: within ``tolerance`` of its extent (the largest distance of
+    a point from the mean), and at least 16 points long."""
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) < 16:
+        return False
+    extent = float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)))
+    return extent > 0 and float(np.linalg.norm(p[-1] - p[0])) <= tolerance * extent
 
 
 def rotate_about(v: np.ndarray, axis: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
@@ -200,13 +294,6 @@ def rotate_about(v: np.ndarray, axis: np.ndarray, angle_rad: np.ndarray) -> np.n
 def frames_to_matrices(tangents: np.ndarray, normals: np.ndarray, binormals: np.ndarray) -> np.ndarray:
     """(N, 3, 3) frames with columns ``[t, n, b]`` (frame x along the path, y the normal, z the binormal)."""
     return np.stack([tangents, normals, binormals], axis=-1)
-
-
-def quat_to_matrices(q_ref_body: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of ``q_ref_body`` (columns: body axes in the reference frame)."""
-    q = np.asarray(q_ref_body, dtype=np.float64)
-    cols = [quat.rotate(q, np.broadcast_to(e, (len(q), 3))) for e in np.eye(3)]
-    return np.stack(cols, axis=-1)
 
 
 def ribbon_normals(vertices: np.ndarray) -> np.ndarray:

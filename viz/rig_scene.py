@@ -1,175 +1,273 @@
-"""A rig in the view: every point of interest sweeps its own ribbon, every body shows its frame, bones join the
-joints.
+"""A rig in the view: every point of interest sweeps its own ribbon (or tube), every body shows its frame, bones
+join the joints, labels name the points and the bodies. It draws pose frames (``imurig.rig.stream.PoseFrame``);
+it poses nothing itself.
 
-Poses come from ``rig.model.Rig.world_poses``. A rig with one sensor is posed sample by sample. With several
-sensors, each sample comes with its time on the host clock (``drivers.clockmap``: every device has its own clock),
-and the rig is posed at every sample of its first sensor (the *lead*): the other sensors' orientations are
-slerped to that time. A lead sample is posed once every other sensor has a sample at or after it; a sensor that
-lags more than :data:`MAX_LAG_S` behind the lead (stopped, unplugged, not started) is held at its newest
-orientation (identity before its first sample), so the view never stalls on one lost sensor; those poses are
-counted in ``held_poses``.
+Three layouts, by what the rig is:
+
+- the one-sensor *pointer* (``imurig.rig.model.default_rig``: one body, one point on its x axis) is the classic
+  view: body axes as long as the pointer, a ball at its tip, inside its sphere of reach;
+- *pointers* (``pointers_rig``: several root bodies, each a pointer): the same, one sphere per sensor; pointers
+  that share a pivot are drawn side by side (a display offset, across the fixed camera's view: the poses are not
+  changed, only where they are drawn);
+- any other rig: no sphere (it means nothing for a rig), a floor grid under the rig's reach with its cell size
+  written at a corner, bones, and body frames a third of the rig's reach long.
+
+With ``paths`` containing ``parallel``, each traced point also sweeps its position path as a parallel-transport
+ribbon (``viz.ribbon.StreamingTransport``; a still's closed path gets the closed-loop correction), drawn beside the
+frame-driven one, a little farther from its body's joint: it starts across the same way, and the angle between the
+two is the body's twist that the path alone does not explain.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from rig import quat
-from viz import scene
-from viz.ribbon import ribbon_profile
-from viz.trail import StreamingSweep
+from imurig.viz import scene
+from imurig.viz.colour import point_colour
+from imurig.viz.ribbon import (StreamingTransport, frames_to_matrices, is_closed_path, parallel_transport_frames,
+                               ribbon_profile, tube_profile)
+from imurig.viz.trail import DEFAULT_MAX_STEP, StreamingSweep
 
-#: longest wait (s, host clock) for a sensor's samples before the lead's are posed with its newest orientation
-MAX_LAG_S = 0.5
-
-
-class _Pending:
-    """One sensor's orientations not yet posed (times on the host clock, s)."""
-
-    def __init__(self) -> None:
-        self.t = np.zeros(0)
-        self.q = np.zeros((0, 4))
-        self.values = np.zeros(0)
-        self.last_t = -np.inf
-
-    def add(self, t: np.ndarray, q: np.ndarray, values: np.ndarray) -> None:
-        # The live clock map may step back a little as it learns the offset: keep the time line monotonic.
-        t = np.maximum.accumulate(np.maximum(t, self.last_t))
-        self.last_t = float(t[-1])
-        self.t = np.concatenate([self.t, t])
-        self.q = np.concatenate([self.q, q])
-        self.values = np.concatenate([self.values, values])
-
-    def keep_from(self, k: int) -> None:
-        self.t, self.q, self.values = self.t[k:], self.q[k:], self.values[k:]
-
-    def at(self, t: np.ndarray) -> np.ndarray:
-        """Orientations (M, 4) slerped to times ``t``, held at the ends."""
-        if len(self.t) == 1:
-            return np.repeat(self.q, len(t), axis=0)
-        t = np.clip(t, self.t[0], self.t[-1])
-        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
-        dt = self.t[k + 1] - self.t[k]
-        u = np.where(dt > 0, (t - self.t[k]) / np.where(dt > 0, dt, 1.0), 1.0)
-        return quat.slerp(self.q[k], self.q[k + 1], u)
+#: how much farther from its body's joint the parallel-transport ribbon is drawn than the point itself
+PATH_OFFSET = 0.08
+PATH_COLOUR = "#9aa7b8"
+LABEL_COLOUR = "#1b2733"
 
 
 def rig_reach(rig) -> tuple[np.ndarray, float]:
     """Centre (the first root's joint, m) and radius (the farthest point of interest or joint along its chain)."""
-    reach: dict[str, float] = {}
-    radius = 0.0
+    reach = _tree_reach(rig)
+    root = rig.bodies[0]
+    return np.asarray(root.lever_arm_m, dtype=np.float64), max(reach[root.name], 1e-3)
+
+
+def _tree_reach(rig) -> dict[str, float]:
+    """For each root body: how far (m) its tree reaches from its joint; the other bodies' entries are the distance
+    of their joint from their root's."""
+    base: dict[str, float] = {}
+    root_of: dict[str, str] = {}
+    out: dict[str, float] = {}
     for b in rig.bodies:
-        base = 0.0 if b.parent is None else reach[b.parent] + float(np.linalg.norm(b.lever_arm_m))
-        reach[b.name] = base
-        radius = max(radius, base, *(base + float(np.linalg.norm(p)) for p in b.points.values()))
-    return np.asarray(rig.bodies[0].lever_arm_m, dtype=np.float64), max(radius, 1e-3)
+        if b.parent is None:
+            base[b.name], root_of[b.name] = 0.0, b.name
+        else:
+            base[b.name] = base[b.parent] + float(np.linalg.norm(b.lever_arm_m))
+            root_of[b.name] = root_of[b.parent]
+        far = max([base[b.name], *(base[b.name] + float(np.linalg.norm(p)) for p in b.points.values())])
+        r = root_of[b.name]
+        out[r] = max(out.get(r, 0.0), far)
+    return out
+
+
+def is_pointer(rig) -> bool:
+    """One body with one point, on its x axis, pivoting at the origin: the pointer view."""
+    return len(rig.bodies) == 1 and _pointer_body(rig.bodies[0]) and bool(np.allclose(rig.bodies[0].lever_arm_m, 0))
+
+
+def is_pointers(rig) -> bool:
+    """Every body a root with one point on its x axis (pointers_rig): one sphere of reach each."""
+    return all(b.parent is None and _pointer_body(b) for b in rig.bodies)
+
+
+def _pointer_body(b) -> bool:
+    if len(b.points) != 1:
+        return False
+    p = next(iter(b.points.values()))
+    return bool(p[0] > 0 and np.allclose(p[1:], 0.0))
+
+
+#: pointers drawn side by side stand this many reaches apart
+POINTER_SPACING = 2.6
+
+
+def display_offsets(rig) -> dict[str, np.ndarray]:
+    """Where each body is drawn relative to where it is posed (m): pointers that share a pivot side by side along
+    the fixed camera's horizontal, :data:`POINTER_SPACING` reaches apart; nothing moved otherwise."""
+    zero = {b.name: np.zeros(3) for b in rig.bodies}
+    if not is_pointers(rig) or len(rig.bodies) < 2:
+        return zero
+    pivots = np.array([b.lever_arm_m for b in rig.bodies], dtype=np.float64)
+    if np.ptp(pivots, axis=0).max() > 1e-9:
+        return zero
+    eye = np.asarray(scene.FIXED_CAMERA[0], dtype=np.float64)
+    right = np.cross([0.0, 0.0, 1.0], eye)          # the screen's right, looking from eye at the centre
+    right /= np.linalg.norm(right)
+    reach = max(_tree_reach(rig).values())
+    n = len(rig.bodies)
+    return {b.name: (i - 0.5 * (n - 1)) * POINTER_SPACING * reach * right for i, b in enumerate(rig.bodies)}
+
+
+def scene_extent(rig, offsets: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, float, float]:
+    """``(centre, radius, reach)``: the sphere (m) that holds everything the rig can reach, drawn with ``offsets``
+    (the camera frames it), and the reach of one of its trees (ribbon widths and axes are shares of it)."""
+    trees = _tree_reach(rig)
+    roots = [b for b in rig.bodies if b.parent is None]
+    offsets = offsets or {}
+    joints = np.array([np.asarray(b.lever_arm_m, dtype=np.float64) + offsets.get(b.name, 0.0) for b in roots])
+    centre = 0.5 * (joints.min(axis=0) + joints.max(axis=0))
+    radius = max(float(np.linalg.norm(j - centre)) + trees[b.name] for j, b in zip(joints, roots))
+    return centre, max(radius, 1e-3), max(max(trees.values()), 1e-3)
 
 
 class RigScene:
     """Ribbons of a rig's traced points and the frames of its bodies, in a plotter.
 
-    ``style`` are the ``add_mesh`` keywords of the trails (the view's colour map); ``lut`` the shared lookup
-    table. Ribbon width and axis length scale with the rig's reach.
+    ``style`` are the ``add_mesh`` keywords of the trails; each trail is painted by ``paint[point]`` (a
+    ``viz.colour.Painter``, set by the view), the parallel-transport ones by ``path_paint``. ``width`` (ribbon) and
+    ``tube_radius`` (with ``tube``) are shares of the rig's reach (the pointer's length). ``labels``: name each
+    point and body in the scene. ``paths``: ``frame`` (the frame-driven ribbons) and/or ``parallel``. ``still``: the
+    first block drawn is a whole path (a screenshot), so a closed one gets the closed-loop correction.
     """
 
-    def __init__(self, plotter, rig, lut, style: dict, recent_capacity: int, frozen_budget: int):
+    def __init__(self, plotter, rig, style: dict, recent_capacity: int, frozen_budget: int, *,
+                 width: float = 0.06, tube: bool = False, tube_radius: float = 0.03, lean: bool = False,
+                 paint: dict | None = None, path_paint=None, labels: bool = True,
+                 paths: tuple[str, ...] = ("frame",), still: bool = False):
         import pyvista as pv
 
         self.rig = rig
         self.plotter = plotter
-        self.centre, self.radius = rig_reach(rig)
-        self.single = len(rig.sensors) == 1
-        self.newest: dict[str, np.ndarray] = {}
-        self.lead = rig.sensors[0]
-        self.pending = {s: _Pending() for s in rig.sensors}
-        self.held_poses = 0        # lead samples posed with a lagging sensor held at its newest orientation
-        width = 0.06 * self.radius
+        self.pointer = is_pointer(rig)
+        self.pointers = is_pointers(rig)
+        self.offsets = display_offsets(rig)
+        self.centre, self.radius, self.reach = scene_extent(rig, self.offsets)
+        self.still = still
+        self.closed_paths: set[str] = set()      # points whose (still) path closed: the loop correction was applied
         self.sweeps: dict[str, StreamingSweep] = {}
+        self.path_sweeps: dict[str, StreamingSweep] = {}
+        self.transports: dict[str, StreamingTransport] = {}
         self.actors = []
         self.point_body: dict[str, tuple[str, np.ndarray]] = {}
+        self.point_colours: dict[str, np.ndarray] = {}
+        paint = paint or {}
+        r = self.reach
+        k = 0
         for b in rig.bodies:
             for name, p in b.points.items():
-                sweep = StreamingSweep(ribbon_profile(width), recent_capacity=recent_capacity,
-                                       frozen_budget=frozen_budget, max_step=0.03 * self.radius)
-                self.sweeps[name] = sweep
                 self.point_body[name] = (b.name, np.asarray(p, dtype=np.float64))
-                for i, mesh in enumerate((sweep.frozen, sweep.recent)):
-                    a = plotter.add_mesh(mesh, name=f"rig_{name}_{i}", **style)
-                    a.mapper.lookup_table = lut
-                    a.prop.backface_culling = False
-                    self.actors.append(a)
+                self.point_colours[name] = point_colour(k)
+                k += 1
+                if "frame" in paths:
+                    self.sweeps[name] = self._sweep(tube, width, tube_radius, recent_capacity, frozen_budget)
+                    if name in paint:
+                        self.sweeps[name].paint = paint[name]
+                    self._add_sweep(f"rig_{name}", self.sweeps[name], style, lean)
+                if "parallel" in paths:
+                    sweep = self._sweep(False, 0.4 * width, tube_radius, recent_capacity, frozen_budget)
+                    if path_paint is not None:
+                        sweep.paint = path_paint
+                    self.path_sweeps[name] = sweep
+                    self._add_sweep(f"path_{name}", sweep, style, lean)
+        axis_length = r if self.pointers else 0.35 * r
         self.body_actors: dict[str, list] = {}
         for b in rig.bodies:
-            self.body_actors[b.name] = [
-                plotter.add_mesh(mesh, color=colour, ambient=0.3, name=f"rig_axis_{b.name}_{k}")
-                for k, (mesh, colour) in enumerate(scene.body_frame_meshes(0.35 * self.radius))]
+            # a pointer's tip ball is part of its body's frame: one actor, moved by the body's pose
+            tip = next(iter(b.points.values())) if self.pointers and b.points else None
+            mesh = scene.body_frame_mesh(axis_length, tip=tip, tip_radius=0.035 * r)
+            actor = plotter.add_mesh(mesh, scalars="rgb", rgb=True, ambient=0.3, specular=0.4,
+                                     name=f"rig_frame_{b.name}", show_scalar_bar=False)
+            actor.user_matrix = scene.pose_matrix(np.eye(3), b.lever_arm_m + self.offsets[b.name])
+            self.body_actors[b.name] = [actor]
         # Bones: parent joint -> joint for every body, and body joint -> each of its points of interest.
-        self._segments = [(b.parent, b.name, None) for b in rig.bodies]
-        self._segments += [(b.name, b.name, p) for b in rig.bodies for p in b.points.values()]
-        k = len(self._segments)
-        self.bones = pv.PolyData(np.zeros((2 * k, 3), dtype=np.float32),
-                                 lines=np.concatenate([[2, 2 * i, 2 * i + 1] for i in range(k)]))
-        plotter.add_mesh(self.bones, color="#3a4656", line_width=4, name="rig_bones", lighting=False)
+        self._segments = [] if self.pointers else [(b.parent, b.name, None) for b in rig.bodies]
+        if not self.pointers:
+            self._segments += [(b.name, b.name, p) for b in rig.bodies for p in b.points.values()]
+        n_seg = max(1, len(self._segments))
+        self.bones = pv.PolyData(np.zeros((2 * n_seg, 3), dtype=np.float32),
+                                 lines=np.concatenate([[2, 2 * i, 2 * i + 1] for i in range(n_seg)]))
+        if self._segments:
+            plotter.add_mesh(self.bones, color="#3a4656", line_width=4, name="rig_bones", lighting=False)
+        self.labels = _Labels(plotter, self._label_texts()) if labels else None
+        # where a body's name goes, in its frame: halfway to its first point, or to its first child's joint
+        self._bone_middle = {}
+        for b in rig.bodies:
+            ends = [np.asarray(c.lever_arm_m, dtype=np.float64) for c in rig.bodies if c.parent == b.name]
+            ends += [np.asarray(p, dtype=np.float64) for p in b.points.values()]
+            self._bone_middle[b.name] = 0.5 * ends[0] if ends else np.zeros(3)
+        self.newest: dict[str, np.ndarray] = {}       # body -> newest T_world_body
 
-    def sensor_key(self, sensor_id: str) -> str | None:
-        """The rig's sensor a sample's sensor id drives (any id, for a one-sensor rig), or None."""
-        if self.single:
-            return self.rig.sensors[0]
-        return sensor_id if sensor_id in self.rig.sensors else None
+    # ------------------------------------------------------------------ set-up
+    def _sweep(self, tube, width, tube_radius, recent_capacity, frozen_budget) -> StreamingSweep:
+        r = self.reach
+        if tube:
+            profile = tube_profile(tube_radius * r, sides=10)
+            return StreamingSweep(profile, closed=True, normals_profile=profile / (tube_radius * r),
+                                  recent_capacity=recent_capacity, frozen_budget=frozen_budget)
+        return StreamingSweep(ribbon_profile(width * r), recent_capacity=recent_capacity, frozen_budget=frozen_budget,
+                              max_step=DEFAULT_MAX_STEP * r)
 
-    def append(self, sensor_id: str, q_ref_sensor: np.ndarray, values: np.ndarray,
-               t_host_s: np.ndarray | None = None) -> None:
-        """New orientations (K, 4) of one sensor with their colour values (K,); a rig with several sensors also
-        needs their times on the host clock ``t_host_s`` (K,) s and is drawn by :meth:`end_frame`."""
-        key = self.sensor_key(sensor_id)
-        if key is None or not len(q_ref_sensor):
-            return
-        self.newest[key] = q_ref_sensor[-1]
-        if self.single:
-            self._draw(self.rig.world_poses(q_ref_sensor), values)
-            return
-        if t_host_s is None:
-            raise ValueError("a rig with several sensors needs each sample's host time")
-        self.pending[key].add(np.asarray(t_host_s, dtype=np.float64), q_ref_sensor, values)
+    def _add_sweep(self, name: str, sweep: StreamingSweep, style: dict, lean: bool) -> None:
+        for i, mesh in enumerate((sweep.frozen, sweep.recent)):
+            a = self.plotter.add_mesh(mesh, name=f"{name}_{i}", **style)
+            # The mesh straight into its mapper: pyvista puts a Python filter (active scalars) between them that runs
+            # on every change of the trail, ~1 ms a frame; the mapper already reads the "rgb" colours. Gouraud
+            # shading with the trail's own normals (the design's frames, not normals VTK would pick).
+            a.mapper.SetInputData(mesh)
+            a.prop.interpolation = "gouraud"
+            a.prop.backface_culling = False
+            if lean:
+                a.prop.lighting = False
+            self.actors.append(a)
 
-    def end_frame(self) -> None:
-        """Several sensors: pose the rig at every lead sample the others cover (see the module docstring)."""
-        if self.single:
-            return
-        lead = self.pending[self.lead]
-        others = [s for s in self.rig.sensors if s != self.lead]
-        if not len(lead.t):
-            return
-        limit = lead.t[-1] - MAX_LAG_S
-        covered = min((self.pending[s].t[-1] if len(self.pending[s].t) else -np.inf) for s in others)
-        n = int(np.searchsorted(lead.t, max(covered, limit), side="right"))
-        if n == 0:
-            return
-        t = lead.t[:n]
-        series = {self.lead: lead.q[:n]}
-        for s in others:
-            p = self.pending[s]
-            if len(p.t):
-                series[s] = p.at(t)
-                self.held_poses += int(np.count_nonzero(t > p.t[-1]))
-            else:                 # nothing from it yet (or ever): its newest orientation, identity before any
-                q_hold = self.newest.get(s, np.array([1.0, 0.0, 0.0, 0.0]))
-                series[s] = np.repeat(q_hold[None], n, axis=0)
-                self.held_poses += n
-        self._draw(self.rig.world_poses(series), lead.values[:n])
-        lead.keep_from(n)
-        for s in others:     # keep the last orientation at or before the newest posed time, for the next slerp
-            p = self.pending[s]
-            if len(p.t):
-                p.keep_from(max(0, int(np.searchsorted(p.t, t[-1], side="right")) - 1))
-
-    def _draw(self, poses: dict[str, np.ndarray], values: np.ndarray) -> None:
-        for name, (body, p) in self.point_body.items():
-            t = poses[body]
-            centres = t[:, :3, :3] @ p + t[:, :3, 3]
-            self.sweeps[name].append(centres, t[:, :3, :3], values)
+    def _label_texts(self) -> dict[str, str]:
+        """key -> text: ``point:NAME`` at each traced point, ``body:NAME`` at each body's joint. A pointer's tip is
+        named by its sensor (its body and point names are made up), a rig's by the point's name."""
+        out = {}
+        if self.pointers:
+            for name, (body, _) in self.point_body.items():
+                out[f"point:{name}"] = self.rig.body(body).sensor or body
+            return out
+        for name in self.point_body:
+            out[f"point:{name}"] = name
         for b in self.rig.bodies:
+            out[f"body:{b.name}"] = b.name + (f" ({b.sensor})" if b.sensor else "")
+        return out
+
+    def add_surroundings(self, shell: bool) -> None:
+        """Spheres of reach for pointers (one per pivot; ``shell``: shaded inside), else a floor grid under the rig
+        with its cell size written at a corner."""
+        if self.pointers:
+            for i, b in enumerate(self.rig.bodies):
+                radius = float(np.linalg.norm(next(iter(b.points.values()))))
+                scene.add_reach(self.plotter, radius=radius, shell=shell, centre=b.lever_arm_m + self.offsets[b.name],
+                                tag=str(i))
+            return
+        cell = scene.add_floor(self.plotter, self.centre, self.radius)
+        if self.labels is not None:
+            corner = self.centre + np.array([self.radius, -self.radius, -self.radius])
+            self.labels.add("floor", f"grid {scene.format_length(cell)}", corner, size_scale=0.85)
+
+    # ------------------------------------------------------------------ update
+    @property
+    def n_samples(self) -> int:
+        """Samples appended to the first point's trail."""
+        first = next(iter(self.sweeps.values()), None) or next(iter(self.path_sweeps.values()), None)
+        return first.n_samples if first is not None else 0
+
+    def all_sweeps(self) -> list[StreamingSweep]:
+        return [*self.sweeps.values(), *self.path_sweeps.values()]
+
+    def draw(self, poses: dict[str, np.ndarray], points_m: dict[str, np.ndarray],
+             values: dict[str, np.ndarray], times: np.ndarray | None = None) -> None:
+        """Append K new poses: ``poses`` body -> ``T_world_body`` (K, 4, 4), ``points_m`` point -> (K, 3) m,
+        ``values`` body -> colour scalars (K,) and ``times`` (K,) s; move the body frames, bones and labels to the
+        newest pose."""
+        if any(o.any() for o in self.offsets.values()):
+            poses, points_m = self._displaced(poses, points_m)
+        for name, (body, _) in self.point_body.items():
+            t = poses[body]
+            if name in self.sweeps:
+                self.sweeps[name].append(points_m[name], t[:, :3, :3], values[body], times)
+            if name in self.path_sweeps:
+                self._draw_path(name, points_m[name], t, values[body], times)
+        for b in self.rig.bodies:
+            m = poses[b.name][-1]
+            self.newest[b.name] = m
             for a in self.body_actors[b.name]:
-                a.user_matrix = poses[b.name][-1]
+                a.user_matrix = m
+        if self.labels is not None:
+            self._move_labels(poses, points_m)
+        if not self._segments:
+            return
         bones = np.zeros((2 * len(self._segments), 3))
         for i, (start, end, point) in enumerate(self._segments):
             m = poses[end][-1]
@@ -177,14 +275,119 @@ class RigScene:
             bones[2 * i + 1] = m[:3, 3] if point is None else m[:3, :3] @ point + m[:3, 3]
         self.bones.points = bones.astype(np.float32)
 
+    def _displaced(self, poses, points_m):
+        """Poses and points where they are drawn (:func:`display_offsets`)."""
+        moved = {}
+        for b, m in poses.items():
+            m = m.copy()
+            m[:, :3, 3] += self.offsets[b]
+            moved[b] = m
+        return moved, {n: p + self.offsets[self.point_body[n][0]] for n, p in points_m.items()}
+
+    def _draw_path(self, name: str, points: np.ndarray, poses: np.ndarray, values: np.ndarray,
+                   times: np.ndarray | None) -> None:
+        """The parallel-transport ribbon of a point's path, displaced away from its body's joint by
+        :data:`PATH_OFFSET` of its distance (so that it lies beside the frame-driven ribbon)."""
+        sweep = self.path_sweeps[name]
+        times = np.zeros(len(points)) if times is None else np.asarray(times, dtype=np.float64)
+        across0 = poses[0][:3, 1]                      # start across the way the frame-driven ribbon does
+        if name not in self.transports:
+            self.transports[name] = StreamingTransport(normal0=across0)
+            if self.still and len(points) > 2:         # a whole path at once: the batch form, closed if it is
+                closed = is_closed_path(points)
+                t, n, b = parallel_transport_frames(points, normal0=across0, closed=closed)
+                if closed:
+                    self.closed_paths.add(name)
+                self.transports[name].continue_from(points[-1], t[-1], n[-1])
+                self._append_path(sweep, points, poses, frames_to_matrices(t, n, b), values, times)
+                return
+        done, frames = self.transports[name].push(points)
+        if len(done):
+            # the points completed are the newest ones but the last (each frame comes one point late)
+            k0 = len(points) - 1 - len(done)
+            keep = np.arange(len(done)) + k0
+            joints = np.where(keep[:, None] >= 0, poses[np.maximum(keep, 0)][:, :3, 3], poses[0][:3, 3])
+            self._append_path(sweep, done, None, frames, values[np.maximum(keep, 0)], times[np.maximum(keep, 0)],
+                              joints)
+
+    @staticmethod
+    def _append_path(sweep, points, poses, frames, values, times, joints=None) -> None:
+        if joints is None:
+            joints = poses[:, :3, 3]
+        centres = points + PATH_OFFSET * (points - joints)
+        sweep.append(centres, frames, values, times)
+
+    def _move_labels(self, poses, points_m) -> None:
+        """Points named where they are (a little up and right on the screen), bodies halfway along their bone."""
+        for name in self.point_body:
+            self.labels.move(f"point:{name}", points_m[name][-1])
+        if not self.pointers:
+            for b in self.rig.bodies:
+                m = poses[b.name][-1]
+                self.labels.move(f"body:{b.name}", m[:3, :3] @ self._bone_middle[b.name] + m[:3, 3])
+
     def vertices(self) -> np.ndarray:
-        out = [s.frozen_vertices() for s in self.sweeps.values()] + [s.recent_vertices() for s in self.sweeps.values()]
+        out = [s.frozen_vertices() for s in self.all_sweeps()] + [s.recent_vertices() for s in self.all_sweeps()]
         out = [v for v in out if len(v)]
         return np.vstack(out) if out else np.zeros((0, 3), dtype=np.float32)
 
     def clear(self) -> None:
-        self.newest.clear()
-        self.pending = {s: _Pending() for s in self.rig.sensors}
-        self.held_poses = 0
-        for s in self.sweeps.values():
+        for s in self.all_sweeps():
             s.clear()
+        self.transports.clear()
+
+
+class _Labels:
+    """Names at points of the scene, drawn over it (2D text anchored at a world position: never hidden by the
+    trails or the spheres)."""
+
+    def __init__(self, plotter, texts: dict[str, str], font_size: int = 13) -> None:
+        self.plotter = plotter
+        self.font_size = font_size
+        self.actors: dict[str, object] = {}
+        self.anchors: dict[str, object] = {}
+        self.scales: dict[str, float] = {}
+        for key, text in texts.items():
+            self.add(key, text, np.zeros(3))
+
+    def add(self, key: str, text: str, position, size_scale: float = 1.0) -> None:
+        import vtk
+
+        anchor = vtk.vtkCoordinate()           # the world point; the text sits a few pixels off it
+        anchor.SetCoordinateSystemToWorld()
+        anchor.SetValue(*map(float, position))
+        actor = vtk.vtkTextActor()
+        actor.SetInput(text)
+        prop = actor.GetTextProperty()
+        prop.SetFontSize(max(7, int(round(self.font_size * size_scale))))
+        prop.SetColor(*scene.hex_to_rgb(LABEL_COLOUR))
+        prop.SetBackgroundColor(1.0, 1.0, 1.0)
+        prop.SetBackgroundOpacity(0.7)
+        point = key.startswith("point:")
+        if not point:                          # a body's name: centred on its bone, plain italic
+            prop.SetJustificationToCentered()
+            prop.SetVerticalJustificationToCentered()
+            prop.SetItalic(True)
+            prop.SetBackgroundOpacity(0.0)
+            size_scale *= 0.9
+            prop.SetFontSize(max(7, int(round(self.font_size * size_scale))))
+        coordinate = actor.GetPositionCoordinate()
+        coordinate.SetCoordinateSystemToDisplay()
+        coordinate.SetReferenceCoordinate(anchor)
+        coordinate.SetValue(8.0, 6.0) if point else coordinate.SetValue(0.0, 0.0)
+        actor.PickableOff()
+        self.plotter.renderer.AddViewProp(actor)
+        self.actors[key] = actor
+        self.anchors[key] = anchor
+        self.scales[key] = size_scale
+
+    def move(self, key: str, position) -> None:
+        self.anchors[key].SetValue(*map(float, position))
+
+    def set_font_size(self, size: int) -> None:
+        self.font_size = size
+        for key, actor in self.actors.items():
+            actor.GetTextProperty().SetFontSize(max(7, int(round(size * self.scales[key]))))
+
+    def text(self, key: str) -> str:
+        return self.actors[key].GetInput()

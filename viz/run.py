@@ -1,18 +1,21 @@
 """Driving the view: the interactive window loop, offscreen screenshots and movies of a replay.
 
-The window loop is ``show(interactive_update=True)`` then, until the window closes, one ``view.step()`` (drain,
-integrate, append) and one ``plotter.update()`` (events + render) per frame.
+The window loop is ``show(interactive_update=True)`` then, until the window closes, one ``view.step()`` (the next
+pose frame of the stream, drawn) and one ``plotter.update()`` (events + render) per frame. Replays are driven
+through their *playback* controls (a ``RigStream`` of a replay: ``seek(t)``, ``position_s``, ``duration_s`` and
+its ``clock``: pause, resume, speed), which this module takes by their names alone.
 """
 from __future__ import annotations
 
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from imurig.errors import InputError
-from viz.sources import ReplaySource
+from imurig.viz import keys
 
 STEP_S = 0.1
 SEEK_S = 5.0
@@ -58,56 +61,100 @@ def settle_heap() -> None:
     gc.freeze()
 
 
-def bind_replay_keys(view, source: ReplaySource) -> None:
-    """Keyboard shortcuts and the time slider of a replay window (see ``viz.view.HELP_TEXT``)."""
-    pl, clock = view.plotter, source.clock
+def bind_replay_keys(view, playback) -> None:
+    """The keys (``imurig.viz.keys``, ``h`` lists them) and the time slider of a replay window. ``playback`` is the
+    replay's ``RigStream`` (seek, position, duration, clock; and tare)."""
+    pl, clock = view.plotter, playback.clock
 
-    seek = view.seek
+    seek = playback.seek
 
-    def step(dt: float) -> None:
+    def step(dt: float) -> str:
         clock.pause()
-        target = source.position_s + dt
+        target = playback.position_s + dt
         if dt < 0:
             seek(target)
         else:
-            clock.seek(min(target, source.duration_s))
+            clock.seek(min(target, playback.duration_s))
             clock.pause()
+        return f"at {min(max(target, 0.0), playback.duration_s):.1f} s"
 
-    pl.add_key_event("space", lambda: clock.resume() if clock.paused else clock.pause())
-    pl.add_key_event("plus", lambda: clock.set_speed(clock.speed * 2))
-    pl.add_key_event("minus", lambda: clock.set_speed(clock.speed / 2))
-    pl.add_key_event("period", lambda: step(STEP_S))
-    pl.add_key_event("comma", lambda: step(-STEP_S))
-    pl.add_key_event("Right", lambda: clock.seek(min(source.position_s + SEEK_S, source.duration_s)))
-    pl.add_key_event("Left", lambda: seek(source.position_s - SEEK_S))
-    pl.add_key_event("Home", lambda: seek(0.0))
-    pl.add_key_event("f", view.toggle_follow)
-    pl.add_key_event("h", view.toggle_help)
-    view.slider = pl.add_slider_widget(lambda value: seek(float(value)), [0.0, max(source.duration_s, 1e-3)],
+    def play_pause() -> str:
+        if clock.paused:
+            clock.resume()
+            return "playing"
+        clock.pause()
+        return "paused"
+
+    def speed(factor: float) -> str:
+        clock.set_speed(clock.speed * factor)
+        return f"speed x{clock.speed:g}"
+
+    actions = {
+        "space": play_pause,
+        "plus": lambda: speed(2.0),
+        "minus": lambda: speed(0.5),
+        "period": lambda: step(STEP_S),
+        "comma": lambda: step(-STEP_S),
+        "Right": lambda: (clock.seek(min(playback.position_s + SEEK_S, playback.duration_s)), "seek +5 s")[1],
+        "Left": lambda: (seek(playback.position_s - SEEK_S), "seek -5 s")[1],
+        "Home": lambda: (seek(0.0), "from the start")[1],
+        **_view_actions(view, playback),
+    }
+    keys.bind(pl, actions, view.say)
+    view.bottom_band = 0.13                 # the slider's band: the legend, help and messages go above it
+    view._layout(force=True)
+    view.set_help(keys.help_text("replay"))
+    view.slider = pl.add_slider_widget(lambda value: seek(float(value)), [0.0, max(playback.duration_s, 1e-3)],
                                        value=0.0, title="replay (s)", pointa=(0.32, 0.07), pointb=(0.8, 0.07),
                                        interaction_event="end", style="modern", fmt="%.1f",
                                        color="#1b2733", title_height=0.02)
 
 
-def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePacer | None = None) -> int:
-    """Run the interactive loop until the window is closed (or ``seconds`` pass). Returns frames drawn.
+def bind_live_keys(view, stream, recording=None) -> None:
+    """The keys of a live window (``imurig.viz.keys``, ``h`` lists them). ``recording`` answers the recording keys:
+    ``mark() -> str`` (``m``: a numbered mark into the recording) and ``toggle_pause() -> str`` (``r``); None when
+    nothing is recorded."""
+    def not_recording() -> str:
+        return "not recording (--no-record): nothing to mark or pause"
+
+    actions = {"m": recording.mark if recording is not None else not_recording,
+               "r": recording.toggle_pause if recording is not None else not_recording,
+               **_view_actions(view, stream)}
+    keys.bind(view.plotter, actions, view.say)
+    view.set_help(keys.help_text("live"))
+
+
+def _view_actions(view, stream) -> dict:
+    """The keys live and replay share: tare (full, heading), follow, help, quit."""
+    return {"t": lambda: view.tare(stream, heading_only=False),
+            "T": lambda: view.tare(stream, heading_only=True),
+            "f": view.toggle_follow,
+            "h": view.toggle_help,
+            "q": view.request_quit}
+
+
+def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePacer | None = None,
+               stop: Callable[[], bool] | None = None) -> int:
+    """Run the interactive loop until the window is closed (or ``seconds`` pass, or ``stop()`` is true: it is
+    checked once a frame, e.g. a signal flag). Returns frames drawn.
 
     With a ``pacer`` (live sources) a frame is drawn when data arrive (see :class:`FramePacer`); without one
-    (replay) frames follow each other as fast as the machine draws them."""
+    (replay) frames follow each other as fast as the machine draws them. ``stop()`` returning True ends the loop
+    (checked once a frame: a signal handler sets it), and so does the view's ``quit_requested`` (the ``q`` key)."""
     pl = view.plotter
     pl.show(interactive_update=True, auto_close=False)
     settle_heap()
     t_end = None if seconds is None else time.monotonic() + seconds
     frames = 0
-    while not _closed(pl):
+    while not _closed(pl) and not (stop is not None and stop()) and not getattr(view, "quit_requested", False):
         if pacer is not None:
             pacer.wait()
         view.step()
         if on_frame is not None:
             on_frame(view)
         slider = getattr(view, "slider", None)
-        if slider is not None and hasattr(view.source, "position_s"):
-            slider.GetRepresentation().SetValue(view.source.position_s)
+        if slider is not None and view.playback is not None:
+            slider.GetRepresentation().SetValue(view.playback.position_s)
         pl.update(1, force_redraw=True)
         frames += 1
         if t_end is not None and time.monotonic() >= t_end:
@@ -121,20 +168,21 @@ def _closed(pl) -> bool:
     return pl.render_window is None or getattr(pl, "_closed", False) or pl.iren is None
 
 
-def screenshot_at(view, source: ReplaySource, t_s: float | None, path: str | Path) -> None:
+def screenshot_at(view, playback, t_s: float | None, path: str | Path) -> None:
     """Everything up to replay position ``t_s`` (s; None: the end), camera aimed at the trail, saved as PNG."""
-    t = source.duration_s if t_s is None else t_s
-    if not 0.0 <= t <= source.duration_s + 1e-9:
-        raise InputError(f"--at {t_s:g} is outside the replay (0 to {source.duration_s:.2f} s)")
+    t = playback.duration_s if t_s is None else t_s
+    if not 0.0 <= t <= playback.duration_s + 1e-9:
+        raise InputError(f"replay position {t_s:g} s is outside the replay (0 to {playback.duration_s:.2f} s)",
+                         param="at")
     _check_output(path)
-    view.seek(t)
-    source.clock.pause()
+    playback.seek(t)
+    playback.clock.pause()
     view.step()
     view.aim_camera()
     view.save_screenshot(path)
 
 
-def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps: int = 30,
+def write_movie(view, playback, path: str | Path, speed: float, fps: int = 30,
                 end_s: float | None = None, progress=None) -> int:
     """Render the replay from 0 to ``end_s`` (default: the end) at ``speed`` × real time to an MP4 or GIF.
 
@@ -143,21 +191,21 @@ def write_movie(view, source: ReplaySource, path: str | Path, speed: float, fps:
     """
     import imageio.v2 as imageio
 
-    end = source.duration_s if end_s is None else min(end_s, source.duration_s)
+    end = playback.duration_s if end_s is None else min(end_s, playback.duration_s)
     _check_output(path)
     suffix = Path(path).suffix.lower()
     if suffix not in (".mp4", ".gif"):
-        raise InputError(f"{path}: --movie takes a .mp4 or .gif file name")
-    view.seek(end)
+        raise InputError(f"{path}: a movie is a .mp4 or .gif file", param="movie")
+    playback.seek(end)
     view.step()
     view.aim_camera()
-    view.seek(0.0)
+    playback.seek(0.0)
     n = int(np.floor(end * fps / speed)) + 1
     kwargs = {"fps": fps, "macro_block_size": 8} if suffix == ".mp4" else {"duration": 1000.0 / fps, "loop": 0}
     with imageio.get_writer(str(path), **kwargs) as writer:
         for k in range(n):
-            source.clock.seek(min(k * speed / fps, end))
-            source.clock.pause()
+            playback.clock.seek(min(k * speed / fps, end))
+            playback.clock.pause()
             view.step()
             writer.append_data(view.image())
             if progress is not None:

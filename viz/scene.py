@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from viz.offscreen import prefer_offscreen
-from viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
+from imurig.errors import InputError
+from imurig.viz.offscreen import display_problem, prefer_offscreen
+from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
 
 RIBBON_CMAP = "viridis"
 BACKGROUND_TOP = "#f7f9fc"
@@ -28,24 +29,85 @@ def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
     return mesh
 
 
-def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), title: str = "imurig"):
-    """A plotter set up for the view (EGL offscreen when there is no display; MSAA off offscreen)."""
+#: multisample anti-aliasing of a window unless told otherwise: off. On a software renderer (Mesa llvmpipe, what a
+#: machine without a GPU draws with) 8 samples made the live window's frames 3-10x slower and its latency p99 ~10x;
+#: on a GPU a user can ask for it (``--msaa 4``).
+DEFAULT_MSAA = 0
+
+
+def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), title: str = "imurig",
+                multi_samples: int = DEFAULT_MSAA):
+    """A plotter set up for the view (EGL offscreen when there is no display; ``multi_samples`` MSAA samples in a
+    window, always 0 offscreen). A window where there is no display raises :class:`imurig.errors.InputError`
+    (``param="off_screen"``) instead of VTK's own failure."""
     prefer_offscreen()
+    if not off_screen:
+        problem = display_problem()
+        if problem:
+            raise InputError(f"no display to open a window on ({problem}); render off screen", param="off_screen")
     import pyvista as pv
 
     # One headlight: software rendering pays per light per fragment (pyvista's default light kit has five, and
     # made the sphere of reach alone cost 33 ms a frame at 800×600 on llvmpipe; one light: 8 ms).
     plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title, lighting="none")
     plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
-    if off_screen:
-        plotter.ren_win.SetMultiSamples(0)   # MSAA costs 3-4x in software rendering
+    plotter.ren_win.SetMultiSamples(0 if off_screen else int(multi_samples))   # MSAA costs 3-4x in software
     return plotter
 
 
-def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0, 0.0)) -> None:
+def hex_to_rgb(colour: str) -> tuple[float, float, float]:
+    """``"#rrggbb"`` -> floats in [0, 1]."""
+    c = colour.lstrip("#")
+    return tuple(int(c[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
+
+
+def round_step(value: float) -> float:
+    """The largest of 1, 2, 5 × 10^k that is ≤ ``value`` (> 0)."""
+    exponent = np.floor(np.log10(value))
+    for mantissa in (5.0, 2.0, 1.0):
+        if mantissa * 10.0 ** exponent <= value * (1 + 1e-12):
+            return float(mantissa * 10.0 ** exponent)
+    return float(10.0 ** exponent)
+
+
+def format_length(metres: float) -> str:
+    """A length for a label: ``0.2 m``, ``5 cm``, ``2 mm``."""
+    if metres >= 1.0:
+        return f"{metres:g} m"
+    if metres >= 0.01:
+        return f"{metres * 100:g} cm" if metres < 0.1 else f"{metres:g} m"
+    return f"{metres * 1000:g} mm"
+
+
+def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
+    """A square grid on the plane under a rig's reach (z = centre z - radius), ±``radius`` around the centre, in
+    round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns the cell size (m)."""
+    import pyvista as pv
+
+    c = np.asarray(centre, dtype=np.float64)
+    cell = round_step(2.0 * radius / cells)
+    half = np.ceil(radius / cell) * cell
+    ticks = np.arange(-half, half + 0.5 * cell, cell)
+    z = c[2] - radius
+    lines = []
+    for u in ticks:
+        lines.append([[c[0] + u, c[1] - half, z], [c[0] + u, c[1] + half, z]])
+        lines.append([[c[0] - half, c[1] + u, z], [c[0] + half, c[1] + u, z]])
+    pts = np.array(lines, dtype=np.float64).reshape(-1, 3)
+    cells_arr = np.concatenate([[2, 2 * i, 2 * i + 1] for i in range(len(lines))])
+    grid = pv.PolyData(pts, lines=cells_arr)
+    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="floor_grid", pickable=False, lighting=False)
+    # the root's vertical: where the rig hangs from, down to the floor
+    plotter.add_mesh(pv.Line(c + (0, 0, -radius), c + (0, 0, 0.25 * radius)), color="#8d9bb0", line_width=1,
+                     name="floor_vertical", lighting=False)
+    return cell
+
+
+def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0, 0.0), tag: str = "") -> None:
     """The sphere a unit pointer's tip can reach: latitude/longitude lines every 30°, the equator and the world
     z axis a little stronger, and (``shell``) its inside faintly shaded (front faces culled, so it never hides the
-    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). ``centre`` in m."""
+    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). ``centre`` in m; ``tag``
+    tells the actors of several spheres apart."""
     import pyvista as pv
 
     c = np.asarray(centre, dtype=np.float64)
@@ -53,7 +115,7 @@ def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0
     if shell:
         sphere = pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36)
         plotter.add_mesh(sphere, color="#e3e9f1", culling="front", ambient=0.55, diffuse=0.45, specular=0.0,
-                         smooth_shading=True, name="reach_shell", pickable=False)
+                         smooth_shading=True, name=f"reach_shell{tag}", pickable=False)
     lines = []
     phi = np.linspace(0, 2 * np.pi, 121)
     for lat_deg in (-60, -30, 30, 60):
@@ -68,11 +130,11 @@ def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0
     grid = pv.MultipleLines(lines[0] + c)
     for pts in lines[1:]:
         grid = grid.merge(pv.MultipleLines(pts + c))
-    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="reach_grid", pickable=False, lighting=False)
+    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name=f"reach_grid{tag}", pickable=False, lighting=False)
     equator = pv.MultipleLines(c + radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1))
-    plotter.add_mesh(equator, color="#8d9bb0", line_width=2, name="reach_equator", lighting=False)
+    plotter.add_mesh(equator, color="#8d9bb0", line_width=2, name=f"reach_equator{tag}", lighting=False)
     zaxis = pv.Line(c + (0, 0, -radius * 1.15), c + (0, 0, radius * 1.15))
-    plotter.add_mesh(zaxis, color="#8d9bb0", line_width=1, name="world_z", lighting=False)
+    plotter.add_mesh(zaxis, color="#8d9bb0", line_width=1, name=f"world_z{tag}", lighting=False)
 
 
 def body_frame_meshes(length: float = 1.0):
@@ -86,6 +148,27 @@ def body_frame_meshes(length: float = 1.0):
                          tip_radius=0.035 / (scale / length), shaft_radius=0.012 / (scale / length))
         out.append((arrow, colour))
     return out
+
+
+def body_frame_mesh(length: float = 1.0, tip: np.ndarray | None = None, tip_radius: float = 0.035,
+                    tip_colour: str = "#111111"):
+    """The arrows of :func:`body_frame_meshes` (and a ball at ``tip``, body coordinates, when given) as one mesh
+    with their colours in point data ``rgb``: one actor per body instead of three or four (each actor costs its
+    draw call: with a rig of 16 bodies that was 48 of the frame's ~60)."""
+    import pyvista as pv
+
+    parts = list(body_frame_meshes(length))
+    if tip is not None:
+        parts.append((pv.Sphere(radius=tip_radius, center=tuple(np.asarray(tip, dtype=float))), tip_colour))
+    meshes = []
+    for mesh, colour in parts:
+        mesh = mesh.triangulate()
+        mesh.point_data.clear()
+        mesh.point_data["rgb"] = np.tile(np.round(255 * np.array(hex_to_rgb(colour))).astype(np.uint8),
+                                         (mesh.n_points, 1))
+        meshes.append(mesh)
+    merged = meshes[0].merge(meshes[1:], merge_points=False)
+    return merged.compute_normals(split_vertices=True, feature_angle=40.0)
 
 
 def pose_matrix(rotation: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
@@ -107,7 +190,7 @@ def path_ribbon_mesh(points: np.ndarray, width: float, values: np.ndarray | None
     """
     import pyvista as pv
 
-    from viz.ribbon import parallel_transport_frames, sweep_faces
+    from imurig.viz.ribbon import parallel_transport_frames, sweep_faces
 
     p = np.asarray(points, dtype=np.float64)
     _, n, b = parallel_transport_frames(p, normal0=normal0, closed=closed)

@@ -9,16 +9,33 @@ Two pyvista meshes share one colour map:
   by doubling. When it passes its ring budget it is thinned by two, so the drawn size stays bounded however long the
   trail gets (the finer, the shorter the trail).
 
+Every ring keeps its sample time and every vertex its colour value; the colours drawn are RGB bytes that a
+``paint(values, times)`` function (the view's: a colour map, a point's own colour, older parts faded) makes for the
+rings as they arrive and, through :meth:`StreamingSweep.repaint`, for the whole trail when the colour range moves or
+the trail ages. :meth:`StreamingSweep.trim_before` keeps a time window: older recent rings collapse onto the oldest
+kept one (no area, nothing drawn) and older frozen rings are cut off, in steps, so the cut costs a rebuild of the
+frozen faces only now and then.
+
 The numpy side works without VTK (``meshes=False``), which the geometry tests and the benchmark use.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from viz.ribbon import sweep_faces
+from imurig.viz.ribbon import sweep_faces
 
 DEFAULT_TURN_TOL_RAD = np.radians(3.0)   # keep a sample when tangent + frame have turned this much since the last
 DEFAULT_MAX_STEP = 0.03                  # … or the path has run this far (units of the centres)
+#: frozen rings older than the window are cut off once this many (or this share of the frozen part) are stale;
+#: they are faded to the background by then
+TRIM_MIN_RINGS = 64
+TRIM_MIN_SHARE = 0.05
+GREY = np.array([150, 150, 150], dtype=np.uint8)
+
+
+def grey_paint(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The paint of a sweep nobody colours: mid grey."""
+    return np.broadcast_to(GREY, (len(values), 3))
 
 
 def decimate_indices(centres: np.ndarray, frames: np.ndarray, turn_tol_rad: float = DEFAULT_TURN_TOL_RAD,
@@ -60,11 +77,13 @@ class StreamingSweep:
     recent_capacity : rings kept at full resolution (the newest); half of them are frozen at a time.
     frozen_budget : rings the frozen part may hold before it is thinned by two.
     meshes : build the pyvista meshes (False: numpy only).
+    paint : ``paint(values (N,), times (N,)) -> (N, 3)`` uint8 RGB of vertices from their colour values and sample
+        times (default :func:`grey_paint`); the meshes carry it as point data ``rgb`` and the values as ``value``.
     """
 
     def __init__(self, profile: np.ndarray, closed: bool = False, normals_profile: np.ndarray | None = None,
                  recent_capacity: int = 2048, frozen_budget: int = 6000, turn_tol_rad: float = DEFAULT_TURN_TOL_RAD,
-                 max_step: float = DEFAULT_MAX_STEP, meshes: bool = True):
+                 max_step: float = DEFAULT_MAX_STEP, meshes: bool = True, paint=grey_paint):
         self.profile = np.asarray(profile, dtype=np.float64)
         self.ring = len(self.profile)
         self.closed = closed
@@ -78,18 +97,26 @@ class StreamingSweep:
         self._centres = np.zeros((c, 3))
         self._frames = np.zeros((c, 3, 3))
         self._values = np.zeros(c)
+        self._times = np.zeros(c)
         self._last_normal = np.array([0.0, 0.0, 1.0])
         self.n_recent = 0
         self.n_samples = 0
         self._points = np.zeros((c * m, 3), dtype=np.float32)
         self._normals = np.zeros((c * m, 3), dtype=np.float32)
         self._scalars = np.zeros(c * m, dtype=np.float32)
+        self._rgb = np.zeros((c * m, 3), dtype=np.uint8)
+        self.paint = paint
+        self.cut_s = -np.inf          # rings before this time are out of the window (trim_before)
+        self._collapsed = 0           # leading recent rings older than cut_s, collapsed onto _collapse_target
+        self._collapse_target = -1
         # Frozen part: grown by doubling.
         self._fcap = 0
         self.n_frozen = 0
         self._fpoints = np.zeros((0, 3), dtype=np.float32)
         self._fnormals = np.zeros((0, 3), dtype=np.float32)
         self._fscalars = np.zeros(0, dtype=np.float32)
+        self._frgb = np.zeros((0, 3), dtype=np.uint8)
+        self._ftimes = np.zeros(0)    # per frozen ring
         self.freezes = 0
         self.thinnings = 0
         self.recent = self.frozen = None
@@ -102,16 +129,17 @@ class StreamingSweep:
 
         self.recent = pv.PolyData(self._points.copy(), faces=sweep_faces(self.capacity, self.ring, self.closed))
         self.recent.point_data["value"] = self._scalars.copy()
+        self.recent.point_data["rgb"] = self._rgb.copy()
         self.recent.point_data["Normals"] = self._normals.copy()
         self.recent.point_data.active_normals_name = "Normals"
-        self.recent.point_data.active_scalars_name = "value"
+        self.recent.point_data.active_scalars_name = "rgb"
         self.frozen = pv.PolyData()
         self._set_frozen(*self._empty_frozen())
 
     def _empty_frozen(self):
         m = self.ring
         return (np.zeros((m, 3), dtype=np.float32), np.tile(np.float32([0, 0, 1]), (m, 1)),
-                np.zeros(m, dtype=np.float32), 1)
+                np.zeros(m, dtype=np.float32), np.zeros((m, 3), dtype=np.uint8), 1)
 
     def _push_recent(self, a: int, b: int) -> None:
         """Send rings a..b-1 and the collapsed tail of the recent buffer to its mesh."""
@@ -121,23 +149,29 @@ class StreamingSweep:
         self.recent.points[a * m:] = self._points[a * m:]
         self.recent.point_data["Normals"][a * m:] = self._normals[a * m:]
         self.recent.point_data["value"][a * m:] = self._scalars[a * m:]
+        self.recent.point_data["rgb"][a * m:] = self._rgb[a * m:]
 
     def _push_frozen(self) -> None:
         if self.frozen is None:
             return
-        self._set_frozen(self._fpoints[:self.n_frozen * self.ring], self._fnormals[:self.n_frozen * self.ring],
-                         self._fscalars[:self.n_frozen * self.ring], self.n_frozen)
+        if self.n_frozen == 0:
+            self._set_frozen(*self._empty_frozen())
+            return
+        k = self.n_frozen * self.ring
+        self._set_frozen(self._fpoints[:k], self._fnormals[:k], self._fscalars[:k], self._frgb[:k], self.n_frozen)
 
-    def _set_frozen(self, points: np.ndarray, normals: np.ndarray, scalars: np.ndarray, n_rings: int) -> None:
+    def _set_frozen(self, points: np.ndarray, normals: np.ndarray, scalars: np.ndarray, rgb: np.ndarray,
+                    n_rings: int) -> None:
         """Swap new arrays into the frozen mesh (shallow: it wraps views of the doubling buffers); the faces are
-        rebuilt here, once per freeze, never per frame."""
+        rebuilt here, once per freeze or trim, never per frame."""
         import pyvista as pv
 
         mesh = pv.PolyData(points, faces=sweep_faces(n_rings, self.ring, self.closed) if n_rings >= 2 else None)
         mesh.point_data["value"] = scalars
+        mesh.point_data["rgb"] = rgb
         mesh.point_data["Normals"] = normals
         mesh.point_data.active_normals_name = "Normals"
-        mesh.point_data.active_scalars_name = "value"
+        mesh.point_data.active_scalars_name = "rgb"
         self.frozen.ShallowCopy(mesh)
 
     # --------------------------------------------------------------- numpy side
@@ -161,27 +195,34 @@ class StreamingSweep:
         self._last_normal = out[-1]
         return np.repeat(out[:, None, :], self.ring, axis=1)
 
-    def _write_recent(self, start: int, centres: np.ndarray, frames: np.ndarray, values: np.ndarray) -> None:
+    def _write_recent(self, start: int, centres: np.ndarray, frames: np.ndarray, values: np.ndarray,
+                      times: np.ndarray) -> None:
         k, m = len(centres), self.ring
         stop = start + k
         self._centres[start:stop] = centres
         self._frames[start:stop] = frames
         self._values[start:stop] = values
+        self._times[start:stop] = times
         verts = centres[:, None, :] + np.einsum("nij,mj->nmi", frames, self.profile)
         self._points[start * m:stop * m] = verts.reshape(-1, 3)
         self._normals[start * m:stop * m] = self._ring_normals(start, stop).reshape(-1, 3)
         self._scalars[start * m:stop * m] = np.repeat(values, m)
+        self._rgb[start * m:stop * m] = self.paint(self._scalars[start * m:stop * m], np.repeat(times, m))
         # Collapse the unwritten tail onto the newest ring (zero-area quads).
         self._points[stop * m:] = np.tile(self._points[(stop - 1) * m:stop * m], (self.capacity - stop, 1))
         self._normals[stop * m:] = self._normals[(stop - 1) * m]
         self._scalars[stop * m:] = self._scalars[stop * m - 1]
+        self._rgb[stop * m:] = self._rgb[stop * m - 1]
 
-    def append(self, centres: np.ndarray, frames: np.ndarray, values: np.ndarray) -> None:
+    def append(self, centres: np.ndarray, frames: np.ndarray, values: np.ndarray,
+               times: np.ndarray | None = None) -> None:
         """Add samples: ``centres`` (K, 3) path points, ``frames`` (K, 3, 3) rotation matrices (columns: frame axes
-        in world coordinates), ``values`` (K,) the colour scalar. Any K; large blocks are frozen as they go."""
+        in world coordinates), ``values`` (K,) the colour scalar, ``times`` (K,) their sample times (s; default 0,
+        for a sweep with no time window). Any K; large blocks are frozen as they go."""
         centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
         frames = np.asarray(frames, dtype=np.float64).reshape(-1, 3, 3)
         values = np.asarray(values, dtype=np.float64).reshape(-1)
+        times = np.zeros(len(values)) if times is None else np.asarray(times, dtype=np.float64).reshape(-1)
         first_dirty = self.n_recent
         i = 0
         while i < len(centres):
@@ -191,7 +232,7 @@ class StreamingSweep:
                 first_dirty = 0
                 continue
             k = min(room, len(centres) - i)
-            self._write_recent(self.n_recent, centres[i:i + k], frames[i:i + k], values[i:i + k])
+            self._write_recent(self.n_recent, centres[i:i + k], frames[i:i + k], values[i:i + k], times[i:i + k])
             self.n_recent += k
             self.n_samples += k
             i += k
@@ -205,49 +246,109 @@ class StreamingSweep:
         m = self.ring
         if self.n_frozen:
             keep = keep[1:]   # ring 0 is the last frozen ring (the overlap)
+        keep = keep[self._times[keep] >= self.cut_s]     # rings already out of the window are not kept
         rows = (keep[:, None] * m + np.arange(m)).ravel()
-        self._append_frozen(self._points[rows], self._normals[rows], self._scalars[rows])
+        self._append_frozen(self._points[rows], self._normals[rows], self._scalars[rows], self._rgb[rows],
+                            self._times[keep])
         # Shift: ring half-1 stays as the first recent ring, so the two meshes join.
         rest = self.n_recent - (half - 1)
-        for arr in (self._centres, self._frames, self._values):
+        for arr in (self._centres, self._frames, self._values, self._times):
             arr[:rest] = arr[half - 1:self.n_recent]
-        for arr in (self._points, self._normals, self._scalars):
+        for arr in (self._points, self._normals, self._scalars, self._rgb):
             arr[:rest * m] = arr[(half - 1) * m:self.n_recent * m]
         self.n_recent = rest
+        self._collapsed = max(0, self._collapsed - (half - 1))
+        self._collapse_target = max(-1, self._collapse_target - (half - 1))
         self.freezes += 1
         if self.n_frozen > self.frozen_budget:
             self._thin_frozen()
         self._push_frozen()
 
-    def _append_frozen(self, points: np.ndarray, normals: np.ndarray, scalars: np.ndarray) -> None:
+    def _append_frozen(self, points: np.ndarray, normals: np.ndarray, scalars: np.ndarray, rgb: np.ndarray,
+                       times: np.ndarray) -> None:
         m = self.ring
         need = self.n_frozen + len(points) // m
         if need > self._fcap:
             cap = max(1024, self._fcap)
             while cap < need:
                 cap *= 2
-            for name in ("_fpoints", "_fnormals", "_fscalars"):
+            for name in ("_fpoints", "_fnormals", "_fscalars", "_frgb"):
                 old = getattr(self, name)
-                new = np.zeros((cap * m,) + old.shape[1:], dtype=np.float32)
+                new = np.zeros((cap * m,) + old.shape[1:], dtype=old.dtype)
                 new[:self.n_frozen * m] = old[:self.n_frozen * m]
                 setattr(self, name, new)
+            ftimes = np.zeros(cap)
+            ftimes[:self.n_frozen] = self._ftimes[:self.n_frozen]
+            self._ftimes = ftimes
             self._fcap = cap
         a, b = self.n_frozen * m, need * m
         self._fpoints[a:b] = points
         self._fnormals[a:b] = normals
         self._fscalars[a:b] = scalars
+        self._frgb[a:b] = rgb
+        self._ftimes[self.n_frozen:need] = times
         self.n_frozen = need
+
+    def _keep_frozen_rings(self, keep: np.ndarray) -> None:
+        """Keep only the frozen rings ``keep`` (ascending indices), in place."""
+        m = self.ring
+        rows = (keep[:, None] * m + np.arange(m)).ravel()
+        for name in ("_fpoints", "_fnormals", "_fscalars", "_frgb"):
+            arr = getattr(self, name)
+            arr[:len(rows)] = arr[rows]
+        self._ftimes[:len(keep)] = self._ftimes[keep]
+        self.n_frozen = len(keep)
 
     def _thin_frozen(self) -> None:
         """Drop every other ring of the frozen part, keeping its first and last (the join with the recent part)."""
-        n, m = self.n_frozen, self.ring
-        keep = np.unique(np.concatenate([np.arange(0, n, 2), [n - 1]]))
-        rows = (keep[:, None] * m + np.arange(m)).ravel()
-        for name in ("_fpoints", "_fnormals", "_fscalars"):
-            arr = getattr(self, name)
-            arr[:len(rows)] = arr[rows]
-        self.n_frozen = len(keep)
+        n = self.n_frozen
+        self._keep_frozen_rings(np.unique(np.concatenate([np.arange(0, n, 2), [n - 1]])))
         self.thinnings += 1
+
+    # ----------------------------------------------------------- colour, window
+    def repaint(self) -> None:
+        """Paint every drawn vertex again with :attr:`paint` (the colour range moved, or the trail aged)."""
+        m = self.ring
+        if self.n_frozen:
+            k = self.n_frozen * m
+            self._frgb[:k] = self.paint(self._fscalars[:k], np.repeat(self._ftimes[:self.n_frozen], m))
+        if self.n_recent:
+            k = self.n_recent * m
+            self._rgb[:k] = self.paint(self._scalars[:k], np.repeat(self._times[:self.n_recent], m))
+            self._rgb[k:] = self._rgb[k - 1]
+        if self.recent is not None:
+            self.recent.point_data["rgb"][:] = self._rgb
+            if self.n_frozen:
+                self.frozen.point_data["rgb"][:] = self._frgb[:self.n_frozen * m]
+
+    def trim_before(self, t_s: float) -> None:
+        """Keep a time window: rings whose time is before ``t_s`` are not drawn (recent ones collapse onto the
+        oldest ring kept; frozen ones are cut off once :data:`TRIM_MIN_RINGS` or :data:`TRIM_MIN_SHARE` of them are
+        stale, or all are)."""
+        self.cut_s = max(self.cut_s, float(t_s))
+        n = self.n_frozen
+        if n:
+            stale = int(np.searchsorted(self._ftimes[:n], self.cut_s, side="left"))
+            if stale == n or stale >= min(TRIM_MIN_RINGS, max(1, int(TRIM_MIN_SHARE * n))):
+                self._keep_frozen_rings(np.arange(stale, n))
+                self._push_frozen()
+        if self.n_recent:
+            old = int(np.searchsorted(self._times[:self.n_recent], self.cut_s, side="left"))
+            target = min(old, self.n_recent - 1)
+            if old and (old, target) != (self._collapsed, self._collapse_target):
+                self._collapsed, self._collapse_target = old, target
+                self._push_recent(self._collapse_recent(), self.n_recent)
+
+    def _collapse_recent(self) -> int:
+        """Put the recent rings out of the window (the first ``_collapsed``) onto the oldest ring in it, or, when
+        none is, onto the newest: their quads have no area. Returns the first ring written."""
+        m, n = self.ring, self.n_recent
+        c = min(self._collapsed, n)
+        if c == 0:
+            return n
+        target = c if c < n else n - 1
+        self._points[:c * m] = np.tile(self._points[target * m:(target + 1) * m], (c, 1))
+        return 0
 
     # ------------------------------------------------------------------ queries
     @property
@@ -264,10 +365,13 @@ class StreamingSweep:
         return self._fpoints[:self.n_frozen * self.ring].copy()
 
     def clear(self) -> None:
-        """Forget the whole trail (seek)."""
+        """Forget the whole trail (seek, tare)."""
         self.n_recent = self.n_frozen = self.n_samples = 0
+        self._collapsed, self._collapse_target = 0, -1
+        self.cut_s = -np.inf
         self._points[:] = 0.0
         self._scalars[:] = 0.0
+        self._rgb[:] = 0
         if self.recent is not None:
             self._push_recent(0, 0)
             self._set_frozen(*self._empty_frozen())

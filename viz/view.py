@@ -1,38 +1,44 @@
-"""The real-time ribbon view: one loop for live ports and replays.
+"""The real-time ribbon view: it draws the pose frames of a rig stream, live or replayed.
 
-Once per frame :meth:`RibbonView.step` drains every pending sample from the source (on the GUI thread),
-integrates each sensor's new rates, appends only the new rings to its trail (:class:`viz.trail.StreamingSweep`),
-moves the body frame and rewrites the HUD; the caller renders. The same view renders offscreen for screenshots,
-movies, tests and the benchmark.
+Once per frame :meth:`RibbonView.step` takes the next :class:`imurig.rig.stream.PoseFrame` from ``frames`` (the
+stream's ``step``) and :meth:`RibbonView.draw` appends only the new rings to each traced point's trail
+(:class:`imurig.viz.trail.StreamingSweep`), moves the body frames and labels and rewrites the HUD; the caller
+renders. The view knows nothing of ports or decoders: what it shows of them comes in the frame's status. The same
+view renders offscreen for screenshots, movies, tests and the benchmark.
+
+What makes the scene legible:
+
+- a **time window** (``ViewOptions.trail_s``): only the last seconds of each trail are drawn, older parts fading
+  towards the background (``viz.colour.Painter``), so a long session is not one tangle in which later layers hide
+  earlier ones; None draws everything (a screenshot of the whole log);
+- **a colour per traced point** in a rig (or, colouring by a value, one map per point: its own hue from pale to
+  dark), a legend and labels at every point and body, so it is plain which point drew which ribbon; one point is
+  coloured by time, angular speed or error through one colour map with its bar;
+- a scene **scaled to the rig** (``viz.rig_scene``: spheres of reach only for pointers; a floor grid for a rig) and
+  a camera that frames what was drawn;
+- **text laid out for the window**: the HUD (one block per sensor) goes under the title when they would meet, and
+  the sizes follow the window.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from drivers.sample import Sample
-from rig import quat
-from rig.integrate import DEFAULT_STREAMING_METHOD
-from viz import scene
-from viz.ribbon import BODY_X, pointer_tip_path, quat_to_matrices, ribbon_profile, tube_profile
-from viz.stream import SensorTrack
-from viz.trail import StreamingSweep
+from imurig.rig.stream import PoseFrame, SensorStatus
+from imurig.viz import colour, scene
+from imurig.viz.keys import MESSAGE_S
+from imurig.viz.rig_scene import PATH_COLOUR, RigScene
 
-COLOUR_MODES = {"time": "time (s)", "speed": "speed (deg/s)", "error": "error (deg)"}
+COLOUR_MODES = {"time": "time (s)", "speed": "speed (deg/s)", "error": "error (deg)", "point": ""}
+#: trail window (s) of a window, live or replayed, when the command line is not told otherwise
+DEFAULT_TRAIL_S = 6.0
 
-HELP_TEXT = ("space  play / pause\n"
-             "+ / -  speed x2 / x0.5\n"
-             ". / ,  step 0.1 s (paused)\n"
-             "right / left  seek +/-5 s\n"
-             "home  restart\n"
-             "f  follow the body / fixed camera\n"
-             "h  this help\n"
-             "q  quit")
+HELP_TEXT = "h: help"          # what the help corner says until h is pressed (only where keys are bound)
 
 
 def round_ceiling(value: float) -> float:
@@ -60,11 +66,14 @@ def bar_labels(top: float) -> tuple[int, str]:
 
 @dataclass
 class ViewOptions:
-    """What the view draws. ``width`` and ``tube_radius`` in units of the unit pointer (or m with a rig);
-    ``method``, ``q0`` (4,), ``bias_rad_s`` (3,, sensor frame; or a dict sensor id -> (3,)) configure each
-    sensor's streaming integrator."""
+    """What the view draws. ``width`` and ``tube_radius`` are shares of the rig's reach (the unit pointer's
+    length); ``colour`` is one of :data:`COLOUR_MODES` (None: ``time`` for one traced point, ``point`` for
+    several; error needs a reference in the stream, ``error_label`` names its kind); ``trail_s`` the trails'
+    time window in s (None: everything); ``paths`` the ribbons of each point: ``frame`` (frame-driven) and/or
+    ``parallel`` (the parallel-transport ribbon of its path); ``still``: a picture of a whole replay (a closed path
+    gets the loop correction)."""
 
-    colour: str = "time"
+    colour: str | None = None
     width: float = 0.09
     tube: bool = False
     tube_radius: float = 0.03
@@ -74,278 +83,325 @@ class ViewOptions:
     title: str = "imurig"
     show_help: bool = False
     lean: bool = False        # no shaded sphere, no gradient, unlit trail: cheaper frames in software rendering
-    hud_interval_s: float = 0.1   # the HUD text is re-rasterised at most this often
-    reference: Callable[[np.ndarray], np.ndarray] | None = None   # t (rel. s) -> q_ref_body (N, 4), NaN rows
+    hud_interval_s: float = 0.1   # the HUD text is re-rasterised (and old trails faded) at most this often
     speed_range_dps: float = 720.0
-    method: str = DEFAULT_STREAMING_METHOD
-    q0: np.ndarray | None = None
-    bias_rad_s: np.ndarray | None = None
-    mount_q_body_sensor: np.ndarray | None = None   # (4,): the body is q_ref_sensor ⊗ q_body_sensor⁻¹
-    rig: object = None        # a rig.model.Rig: its points' ribbons and bodies' frames instead of the pointer
-
-
-@dataclass
-class _Body:
-    """One sensor in the view: its track, its trail (None when a rig draws the trails) and its actors."""
-
-    track: SensorTrack
-    sweep: StreamingSweep | None
-    actors: list = field(default_factory=list)
-    ribbon_actors: tuple = ()
-    tip_actor: object = None
-    last_error_deg: float = float("nan")
+    trail_s: float | None = None
+    labels: bool = True
+    paths: tuple[str, ...] = ("frame",)
+    still: bool = False
+    error_label: str = "error"
 
 
 class RibbonView:
-    """The scene and its per-frame update for any source with ``drain()`` and ``status``.
+    """The scene of a rig and its per-frame update.
 
     Parameters
     ----------
-    plotter : a ``pyvista.Plotter`` (see :func:`viz.scene.new_plotter`).
-    source : the sample source, drained once per :meth:`step`.
+    plotter : a ``pyvista.Plotter`` (see :func:`imurig.viz.scene.new_plotter`).
+    rig : the ``imurig.rig.model.Rig`` whose frames are drawn.
     options : :class:`ViewOptions`.
-    clock : the replay clock, when the source is a replay (the HUD shows its speed and pause state).
+    frames : the source of pose frames for :meth:`step` (a ``RigStream.step``), or None (call :meth:`draw`).
+    playback : a replay's controls, shown in the HUD (``position_s``, ``duration_s`` and a ``clock`` with
+        ``paused`` and ``speed``), or None live.
     """
 
-    def __init__(self, plotter, source, options: ViewOptions | None = None, clock=None):
+    def __init__(self, plotter, rig, options: ViewOptions | None = None,
+                 frames: Callable[[], PoseFrame] | None = None, playback=None):
         self.plotter = plotter
-        self.source = source
+        self.rig = rig
         self.options = options or ViewOptions()
-        if self.options.colour not in COLOUR_MODES:
-            raise ValueError(f"colour must be one of {', '.join(COLOUR_MODES)}, got {self.options.colour!r}")
-        self.clock = clock
-        self.bodies: dict[str, _Body] = {}
+        o = self.options
+        n_points = sum(len(b.points) for b in rig.bodies)
+        if o.colour is None:
+            o.colour = "time" if n_points <= 1 else "point"
+        if o.colour not in COLOUR_MODES:
+            raise ValueError(f"colour must be one of {', '.join(COLOUR_MODES)}, got {o.colour!r}")
+        if o.trail_s is not None and not o.trail_s > 0:
+            raise ValueError(f"trail_s must be > 0 s or None, got {o.trail_s}")
+        self.frames_source = frames
+        self.playback = playback
         self.frames = 0
+        self.status: tuple[SensorStatus, ...] = ()
+        self.held_poses = 0
+        self.last_frame: PoseFrame | None = None
+        #: a line the HUD ends with (the live command's recording state), or None
+        self.status_line: Callable[[], str] | None = None
+        self.quit_requested = False
+        self.help_text = ""                 # the keys (set when they are bound); "" shows no help corner
+        #: share of the window's height kept free at the bottom (a replay window's slider)
+        self.bottom_band = 0.0
+        self._messages: list[tuple[str, float]] = []
         self._t_zero: float | None = None
+        self._t_last: float | None = None
         self._value_max = 1e-3
         self._hud_time = -math.inf
+        self._layout_size: tuple[int, int] | None = None
         self._build_scene()
 
     # ------------------------------------------------------------------ scene
+    @property
+    def many_points(self) -> bool:
+        return len(self.rig_scene.point_body) > 1
+
     def _build_scene(self) -> None:
         import pyvista as pv
 
-        pl = self.plotter
-        if self.options.lean:
+        pl, o = self.plotter, self.options
+        if o.lean:
             pl.set_background(scene.BACKGROUND_TOP)
         else:
             pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
-        self._lut = pv.LookupTable(cmap=scene.RIBBON_CMAP)
+        points = [name for b in self.rig.bodies for name in b.points]
+        many = len(points) > 1
+        window = o.trail_s
+        self._lut = pv.LookupTable(cmap=scene.RIBBON_CMAP if not many else "Greys")
         self._lut.scalar_range = (0.0, 1.0)
-        self.rig_scene = None
-        if self.options.rig is not None:
-            from viz.rig_scene import RigScene
-
-            o = self.options
-            self.rig_scene = RigScene(pl, o.rig, self._lut, self._trail_style(), o.recent_capacity, o.frozen_budget)
-            scene.add_reach(pl, radius=self.rig_scene.radius, shell=not o.lean, centre=self.rig_scene.centre)
-        else:
-            scene.add_reach(pl, shell=not self.options.lean)
-        self._title = pl.add_text(self.options.title, position="upper_left", font_size=12,
-                                  color=scene.TEXT_COLOUR, name="title")
-        self._hud = pl.add_text("", position="upper_right", font_size=9, color=scene.TEXT_COLOUR, name="hud",
-                                font="courier")
-        self._help = pl.add_text(HELP_TEXT if self.options.show_help else "h: help", position="lower_left",
-                                 font_size=9, color=scene.TEXT_COLOUR, name="help", font="courier")
-        pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2, viewport=(0.0, 0.74, 0.13, 0.92))
-        pl.camera_position = scene.FIXED_CAMERA
+        base = colour.cmap_table(scene.RIBBON_CMAP if not many else "Greys")
+        self.painters: dict[str, colour.Painter] = {}
+        for k, name in enumerate(points):
+            if o.colour == "point":
+                table = colour.point_colour(k)[None]
+            elif many:
+                table = colour.ramp_table(colour.point_colour(k))
+            else:
+                table = base
+            self.painters[name] = colour.Painter(table, window_s=window)
+        self.path_painter = colour.Painter(colour.hex_rgb(PATH_COLOUR)[None], window_s=window)
+        self.rig_scene = RigScene(pl, self.rig, self._trail_style(), o.recent_capacity, o.frozen_budget,
+                                  width=o.width, tube=o.tube, tube_radius=o.tube_radius, lean=o.lean,
+                                  paint=self.painters, path_paint=self.path_painter, labels=o.labels,
+                                  paths=o.paths, still=o.still)
+        self.rig_scene.add_surroundings(shell=not o.lean)
+        self._title = _text(pl, o.title, 14, "title")
+        self._hud = _text(pl, "", 10, "hud", courier=True)
+        self._help = _text(pl, "", 10, "help", courier=True)
+        self._say = _text(pl, "", 11, "message")
+        self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
+                                 viewport=(0.0, 0.72, 0.12, 0.88))
         pl.camera.view_angle = 30.0
-        self._bar_added = False
+        pl.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         self._bar = None
+        if o.colour != "point":
+            self._bar = _scalar_bar(pl, self._lut, self._bar_title())
+        self._legend = None
+        if many or "parallel" in o.paths:
+            entries = [(self.rig_scene._label_texts().get(f"point:{n}", n), self.rig_scene.point_colours[n])
+                       for n in points] if many else []
+            if "parallel" in o.paths:
+                if not many:
+                    entries.append(("body frame ribbon", self.painters[points[0]].table[len(base) // 2]))
+                entries.append(("path, parallel transport", colour.hex_rgb(PATH_COLOUR)))
+            self._legend = _Legend(pl, entries)
+        self._layout(force=True)
 
-    def _new_track(self, sensor_id: str) -> SensorTrack:
+    def _bar_title(self) -> str:
+        """The colour bar's title, in lines short enough to stay inside the window above the bar."""
         o = self.options
-        bias = o.bias_rad_s.get(sensor_id) if isinstance(o.bias_rad_s, dict) else o.bias_rad_s
-        return SensorTrack(sensor_id, method=o.method, q0=o.q0, bias_rad_s=bias)
+        title = f"{o.error_label} (deg)" if o.colour == "error" else COLOUR_MODES[o.colour]
+        words = title.split()
+        if len(title) > 16 and len(words) > 1:          # "inclination error (deg)" -> two lines
+            cut = max(1, len(words) - 1) if len(words) <= 2 else len(words) // 2 + (len(words) % 2)
+            title = " ".join(words[:cut]) + "\n" + " ".join(words[cut:])
+        return title + ("\n(dark = high)" if self.many_points and o.colour != "point" else "")
 
-    def add_sensor(self, sensor_id: str) -> None:
-        """Create a sensor's trail and frame before its first sample (else that happens at the first sample, and the
-        first render of new actors compiles their shaders, and the integrator's kernels compile: slow once)."""
-        from rig.integrate import warm_up
-
-        warm_up()
-        self._body(sensor_id)
+    def _fixed_camera(self, fit: bool = False):
+        """The default camera, from FIXED_CAMERA's side: at the distance that puts the scene's sphere (one
+        pointer's, or all of a rig's reach) in the view, or (``fit``, pointers side by side) the nearest that holds
+        their row in the window's width and one sphere in its height."""
+        c, r = self.rig_scene.centre, self.rig_scene.radius
+        eye, focus, up = scene.FIXED_CAMERA
+        eye = np.asarray(eye, dtype=np.float64)
+        if not fit:
+            return [tuple(c + r * eye), tuple(c + r * np.asarray(focus)), up]
+        w, h = self.plotter.window_size
+        half_v = math.radians(self.plotter.camera.view_angle / 2)
+        half_h = math.atan(math.tan(half_v) * w / h)
+        reach = self.rig_scene.reach
+        distance = max(1.15 * r / math.tan(half_h), 1.2 * reach / math.tan(half_v))
+        return [tuple(c + distance * eye / np.linalg.norm(eye)), tuple(c), up]
 
     def _trail_style(self) -> dict:
-        return dict(scalars="value", cmap=scene.RIBBON_CMAP, smooth_shading=True, ambient=0.7, diffuse=0.45,
-                    specular=0.15, specular_power=25, show_scalar_bar=False)
+        # smooth_shading=False: pyvista's smooth shading recomputes the normals (a Python filter on every change of
+        # the mesh, each frame); the trails carry their own (RigScene shades them Gouraud with those)
+        return dict(scalars="rgb", rgb=True, smooth_shading=False, ambient=0.7, diffuse=0.45, specular=0.15,
+                    specular_power=25, show_scalar_bar=False)
 
-    def _body(self, sensor_id: str) -> _Body:
-        body = self.bodies.get(sensor_id)
-        if body is not None:
-            return body
-        import pyvista as pv
+    def _layout(self, force: bool = False) -> None:
+        """Place the text for the window's size: font sizes follow its height; the HUD goes under the title when
+        the two would meet; the colour bar and the legend keep clear of the HUD."""
+        size = tuple(int(v) for v in self.plotter.window_size)
+        if not force and size == self._layout_size:
+            return
+        self._layout_size = size
+        w, h = size
+        small = min(w / 1024.0, h / 768.0)
+        title_fs = int(np.clip(round(16 * small ** 0.6), 10, 16))      # text shrinks slower than the window
+        hud_fs = int(np.clip(round(11 * small ** 0.6), 8, 11))
+        for actor, fs in ((self._title, title_fs), (self._hud, hud_fs), (self._help, hud_fs),
+                          (self._say, hud_fs + 1)):
+            actor.GetTextProperty().SetFontSize(fs)
+        if self.rig_scene.labels is not None:
+            self.rig_scene.labels.set_font_size(int(np.clip(round(13 * small), 8, 13)))
+        if self._bar is not None:
+            self._bar.GetTitleTextProperty().SetFontSize(int(np.clip(round(14 * small ** 0.6), 9, 14)))
+            self._bar.GetLabelTextProperty().SetFontSize(int(np.clip(round(12 * small ** 0.6), 8, 12)))
+        if self._legend is not None:
+            self._legend.place(w, h, hud_fs, bottom=int(self.bottom_band * h))
+        self._place_text()
 
-        o = self.options
-        if self.rig_scene is not None:           # the rig draws the trails and frames; the sensor has a track
-            body = _Body(self._new_track(sensor_id), None)
-            body.ribbon_actors = tuple(self.rig_scene.actors)
-            self.bodies[sensor_id] = body
-            self._add_bar(self.rig_scene.actors[-1])
-            return body
-        if o.tube:
-            profile = tube_profile(o.tube_radius, sides=10)
-            sweep = StreamingSweep(profile, closed=True, normals_profile=profile / o.tube_radius,
-                                   recent_capacity=o.recent_capacity, frozen_budget=o.frozen_budget)
-        else:
-            sweep = StreamingSweep(ribbon_profile(o.width), recent_capacity=o.recent_capacity,
-                                   frozen_budget=o.frozen_budget)
-        body = _Body(self._new_track(sensor_id), sweep)
-        style = self._trail_style()
-        a1 = self.plotter.add_mesh(sweep.frozen, name=f"frozen_{sensor_id}", **style)
-        a2 = self.plotter.add_mesh(sweep.recent, name=f"recent_{sensor_id}", **style)
-        for a in (a1, a2):
-            a.mapper.lookup_table = self._lut
-            a.mapper.scalar_range = self._lut.scalar_range
-            a.prop.backface_culling = False
-            if o.lean:
-                a.prop.lighting = False
-        body.ribbon_actors = (a1, a2)
-        for mesh, colour in scene.body_frame_meshes():
-            body.actors.append(self.plotter.add_mesh(mesh, color=colour, ambient=0.3, specular=0.4,
-                                                     name=f"axis_{sensor_id}_{len(body.actors)}"))
-        body.tip_actor = self.plotter.add_mesh(pv.Sphere(radius=0.035), color="#111111", specular=0.5,
-                                               name=f"tip_{sensor_id}")
-        self._add_bar(a2)
-        self.bodies[sensor_id] = body
-        return body
-
-    def _add_bar(self, actor) -> None:
-        if not self._bar_added:
-            self._bar = self.plotter.add_scalar_bar(
-                COLOUR_MODES[self.options.colour], mapper=actor.mapper, color=scene.TEXT_COLOUR, vertical=True,
-                position_x=0.89, position_y=0.12, width=0.05, height=0.5, n_labels=5, fmt="%.0f",
-                title_font_size=14, label_font_size=12)
-            self._bar_added = True
+    def _place_text(self) -> None:
+        """Title top left, HUD top right (under the title if they overlap), help and messages bottom left."""
+        w, h = (int(v) for v in self.plotter.window_size)
+        margin = max(4, int(0.008 * w))
+        renderer = self.plotter.renderer
+        tw, th = _extent(self._title, renderer)
+        hw, hh = _extent(self._hud, renderer)
+        self._title.SetPosition(margin, h - margin - th)
+        below = tw + hw + 3 * margin > w
+        top = h - margin - (th + margin if below else 0)
+        self._hud.SetPosition(w - margin - hw, top - hh)
+        bottom = margin + int(self.bottom_band * h)
+        self._help.SetPosition(margin, bottom)
+        _, help_h = _extent(self._help, renderer)
+        self._say.SetPosition(margin, bottom + help_h + (margin if help_h else 0))
+        hud_bottom = (top - hh) / h
+        if self._bar is not None:
+            bar_top = min(0.62, hud_bottom - 0.08)
+            self._bar.SetPosition(0.885, 0.12)
+            self._bar.SetPosition2(0.06, max(0.15, bar_top - 0.12))
 
     # ----------------------------------------------------------------- update
     def step(self) -> int:
-        """Drain the source once and update the scene (not render). Returns how many samples arrived."""
-        samples = self.source.drain()
-        self.ingest(samples)
+        """Take the next pose frame from ``frames`` and draw it (not render). Returns how many poses it held."""
+        frame = self.frames_source()
+        self.draw(frame)
+        return len(frame)
+
+    def draw(self, frame: PoseFrame) -> None:
+        """Append a frame's poses to the trails (only those within the time window), move the bodies, refresh the
+        colours and the HUD (at most every ``hud_interval_s``); a frame that restarts the stream (a seek) clears
+        what was drawn first."""
+        if frame.restart:
+            self.clear()
+        self.status = frame.status
+        self.held_poses = frame.held_poses
+        self.last_frame = frame
+        if len(frame):
+            if self._t_zero is None:
+                self._t_zero = float(frame.t_s[0])
+            self._t_last = float(frame.t_s[-1])
+            times = frame.t_s - self._t_zero
+            values = {b: self._colour_values(frame, b) for b in frame.poses}
+            keep = slice(None)
+            if self.options.trail_s is not None:
+                first = int(np.searchsorted(times, times[-1] - self.options.trail_s, side="left"))
+                keep = slice(first, None)
+            self.rig_scene.draw({b: p[keep] for b, p in frame.poses.items()},
+                                {n: p[keep] for n, p in frame.points_m.items()},
+                                {b: v[keep] for b, v in values.items()}, times[keep])
+            for v in values.values():
+                if np.isfinite(v).any():
+                    self._value_max = max(self._value_max, float(np.nanmax(v)))
+            if self.options.trail_s is None and self._update_colour_range():
+                self._repaint()
+            self._update_camera(frame)
+        self.frames += 1
         now = time.monotonic()
         if now - self._hud_time >= self.options.hud_interval_s:
+            if self.options.trail_s is not None and self._t_last is not None:
+                self._age_trails()
             self._update_hud()
             self._hud_time = now
-        self.frames += 1
-        return len(samples)
 
-    def ingest(self, samples: list[Sample]) -> None:
-        """Integrate and draw new samples (any number, any mix of sensors)."""
-        by_sensor: dict[str, list[Sample]] = {}
-        for s in samples:
-            by_sensor.setdefault(s.sensor_id, []).append(s)
-        for sensor_id, rows in by_sensor.items():
-            body = self._body(sensor_id)
-            t, q, speed = body.track.ingest(rows)
-            if not len(t):
-                continue
-            t_line = self.time_line(sensor_id, t)
-            if self._t_zero is None:
-                self._t_zero = float(t_line[0])
-            if self.rig_scene is not None:
-                values = self._colour_values(body, t_line - self._t_zero, q, speed)
-                self.rig_scene.append(sensor_id, q, values, t_line)
-                if np.isfinite(values).any():
-                    self._value_max = max(self._value_max, float(np.nanmax(values)))
-                continue
-            if self.options.mount_q_body_sensor is not None:
-                q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
-            t_rel = t_line - self._t_zero
-            values = self._colour_values(body, t_rel, q, speed)
-            body.sweep.append(pointer_tip_path(q), quat_to_matrices(q), values)
-            if np.isfinite(values).any():
-                self._value_max = max(self._value_max, float(np.nanmax(values)))
-            self._move_body(body)
-        if by_sensor:
-            if self.rig_scene is not None:
-                self.rig_scene.end_frame()
-            self._update_colour_range()
-            self._update_camera()
+    def _age_trails(self) -> None:
+        """The time window moves on: cut off what left it, fade the rest by its age (and, by time, colour the
+        window)."""
+        now = self._t_last - self._t_zero
+        for p in (*self.painters.values(), self.path_painter):
+            p.now = now
+        for s in self.rig_scene.all_sweeps():
+            s.trim_before(now - self.options.trail_s)
+        self._update_colour_range(exact=True)
+        self._repaint()
 
-    def time_line(self, sensor_id: str, t_device_s):
-        """The view's time line (s) for a sensor's device times: the device clock itself with one source, the host
-        clock when the source merges several (``host_time``: each device has its own clock)."""
-        to_host = getattr(self.source, "host_time", None)
-        return t_device_s if to_host is None else to_host(sensor_id, t_device_s)
+    def _repaint(self) -> None:
+        for s in self.rig_scene.all_sweeps():
+            s.repaint()
 
-    def _colour_values(self, body: _Body, t_rel: np.ndarray, q: np.ndarray, speed_rad_s: np.ndarray) -> np.ndarray:
-        """Colour scalars of new samples: time (s from the first sample), |ω| (deg/s) or the error against the
-        reference (deg, NaN where it has none); the newest error goes to the HUD whatever the colouring."""
+    def _colour_values(self, frame: PoseFrame, body: str) -> np.ndarray:
+        """Colour scalars of a body's new poses: time (s from the first pose), |ω| (deg/s) or the error against the
+        reference (deg, NaN where it has none); the time again for colours by point (fading uses it)."""
         mode = self.options.colour
-        ref = self.options.reference
-        err = None
-        if ref is not None:
-            err = np.degrees(quat.angle_between_rad(ref(t_rel), q))
-            finite = np.isfinite(err)
-            if finite.any():
-                body.last_error_deg = float(err[finite][-1])
         if mode == "speed":
-            return np.degrees(speed_rad_s)
-        if mode == "error" and err is not None:
-            return err
-        return t_rel
+            return np.degrees(frame.speed_rad_s[body])
+        if mode == "error":
+            return np.degrees(frame.error_rad[body])
+        return frame.t_s - self._t_zero
 
-    def _update_colour_range(self, exact: bool = False) -> None:
-        """Fit the colour map to the values drawn. A change re-maps every drawn vertex and re-rasterises the colour
-        bar's labels (together ~2.5 ms a frame in software rendering), so while streaming the range grows through
-        round values (1, 2, 5 × 10^k, labelled at round steps): a handful of changes per decade of time instead of
-        one every few frames. ``exact`` (stills) fits it tightly."""
-        if self.options.colour == "speed":
-            hi = self.options.speed_range_dps
-        else:
-            hi = max(self._value_max, 1e-3)
-            if not exact:
-                current = self._lut.scalar_range[1]
-                if hi <= current:
-                    return
-                hi = round_ceiling(hi)
-        rng = (0.0, max(hi, 1e-3))
-        if tuple(self._lut.scalar_range) == rng:
-            return
+    def _colour_range(self, exact: bool) -> tuple[float, float] | None:
+        o = self.options
+        if o.colour == "speed":
+            return 0.0, o.speed_range_dps
+        if o.colour == "time" and o.trail_s is not None and self._t_last is not None:
+            now = self._t_last - self._t_zero
+            lo = max(0.0, now - o.trail_s)
+            return lo, max(now, lo + 1e-3)
+        hi = max(self._value_max, 1e-3)
+        if not exact:
+            if hi <= self._lut.scalar_range[1]:
+                return None
+            hi = round_ceiling(hi)
+        return 0.0, max(hi, 1e-3)
+
+    def _update_colour_range(self, exact: bool = False) -> bool:
+        """Fit the colour map to the values drawn; True when it changed (the trails must be painted again). A
+        change re-paints every drawn vertex and re-rasterises the colour bar's labels, so while streaming the range
+        grows through round values (1, 2, 5 × 10^k, labelled at round steps): a handful of changes per decade of
+        time instead of one every few frames. ``exact`` (stills, and the moving window) fits it tightly."""
+        rng = self._colour_range(exact)
+        if rng is None or tuple(self._lut.scalar_range) == rng:
+            return False
         self._lut.scalar_range = rng
-        for body in self.bodies.values():
-            for a in body.ribbon_actors:
-                a.mapper.scalar_range = rng
+        for p in self.painters.values():
+            p.lo, p.hi = rng
         if self._bar is not None:
-            n_labels, fmt = bar_labels(rng[1])
+            if rng[0] == 0.0:
+                n_labels, fmt = bar_labels(rng[1])
+            else:
+                n_labels, fmt = 5, "%.1f" if rng[1] - rng[0] < 10 else "%.0f"
             self._bar.SetNumberOfLabels(n_labels)
             self._bar.SetLabelFormat(fmt)
+        return True
 
-    def body_q(self, body: _Body) -> np.ndarray:
-        """Newest ``q_ref_body`` (4,) of a sensor's body (its mount applied)."""
-        q = body.track.q
-        if self.options.mount_q_body_sensor is not None:
-            q = quat.multiply(q, quat.conjugate(self.options.mount_q_body_sensor))
-        return q
-
-    def _move_body(self, body: _Body) -> None:
-        if body.sweep is None:
+    def _update_camera(self, frame: PoseFrame) -> None:
+        if not self.options.follow:
             return
-        rot = quat_to_matrices(self.body_q(body)[None])[0]
-        m = scene.pose_matrix(rot)
-        for a in body.actors:
-            a.user_matrix = m
-        body.tip_actor.position = rot @ BODY_X
-
-    def _update_camera(self) -> None:
-        if not self.options.follow or not self.bodies or self.rig_scene is not None:
+        if self.rig_scene.pointer:
+            tip = next(iter(frame.points_m.values()))[-1] / self.rig_scene.reach      # the pointer pivots at 0
+            direction = tip + np.array([0.0, 0.0, 0.7])
+            direction /= np.linalg.norm(direction)
+            r = self.rig_scene.reach
+            self.plotter.camera_position = [tuple(4.4 * r * direction), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
             return
-        body = next(iter(self.bodies.values()))
-        tip = quat_to_matrices(self.body_q(body)[None])[0] @ BODY_X
-        direction = tip + np.array([0.0, 0.0, 0.7])
-        direction /= np.linalg.norm(direction)
-        self.plotter.camera_position = [tuple(4.4 * direction), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
+        # A rig: keep the camera's direction and distance (the user may have turned it), move it with the rig.
+        focus = np.mean([m[:3, 3] for m in self.rig_scene.newest.values()], axis=0)
+        cam = self.plotter.camera
+        shift = focus - np.asarray(cam.focal_point)
+        cam.focal_point = tuple(focus)
+        cam.position = tuple(np.asarray(cam.position) + shift)
 
     def aim_camera(self, distance: float = 4.7) -> None:
-        """Fixed camera looking at the origin from the side of the sphere where the trails are (world z up)."""
-        pts = [b.sweep.frozen_vertices() for b in self.bodies.values() if b.sweep is not None]
-        pts += [b.sweep.recent_vertices() for b in self.bodies.values() if b.sweep is not None]
-        origin, scale = np.zeros(3), 1.0
-        if self.rig_scene is not None:
-            pts.append(self.rig_scene.vertices())
-            origin, scale = self.rig_scene.centre, self.rig_scene.radius
-        pts = np.vstack([p for p in pts if len(p)] or [origin[None]]).astype(np.float64)
+        """Fixed camera for a picture, from the side where the trails are (world z up): a pointer seen around its
+        sphere, a rig framed to what it drew."""
+        if not self.rig_scene.pointers:
+            self._frame_drawing()
+            return
+        if not self.rig_scene.pointer:          # pointers side by side: the fixed view, near enough to fill it
+            self.plotter.camera_position = self._fixed_camera(fit=True)
+            return
+        origin, scale = self.rig_scene.centre, self.rig_scene.radius
+        pts = self.rig_scene.vertices()
+        pts = (pts if len(pts) else origin[None]).astype(np.float64)
         centre = (pts.mean(axis=0) - origin) / scale
         horizontal = np.array([centre[0], centre[1], 0.0])
         if np.linalg.norm(horizontal) < 0.15:
@@ -353,83 +409,119 @@ class RibbonView:
             self.plotter.camera_position = [tuple(origin + scale * distance * eye), tuple(origin), (0.0, 0.0, 1.0)]
             return
         horizontal /= np.linalg.norm(horizontal)
-        # Look from 35° to the side of the trail and 30° above it, so the trail sits off-centre on the near side.
-        side = np.cross([0.0, 0.0, 1.0], horizontal)
-        direction = np.cos(np.radians(35)) * horizontal + np.sin(np.radians(35)) * side
-        elevation = np.clip(centre[2], -0.6, 0.6) + 0.55
-        eye = direction * np.cos(elevation) + np.array([0.0, 0.0, np.sin(elevation)])
-        self.plotter.camera_position = [tuple(origin + scale * distance * eye), tuple(origin), (0.0, 0.0, 1.0)]
+        self.plotter.camera_position = [tuple(origin + scale * distance * _side_view(horizontal, centre[2])),
+                                        tuple(origin), (0.0, 0.0, 1.0)]
 
-    def toggle_follow(self) -> None:
+    def _frame_drawing(self) -> None:
+        """A rig: look at the box around the trails and the bodies, from the side the trails lean to, close enough
+        that it fills the view."""
+        pts = [self.rig_scene.vertices().astype(np.float64)]
+        pts += [np.array([m[:3, 3] for m in self.rig_scene.newest.values()]).reshape(-1, 3)]
+        pts = np.vstack([p for p in pts if len(p)] or [self.rig_scene.centre[None]])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.2 * self.rig_scene.reach)
+        root = self.rig_scene.centre
+        lean = (pts.mean(axis=0) - root) / self.rig_scene.radius
+        horizontal = np.array([lean[0], lean[1], 0.0])
+        if np.linalg.norm(horizontal) < 0.15:
+            horizontal = np.asarray(scene.FIXED_CAMERA[0][:2] + (0.0,))
+        direction = _side_view(horizontal / np.linalg.norm(horizontal), 0.0)
+        distance = 1.15 * radius / math.sin(math.radians(self.plotter.camera.view_angle / 2))
+        self.plotter.camera_position = [tuple(centre + distance * direction), tuple(centre), (0.0, 0.0, 1.0)]
+
+    # ------------------------------------------------------------------ keys
+    def toggle_follow(self) -> str:
         self.options.follow = not self.options.follow
         if not self.options.follow:
-            self.plotter.camera_position = scene.FIXED_CAMERA
-        self._update_camera()
+            self.plotter.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
+        return "camera follows the body" if self.options.follow else "camera fixed"
 
     def toggle_help(self) -> None:
         self.options.show_help = not self.options.show_help
-        self._help.SetText(0, HELP_TEXT if self.options.show_help else "h: help")
+        self._show_help()
 
-    def seek(self, t_s: float) -> None:
-        """Replay sources: clear the trails and jump to log time ``t_s``; the next :meth:`step` redraws up to it."""
-        self.reset()
-        self.source.seek(t_s)
+    def set_help(self, text: str) -> None:
+        """The keys, for ``h`` (the corner then says ``h: help``)."""
+        self.help_text = text
+        self._show_help()
 
-    def reset(self) -> None:
-        """Forget every trail and orientation (before a seek): the next samples start from the beginning."""
-        for body in self.bodies.values():
-            if body.sweep is not None:
-                body.sweep.clear()
-            body.track = self._new_track(body.track.sensor_id)
-        if self.rig_scene is not None:
-            self.rig_scene.clear()
-        self._t_zero = None
+    def _show_help(self) -> None:
+        shown = self.help_text if self.options.show_help else (HELP_TEXT if self.help_text else "")
+        self._help.SetInput(shown)
+        self._place_text()
+
+    def say(self, text: str) -> None:
+        """Show a short answer (a key's) above the help for :data:`viz.keys.MESSAGE_S` seconds."""
+        self._messages = [(text, time.monotonic() + MESSAGE_S)]
+        self._say.SetInput(text)
+        self._place_text()
+
+    def request_quit(self) -> None:
+        self.quit_requested = True
+
+    def tare(self, stream, heading_only: bool = False) -> str:
+        """The stream's tare (``RigStream.tare``); the trails start again from the tared pose."""
+        done = stream.tare(heading_only)
+        if not done:
+            return "tare: nothing posed yet"
+        self.clear()
+        return "tare: heading of every body to its rig pose" if heading_only else "tare: every body to its rig pose"
+
+    def clear(self) -> None:
+        """Forget every trail (a restarted stream): the next poses start a new drawing."""
+        self.rig_scene.clear()
+        self._t_zero = self._t_last = None
         self._value_max = 1e-3
 
     # -------------------------------------------------------------------- HUD
     def hud_text(self) -> str:
-        """The HUD as text (also what the window shows, top right)."""
+        """The HUD as text (also what the window shows, top right): one block per sensor, then the time."""
+        compact = self._layout_size is not None and self._layout_size[0] < 700
         lines = []
-        t_now = None
-        for sid, body in self.bodies.items():
-            tr = body.track
-            if tr.t_last_s is not None and self._t_zero is not None:
-                t_now = max(t_now or -math.inf, float(self.time_line(sid, tr.t_last_s)) - self._t_zero)
-            rate = tr.sample_rate_hz
-            bias = tr.integrator.bias_rad_s
-            lines.append(f"{sid}: {rate:7.1f} Hz  {tr.samples} samples")
-            lines.append(f"  gaps {tr.gaps}  late/dropped {tr.dropped}")
-            lines.append(f"  bias [{bias[0]:+.4f} {bias[1]:+.4f} {bias[2]:+.4f}] rad/s")
-            if math.isfinite(body.last_error_deg):
-                lines.append(f"  error {body.last_error_deg:6.2f} deg")
-        statuses = getattr(self.source, "statuses", None)
-        if statuses is None:
-            st = getattr(self.source, "status", None)
-            statuses = [] if st is None else [st]
-        for st in statuses:
-            port = getattr(st, "port", "")
-            conn = "" if getattr(st, "connected", True) else "  DISCONNECTED"
-            lines.append(f"{port}{conn}")
-            lines.append(f"  checksum errors {getattr(st, 'checksum_errors', 0)}  "
-                         f"skipped {getattr(st, 'bytes_skipped', 0)} B")
-            dropped = getattr(st, "queue_dropped", 0)
-            reconnects = getattr(st, "reconnects", 0)
-            if dropped or reconnects:
-                lines.append(f"  queue dropped {dropped}  reconnects {reconnects}")
-            err = getattr(st, "last_error", "")
-            if err:
-                lines.append(f"  {err[:48]}")
-        if t_now is not None:
+        for st in self.status:
+            port = st.port.strip("/")
+            name = st.sensor_id if not port or port.rsplit("/", 1)[-1] == st.sensor_id else f"{st.sensor_id} ({port})"
+            lines.append(f"{name}: {st.rate_hz:7.1f} Hz  {st.samples} samples")
+            if compact:
+                lines.append(f"  {st.estimator.split(',')[0]}, bias {st.bias.split(' [')[0]}")
+                lines.append(f"  gaps {st.gaps}  late {st.dropped}  checksum errors {st.checksum_errors}")
+            else:
+                lines.append(f"  {st.estimator}, bias {st.bias}")
+                lines.append(f"  gaps {st.gaps}  late/dropped {st.dropped}  checksum errors {st.checksum_errors}  "
+                             f"skipped {st.bytes_skipped} B")
+            if st.queue_dropped or st.reconnects:
+                lines.append(f"  queue dropped {st.queue_dropped}  reconnects {st.reconnects}")
+            if not st.connected:
+                lines.append("  DISCONNECTED")
+            if math.isfinite(st.error_deg):
+                lines.append(f"  {self.options.error_label} {st.error_deg:6.2f} deg")
+            if st.last_error:
+                lines.append(f"  {st.last_error[:40 if compact else 60]}")
+        if self.held_poses:
+            lines.append(f"poses with a sensor held: {self.held_poses}")
+        pb = self.playback
+        if self._t_last is not None and self._t_zero is not None:
             clock = ""
-            if self.clock is not None:
-                clock = "  paused" if self.clock.paused else f"  x{self.clock.speed:g}"
-            lines.append(f"t = {t_now:8.2f} s{clock}")
-        if hasattr(self.source, "position_s"):
-            lines.append(f"replay {self.source.position_s:7.1f} / {self.source.duration_s:.1f} s")
+            if pb is not None:
+                clock = "  paused" if pb.clock.paused else f"  x{pb.clock.speed:g}"
+            window = f"  (last {self.options.trail_s:g} s)" if self.options.trail_s is not None else ""
+            lines.append(f"t = {self._t_last - self._t_zero:8.2f} s{clock}{window}")
+        if pb is not None:
+            lines.append(f"replay {pb.position_s:7.1f} / {pb.duration_s:.1f} s")
+        if self.status_line is not None:
+            extra = self.status_line()
+            if extra:
+                lines.append(extra)
         return "\n".join(lines)
 
     def _update_hud(self) -> None:
-        self._hud.SetText(3, self.hud_text())   # 3: upper right corner
+        self._layout()
+        self._hud.SetInput(self.hud_text())
+        if self._messages and time.monotonic() > self._messages[0][1]:
+            self._messages = []
+            self._say.SetInput("")
+        self._place_text()
 
     # -------------------------------------------------------------- offscreen
     def render(self) -> None:
@@ -437,16 +529,118 @@ class RibbonView:
         ``screenshot()`` renders only the first time)."""
         self.plotter.render_window.Render()
 
+    def _finish_picture(self) -> None:
+        """Bring a picture up to date: the window cut and faded to the newest pose, the colours fitted."""
+        if self.options.trail_s is not None and self._t_last is not None:
+            self._age_trails()
+        elif self._update_colour_range(exact=True):
+            self._repaint()
+        self._update_hud()
+
     def image(self) -> np.ndarray:
         """Render and return the frame as an (H, W, 3) uint8 array (the HUD brought up to date first)."""
-        self._update_hud()
-        self._update_colour_range(exact=True)
+        self._finish_picture()
         self.render()
         return np.asarray(self.plotter.screenshot(None, return_img=True))
 
     def save_screenshot(self, path: str | Path) -> None:
         """Render and write a PNG (the HUD and the colour map brought up to date first)."""
-        self._update_hud()
-        self._update_colour_range(exact=True)
+        self._finish_picture()
         self.render()
         self.plotter.screenshot(str(path))
+
+
+def _side_view(horizontal: np.ndarray, height: float) -> np.ndarray:
+    """A unit view direction 35° to the side of ``horizontal`` (unit, z = 0) and above it by ``height`` (clipped)
+    + 0.55 rad, so the trail sits off-centre on the near side."""
+    side = np.cross([0.0, 0.0, 1.0], horizontal)
+    direction = np.cos(np.radians(35)) * horizontal + np.sin(np.radians(35)) * side
+    elevation = np.clip(height, -0.6, 0.6) + 0.55
+    return direction * np.cos(elevation) + np.array([0.0, 0.0, np.sin(elevation)])
+
+
+def _text(plotter, text: str, font_size: int, name: str, courier: bool = False):
+    """A 2D text actor placed in pixels (the view lays it out), in the scene's text colour."""
+    import vtk
+
+    actor = vtk.vtkTextActor()
+    actor.SetInput(text)
+    prop = actor.GetTextProperty()
+    prop.SetFontSize(font_size)
+    prop.SetColor(*scene.hex_to_rgb(scene.TEXT_COLOUR))
+    if courier:
+        prop.SetFontFamilyToCourier()
+    actor.GetPositionCoordinate().SetCoordinateSystemToDisplay()
+    plotter.renderer.AddViewProp(actor)
+    return actor
+
+
+def _extent(actor, renderer) -> tuple[int, int]:
+    """(width, height) in pixels of a text actor as it will be drawn ((0, 0) when empty)."""
+    if not actor.GetInput():
+        return 0, 0
+    size = [0.0, 0.0]
+    actor.GetSize(renderer, size)
+    return int(math.ceil(size[0])), int(math.ceil(size[1]))
+
+
+def _scalar_bar(plotter, lut, title: str):
+    """A vertical colour bar of ``lut`` at the right (placed by the view's layout)."""
+    import vtk
+
+    bar = vtk.vtkScalarBarActor()
+    bar.SetLookupTable(lut)
+    bar.SetTitle(title)
+    bar.SetNumberOfLabels(5)
+    bar.SetLabelFormat("%.0f")
+    bar.SetOrientationToVertical()
+    bar.SetBarRatio(0.3)
+    bar.GetPositionCoordinate().SetCoordinateSystemToNormalizedViewport()
+    rgb = scene.hex_to_rgb(scene.TEXT_COLOUR)
+    for prop in (bar.GetTitleTextProperty(), bar.GetLabelTextProperty()):
+        prop.SetColor(*rgb)
+        prop.SetShadow(False)
+        prop.SetItalic(False)
+        prop.SetBold(False)
+    bar.GetTitleTextProperty().SetFontSize(14)
+    bar.GetLabelTextProperty().SetFontSize(12)
+    bar.SetUnconstrainedFontSize(True)
+    plotter.renderer.AddViewProp(bar)
+    return bar
+
+
+class _Legend:
+    """Which colour is which traced point: a swatch and a name a line, at the lower right."""
+
+    def __init__(self, plotter, entries: list[tuple[str, np.ndarray]]) -> None:
+        import vtk
+
+        self.legend = vtk.vtkLegendBoxActor()
+        self.legend.SetNumberOfEntries(len(entries))
+        square = vtk.vtkRegularPolygonSource()
+        square.SetNumberOfSides(4)
+        square.SetRadius(0.5)
+        square.Update()
+        for i, (name, rgb) in enumerate(entries):
+            self.legend.SetEntry(i, square.GetOutput(), name, tuple(float(c) for c in rgb))
+        self.legend.SetUseBackground(True)
+        self.legend.SetBackgroundColor(1.0, 1.0, 1.0)
+        self.legend.SetBackgroundOpacity(0.6)
+        self.legend.BorderOff()
+        prop = self.legend.GetEntryTextProperty()
+        prop.SetColor(*scene.hex_to_rgb(scene.TEXT_COLOUR))
+        prop.SetShadow(False)
+        self.legend.GetPositionCoordinate().SetCoordinateSystemToDisplay()
+        self.legend.GetPosition2Coordinate().SetCoordinateSystemToDisplay()
+        self.n = len(entries)
+        self.longest = max((len(name) for name, _ in entries), default=1)
+        plotter.renderer.AddViewProp(self.legend)
+
+    def place(self, w: int, h: int, font_size: int, bottom: int = 0) -> None:
+        """Lower right (``bottom`` px up), sized for its entries at ``font_size`` (px)."""
+        line = 1.5 * font_size
+        width = min(0.45 * w, 0.62 * font_size * self.longest + 2.5 * font_size)
+        height = self.n * line + 0.5 * font_size
+        margin = max(4, int(0.008 * w))
+        self.legend.SetPosition(w - margin - width, margin + bottom)
+        self.legend.SetPosition2(width, height)

@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 with atheris.instrument_imports():
-    from drivers.recording import RecordingWriter, read_recording, read_recording_bytes
-    from drivers.samples_csv import read_samples_csv
+    from imurig.drivers.recording import RecordingWriter, read_recording, read_recording_bytes
+    from imurig.drivers.samples_csv import read_samples_csv
     from imurig.errors import InputError
 
 SCRATCH = Path(tempfile.mkdtemp(prefix="atheris_csv_")) / "fz.csv"

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from _recording_helpers import PORT, bundled_chunks
-from drivers.recording import MCAP_MAGIC, RecordingWriter, read_recording, read_recording_bytes
+from imurig.drivers.recording import MCAP_MAGIC, RecordingWriter, read_recording, read_recording_bytes
 from imurig.errors import InputError
 
 FUZZ = settings(max_examples=300, deadline=1000, database=None, suppress_health_check=[HealthCheck.too_slow])

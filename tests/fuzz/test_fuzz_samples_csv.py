@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.sample import Sample
-from drivers.samples_csv import read_samples_csv, write_samples_csv
+from imurig.drivers.sample import Sample
+from imurig.drivers.samples_csv import read_samples_csv, write_samples_csv
 from imurig.errors import InputError
 
 FUZZ = settings(max_examples=200, deadline=1000, database=None,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from imurig.bench.live import no_loss, run_load  # noqa: E402
+from imurig.cli.bench.live import no_loss, run_load  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

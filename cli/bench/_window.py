@@ -1,0 +1,59 @@
+"""A real X window for the benchmarks that time the window loop: the user's display, or an Xvfb started here.
+
+VTK picks its window class when it is first imported, and the offscreen parts of the bench pick EGL (no X), so a
+window measurement runs in a child process of its own (``python -m MODULE ARGS``) with ``DISPLAY`` set; the child
+prints one JSON object as its last line.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+
+class NoWindow(RuntimeError):
+    """No display and no Xvfb: the window figures are skipped (with this text as the note)."""
+
+
+@contextlib.contextmanager
+def display():
+    """Yield an X display name: ``$DISPLAY`` when set, else a private Xvfb (Debian package ``xvfb``) stopped on
+    exit. Raises :class:`NoWindow` when there is neither."""
+    if os.environ.get("DISPLAY"):
+        yield os.environ["DISPLAY"]
+        return
+    if shutil.which("Xvfb") is None:
+        raise NoWindow("no X display and no Xvfb (apt-get install xvfb): the real-window figures are skipped")
+    read, write = os.pipe()
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                            pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(write)
+    with os.fdopen(read) as f:
+        number = f.readline().strip()
+    try:
+        if not number:
+            raise NoWindow("Xvfb did not start: the real-window figures are skipped")
+        yield f":{number}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def run_child(module: str, args: list[str], display_name: str, timeout_s: float = 300.0, tries: int = 2) -> dict:
+    """Run ``python -m module args`` on ``display_name`` (a real window) and return the JSON of its last line.
+
+    A child that fails is run once more (``tries``): VTK falls back to an EGL window, which has no events, when the
+    X connection is refused for a moment (seen on a loaded machine); a second failure raises with its last line."""
+    env = {k: v for k, v in os.environ.items() if k != "VTK_DEFAULT_OPENGL_WINDOW"}
+    env["DISPLAY"] = display_name
+    for attempt in range(tries):
+        proc = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, env=env,
+                              timeout=timeout_s)
+        lines = proc.stdout.strip().splitlines()
+        if proc.returncode == 0 and lines:
+            return json.loads(lines[-1])
+    tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+    raise RuntimeError(f"{module} {' '.join(args)} exited {proc.returncode}: {tail}")

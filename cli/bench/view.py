@@ -1,0 +1,416 @@
+"""Benchmark of the ribbon view: frame time at growing trail lengths, and live latency from a pty to the screen.
+
+``view_fps``: the real view (:class:`imurig.viz.view.RibbonView`, offscreen EGL, 800×600, MSAA off) holding a trail of
+N samples of 1 kHz motion; one frame = drain the ~17 samples that arrived in 1/60 s (1 kHz input), run them
+through the rig stream (causal4, posing), append them to the trail, rewrite the HUD, render and wait for the
+render to finish. The trail is filled up front through the same trail code in large blocks. Baseline (imurig's
+own first view, not a peer: no other tool draws these ribbons), measured in the same run: the rebuild-per-frame
+approach (one full-resolution ``pyvista.PolyData`` of all N samples rebuilt and drawn each frame, as the walking
+skeleton drew it), in the same scene.
+
+``latency_ms`` (offscreen) and ``latency_ms_window`` (the real window loop, in a child process on an X display):
+an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz) written to the
+master of a pty; a ``SerialSource`` reads the slave; the view loop is paced as the live window is
+(``viz.run.FramePacer``: a frame when data arrive, at most 120/s). For each message the time from its
+``write()`` to the end of the render of the first frame whose drain held its sample.
+
+Run ``python -m imurig.cli.bench.view [--quick]`` for a table.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import threading
+import time
+
+import numpy as np
+
+LENGTHS = (1000, 10000, 100000, 1000000)
+RATE_HZ = 1000.0
+FRAME_HZ = 60.0
+MAX_FPS = 120.0         # latency: the live loop's frame cap (viz.run.FramePacer)
+WINDOW = (800, 600)
+WARMUP_S = 0.5          # latency: the first messages are not counted (the reader and the loop settle)
+LATENCY_RUNS = 5        # latency: a shared machine stalls now and then; the p99 of one 4 s run is its 4th worst
+LOG_RATE_HZ = 285.714   # the bundled recording's sample rate (BROAD), the stream's nominal rate in the latency runs
+
+
+def _timing(values_s: list[float], cpu_s: list[float] | None = None) -> dict:
+    """Median, min, max in ms of several runs (wall clock), and the median CPU time of the process (the software
+    renderer's threads included) when given: on a shared machine wall time also counts other programs."""
+    ms = [v * 1e3 for v in values_s]
+    out = {"median_ms": round(statistics.median(ms), 3), "min_ms": round(min(ms), 3), "max_ms": round(max(ms), 3),
+           "runs": len(ms)}
+    if cpu_s:
+        out["cpu_median_ms"] = round(statistics.median(cpu_s) * 1e3, 3)
+    return out
+
+
+def motion(n: int, t0_s: float = 0.0, sensor_id: str = "bench"):
+    """A smooth, never-repeating 1 kHz gyro signal: (t (n,), gyro (n, 3) rad/s)."""
+    t = t0_s + np.arange(n) / RATE_HZ
+    gyro = np.stack([1.3 * np.sin(0.37 * t) + 0.6 * np.sin(2.1 * t + 1.0),
+                     1.1 * np.cos(0.23 * t) + 0.5 * np.sin(1.7 * t),
+                     0.9 * np.sin(0.11 * t + 0.5) + 0.4 * np.cos(2.9 * t)], axis=1)
+    return t, gyro
+
+
+class _ListSource:
+    """Hands out pre-built samples, ``per_frame`` at a time (the bench's stand-in for a port)."""
+
+    def __init__(self, samples, per_frame: int):
+        self.samples = samples
+        self.per_frame = per_frame
+        self.i = 0
+        self.status = None
+
+    def drain(self):
+        out = self.samples[self.i:self.i + self.per_frame]
+        self.i += self.per_frame
+        return out
+
+
+def _samples(t, gyro, sensor_id="bench"):
+    from imurig.drivers.sample import Sample
+
+    return [Sample(sensor_id, float(ti), gyro_rad_s=tuple(map(float, wi))) for ti, wi in zip(t, gyro)]
+
+
+def _bench_view(plotter, source, title: str, lean: bool, sensor_id: str = "bench", rate_hz: float = RATE_HZ):
+    """The real view of a one-sensor pointer fed by the rig stream from ``source`` (the live pipeline: bias none,
+    causal4 at the input's rate ``rate_hz``)."""
+    from imurig.rig.bias import BiasSpec
+    from imurig.rig.model import default_rig
+    from imurig.rig.stream import RigStream, SensorSetup, StreamParams
+    from imurig.viz.view import RibbonView, ViewOptions
+
+    rig = default_rig(sensor_id)
+    stream = RigStream(rig, {sensor_id: source}, StreamParams(bias=BiasSpec("none")),
+                       {sensor_id: SensorSetup(rate_hz=rate_hz)})
+    return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean), frames=stream.step)
+
+
+def _prefill(view, n: int) -> float:
+    """Put n samples of trail into the view (through the trail code, in blocks). Returns the log time reached."""
+    from imurig.rig import quat
+    from imurig.rig.integrate import integrate
+    from imurig.viz.ribbon import pointer_tip_path
+
+    t, gyro = motion(n)
+    q, _ = integrate(t, gyro, method="zoh")
+    sweep = next(iter(view.rig_scene.sweeps.values()))
+    block = 65536
+    for a in range(0, n, block):
+        b = min(a + block, n)
+        sweep.append(pointer_tip_path(q[a:b]), quat.as_matrix(q[a:b]), t[a:b])
+    view._t_zero = 0.0
+    view._value_max = float(t[-1])
+    return float(t[-1])
+
+
+def frame_time_view(n: int, frames: int, lean: bool = True) -> dict:
+    """Median frame time of the real view with an n-sample trail (see the module docstring); ``lean``: without
+    the shaded sphere and the gradient background (``--lean``)."""
+    from imurig.viz.scene import new_plotter
+
+    per_frame = int(round(RATE_HZ / FRAME_HZ))
+    plotter = new_plotter(True, WINDOW)
+    source = _ListSource([], per_frame)
+    view = _bench_view(plotter, source, "bench", lean)
+    t_end = _prefill(view, n)
+    t_new, g_new = motion(per_frame * (frames + 3), t0_s=t_end + 1 / RATE_HZ)
+    source.samples = _samples(t_new, g_new)
+    rw = plotter.render_window
+    times, cpu = [], []
+    for k in range(frames + 3):
+        t0, c0 = time.perf_counter(), time.process_time()
+        view.step()
+        rw.Render()
+        rw.WaitForCompletion()
+        if k >= 3:                    # the first frames upload everything
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+    drawn = next(iter(view.rig_scene.sweeps.values())).drawn_rings
+    plotter.close()
+    out = _timing(times, cpu)
+    out["drawn_rings"] = drawn
+    return out
+
+
+def frame_time_rebuild(n: int, frames: int) -> dict:
+    """Peer: rebuild the full-resolution ribbon of all n samples every frame, and draw it (same scene)."""
+    import pyvista as pv
+
+    from imurig.rig.integrate import integrate
+    from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
+    from imurig.viz.scene import new_plotter
+
+    per_frame = int(round(RATE_HZ / FRAME_HZ))
+    plotter = new_plotter(True, WINDOW)
+    _bench_view(plotter, _ListSource([], per_frame), "bench", True)
+    t, gyro = motion(n + per_frame * (frames + 3))
+    q, _ = integrate(t, gyro, method="zoh")
+    rw = plotter.render_window
+    times, cpu = [], []
+    for k in range(frames + 3):
+        m = n + per_frame * (k + 1)
+        t0, c0 = time.perf_counter(), time.process_time()
+        verts = frame_ribbon_vertices(pointer_tip_path(q[:m]), q[:m], 0.09).astype(np.float32)
+        mesh = pv.PolyData(verts, faces=strip_faces(m))
+        mesh.point_data["value"] = np.repeat(t[:m], 2).astype(np.float32)
+        plotter.add_mesh(mesh, scalars="value", cmap="viridis", name="rebuilt", show_scalar_bar=False,
+                         render=False)
+        rw.Render()
+        rw.WaitForCompletion()
+        if k >= 3:
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+    plotter.close()
+    return _timing(times, cpu)
+
+
+def _bundled_messages(n: int) -> list[bytes]:
+    """The first n complete Xbus messages of the bundled recording (one sample each)."""
+    from imurig.drivers.capture import open_capture
+
+    from imurig.cli.bench._data import bundled_file
+
+    log = bundled_file("replay_logs/broad07_xsens.mcap")
+    data = b"".join(chunk for _, chunk in open_capture(log).chunks[: 4 * n + 50])
+    out, i = [], data.find(b"\xfa\xff\x36")
+    while len(out) < n and i >= 0:
+        j = data.find(b"\xfa\xff\x36", i + 3)
+        if j < 0:
+            break
+        out.append(data[i:j])
+        i = j
+    return out
+
+
+class _PtyDevice:
+    """The bundled recording's Xbus messages written to a pty's master at ``rate_hz`` by a thread, each write's
+    ``time.monotonic()`` kept in :attr:`written`; the slave is read by a :class:`SerialSource` (``source``)."""
+
+    def __init__(self, duration_s: float, rate_hz: float, tap) -> None:
+        import os
+        import tty
+
+        from imurig.drivers.serial_source import SerialSource
+
+        self.rate_hz = rate_hz
+        self.messages = _bundled_messages(int(duration_s * rate_hz) + 10)
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.source = SerialSource(os.ttyname(self.slave), 115200, "xsens", sensor_id="pty", exclusive=False,
+                                   reconnect=False, tap=tap)
+        self.written: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._feed, daemon=True)
+
+    def _feed(self) -> None:
+        import os
+
+        t0 = time.monotonic() + 0.3
+        for k, msg in enumerate(self.messages):
+            when = t0 + k / self.rate_hz
+            while (now := time.monotonic()) < when:
+                if self._stop.wait(min(when - now, 0.005)):
+                    return
+            self.written.append(time.monotonic())
+            os.write(self.master, msg)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        import os
+
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self.source.stop()
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def _latencies(written: list[float], shown: list[float], rate_hz: float) -> np.ndarray:
+    """ms from each message's write to the frame that showed its sample (in order; warm-up left out)."""
+    k = min(len(written), len(shown))
+    skip = int(WARMUP_S * rate_hz)
+    return (np.array(shown[skip:k]) - np.array(written[skip:k])) * 1e3
+
+
+def _latency_figures(lat: np.ndarray, written: int, frames: int, seconds: float, rate_hz: float) -> dict:
+    return {"median": round(float(np.median(lat)), 3), "p99": round(float(np.percentile(lat, 99)), 3),
+            "max": round(float(lat.max()), 3), "samples": int(len(lat)), "written": written,
+            "frame_hz": round(frames / seconds, 1), "max_fps": MAX_FPS, "message_hz": rate_hz}
+
+
+def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
+    """Byte written to a pty -> end of the render of the frame that shows it, offscreen (module docstring)."""
+    from imurig.viz.run import FramePacer, settle_heap
+    from imurig.viz.scene import new_plotter
+
+    pacer = FramePacer(max_fps=MAX_FPS)
+    device = _PtyDevice(duration_s, rate_hz, pacer.notify)
+    device.source.start()
+    plotter = new_plotter(True, WINDOW)
+    view = _bench_view(plotter, device.source, "latency", True, sensor_id="pty", rate_hz=LOG_RATE_HZ)
+    rw = plotter.render_window
+    for _ in range(3):                # compile the shaders before the first byte
+        view.image()
+    settle_heap()                     # as the live window loop does before its first frame
+    shown: list[float] = []
+    device.start()
+    t_stop = time.monotonic() + duration_s + 0.6
+    frames = 0
+    t_first = time.monotonic()
+    try:
+        while time.monotonic() < t_stop:
+            pacer.wait()                  # the live loop's pacing: draw when data arrive, at most MAX_FPS
+            got = view.step()
+            rw.Render()
+            rw.WaitForCompletion()
+            frames += 1
+            shown.extend([time.monotonic()] * got)
+    finally:
+        device.close()
+        plotter.close()
+    return _latency_figures(_latencies(device.written, shown, rate_hz), len(device.written), frames,
+                            time.monotonic() - t_first, rate_hz)
+
+
+def latency_ms_window(duration_s: float = 3.0, rate_hz: float = 100.0, multi_samples: int | None = None) -> dict:
+    """The same in the real window: :func:`imurig.viz.run.run_window` (``show(interactive_update=True)``, then per
+    frame the pacer, ``view.step()`` and ``plotter.update()``: events, render, buffer swap), a sample counted as
+    shown at the render window's ``EndEvent`` after the frame that drew it (the swap is done by then). Needs an X
+    display. ``multi_samples``: set the window's MSAA (None: the window's own default)."""
+    from imurig.viz.run import FramePacer, run_window
+    from imurig.viz.scene import new_plotter
+
+    pacer = FramePacer(max_fps=MAX_FPS)
+    device = _PtyDevice(duration_s, rate_hz, pacer.notify)
+    device.source.start()
+    plotter = new_plotter(False, WINDOW, "imurig bench: latency")
+    if multi_samples is not None:
+        plotter.ren_win.SetMultiSamples(multi_samples)
+    msaa = int(plotter.ren_win.GetMultiSamples())
+    view = _bench_view(plotter, device.source, "latency", True, sensor_id="pty", rate_hz=LOG_RATE_HZ)
+    drawn = [0]
+    shown: list[float] = []
+    step = view.step
+
+    def counted_step() -> int:        # run_window calls view.step(): count what each frame draws
+        got = step()
+        drawn[0] += got
+        return got
+
+    def on_render_end(*_) -> None:    # after the swap: what was drawn is on screen
+        if drawn[0]:
+            shown.extend([time.monotonic()] * drawn[0])
+            drawn[0] = 0
+
+    view.step = counted_step
+    plotter.render_window.AddObserver("EndEvent", on_render_end)
+    t_first = time.monotonic()
+    device.start()
+    try:
+        frames = run_window(view, seconds=duration_s + 0.6 + 0.3, pacer=pacer)
+    finally:
+        device.close()
+    out = _latency_figures(_latencies(device.written, shown, rate_hz), len(device.written), frames,
+                           time.monotonic() - t_first, rate_hz)
+    out["multi_samples"] = msaa
+    return out
+
+
+def _runs_summary(runs: list[dict]) -> dict:
+    """The run with the median p99, and the median, min and max over the runs of each run's median and p99."""
+    by_p99 = sorted(runs, key=lambda r: r["p99"])
+    out = dict(by_p99[len(by_p99) // 2])
+    for key in ("median", "p99"):
+        values = [r[key] for r in runs]
+        out[f"{key}_runs"] = {"median": round(statistics.median(values), 3), "min": min(values),
+                              "max": max(values), "runs": len(values)}
+    return out
+
+
+def run(quick: bool = False) -> dict:
+    """Figures: ``view_fps`` per trail length, frame times of the view and of the rebuild peer, ``latency_ms``."""
+    from imurig.viz.offscreen import prefer_offscreen
+
+    prefer_offscreen()
+    lengths = LENGTHS[:3] if quick else LENGTHS
+    frames = 10 if quick else 40
+    view_times, rebuild_times, fps, peer_fps = {}, {}, {}, {}
+    for n in lengths:
+        view_times[str(n)] = frame_time_view(n, frames)
+        fps[str(n)] = round(1e3 / view_times[str(n)]["median_ms"], 1)
+        peer_frames = max(3, frames // (1 + n // 100000))
+        rebuild_times[str(n)] = frame_time_rebuild(n, peer_frames)
+        peer_fps[str(n)] = round(1e3 / rebuild_times[str(n)]["median_ms"], 1)
+    out = {"view_fps": fps, "rebuild_fps": peer_fps, "view_frame": view_times, "rebuild_frame": rebuild_times,
+           "window": f"{WINDOW[0]}x{WINDOW[1]}", "input_hz": RATE_HZ}
+    out["view_vs_rebuild"] = {k: round(fps[k] / peer_fps[k], 2) for k in fps}
+    seconds, n_runs = (1.5, 1) if quick else (4.0, LATENCY_RUNS)
+    out["latency_ms"] = _runs_summary([latency_ms(duration_s=seconds) for _ in range(n_runs)])
+    out["latency_scope"] = ("one 100 Hz Xsens stream, pty write -> frame shown; --lean scene, 800x600; offscreen: "
+                            "render ended (WaitForCompletion); window: the window's EndEvent after update() (events, "
+                            "render, swap) in run_window")
+    out.update(window_latency(seconds, n_runs))
+    return out
+
+
+def window_latency(seconds: float, runs: int) -> dict:
+    """``latency_ms_window`` (the window as ``imurig live`` opens it: MSAA off) and ``latency_ms_window_msaa8``
+    (the same with ``--msaa 8``, what VTK's windows do by default: its cost on this renderer), each over ``runs``
+    runs in a child process on a real X display."""
+    from imurig.cli.bench._window import NoWindow, display, run_child
+
+    try:
+        with display() as name:
+            out = {}
+            for key, extra in (("latency_ms_window", []), ("latency_ms_window_msaa8", ["--msaa", "8"])):
+                out[key] = run_child("imurig.cli.bench.view", ["--window-latency", str(runs), str(seconds), *extra],
+                                     name)
+            return out
+    except NoWindow as exc:
+        return {"latency_ms_window": None, "latency_ms_window_note": str(exc)}
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["--window-latency"]:           # a child of window_latency(), on a real display
+        msaa = int(argv[argv.index("--msaa") + 1]) if "--msaa" in argv else None
+        runs = [latency_ms_window(float(argv[2]), multi_samples=msaa) for _ in range(int(argv[1]))]
+        print(json.dumps(_runs_summary(runs)))
+        return
+    quick = "--quick" in argv
+    res = run(quick=quick)
+    if "--json" in argv:
+        print(json.dumps(res, indent=2))
+        return
+    print(f"view frame time, offscreen {res['window']}, MSAA off, {res['input_hz']:.0f} Hz input")
+    print(f"{'trail':>9s} {'view fps':>9s} {'median ms':>10s} {'min':>7s} {'max':>7s} {'cpu ms':>7s} {'rings':>6s}"
+          f" {'rebuild fps':>12s} {'cpu ms':>7s} {'view/rebuild':>13s}")
+    for k, f in res["view_fps"].items():
+        v, r = res["view_frame"][k], res["rebuild_frame"][k]
+        print(f"{int(k):>9d} {f:>9.1f} {v['median_ms']:>10.2f} {v['min_ms']:>7.2f} {v['max_ms']:>7.2f} "
+              f"{v['cpu_median_ms']:>7.2f} {v['drawn_rings']:>6d} {res['rebuild_fps'][k]:>12.1f} "
+              f"{r['cpu_median_ms']:>7.2f} {res['view_vs_rebuild'][k]:>12.2f}x")
+    lat = res["latency_ms"]
+    print(f"latency pty write -> frame shown ({lat['message_hz']:.0f} Hz messages, {lat['frame_hz']:.0f} fps "
+          f"loop): median {lat['median']:.2f} ms, p99 {lat['p99']:.2f} ms, max {lat['max']:.2f} ms "
+          f"({lat['samples']} samples)")
+    for key in ("latency_ms_window", "latency_ms_window_msaa8"):
+        w = res.get(key)
+        if w:
+            print(f"{key} (MSAA {w['multi_samples']}, {w['frame_hz']:.0f} fps): median {w['median']:.2f} ms, p99 "
+                  f"{w['p99']:.2f} ms; p99 of the {w['p99_runs']['runs']} runs {w['p99_runs']['min']}–"
+                  f"{w['p99_runs']['max']} ms")
+        elif key in res:
+            print(f"{key}: {res.get('latency_ms_window_note')}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

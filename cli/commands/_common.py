@@ -1,0 +1,207 @@
+"""Helpers the subcommands share: output files, parsing of vector options."""
+from __future__ import annotations
+
+import os
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+from imurig.errors import InputError
+
+
+@contextmanager
+def open_output(path: str | None):
+    """A text file to write, or stdout when ``path`` is None or ``-``."""
+    if path in (None, "-"):
+        yield sys.stdout
+        return
+    p = Path(path)
+    if p.parent and not p.parent.exists():
+        raise InputError(f"{p}: folder {p.parent} does not exist")
+    with open(p, "w", newline="") as f:
+        yield f
+
+
+def check_output(path: str | None, option: str, *, folder: bool = False, suffixes: tuple[str, ...] = (),
+                 overwrite: bool = True, example: str = "out") -> Path | None:
+    """Refuse a bad output path before any work is done, with one :class:`InputError` that names ``option``.
+
+    A file (or, with ``folder``, a folder that is made if missing) is refused when its parent folder is missing
+    or is a file, when it cannot be written there (tried with a probe file: root passes ``os.access`` on a
+    read-only file system), when it is a folder (a file where a folder is wanted), when its suffix is not one of
+    ``suffixes`` (lower case, with the dot), or when it exists and ``overwrite`` is False. ``example`` is the file
+    name a message suggests. None and ``-`` (stdout) pass as None.
+    """
+    if path in (None, "-"):
+        return None
+    text = str(path)
+    p = Path(text)
+    what = f"{option} {text}"
+    if folder:
+        if p.exists() and not p.is_dir():
+            raise InputError(f"{what}: is a file, and a folder is wanted here; give a new or existing folder")
+    else:
+        if text.endswith(("/", "\\")) or p.is_dir():
+            raise InputError(f"{what}: is a folder; give a file name such as {p / example}")
+        if suffixes and p.suffix.lower() not in suffixes:
+            raise InputError(f"{what}: give a file ending in {' or '.join(suffixes)}")
+        if p.exists() and not overwrite:
+            raise InputError(f"{what}: already exists; give another {option}, or --overwrite to replace it")
+    parent = p.parent
+    ancestor = parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise InputError(f"{what}: {ancestor} is a file, not a folder")
+    if not parent.exists():
+        raise InputError(f"{what}: folder {parent} does not exist; make it first")
+    target = p if folder and p.exists() else parent
+    if not _writable(target) or (not folder and p.exists() and not os.access(p, os.W_OK)):
+        raise InputError(f"{what}: cannot write in {target} (permission denied or a read-only file system); "
+                         f"choose another folder")
+    return p
+
+
+def _writable(folder: Path) -> bool:
+    import tempfile
+
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=folder, prefix=".imurig-probe-"):
+            return True
+    except OSError:
+        return False
+
+
+def require_display(command: str, picture_options: str) -> None:
+    """Refuse, before any work, to open a window where there is no display to open it on: one line that says what
+    works instead (``picture_options``: the command's offscreen options, e.g. ``--screenshot PNG or --movie MP4``).
+    """
+    from imurig.viz.offscreen import display_problem
+
+    problem = display_problem()
+    if problem:
+        raise InputError(f"no display to open a window on ({problem}): give {picture_options} to render "
+                         f"offscreen, run it in a desktop session, or under a virtual display: "
+                         f"xvfb-run imurig {command} ...")
+
+
+def parse_baud(text: str) -> int | None:
+    """``--baud``: a positive line rate, or None for ``auto`` (detect it)."""
+    if text == "auto":
+        return None
+    try:
+        baud = int(text)
+    except ValueError:
+        baud = 0
+    if baud <= 0:
+        raise InputError(f"--baud takes a positive rate (e.g. 115200) or 'auto', got {text!r}")
+    return baud
+
+
+def parse_floats(text: str, count: int, option: str) -> list[float]:
+    """``"1,2,3"`` -> floats, or an InputError naming the option and the expected form."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        example = ",".join(["0"] * count)
+        raise InputError(f"{option} takes {count} comma-separated numbers (e.g. {example}), got {text!r}")
+    return values
+
+
+def parse_sensor_ports(items: list[str]) -> dict[str, str]:
+    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
+    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``)."""
+    out: dict[str, str] = {}
+    for item in items:
+        sensor, sep, port = item.partition("=")
+        if not sep:
+            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
+        if not sensor or not port:
+            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
+        if sensor in out:
+            raise InputError(f"--port: sensor {sensor!r} is given twice")
+        out[sensor] = port
+    if len(set(out.values())) != len(out):
+        raise InputError("--port: the same port is given twice")
+    return out
+
+
+def match_rig_sensors(given: dict[str, str], rig, rig_path: str | None,
+                      by_name: dict[str, str] | None = None) -> dict[str, str]:
+    """{rig sensor id: port} for a rig with several sensors: the ``--port SENSOR=PORT`` given, and for the others a
+    port of ``by_name`` (name -> port) called like the sensor. Raises :class:`InputError` saying what to write."""
+    sensors = rig.sensors
+    unknown = [s for s in given if s not in sensors]
+    if unknown:
+        raise InputError(f"--port: {', '.join(unknown)} is not a sensor of {rig_path} (its sensors: "
+                         f"{', '.join(sensors)}); write SENSOR=PORT")
+    out = dict(given)
+    for sensor in sensors:
+        if sensor not in out and by_name and sensor in by_name and by_name[sensor] not in out.values():
+            out[sensor] = by_name[sensor]
+    missing = [s for s in sensors if s not in out]
+    if missing:
+        names = list(by_name.values()) if by_name else ["PORT"] * len(sensors)
+        example = " ".join(f"--port {s}={n}" for s, n in zip(sensors, names))
+        have = f"; the recording has {', '.join(by_name.values())}" if by_name else ""
+        raise InputError(f"{rig_path}: no port for sensor(s) {', '.join(missing)}{have}: say which port drives "
+                         f"which sensor, e.g. {example}")
+    return {s: out[s] for s in sensors}
+
+
+def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[dict[str, str], object]:
+    """``--port`` values and ``--rig`` of a command that reads serial ports into a rig: {sensor id: port} and the
+    rig (None without a rig file). A rig with several sensors takes a port each (SENSOR=PORT, or ports named like
+    its sensors); a rig with one sensor takes one port."""
+    ports = parse_sensor_ports(port_args)
+    if not rig_path:
+        return ports, None
+    from imurig.rig.model import load_rig
+
+    rig = load_rig(rig_path)
+    if len(rig.sensors) > 1:
+        ports = match_rig_sensors(ports, rig, rig_path)
+    elif len(ports) > 1:
+        raise InputError(f"{rig_path}: the rig has one sensor ({rig.sensors[0]}) and {len(ports)} ports are "
+                         f"given; give one --port, or a rig with a sensor per port")
+    return ports, rig
+
+
+def port_settings(ports: list[str], baud: int | None, protocol: str, command: str) -> tuple[list, list]:
+    """``[(port, baud, protocol)]`` for each port, detecting the baud (and protocol) where ``baud`` is None, and the
+    detections made (``drivers.serial_source.BaudDetection``); each detection's note goes to stderr."""
+    from imurig.drivers.serial_source import detect_baud
+
+    settings, detections = [], []
+    for port in ports:
+        if baud is None:
+            found = detect_baud(port, None if protocol == "auto" else protocol)
+            print(f"imurig {command}: {found.note}", file=sys.stderr)
+            if found.baud is None:
+                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
+            settings.append((port, found.baud, found.protocol))
+            detections.append(found)
+        else:
+            settings.append((port, baud, protocol))
+    return settings, detections
+
+
+def recording_metadata(settings: list, **extra: str) -> dict[str, str]:
+    """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
+    the ports with their baud and protocol (comma-separated, in order)."""
+    import shlex
+    import socket
+    import time
+
+    from imurig import __version__
+
+    return {"imurig_version": __version__, "host": socket.gethostname(),
+            "command_line": shlex.join(["imurig", *sys.argv[1:]]),
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "ports": ",".join(p for p, _, _ in settings),
+            "baud": ",".join(str(b) for _, b, _ in settings),
+            "protocol": ",".join(p for _, _, p in settings), **extra}

@@ -1,0 +1,84 @@
+"""``imurig calibrate --rig RIG.toml IMU... -o RIG_OUT.toml``: sensor-to-segment mounts without markers.
+
+The calibration is the library's (``rig.calibrate``): a static pose the rig file states and the hinges' joint axes
+from the gyros (and accelerometers). This command reads the IMUs (one recording with a port per sensor, or
+``SENSOR=PATH`` each), checks the output before any work, prints what it did per body and writes the rig file with
+the new mounts (``q_body_sensor``), which ``live``, ``replay`` and ``check`` take.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from imurig.drivers.inputs import AUTO
+from imurig.drivers.protocols import PROTOCOLS
+from imurig.errors import InputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "calibrate", help="sensor-to-segment mounts from a static pose and hinge joints (no markers)",
+        description="Calibrate the mounts (q_body_sensor) of a rig's IMUs without markers: from a static pose whose "
+                    "segment orientations the rig file states (pose = [w, x, y, z] per body; default identity) "
+                    "and from every hinge joint (hinge = true), whose axis the two gyros find (Seel et al. 2014; "
+                    "with Olsson et al.'s 2020 accelerometer term). Writes a rig file with the new mounts.")
+    p.add_argument("imu", nargs="+", metavar="IMU",
+                   help="one recording with a port per sensor, or SENSOR=PATH for each sensor")
+    p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig (bodies, poses, hinges)")
+    p.add_argument("-o", "--output", required=True, metavar="RIG_OUT.toml", help="the calibrated rig file")
+    p.add_argument("--static", dest="static_s", metavar="T0,T1",
+                   help="the static pose's window, s on the IMU time line (default: the first 1 s where every "
+                        "sensor rests)")
+    p.add_argument("--no-static", action="store_true", help="do not use a static pose (hinges only)")
+    p.add_argument("--no-hinges", action="store_true", help="do not fit hinge axes (static pose only)")
+    p.add_argument("--port", action="append", metavar="SENSOR=PORT",
+                   help="the port of a sensor not named like it in the recording (repeat)")
+    p.add_argument("--protocol", choices=[*sorted(PROTOCOLS), AUTO],
+                   help="wire protocol of raw captures or a recording that does not name one")
+    p.add_argument("--json", action="store_true", help="print what was done as JSON on stdout")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from imurig.cli.commands._common import check_output
+
+    out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml")
+    if args.no_static and args.no_hinges:
+        raise InputError("--no-static and --no-hinges leave nothing to calibrate from")
+    if Path(args.rig).resolve() == out.resolve():
+        raise InputError(f"-o {out}: is the input rig file; write the calibrated rig to another file")
+    from imurig.cli.commands._common import parse_floats, parse_sensor_ports
+    from imurig.rig.calibrate import calibrate
+    from imurig.rig.model import dump_rig, load_rig
+    from imurig.rig.rig_check import load_rig_imus
+
+    static = tuple(parse_floats(args.static_s, 2, "--static")) if args.static_s else None
+    rig = load_rig(args.rig)
+    ports = parse_sensor_ports(args.port) if args.port else None
+    blocks, notes, label = load_rig_imus(rig, args.imu, args.protocol, ports)
+    for note in notes:
+        print(f"imurig calibrate: {note}", file=sys.stderr)
+    cal = calibrate(rig, blocks, static=not args.no_static, static_s=static, hinges=not args.no_hinges)
+    for w in cal.warnings:
+        print(f"imurig calibrate: warning: {w}", file=sys.stderr)
+    if cal.static_window_s is not None:
+        print(f"imurig calibrate: static pose {cal.static_window_s[0]:.2f}–{cal.static_window_s[1]:.2f} s",
+              file=sys.stderr)
+    for child, h in cal.hinges.items():
+        print(f"imurig calibrate: hinge {rig.body(child).parent}–{child}: axis "
+              f"[{', '.join(f'{x:+.3f}' for x in h.j_parent)}] in {rig.body(rig.body(child).parent).sensor}, "
+              f"[{', '.join(f'{x:+.3f}' for x in h.j_child)}] in {rig.body(child).sensor} "
+              f"(residual {h.residual_rad_s:.3f} rad/s over {h.n_samples} samples"
+              f"{', gyro + accelerometer' if h.with_accel else ', gyro'})", file=sys.stderr)
+    for name, c in cal.bodies.items():
+        print(f"imurig calibrate: {name:<18} {c.method:<13} changed {c.change_deg:6.2f}°", file=sys.stderr)
+    header = (f"Calibrated by imurig calibrate from {label}\n(rig {args.rig}; "
+              + ", ".join(f"{n}: {c.method} {c.change_deg:.2f}°" for n, c in cal.bodies.items()) + ")")
+    out.write_text(dump_rig(cal.rig, header))
+    print(f"imurig calibrate: wrote {out}", file=sys.stderr)
+    if args.json:
+        from imurig.cli.report import jsonable
+
+        print(json.dumps(jsonable(cal.as_dict()), indent=2))
+    return 0

@@ -1,0 +1,115 @@
+"""``imurig export REC --rig RIG.toml -o OUT.csv|OUT.sto``: a whole rig recording as a table, one row per pose.
+
+The poses are the rig stream's (``rig.stream.pose_batch``), tared to the rig file's calibration pose
+(``rig.export``): per body its orientation, per traced point its position, per joint its angles (CSV); or each IMU's
+orientation as OpenSim's quaternion table (``.sto``, OpenSense). ``--screenshot`` draws the exported poses.
+"""
+from __future__ import annotations
+
+import sys
+
+from imurig.drivers.inputs import AUTO
+from imurig.drivers.protocols import PROTOCOLS
+from imurig.errors import InputError
+from imurig.rig.estimators import ALL_ESTIMATORS
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "export", help="a rig recording as a table: body orientations, traced points, joint angles (CSV or .sto)",
+        description="Export a whole rig recording, one row per pose frame: every body's orientation, every traced "
+                    "point, every joint angle (CSV), or every IMU's orientation as OpenSim's quaternion table "
+                    "(.sto, for OpenSense). Each sensor's earth frame is tared so that its body is in the rig "
+                    "file's calibration pose (pose = [w, x, y, z]) at the first common rest.")
+    p.add_argument("log", metavar="REC", help="a recording with a port per sensor (or one sensor's file)")
+    p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.csv|OUT.sto", help="the table to write")
+    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
+                   help="orientation estimator per sensor (default gyro)")
+    p.add_argument("--bias", default="auto", metavar="SPEC",
+                   help="gyro bias: auto (each sensor's first rest, else the common rest), none, X,Y,Z rad/s")
+    p.add_argument("--tare", default="auto", metavar="auto|none|T",
+                   help="put every body in its calibration pose at the first common rest (auto), at T s from the "
+                        "start, or not at all (none)")
+    p.add_argument("--port", action="append", metavar="SENSOR=PORT",
+                   help="the port of a sensor not named like it in the recording (repeat)")
+    p.add_argument("--protocol", choices=[*sorted(PROTOCOLS), AUTO],
+                   help="wire protocol of a raw capture or a recording that does not name one")
+    p.add_argument("--screenshot", metavar="PNG", help="also draw the exported poses (offscreen) to this PNG")
+    p.add_argument("--at", type=float, default=None, metavar="T",
+                   help="time (s from the start) of the --screenshot (default: the end)")
+    p.add_argument("--trail", type=float, default=4.0, metavar="S",
+                   help="seconds of ribbon drawn behind each point in the --screenshot (default 4)")
+    p.set_defaults(run=run)
+
+
+def _tare(text: str):
+    if text == "none":
+        return None
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"--tare takes auto, none or a time in s, got {text!r}") from None
+
+
+def run(args) -> int:
+    from imurig.cli.commands._common import check_output
+    from imurig.rig.export import EXPORT_SUFFIXES
+
+    out = check_output(args.output, "-o", suffixes=EXPORT_SUFFIXES, example="rig.sto")
+    shot = check_output(args.screenshot, "--screenshot", suffixes=(".png",), example="rig.png")
+    if args.trail <= 0:
+        raise InputError(f"--trail must be > 0 s, got {args.trail}")
+    tare_at = _tare(args.tare)
+    from imurig.cli.commands._common import parse_sensor_ports
+    from imurig.rig.estimators import estimator_class
+    from imurig.rig.export import export_rig, write_export
+    from imurig.rig.model import load_rig
+
+    estimator_class(args.estimator)          # a missing package is named before any work
+    rig = load_rig(args.rig)
+    ports = parse_sensor_ports(args.port) if args.port else None
+    data = export_rig(rig, args.log, ports=ports, protocol=args.protocol, estimator=args.estimator, bias=args.bias,
+                      tare_at=tare_at)
+    for note in data.notes:
+        print(f"imurig export: {note}", file=sys.stderr)
+    write_export(out, rig, data)
+    tare = f"tared at {data.tare_s:.2f} s" if data.tare_s is not None else "no tare"
+    angles = sum(len(a) for a in data.angles_deg.values())
+    print(f"imurig export: {len(data.t_s)} poses at {data.rate_hz:.1f} Hz, {len(rig.bodies)} bodies, "
+          f"{len(data.points_m)} points, {angles} joint angles, {args.estimator}, {tare}; wrote {out}",
+          file=sys.stderr)
+    if shot is not None:
+        draw_export(rig, data, shot, args.at, args.trail, f"imurig export {args.log}")
+        print(f"imurig export: wrote {shot}", file=sys.stderr)
+    return 0
+
+
+def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str) -> None:
+    """The exported poses from ``at_s − trail_s`` to ``at_s`` in the ribbon view, offscreen, to a PNG."""
+    import numpy as np
+
+    from imurig.rig.stream import PoseFrame
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView, ViewOptions
+
+    end = data.t_s[-1] if at_s is None else float(at_s)
+    if not data.t_s[0] <= end <= data.t_s[-1]:
+        raise InputError(f"--at {end:g} s is outside the export (0–{data.t_s[-1]:.2f} s)")
+    sel = (data.t_s >= end - trail_s) & (data.t_s <= end)
+    q_body, poses = rig.pose({s: q[sel] for s, q in data.q_ref_sensor.items()})
+    points = rig.traced_paths(poses=poses)
+    n = int(sel.sum())
+    zeros = {b.name: np.zeros(n) for b in rig.bodies}
+    frame = PoseFrame(t_s=data.t_s[sel], q_ref_body=q_body, poses=poses, points_m=points, speed_rad_s=zeros,
+                      error_rad={b: np.full(n, np.nan) for b in zeros},
+                      q_ref_sensor={s: q[sel] for s, q in data.q_ref_sensor.items()})
+    options = ViewOptions(title=title)
+    options.frozen_budget = 1_000_000
+    plotter = new_plotter(True, (1024, 768), title)
+    view = RibbonView(plotter, rig, options)
+    view.draw(frame)
+    view.save_screenshot(path)
+    plotter.close()

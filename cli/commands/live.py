@@ -1,0 +1,302 @@
+"""``imurig live --port P``: live IMUs in the ribbon view, recorded while shown."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from imurig.drivers.protocols import PROTOCOLS
+from imurig.cli.commands._common import parse_baud
+from imurig.cli.signals import StopSignals
+from imurig.errors import InputError
+from imurig.rig.estimators import ALL_ESTIMATORS
+from imurig.viz.keys import help_sentence
+
+FRAME_S = 1.0 / 60.0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("live", help="show live IMUs in the ribbon view (and record them)",
+                       description="Read serial ports, decode them, integrate the gyro and show the ribbon swept by "
+                                   "each body as the samples arrive, recording every byte to an .mcap file unless "
+                                   "--no-record. With --screenshot it runs offscreen for --duration seconds and "
+                                   "saves the last frame. " + help_sentence("live") + " "
+                                   "A rig with several sensors takes one --port per sensor; each device's clock is "
+                                   "mapped to the host's receive clock so that the rig is posed at matching times. "
+                                   "Ctrl-C (SIGINT) or SIGTERM stops it and closes the recording cleanly, however "
+                                   "the process was started.",
+                       epilog="exit status: 0 when the window is closed or --duration has run out; 130 after "
+                              "Ctrl-C/SIGINT and 143 after SIGTERM (the recording is closed with its footer, and "
+                              "no --screenshot is taken); 1 on an error. A recording that fails (disk full) is "
+                              "said in one line while the view goes on.")
+    p.add_argument("--port", required=True, action="append", metavar="[SENSOR=]PORT",
+                   help="serial device (/dev/ttyUSB0, a udev symlink); repeat for several sensors, as SENSOR=PORT "
+                        "to say which rig sensor it is (default sensor id: the device's file name)")
+    p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
+    p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
+                   help="wire protocol (default auto: detected from the bytes)")
+    p.add_argument("--rig", metavar="RIG.toml",
+                   help="rig file: every point of interest sweeps a ribbon, every body shows its frame (default: a "
+                        "unit pointer along the sensor's x axis); a rig with several sensors needs a --port each")
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument("-o", "--output", metavar="REC.mcap",
+                     help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
+    rec.add_argument("--no-record", action="store_true", help="show only, record nothing")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
+    p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
+    p.add_argument("--colour", choices=("time", "speed", "point"), default=None,
+                   help="colour by time, angular speed or traced point (default: time for one point, point for a "
+                        "rig)")
+    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
+                   help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "
+                        "fusion (need the accelerometer; default gyro)")
+    p.add_argument("--bias", default="auto", metavar="SPEC",
+                   help="gyro bias subtracted before the estimator: auto (default: found from rest as the samples "
+                        "come, updated whenever the sensor is still; the HUD shows it), none, or X,Y,Z in rad/s")
+    from imurig.cli.commands.replay import add_view_options
+
+    add_view_options(p, live=True)
+    p.add_argument("--serve", nargs="?", const="", metavar="HOST:PORT",
+                   help="also stream the standard channels (ROS 2 Imu, MagneticField, tf2 transforms) to a Foxglove "
+                        "WebSocket server at HOST:PORT (default 127.0.0.1:8765, this machine only; 0.0.0.0:8765 "
+                        "lets other machines connect): in Foxglove, Open connection -> Foxglove WebSocket -> "
+                        "ws://HOST:PORT")
+    p.set_defaults(run=run)
+
+
+
+
+def default_output(now: float | None = None) -> Path:
+    """``imurig-live-YYYYmmdd-HHMMSS.mcap`` in the working folder (local time)."""
+    return Path(time.strftime("imurig-live-%Y%m%d-%H%M%S.mcap", time.localtime(now)))
+
+
+def run(args) -> int:
+    with StopSignals() as stops:        # SIGINT/SIGTERM however the process was started (cli/signals.py)
+        status = _run(args, stops)
+    return stops.end(status)         # after a signal: exit now, without tearing the VTK scene down
+
+
+def _run(args, stops: StopSignals) -> int:
+    from imurig.drivers.recording import RecordingWriter
+    from imurig.drivers.serial_source import SerialSource
+    from imurig.cli.commands._common import (check_output, port_settings, recording_metadata, require_display,
+                                             sensor_ports_and_rig)
+    from imurig.cli.commands.replay import SCREENSHOT_SUFFIXES, parse_size, stream_params
+
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
+    if args.screenshot and args.duration is None:
+        raise InputError("--screenshot needs --duration S (how long to run before the picture)")
+    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="live.png")
+    size = parse_size(args.size)
+    out = None if args.no_record else check_output(args.output or str(default_output()), "-o",
+                                                     example="session.mcap")
+    if not args.screenshot:
+        require_display("live", "--screenshot PNG with --duration S")
+    ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
+    baud, protocol = parse_baud(args.baud), args.protocol
+    if baud is not None and protocol == "auto":
+        raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
+    params = stream_params(args, offline=False)
+    found, _ = port_settings(list(ports.values()), baud, protocol, "live")
+    settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
+
+    server = _start_server(args.serve) if args.serve is not None else None
+    stops.defer()                    # from here a signal only stops the loops, which then close the file
+    writer = None
+    if out is not None:
+        from imurig.cli.commands._channels import rig_metadata
+
+        metadata = recording_metadata(list(settings.values()), sensors=",".join(settings), **rig_metadata(args.rig))
+        try:
+            writer = RecordingWriter(out, metadata=metadata)
+        except InputError:
+            if server is not None:
+                server.close()
+            raise
+    from imurig.rig.model import default_rig, pointers_rig
+    from imurig.rig.stream import RigStream
+    from imurig.cli.commands.replay import view_options
+    from imurig.viz.run import FramePacer, bind_live_keys, run_window
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView
+
+    offscreen = bool(args.screenshot)
+    title = "imurig live" + (f" {rig.name}" if rig is not None and rig.name else "")   # the HUD names the ports
+    options = view_options(args, offscreen=False, title=title)
+    pacer = FramePacer()
+    sources = {sensor: SerialSource(port, port_baud, port_protocol, sensor_id=sensor, recorder=writer,
+                                    tap=pacer.notify)
+               for sensor, (port, port_baud, port_protocol) in settings.items()}
+    if rig is None:
+        rig = default_rig(next(iter(sources))) if len(sources) == 1 else pointers_rig(list(sources))
+    elif len(rig.sensors) == 1:
+        sources = {rig.sensors[0]: next(iter(sources.values()))}
+    recorder = None
+    sinks = [sink for sink in (writer, server) if sink is not None]
+    if sinks:                        # the standard channels of what the stream poses, recorded and served
+        import time as _time
+
+        from imurig.rig.channels import RigChannels, StreamRecorder
+
+        offset_ns = writer.clock_offset_ns if writer is not None else _time.time_ns() - _time.monotonic_ns()
+        recorder = StreamRecorder(rig, sources, params, RigChannels(rig, sinks), offset_ns)
+        stream, frames = recorder.stream, recorder.step
+    else:
+        stream = RigStream(rig, sources, params)
+        frames = stream.step
+    stopped_by = "closed"
+    plotter = None
+    started = []
+    finished = False
+    try:
+        plotter = new_plotter(offscreen, size, options.title, multi_samples=args.msaa)
+        view = RibbonView(plotter, rig, options, frames=frames)
+        for src in sources.values():
+            src.start()
+            started.append(src)
+        said = _RecordingErrors(started)
+        keys = RecordingKeys(writer, started, out)
+        view.status_line = keys.status
+        if offscreen:
+            _run_offscreen(view, args.duration, stops, said)
+            if not stops.stopped:
+                view.aim_camera()
+                view.save_screenshot(args.screenshot)
+                stopped_by = "duration"
+        else:
+            bind_live_keys(view, stream, keys if writer is not None else None)
+            run_window(view, seconds=args.duration, pacer=pacer, on_frame=said, stop=stops)
+            if view.quit_requested:
+                stopped_by = "q"
+        finished = True
+    finally:
+        for src in started:
+            src.stop()
+        if recorder is not None and finished:   # what came since the last frame, and what waits for an orientation
+            recorder.step()
+            recorder.close()
+        if writer is not None:
+            writer.close()
+        if server is not None:
+            server.close()
+        if plotter is not None:
+            plotter.close()
+    stops.defer(False)
+    if stops.stopped:
+        stopped_by = stops.name
+    for src in started:
+        print(f"imurig live: {src.status.summary()}", file=sys.stderr)
+    for st in stream.statuses():
+        print(f"imurig live: {st.sensor_id}: {st.samples} samples posed by {st.estimator}, bias {st.bias}",
+              file=sys.stderr)
+    for sensor, changes in stream.bias_changes().items():
+        for change in changes:
+            print(f"imurig live: {sensor}: {change.summary()}", file=sys.stderr)
+    if args.screenshot:
+        print(f"imurig live: wrote {args.screenshot}" if stopped_by == "duration" else
+              f"imurig live: no screenshot ({stopped_by} came first)", file=sys.stderr)
+    if out is not None:
+        failed = writer.error_text or next((s.status.recording_error for s in started
+                                            if s.status.recording_error), "")
+        print(f"imurig live: {out}: " + (f"recording stopped early ({failed})" if failed else
+                                          f"recording closed ({stopped_by})"), file=sys.stderr)
+    return stops.exit_status or 0
+
+
+def _start_server(address: str):
+    """The live web view's server (``--serve``), started before anything else so that a busy port is said first."""
+    from imurig.cli.serve import FoxgloveServer, is_loopback, parse_address
+
+    host, port = parse_address(address)
+    server = FoxgloveServer(host, port)
+    reach = "" if is_loopback(host) else " (anyone who can reach this machine on that port can watch)"
+    print(f"imurig live: serving the standard channels at {server.url}{reach}: in Foxglove, Open connection -> "
+          f"Foxglove WebSocket -> {server.url}", file=sys.stderr, flush=True)
+    return server
+
+
+def _run_offscreen(view, duration_s: float, stop=None, on_frame=None) -> None:
+    """Drain and update at 60 frames/s for ``duration_s`` or until ``stop()`` (no rendering until the picture)."""
+    t_end = time.monotonic() + duration_s
+    next_frame = time.monotonic()
+    while time.monotonic() < t_end and not (stop is not None and stop()):
+        view.step()
+        if on_frame is not None:
+            on_frame(view)
+        next_frame += FRAME_S
+        pause = next_frame - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+    view.step()
+
+
+class RecordingKeys:
+    """What the recording keys of a live window do (``m``, ``r``; ``imurig.viz.keys``), and the HUD's recording line.
+
+    ``m`` writes a ``mark`` event numbered 1, 2, … through the writer (also while recording is paused: events are
+    always written); ``r`` pauses or resumes recording at every source (``SerialSource.pause_recording``: the reads
+    are not written meanwhile, and ``record_paused`` / ``record_resumed`` events say where). Each says so on
+    stderr as well as in the window.
+    """
+
+    def __init__(self, writer, sources, path) -> None:
+        self.writer = writer
+        self.sources = sources
+        self.path = path
+        self.marks = 0
+        self.paused = False
+        self.t0 = time.monotonic()
+
+    def mark(self) -> str:
+        if self.writer is None:
+            return "not recording (--no-record): no mark"
+        if self.writer.error is not None:
+            return "the recording has stopped: no mark"
+        self.marks += 1
+        elapsed = time.monotonic() - self.t0
+        self.writer.write_event("mark", number=self.marks, text=f"mark {self.marks}",
+                                elapsed_s=round(elapsed, 3))
+        print(f"imurig live: mark {self.marks} at {elapsed:.1f} s", file=sys.stderr)
+        return f"mark {self.marks} written"
+
+    def toggle_pause(self) -> str:
+        if self.writer is None:
+            return "not recording (--no-record)"
+        if self.paused:
+            done = [s.resume_recording() for s in self.sources]
+            self.paused = False
+            text = "recording resumed"
+        else:
+            done = [s.pause_recording() for s in self.sources]
+            self.paused = True
+            text = "recording paused (r resumes)"
+        if not any(done):
+            return "the recording has stopped: nothing to pause"
+        print(f"imurig live: {text} at {time.monotonic() - self.t0:.1f} s", file=sys.stderr)
+        return text
+
+    def status(self) -> str:
+        if self.writer is None:
+            return "not recording"
+        if self.writer.error is not None:
+            return "recording STOPPED"
+        marks = f", {self.marks} mark{'s' if self.marks != 1 else ''}" if self.marks else ""
+        return f"{'REC PAUSED' if self.paused else 'REC'} {self.path.name}{marks}"
+
+
+class _RecordingErrors:
+    """Called once a frame: prints each source's ``recording stopped: <file>: <reason>`` once (sources sharing the
+    failed writer say the same line) while the view goes on."""
+
+    def __init__(self, sources) -> None:
+        self.sources = sources
+        self.said: set[str] = set()
+
+    def __call__(self, view=None) -> None:
+        for src in self.sources:
+            text = src.status.recording_error
+            if text and text not in self.said:
+                self.said.add(text)
+                print(f"imurig live: {text}; the view goes on", file=sys.stderr)

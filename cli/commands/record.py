@@ -1,0 +1,198 @@
+"""``imurig record``: record serial ports to an .mcap file (raw bytes with receive times, events, samples)."""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from imurig.drivers.protocols import PROTOCOLS
+from imurig.drivers.recording import RecordingWriter
+from imurig.drivers.serial_source import SerialSource, detect_baud
+from imurig.cli.commands._channels import rig_metadata
+from imurig.cli.commands._common import check_output, parse_baud, port_settings, recording_metadata, sensor_ports_and_rig
+from imurig.cli.commands.replay import stream_params
+from imurig.rig.channels import RigChannels, StreamRecorder
+from imurig.rig.model import default_rig, pointers_rig
+from imurig.cli.signals import StopSignals
+from imurig.errors import ImurigError, InputError
+from imurig.rig.estimators import ALL_ESTIMATORS
+
+PROGRESS_INTERVAL_S = 0.5      # on a terminal (rewritten in place); 2 s to a log file
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "record", help="record a serial port to an .mcap file (raw bytes with receive times)",
+        description="Record serial ports to an .mcap file: the bytes of every read() verbatim with its receive "
+                    "time, events (open with port, baud, USB ids and protocol; close; error; reconnect; gap), the "
+                    "decoded samples as a JSON convenience copy, the standard channels (per sensor a ROS 2 "
+                    "sensor_msgs/Imu with imurig's orientation estimate and a MagneticField; tf2 transforms of every "
+                    "body and traced point of the rig) and metadata (imurig version, host, command line, rig "
+                    "file). Ctrl-C (SIGINT) or SIGTERM stops and closes the file cleanly, however the process was "
+                    "started (also as a background job of a script). After an unplug the port is found again "
+                    "(same path or same USB serial number) and reopened unless --no-reconnect.",
+        epilog="exit status: 0 when --duration has run out; 130 after Ctrl-C/SIGINT and 143 after SIGTERM (the "
+               "file is closed with its footer in each case); 1 on an error: a port lost with --no-reconnect, a "
+               "decoder that failed, or a recording that failed (disk full, file removed), printed in one line.")
+    p.add_argument("--port", action="append", required=True, metavar="[SENSOR=]PORT",
+                   help="serial device (/dev/ttyUSB0, a udev symlink); repeat for several sensors, as SENSOR=PORT "
+                        "to say which rig sensor it is (default sensor id: the device's file name)")
+    p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
+    p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
+                   help="wire protocol (default auto: detected from the bytes)")
+    p.add_argument("-o", "--output", required=True, metavar="F.mcap", help="recording to write")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--no-reconnect", action="store_true", help="stop when a port is lost instead of reopening")
+    p.add_argument("--configure", action="store_true",
+                   help="send the protocol's start command after opening (Xsens GoToMeasurement)")
+    p.add_argument("--overwrite", action="store_true", help="replace F.mcap if it exists")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--rig", metavar="RIG.toml",
+                   help="rig file of the standard channels: frame ids and transform tree (default: a unit pointer "
+                        "per sensor); a rig with several sensors needs a --port each; its text is kept in the "
+                        "recording")
+    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
+                   help="orientation estimator of the standard channels, as imurig live runs it (default gyro)")
+    p.add_argument("--bias", default="auto", metavar="SPEC",
+                   help="gyro bias before the estimator: auto (default: found from rest online), none, or X,Y,Z "
+                        "in rad/s")
+    p.set_defaults(run=run)
+
+
+
+
+def _progress(sources: list[SerialSource], elapsed_s: float) -> str:
+    parts = []
+    for src in sources:
+        st = src.status
+        rate = "-" if math.isnan(st.sample_rate_hz) else f"{st.sample_rate_hz:.0f}"
+        state = "" if st.connected and not st.stale else (" STALE" if st.connected else " DISCONNECTED")
+        errors = st.checksum_errors + st.queue_dropped
+        parts.append(f"{src.sensor_id}: {st.samples} samples {rate} Hz, {errors} errors, {st.gaps} gaps{state}")
+    return f"{elapsed_s:6.1f} s  " + "; ".join(parts)
+
+
+def run(args) -> int:
+    with StopSignals() as stops:
+        status = _record(args, stops)
+    return stops.end(status)         # after a signal: exit now, the file is closed
+
+
+def _record(args, stops: StopSignals) -> int:
+    out = check_output(args.output, "-o", overwrite=args.overwrite, example="session.mcap")
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
+    baud = parse_baud(args.baud)
+    ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
+    params = stream_params(args, offline=False)
+
+    found, detections = port_settings(list(ports.values()), baud, args.protocol, "record")
+    settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
+    metadata = recording_metadata(found, sensors=",".join(settings), **rig_metadata(args.rig))
+    stops.defer()       # the file is about to exist: a signal now only stops the loop, which closes it
+    try:
+        writer = RecordingWriter(out, metadata=metadata)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot write the recording ({exc.strerror})") from exc
+    recorder = writer
+    for found in detections:
+        recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud, protocol=found.protocol,
+                             frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
+    sources: list[SerialSource] = []
+    stopped_by = "duration"
+    status = 0
+    interactive = sys.stderr.isatty()
+    by_sensor = {sensor: SerialSource(port, port_baud, protocol, sensor_id=sensor, recorder=recorder,
+                                      reconnect=not args.no_reconnect, configure=args.configure)
+                 for sensor, (port, port_baud, protocol) in settings.items()}
+    if rig is None:
+        rig = default_rig(next(iter(by_sensor))) if len(by_sensor) == 1 else pointers_rig(list(by_sensor))
+    elif len(rig.sensors) == 1:
+        by_sensor = {rig.sensors[0]: next(iter(by_sensor.values()))}
+    channels = StreamRecorder(rig, by_sensor, params, RigChannels(rig, [writer]), writer.clock_offset_ns)
+    finished = False
+    try:
+        for src in by_sensor.values():
+            if stops.stopped:
+                break
+            src.start()
+            sources.append(src)
+        t0 = time.monotonic()
+        interval = PROGRESS_INTERVAL_S if interactive else 2.0
+        next_progress = t0 + interval
+        while not stops.stopped:
+            time.sleep(0.05)
+            now = time.monotonic()
+            channels.step()             # the raw bytes and samples are recorded by the reader threads
+            for src in sources:
+                for event in src.drain_events():
+                    if event.kind in ("error", "reconnect", "stale", "resumed", "no_frames", "overflow"):
+                        _clear_line(interactive)
+                        print(f"imurig record: {event.text}", file=sys.stderr)
+            if not args.quiet and now >= next_progress:
+                next_progress = now + interval
+                line = _progress(sources, now - t0)
+                print(("\r" + line + "\x1b[K") if interactive else line, end="" if interactive else "\n",
+                      file=sys.stderr, flush=True)
+            if args.duration is not None and now - t0 >= args.duration:
+                break
+            if writer.error is not None or any(s.status.recording_error for s in sources):
+                status = 1                          # recording is this command's only job
+                break
+            if any(not s.running for s in sources):
+                stopped_by = "port lost"
+                status = 1
+                break
+        finished = True
+    finally:
+        for src in sources:
+            src.stop()
+        if finished and len(sources) == len(by_sensor):   # what came last, and what waits for an orientation
+            channels.step()
+            channels.close()
+        writer.close()
+    stops.defer(False)     # the file is closed: a second Ctrl-C may cut the rest short
+    if stops.stopped:
+        stopped_by = stops.name
+    _clear_line(interactive and not args.quiet)
+    for src in sources:
+        print(f"imurig record: {src.status.summary()}", file=sys.stderr)
+    failed = [s.status.recording_error for s in sources if s.status.recording_error]
+    if writer.error is not None or failed:
+        raise InputError(f"recording stopped: {writer.error_text}" if writer.error is not None else failed[0])
+    print(f"imurig record: {out}: recording closed ({stopped_by})", file=sys.stderr)
+    if stops.name != "SIGTERM":                       # a scheduler stopping us does not wait for a baud search
+        for src in sources:
+            _suggest_baud(src)
+    if stops.stopped:
+        return stops.exit_status
+    if status:
+        ended = [s for s in sources if not s.running and s.status.last_error]
+        text = "; ".join(s.status.last_error for s in ended)
+        if any(s.status.failure for s in ended):
+            raise ImurigError(f"{text} (recording kept in {out}, with the bytes that made it fail: please report "
+                              f"it)")
+        raise InputError(f"{text} (recording kept in {out}; drop --no-reconnect to reopen the port on its own)")
+    return 0
+
+
+def _suggest_baud(src: SerialSource) -> None:
+    """Bytes came but never a valid frame: try the other rates now that the port is free, and say what works."""
+    st = src.status
+    if st.samples or not st.bytes_in:
+        return
+    try:
+        found = detect_baud(src.port, src.protocol)
+    except InputError:
+        return                                      # the port has gone: nothing more to learn
+    if found.baud is not None and found.baud != src.baud:
+        print(f"imurig record: {src.port}: no valid {src.protocol} frame at {src.baud} baud, but {found.note}: "
+              f"use --baud {found.baud}", file=sys.stderr)
+    else:
+        print(f"imurig record: {src.port}: no valid {src.protocol} frame at {src.baud} baud; {found.note}",
+              file=sys.stderr)
+
+
+def _clear_line(interactive: bool) -> None:
+    if interactive:
+        print("\r\x1b[K", end="", file=sys.stderr)

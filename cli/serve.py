@@ -1,0 +1,118 @@
+"""The live web view: a Foxglove WebSocket server (foxglove-sdk) that streams the standard channels as they are
+made, so that Foxglove (the web app or the desktop app, ``Open connection`` -> ``Foxglove WebSocket`` ->
+``ws://HOST:PORT``) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
+
+A sink of :mod:`imurig.rig.channels` (``write_message``): each topic becomes a channel of the server with its
+ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent once, when it is made; a client that
+subscribes later gets the last one again (the server keeps no history of its own).
+"""
+from __future__ import annotations
+
+import ipaddress
+import threading
+
+from imurig.errors import InputError
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765
+#: topics whose last message is sent again to every client that subscribes (what tf2 calls latched)
+LATCHED = ("/tf_static",)
+
+
+def parse_address(text: str | None) -> tuple[str, int]:
+    """``HOST:PORT``, ``HOST``, ``:PORT`` or ``[IPv6]:PORT`` (None: localhost, port 8765); port 0 picks a free one."""
+    if not text:
+        return DEFAULT_HOST, DEFAULT_PORT
+    host, port = text, str(DEFAULT_PORT)
+    if text.startswith("["):
+        close = text.find("]")
+        if close < 0 or text[close + 1:close + 2] not in ("", ":"):
+            raise InputError(f"--serve {text!r}: write [IPv6]:PORT, e.g. [::1]:8765")
+        host, port = text[1:close], text[close + 2:] or port
+    elif text.count(":") == 1:
+        host, port = text.split(":")
+    host = host or DEFAULT_HOST
+    if not port.isdigit() or int(port) > 65535:
+        raise InputError(f"--serve {text!r}: the port must be a number 0-65535 (0: any free port), e.g. "
+                         f"{DEFAULT_HOST}:{DEFAULT_PORT}")
+    return host, int(port)
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address only this machine reaches (127.x, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class FoxgloveServer:
+    """A Foxglove WebSocket server at ``host:port`` (port 0: a free one, see :attr:`port`) fed as a sink.
+
+    Raises :class:`InputError` naming the address when it cannot listen there (in use, not this machine's),
+    and when foxglove-sdk is not installed.
+    """
+
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "imurig") -> None:
+        try:
+            import foxglove
+        except ImportError:
+            raise InputError("--serve needs foxglove-sdk: pip install foxglove-sdk (or imurig[all])") from None
+        self._foxglove = foxglove
+        self._context = foxglove.Context()
+        self._channels: dict[str, object] = {}
+        self._latched: dict[str, tuple[bytes, int]] = {}
+        self._lock = threading.Lock()
+        self.host = host
+        self.subscriptions = 0
+        try:
+            self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context,
+                                                 server_listener=_listener(self))
+        except Exception as exc:  # noqa: BLE001 - the SDK's own error type for a socket it cannot bind
+            raise InputError(f"--serve {host}:{port}: cannot listen there ({exc})") from None
+        self.port = self._server.port
+
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}"
+
+    def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str, schema=None) -> None:
+        """Log one message on ``topic`` (its channel is made with ``schema`` the first time)."""
+        fg = self._foxglove
+        with self._lock:
+            channel = self._channels.get(topic)
+            if channel is None:
+                fg_schema = None if schema is None else fg.Schema(name=schema.name, encoding=schema.encoding,
+                                                                   data=schema.data)
+                channel = self._channels[topic] = fg.Channel(topic, schema=fg_schema,
+                                                             message_encoding=message_encoding,
+                                                             context=self._context)
+            if topic in LATCHED:
+                self._latched[topic] = (data, int(log_time_ns))
+        channel.log(data, log_time=int(log_time_ns))
+
+    def _subscribed(self, topic: str) -> None:
+        with self._lock:
+            self.subscriptions += 1
+            latched = self._latched.get(topic)
+            channel = self._channels.get(topic)
+        if latched is not None and channel is not None:
+            channel.log(latched[0], log_time=latched[1])
+
+    def close(self) -> None:
+        """Stop serving (clients see the connection close)."""
+        self._server.stop()
+
+
+def _listener(server: FoxgloveServer):
+    """The server's callbacks: a subscription re-sends a latched topic (the SDK's protocol class does the rest)."""
+    from foxglove.websocket import ServerListener
+
+    class Listener(ServerListener):
+        def on_subscribe(self, client, channel) -> None:
+            server._subscribed(channel.topic)
+
+    return Listener()

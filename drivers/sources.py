@@ -1,0 +1,190 @@
+"""Sample sources for the rig stream: recordings replayed at their recorded pace, one source per sensor.
+
+Live, a source is :class:`imurig.drivers.serial_source.SerialSource`. For replay, :class:`ReplaySource` puts the same
+face (``drain() -> list[Sample]`` once per frame, ``status``) on :class:`imurig.drivers.replay.Replayer`: the
+capture's chunks go through the live decoder as a :class:`imurig.drivers.replay.ReplayClock` passes their receive
+times, so a stream cannot tell a replay from a port. :class:`Replay` holds the channels of one recording on one
+clock (seek, pause and speed act on all of them) with, for each, its device clock mapped to the recording's receive
+clock; :func:`open_replay` opens a log that way.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from imurig.drivers.capture import Capture, decode_capture, open_capture, open_captures
+from imurig.drivers.clockmap import offline_clock_map
+from imurig.drivers.decoder import Decoder
+from imurig.drivers.inputs import capture_protocol
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.recording import is_mcap
+from imurig.drivers.replay import ReplayClock, Replayer
+from imurig.drivers.sample import Sample, SampleBlock, samples_to_block
+from imurig.errors import InputError
+
+
+@dataclass
+class ReplayStatus:
+    """A replay's health, with the field names of ``SourceStatus`` that the stream and the HUD read."""
+
+    port: str = ""
+    connected: bool = True
+    bytes_in: int = 0
+    samples: int = 0
+    queue_dropped: int = 0
+    reconnects: int = 0
+    gaps: int = 0
+    checksum_errors: int = 0
+    bytes_skipped: int = 0
+    last_error: str = ""
+
+
+class ReplaySource:
+    """One capture as a source: :meth:`drain` returns what arrived by the clock's log time.
+
+    Parameters
+    ----------
+    capture : the byte chunks (:func:`imurig.drivers.capture.open_capture`).
+    decoder_factory : returns a fresh decoder for the capture's protocol (called again on seek).
+    clock : the replay clock (default: real time, speed 1).
+    """
+
+    def __init__(self, capture: Capture, decoder_factory: Callable[[], Decoder], clock: ReplayClock | None = None):
+        self.clock = clock or ReplayClock()
+        self.replayer = Replayer(capture, decoder_factory)
+        self.duration_s = self.replayer.duration_s
+        self._pending: list[Sample] = []
+        self.status = ReplayStatus(port=capture.port)
+
+    @property
+    def position_s(self) -> float:
+        """The clock's log time clamped to the capture, s."""
+        now = self.clock.now()
+        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+
+    @property
+    def finished(self) -> bool:
+        return self.replayer.finished
+
+    def drain(self) -> list[Sample]:
+        """Samples whose chunk arrived since the last call (non-blocking)."""
+        out = self._pending + self.replayer.samples_until(self.clock.now())
+        self._pending = []
+        st, dec = self.status, self.replayer.stats
+        st.bytes_in, st.samples, st.gaps = dec.bytes_in, dec.samples, dec.gaps
+        st.checksum_errors, st.bytes_skipped = dec.checksum_errors, dec.bytes_skipped
+        return out
+
+    def seek(self, t_s: float) -> None:
+        """Jump to log time ``t_s`` (s): the next drain returns everything from the start up to it."""
+        t = min(max(t_s, 0.0), self.duration_s)
+        self.clock.seek(t)
+        self._pending = self.replayer.seek(t)
+
+
+@dataclass
+class ReplayChannel:
+    """One replayed channel: the sensor it drives, its capture and protocol, every sample decoded once up front
+    (``block``: for the sample rate, the summary and offline work), the decoder's summary, and its device clock
+    mapped to the recording's receive clock (``to_host``, s -> s)."""
+
+    sensor_id: str
+    capture: Capture
+    protocol: str
+    block: SampleBlock
+    summary: str
+    to_host: Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Replay:
+    """Channels of one recording replayed together on one clock (their receive times share an origin).
+
+    ``sources`` maps sensor id -> :class:`ReplaySource`; ``to_host`` sensor id -> device-to-receive-clock map.
+    :meth:`seek` moves every channel; ``position_s`` and ``duration_s`` are log times (s).
+    """
+
+    channels: dict[str, ReplayChannel]
+    clock: ReplayClock
+    sources: dict[str, ReplaySource] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.sources = {s: ReplaySource(ch.capture, lambda p=ch.protocol, s=s: make_decoder(p, sensor_id=s),
+                                        self.clock) for s, ch in self.channels.items()}
+
+    @property
+    def to_host(self) -> dict[str, Callable]:
+        return {s: ch.to_host for s, ch in self.channels.items()}
+
+    @property
+    def duration_s(self) -> float:
+        return max(src.duration_s for src in self.sources.values())
+
+    @property
+    def position_s(self) -> float:
+        now = self.clock.now()
+        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+
+    @property
+    def finished(self) -> bool:
+        return all(src.finished for src in self.sources.values())
+
+    def seek(self, t_s: float) -> None:
+        t = min(max(t_s, 0.0), self.duration_s)
+        for src in self.sources.values():
+            src.seek(t)
+        self.clock.seek(t)
+
+
+def open_replay(path: str | Path, channels: dict[str, str | None] | None = None, protocol: str | None = None,
+                clock: ReplayClock | None = None) -> Replay:
+    """A recording (or a raw byte capture) ready to replay.
+
+    ``channels`` maps sensor id -> recording port (None: the recording's only port; default: every port, each its
+    own sensor id). ``protocol`` overrides what the recording names (needed for a raw capture; ``"auto"`` detects
+    it). Every channel is decoded once here, for its sample rate, its clock map and a summary; raises
+    :class:`InputError` naming the file and the port when a channel has no protocol or fewer than 2 gyro samples.
+    """
+    path = Path(path)
+    if channels is None or (len(channels) == 1 and next(iter(channels.values())) is None):
+        sensor = next(iter(channels)) if channels else None
+        if channels is None and path.is_file() and is_mcap(path):
+            caps = open_captures(path)
+            if len(caps) > 1:
+                chosen = {c.port.rsplit("/", 1)[-1]: c for c in caps}
+                return _replay(path, chosen, protocol, clock)
+            captures = {sensor or caps[0].port.rsplit("/", 1)[-1]: caps[0]}
+        else:
+            cap = open_capture(path)
+            captures = {sensor or cap.port.rsplit("/", 1)[-1]: cap}
+        return _replay(path, captures, protocol, clock)
+    caps = open_captures(path, list(channels.values()))
+    return _replay(path, dict(zip(channels, caps)), protocol, clock)
+
+
+def _replay(path: Path, captures: dict[str, Capture], protocol: str | None, clock: ReplayClock | None) -> Replay:
+    return Replay(decode_channels(path, captures, protocol), clock or ReplayClock())
+
+
+def decode_channels(path: str | Path, captures: dict[str, Capture], protocol: str | None = None
+                    ) -> dict[str, ReplayChannel]:
+    """Each capture (sensor id -> its bytes) decoded once: its :class:`ReplayChannel` with the sample block, the
+    decoder's summary and the device clock mapped to the receive clock. ``protocol`` as :func:`open_replay`;
+    raises :class:`InputError` naming ``path`` and the port when a channel has fewer than 2 gyro samples."""
+    out = {}
+    for sensor, cap in captures.items():
+        name, note = capture_protocol(cap, protocol)
+        if note:
+            cap.notes.append(note)
+        decoder, pairs = make_decoder(name, sensor_id=sensor), []
+        block = samples_to_block(decode_capture(cap, decoder, pairs))
+        if len(block) < 2:
+            raise InputError(f"{path}: port {cap.port}: fewer than 2 gyro samples decoded as {name} "
+                             f"({decoder.stats.summary()})")
+        to_host = offline_clock_map(*np.array(pairs, dtype=np.float64).T)
+        out[sensor] = ReplayChannel(sensor, cap, name, block, decoder.stats.summary(), to_host)
+    return out

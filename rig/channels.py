@@ -1,0 +1,309 @@
+"""The standard channels of a recording: what a rig's samples and poses look like to the field's viewers.
+
+Per sensor ``/imu/<sensor>`` (``sensor_msgs/msg/Imu``: the decoded gyro and accelerometer with imurig's orientation
+estimate) and, where the magnetometer has a unit in tesla, ``/mag/<sensor>`` (``sensor_msgs/msg/MagneticField``);
+``/tf`` (``tf2_msgs/msg/TFMessage``: every sensor-driven body in its parent frame, one message per pose of the rig)
+and ``/tf_static`` (the sensor mounts, the traced points, bodies rigid to their parent). All CDR (``ros2msg``
+schemas, :mod:`imurig.rig.ros2`); frame ids and tree from the rig file (:func:`imurig.rig.ros2.rig_frames`).
+
+Times: a message's stamp is the time of its sample (or pose) on the host receive clock (the device clock mapped
+onto it, ``drivers.clockmap``), in ns since the Unix epoch; its ``log_time`` is the same, so a viewer's timeline and
+plots run at the device's own sample spacing.
+
+Written two ways, with the same messages:
+
+- :class:`StreamRecorder` runs a :class:`imurig.rig.stream.RigStream` (live and ``imurig record``) and writes the
+  messages of what each :meth:`~StreamRecorder.step` completed;
+- :func:`write_batch` poses whole sample blocks (``pose_batch``, ``imurig convert``, the bundled logs).
+
+They go to any number of *sinks* (:class:`MessageSink`: a :class:`imurig.drivers.recording.RecordingWriter`, the
+live web view's server, a :class:`MessageList`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Protocol, Sequence
+
+import numpy as np
+
+from imurig.drivers.recording import ChannelSchema
+from imurig.drivers.sample import Sample, SampleBlock
+from imurig.rig.model import Rig
+from imurig.rig.ros2 import (IMU_SCHEMA, MAGNETIC_FIELD_SCHEMA, TESLA_PER_UNIT, TF_SCHEMA, ImuEncoder,
+                             MagneticFieldEncoder, TfEncoder, moving_transforms, rig_frames)
+from imurig.rig.stream import (PoseFrame, RigStream, SensorSetup, StreamParams, block_rate_hz, pose_batch,
+                               sensor_batch)
+
+IMU_TOPIC_PREFIX = "/imu/"
+MAG_TOPIC_PREFIX = "/mag/"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+CDR = "cdr"
+
+
+def is_standard_topic(topic: str) -> bool:
+    """True for the topics this module writes (what ``imurig convert`` recomputes)."""
+    return topic in (TF_TOPIC, TF_STATIC_TOPIC) or topic.startswith((IMU_TOPIC_PREFIX, MAG_TOPIC_PREFIX))
+
+
+class MessageSink(Protocol):
+    """Where messages go: a recording, a WebSocket server, a list."""
+
+    def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str,
+                      schema: ChannelSchema | None = None) -> None: ...
+
+
+@dataclass
+class MessageList:
+    """A sink that keeps the messages: ``(log_time_ns, topic, data, message_encoding, schema)`` in order."""
+
+    messages: list[tuple[int, str, bytes, str, ChannelSchema | None]] = field(default_factory=list)
+
+    def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str,
+                      schema: ChannelSchema | None = None) -> None:
+        self.messages.append((int(log_time_ns), topic, data, message_encoding, schema))
+
+
+def log_times_ns(host_s: np.ndarray, offset_ns: int) -> np.ndarray:
+    """Host times (s) to log times (ns since the epoch): ``round(host_s · 1e9) + offset_ns`` (int64)."""
+    return np.rint(np.asarray(host_s, dtype=np.float64) * 1e9).astype(np.int64) + int(offset_ns)
+
+
+class RigChannels:
+    """Encodes a rig's standard channels and writes them to ``sinks``.
+
+    ``mag_units`` overrides the magnetometer unit of a sensor (sensor id -> unit), for a device whose samples say
+    ``au`` but a recording that knows better (the bundled BROAD logs carry µT). A sensor whose unit has no value
+    in tesla (``au``) gets no ``/mag/`` channel; :attr:`notes` says so, once. :attr:`counts` counts the messages
+    written per topic.
+    """
+
+    def __init__(self, rig: Rig, sinks: Sequence[MessageSink], mag_units: Mapping[str, str] | None = None) -> None:
+        self.rig = rig
+        self.sinks = list(sinks)
+        self.frames = rig_frames(rig)
+        self.mag_units = dict(mag_units or {})
+        self._imu = {s: ImuEncoder(self.frames.sensor[s]) for s in rig.sensors}
+        self._mag = {s: MagneticFieldEncoder(self.frames.sensor[s]) for s in rig.sensors}
+        self._tf = TfEncoder([(self.frames.parent[b], self.frames.body[b]) for b in self.frames.moving])
+        self._static = TfEncoder([(t.parent, t.child) for t in self.frames.static])
+        self._static_written = False
+        self.counts: dict[str, int] = {}
+        self.notes: list[str] = []
+        self._noted: set[str] = set()
+
+    def _write(self, topic: str, data: bytes, t_ns: int, schema: ChannelSchema) -> None:
+        for sink in self.sinks:
+            sink.write_message(topic, data, t_ns, CDR, schema)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def write_static(self, t_ns: int) -> None:
+        """The fixed transforms on ``/tf_static``, once (later calls do nothing)."""
+        if self._static_written or not self.frames.static:
+            return
+        self._static_written = True
+        static = self.frames.static
+        data = self._static.encode(t_ns, [t.translation_m for t in static], [t.q_parent_child for t in static])
+        self._write(TF_STATIC_TOPIC, data, t_ns, TF_SCHEMA)
+
+    def write_samples(self, sensor: str, t_ns: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None,
+                      mag: np.ndarray | None, mag_unit: str, q_ref_sensor: np.ndarray) -> None:
+        """One ``Imu`` message per sample of ``sensor`` (and a ``MagneticField`` where there is a field in a unit
+        of tesla): stamps ``t_ns`` (N,) int, gyro (N, 3) rad/s, accel (N, 3) m/s² or None, mag (N, 3) in
+        ``mag_unit`` or None, the estimate ``q_ref_sensor`` (N, 4), NaN rows where there is none."""
+        if not len(t_ns):
+            return
+        self.write_static(int(t_ns[0]))
+        imu, topic = self._imu[sensor], IMU_TOPIC_PREFIX + sensor.strip("/")
+        times = [int(t) for t in t_ns]
+        gyro = np.asarray(gyro_rad_s, dtype=np.float64).tolist()
+        q = np.asarray(q_ref_sensor, dtype=np.float64).tolist()
+        accel = np.asarray(accel_m_s2, dtype=np.float64).tolist() if accel_m_s2 is not None else [None] * len(times)
+        for t, qk, g, a in zip(times, q, gyro, accel):
+            self._write(topic, imu.encode(t, qk, g, a), t, IMU_SCHEMA)
+        if mag is None:
+            return
+        unit = self.mag_units.get(sensor, mag_unit)
+        scale = TESLA_PER_UNIT.get(unit)
+        if scale is None:
+            if sensor not in self._noted:
+                self._noted.add(sensor)
+                self.notes.append(f"sensor {sensor}: magnetometer in {unit or 'no unit'!r}, which has no value in "
+                                  f"tesla: no {MAG_TOPIC_PREFIX}{sensor} channel (the field stays in the samples)")
+            return
+        encoder, topic = self._mag[sensor], MAG_TOPIC_PREFIX + sensor.strip("/")
+        field_t = np.asarray(mag, dtype=np.float64) * scale
+        finite = np.all(np.isfinite(field_t), axis=1)
+        for t, f, ok in zip(times, field_t.tolist(), finite.tolist()):
+            if ok:
+                self._write(topic, encoder.encode(t, f), t, MAGNETIC_FIELD_SCHEMA)
+
+    def write_poses(self, q_ref_body: Mapping[str, np.ndarray], t_ns: np.ndarray) -> None:
+        """One ``TFMessage`` on ``/tf`` per pose: each sensor-driven body's orientation ``q_ref_body`` (K, 4)
+        as a transform in its parent frame, at stamps ``t_ns`` (K,)."""
+        if not len(t_ns) or not self.frames.moving:
+            return
+        self.write_static(int(t_ns[0]))
+        translations, rotations = moving_transforms(self.rig, self.frames, q_ref_body)
+        for t, tr, rot in zip(t_ns.tolist(), translations.tolist(), rotations.tolist()):
+            self._write(TF_TOPIC, self._tf.encode(t, tr, rot), t, TF_SCHEMA)
+
+
+class _Tap:
+    """A sample source whose drained gyro samples are kept, in order, for the standard channels (every other
+    attribute is the source's: ``status``, ``clock_map``, ...)."""
+
+    def __init__(self, source) -> None:
+        self.source = source
+        self.pending: deque[Sample] = deque()
+
+    def drain(self) -> list[Sample]:
+        out = self.source.drain()
+        self.pending.extend(s for s in out if s.gyro_rad_s is not None)
+        return out
+
+    def __getattr__(self, name: str):
+        return getattr(self.source, name)
+
+
+def _identity(t):
+    return t
+
+
+_NO_ESTIMATE = (math.nan,) * 4
+
+
+class StreamRecorder:
+    """A :class:`RigStream` whose every step also writes the standard channels of what it completed.
+
+    Parameters
+    ----------
+    rig, sources, params, setups, to_host : as :class:`RigStream` (the sources are wrapped, the stream is
+        :attr:`stream`).
+    channels : where the messages go (:class:`RigChannels`).
+    log_offset_ns : host monotonic time (s) -> log time: ``round(t · 1e9) + log_offset_ns`` (a
+        :class:`imurig.drivers.recording.RecordingWriter`'s ``clock_offset_ns``).
+
+    Each sample's orientation is the one its sensor's estimator gave it (``RigStream.new_rows``), matched by
+    device time; a sample the stream dropped (repeated, out of order, not finite) gets an Imu message without an
+    estimate. Samples still waiting for their orientation when :meth:`close` is called (the stream learns the
+    sample rate from the first steps) are written without one.
+    """
+
+    def __init__(self, rig: Rig, sources: Mapping, params: StreamParams, channels: RigChannels, log_offset_ns: int,
+                 setups: Mapping[str, SensorSetup] | None = None, to_host: Mapping[str, Callable] | None = None):
+        self.taps = {s: _Tap(src) for s, src in sources.items()}
+        self.stream = RigStream(rig, self.taps, params, setups, to_host)
+        self.channels = channels
+        self.log_offset_ns = int(log_offset_ns)
+        self.to_host = dict(to_host) if to_host is not None else {
+            s: (src.clock_map.to_host if hasattr(src, "clock_map") else _identity) for s, src in sources.items()}
+        self._last_ns: dict[str, int] = {}
+
+    def _stamps(self, sensor: str, *times) -> list[np.ndarray]:
+        """Log times (ns) of arrays of device times of ``sensor``, mapped in one call (the live clock map moves
+        while the reader thread runs: one call reads it once, so samples and poses of a step agree)."""
+        lengths = [len(t) for t in times]
+        t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
+        host = np.asarray(self.to_host[sensor](t_s), dtype=np.float64)
+        if not np.all(np.isfinite(host)):            # a clock map that has not seen a read yet: now
+            host = np.where(np.isfinite(host), host, time.monotonic())
+        return np.split(log_times_ns(host, self.log_offset_ns), np.cumsum(lengths)[:-1])
+
+    def _monotonic(self, key: str, t_ns: np.ndarray) -> np.ndarray:
+        """``t_ns`` never before the last stamps of the same ``key``: the live clock map drops at once to a lower
+        offset, and a time line that stepped back would reorder a viewer's messages."""
+        if not len(t_ns):
+            return t_ns
+        out = np.maximum.accumulate(np.maximum(t_ns, self._last_ns.get(key, np.iinfo(np.int64).min)))
+        self._last_ns[key] = int(out[-1])
+        return out
+
+    def step(self) -> PoseFrame:
+        """:meth:`RigStream.step`, writing the samples and poses it completed; returns its frame."""
+        frame = self.stream.step()
+        lead, single = self.stream.lead, self.stream.single
+        for sensor, tap in self.taps.items():
+            rows = self.stream.new_rows.get(sensor)
+            samples, estimates = [], []
+            if rows is not None and len(rows):
+                samples, estimates = _matched(tap.pending, rows.t_s.tolist(), rows.q_ref_sensor)
+            poses_here = single and sensor == lead and len(frame)
+            if not samples and not poses_here:
+                continue
+            sample_ns, pose_ns = self._stamps(sensor, [s.t_s for s in samples], frame.t_s if poses_here else [])
+            self._write_samples(sensor, samples, estimates, sample_ns)
+            if poses_here:
+                self.channels.write_poses(frame.q_ref_body, self._monotonic("/tf", pose_ns))
+        if len(frame) and not single:                   # several sensors: the poses are on the host time line
+            self.channels.write_poses(frame.q_ref_body, log_times_ns(frame.t_s, self.log_offset_ns))
+        return frame
+
+    def _write_samples(self, sensor: str, samples: list[Sample], estimates, t_ns: np.ndarray) -> None:
+        if not samples:
+            return
+        n = len(samples)
+        accel = [s.accel_m_s2 for s in samples]
+        mag = [s.mag for s in samples]
+        nan3 = (math.nan,) * 3
+        self.channels.write_samples(
+            sensor, self._monotonic(sensor, t_ns), np.array([s.gyro_rad_s for s in samples]),
+            None if all(a is None for a in accel) else np.array([nan3 if a is None else a for a in accel]),
+            None if all(m is None for m in mag) else np.array([nan3 if m is None else m for m in mag]),
+            next((s.mag_unit for s in samples if s.mag is not None), ""), np.array(estimates).reshape(n, 4))
+
+    def close(self) -> None:
+        """Write the samples still waiting for an orientation, without one."""
+        for sensor, tap in self.taps.items():
+            rest = list(tap.pending)
+            tap.pending.clear()
+            if rest:
+                (t_ns,) = self._stamps(sensor, [s.t_s for s in rest])
+                self._write_samples(sensor, rest, [_NO_ESTIMATE] * len(rest), t_ns)
+
+
+def _matched(pending: deque, times: list[float], q: np.ndarray) -> tuple[list[Sample], list]:
+    """The pending samples up to the last of ``times`` (the stream's kept rows, in order), each with its row's
+    orientation; a sample between them was dropped by the stream (repeated, out of order, not finite): none."""
+    samples, estimates = [], []
+    j = 0
+    while j < len(times) and pending:
+        s = pending.popleft()
+        samples.append(s)
+        if s.t_s == times[j]:
+            estimates.append(q[j])
+            j += 1
+        else:
+            estimates.append(_NO_ESTIMATE)
+    return samples, estimates
+
+
+def write_batch(channels: RigChannels, blocks: Mapping[str, SampleBlock], params: StreamParams,
+                to_host: Mapping[str, Callable], log_offset_ns: int,
+                setups: Mapping[str, SensorSetup] | None = None) -> PoseFrame:
+    """The standard channels of whole sample blocks (rig sensor id -> block, e.g. a recording's channels decoded):
+    each sensor's orientations by :func:`imurig.rig.stream.sensor_batch`, the rig's poses by
+    :func:`imurig.rig.stream.pose_batch`, with the same setups (default: each block's own rate, as a replay runs
+    it). ``to_host`` maps each sensor's device times to host times (s), ``log_offset_ns`` those to log times.
+    Returns the poses written."""
+    rig = channels.rig
+    setups = dict(setups) if setups is not None else {
+        s: SensorSetup(rate_hz=block_rate_hz(blocks[s], params.estimator)) for s in rig.sensors}
+    for s in rig.sensors:
+        block = blocks[s]
+        rows, kept = sensor_batch(block, params, setups.get(s, SensorSetup()), s)
+        q = np.full((len(block), 4), np.nan)
+        q[kept] = rows.q_ref_sensor
+        t_ns = log_times_ns(to_host[s](block.t_s), log_offset_ns)
+        channels.write_samples(s, t_ns, block.gyro_rad_s, block.accel_m_s2, block.mag, block.mag_unit, q)
+    frame = pose_batch(rig, blocks, params, setups, to_host if len(rig.sensors) > 1 else None)
+    host = frame.t_s if len(rig.sensors) > 1 else to_host[rig.sensors[0]](frame.t_s)
+    channels.write_poses(frame.q_ref_body, log_times_ns(host, log_offset_ns))
+    return frame
+
+
+__all__ = ["CDR", "IMU_TOPIC_PREFIX", "MAG_TOPIC_PREFIX", "TF_STATIC_TOPIC", "TF_TOPIC", "MessageList",
+           "MessageSink", "RigChannels", "StreamRecorder", "is_standard_topic", "log_times_ns", "write_batch"]

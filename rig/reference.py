@@ -1,0 +1,163 @@
+"""The reference an accuracy check scores against: an orientation ``q_lab_body`` over time, from one of three kinds
+of file.
+
+- ``markers``: optical markers (C3D, TRC, marker CSV) turned into the technical frame of their cluster
+  (``rig.technical_frames``); ``body`` is the cluster, the lab is the motion-capture system's frame.
+- ``orientation``: an orientation CSV ``t,qw,qx,qy,qz`` of the reference's own body.
+- ``broad``: a BROAD trial's ``opt_quat`` (``q_ENU_imu``), already synchronised with the IMU and aligned to it by
+  its authors, with their ``movement`` mask.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from imurig.errors import InputError
+from imurig.rig import quat
+
+REFERENCE_KINDS = ("markers", "orientation", "broad")
+#: a marker reference needs this share of frames with at least three markers visible
+MIN_VISIBLE_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference orientation ``q_lab_body`` (N, 4) at ``t_s`` (N,) s on the reference clock, NaN in gaps.
+
+    ``kind`` is one of :data:`REFERENCE_KINDS`; ``body`` is the marker cluster, the reference's own body, or
+    (BROAD) the IMU itself. ``movement`` (N,) bool: the samples to score, when the file says. ``given_alignment``:
+    synchronised with the IMU and aligned to it by its authors. ``marker_residual_m`` (N,): RMS distance of the
+    visible markers to the fitted cluster, m.
+    """
+
+    kind: str
+    path: Path
+    t_s: np.ndarray
+    q_lab_body: np.ndarray
+    movement: np.ndarray | None = None
+    given_alignment: bool = False
+    marker_residual_m: np.ndarray | None = None
+
+
+def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None = None,
+                   marker_unit: str | None = None, static_s: tuple[float, float] | None = None) -> Reference:
+    """Read a reference by kind: a BROAD HDF5, an orientation CSV, or markers (C3D/TRC/CSV).
+
+    Parameters
+    ----------
+    markers : the cluster's markers in order, the first three define its frame (default: all of the file).
+    marker_unit : ``m`` or ``mm``, for a marker CSV (or TRC) that does not say.
+    static_s : ``(t0, t1)`` s on the reference clock: the window to take the cluster geometry from (default:
+        every frame where all the markers are visible).
+
+    Raises :class:`InputError` naming the file and what is wrong with it.
+    """
+    from imurig.rig.markers import is_marker_csv, read_markers
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such reference file")
+    suffix = path.suffix.lower()
+    if suffix in (".hdf5", ".h5"):
+        from imurig.drivers.broad import is_broad, read_broad
+
+        if not is_broad(path):
+            raise InputError(f"{path}: HDF5 reference is not a BROAD trial (needs opt_quat, movement, …)")
+        trial = read_broad(path)
+        return Reference("broad", path, trial.t_s, trial.opt_quat, trial.movement, given_alignment=True)
+    if suffix == ".csv" and not is_marker_csv(path):
+        from imurig.rig.orientation_csv import read_orientation_csv
+
+        with open(path) as f:
+            header = f.readline().strip()
+        if not header.startswith("t,") or "qw" not in header:
+            raise InputError(f"{path}: not a reference file: expected an orientation CSV (t,qw,qx,qy,qz) or a "
+                             f"marker CSV (t,<name>_x,<name>_y,<name>_z,...); header is {header[:60]!r}")
+        t, q = read_orientation_csv(path)
+        return Reference("orientation", path, t, quat.normalize(q))
+    if suffix not in (".c3d", ".trc", ".csv"):
+        raise InputError(f"{path}: not a reference file; expected markers (.c3d, .trc, .csv), an orientation "
+                         f"CSV or a BROAD .hdf5")
+    data = read_markers(path, marker_unit).select(list(markers) if markers else None)
+    return marker_reference(data, path, static_s)
+
+
+def marker_reference(data, path: str | Path, static_s: tuple[float, float] | None = None,
+                     label: str = "") -> Reference:
+    """The ``markers`` reference of one cluster: ``data`` (:class:`imurig.rig.markers.MarkerData`, its markers in
+    order, the first three defining the frame) fitted in every frame. ``label`` names the cluster in errors (a
+    rig's body)."""
+    from imurig.rig.technical_frames import cluster_geometry, fit_cluster
+
+    path = Path(path)
+    who = f"{path}: {label}" if label else f"{path}"
+    if len(data.names) < 3:
+        raise InputError(f"{who}: a technical frame needs at least 3 markers, got {len(data.names)} "
+                         f"({', '.join(data.names)})", param="markers")
+    geometry = None
+    if static_s is not None:
+        window = (data.t_s >= static_s[0]) & (data.t_s <= static_s[1])
+        if not window.any():
+            raise InputError(f"{who}: static window {static_s[0]:g},{static_s[1]:g} s holds no marker frame; the "
+                             f"capture spans {data.t_s[0]:.6g}–{data.t_s[-1]:.6g} s", param="static_s")
+        geometry = cluster_geometry(data.positions_m, window)
+    try:
+        fit = fit_cluster(data.positions_m, geometry)
+    except InputError as exc:
+        raise InputError(f"{who}: {exc}", param=exc.param) from None
+    valid = fit.valid
+    if valid.mean() < MIN_VISIBLE_SHARE:
+        raise InputError(f"{who}: too few visible markers: only {valid.sum()} of {len(valid)} frames have at "
+                         f"least 3 of {', '.join(data.names)} visible (need half); check the markers chosen",
+                         param="markers")
+    return Reference("markers", path, data.t_s, fit.q_lab_cluster, marker_residual_m=fit.residual_rms_m)
+
+
+def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A reference CSV of several bodies: a ``t`` column (s) and, per body, ``NAME_qw, NAME_qx, NAME_qy, NAME_qz``
+    (unit quaternions ``q_lab_body``; empty cells are gaps). Returns ``(t_s (N,), {NAME: (N, 4)})``."""
+    import csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such reference file")
+    with open(path, newline="") as f:
+        header = [h.strip() for h in next(csv.reader(f), [])]
+    if "t" not in header:
+        raise InputError(f"{path}: a reference CSV needs a 't' column (s) and NAME_qw,NAME_qx,NAME_qy,NAME_qz per "
+                         f"body; header is {','.join(header[:8])}")
+    names = [h[:-3] for h in header if h.endswith("_qw")]
+    col = {h: i for i, h in enumerate(header)}
+    table = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2, filling_values=np.nan)
+    if table.ndim != 2 or table.shape[1] != len(header):
+        raise InputError(f"{path}: rows do not have the {len(header)} columns of the header")
+    out = {}
+    for n in names:
+        missing = [f"{n}_{c}" for c in ("qx", "qy", "qz") if f"{n}_{c}" not in col]
+        if missing:
+            raise InputError(f"{path}: body {n!r} has {n}_qw but no {', '.join(missing)}")
+        q = table[:, [col[f"{n}_{c}"] for c in ("qw", "qx", "qy", "qz")]]
+        with np.errstate(invalid="ignore"):
+            out[n] = quat.normalize(q)
+    return table[:, col["t"]], out
+
+
+def reference_for(imu_path: str | Path, reference: str | Path | None = None) -> Path:
+    """The reference to score ``imu_path`` against: ``reference`` when given; else the IMU file itself when it is
+    a BROAD trial (which holds its own reference). Raises :class:`InputError` (``param="reference"``) otherwise."""
+    if reference:
+        return Path(reference)
+    imu = Path(imu_path)
+    if imu.suffix.lower() in (".hdf5", ".h5"):
+        return imu
+    raise InputError(f"{imu}: give a reference (markers, orientation CSV or BROAD HDF5)", param="reference")
+
+
+def read_estimate(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """An orientation series to score instead of estimating: ``(t_s (N,) on the IMU clock, q (N, 4) unit)``."""
+    from imurig.rig.orientation_csv import read_orientation_csv
+
+    t, q = read_orientation_csv(path)
+    return t, quat.normalize(q)

@@ -1,0 +1,247 @@
+"""ROS 2 messages of a rig, CDR-encoded: ``sensor_msgs/msg/Imu``, ``sensor_msgs/msg/MagneticField`` and
+``tf2_msgs/msg/TFMessage``, with the frame tree of the rig file.
+
+What viewers of the field (Foxglove's 3D panel and plots, PlotJuggler, Rerun's MCAP importer, ``ros2 bag``) read
+without being told anything about imurig. Pure encoding: values in, bytes out (the channels that carry them and
+when are ``imurig.rig.channels``).
+
+**Frames** (:func:`rig_frames`): one fixed frame ``world`` (the reference frame of the IMUs); each body a frame of
+its name, child of its parent body's frame (a root body: of ``world``); each sensor a frame of its id, child of its
+body, rotated by the mount ``q_body_sensor``; each traced point a frame of its name, child of its body, at the
+point. A name that is already taken (pointers without a rig file name the body after its sensor) gets ``_imu``
+(sensor) or ``_point`` (point) appended until it is free; a body called ``world`` moves the world to
+``rig_world``. Transforms follow tf2: a transform in a message whose ``header.frame_id`` is the parent and
+``child_frame_id`` the child is the pose of the child frame in the parent frame (``T_parent_child``).
+
+**CDR**: XCDR1, little endian (encapsulation ``00 01 00 00``), alignment counted from after those 4 bytes, as
+``rclcpp`` and ``mcap_ros2`` write it. Each message kind is packed by one precompiled ``struct`` (the frame id
+strings are constant per frame), a few µs per message. The tests compare the bytes with ``mcap_ros2``'s own
+serialiser and decode them with its reader.
+
+**Imu covariances** as the message defines them: all zeros = "covariance unknown" (imurig estimates none);
+element 0 set to -1 = "no such estimate" (a sample without accelerometer, a sample the estimator dropped or has
+not reached yet: then the orientation is the identity, to be disregarded).
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from imurig.drivers.recording import ChannelSchema
+from imurig.rig import quat
+from imurig.rig.model import Rig
+
+WORLD_FRAME = "world"
+CDR_HEADER = b"\x00\x01\x00\x00"        # CDR_LE encapsulation, options 0
+#: the magnetometer units a Sample may carry, in tesla per unit; "au" (device-normalised) has no tesla value
+TESLA_PER_UNIT = {"uT": 1e-6, "gauss": 1e-4, "T": 1.0, "nT": 1e-9, "mT": 1e-3}
+
+_SEP = "=" * 80
+_TIME = "int32 sec\nuint32 nanosec\n"
+_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
+_VECTOR3 = "float64 x\nfloat64 y\nfloat64 z\n"
+_QUATERNION = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+
+
+def _msgdef(main: str, *deps: tuple[str, str]) -> bytes:
+    """A ``ros2msg`` schema as rosbag2 and Foxglove write it: the message, then each dependency after a rule."""
+    parts = [main] + [f"{_SEP}\nMSG: {name}\n{text}" for name, text in deps]
+    return "".join(p if p.endswith("\n") else p + "\n" for p in parts).encode()
+
+
+IMU_SCHEMA = ChannelSchema("sensor_msgs/msg/Imu", "ros2msg", _msgdef(
+    "std_msgs/Header header\n"
+    "geometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\n"
+    "geometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\n"
+    "geometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n",
+    ("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME), ("geometry_msgs/Quaternion", _QUATERNION),
+    ("geometry_msgs/Vector3", _VECTOR3)))
+MAGNETIC_FIELD_SCHEMA = ChannelSchema("sensor_msgs/msg/MagneticField", "ros2msg", _msgdef(
+    "std_msgs/Header header\ngeometry_msgs/Vector3 magnetic_field\nfloat64[9] magnetic_field_covariance\n",
+    ("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME), ("geometry_msgs/Vector3", _VECTOR3)))
+TF_SCHEMA = ChannelSchema("tf2_msgs/msg/TFMessage", "ros2msg", _msgdef(
+    "geometry_msgs/TransformStamped[] transforms\n",
+    ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
+                                       "geometry_msgs/Transform transform\n"),
+    ("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME),
+    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
+    ("geometry_msgs/Vector3", _VECTOR3), ("geometry_msgs/Quaternion", _QUATERNION)))
+
+
+@dataclass(frozen=True)
+class StaticTransform:
+    """A fixed ``T_parent_child``: ``translation_m`` (3,) in the parent frame, ``q_parent_child`` (4,) wxyz."""
+
+    parent: str
+    child: str
+    translation_m: np.ndarray
+    q_parent_child: np.ndarray
+
+
+@dataclass(frozen=True)
+class RigFrames:
+    """The frame tree of a rig (see the module docstring): frame ids by body name, sensor id and point name; each
+    body's parent frame; the transforms that never change (sensor mounts, points, bodies rigid to their parent);
+    and ``moving``: the bodies driven by a sensor, in tree order, whose transforms change with every pose."""
+
+    world: str
+    body: dict[str, str]
+    parent: dict[str, str]
+    sensor: dict[str, str]
+    point: dict[str, str]
+    static: tuple[StaticTransform, ...]
+    moving: tuple[str, ...]
+
+
+def rig_frames(rig: Rig, world: str = WORLD_FRAME) -> RigFrames:
+    """The frame ids and tree of ``rig`` (see the module docstring for the naming rule)."""
+    bodies = {b.name: b.name for b in rig.bodies}
+    if world in bodies:
+        world = "rig_" + world
+    taken = {world, *bodies.values()}
+
+    def free(name: str, suffix: str) -> str:
+        while name in taken:
+            name += suffix
+        taken.add(name)
+        return name
+
+    sensor = {b.sensor: free(b.sensor, "_imu") for b in rig.bodies if b.sensor is not None}
+    point = {p: free(p, "_point") for b in rig.bodies for p in b.points}
+    parent = {b.name: bodies[b.parent] if b.parent is not None else world for b in rig.bodies}
+    static: list[StaticTransform] = []
+    for b in rig.bodies:
+        if b.sensor is None:      # rigid to its parent: the lever arm, no rotation
+            static.append(StaticTransform(parent[b.name], b.name, np.asarray(b.lever_arm_m, float), quat.IDENTITY))
+    for b in rig.bodies:
+        if b.sensor is not None:
+            static.append(StaticTransform(b.name, sensor[b.sensor], np.zeros(3), np.asarray(b.q_body_sensor, float)))
+        for p, xyz in b.points.items():
+            static.append(StaticTransform(b.name, point[p], np.asarray(xyz, float), quat.IDENTITY))
+    moving = tuple(b.name for b in rig.bodies if b.sensor is not None)
+    return RigFrames(world, bodies, parent, sensor, point, tuple(static), moving)
+
+
+def stamp(t_ns: int) -> tuple[int, int]:
+    """``builtin_interfaces/Time`` (sec, nanosec) of a time in ns since the Unix epoch."""
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return sec, nanosec
+
+
+def _cdr_string(text: str, offset: int) -> bytes:
+    """A CDR string at ``offset`` (4-aligned): u32 length with the NUL, bytes, NUL."""
+    assert offset % 4 == 0
+    data = text.encode() + b"\x00"
+    return struct.pack("<I", len(data)) + data
+
+
+def _pad(offset: int, align: int) -> bytes:
+    return bytes(-offset % align)
+
+
+class _Header:
+    """A ``std_msgs/Header`` at a 4-aligned offset: stamp, then the frame id (constant) padded so that what
+    follows starts at ``align_after``."""
+
+    def __init__(self, frame_id: str, offset: int, align_after: int) -> None:
+        text = _cdr_string(frame_id, offset + 8)
+        end = offset + 8 + len(text)
+        self.block = text + _pad(end, align_after)
+        self.size = 8 + len(self.block)
+
+
+class ImuEncoder:
+    """``sensor_msgs/msg/Imu`` messages of one sensor frame."""
+
+    def __init__(self, frame_id: str) -> None:
+        header = _Header(frame_id, 0, 8)
+        self._struct = struct.Struct(f"<4siI{len(header.block)}s37d")
+        self._block = header.block
+
+    def encode(self, t_ns: int, q_wxyz, gyro_rad_s, accel_m_s2=None) -> bytes:
+        """One message: ``t_ns`` stamp (ns since the epoch), orientation ``q_ref_sensor`` (4,) wxyz or None (no
+        estimate), angular velocity (3,) rad/s and linear acceleration (3,) m/s² or None, sensor frame."""
+        sec, nanosec = stamp(t_ns)
+        if q_wxyz is None or not all(math.isfinite(v) for v in q_wxyz):
+            q, q_cov = (0.0, 0.0, 0.0, 1.0), -1.0
+        else:
+            w, x, y, z = q_wxyz
+            q, q_cov = (x, y, z, w), 0.0
+        if accel_m_s2 is None or not all(math.isfinite(v) for v in accel_m_s2):
+            a, a_cov = (0.0, 0.0, 0.0), -1.0
+        else:
+            a, a_cov = accel_m_s2, 0.0
+        return self._struct.pack(CDR_HEADER, sec, nanosec, self._block, *q, q_cov, *_ZEROS8, *gyro_rad_s,
+                                 *_ZEROS9, *a, a_cov, *_ZEROS8)
+
+
+class MagneticFieldEncoder:
+    """``sensor_msgs/msg/MagneticField`` messages of one sensor frame (tesla, covariance unknown)."""
+
+    def __init__(self, frame_id: str) -> None:
+        header = _Header(frame_id, 0, 8)
+        self._struct = struct.Struct(f"<4siI{len(header.block)}s12d")
+        self._block = header.block
+
+    def encode(self, t_ns: int, field_t) -> bytes:
+        """One message: ``t_ns`` stamp, magnetic field (3,) in T, sensor frame."""
+        sec, nanosec = stamp(t_ns)
+        return self._struct.pack(CDR_HEADER, sec, nanosec, self._block, *field_t, *_ZEROS9)
+
+
+class TfEncoder:
+    """``tf2_msgs/msg/TFMessage`` messages holding the same parent/child pairs every time (their layout is fixed,
+    so one ``struct`` packs a whole message)."""
+
+    def __init__(self, pairs: list[tuple[str, str]]) -> None:
+        fmt, offset = ["<4sI"], 4
+        self._blocks = []
+        for parent, child in pairs:
+            offset += 8                                     # stamp
+            block = _cdr_string(parent, offset)
+            block += _pad(offset + len(block), 4)
+            block += _cdr_string(child, offset + len(block))
+            block += _pad(offset + len(block), 8)
+            offset += len(block) + 56                       # translation, rotation: 7 float64
+            fmt.append(f"iI{len(block)}s7d")
+            self._blocks.append(block)
+        self.pairs = list(pairs)
+        self._struct = struct.Struct("".join(fmt))
+
+    def encode(self, t_ns: int, translations_m, q_wxyz) -> bytes:
+        """One message at stamp ``t_ns``: per pair, ``translations_m`` (N, 3) and rotations ``q_wxyz`` (N, 4) of
+        the child in the parent frame."""
+        sec, nanosec = stamp(t_ns)
+        args: list = [CDR_HEADER, len(self._blocks)]
+        for block, (tx, ty, tz), (w, x, y, z) in zip(self._blocks, translations_m, q_wxyz):
+            args += (sec, nanosec, block, tx, ty, tz, x, y, z, w)
+        return self._struct.pack(*args)
+
+
+_ZEROS8 = (0.0,) * 8
+_ZEROS9 = (0.0,) * 9
+
+
+def moving_transforms(rig: Rig, frames: RigFrames, q_ref_body: dict[str, np.ndarray]) -> tuple[np.ndarray,
+                                                                                               np.ndarray]:
+    """Translations (K, N, 3) m and rotations (K, N, 4) of the ``frames.moving`` bodies in their parent frames,
+    from each body's orientation ``q_ref_body`` (K, 4): the lever arm and ``q_parent_child = q_ref_parent⁻¹ ⊗
+    q_ref_child`` (a root: its orientation in the world), so that composing them down the tree gives the rig's
+    ``T_world_body`` (:meth:`imurig.rig.model.Rig.pose`)."""
+    bodies = [rig.body(name) for name in frames.moving]
+    k = len(next(iter(q_ref_body.values()))) if q_ref_body else 0
+    translations = np.empty((k, len(bodies), 3))
+    rotations = np.empty((k, len(bodies), 4))
+    for i, b in enumerate(bodies):
+        translations[:, i] = b.lever_arm_m
+        q = q_ref_body[b.name]
+        rotations[:, i] = q if b.parent is None else quat.multiply(quat.conjugate(q_ref_body[b.parent]), q)
+    return translations, rotations
+
+
+__all__ = ["IMU_SCHEMA", "MAGNETIC_FIELD_SCHEMA", "TESLA_PER_UNIT", "TF_SCHEMA", "WORLD_FRAME", "ImuEncoder",
+           "MagneticFieldEncoder", "RigFrames", "StaticTransform", "TfEncoder", "moving_transforms", "rig_frames",
+           "stamp"]

@@ -1,0 +1,650 @@
+"""The rig-side stream: samples of any number of sensors -> orientations -> poses of the whole rig.
+
+One pipeline for live, replay and offline work::
+
+    sources (one per sensor) -> device clock on the host clock -> gyro bias -> estimator -> mounts -> rig posing
+        -> PoseFrame (time, each body's orientation and pose, each traced point, what the HUD shows)
+
+:class:`RigStream` runs it incrementally: :meth:`RigStream.step` drains every source once (a live view calls it once
+per frame) and returns the poses completed since the last call. :func:`pose_batch` runs the same stages on whole
+sample blocks at once (integrate, export) and gives the same poses (``batch ≡ stream``, to 1e-12, for the same
+estimator, method, bias and sample rate).
+
+Stages:
+
+- **Samples**: each source yields the samples of one sensor (``drain() -> list[Sample]``, and ``status``: a
+  ``drivers`` serial source or replay source); the rig's sensor id is the key it is given under.
+- **Clock**: with one sensor the time line is its device clock. With several, each sensor's device times are put on
+  the host receive clock (``to_host``: a serial source's ``clock_map``, or a recording's offline map), so that
+  every device's samples meet on one time line.
+- **Bias** (:class:`imurig.rig.bias.BiasSpec`): none, fixed, or ``auto`` (found from rest online,
+  :class:`imurig.rig.bias.OnlineBias`); subtracted before the estimator.
+- **Estimator**: any of :data:`imurig.rig.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or the median
+  of its first :data:`imurig.rig.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until it is known).
+- **Posing**: one sensor, every kept sample is posed. Several: the rig is posed at every sample of its first
+  sensor (the *lead*), the others slerped to that time; a lead sample waits until every other sensor has a sample
+  at or after it, but no longer than ``max_lag_s``: a sensor that lags more (stopped, unplugged) is held at its
+  newest orientation (identity before its first sample) and those poses are counted (``held_poses``), so one lost
+  sensor never stalls the rest.
+- **Tare** (:meth:`RigStream.tare`): the current orientation of every body becomes its rig-file pose
+  (``Body.q_ref_body_pose``, identity where the rig has none), by a constant rotation of each sensor's reference
+  frame (about the world z axis only, for a heading reset) applied to everything posed after it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable, Mapping, Protocol
+
+import numpy as np
+
+from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock
+from imurig.errors import InputError
+from imurig.rig import quat
+from imurig.rig.bias import BiasSpec, OnlineBias
+from imurig.rig.estimators import Estimator, FusionParams, estimator_class, valid_rows
+from imurig.rig.integrate import NOMINAL_WARMUP_STEPS, nominal_step_s, warm_up
+from imurig.rig.model import Rig
+
+#: longest wait (s, on the time line) for a sensor's samples before the lead's are posed with its newest orientation
+MAX_LAG_S = 0.5
+
+
+@dataclass(frozen=True)
+class StreamParams:
+    """What every sensor of a stream runs: estimator name, gyro ``method`` (None: the estimator's default), bias
+    handling, imufusion settings, and the posing wait ``max_lag_s`` (s)."""
+
+    estimator: str = "gyro"
+    method: str | None = None
+    bias: BiasSpec = BiasSpec("auto")
+    fusion: FusionParams = FusionParams()
+    max_lag_s: float = MAX_LAG_S
+
+
+@dataclass(frozen=True)
+class SensorSetup:
+    """Per-sensor settings: initial orientation ``q0`` (4,) for the gyro estimator, nominal ``rate_hz`` (None:
+    learnt from the first steps), a ``bias`` overriding the stream's, and a ``reference``: a function from the
+    sensor's device time since its first sample (s, (N,)) to a reference ``q_ref_sensor`` (N, 4), NaN where there is
+    none, against which each orientation's error is computed (the view can colour by it); a reference with an
+    ``error_rad(t_rel_s, q)`` method measures the error itself (e.g. heading or inclination only)."""
+
+    q0: np.ndarray | None = None
+    rate_hz: float | None = None
+    bias: BiasSpec | None = None
+    reference: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class SensorRows:
+    """One sensor's new orientations: device times ``t_s`` (K,) s, ``q_ref_sensor`` (K, 4), angular speed
+    ``speed_rad_s`` (K,) (bias removed) and ``error_rad`` (K,) against its reference (NaN without one)."""
+
+    t_s: np.ndarray
+    q_ref_sensor: np.ndarray
+    speed_rad_s: np.ndarray
+    error_rad: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "SensorRows":
+        return cls(np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class SensorStatus:
+    """One sensor's health as the HUD and the command line print it: the pipeline's part (estimator, bias, rate,
+    samples, gaps, dropped, newest error) and its source's (port, connection, checksum errors, ...)."""
+
+    sensor_id: str
+    estimator: str
+    bias: str
+    rate_hz: float
+    samples: int
+    gaps: int
+    dropped: int
+    error_deg: float = math.nan
+    port: str = ""
+    connected: bool = True
+    checksum_errors: int = 0
+    bytes_skipped: int = 0
+    queue_dropped: int = 0
+    reconnects: int = 0
+    last_error: str = ""
+
+
+@dataclass(frozen=True)
+class PoseFrame:
+    """The rig's poses at ``K`` instants (K may be 0: nothing new, the status still fresh).
+
+    ``t_s`` (K,) s on the stream's time line; ``q_ref_body`` and ``poses`` per body: orientation (K, 4) and
+    ``T_world_body`` (K, 4, 4) (m); ``points_m`` per traced point: world position (K, 3) m; ``speed_rad_s`` and
+    ``error_rad`` per body: its sensor's angular speed and error against the reference (K,) (NaN without one);
+    ``q_ref_sensor`` per sensor (K, 4). ``restart``: the stream started over (a seek), so what was drawn before
+    belongs to another time line. ``status``: each sensor's :class:`SensorStatus`; ``held_poses``: poses made so far
+    with a lagging sensor held. ``lead_rows`` (batch only): the row of the lead sensor's input block each pose is at.
+    """
+
+    t_s: np.ndarray
+    q_ref_body: dict[str, np.ndarray]
+    poses: dict[str, np.ndarray]
+    points_m: dict[str, np.ndarray]
+    speed_rad_s: dict[str, np.ndarray]
+    error_rad: dict[str, np.ndarray]
+    q_ref_sensor: dict[str, np.ndarray]
+    restart: bool = False
+    status: tuple[SensorStatus, ...] = ()
+    held_poses: int = 0
+    lead_rows: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+class SampleSource(Protocol):
+    """What the stream drains: non-blocking ``drain()`` of new samples, and a ``status`` (fields read by name)."""
+
+    status: object
+
+    def drain(self) -> list[Sample]: ...
+
+
+def _block_of(samples: list[Sample]) -> SampleBlock | None:
+    """The gyro-bearing samples of one read as arrays (one pass over the list; no per-field Python lists)."""
+    rows = [s for s in samples if s.gyro_rad_s is not None]
+    if not rows:
+        return None
+    n = len(rows)
+    nan3, nan4 = (math.nan,) * 3, (math.nan,) * 4
+
+    def column(values: list, empty) -> np.ndarray | None:
+        if None in values:                   # some or all samples lack the field (checked by identity first)
+            if all(v is None for v in values):
+                return None
+            values = [empty if v is None else v for v in values]
+        return np.array(values, dtype=np.float64)
+
+    return SampleBlock(
+        t_s=np.fromiter((s.t_s for s in rows), dtype=np.float64, count=n),
+        gyro_rad_s=np.array([s.gyro_rad_s for s in rows], dtype=np.float64).reshape(n, 3),
+        accel_m_s2=column([s.accel_m_s2 for s in rows], nan3), mag=column([s.mag for s in rows], nan3),
+        delta_q_wxyz=column([s.delta_q_wxyz for s in rows], nan4),
+        flags=np.fromiter((s.flags for s in rows), dtype=np.int64, count=n))
+
+
+def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool) -> tuple[np.ndarray, bool]:
+    """FLAG_GAP_BEFORE of the kept rows, a flag on a dropped row moved to the next kept one (as the batch integrator
+    does); returns the flags and whether one is still to carry into the next block."""
+    gap = (block.flags & FLAG_GAP_BEFORE) != 0
+    if not carried and not gap.any():        # the usual read: no flag to move (a fast path, same result)
+        return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
+    marks = np.cumsum(gap) + int(carried)
+    kept = np.flatnonzero(keep)
+    if not len(kept):
+        return np.zeros(0, dtype=bool), bool(marks[-1]) if len(marks) else carried
+    at = marks[kept]
+    out = np.diff(np.concatenate([[0], at])) > 0
+    return out, bool(marks[-1] > at[-1])
+
+
+def _concat(a: SampleBlock, b: SampleBlock) -> SampleBlock:
+    def cat(x, y, width):
+        if x is None and y is None:
+            return None
+        x = np.full((len(a), width), np.nan) if x is None else x
+        y = np.full((len(b), width), np.nan) if y is None else y
+        return np.vstack([x, y])
+
+    return SampleBlock(t_s=np.concatenate([a.t_s, b.t_s]), gyro_rad_s=np.vstack([a.gyro_rad_s, b.gyro_rad_s]),
+                       accel_m_s2=cat(a.accel_m_s2, b.accel_m_s2, 3), mag=cat(a.mag, b.mag, 3),
+                       delta_q_wxyz=cat(a.delta_q_wxyz, b.delta_q_wxyz, 4), flags=np.concatenate([a.flags, b.flags]))
+
+
+def block_rate_hz(block: SampleBlock, estimator: str = "gyro") -> float:
+    """The nominal rate (Hz) :func:`sensor_batch` uses for a whole block: 1 / the median step of its kept rows. A
+    replay gives it to its stream (:class:`SensorSetup`) so that replay and batch agree exactly."""
+    cls = estimator_class(estimator)
+    t = block.t_s[valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)]
+    if len(t) < 2:
+        raise InputError(f"{block.sensor_id or 'sensor'}: fewer than 2 valid samples")
+    return 1.0 / nominal_step_s(np.diff(t))
+
+
+def warmup_rate_hz(t_s: np.ndarray) -> float:
+    """The nominal rate (Hz) a stream learns: 1 / the median of the first :data:`NOMINAL_WARMUP_STEPS` steps of
+    the kept times ``t_s`` (needs that many steps)."""
+    steps = np.sort(np.diff(t_s[:NOMINAL_WARMUP_STEPS + 1]))
+    mid = NOMINAL_WARMUP_STEPS // 2
+    return 1.0 / (0.5 * (steps[mid - 1] + steps[mid]))
+
+
+class SensorStream:
+    """One sensor's stages: kept rows -> bias -> estimator -> error against the reference (incremental).
+
+    :meth:`push` takes the samples of one read and returns the :class:`SensorRows` completed (none while the sample
+    rate is still being learnt). Counters: ``samples`` kept, ``dropped`` (repeated, out-of-order or non-finite).
+    """
+
+    def __init__(self, sensor_id: str, params: StreamParams = StreamParams(),
+                 setup: SensorSetup = SensorSetup()) -> None:
+        self.sensor_id = sensor_id
+        self.params = params
+        self.setup = setup
+        self.cls = estimator_class(params.estimator)
+        self.bias_spec = setup.bias if setup.bias is not None else params.bias
+        if self.bias_spec.kind not in ("none", "fixed", "auto"):
+            raise InputError(f"sensor {sensor_id}: bias {self.bias_spec.kind!r} looks ahead in the data; a stream "
+                             f"takes none, a fixed X,Y,Z or auto (online)", param="bias")
+        self.bias_tracker = OnlineBias() if self.bias_spec.kind == "auto" else None
+        self.estimator: Estimator | None = None
+        self.rate_hz = setup.rate_hz
+        self._waiting: SampleBlock | None = None
+        self._last_t = -math.inf
+        self._carry_gap = False
+        self.samples = 0
+        self.dropped = 0
+        self.gaps = 0
+        self.t_first_s: float | None = None
+        self.t_last_s: float | None = None
+        self.last_error_rad = math.nan
+        if self.rate_hz is not None:
+            self._start()
+
+    def _start(self) -> None:
+        q0 = quat.IDENTITY if self.setup.q0 is None else self.setup.q0
+        self.estimator = self.cls(self.rate_hz, q0=q0, method=self.params.method, fusion=self.params.fusion)
+
+    def push(self, samples: list[Sample] | SampleBlock) -> SensorRows:
+        block = samples if isinstance(samples, SampleBlock) else _block_of(samples)
+        if block is None or not len(block):
+            return SensorRows.empty()
+        keep = valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None,
+                          self._last_t)
+        if self.cls.needs_accel and block.accel_m_s2 is None:
+            raise InputError(f"sensor {self.sensor_id}: estimator {self.cls.name!r} needs the accelerometer, which "
+                             f"these samples do not have; use the gyro estimator", param="estimator")
+        gap, self._carry_gap = _gap_flags(block, keep, self._carry_gap)
+        n_kept = int(np.count_nonzero(keep))
+        self.dropped += len(keep) - n_kept
+        if not n_kept:
+            return SensorRows.empty()
+        if n_kept == len(block) and not gap.any() and not (block.flags & FLAG_GAP_BEFORE).any():
+            kept = block            # the usual read: every row kept, no gap (downstream reads only the gap flag)
+        else:
+            kept = block.rows(np.flatnonzero(keep))
+            kept = replace(kept, flags=np.where(gap, FLAG_GAP_BEFORE, 0).astype(np.int64))
+        self._last_t = float(kept.t_s[-1])
+        if self.estimator is None:
+            self._waiting = kept if self._waiting is None else _concat(self._waiting, kept)
+            if len(self._waiting) <= NOMINAL_WARMUP_STEPS:
+                return SensorRows.empty()
+            self.rate_hz = warmup_rate_hz(self._waiting.t_s)
+            self._start()
+            kept, self._waiting = self._waiting, None
+        return self._run(kept)
+
+    def _run(self, kept: SampleBlock) -> SensorRows:
+        if self.bias_tracker is not None:
+            bias = self.bias_tracker.update(kept.t_s, kept.gyro_rad_s)
+        else:
+            bias = np.array(self.bias_spec.value_rad_s) if self.bias_spec.kind == "fixed" else np.zeros(3)
+        gyro = kept.gyro_rad_s - bias
+        gap = (kept.flags & FLAG_GAP_BEFORE) != 0
+        q = self.estimator.update(kept.t_s, gyro, kept.accel_m_s2, kept.mag, gap, kept.delta_q_wxyz)
+        if self.t_first_s is None:
+            self.t_first_s = float(kept.t_s[0])
+        self.t_last_s = float(kept.t_s[-1])
+        self.samples += len(kept)
+        self.gaps += int(gap.sum())
+        err = _error_rad(self.setup.reference, kept.t_s - self.t_first_s, q)
+        finite = np.isfinite(err)
+        if finite.any():
+            self.last_error_rad = float(err[finite][-1])
+        return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err)
+
+    def describe_bias(self) -> str:
+        if self.bias_tracker is not None:
+            return self.bias_tracker.describe()
+        if self.bias_spec.kind == "fixed":
+            return "fixed [" + " ".join(f"{x:+.4f}" for x in self.bias_spec.value_rad_s) + "] rad/s"
+        return "none"
+
+    def status(self, source_status=None) -> SensorStatus:
+        st = source_status
+        desc = self.estimator.describe() if self.estimator is not None else self.cls.name
+        span = (self.t_last_s - self.t_first_s) if self.t_first_s is not None else 0.0
+        rate = (self.samples - 1) / span if span > 0 else (self.rate_hz or math.nan)
+        return SensorStatus(
+            sensor_id=self.sensor_id, estimator=desc, bias=self.describe_bias(), rate_hz=float(rate),
+            samples=self.samples, gaps=self.gaps, dropped=self.dropped, error_deg=math.degrees(self.last_error_rad),
+            port=str(getattr(st, "port", "")), connected=bool(getattr(st, "connected", True)),
+            checksum_errors=int(getattr(st, "checksum_errors", 0)), bytes_skipped=int(getattr(st, "bytes_skipped", 0)),
+            queue_dropped=int(getattr(st, "queue_dropped", 0)), reconnects=int(getattr(st, "reconnects", 0)),
+            last_error=str(getattr(st, "last_error", "")))
+
+
+def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The error of orientations ``q`` against a reference: its own ``error_rad(t_rel_s, q)`` when it has one (a
+    heading or inclination error, say), else the angle to ``reference(t_rel_s)``."""
+    if reference is None:
+        return np.full(len(q), np.nan)
+    measure = getattr(reference, "error_rad", None)
+    with np.errstate(invalid="ignore"):
+        if measure is not None:
+            return np.asarray(measure(t_rel_s, q), dtype=np.float64)
+        return quat.angle_between_rad(reference(t_rel_s), q)
+
+
+def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setup: SensorSetup = SensorSetup(),
+                 sensor_id: str = "") -> tuple[SensorRows, np.ndarray]:
+    """The batch twin of :class:`SensorStream` over a whole block: its :class:`SensorRows` at the kept rows, and the
+    kept row indices. The bias may also be ``rest``/``window`` here (they look ahead); the rate defaults to the
+    block's median step (a stream without ``rate_hz`` learns it from the first steps instead)."""
+    cls = estimator_class(params.estimator)
+    keep = valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)
+    rows = np.flatnonzero(keep)
+    if len(rows) < 2:
+        raise InputError(f"{sensor_id or block.sensor_id or 'sensor'}: fewer than 2 valid samples")
+    kept = block.rows(rows)
+    gap, _ = _gap_flags(block, keep, False)
+    kept = replace(kept, flags=np.where(gap, FLAG_GAP_BEFORE, 0).astype(np.int64))
+    spec = setup.bias if setup.bias is not None else params.bias
+    bias, _ = spec.resolve(kept.t_s, kept.gyro_rad_s)
+    rate = setup.rate_hz if setup.rate_hz is not None else 1.0 / nominal_step_s(np.diff(kept.t_s))
+    q0 = quat.IDENTITY if setup.q0 is None else setup.q0
+    q = cls.batch(kept, q0=q0, bias_rad_s=bias, method=params.method, rate_hz=rate, fusion=params.fusion)
+    gyro = kept.gyro_rad_s - bias
+    err = _error_rad(setup.reference, kept.t_s - kept.t_s[0], q)
+    return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err), rows
+
+
+class _Pending:
+    """One sensor's orientations not yet posed, on the time line (s)."""
+
+    def __init__(self) -> None:
+        self.t = np.zeros(0)
+        self.q = np.zeros((0, 4))
+        self.speed = np.zeros(0)
+        self.err = np.zeros(0)
+        self.last_t = -np.inf
+
+    def add(self, t: np.ndarray, rows: SensorRows) -> None:
+        # A live clock map may step back a little as it learns the offset: keep the time line monotonic.
+        t = np.maximum.accumulate(np.maximum(t, self.last_t))
+        self.last_t = float(t[-1])
+        self.t = np.concatenate([self.t, t])
+        self.q = np.concatenate([self.q, rows.q_ref_sensor])
+        self.speed = np.concatenate([self.speed, rows.speed_rad_s])
+        self.err = np.concatenate([self.err, rows.error_rad])
+
+    def keep_from(self, k: int) -> None:
+        self.t, self.q, self.speed, self.err = self.t[k:], self.q[k:], self.speed[k:], self.err[k:]
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Orientations (M, 4) slerped to times ``t`` (held at the ends), speed and error interpolated."""
+        if len(self.t) == 1:
+            return (np.repeat(self.q, len(t), axis=0), np.repeat(self.speed, len(t)), np.repeat(self.err, len(t)))
+        tc = np.clip(t, self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, len(self.t) - 2)
+        dt = self.t[k + 1] - self.t[k]
+        u = np.where(dt > 0, (tc - self.t[k]) / np.where(dt > 0, dt, 1.0), 1.0)
+        return (quat.slerp(self.q[k], self.q[k + 1], u), np.interp(tc, self.t, self.speed),
+                np.interp(tc, self.t, self.err))
+
+
+def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup) -> SensorSetup:
+    """The gyro estimator of a sensor whose body's calibration pose the rig file states (``pose``) starts with the
+    body in it (``q0 = q_ref_body_pose ⊗ q_body_sensor``) unless ``setup`` gives a ``q0``: a rig recorded from
+    its calibration pose is drawn as it stood, not with every sensor at the identity."""
+    if setup.q0 is not None or params.estimator != "gyro":
+        return setup
+    body = next((b for b in rig.bodies if b.sensor == sensor), None)
+    if body is None or not body.pose_given:
+        return setup
+    return replace(setup, q0=quat.normalize(quat.multiply(body.q_ref_body_pose, body.q_body_sensor)))
+
+
+def rig_pose(body) -> np.ndarray:
+    """A body's calibration pose ``q_ref_body`` from the rig file (``Body.q_ref_body_pose``; identity when the rig
+    gives none), the orientation a tare turns it to."""
+    q = getattr(body, "q_ref_body_pose", None)
+    return quat.IDENTITY.copy() if q is None else quat.normalize(np.asarray(q, dtype=np.float64))
+
+
+def heading_part(q: np.ndarray) -> np.ndarray:
+    """The rotation about the world z axis closest to ``q`` (4,): its twist about z, ``(cos ψ/2, 0, 0, sin ψ/2)``
+    with ``ψ = 2·atan2(z, w)``; of all rotations about z it leaves the smallest angle to ``q``."""
+    psi = 2.0 * math.atan2(float(q[3]), float(q[0]))
+    return np.array([math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
+
+
+def _body_sensors(rig: Rig) -> dict[str, str]:
+    """Each body's driving sensor: its own, else its nearest ancestor's."""
+    out: dict[str, str] = {}
+    for b in rig.bodies:
+        out[b.name] = b.sensor if b.sensor is not None else out[b.parent]
+    return out
+
+
+def _frame(rig: Rig, t: np.ndarray, q: dict[str, np.ndarray], speed: dict[str, np.ndarray],
+           err: dict[str, np.ndarray], **extra) -> PoseFrame:
+    q_body, poses = rig.pose(q)
+    by_body = _body_sensors(rig)
+    return PoseFrame(t_s=t, q_ref_body=q_body, poses=poses, points_m=rig.traced_paths(poses=poses),
+                     speed_rad_s={b: speed[s] for b, s in by_body.items()},
+                     error_rad={b: err[s] for b, s in by_body.items()}, q_ref_sensor=q, **extra)
+
+
+class RigStream:
+    """The incremental pipeline of a rig (see the module docstring).
+
+    Parameters
+    ----------
+    rig : the rig; its sensor ids are the keys of ``sources``.
+    sources : rig sensor id -> a source of that sensor's samples (see :class:`SampleSource`).
+    params : :class:`StreamParams` for every sensor; ``setups`` per-sensor :class:`SensorSetup`.
+    to_host : rig sensor id -> function from device times to host times (s), for a rig of several sensors; default
+        each source's ``clock_map.to_host`` (a live serial source).
+    replay : the replay the sources belong to, when they are one (``seek(t)``, ``position_s``, ``duration_s``,
+        ``clock``, ``finished``): :meth:`seek` starts the stream over with it.
+    """
+
+    def __init__(self, rig: Rig, sources: Mapping[str, SampleSource], params: StreamParams = StreamParams(),
+                 setups: Mapping[str, SensorSetup] | None = None, to_host: Mapping[str, Callable] | None = None,
+                 replay=None) -> None:
+        missing = [s for s in rig.sensors if s not in sources]
+        if missing:
+            raise InputError(f"rig {rig.name or ''}: no source for sensor(s) {', '.join(missing)}", param="sources")
+        self.rig = rig
+        self.sources = {s: sources[s] for s in rig.sensors}
+        self.params = params
+        self.setups = dict(setups or {})
+        self.replay = replay
+        self.single = len(rig.sensors) == 1
+        if self.single:
+            self.to_host = {}
+        elif to_host is not None:
+            self.to_host = dict(to_host)
+        else:
+            try:
+                self.to_host = {s: src.clock_map.to_host for s, src in self.sources.items()}
+            except AttributeError:
+                raise InputError("a rig of several sensors needs each device clock put on the host clock (to_host)",
+                                 param="to_host") from None
+        warm_up()
+        self._restart = False
+        #: sensor id -> the rotation of its reference frame a tare set (q_tared_ref): kept across seeks, because a
+        #: replay started over reproduces the same estimates
+        self.tare_rotations: dict[str, np.ndarray] = {}
+        #: what the last tare did: "" (none), "full" or "heading"
+        self.tared = ""
+        self._reset()
+
+    def _reset(self) -> None:
+        self.sensors = {s: SensorStream(s, self.params, start_in_pose(self.rig, s, self.params,
+                                                                      self.setups.get(s, SensorSetup())))
+                        for s in self.rig.sensors}
+        self.lead = self.rig.sensors[0]
+        self._pending = {s: _Pending() for s in self.rig.sensors}
+        self._newest: dict[str, np.ndarray] = {}
+        self._posed: dict[str, np.ndarray] = {}      # newest posed q_ref_sensor per sensor, before the tare
+        self.held_poses = 0
+        #: each sensor's orientations completed by the last :meth:`step`, at its own sample times (the recorder of
+        #: the standard channels writes them with the samples they come from)
+        self.new_rows: dict[str, SensorRows] = {}
+
+    # -- replay control ----------------------------------------------------------------------------------------
+    def seek(self, t_s: float) -> None:
+        """Start over at replay position ``t_s`` (s): the next :meth:`step` has ``restart`` set and brings every pose
+        from the start of the replay to ``t_s`` (the estimators need the whole history)."""
+        if self.replay is None:
+            raise InputError("only a replay can seek", param="seek")
+        self._reset()
+        self.replay.seek(t_s)
+        self._restart = True
+
+    @property
+    def clock(self):
+        """The replay's clock (pause, resume, speed), or None live."""
+        return self.replay.clock if self.replay is not None else None
+
+    @property
+    def position_s(self) -> float:
+        return self.replay.position_s if self.replay is not None else math.nan
+
+    @property
+    def duration_s(self) -> float:
+        return self.replay.duration_s if self.replay is not None else math.nan
+
+    @property
+    def finished(self) -> bool:
+        return self.replay is not None and self.replay.finished
+
+    # -- tare ------------------------------------------------------------------------------------------------------
+    def tare(self, heading_only: bool = False) -> dict[str, np.ndarray]:
+        """Make the newest pose of every sensor's body its rig-file pose (:func:`rig_pose`) from the next frame on.
+
+        Each sensor's orientations are turned by a constant rotation ``C`` of its reference frame,
+        ``q_ref_sensor ← C ⊗ q_ref_sensor``, so that its body's newest orientation becomes the pose; with
+        ``heading_only`` the turn is about the world z axis alone (:func:`heading_part`): the body keeps its
+        inclination and takes the pose's heading (a heading reset). A tare acts on what is shown now, so a heading
+        tare after a full one keeps the full one's tilt. Bodies without a sensor follow their parent. Returns the
+        rotations set, by sensor (empty, and nothing changed, before the first pose).
+        """
+        done: dict[str, np.ndarray] = {}
+        for b in self.rig.bodies:
+            if b.sensor is None or b.sensor not in self._posed:
+                continue
+            old = self.tare_rotations.get(b.sensor, quat.IDENTITY)
+            shown = quat.multiply(quat.multiply(old, self._posed[b.sensor]), quat.conjugate(b.q_body_sensor))
+            turn = quat.multiply(rig_pose(b), quat.conjugate(shown))
+            if heading_only:
+                turn = heading_part(turn)
+            done[b.sensor] = quat.normalize(quat.multiply(turn, old))
+        self.tare_rotations.update(done)
+        if done:
+            self.tared = "heading" if heading_only else "full"
+        return done
+
+    def _tared(self, q: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """``q_ref_sensor`` per sensor with the tare applied; notes each sensor's newest (untared) orientation."""
+        for s, qs in q.items():
+            if len(qs):
+                self._posed[s] = qs[-1].copy()
+        if not self.tare_rotations:
+            return q
+        return {s: quat.multiply(self.tare_rotations[s], qs) if s in self.tare_rotations and len(qs) else qs
+                for s, qs in q.items()}
+
+    # -- the pipeline --------------------------------------------------------------------------------------------
+    def step(self) -> PoseFrame:
+        """Drain every source once and return the poses completed since the last call."""
+        new: dict[str, SensorRows] = {}
+        for s, src in self.sources.items():
+            rows = self.sensors[s].push(src.drain())
+            if len(rows):
+                new[s] = rows
+                self._newest[s] = rows.q_ref_sensor[-1]
+        # (tared as the poses are, so that the standard channels' orientations match their transforms)
+        self.new_rows = {s: replace(r, q_ref_sensor=quat.multiply(self.tare_rotations[s], r.q_ref_sensor))
+                         if s in self.tare_rotations else r for s, r in new.items()}
+        restart, self._restart = self._restart, False
+        extra = dict(restart=restart, status=self.statuses(), held_poses=self.held_poses)
+        if self.single:
+            rows = new.get(self.lead, SensorRows.empty())
+            return _frame(self.rig, rows.t_s, self._tared({self.lead: rows.q_ref_sensor}),
+                          {self.lead: rows.speed_rad_s}, {self.lead: rows.error_rad}, **extra)
+        for s, rows in new.items():
+            self._pending[s].add(np.asarray(self.to_host[s](rows.t_s), dtype=np.float64), rows)
+        return self._pose(extra)
+
+    def _pose(self, extra: dict) -> PoseFrame:
+        lead = self._pending[self.lead]
+        others = [s for s in self.rig.sensors if s != self.lead]
+        n = 0
+        if len(lead.t):
+            limit = lead.t[-1] - self.params.max_lag_s
+            covered = min((self._pending[s].t[-1] if len(self._pending[s].t) else -np.inf) for s in others)
+            n = int(np.searchsorted(lead.t, max(covered, limit), side="right"))
+        t = lead.t[:n]
+        q, speed, err = {self.lead: lead.q[:n]}, {self.lead: lead.speed[:n]}, {self.lead: lead.err[:n]}
+        for s in others:
+            p = self._pending[s]
+            if len(p.t):
+                q[s], speed[s], err[s] = p.at(t)
+                self.held_poses += int(np.count_nonzero(t > p.t[-1]))
+            else:                 # nothing from it yet (or ever): its newest orientation, identity before any
+                q_hold = self._newest.get(s, quat.IDENTITY)
+                q[s], speed[s], err[s] = np.repeat(q_hold[None], n, axis=0), np.zeros(n), np.full(n, np.nan)
+                self.held_poses += n
+        extra["held_poses"] = self.held_poses
+        if n:
+            lead.keep_from(n)
+            for s in others:     # keep the last orientation at or before the newest posed time, for the next slerp
+                p = self._pending[s]
+                if len(p.t):
+                    p.keep_from(max(0, int(np.searchsorted(p.t, t[-1], side="right")) - 1))
+        return _frame(self.rig, t, self._tared(q), speed, err, **extra)
+
+    def statuses(self) -> tuple[SensorStatus, ...]:
+        return tuple(self.sensors[s].status(getattr(self.sources[s], "status", None)) for s in self.rig.sensors)
+
+    def bias_changes(self) -> dict[str, list]:
+        """Per sensor, the online bias changes so far (:class:`imurig.rig.bias.BiasChange`)."""
+        return {s: list(ss.bias_tracker.changes) for s, ss in self.sensors.items() if ss.bias_tracker is not None}
+
+
+def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
+               setups: Mapping[str, SensorSetup] | None = None,
+               to_host: Mapping[str, Callable] | None = None) -> PoseFrame:
+    """:class:`RigStream`'s poses for whole sample blocks at once (rig sensor id -> block): one sensor posed at every
+    kept sample; several posed at every kept lead sample, the others slerped to it on the host time line
+    (``to_host``, needed then) and held at their ends. ``status`` is empty."""
+    setups = dict(setups or {})
+    out = {s: sensor_batch(blocks[s], params, start_in_pose(rig, s, params, setups.get(s, SensorSetup())), s)
+           for s in rig.sensors}
+    rows = {s: r for s, (r, _) in out.items()}
+    lead = rig.sensors[0]
+    lead_rows = out[lead][1]
+    if len(rig.sensors) == 1:
+        r = rows[lead]
+        return _frame(rig, r.t_s, {lead: r.q_ref_sensor}, {lead: r.speed_rad_s}, {lead: r.error_rad},
+                      lead_rows=lead_rows)
+    if to_host is None:
+        raise InputError("a rig of several sensors needs each device clock put on the host clock (to_host)",
+                         param="to_host")
+    t = np.asarray(to_host[lead](rows[lead].t_s), dtype=np.float64)
+    q, speed, err = {lead: rows[lead].q_ref_sensor}, {lead: rows[lead].speed_rad_s}, {lead: rows[lead].error_rad}
+    for s in rig.sensors[1:]:
+        p = _Pending()
+        p.add(np.asarray(to_host[s](rows[s].t_s), dtype=np.float64), rows[s])
+        q[s], speed[s], err[s] = p.at(t)
+    return _frame(rig, t, q, speed, err, lead_rows=lead_rows)
+
+
+__all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSetup", "SensorStatus", "SensorStream",
+           "StreamParams", "block_rate_hz", "heading_part", "pose_batch", "rig_pose", "sensor_batch", "start_in_pose",
+           "warmup_rate_hz"]

@@ -1,0 +1,110 @@
+"""The accuracy check as a library (``rig.check``): typed parameters, a typed result, and steps that a check of
+several IMUs can run one sensor at a time. The end-to-end behaviour of ``imurig check`` is in test_check.py."""
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from _check_helpers import TRIAL07, rot
+from conftest import BROAD, REPLAY_LOGS, run_cli
+from imurig.drivers.broad import read_broad
+from imurig.drivers.inputs import open_samples
+from imurig.errors import InputError
+from imurig.rig import align, quat
+from imurig.rig.check import CHECK_STEPS, CheckParams, Motion, check_one, mount_rotation, synchronise
+from imurig.rig.reference import load_reference
+
+TRIAL02 = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
+
+
+def test_params_are_checked_when_made():
+    with pytest.raises(TypeError):
+        CheckParams(max_lag=3.0)                  # a misspelt setting is an error, never silently ignored
+    for kwargs, param in [({"max_lag_s": 0.0}, "max_lag_s"), ({"estimators": ("gyro", "kalman")}, "estimators"),
+                          ({"lab_up": "up"}, "lab_up"), ({"marker_unit": "inch"}, "marker_unit"),
+                          ({"static_s": (5.0, 1.0)}, "static_s")]:
+        with pytest.raises(InputError) as info:
+            CheckParams(**kwargs)
+        assert info.value.param == param and param in str(info.value)
+    p = CheckParams(markers=["M1", "M2", "M3"], estimators=["gyro"])
+    assert p.markers == ("M1", "M2", "M3") and p.estimators == ("gyro",)      # frozen all the way down
+    with pytest.raises(AttributeError):
+        p.max_lag_s = 1.0
+
+
+def test_the_command_line_shows_its_flags_for_the_params(tmp_path):
+    args = ("check", str(TRIAL02), "-o", str(tmp_path), "--no-ribbon")
+    proc = run_cli(*args, "--max-lag", "0", check=False)
+    assert proc.returncode == 1 and "imurig check: error: --max-lag: max_lag_s must be > 0 s" in proc.stderr
+    proc = run_cli(*args, "--estimator", "kalman", check=False)
+    assert proc.returncode == 1 and "error: --estimator: estimators kalman not available" in proc.stderr
+    proc = run_cli(*args, "--bias", "1,2", check=False)
+    assert proc.returncode == 1 and "error: --bias: bias takes auto, none, X,Y,Z" in proc.stderr
+    proc = run_cli("check", str(REPLAY_LOGS / "arm_pair_xsens.mcap"), "-r", str(TRIAL02), "-o", str(tmp_path),
+                   check=False)
+    assert proc.returncode == 1 and "error: --port: " in proc.stderr and "ttyUSB0, ttyUSB1" in proc.stderr
+
+
+def test_check_one_returns_the_metrics_and_the_report_arrays():
+    steps = []
+    result = check_one(TRIAL02, TRIAL02, CheckParams(estimators=("gyro",)), progress=steps.append)
+    assert steps == list(CHECK_STEPS)
+    m = result.metrics
+    with h5py.File(TRIAL02, "r") as f:          # the trial's own mask and reference, read here
+        movement = np.asarray(f["movement"], dtype=bool)
+        valid = np.isfinite(np.asarray(f["opt_quat"])).all(axis=1)
+    assert m["samples_scored"] == int((movement & valid).sum()) == int(result.scored.sum())
+    assert list(result.series) == ["gyro"] and result.series["gyro"].shape == (len(movement), 4)
+    total = result.errors_deg["gyro"]["total"][result.scored]
+    assert m["rmse_total_deg"] == pytest.approx(np.sqrt(np.mean(total ** 2)), rel=1e-12)
+    assert m["max_error_deg"] == pytest.approx(total.max(), rel=1e-12)
+    assert result.sync is not None and -5e-3 < m["time_offset_measured_s"] < -3.5e-3   # the gyro's own delay
+    assert result.warnings is m["warnings"] and result.notes == ()
+    assert len(result.t_imu_on_ref_s) == len(result.speed_imu_rad_s) == len(movement)
+
+
+def test_the_steps_serve_one_sensor_at_a_time():
+    """What a rig check does: each port of a two-IMU recording on its own clock, against the trial it carries
+    (arm_pair: ttyUSB0 is trial 02 from 100 s on its device clock, ttyUSB1 trial 07 from 470 s)."""
+    for port, path in (("ttyUSB0", TRIAL02), ("ttyUSB1", TRIAL07)):
+        block = open_samples(REPLAY_LOGS / "arm_pair_xsens.mcap", port=port)
+        ref = load_reference(path)
+        imu_motion, ref_motion = Motion.of_imu(block), Motion.of_reference(ref)
+        clock = synchronise(imu_motion, ref_motion, time_offset_s=-round(block.t_s[0]))
+        # The same method on the trial's own, synchronised streams finds the gyro's filter delay: the recovered
+        # offset is the device clock's start plus that delay.
+        tr = read_broad(path)
+        own = align.estimate_time_offset(tr.t_s, Motion.of_imu(tr.block).speed_rad_s, ref.t_s,
+                                         ref_motion.speed_rad_s).offset_s
+        assert clock.found.offset_s == pytest.approx(-block.t_s[0] + own, abs=1.0 / tr.rate_hz), port
+        assert clock.as_metrics()["time_offset_s"] == clock.found.offset_s
+
+
+def test_the_mount_step_recovers_a_known_rotation():
+    tr = read_broad(TRIAL07)
+    sel = slice(int(25 * tr.rate_hz), int(75 * tr.rate_hz))
+    q_cluster_sensor = rot([20, -35, 50])
+    # the reference body: a cluster carrying the sensor at q_cluster_sensor, q_lab_cluster = q_lab_sensor ⊗ q_cs⁻¹
+    q_lab_cluster = quat.multiply(tr.opt_quat[sel], quat.conjugate(q_cluster_sensor))
+    imu = Motion.of_rates(tr.t_s[sel], tr.block.gyro_rad_s[sel])
+    ref = Motion.of_rates(tr.t_s[sel], align.body_rate_from_orientation(tr.t_s[sel], q_lab_cluster))
+    clock = synchronise(imu, ref)
+    mount = mount_rotation(imu, clock, ref)
+    assert np.degrees(quat.angle_between_rad(mount.q_cluster_sensor, q_cluster_sensor)) < 0.5
+    assert mount.as_metrics()["misalignment_deg"] == pytest.approx(
+        np.degrees(quat.angle_between_rad(quat.IDENTITY, q_cluster_sensor)), abs=0.5)
+    assert mount_rotation(imu, clock, ref, given=True).as_metrics()["mount_given"] is True
+
+
+def test_building_the_command_line_does_not_load_the_check():
+    """Every command's parser is built at start-up; the check's scipy.signal (about a second) waits for ``check``
+    to run. A slow start showed up as a live ``record --baud auto`` reading a port's backlog of wrong-baud bytes."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from imurig.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('scipy.signal', 'imurig.rig.check', 'imurig.rig.align', 'h5py') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -1,0 +1,271 @@
+"""The rig stream: every estimator's streaming form equals its batch form in any split, the online bias equals its
+batch twin, and several sensors are posed at matching times; on the bundled logs and BROAD trials."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import BROAD, BUNDLED_LOG, ROOT
+from imurig.drivers.broad import read_broad
+from imurig.drivers.capture import decode_capture, open_capture
+from imurig.drivers.protocols import make_decoder
+from imurig.drivers.replay import ReplayClock
+from imurig.drivers.sample import Sample, SampleBlock, samples_to_block
+from imurig.drivers.sources import open_replay
+from imurig.errors import InputError
+from imurig.rig import quat
+from imurig.rig.bias import BiasSpec, OnlineBias, estimate_bias, online_bias
+from imurig.rig.estimators import ESTIMATORS, estimate
+from imurig.rig.integrate import integrate
+from imurig.rig.model import default_rig, load_rig
+from imurig.rig.stream import (MAX_LAG_S, RigStream, SensorSetup, SensorStream, StreamParams, block_rate_hz,
+                               pose_batch, sensor_batch, warmup_rate_hz)
+
+TRIAL07 = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
+ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
+
+
+@pytest.fixture(scope="module")
+def log_samples():
+    cap = open_capture(BUNDLED_LOG)
+    return decode_capture(cap, make_decoder("xsens", sensor_id="imu"))
+
+
+def _splits(n: int, seed: int) -> list[tuple[int, int]]:
+    """Read-sized pieces of 0..n: single samples, a few, hundreds."""
+    rng = np.random.default_rng(seed)
+    edges = np.unique(np.r_[0, 1, 2, 17, np.sort(rng.integers(3, n, 300)), n])
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def _stream_all(stream: SensorStream, samples, seed=0):
+    out = [stream.push(samples[a:b]) for a, b in _splits(len(samples), seed)]
+    t = np.concatenate([o.t_s for o in out])
+    return t, np.vstack([o.q_ref_sensor for o in out]), np.concatenate([o.speed_rad_s for o in out])
+
+
+@pytest.mark.parametrize("name", ["gyro", "vqf", "fusion"])
+@pytest.mark.parametrize("bias", ["none", "fixed", "auto"])
+def test_streaming_form_equals_batch_in_any_split(log_samples, name, bias):
+    """Live and replay feed a read at a time; the batch runs the whole block: same orientations (1e-12), for every
+    estimator and every bias a stream takes, on 40 s of the bundled log (rest, then fast rotation)."""
+    if name not in ESTIMATORS:
+        pytest.skip(f"{name} is not installed")
+    samples = log_samples[:11500]
+    spec = {"none": BiasSpec("none"), "fixed": BiasSpec("fixed", (0.004, 0.002, -0.004)), "auto": BiasSpec("auto")}
+    params = StreamParams(estimator=name, method="causal4" if name == "gyro" else None, bias=spec[bias])
+    block = samples_to_block(samples)
+    rate = block_rate_hz(block, name)
+    t, q, speed = _stream_all(SensorStream("imu", params, SensorSetup(rate_hz=rate)), samples, seed=len(bias))
+    rows, kept = sensor_batch(block, params, SensorSetup(rate_hz=rate))
+    np.testing.assert_array_equal(t, rows.t_s)
+    assert np.abs(quat.canonical(q) - quat.canonical(rows.q_ref_sensor)).max() < 1e-12
+    np.testing.assert_allclose(speed, rows.speed_rad_s, atol=1e-15)
+    if name == "gyro" and bias != "auto":     # and the batch form is the integrator itself
+        b = np.zeros(3) if bias == "none" else np.array(spec[bias].value_rad_s)
+        ref, _ = integrate(block.t_s, block.gyro_rad_s, method="causal4", bias_rad_s=b, nominal_dt_s=1 / rate)
+        np.testing.assert_allclose(q, ref, atol=1e-12)
+
+
+def test_a_stream_learns_the_rate_from_its_first_steps(log_samples):
+    """Without a given rate the first samples wait until the rate is known, then come out: the same as a batch run
+    at that rate."""
+    samples = log_samples[:3000]
+    s = SensorStream("imu", StreamParams(method="causal4", bias=BiasSpec("none")))
+    first = s.push(samples[:5])
+    assert len(first) == 0 and s.estimator is None
+    rest = s.push(samples[5:])
+    assert len(rest) == 3000 and abs(s.rate_hz - 1 / 0.0035) < 1e-6
+    block = samples_to_block(samples)
+    assert s.rate_hz == warmup_rate_hz(block.t_s)
+    rows, _ = sensor_batch(block, s.params, SensorSetup(rate_hz=s.rate_hz))
+    np.testing.assert_allclose(rest.q_ref_sensor, rows.q_ref_sensor, atol=1e-12)
+
+
+def test_device_increments_compose_live_as_in_the_batch():
+    """Xsens DeltaQ: the gyro estimator composes the device's increments live, the batch ``deltaq`` method."""
+    from imurig.cli.bench.integrate import coning
+
+    c = coning(10.0, 30.0, 1000.0, 5.0)
+    samples = [Sample("imu", float(t), gyro_rad_s=tuple(w), delta_q_wxyz=tuple(d))
+               for t, w, d in zip(c.t_s, c.gyro_rad_s, c.delta_q_wxyz)]
+    s = SensorStream("imu", StreamParams(bias=BiasSpec("none")), SensorSetup(q0=c.q_true[0], rate_hz=1000.0))
+    t, q, _ = _stream_all(s, samples)
+    assert s.estimator.describe() == "gyro deltaq"
+    assert np.degrees(quat.angle_between_rad(q, c.q_true)).max() < 1e-9
+    batch = estimate("gyro", samples_to_block(samples), q0=c.q_true[0])
+    assert np.abs(q - batch).max() < 1e-12
+
+
+def test_late_samples_are_dropped_and_counter_jumps_held():
+    times = [0.0, 0.01, 0.02, 0.015, 0.03, 0.04, 0.10, 0.11]
+    s = SensorStream("imu", StreamParams(method="zoh", bias=BiasSpec("none")), SensorSetup(rate_hz=100.0))
+    rows = s.push([Sample("imu", t, gyro_rad_s=(0.0, 0.0, 1.0)) for t in times])
+    assert rows.t_s.tolist() == [0.0, 0.01, 0.02, 0.03, 0.04, 0.10, 0.11]
+    assert s.dropped == 1
+    np.testing.assert_allclose(rows.q_ref_sensor[-1], [np.cos(0.055), 0, 0, np.sin(0.055)], atol=1e-12)
+    # a flag on a dropped sample moves to the next kept one, as in the batch integrator
+    flagged = [Sample("imu", 0.12, gyro_rad_s=(0.0, 0.0, 1.0)), Sample("imu", 0.12, gyro_rad_s=(0, 0, 1.0), flags=1),
+               Sample("imu", 0.13, gyro_rad_s=(0.0, 0.0, 1.0))]
+    s.push(flagged)
+    assert s.gaps == 1 and s.dropped == 2
+
+
+def test_online_bias_streams_as_its_batch_twin_and_finds_the_rest_bias():
+    """BROAD trials start at rest: the online bias finds within its first second what the offline first-rest
+    estimate finds over the whole rest, and holds it while the sensor moves."""
+    block = read_broad(TRIAL07).block
+    series, tracker = online_bias(block.t_s, block.gyro_rad_s)
+    live = OnlineBias()
+    parts = [live.update(block.t_s[a:b], block.gyro_rad_s[a:b]) for a, b in _splits(len(block), 5)]
+    np.testing.assert_allclose(np.vstack(parts), series, atol=1e-15)
+    offline = estimate_bias(block.t_s, block.gyro_rad_s)           # the first rest: 0 to 26.9 s
+    first = np.array(tracker.changes[0].bias_rad_s)
+    # one second of rest gives the bias to within the noise of its mean (~2e-4 rad/s an axis; the bias is ~6e-3) …
+    assert tracker.changes[0].t_s == pytest.approx(1.0, abs=0.01)
+    assert np.linalg.norm(first - offline.bias_rad_s) < 6e-4
+    # … and by the end of the rest, the mean over its whole windows: the offline estimate over almost the same rows
+    after_rest = series[np.searchsorted(block.t_s, 27.5)]
+    assert np.linalg.norm(after_rest - offline.bias_rad_s) < 1.5e-4
+    assert np.all(series[: int(285.7)] == 0.0)                      # causal: nothing before the first window closed
+    moving = np.linalg.norm(block.gyro_rad_s, axis=1) > 1.0
+    assert tracker.found and np.all(series[moving].std(axis=0) < 1e-3)
+
+
+def test_stream_takes_only_causal_bias():
+    with pytest.raises(InputError, match="looks ahead"):
+        SensorStream("imu", StreamParams(bias=BiasSpec("rest")))
+    assert BiasSpec.parse("auto", offline=False).kind == "auto"
+    assert BiasSpec.parse("auto", offline=True).kind == "rest"
+    assert BiasSpec.parse("online", offline=True).kind == "auto"
+    with pytest.raises(InputError, match="bias takes none, auto"):
+        BiasSpec.parse("0.1,0.2", offline=False)
+
+
+@pytest.mark.parametrize("name", ["gyro", "vqf"])
+def test_replay_of_a_log_equals_the_batch_pipeline(name):
+    """The bundled log replayed frame by frame through the stream (as ``imurig replay`` does) gives every
+    orientation of the batch pipeline on the same decoded samples, sample for sample."""
+    if name not in ESTIMATORS:
+        pytest.skip(f"{name} is not installed")
+    replay = open_replay(BUNDLED_LOG, clock=ReplayClock(1.0, paused=True))
+    (sensor, channel), = replay.channels.items()
+    # (the gyro's batch default is centred4, one sample of look-ahead: a replay runs the causal method)
+    params = StreamParams(estimator=name, method="causal4" if name == "gyro" else None)
+    setup = SensorSetup(rate_hz=block_rate_hz(channel.block, name))
+    rig = default_rig(sensor)
+    stream = RigStream(rig, replay.sources, params, {sensor: setup}, replay=replay)
+    frames = []
+    for k in range(1, 61):
+        replay.clock.seek(k * 1.0)
+        frames.append(stream.step())
+    q = np.vstack([f.q_ref_sensor[sensor] for f in frames])
+    batch = pose_batch(rig, {sensor: channel.block}, params, {sensor: setup})
+    assert len(q) > 60 * 280
+    assert np.abs(quat.canonical(q) - quat.canonical(batch.q_ref_sensor[sensor][:len(q)])).max() < 1e-9
+    # the pointer's tip is the body x axis, 1 m out
+    tips = np.vstack([f.points_m["tip"] for f in frames])
+    np.testing.assert_allclose(tips, quat.rotate(q, [1.0, 0.0, 0.0]), atol=1e-12)
+    st = frames[-1].status[0]
+    assert st.samples == len(q) and st.checksum_errors == 0 and st.estimator.startswith(name)
+    # a seek starts over: the next frame says so and brings the history up to the new position
+    stream.seek(5.0)
+    again = stream.step()
+    assert again.restart and len(again) == pytest.approx(5.0 * 285.7, abs=300)
+    np.testing.assert_allclose(again.q_ref_sensor[sensor], q[:len(again)], atol=1e-12)
+
+
+def test_bundled_arm_pair_is_posed_at_the_same_moment():
+    """The bundled two-port log (BROAD trials 02 and 07 as two IMUs, device clocks 370 s apart, latency timers
+    5.3 ms out of phase): at each upper-arm sample the forearm is posed from its own IMU at that moment (sample i of
+    both trials was taken at the same time), and the stream equals the batch posing."""
+    rig = load_rig(ARM_RIG)
+    replay = open_replay(ARM_PAIR, {"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}, clock=ReplayClock(1.0, paused=True))
+    params = StreamParams(method="causal4", bias=BiasSpec("none"))
+    setups = {s: SensorSetup(rate_hz=block_rate_hz(ch.block)) for s, ch in replay.channels.items()}
+    stream = RigStream(rig, replay.sources, params, setups, to_host=replay.to_host, replay=replay)
+    frames = []
+    for k in range(1, 121):
+        replay.clock.seek(k * 0.25)
+        frames.append(stream.step())
+    upper = np.vstack([f.q_ref_body["upper_arm"] for f in frames])
+    fore = np.vstack([f.q_ref_body["forearm"] for f in frames])
+    n = len(upper)
+    assert n > 0.95 * 30 * 285.7
+    own = {s: integrate(ch.block.t_s, ch.block.gyro_rad_s, method="causal4")[0] for s, ch in replay.channels.items()}
+    assert np.degrees(quat.angle_between_rad(upper, own["ttyUSB0"][:n])).max() < 1e-6
+    err_deg = np.degrees(quat.angle_between_rad(fore, own["ttyUSB1"][:n]))
+    assert np.median(err_deg) < 0.5 and np.percentile(err_deg, 99) < 2.0
+    assert np.degrees(quat.angle_between_rad(upper, fore)).max() > 30.0   # the elbow really bends
+    assert frames[-1].held_poses == 0
+    # the wrist is the elbow plus the forearm's lever, in the world
+    elbow = np.vstack([f.points_m["elbow"] for f in frames])
+    wrist = np.vstack([f.points_m["wrist"] for f in frames])
+    np.testing.assert_allclose(wrist - elbow, quat.rotate(fore, [0.25, 0.0, 0.0]), atol=1e-12)
+    batch = pose_batch(rig, {s: ch.block for s, ch in replay.channels.items()}, params, setups, replay.to_host)
+    np.testing.assert_allclose(wrist, batch.points_m["wrist"][:n], atol=1e-9)
+
+
+def test_a_silent_sensor_is_held_after_the_lag_and_counted():
+    """Only the lead's port has data: after MAX_LAG_S the rig is posed with the other sensor held (counted)."""
+    rig = load_rig(ARM_RIG)
+    replay = open_replay(ARM_PAIR, {"ttyUSB0": "ttyUSB0"}, clock=ReplayClock(1.0, paused=True))
+
+    class Silent:
+        status = None
+
+        def drain(self):
+            return []
+
+    sources = {"ttyUSB0": replay.sources["ttyUSB0"], "ttyUSB1": Silent()}
+    to_host = {"ttyUSB0": replay.to_host["ttyUSB0"], "ttyUSB1": lambda t: t}
+    stream = RigStream(rig, sources, StreamParams(bias=BiasSpec("none")), to_host=to_host, replay=replay)
+    posed = 0
+    for k in range(1, 11):
+        replay.clock.seek(k * 0.5)
+        f = stream.step()
+        posed += len(f)
+        if len(f):
+            assert np.allclose(f.q_ref_sensor["ttyUSB1"], quat.IDENTITY)
+    assert posed > (5.0 - MAX_LAG_S - 0.6) * 285.7
+    assert stream.held_poses == posed
+
+
+def test_filters_need_the_accelerometer_in_a_stream():
+    if "vqf" not in ESTIMATORS:
+        pytest.skip("vqf is not installed")
+    s = SensorStream("imu", StreamParams(estimator="vqf"), SensorSetup(rate_hz=100.0))
+    with pytest.raises(InputError, match="accelerometer"):
+        s.push([Sample("imu", 0.0, gyro_rad_s=(0.0, 0.0, 0.0))])
+    with pytest.raises(InputError, match="accelerometer"):
+        sensor_batch(SampleBlock(t_s=np.arange(3.0), gyro_rad_s=np.zeros((3, 3))), StreamParams(estimator="vqf"))
+
+
+@pytest.mark.parametrize("estimator", ["vqf", "fusion"])
+def test_replay_command_stream_equals_integrate_command(cli, tmp_path, estimator):
+    """``imurig replay LOG --estimator E`` runs the stream that ``imurig integrate LOG --estimator E`` runs in one
+    batch: on the bundled BROAD log, the replayed orientations equal the command's CSV sample for sample (1e-9),
+    with the online bias in both. And the replay draws its screenshot."""
+    import argparse
+
+    from imurig.cli.commands.replay import replay_stream
+
+    if estimator not in ESTIMATORS:
+        pytest.skip(f"{estimator} is not installed")
+    out = tmp_path / "q.csv"
+    cli("integrate", str(BUNDLED_LOG), "--estimator", estimator, "--bias", "online", "-o", str(out))
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    args = argparse.Namespace(log=str(BUNDLED_LOG), port=None, rig=None, protocol=None, estimator=estimator,
+                              bias="auto", reference=None)
+    stream = replay_stream(args, ReplayClock(1.0, paused=True))
+    q = []
+    for k in range(1, 31):
+        stream.clock.seek(k * 2.0)
+        q.append(next(iter(stream.step().q_ref_sensor.values())))
+    q = np.vstack(q)
+    assert len(q) > 60 * 280
+    assert np.abs(quat.canonical(q) - quat.canonical(table[:len(q), 1:])).max() < 1e-9
+    png = tmp_path / f"{estimator}.png"
+    proc = cli("replay", str(BUNDLED_LOG), "--estimator", estimator, "--screenshot", str(png), "--size", "320x240")
+    assert f"estimator {estimator}, bias auto" in proc.stderr and png.stat().st_size > 10_000

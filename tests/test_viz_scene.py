@@ -1,0 +1,228 @@
+"""What makes the scene legible, on the bundled logs (offscreen): the trails' time window and fading, a colour,
+label and legend entry per traced point, a scene scaled to the rig, text that fits small windows, and the
+parallel-transport path ribbons (streamed as the batch form, closed loops corrected)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _view_helpers import replay_view
+from conftest import BUNDLED_LOG, ROOT
+from imurig.rig import quat
+from imurig.rig.model import load_rig
+from imurig.viz import colour
+from imurig.viz.trail import TRIM_MIN_RINGS
+
+ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
+ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
+
+
+@pytest.fixture
+def plotters():
+    from imurig.viz.scene import new_plotter
+
+    made = []
+
+    def make(size=(480, 360)):
+        made.append(new_plotter(True, size))
+        return made[-1]
+
+    yield make
+    for p in made:
+        p.close()
+
+
+def _ring_times_and_rgb(sweep):
+    """(times, rgb) of the rings drawn with area: the frozen part, and the recent rings past the collapsed ones."""
+    m = sweep.ring
+    t = np.concatenate([sweep._ftimes[:sweep.n_frozen], sweep._times[sweep._collapsed:sweep.n_recent]])
+    rgb = np.concatenate([sweep._frgb[:sweep.n_frozen * m:m], sweep._rgb[sweep._collapsed * m:sweep.n_recent * m:m]])
+    return t, rgb
+
+
+def test_the_trails_keep_a_time_window_and_fade_out(plotters):
+    """Streamed frame by frame to 60 s with a 5 s window: nothing older than the window shows its own colour
+    (at most a few frozen rings wait, fully faded, for the next cut), the newest ring has the top of the map, and
+    the colour fades with age towards the background; the still drawn at once shows the same window."""
+    window = 5.0
+    view, stream = replay_view(plotters(), BUNDLED_LOG, trail_s=window)
+    view.options.hud_interval_s = 0.0
+    for k in range(1, 301):
+        stream.replay.clock.seek(0.2 * k)
+        view.step()
+    view.image()
+    sweep = next(iter(view.rig_scene.sweeps.values()))
+    painter = next(iter(view.painters.values()))
+    now = view._t_last - view._t_zero
+    t, rgb = _ring_times_and_rgb(sweep)
+    stale = t < now - window
+    assert stale.sum() < TRIM_MIN_RINGS
+    faded = painter(np.array([0.0]), np.array([now - window]))[0]
+    assert np.all(np.abs(rgb[stale].astype(int) - faded) <= 1)
+    top = (np.asarray(painter.table[-1]) * 255 + 0.5).astype(np.uint8)
+    np.testing.assert_array_equal(rgb[-1], top)
+    assert view._lut.scalar_range == pytest.approx((now - window, now))      # time colours cover the window
+    # fading: the distance to the background grows with age (within the window, by ring, non-increasing colour)
+    bg = np.asarray(colour.FADE_TO) * 255
+    fresh = ~stale
+    dist = np.linalg.norm(rgb[fresh].astype(float) - bg, axis=1)
+    assert dist[-1] > 3 * dist[0]
+    # A still of the same moment draws the same window (from the whole history at once).
+    still, still_stream = replay_view(plotters(), BUNDLED_LOG, trail_s=window)
+    still_stream.seek(60.0)
+    still.step()
+    still.image()
+    t_still, _ = _ring_times_and_rgb(next(iter(still.rig_scene.sweeps.values())))
+    assert t_still.min() >= now - window - 1e-9 and abs(t_still.max() - t.max()) < 1e-9
+
+
+def test_a_rig_has_a_colour_label_and_legend_entry_per_point(plotters):
+    rig = load_rig(ARM_RIG)
+    view, stream = replay_view(plotters((800, 600)), ARM_PAIR, rig=rig,
+                               channels={"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}, trail_s=8.0)
+    stream.seek(40.0)
+    view.step()
+    view.image()
+    assert view.options.colour == "point"
+    colours = {}
+    for name, sweep in view.rig_scene.sweeps.items():
+        _, rgb = _ring_times_and_rgb(sweep)
+        colours[name] = tuple(rgb[-1])                              # the newest ring: the point's own colour
+        np.testing.assert_array_equal(rgb[-1], (view.rig_scene.point_colours[name] * 255 + 0.5).astype(np.uint8))
+    assert len(set(colours.values())) == 3
+    legend = view._legend.legend
+    assert [legend.GetEntryString(i) for i in range(legend.GetNumberOfEntries())] == ["elbow", "wrist", "fingertip"]
+    labels = view.rig_scene.labels
+    assert {labels.text(k) for k in labels.actors} >= {"elbow", "wrist", "fingertip", "upper_arm (ttyUSB0)",
+                                                        "forearm (ttyUSB1)", "hand", "grid 0.1 m"}
+    f = view.last_frame
+    for name in ("elbow", "wrist", "fingertip"):                    # each point's name sits at its newest position
+        np.testing.assert_allclose(labels.anchors[f"point:{name}"].GetValue(), f.points_m[name][-1], atol=1e-9)
+    # a scene scaled to the rig: no sphere of reach, a floor grid in round cells under the arm's reach
+    actors = view.plotter.actors
+    assert "floor_grid" in actors and not any(k.startswith("reach_") for k in actors)
+    assert view.rig_scene.radius == pytest.approx(0.7)
+
+
+def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
+    view, stream = replay_view(plotters((800, 600)), ARM_PAIR)
+    scene = view.rig_scene
+    assert scene.pointers and not scene.pointer and view.options.colour == "point"
+    a, b = (scene.offsets[s] for s in ("ttyUSB0", "ttyUSB1"))
+    assert np.linalg.norm(a - b) == pytest.approx(2.6)
+    assert {"reach_grid0", "reach_grid1"} <= set(view.plotter.actors)
+    stream.seek(30.0)
+    view.step()
+    f = view.last_frame
+    for s, off in scene.offsets.items():                            # drawn displaced; posed as the stream says
+        sweep = scene.sweeps[f"{s}_tip"]
+        v = sweep.recent_vertices()[-2:].astype(float)
+        np.testing.assert_allclose(0.5 * (v[0] + v[1]), f.points_m[f"{s}_tip"][-1] + off, atol=1e-5)
+    assert {scene.labels.text(k) for k in scene.labels.actors} == {"ttyUSB0", "ttyUSB1"}
+
+
+@pytest.mark.parametrize("size", [(480, 360), (1024, 768)])
+def test_the_text_fits_the_window(plotters, size):
+    """The title and the HUD never overlap (at 480×360 the HUD moves under the title), and each sensor has one
+    block that names it once."""
+    from imurig.viz.view import _extent
+
+    rig = load_rig(ARM_RIG)
+    view, stream = replay_view(plotters(size), ARM_PAIR, rig=rig, channels={"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"})
+    stream.seek(20.0)
+    view.step()
+    view.image()
+    ren = view.plotter.renderer
+
+    def box(actor):
+        x, y = actor.GetPosition()
+        w, h = _extent(actor, ren)
+        return x, y, x + w, y + h
+
+    t, hud = box(view._title), box(view._hud)
+    assert t[2] <= size[0] and hud[2] <= size[0] and hud[0] >= 0 and hud[1] >= 0
+    apart = t[2] < hud[0] or hud[3] <= t[1]
+    assert apart, (t, hud)
+    if size[0] >= 1000:
+        assert hud[3] > t[1]                                        # room enough: side by side
+    text = view.hud_text()
+    for sensor in ("ttyUSB0", "ttyUSB1"):
+        assert text.count(sensor) == 1
+
+
+def test_the_path_ribbon_streams_as_the_batch_form():
+    """``StreamingTransport`` in read-sized blocks gives the frames of ``parallel_transport_frames`` of the whole
+    path, at every point but the last (one late), on the bundled log's real tip path."""
+    from imurig.drivers.capture import decode_capture, open_capture
+    from imurig.drivers.protocols import make_decoder
+    from imurig.drivers.sample import samples_to_block
+    from imurig.rig.integrate import integrate
+    from imurig.viz.ribbon import StreamingTransport, parallel_transport_frames
+
+    block = samples_to_block(decode_capture(open_capture(BUNDLED_LOG), make_decoder("xsens")))
+    q, _ = integrate(block.t_s[15000:21000], block.gyro_rad_s[15000:21000], method="causal4")
+    path = quat.rotate(q, [1.0, 0.0, 0.0])
+    across = quat.rotate(q, [0.0, 1.0, 0.0])
+    n0 = across[0]
+    t, n, _ = parallel_transport_frames(path, normal0=n0)
+    tr = StreamingTransport(normal0=n0)
+    rng = np.random.default_rng(4)
+    edges = np.unique(np.r_[0, 1, 2, 5, np.sort(rng.integers(6, len(path), 200)), len(path)])
+    done, frames = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        p, f = tr.push(path[a:b])
+        done.append(p)
+        frames.append(f)
+    done, frames = np.vstack(done), np.vstack(frames)
+    assert len(done) == len(path) - 1
+    np.testing.assert_array_equal(done, path[:-1])
+    np.testing.assert_allclose(frames[:, :, 0], t[:-1], atol=1e-12)
+    np.testing.assert_allclose(frames[:, :, 1], n[:-1], atol=1e-9)
+    # the normal really is transported: it turns with the path, not with the body (the frame ribbon's across,
+    # seen across the path); the two start together
+    seen = across[:-1] - np.sum(across[:-1] * frames[:, :, 0], axis=1, keepdims=True) * frames[:, :, 0]
+    seen /= np.linalg.norm(seen, axis=1, keepdims=True)
+    twist = np.degrees(np.arccos(np.clip(np.sum(seen * frames[:, :, 1], axis=1), -1, 1)))
+    assert twist[0] < 1e-6 and twist.max() > 20.0
+
+
+def test_a_closed_path_ribbon_closes_in_a_still(plotters):
+    """An arm whose upper body turns once about z while the lower one turns three times about its joint's y axis:
+    the tip goes once round a closed loop (a (1, 3) curve on a torus; a pointer's tip cannot show this, every
+    closed curve on a sphere has no holonomy). In a still the parallel-transport ribbon gets the loop correction
+    and joins itself, which the plain transport does not (35° apart), and it is drawn beside the frame-driven
+    ribbon, farther from the lower body's joint by PATH_OFFSET of the tip's lever."""
+    from imurig.rig.model import Body, Rig
+    from imurig.rig.stream import PoseFrame
+    from imurig.viz.rig_scene import PATH_OFFSET
+    from imurig.viz.ribbon import parallel_transport_frames
+    from imurig.viz.view import RibbonView, ViewOptions
+
+    u = np.linspace(0.0, 2 * np.pi, 2401)[:-1]
+    q_a = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), u)
+    q_b = quat.multiply(q_a, quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), 3 * u))
+    rig = Rig((Body("upper", None, "a", np.zeros(3), quat.IDENTITY.copy(), {}),
+               Body("lower", "upper", "b", np.array([0.3, 0.0, 0.0]), quat.IDENTITY.copy(),
+                    {"tip": np.array([0.25, 0.0, 0.0])})), name="torus")
+    q_body, poses = rig.pose({"a": q_a, "b": q_b})
+    t = u / (2 * np.pi) * 10.0
+    zero, nan = np.zeros(len(t)), np.full(len(t), np.nan)
+    frame = PoseFrame(t, q_body, poses, rig.traced_paths(poses=poses), {"upper": zero, "lower": zero},
+                      {"upper": nan, "lower": nan}, {"a": q_a, "b": q_b})
+    tip = frame.points_m["tip"]
+    view = RibbonView(plotters(), rig, ViewOptions(paths=("frame", "parallel"), still=True, frozen_budget=10 ** 6))
+    view.draw(frame)
+    view.image()
+    assert view.rig_scene.closed_paths == {"tip"}
+    sweep = view.rig_scene.path_sweeps["tip"]
+    n = sweep.n_recent                                              # the full-resolution part, ring by ring
+    v = sweep.recent_vertices().astype(float)
+    centres, across = 0.5 * (v[0::2] + v[1::2]), v[1::2] - v[0::2]
+    joint = poses["lower"][:, :3, 3]
+    np.testing.assert_allclose(centres, (tip + PATH_OFFSET * (tip - joint))[-n:], atol=1e-5)
+    _, n_fixed, _ = parallel_transport_frames(tip, normal0=poses["lower"][0][:3, 1], closed=True)
+    _, n_open, _ = parallel_transport_frames(tip, normal0=poses["lower"][0][:3, 1], closed=True,
+                                             correct_holonomy=False)
+    np.testing.assert_allclose(across / np.linalg.norm(across, axis=1, keepdims=True), n_fixed[-n:], atol=1e-5)
+    assert np.degrees(np.arccos(np.clip(n_fixed[0] @ n_fixed[-1], -1, 1))) < 0.5      # it joins itself
+    assert np.degrees(np.arccos(np.clip(n_open[0] @ n_open[-1], -1, 1))) > 30.0      # it would not
