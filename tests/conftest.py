@@ -16,8 +16,8 @@ BUNDLED_LOG = REPLAY_LOGS / "broad07_xsens.mcap"
 
 try:
     import imurig.rig  # noqa: F401
-except ModuleNotFoundError as exc:   # the checkout's imurig/ folder shadows a regular install
-    raise pytest.UsageError(f"{exc}: the tests import the package from this checkout; install it editable first: "
+except ModuleNotFoundError as exc:   # not installed
+    raise pytest.UsageError(f"{exc}: the tests import the installed package; install it first: "
                             f"pip install -e \".[all]\"") from None
 
 # Offscreen rendering for every test that imports pyvista (no X server on CI).

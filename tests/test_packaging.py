@@ -63,3 +63,12 @@ def test_wheel_puts_only_imurig_at_the_top_of_site_packages(tmp_path):
     for module in ("imurig/drivers/xsens.py", "imurig/rig/quat.py", "imurig/viz/view.py", "imurig/cli/__init__.py",
                    "imurig/errors.py"):
         assert module in names
+
+
+def test_no_checkout_folder_shadows_the_installed_package():
+    # `python -m imurig.cli` (and pytest) run from the checkout put it first on sys.path: a folder named imurig there
+    # would be found instead of the installed package, without its subpackages (CI's bench failed on exactly this).
+    assert not (ROOT / "imurig").exists(), "the shared core is in core/ (installs as imurig); see pyproject.toml"
+    proc = subprocess.run([sys.executable, "-m", "imurig.cli", "--version"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip(), proc.stderr

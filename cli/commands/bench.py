@@ -66,6 +66,8 @@ def run_parts(parts, quick: bool, progress=None) -> dict:
             figures = module.run(quick=quick)
         except Exception as exc:  # a broken part must not hide the others' figures  # noqa: BLE001
             result["errors"][part] = f"{type(exc).__name__}: {exc}"
+            if progress:        # said at once, so that a log without the JSON still tells what broke
+                progress(f"imurig bench: {part} FAILED: {result['errors'][part]}")
             continue
         figures["elapsed_s"] = round(time.perf_counter() - t0, 2)
         if progress:
