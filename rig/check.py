@@ -48,9 +48,10 @@ class CheckParams:
     estimate_path : an orientation CSV (``t,qw,qx,qy,qz`` on the IMU clock) to score instead of estimating.
     bias : gyro bias subtracted before estimating: ``auto`` (first rest phase; none, with a warning, if there is
         no rest), ``none``, ``X,Y,Z`` rad/s or ``rest:T0,T1`` s (``rig.bias.resolve_bias``).
-    max_lag_s : time offsets searched within ±max_lag_s, s.
-    time_offset_s : a coarse offset (s) added to the IMU times before the search, for clocks that differ by more
-        than ``max_lag_s``.
+    max_lag_s : the fine clock search looks within ±max_lag_s (s) of the best match of a coarse search over the
+        whole overlap of the two recordings (``rig.align.estimate_time_offset``).
+    time_offset_s : an offset (s) added to the IMU times before the search; only a hint, since the coarse search
+        finds offsets of any size; the offset reported includes it.
     drift : also fit a linear clock drift.
     gyro_bias_term : fit a constant gyro bias together with the sensor-to-cluster rotation.
     """
@@ -160,7 +161,8 @@ def synchronise(imu: Motion, ref: Motion, *, max_lag_s: float = 2.0, time_offset
                 drift: bool = False, keep_given: bool = False) -> ClockSync:
     """Find the time to add to the IMU clock to put it on the reference clock (``rig.align``).
 
-    ``time_offset_s`` is added to the IMU times before searching ±``max_lag_s``; with ``drift``, a linear clock
+    ``time_offset_s`` (a hint) is added to the IMU times before the search (coarse over the whole overlap, then
+    ±``max_lag_s`` about its peak); with ``drift``, a linear clock
     drift is fitted too. ``keep_given``: the reference's authors synchronised it with this IMU (a BROAD trial
     against itself): its time base is kept and what the search finds is only reported (None if it finds nothing).
     Raises :class:`InputError` when either stream barely turns, or no offset matches (``param="time_offset_s"``,

@@ -73,10 +73,11 @@ def add_parser(sub) -> None:
                    help="raw channel of a recording with several ports; with --rig, SENSOR=PORT for a sensor whose "
                         "port is not named like it (repeat)")
     p.add_argument("--max-lag", dest="max_lag_s", type=float, default=2.0, metavar="S",
-                   help="time offsets searched within ±S seconds (default 2)")
+                   help="the fine clock search looks within ±S seconds of the best match that a coarse search over "
+                        "the whole overlap of the recordings finds (default 2)")
     p.add_argument("--time-offset", dest="time_offset_s", type=float, default=0.0, metavar="S",
-                   help="coarse time (s) added to the IMU times before the search (when the clocks differ by "
-                        "more than --max-lag)")
+                   help="seconds added to the IMU times before the search: only a hint (the coarse search finds "
+                        "offsets of any size); the offset reported includes it")
     p.add_argument("--drift", action="store_true", help="also fit a linear clock drift")
     p.add_argument("--gyro-bias-term", action="store_true",
                    help="fit a constant gyro bias with the sensor-to-cluster rotation")
