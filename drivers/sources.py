@@ -63,8 +63,7 @@ class ReplaySource:
     @property
     def position_s(self) -> float:
         """The clock's log time clamped to the capture, s."""
-        now = self.clock.now()
-        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+        return _clamped(self.clock.now(), self.duration_s)
 
     @property
     def finished(self) -> bool:
@@ -126,8 +125,8 @@ class Replay:
 
     @property
     def position_s(self) -> float:
-        now = self.clock.now()
-        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+        """The clock's log time clamped to the longest capture, s."""
+        return _clamped(self.clock.now(), self.duration_s)
 
     @property
     def finished(self) -> bool:
@@ -188,3 +187,8 @@ def decode_channels(path: str | Path, captures: dict[str, Capture], protocol: st
         to_host = offline_clock_map(*np.array(pairs, dtype=np.float64).T)
         out[sensor] = ReplayChannel(sensor, cap, name, block, decoder.stats.summary(), to_host)
     return out
+
+
+def _clamped(now_s: float, duration_s: float) -> float:
+    """A clock's log time within [0, duration_s] (an unpaced clock, at +inf, is at the end)."""
+    return duration_s if math.isinf(now_s) else min(max(now_s, 0.0), duration_s)

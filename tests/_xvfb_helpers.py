@@ -2,30 +2,23 @@
 them (xdotool: focus the window, then XTEST key events), so the keys go through X, VTK's interactor and pyvista."""
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import time
 
 import pytest
 
+from imurig.cli.bench._window import NoWindow, private_xvfb, window_env  # noqa: F401 (re-exported)
+
 
 @pytest.fixture
 def xvfb():
     """``DISPLAY`` of a fresh Xvfb server (skips where Xvfb is missing: Debian package xvfb)."""
-    if shutil.which("Xvfb") is None:
-        pytest.skip("Xvfb is not installed (Debian package xvfb)")
-    read, write = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.close(write)
-    with os.fdopen(read) as f:
-        display = f.readline().strip()
     try:
-        yield f":{display}"
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        with private_xvfb("800x600x24") as display:
+            yield display
+    except NoWindow as exc:
+        pytest.skip(str(exc))
 
 
 @pytest.fixture
@@ -34,13 +27,6 @@ def keyboard(xvfb):
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed (Debian package xdotool)")
     return xvfb
-
-
-def window_env(display: str) -> dict[str, str]:
-    """The environment of a process that opens a real window on ``display`` (not VTK's EGL offscreen window)."""
-    env = {k: v for k, v in os.environ.items() if k != "VTK_DEFAULT_OPENGL_WINDOW"}
-    env["DISPLAY"] = display
-    return env
 
 
 def find_window(display: str, name: str, timeout_s: float = 60.0) -> str:

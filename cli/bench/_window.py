@@ -25,10 +25,18 @@ def display():
     if os.environ.get("DISPLAY"):
         yield os.environ["DISPLAY"]
         return
+    with private_xvfb() as name:
+        yield name
+
+
+@contextlib.contextmanager
+def private_xvfb(screen: str = "1280x1024x24"):
+    """Yield the display name of a new Xvfb server (``screen``: WIDTHxHEIGHTxDEPTH), stopped on exit. Raises
+    :class:`NoWindow` when Xvfb is not installed or does not start."""
     if shutil.which("Xvfb") is None:
         raise NoWindow("no X display and no Xvfb (apt-get install xvfb): the real-window figures are skipped")
     read, write = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", screen, "-nolisten", "tcp"],
                             pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(write)
     with os.fdopen(read) as f:
@@ -42,13 +50,19 @@ def display():
         proc.wait(timeout=10)
 
 
+def window_env(display_name: str) -> dict[str, str]:
+    """The environment of a child that opens a real window on ``display_name`` (not VTK's EGL offscreen window)."""
+    env = {k: v for k, v in os.environ.items() if k != "VTK_DEFAULT_OPENGL_WINDOW"}
+    env["DISPLAY"] = display_name
+    return env
+
+
 def run_child(module: str, args: list[str], display_name: str, timeout_s: float = 300.0, tries: int = 2) -> dict:
     """Run ``python -m module args`` on ``display_name`` (a real window) and return the JSON of its last line.
 
     A child that fails is run once more (``tries``): VTK falls back to an EGL window, which has no events, when the
     X connection is refused for a moment (seen on a loaded machine); a second failure raises with its last line."""
-    env = {k: v for k, v in os.environ.items() if k != "VTK_DEFAULT_OPENGL_WINDOW"}
-    env["DISPLAY"] = display_name
+    env = window_env(display_name)
     for attempt in range(tries):
         proc = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, env=env,
                               timeout=timeout_s)
