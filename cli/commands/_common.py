@@ -205,3 +205,15 @@ def recording_metadata(settings: list, **extra: str) -> dict[str, str]:
             "ports": ",".join(p for p, _, _ in settings),
             "baud": ",".join(str(b) for _, b, _ in settings),
             "protocol": ",".join(p for _, _, p in settings), **extra}
+
+
+def add_estimator_options(p, bias_auto: str) -> None:
+    """``--estimator`` and ``--bias`` of the view commands (live, replay); ``bias_auto`` says when auto finds it."""
+    from imurig.rig.estimators import ALL_ESTIMATORS
+
+    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
+                   help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "
+                        "fusion (need the accelerometer; default gyro)")
+    p.add_argument("--bias", default="auto", metavar="SPEC",
+                   help=f"gyro bias subtracted before the estimator: auto (default: found from rest {bias_auto}), "
+                        f"none, or X,Y,Z in rad/s")

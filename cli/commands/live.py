@@ -6,10 +6,9 @@ import time
 from pathlib import Path
 
 from imurig.drivers.protocols import PROTOCOLS
-from imurig.cli.commands._common import parse_baud
+from imurig.cli.commands._common import add_estimator_options, parse_baud
 from imurig.cli.signals import StopSignals
 from imurig.errors import InputError
-from imurig.rig.estimators import ALL_ESTIMATORS
 from imurig.viz.keys import help_sentence
 
 FRAME_S = 1.0 / 60.0
@@ -47,12 +46,7 @@ def add_parser(sub) -> None:
     p.add_argument("--colour", choices=("time", "speed", "point"), default=None,
                    help="colour by time, angular speed or traced point (default: time for one point, point for a "
                         "rig)")
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
-                   help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "
-                        "fusion (need the accelerometer; default gyro)")
-    p.add_argument("--bias", default="auto", metavar="SPEC",
-                   help="gyro bias subtracted before the estimator: auto (default: found from rest as the samples "
-                        "come, updated whenever the sensor is still; the HUD shows it), none, or X,Y,Z in rad/s")
+    add_estimator_options(p, bias_auto="as the samples come, updated whenever the sensor is still; the HUD shows it")
     from imurig.cli.commands.replay import add_view_options
 
     add_view_options(p, live=True)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sys
 
+from imurig.cli.commands._common import add_estimator_options
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
-from imurig.rig.estimators import ALL_ESTIMATORS
 from imurig.viz.keys import help_sentence
 
 #: --colour: what the trails are coloured by; the error kinds need --reference
@@ -90,12 +90,7 @@ def add_parser(sub) -> None:
     p.add_argument("--marker-unit", choices=("m", "mm"), default=None, help="unit of a marker CSV (default m)")
     p.add_argument("--lab-up", choices=("x", "y", "z"), default="z",
                    help="up axis of the marker lab frame, for heading and inclination errors (default z)")
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
-                   help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "
-                        "fusion (need the accelerometer; default gyro)")
-    p.add_argument("--bias", default="auto", metavar="SPEC",
-                   help="gyro bias subtracted before the estimator: auto (default: found from rest as the replay "
-                        "runs, as live does), none, or X,Y,Z in rad/s")
+    add_estimator_options(p, bias_auto="as the replay runs, as live does")
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file: every point of interest sweeps a ribbon, every body shows its frame "
                         "(default: a unit pointer along the sensor's x axis); a rig with several sensors replays "
