@@ -18,7 +18,11 @@ try:
     import imurig.rig  # noqa: F401
 except ModuleNotFoundError as exc:   # not installed
     raise pytest.UsageError(f"{exc}: the tests import the installed package; install it first: "
-                            f"pip install -e \".[all]\"") from None
+                            f"pip install \".[all]\"") from None
+if getattr(sys.modules["imurig"], "__file__", None) is None:   # a namespace package: a folder without __init__.py
+    _where = ", ".join(sys.modules["imurig"].__path__)
+    raise pytest.UsageError(f"imurig resolves to {_where}, a folder without the package in it (numba's cache of an "
+                            f"earlier regular install hides an editable one): remove that folder and reinstall")
 
 # Offscreen rendering for every test that imports pyvista (no X server on CI).
 if not os.environ.get("DISPLAY"):
