@@ -3,13 +3,16 @@ made, so that Foxglove (the web app or the desktop app, ``Open connection`` -> `
 ``ws://HOST:PORT``) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
 
 A sink of :mod:`imurig.rig.channels` (``write_message``): each topic becomes a channel of the server with its
-ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent once, when it is made; a client that
-subscribes later gets the last one again (the server keeps no history of its own).
+ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent when it is made, again to a client
+that subscribes later (the server keeps no history of its own), and again every :data:`LATCHED_REPEAT_S`: the
+server's queue to a slow client drops its oldest messages when full, and a static transform lost that way would
+never come back.
 """
 from __future__ import annotations
 
 import ipaddress
 import threading
+import time
 
 from imurig.errors import InputError
 
@@ -17,6 +20,8 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 #: topics whose last message is sent again to every client that subscribes (what tf2 calls latched)
 LATCHED = ("/tf_static",)
+#: seconds between repeats of the latched messages (same bytes and log time; viewers take a repeat as the same)
+LATCHED_REPEAT_S = 1.0
 
 
 def parse_address(text: str | None) -> tuple[str, int]:
@@ -55,7 +60,8 @@ class FoxgloveServer:
     and when foxglove-sdk is not installed.
     """
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "imurig") -> None:
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "imurig",
+                 latched_repeat_s: float = LATCHED_REPEAT_S) -> None:
         try:
             import foxglove
         except ImportError:
@@ -65,6 +71,8 @@ class FoxgloveServer:
         self._channels: dict[str, object] = {}
         self._latched: dict[str, tuple[bytes, int]] = {}
         self._lock = threading.Lock()
+        self._latched_sent_s = time.monotonic()
+        self.latched_repeat_s = latched_repeat_s
         self.host = host
         self.subscriptions = 0
         try:
@@ -79,20 +87,42 @@ class FoxgloveServer:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"ws://{host}:{self.port}"
 
+    def declare(self, topics) -> None:
+        """Make the channels of ``topics`` (``(topic, message_encoding, schema)``) before any client connects.
+
+        A channel made while a client is connected is advertised to it at once, and foxglove-sdk (0.30) may handle
+        that client's subscription before it has noted the channel as advertised: it answers "Unknown channel ID"
+        and the client gets nothing on that topic (seen here under load on ``/tf_static``). Channels that exist when
+        a client connects are advertised before its messages are read."""
+        with self._lock:
+            for topic, message_encoding, schema in topics:
+                self._channel(topic, message_encoding, schema)
+
+    def _channel(self, topic: str, message_encoding: str, schema):
+        """``topic``'s channel, made the first time (call with the lock held)."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            fg = self._foxglove
+            fg_schema = None if schema is None else fg.Schema(name=schema.name, encoding=schema.encoding,
+                                                               data=schema.data)
+            channel = self._channels[topic] = fg.Channel(topic, schema=fg_schema, message_encoding=message_encoding,
+                                                         context=self._context)
+        return channel
+
     def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str, schema=None) -> None:
         """Log one message on ``topic`` (its channel is made with ``schema`` the first time)."""
-        fg = self._foxglove
         with self._lock:
-            channel = self._channels.get(topic)
-            if channel is None:
-                fg_schema = None if schema is None else fg.Schema(name=schema.name, encoding=schema.encoding,
-                                                                   data=schema.data)
-                channel = self._channels[topic] = fg.Channel(topic, schema=fg_schema,
-                                                             message_encoding=message_encoding,
-                                                             context=self._context)
+            channel = self._channel(topic, message_encoding, schema)
             if topic in LATCHED:
                 self._latched[topic] = (data, int(log_time_ns))
+            now = time.monotonic()
+            repeat = [(self._channels[t], m) for t, m in self._latched.items()] \
+                if now - self._latched_sent_s >= self.latched_repeat_s else []
+            if repeat:
+                self._latched_sent_s = now
         channel.log(data, log_time=int(log_time_ns))
+        for latched_channel, (latched_data, latched_ns) in repeat:
+            latched_channel.log(latched_data, log_time=latched_ns)
 
     def _subscribed(self, topic: str) -> None:
         with self._lock:

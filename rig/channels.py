@@ -95,6 +95,16 @@ class RigChannels:
         self.notes: list[str] = []
         self._noted: set[str] = set()
 
+    def topics(self) -> list[tuple[str, str, ChannelSchema]]:
+        """``(topic, message_encoding, schema)`` of the channels known before any sample: each sensor's Imu,
+        ``/tf`` and ``/tf_static`` where the rig has such frames (a magnetometer's channel waits for its unit)."""
+        out = [(IMU_TOPIC_PREFIX + s.strip("/"), CDR, IMU_SCHEMA) for s in self.rig.sensors]
+        if self.frames.moving:
+            out.append((TF_TOPIC, CDR, TF_SCHEMA))
+        if self.frames.static:
+            out.append((TF_STATIC_TOPIC, CDR, TF_SCHEMA))
+        return out
+
     def _write(self, topic: str, data: bytes, t_ns: int, schema: ChannelSchema) -> None:
         for sink in self.sinks:
             sink.write_message(topic, data, t_ns, CDR, schema)

@@ -44,6 +44,7 @@ class Client:
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
         self.schemas: dict[str, ChannelSchema] = {}
         self.subscribed = threading.Event()
+        self.statuses: list[dict] = []
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -68,6 +69,8 @@ class Client:
                     return
                 if isinstance(frame, str):
                     msg = json.loads(frame)
+                    if msg["op"] == "status":
+                        self.statuses.append(msg)
                     if msg["op"] == "advertise":
                         subs = []
                         for ch in msg["channels"]:
@@ -99,10 +102,11 @@ def _wait(predicate, timeout_s: float = 10.0) -> bool:
 
 def test_the_server_streams_what_it_is_given_and_sends_tf_static_to_late_subscribers():
     """Messages logged to the server reach a subscribed client in order with their log times, bytes unchanged;
-    /tf_static, made before the client came, is sent to it when it subscribes."""
+    /tf_static, made before the client came, is sent to it when it subscribes, and repeated (here with every message:
+    ``latched_repeat_s=0``), the same bytes and log time each time."""
     from _ros2_helpers import decode
 
-    server = FoxgloveServer("127.0.0.1", 0)
+    server = FoxgloveServer("127.0.0.1", 0, latched_repeat_s=0.0)
     try:
         server.write_message("/tf_static", b"\x00\x01\x00\x00\x00\x00\x00\x00", 5, "cdr", TF_SCHEMA)
         imu = ImuEncoder("imu0")
@@ -114,7 +118,8 @@ def test_the_server_streams_what_it_is_given_and_sends_tf_static_to_late_subscri
         for t, data in sent[1:]:
             server.write_message("/imu/imu0", data, t, "cdr", IMU_SCHEMA)
         assert _wait(lambda: len(client.messages.get("/imu/imu0", [])) == 199)
-        assert client.messages["/tf_static"] == [(5, b"\x00\x01\x00\x00\x00\x00\x00\x00")]
+        static = client.messages["/tf_static"]
+        assert len(static) > 100 and set(static) == {(5, b"\x00\x01\x00\x00\x00\x00\x00\x00")}
         assert client.messages["/imu/imu0"] == sent[1:]
         assert client.schemas["/imu/imu0"] == IMU_SCHEMA
         assert decode(client.schemas["/imu/imu0"], client.messages["/imu/imu0"][-1][1]).angular_velocity.x == \
@@ -171,6 +176,7 @@ def test_live_serves_the_channels_it_records(tmp_path):
             client.stop()
     assert proc.returncode == 0, stderr
     assert client.error is None, client.error
+    assert not [m for m in client.statuses if m["level"] >= 2], client.statuses    # e.g. "Unknown channel ID"
     rec = read_recording(out)
     for topic in ("/imu/imu", "/tf"):
         served, recorded = client.messages[topic], rec.other[topic]
@@ -178,7 +184,9 @@ def test_live_serves_the_channels_it_records(tmp_path):
         start = recorded.index(served[0])
         assert served == recorded[start:start + len(served)], topic        # log times and bytes
         assert client.schemas[topic] == rec.channels[topic].schema
-    assert client.messages["/tf_static"] == rec.other["/tf_static"]
+    static = rec.other["/tf_static"]                 # written once; served then, and repeated each second
+    assert len(static) == 1 and client.messages.get("/tf_static"), (client.messages.keys(), client.schemas.keys(), client.statuses)
+    assert set(client.messages["/tf_static"]) == set(static)
     last = decode(client.schemas["/imu/imu"], client.messages["/imu/imu"][-1][1])
     assert last.header.frame_id == "imu" and np.isfinite(last.angular_velocity.x)
     # the live recording: every sample, as imurig decode reads the recording

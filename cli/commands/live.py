@@ -135,8 +135,12 @@ def _run(args, stops: StopSignals) -> int:
         from imurig.rig.channels import RigChannels, StreamRecorder
 
         offset_ns = writer.clock_offset_ns if writer is not None else _time.time_ns() - _time.monotonic_ns()
-        recorder = StreamRecorder(rig, sources, params, RigChannels(rig, sinks), offset_ns)
+        channels = RigChannels(rig, sinks)
+        recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
         stream, frames = recorder.stream, recorder.step
+        if server is not None:       # every channel made before a client can know the address (serve.declare)
+            server.declare(channels.topics())
+            _announce(server)
     else:
         stream = RigStream(rig, sources, params)
         frames = stream.step
@@ -201,14 +205,19 @@ def _run(args, stops: StopSignals) -> int:
 
 def _start_server(address: str):
     """The live web view's server (``--serve``), started before anything else so that a busy port is said first."""
-    from imurig.cli.serve import FoxgloveServer, is_loopback, parse_address
+    from imurig.cli.serve import FoxgloveServer, parse_address
 
     host, port = parse_address(address)
-    server = FoxgloveServer(host, port)
-    reach = "" if is_loopback(host) else " (anyone who can reach this machine on that port can watch)"
+    return FoxgloveServer(host, port)
+
+
+def _announce(server) -> None:
+    """Say where the server is, once its channels exist."""
+    from imurig.cli.serve import is_loopback
+
+    reach = "" if is_loopback(server.host) else " (anyone who can reach this machine on that port can watch)"
     print(f"imurig live: serving the standard channels at {server.url}{reach}: in Foxglove, Open connection -> "
           f"Foxglove WebSocket -> {server.url}", file=sys.stderr, flush=True)
-    return server
 
 
 def _run_offscreen(view, duration_s: float, stop=None, on_frame=None) -> None:
