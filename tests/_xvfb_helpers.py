@@ -29,8 +29,9 @@ def keyboard(xvfb):
     return xvfb
 
 
-def find_window(display: str, name: str, timeout_s: float = 60.0) -> str:
-    """The X window id of the first window whose title contains ``name`` (waits for it to be mapped)."""
+def find_window(display: str, name: str, timeout_s: float = 60.0, proc=None) -> str:
+    """The X window id of the first window whose title contains ``name`` (waits for it to be mapped; with
+    ``proc``, the process that should open it, stops waiting when it ends and says what it printed)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         out = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", name], capture_output=True, text=True,
@@ -38,6 +39,9 @@ def find_window(display: str, name: str, timeout_s: float = 60.0) -> str:
         ids = out.stdout.split()
         if ids:
             return ids[0]
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"no window called {name!r} on {display}: its process ended (exit "
+                                 f"{proc.returncode}):\n{proc.stderr.read()}")
         time.sleep(0.2)
     raise AssertionError(f"no window called {name!r} on {display} after {timeout_s} s")
 
@@ -50,3 +54,30 @@ def press(display: str, window: str, *keys: str, pause_s: float = 0.6) -> None:
         subprocess.run(["xdotool", "windowfocus", "--sync", window], env=env, check=True, timeout=10)
         subprocess.run(["xdotool", "key", "--clearmodifiers", key], env=env, check=True, timeout=10)
         time.sleep(pause_s)
+
+
+#: what VTK prints when it cannot open the X display and falls back to an EGL window (which has no events)
+NO_X_CONNECTION = "bad X server connection"
+
+
+def start_window_child(cmd: list[str], display: str, ready: str | None = None, tries: int = 2, **popen):
+    """Start ``cmd`` (a process that opens a real window) on ``display``; with ``ready``, wait for that first line
+    on its stdout. Started once more when it ends at once because it could not connect to the X server (seen on a
+    loaded CI machine: one connection refused among hundreds); any other early end is returned as it is."""
+    for attempt in range(tries):
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=window_env(display), **popen)
+        if ready is not None:
+            line = proc.stdout.readline().strip()
+            if line == ready:
+                return proc
+        else:
+            try:
+                proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                return proc
+        proc.wait(30)
+        err = proc.stderr.read()
+        if NO_X_CONNECTION not in err or attempt == tries - 1:
+            raise AssertionError(f"{cmd[:4]} ended before its window was up (exit {proc.returncode}):\n{err}")
+    raise AssertionError("unreachable")

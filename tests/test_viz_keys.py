@@ -4,14 +4,13 @@ hole are read back from the recording)."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import time
 
 import numpy as np
 
 from _serial_helpers import broad_chunks
-from _xvfb_helpers import find_window, keyboard, press, window_env, xvfb  # noqa: F401 (the fixtures)
+from _xvfb_helpers import find_window, keyboard, press, start_window_child, xvfb  # noqa: F401 (the fixtures)
 from conftest import BUNDLED_LOG, ROOT
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import read_recording
@@ -70,10 +69,8 @@ print(json.dumps(seen), flush=True)
 
 def test_replay_window_keys(keyboard):
     xvfb = keyboard
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(BUNDLED_LOG)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=window_env(xvfb), cwd=ROOT)
+    proc = start_window_child([sys.executable, "-c", CHILD, str(BUNDLED_LOG)], xvfb, ready="ready", cwd=ROOT)
     try:
-        assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
         window = find_window(xvfb, "imurig keys test")
         time.sleep(1.0)                                  # some motion drawn before the first tare
         started = time.monotonic()
@@ -109,12 +106,11 @@ def test_live_window_keys_mark_and_pause_the_recording(keyboard, tmp_path):
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(1500, start=3000), speed=1.0, link=link).start()      # 24 s of motion
     out = tmp_path / "live.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "imurig.cli", "live", "--port", str(link), "--baud", "115200",
-                             "--protocol", "xsens", "-o", str(out), "--duration", "90", "--size", "480x360",
-                             "--lean"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=window_env(xvfb), cwd=ROOT)
+    proc = start_window_child([sys.executable, "-m", "imurig.cli", "live", "--port", str(link), "--baud", "115200",
+                               "--protocol", "xsens", "-o", str(out), "--duration", "90", "--size", "480x360",
+                               "--lean"], xvfb, cwd=ROOT)
     try:
-        window = find_window(xvfb, "imurig live")
+        window = find_window(xvfb, "imurig live", proc=proc)
         time.sleep(1.5)
         started = time.monotonic()
         press(xvfb, window, "m", "r")

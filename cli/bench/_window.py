@@ -10,8 +10,10 @@ import contextlib
 import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
+import time
 
 
 class NoWindow(RuntimeError):
@@ -44,10 +46,27 @@ def private_xvfb(screen: str = "1280x1024x24"):
     try:
         if not number:
             raise NoWindow("Xvfb did not start: the real-window figures are skipped")
+        _wait_accepting(int(number))
         yield f":{number}"
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def _wait_accepting(number: int, timeout_s: float = 10.0) -> None:
+    """Wait until display ``number`` accepts a connection on its socket (a VTK window that cannot connect falls
+    back to EGL, which has no events)."""
+    path = f"/tmp/.X11-unix/X{number}"
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+            try:
+                sock.connect(path)
+                return
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise NoWindow(f"Xvfb :{number} does not accept connections at {path}") from None
+        time.sleep(0.05)
 
 
 def window_env(display_name: str) -> dict[str, str]:
