@@ -185,7 +185,7 @@ def test_live_serves_the_channels_it_records(tmp_path):
         assert served == recorded[start:start + len(served)], topic        # log times and bytes
         assert client.schemas[topic] == rec.channels[topic].schema
     static = rec.other["/tf_static"]                 # written once; served then, and repeated each second
-    assert len(static) == 1 and client.messages.get("/tf_static"), (client.messages.keys(), client.schemas.keys(), client.statuses)
+    assert len(static) == 1 and client.messages.get("/tf_static"), (client.messages.keys(), client.statuses)
     assert set(client.messages["/tf_static"]) == set(static)
     last = decode(client.schemas["/imu/imu"], client.messages["/imu/imu"][-1][1])
     assert last.header.frame_id == "imu" and np.isfinite(last.angular_velocity.x)
