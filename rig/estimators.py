@@ -26,6 +26,7 @@ pipeline (``bias_rad_s`` here: one (3,) value or one row per sample).
 """
 from __future__ import annotations
 
+import abc
 import importlib.util
 import math
 from dataclasses import dataclass
@@ -70,7 +71,7 @@ def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray |
     return ok
 
 
-class Estimator:
+class Estimator(abc.ABC):
     """Base of the registry. Subclasses set ``name`` (registers them), ``needs_accel`` and ``package`` (the Python
     package they need, "" for none), and implement :meth:`update`; :meth:`batch` loops it unless overridden.
 
@@ -102,13 +103,13 @@ class Estimator:
         """A few words for the HUD (the name and the mode)."""
         return self.name
 
+    @abc.abstractmethod
     def update(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
                mag: np.ndarray | None = None, gap_before: np.ndarray | None = None,
                delta_q_wxyz: np.ndarray | None = None) -> np.ndarray:
         """Take ``n`` kept rows (see :func:`valid_rows`; bias already removed): times (n,) s, gyro (n, 3) rad/s,
         accel (n, 3) m/s², mag (n, 3) any unit, all in the sensor frame; ``gap_before`` (n,) bool;
         ``delta_q_wxyz`` (n, 4) device increments. Returns ``q_ref_sensor`` (n, 4) after each row (a new array)."""
-        raise NotImplementedError
 
     @classmethod
     def batch(cls, block: SampleBlock, *, q0: np.ndarray = quat.IDENTITY, bias_rad_s: np.ndarray | None = None,
