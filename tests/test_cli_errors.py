@@ -148,3 +148,11 @@ def test_a_real_process_prints_the_same_line(tmp_path):
     proc = run_cli("check", str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", str(tmp_path / "notes.txt"), check=False)
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "-o" in proc.stderr and "a folder is wanted" in proc.stderr
+
+
+def test_point_colours_with_a_parallel_path_draw(cli, tmp_path):
+    # one traced point coloured by point: its legend entry takes the one colour the point has (was an IndexError)
+    png = tmp_path / "p.png"
+    cli("replay", str(BUNDLED_LOG), "--colour", "point", "--path", "parallel", "--size", "320x240", "--at", "20",
+        "--trail-s", "4", "--screenshot", str(png))
+    assert png.stat().st_size > 1000

@@ -247,7 +247,6 @@ def test_streaming_colour_range_grows_through_round_values(replay_view):
         assert top >= drawn
         if not tops or top != tops[-1]:
             tops.append(top)
-    plotter.close()
     assert all(top == round_ceiling(top) for top in tops)
     assert len(tops) <= 3 * 5                               # from ms to ~20 s: under five decades
     assert tops[-1] < 2.5 * (samples[-1].t_s - samples[0].t_s)
@@ -256,3 +255,8 @@ def test_streaming_colour_range_grows_through_round_values(replay_view):
     steps = [fmt % (tops[-1] * i / (n_labels - 1)) for i in range(n_labels)]
     assert len(set(steps)) == n_labels and steps[-1] == fmt % tops[-1]
     assert all(float(a) == pytest.approx(i * float(steps[1])) for i, a in enumerate(steps))
+    # a restarted drawing (seek back, tare) starts the map again: its colours span the new trail, not the old one
+    view.clear()
+    assert view._lut.scalar_range[1] < 0.01
+    assert all(p.hi == view._lut.scalar_range[1] for p in view.painters.values())
+    plotter.close()

@@ -189,7 +189,8 @@ class RibbonView:
                        for n in points] if many else []
             if "parallel" in o.paths:
                 if not many:
-                    entries.append(("body frame ribbon", self.painters[points[0]].table[len(base) // 2]))
+                    table = self.painters[points[0]].table          # one row in point mode, a map otherwise
+                    entries.append(("body frame ribbon", table[len(table) // 2]))
                 entries.append(("path, parallel transport", colour.hex_rgb(PATH_COLOUR)))
             self._legend = _Legend(pl, entries)
         self._layout(force=True)
@@ -473,6 +474,7 @@ class RibbonView:
         self.rig_scene.clear()
         self._t_zero = self._t_last = None
         self._value_max = 1e-3
+        self._update_colour_range(exact=True)       # the map starts again with the drawing (it only grows)
 
     # -------------------------------------------------------------------- HUD
     def hud_text(self) -> str:
