@@ -120,6 +120,8 @@ def test_record_refuses_an_existing_file_unless_overwrite(capsys, tmp_path):
      "positive"),
     (["convert", str(BUNDLED_LOG), "-o", str(BUNDLED_LOG)], "-o", "output is the input"),
     (["record", *PORT, "-o", "{tmp}/r.mcap", "--duration", "-1"], "--duration", "positive"),
+    (["live", *LIVE[1:-2], "--no-record", "--screenshot", "{tmp}/x.png", "--duration", "nan"], "--duration",
+     "positive"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_a_bad_option_combination_is_refused_before_any_work(capsys, tmp_path, argv, option, says):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
@@ -156,3 +158,11 @@ def test_point_colours_with_a_parallel_path_draw(cli, tmp_path):
     cli("replay", str(BUNDLED_LOG), "--colour", "point", "--path", "parallel", "--size", "320x240", "--at", "20",
         "--trail-s", "4", "--screenshot", str(png))
     assert png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("command", [LIVE, ("record", *PORT, "--duration", "1")], ids=["live", "record"])
+def test_an_existing_recording_is_kept_unless_overwrite_is_given(capsys, tmp_path, command):
+    old = tmp_path / "old.mcap"
+    old.write_bytes(b"an earlier session")
+    _one_line_error(capsys, [*command, "-o", str(old)], "-o", "exists")
+    assert old.read_bytes() == b"an earlier session"

@@ -107,7 +107,7 @@ def test_live_window_keys_mark_and_pause_the_recording(keyboard, tmp_path):
     feeder = PtyFeeder(broad_chunks(1500, start=3000), speed=1.0, link=link).start()      # 24 s of motion
     out = tmp_path / "live.mcap"
     proc = start_window_child([sys.executable, "-m", "imurig.cli", "live", "--port", str(link), "--baud", "115200",
-                               "--protocol", "xsens", "-o", str(out), "--duration", "90", "--size", "480x360",
+                               "--protocol", "xsens", "-o", str(out), "--overwrite", "--duration", "90", "--size", "480x360",
                                "--lean"], xvfb, cwd=ROOT)
     try:
         window = find_window(xvfb, "imurig live", proc=proc)

@@ -80,7 +80,7 @@ def run(args) -> int:
 
 def _record(args, stops: StopSignals) -> int:
     out = check_output(args.output, "-o", overwrite=args.overwrite, example="session.mcap")
-    if args.duration is not None and args.duration <= 0:
+    if args.duration is not None and not args.duration > 0:      # nan too: a recording that would never end
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     baud = parse_baud(args.baud)
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
