@@ -21,3 +21,16 @@ class ImurigError(Exception):
 
 class InputError(ImurigError):
     """A file, port or parameter that is not what was expected."""
+
+
+def require_module(module: str, extra: str, purpose: str) -> None:
+    """Raise :class:`InputError` before any work when the optional ``module`` (an import name) that ``purpose``
+    needs is not installed, naming the extra that brings it (``pip install "imurig[extra]"``)."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):       # a parent package missing, or a broken one
+        found = False
+    if not found:
+        raise InputError(f"{purpose} needs the {module} package: pip install \"imurig[{extra}]\"")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -166,3 +167,15 @@ def test_an_existing_recording_is_kept_unless_overwrite_is_given(capsys, tmp_pat
     old.write_bytes(b"an earlier session")
     _one_line_error(capsys, [*command, "-o", str(old)], "-o", "exists")
     assert old.read_bytes() == b"an earlier session"
+
+
+@pytest.mark.parametrize("argv, module, says", [
+    (["replay", str(BUNDLED_LOG), "--movie", "{tmp}/m.mp4"], "imageio", 'pip install "imurig[movie]"'),
+    (["check", str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", "{tmp}/out"], "matplotlib",
+     'pip install "imurig[report]"'),
+], ids=["replay --movie", "check"])
+def test_a_missing_extra_is_said_before_any_work(capsys, monkeypatch, tmp_path, argv, module, says):
+    monkeypatch.setitem(sys.modules, module, None)          # as if it were not installed
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    _one_line_error(capsys, argv, module, says)
+    assert not [p for p in tmp_path.rglob("*") if p.is_file()]

@@ -240,6 +240,9 @@ def run(args) -> int:
         raise InputError(f"--jobs takes a positive number of processes, got {args.jobs}")
     params = params_from(args)
     outdir = check_output(args.output, "-o", folder=True)
+    from imurig.errors import require_module
+
+    require_module("matplotlib", "report", "the check's report (its plots)")
     pairs = read_pairs(args.pairs) if args.pairs else None
     if args.rig:
         return _run_rig(args, params, outdir, pairs)

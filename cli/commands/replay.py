@@ -139,6 +139,12 @@ def check_args(args) -> bool:
         raise InputError(f"--reference {args.reference}: no such file")
     check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="replay.png")
     check_output(args.movie, "--movie", suffixes=MOVIE_SUFFIXES, example="replay.mp4")
+    if args.movie:
+        from imurig.errors import require_module
+
+        require_module("imageio", "movie", "--movie")
+        if args.movie.lower().endswith(".mp4"):
+            require_module("imageio_ffmpeg", "movie", "--movie (MP4)")
     offscreen = bool(args.screenshot or args.movie)
     if args.at is not None and not offscreen:
         raise InputError("--at is the replay position of --screenshot or the end of --movie; a window starts at "
