@@ -104,7 +104,8 @@ def test_markdown_is_regenerated_from_a_saved_run(cli, tmp_path):
     assert "numpy rows inside the timer" in md and "1.20×" in md
     assert "integrator kernels: numba" in md
     bad = tmp_path / "bad.json"
-    bad.write_text("{}")
-    proc = cli("bench", "--from", str(bad), check=False)
-    assert proc.returncode == 1 and "not a saved `imurig bench --json` run" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    for text in ("{}", "[1, 2]", '{"machine": {}, "errors": {}}'):      # not a run, not a mapping, no machine facts
+        bad.write_text(text)
+        proc = cli("bench", "--from", str(bad), check=False)
+        assert proc.returncode == 1 and "not a saved `imurig bench --json` run" in proc.stderr, (text, proc.stderr)
+        assert "Traceback" not in proc.stderr

@@ -134,8 +134,10 @@ def run(args) -> int:
         try:
             with open(args.from_json) as f:
                 result = json.load(f)
-            result["machine"]
-        except (OSError, ValueError, KeyError) as exc:
+            missing = [k for k in ("cpu", "cores", "python", "numpy", "date") if k not in result["machine"]]
+            if missing or not isinstance(result["errors"], dict):
+                raise ValueError(f"machine lacks {missing}" if missing else "errors is not a mapping")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
             raise InputError(f"{args.from_json}: not a saved `imurig bench --json` run ({exc})") from None
     else:
         result = run_parts(args.only or PARTS, args.quick, progress=lambda m: print(m, file=sys.stderr, flush=True))
