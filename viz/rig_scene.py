@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from imurig.viz import scene
-from imurig.viz.colour import point_colour
+from imurig.viz.colour import hex_rgb, point_colour
 from imurig.viz.ribbon import (StreamingTransport, frames_to_matrices, is_closed_path, parallel_transport_frames,
                                ribbon_profile, tube_profile)
 from imurig.viz.trail import DEFAULT_MAX_STEP, StreamingSweep
@@ -30,7 +30,6 @@ from imurig.viz.trail import DEFAULT_MAX_STEP, StreamingSweep
 #: how much farther from its body's joint the parallel-transport ribbon is drawn than the point itself
 PATH_OFFSET = 0.08
 PATH_COLOUR = "#9aa7b8"
-LABEL_COLOUR = "#1b2733"
 
 
 def rig_reach(rig) -> tuple[np.ndarray, float]:
@@ -360,7 +359,7 @@ class _Labels:
         actor.SetInput(text)
         prop = actor.GetTextProperty()
         prop.SetFontSize(max(7, int(round(self.font_size * size_scale))))
-        prop.SetColor(*scene.hex_to_rgb(LABEL_COLOUR))
+        prop.SetColor(*hex_rgb(scene.TEXT_COLOUR))
         prop.SetBackgroundColor(1.0, 1.0, 1.0)
         prop.SetBackgroundOpacity(0.7)
         point = key.startswith("point:")

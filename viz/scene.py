@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from imurig.errors import InputError
+from imurig.viz.colour import hex_rgb
 from imurig.viz.offscreen import display_problem, prefer_offscreen
 from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
 
@@ -53,12 +54,6 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
     plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
     plotter.ren_win.SetMultiSamples(0 if off_screen else int(multi_samples))   # MSAA costs 3-4x in software
     return plotter
-
-
-def hex_to_rgb(colour: str) -> tuple[float, float, float]:
-    """``"#rrggbb"`` -> floats in [0, 1]."""
-    c = colour.lstrip("#")
-    return tuple(int(c[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
 
 
 def round_step(value: float) -> float:
@@ -164,7 +159,7 @@ def body_frame_mesh(length: float = 1.0, tip: np.ndarray | None = None, tip_radi
     for mesh, colour in parts:
         mesh = mesh.triangulate()
         mesh.point_data.clear()
-        mesh.point_data["rgb"] = np.tile(np.round(255 * np.array(hex_to_rgb(colour))).astype(np.uint8),
+        mesh.point_data["rgb"] = np.tile(np.round(255 * hex_rgb(colour)).astype(np.uint8),
                                          (mesh.n_points, 1))
         meshes.append(mesh)
     merged = meshes[0].merge(meshes[1:], merge_points=False)

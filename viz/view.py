@@ -569,7 +569,7 @@ def _text(plotter, text: str, font_size: int, name: str, courier: bool = False):
     actor.SetInput(text)
     prop = actor.GetTextProperty()
     prop.SetFontSize(font_size)
-    prop.SetColor(*scene.hex_to_rgb(scene.TEXT_COLOUR))
+    prop.SetColor(*colour.hex_rgb(scene.TEXT_COLOUR))
     if courier:
         prop.SetFontFamilyToCourier()
     actor.GetPositionCoordinate().SetCoordinateSystemToDisplay()
@@ -598,7 +598,7 @@ def _scalar_bar(plotter, lut, title: str):
     bar.SetOrientationToVertical()
     bar.SetBarRatio(0.3)
     bar.GetPositionCoordinate().SetCoordinateSystemToNormalizedViewport()
-    rgb = scene.hex_to_rgb(scene.TEXT_COLOUR)
+    rgb = colour.hex_rgb(scene.TEXT_COLOUR)
     for prop in (bar.GetTitleTextProperty(), bar.GetLabelTextProperty()):
         prop.SetColor(*rgb)
         prop.SetShadow(False)
@@ -630,7 +630,7 @@ class _Legend:
         self.legend.SetBackgroundOpacity(0.6)
         self.legend.BorderOff()
         prop = self.legend.GetEntryTextProperty()
-        prop.SetColor(*scene.hex_to_rgb(scene.TEXT_COLOUR))
+        prop.SetColor(*colour.hex_rgb(scene.TEXT_COLOUR))
         prop.SetShadow(False)
         self.legend.GetPositionCoordinate().SetCoordinateSystemToDisplay()
         self.legend.GetPosition2Coordinate().SetCoordinateSystemToDisplay()
