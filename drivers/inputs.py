@@ -3,7 +3,9 @@
 The kind is read from the file's contents, not its name: the MCAP magic (a recording), the HDF5 signature (a BROAD
 trial), a first line naming ``t,gx,gy,gz`` (a samples CSV); anything else is a raw byte capture, which does not
 say its protocol. The ``protocol`` parameter only concerns the bytes (a raw capture, or a recording's channel);
-the other kinds ignore it, so that one call can serve a folder of mixed files.
+the other kinds ignore it, so that one call can serve a folder of mixed files. The one exception is
+``protocol="csv"``: a text file with a ``t,gx,gy,gz`` header is then read as raw csv lines (Arduino units, deg/s
+by default), not as an SI samples CSV.
 """
 from __future__ import annotations
 
@@ -71,7 +73,9 @@ def open_samples(path: str | Path, protocol: str | None = None, port: str | None
     path : an ``.mcap`` recording, a raw byte capture, a samples CSV (``t,gx,gy,gz[,ax,ay,az][,mx,my,mz]``, SI
         units) or a BROAD trial (HDF5).
     protocol : the wire protocol of the bytes: needed for a raw capture; for a recording it overrides the protocol
-        the recording names; ``"auto"`` detects it from the first bytes. Ignored for a samples CSV or BROAD trial.
+        the recording names; ``"auto"`` detects it from the first bytes. Ignored for a BROAD trial, and for a
+        samples CSV unless it is ``"csv"``, which reads a text file as raw csv lines even when its header looks
+        like a samples CSV.
     port : the raw channel of a recording with several ports (``/dev/ttyUSB0``, ``ttyUSB0``).
 
     Returns a block of gyro-bearing samples (rad/s, sensor frame; s on the device clock where the protocol has
@@ -84,8 +88,8 @@ def open_samples(path: str | Path, protocol: str | None = None, port: str | None
         raise InputError(f"{path}: no such IMU file")
     if is_hdf5(path):
         return read_broad(path).block
-    if is_samples_csv(path):
-        return read_samples_csv(path)
+    if protocol != "csv" and is_samples_csv(path):
+        return read_samples_csv(path)              # an explicit csv protocol means raw csv lines (user units)
     if not is_mcap(path) and protocol is None:
         if path.suffix.lower() == ".csv":
             return read_samples_csv(path)          # its own error: which column is missing, what is expected

@@ -4,11 +4,12 @@ One file per session (see ``docs/recording.md``): raw bytes on ``/raw/<port>`` (
 coalesced), events on ``/events`` (JSON), decoded samples on ``/samples/<sensor>`` (JSON with a JSON Schema, a
 convenience copy that Foxglove and PlotJuggler can plot) and one ``imurig`` metadata record.
 
-Written unchunked and flushed at least every ``flush_interval_s`` (a timer thread at the edge does it even when no
-message arrives), so a killed process loses at most the last fraction of a second. The reader never trusts a
-length field: every record must fit in what is left of the file (which is memory-mapped, so nothing is allocated
-for a length that is not there), a file cut short reads back to its last whole message, and a body that turns
-into garbage part way is read up to the garbage. Both are reported (:attr:`Recording.truncated`,
+Written as compressed chunks (zstd by default), a chunk closed and written at least every ``flush_interval_s`` (a
+timer thread at the edge does it even when no message arrives), so a killed process loses at most the last fraction
+of a second. The reader never trusts a length field: every record must fit in what is left of the file (which is
+memory-mapped, so nothing is allocated for a length that is not there), a file cut short reads back to its last
+whole record (its last whole chunk, in a file imurig wrote; its last whole message, in an unchunked one), and a
+body that turns into garbage part way is read up to the garbage. Both are reported (:attr:`Recording.truncated`,
 :meth:`Recording.describe`), with how much was recovered. Nothing in a file is ever executed or unpickled.
 """
 from __future__ import annotations
@@ -411,7 +412,7 @@ class RecordingWriter:
     :attr:`error` (:attr:`error_text` says it in one line, ``"<file>: <reason>"``), nothing more is written, and
     later writes are counted in ``dropped_after_error``. The sources sharing the writer look at :attr:`error` and
     report it; the data they read goes on. Such a file gets no footer: it reads back, cut short, to its last
-    whole message.
+    whole chunk (what was flushed before the failure).
     """
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, flush_interval_s: float = 0.1,
@@ -544,10 +545,9 @@ class RecordingWriter:
                   int(log_time_ns), bytes(data))
 
     def write_event(self, kind: str, rx_time_s: float | None = None, **fields) -> None:
-        """Record an event (open, close, error, reconnect, baud, mark) as JSON and flush; ``rx_time_s`` defaults
-        to now."""
+        """Record an event (open, close, error, reconnect, baud, mark) as JSON (flushed at once in a live file:
+        :meth:`write_event_object`); ``rx_time_s`` defaults to now."""
         t = time.monotonic() if rx_time_s is None else rx_time_s
-        # events are rare and say what happened: never leave one in the buffer
         self.write_event_log_time(kind, self.log_time_ns(t), **fields)
 
     def write_event_log_time(self, kind: str, log_time_ns: int, **fields) -> None:
@@ -555,10 +555,13 @@ class RecordingWriter:
         self.write_event_object({"event": kind, **fields}, log_time_ns)
 
     def write_event_object(self, event: dict, log_time_ns: int) -> None:
-        """Record an event given as its JSON object (``{"event": kind, ...}``) at ``log_time`` (ns), and flush."""
+        """Record an event given as its JSON object (``{"event": kind, ...}``) at ``log_time`` (ns). A live file
+        (one with the flush thread) is flushed at once, so a process killed right after still has the event; a
+        batch conversion (``flush_thread=False``) lets it ride with its chunk instead of closing one per event."""
         self._add(EVENTS_TOPIC, "json", self._json_schema, int(log_time_ns),
                   json.dumps(event, default=str).encode())
-        self.flush()
+        if self._flusher is not None:
+            self.flush()
 
     def write_sample(self, sensor_id: str, sample_json: dict, rx_time_s: float) -> None:
         """Record a decoded sample given as its JSON object (see :func:`sample_to_json`)."""

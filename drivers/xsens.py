@@ -88,11 +88,12 @@ class MTData2:
 
 _SCALAR_KEYS = {XDI_PACKET_COUNTER: (2, "H"), XDI_SAMPLE_TIME_FINE: (4, "I"), XDI_STATUS_WORD: (4, "I"),
                 XDI_BARO_PRESSURE: (4, "I")}
-_REAL_KEYS = (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES, XDI_DELTA_V, XDI_ACCELERATION,
-              XDI_FREE_ACCELERATION, XDI_RATE_OF_TURN, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_TEMPERATURE)
-_ORIENTATION_KEYS = (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES)
-#: item headers of an MTData2 payload -> (one struct for all its values, [(key, number of values)], frame bits), or
-#: None when the payload needs the item-by-item parse (raw items, FP16.32, FP12.20, sizes that do not divide)
+_REAL_KEYS = frozenset((XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES, XDI_DELTA_V, XDI_ACCELERATION,
+                        XDI_FREE_ACCELERATION, XDI_RATE_OF_TURN, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_TEMPERATURE))
+_ORIENTATION_KEYS = frozenset((XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES))
+#: item headers of an MTData2 payload -> (one struct for all its values, [(key, number of values, or None for a
+#: scalar)], frame bits), or None when the payload needs the item-by-item parse (raw items, FP16.32, FP12.20, sizes
+#: that do not divide): a device sends one layout, so that decision is made once per layout too
 _LAYOUTS: dict[bytes, tuple | None] = {}
 _MAX_LAYOUTS = 64
 
@@ -107,7 +108,7 @@ def _layout(signature: bytes) -> tuple | None:
         fmt.append("3x")
         if key in _SCALAR_KEYS and size == _SCALAR_KEYS[key][0]:
             fmt.append(_SCALAR_KEYS[key][1])
-            fields.append((key, 0))
+            fields.append((key, None))
         elif key in _REAL_KEYS and xdi & 0x3 in (_FORMAT_FLOAT32, _FORMAT_FLOAT64) \
                 and size % _ELEMENT_BYTES[xdi & 0x3] == 0:
             count = size // _ELEMENT_BYTES[xdi & 0x3]
@@ -145,12 +146,12 @@ def parse_mtdata2(payload: bytes | memoryview) -> MTData2:
             items = out.items
             i = 0
             for key, count in fields:
-                if count:
-                    items[key] = values[i:i + count]
-                    i += count
-                else:
+                if count is None:                 # a scalar
                     items[key] = values[i]
                     i += 1
+                else:                             # a real-valued item: a tuple, empty for a size-0 item
+                    items[key] = values[i:i + count]
+                    i += count
             return out
     return _parse_items(payload)
 
@@ -168,18 +169,15 @@ def _parse_items(payload: bytes | memoryview) -> MTData2:
         data = payload[pos:pos + size]
         pos += size
         key = xdi & 0xFFF0
-        if key in (XDI_PACKET_COUNTER,) and size == 2:
-            out.items[key] = struct.unpack(">H", data)[0]
-        elif key in (XDI_SAMPLE_TIME_FINE, XDI_STATUS_WORD, XDI_BARO_PRESSURE) and size == 4:
-            out.items[key] = struct.unpack(">I", data)[0]
-        elif key in (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES, XDI_DELTA_V, XDI_ACCELERATION,
-                     XDI_FREE_ACCELERATION, XDI_RATE_OF_TURN, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_TEMPERATURE):
+        if key in _SCALAR_KEYS and size == _SCALAR_KEYS[key][0]:
+            out.items[key] = struct.unpack(">" + _SCALAR_KEYS[key][1], data)[0]
+        elif key in _REAL_KEYS:
             fmt = xdi & 0x3
             if size % _ELEMENT_BYTES[fmt]:
                 out.malformed = True
                 continue
             out.items[key] = decode_reals(data, fmt)
-            if key in (XDI_QUATERNION, XDI_ROTATION_MATRIX, XDI_EULER_ANGLES):
+            if key in _ORIENTATION_KEYS:
                 out.frame_bits = xdi & 0x000C
         else:
             out.items.setdefault(key, bytes(data))   # kept raw: unknown or not used here

@@ -162,3 +162,16 @@ def test_decode_and_convert_read_the_protocol_from_the_recording(tmp_path):
     assert "detected vectornav" in proc.stderr and "99 decoded samples" in proc.stderr
     proc = run_cli("decode", str(VN_PACKETS), check=False)          # a raw capture still needs it
     assert proc.returncode == 1 and "error: --protocol: " in proc.stderr and "has no metadata" in proc.stderr
+
+
+def test_an_explicit_csv_protocol_reads_raw_csv_lines_not_a_samples_csv(tmp_path):
+    """A raw csv-line capture whose header is ``t,gx,gy,gz,ax,ay,az`` is in deg/s and g when protocol is csv."""
+    path = tmp_path / "arduino.csv"
+    path.write_text("t,gx,gy,gz,ax,ay,az\n" + "".join(f"{i * 0.01:.2f},90,0,0,0,0,1\n" for i in range(10)))
+    block = open_samples(path, protocol="csv")
+    assert len(block) == 10
+    np.testing.assert_allclose(block.gyro_rad_s[:, 0], np.pi / 2, rtol=1e-12)     # 90 deg/s, not 90 rad/s
+    np.testing.assert_allclose(block.accel_m_s2[:, 2], 9.80665)
+    assert np.round(block.gyro_rad_s[0, 0], 4) == 1.5708
+    si = open_samples(path)                                   # no protocol: still the SI samples CSV
+    np.testing.assert_allclose(si.gyro_rad_s[:, 0], 90.0)

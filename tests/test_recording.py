@@ -408,3 +408,36 @@ def test_protocol_from_the_metadata(tmp_path, meta, expected):
         w.write_raw("b", b"2", 1.0)
     rec = read_recording(path)
     assert {p: rec.protocol_for(p) for p in rec.raw} == expected
+
+
+def test_events_do_not_force_a_chunk_each_without_the_flush_thread(tmp_path):
+    """A conversion (no flush thread, no flush interval) writes 500 events into a few chunks, not one chunk each."""
+    from mcap.reader import make_reader
+
+    path = tmp_path / "events.mcap"
+    with RecordingWriter(path, flush_thread=False, flush_interval_s=float("inf")) as w:
+        for i in range(500):
+            w.write_event_log_time("mark", 1_000_000_000 + i * 1000, index=i)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == 500
+    assert 1 <= len(summary.chunk_indexes) <= 2
+    rec = read_recording(path)
+    assert not rec.truncated and [e["index"] for _, e in rec.events] == list(range(500))
+
+
+def test_an_event_is_with_the_os_when_write_event_returns(tmp_path):
+    """With the flush thread, an event is on its way to the disk when write_event returns, even when the flush
+    interval is long (the thread is woken for it), and raw reads written before it go with it."""
+    path = tmp_path / "live.mcap"
+    w = RecordingWriter(path, flush_interval_s=30.0)
+    try:
+        for k in range(5):
+            w.write_raw(PORT, b"\xfa\xff\x36" * (k + 1), 1.0 + k)
+            w.write_event("mark", 1.0 + k, index=k)
+            rec = read_recording(path)
+            assert [e["index"] for _, e in rec.events] == list(range(k + 1))
+            assert len(rec.raw[PORT]) == k + 1
+    finally:
+        w.close()
+    assert len(read_recording(path).events) == 5

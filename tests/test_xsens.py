@@ -138,3 +138,19 @@ def test_extended_length_message():
     dec = XsensDecoder()
     samples = dec.feed(msg)
     assert len(samples) == 1 and samples[0].gyro_rad_s == (0.0, 0.0, 0.0)
+
+
+def test_size_zero_real_item_takes_the_fast_path_like_the_item_parse():
+    """A real-valued item of size 0 is an empty tuple, not a scalar: the fast path must not misread it."""
+    from struct import pack
+
+    from imurig.drivers import xsens
+
+    payload = pack(">HB", xsens.XDI_RATE_OF_TURN, 0) + pack(">HBH", XDI_PACKET_COUNTER, 2, 7)
+    expected = xsens._parse_items(payload)
+    assert expected.items == {xsens.XDI_RATE_OF_TURN: (), XDI_PACKET_COUNTER: 7}
+    for _ in range(2):                          # the layout as first built, then as cached
+        got = parse_mtdata2(payload)
+        assert got.items == expected.items and got.malformed == expected.malformed
+    samples = XsensDecoder().feed(build_message(0x36, payload))
+    assert len(samples) == 1 and samples[0].gyro_rad_s is None and samples[0].counter == 7
