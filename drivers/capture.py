@@ -56,7 +56,7 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     if is_mcap(path):
-        rec = read_recording(path)
+        rec = read_recording(path, keep_decoded=False)
         if not rec.raw:
             raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
         if port is None:
@@ -97,7 +97,7 @@ def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capt
         raise InputError(f"{path}: no such file")
     if not is_mcap(path):
         raise InputError(f"{path}: not an .mcap recording; a raw byte capture holds one port")
-    rec = read_recording(path)
+    rec = read_recording(path, keep_decoded=False)
     if not rec.raw:
         raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
     ports = list(rec.raw) if ports is None else [find_channel(rec, p, path) for p in ports]

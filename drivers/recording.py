@@ -700,7 +700,7 @@ class Recording:
     recovered_bytes: int = 0           # bytes from the start up to the end of the last whole record
     first_log_time_ns: int | None = None
     last_log_time_ns: int | None = None
-    other_messages: int = 0            # messages on the other channels (ROS 2, ...): in ``other``
+    other_messages: int = 0            # messages on the other channels (ROS 2, ...): in ``other`` when kept
     other: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
     channels: dict[str, ChannelInfo] = field(default_factory=dict)            # topic -> what it is, how many
     notes: list[str] = field(default_factory=list)
@@ -751,8 +751,13 @@ def is_mcap(path: str | Path) -> bool:
         return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
-def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT) -> Recording:
+def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT, *,
+                   keep_decoded: bool = True) -> Recording:
     """Read every whole message of an MCAP recording, tolerating a file that was cut short or damaged.
+
+    ``keep_decoded=False`` keeps only what replay and decoding use (the raw reads and the events): the decoded
+    copies (``/samples/`` JSON and the standard channels, most of a file's messages and ~9× its raw bytes in
+    memory) are counted in :attr:`Recording.other_messages` but not kept.
 
     Any MCAP file is read (unchunked, or chunked without compression; chunks compressed with zstd/lz4 are read
     when ``zstandard``/``lz4`` is installed, else skipped with a note). A record longer than what is left of the
@@ -771,7 +776,7 @@ def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT)
                                  f"with its protocol given", param="protocol")
             out = Recording(path=path, file_bytes=size)
             with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-                _Parser(out, record_size_limit).parse(buf, size)
+                _Parser(out, record_size_limit, keep_decoded).parse(buf, size)
     except OSError as exc:
         raise InputError(f"{path}: cannot read the recording ({exc.strerror or exc})") from None
     return out
@@ -796,9 +801,10 @@ class _Damage(Exception):
 class _Parser:
     """Record-by-record reader over a bounded buffer: every length is checked against what is left before use."""
 
-    def __init__(self, out: Recording, record_size_limit: int) -> None:
+    def __init__(self, out: Recording, record_size_limit: int, keep_decoded: bool = True) -> None:
         self.out = out
         self.limit = record_size_limit
+        self.keep_decoded = keep_decoded
         self.topics: dict[int, str] = {}
         self.schemas: dict[int, ChannelSchema] = {}
         self.infos: dict[int, ChannelInfo] = {}
@@ -911,6 +917,8 @@ class _Parser:
             out.raw.setdefault(topic[len(RAW_TOPIC_PREFIX):], []).append((log_time, data))
         elif topic == EVENTS_TOPIC:
             out.events.append((log_time, _json_or_raw(data)))
+        elif not self.keep_decoded:
+            out.other_messages += 1
         elif topic.startswith(SAMPLES_TOPIC_PREFIX):
             out.samples.setdefault(topic[len(SAMPLES_TOPIC_PREFIX):], []).append((log_time, _json_or_raw(data)))
         else:

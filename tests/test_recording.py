@@ -441,3 +441,14 @@ def test_an_event_is_with_the_os_when_write_event_returns(tmp_path):
     finally:
         w.close()
     assert len(read_recording(path).events) == 5
+
+
+def test_a_replay_read_keeps_the_raw_reads_and_events_only():
+    """``keep_decoded=False`` (replay, decode) gives the same raw reads and events as a full read, and counts the
+    decoded copies without keeping them."""
+    full = read_recording(BUNDLED_LOG)
+    lean = read_recording(BUNDLED_LOG, keep_decoded=False)
+    assert lean.raw == full.raw and lean.events == full.events
+    assert not lean.other and not lean.samples and full.other
+    kept = sum(len(v) for v in full.other.values()) + sum(len(v) for v in full.samples.values())
+    assert lean.other_messages == kept

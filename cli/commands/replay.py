@@ -271,7 +271,7 @@ def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> di
                          f"sensor per port")
     if not is_mcap(log):
         raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
-    rec = read_recording(log)
+    rec = read_recording(log, keep_decoded=False)
     names = list(rec.raw)
     given = {sensor: find_channel(rec, port, log) for sensor, port in parse_sensor_ports(ports).items()}
     if len(set(given.values())) != len(given):
