@@ -103,6 +103,10 @@ class Estimator(abc.ABC):
         """A few words for the HUD (the name and the mode)."""
         return self.name
 
+    def new_segment(self) -> None:
+        """The sensor's clock restarted (a reconnect; the next row is flagged as a gap): the next row's time need not
+        be later than the last one's. The filters take no times: nothing to do."""
+
     @abc.abstractmethod
     def update(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
                mag: np.ndarray | None = None, gap_before: np.ndarray | None = None,
@@ -160,19 +164,47 @@ class GyroEstimator(Estimator):
         if method is not None and method not in (*STREAMING_METHODS, "deltaq"):
             raise InputError(f"method {method!r} is not causal: live and replay take "
                              f"{', '.join((*STREAMING_METHODS, 'deltaq'))}", param="method")
-        self.method = method            # None: deltaq when the first row has an increment, else causal4
+        # None: decided by the first increment that is used (the session's second row, as the batch form decides
+        # on rows 1..): deltaq when the rows from there on carry increments, else causal4
+        self.method = method
         self._integrator: StreamingIntegrator | None = None
         self._q = self.q0.copy()
         self._started = False
+        self._first: tuple | None = None      # the session's first row while the method is still undecided
 
     def describe(self) -> str:
         return f"gyro {self.method or DEFAULT_STREAMING_METHOD}"
 
+    def new_segment(self) -> None:
+        """The device clock restarted (a reconnect): the next row starts a new segment, orientation held."""
+        if self._integrator is not None:
+            self._integrator.new_segment()
+
     def update(self, t_s, gyro_rad_s, accel_m_s2=None, mag=None, gap_before=None, delta_q_wxyz=None):
         n = len(t_s)
         if self.method is None and n:
-            has_dq = delta_q_wxyz is not None and bool(np.isfinite(delta_q_wxyz[0]).all())
+            if self._first is None and n == 1:
+                # Row 0's increment is never used: wait for the next row to decide; row 0 shows q0 either way.
+                self._first = (np.asarray(t_s, dtype=np.float64), np.asarray(gyro_rad_s, dtype=np.float64),
+                               None if gap_before is None else np.asarray(gap_before, dtype=bool))
+                return np.tile(self.q0, (1, 1))
+            used = slice(0 if self._first is not None else 1, None)
+            has_dq = delta_q_wxyz is not None and bool(np.isfinite(delta_q_wxyz[used]).all())
             self.method = "deltaq" if has_dq else DEFAULT_STREAMING_METHOD
+            if self._first is not None:
+                first, self._first = self._first, None
+                if self.method == "deltaq":
+                    self._started = True      # the held first row was shown at q0
+                else:
+                    t0, w0, g0 = first
+                    gap = None
+                    if g0 is not None or gap_before is not None:
+                        gap = np.concatenate([np.zeros(1, bool) if g0 is None else g0,
+                                              np.zeros(n, bool) if gap_before is None else gap_before])
+                    self._integrator = StreamingIntegrator(self.method, q0=self.q0,
+                                                           nominal_dt_s=1.0 / self.rate_hz)
+                    return self._integrator.update_block(np.concatenate([t0, t_s]),
+                                                         np.vstack([w0, gyro_rad_s]), gap)[1:]
         if self.method == "deltaq":
             return self._compose(delta_q_wxyz, n)
         if self._integrator is None:
@@ -180,12 +212,16 @@ class GyroEstimator(Estimator):
         return self._integrator.update_block(t_s, gyro_rad_s, gap_before)
 
     def _compose(self, dq, n: int) -> np.ndarray:
-        """Device increments: ``q_k = q_{k-1} ⊗ Δq_k``, the first row ever at ``q0`` (its increment predates it)."""
-        if dq is None or not np.isfinite(dq[0 if self._started else 1:]).all():
-            raise InputError("method 'deltaq' needs a device increment on every sample (Xsens DeltaQ)",
+        """Device increments: ``q_k = q_{k-1} ⊗ Δq_k``, the first row ever at ``q0`` (its increment predates it).
+        A row without an increment (a later read that lacks DeltaQ) is a gap: the orientation is held there and the
+        next increment composes onto it, as the batch ``deltaq`` method does with the rows it drops."""
+        if dq is None and not self._started:
+            raise InputError("method 'deltaq' needs device increments on the samples (Xsens DeltaQ)",
                              param="method")
-        steps = np.empty((n + 1, 4))
-        steps[1:] = quat.normalize(dq)
+        steps = np.tile(quat.IDENTITY, (n + 1, 1))
+        if dq is not None and n:
+            ok = np.isfinite(dq).all(axis=1)
+            steps[1:][ok] = quat.normalize(dq[ok])
         if not self._started and n:
             steps[1] = quat.IDENTITY          # the first sample's orientation is q0
             self._started = True

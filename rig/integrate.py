@@ -830,6 +830,12 @@ class StreamingIntegrator:
         self._block(self._st, t, w, gap, out)   # every array made just above, with the entry point's types
         return out
 
+    def new_segment(self) -> None:
+        """Start a new segment (the device clock restarted): the next sample is taken whatever its time, as a
+        segment's first, with the orientation held (no step is integrated onto it)."""
+        self._st[_S_LAST_T] = -math.inf
+        self._st[_S_N] = 0.0
+
     def state(self) -> StreamingState:
         """A snapshot to :meth:`restore` later."""
         return StreamingState(self.method, tuple(float(x) for x in self._st))

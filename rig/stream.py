@@ -261,6 +261,8 @@ class SensorStream:
         block = samples if isinstance(samples, SampleBlock) else _block_of(samples)
         if block is None or not len(block):
             return SensorRows.empty()
+        if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
+            self._new_segment()
         keep = valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None,
                           self._last_t)
         if self.cls.needs_accel and block.accel_m_s2 is None:
@@ -285,6 +287,18 @@ class SensorStream:
             self._start()
             kept, self._waiting = self._waiting, None
         return self._run(kept)
+
+    def _new_segment(self) -> None:
+        """A reconnect restarted the device clock (the block's first sample is flagged FLAG_GAP_BEFORE and earlier
+        than the newest kept time): its samples start a new segment instead of being dropped until the new clock
+        passes the old one. The estimator holds the orientation across (a gap is never integrated across)."""
+        self._last_t = -math.inf
+        if self.estimator is not None:
+            self.estimator.new_segment()
+        elif self._waiting is not None:
+            # still learning the rate: the steps before the restart cannot be joined to the new ones
+            self.dropped += len(self._waiting)
+            self._waiting = None
 
     def _run(self, kept: SampleBlock) -> SensorRows:
         if self.bias_tracker is not None:

@@ -1,6 +1,8 @@
 """The estimator registry: names, NaN rows for dropped samples, streaming forms equal to the batch forms."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,52 @@ def test_gyro_estimator_uses_device_increments_when_every_row_has_one():
     assert np.degrees(quat.angle_between_rad(q, c.q_true)).max() < 1e-9
     rates_only = E.estimate("gyro", b, q0=c.q_true[0], method="centred4")
     assert np.degrees(quat.angle_between_rad(rates_only, c.q_true)).max() > 1e-6
+
+
+def _coning_block(first_dq_nan: bool = True):
+    from imurig.cli.bench.integrate import coning
+
+    c = coning(10.0, 30.0, 1000.0, 2.0)
+    dq = c.delta_q_wxyz.copy()
+    if first_dq_nan:
+        dq[0] = np.nan                                 # the first packet's increment predates the recording
+    return c, SampleBlock(t_s=c.t_s, gyro_rad_s=c.gyro_rad_s, delta_q_wxyz=dq)
+
+
+@pytest.mark.parametrize("first", [None, 1, 7])
+def test_streaming_gyro_picks_deltaq_as_the_batch_does_when_row_0_has_no_increment(first):
+    """Both forms decide on the rows whose increments are used (row 1 on), so dq[0] = NaN still composes them."""
+    c, b = _coning_block()
+    batch = E.estimate("gyro", b, q0=c.q_true[0], rate_hz=1000.0)
+    est = E.new_estimator("gyro", 1000.0, q0=c.q_true[0])
+    dq = b.delta_q_wxyz
+    cuts = [0, len(b)] if first is None else [0, first, first + 5, len(b)]
+    q = np.vstack([est.update(b.t_s[a:z], b.gyro_rad_s[a:z], delta_q_wxyz=dq[a:z]) for a, z in zip(cuts, cuts[1:])])
+    assert est.describe() == "gyro deltaq"
+    assert np.abs(q - batch).max() < 1e-12
+    assert np.degrees(quat.angle_between_rad(q, c.q_true)).max() < 1e-9
+
+
+def test_streaming_gyro_without_increments_decides_causal4_after_a_one_row_first_read():
+    c, b = _coning_block()
+    whole = E.new_estimator("gyro", 1000.0, q0=c.q_true[0]).update(b.t_s, b.gyro_rad_s)
+    est = E.new_estimator("gyro", 1000.0, q0=c.q_true[0])
+    q = np.vstack([est.update(b.t_s[:1], b.gyro_rad_s[:1]), est.update(b.t_s[1:], b.gyro_rad_s[1:])])
+    assert est.describe() == "gyro causal4"
+    assert np.abs(q - whole).max() < 1e-12
+
+
+def test_streaming_deltaq_holds_over_rows_without_an_increment():
+    """Once deltaq is chosen, a later read without DeltaQ is a gap (orientation held), not an error; the rows after
+    it compose as the batch ``deltaq`` method does with the rows it drops."""
+    c, b = _coning_block()
+    dq = b.delta_q_wxyz.copy()
+    dq[500:510] = np.nan
+    est = E.new_estimator("gyro", 1000.0, q0=c.q_true[0])
+    q1 = est.update(b.t_s[:500], b.gyro_rad_s[:500], delta_q_wxyz=dq[:500])
+    q2 = est.update(b.t_s[500:510], b.gyro_rad_s[500:510], delta_q_wxyz=None)     # a read without DeltaQ
+    q3 = est.update(b.t_s[510:], b.gyro_rad_s[510:], delta_q_wxyz=dq[510:])
+    np.testing.assert_array_equal(q2, np.tile(q1[-1], (10, 1)))
+    batch = E.estimate("gyro", replace(b, delta_q_wxyz=dq), q0=c.q_true[0], method="deltaq")
+    assert np.isnan(batch[500:510]).all()
+    assert np.abs(np.vstack([q1, q3]) - batch[np.r_[0:500, 510:len(b)]]).max() < 1e-12

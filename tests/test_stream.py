@@ -269,3 +269,29 @@ def test_replay_command_stream_equals_integrate_command(cli, tmp_path, estimator
     png = tmp_path / f"{estimator}.png"
     proc = cli("replay", str(BUNDLED_LOG), "--estimator", estimator, "--screenshot", str(png), "--size", "320x240")
     assert f"estimator {estimator}, bias auto" in proc.stderr and png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, None])
+def test_a_reconnect_that_restarts_the_device_clock_starts_a_new_segment(rate_hz):
+    """After a reconnect the device clock may start again from 0 (first sample flagged FLAG_GAP_BEFORE): those
+    samples are kept as a new segment, not dropped until the new clock passes the old maximum, and the orientation is
+    held across the restart (never integrated across)."""
+    from imurig.drivers.sample import FLAG_GAP_BEFORE
+
+    def batch(t0, flag_first=False):
+        return [Sample("imu", t0 + 0.01 * i, gyro_rad_s=(0.0, 0.0, 0.1),
+                       flags=FLAG_GAP_BEFORE if (flag_first and i == 0) else 0) for i in range(500)]
+
+    s = SensorStream("imu", StreamParams(method="zoh", bias=BiasSpec("none")), SensorSetup(rate_hz=rate_hz))
+    first = s.push(batch(100.0))
+    second = s.push(batch(0.0, flag_first=True))
+    assert len(first) + len(second) >= 1000 - 21 and len(second) == 500     # only a rate warm-up waits
+    assert s.dropped == 0 and s.gaps == 1
+    np.testing.assert_allclose(second.t_s, 0.01 * np.arange(500), atol=1e-12)
+    # held across the restart, then 499 steps of 0.01 s at 0.1 rad/s about z
+    angle = lambda q: 2 * np.arctan2(q[3], q[0])                                    # noqa: E731
+    np.testing.assert_allclose(angle(second.q_ref_sensor[0]), angle(first.q_ref_sensor[-1]), atol=1e-12)
+    np.testing.assert_allclose(angle(second.q_ref_sensor[-1]) - angle(second.q_ref_sensor[0]), 0.499, atol=1e-9)
+    # an unflagged step back is still a late sample, dropped
+    s.push([Sample("imu", 1.0, gyro_rad_s=(0.0, 0.0, 1.0))])
+    assert s.dropped == 1
