@@ -25,7 +25,6 @@ from imurig.errors import InputError
 from imurig.rig import align, metrics, quat
 from imurig.rig.reference import Reference, load_reference, read_estimate
 
-GYRO_ONLY_PREFIX = "gyro"    # estimators named gyro* use no accel/mag: started at the reference's orientation
 #: what :func:`check_one` tells its ``progress`` callback, in order
 CHECK_STEPS = ("inputs read", "time offset", "sensor-to-cluster rotation", "estimators", "metrics")
 LAB_UP_AXES = ("x", "y", "z")
@@ -178,8 +177,11 @@ def synchronise(imu: Motion, ref: Motion, *, max_lag_s: float = 2.0, time_offset
         if not keep_given:
             raise InputError(f"{exc} (time_offset_s, added to the IMU times)", param="time_offset_s") from None
         found = None     # the given time base is used anyway; nothing to measure against
-    if found is not None:                 # the hint is part of the offset: report it on the IMU's own clock
+    if found is not None:
+        # the hint is part of the offset, reported on the IMU's own clock: the offset, the candidate lags (the
+        # sync plot and rig_clock read them) and the drift's origin, all here
         found.offset_s += time_offset_s
+        found.lags_s = found.lags_s + time_offset_s
         found.t0_imu_s -= time_offset_s
     t_on_ref = imu.t_s.copy() if keep_given else found.to_reference_clock(imu.t_s)
     return ClockSync(found, keep_given, t_on_ref)
@@ -251,9 +253,9 @@ class Target:
 def default_estimators(block: SampleBlock, label: str = "the IMU") -> tuple[list[str], list[str]]:
     """(every estimator the block can feed, warnings): the gyro-only ones always, the others with an accelerometer.
     ``label`` names the IMU in the warning (its file)."""
-    from imurig.rig.estimators import ESTIMATORS
+    from imurig.rig.estimators import ESTIMATORS, estimator_class
 
-    names = [n for n in ESTIMATORS if n.startswith(GYRO_ONLY_PREFIX) or block.accel_m_s2 is not None]
+    names = [n for n in ESTIMATORS if not estimator_class(n).needs_accel or block.accel_m_s2 is not None]
     warnings = []
     if len(names) < len(ESTIMATORS):
         warnings.append(f"{label}: no accelerometer columns, so only {', '.join(names)} ran")
@@ -281,14 +283,14 @@ def run_estimators(block: SampleBlock, names: list[str], clock: ClockSync, targe
     to fit); the others are fitted to it as ``target.fit_mode`` says (``rig.align.fit_reference_alignment``).
     Returns ``(series, alignments, warnings)``.
     """
-    from imurig.rig.estimators import estimate
+    from imurig.rig.estimators import estimate, estimator_class
 
     series: dict[str, np.ndarray] = {}
     alignments: dict[str, dict] = {}
     warnings: list[str] = []
     q_target_at_imu = align.interpolate_quat(target.t_s, target.q_lab_sensor, clock.t_imu_on_ref_s)
     for name in names:
-        if name.startswith(GYRO_ONLY_PREFIX):
+        if not estimator_class(name).needs_accel:     # no gravity, no frame to fit: it starts at the target
             first = np.flatnonzero(np.isfinite(q_target_at_imu).all(axis=1))
             if len(first) == 0:
                 raise InputError(f"{target.label}: no reference orientation during the IMU recording to start "

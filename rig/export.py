@@ -135,7 +135,7 @@ def _bias_setups(blocks: dict, bias: str) -> tuple[dict, list[str]]:
                 window = ()
         if window:
             sel = (b.t_s >= window[0]) & (b.t_s <= window[1])
-            value = tuple(float(v) for v in np.mean(b.gyro_rad_s[sel], axis=0))
+            value = tuple(float(v) for v in np.nanmean(b.gyro_rad_s[sel], axis=0))   # a dropped row: skipped
             setups[s] = SensorSetup(bias=BiasSpec("fixed", value_rad_s=value))
             notes.append(f"sensor {s}: no rest phase of its own; bias = its mean rate over the common rest "
                          f"{window[0]:.2f}–{window[1]:.2f} s")

@@ -8,7 +8,8 @@ one file per sensor. The steps are those of the one-sensor check (``rig.check``)
 
 1. **One clock offset for the rig.** Each sensor's angular-speed norm is correlated with its body's reference
    (:func:`imurig.rig.check.synchronise`); the correlation curves of all sensors, put on one lag grid, are
-   averaged and the rig's offset is their peak (parabola-refined): one badly moving sensor cannot pull it, and a
+   averaged over the lags every sensor's search covers (where one sensor's window ends, the others alone do not
+   decide) and the rig's offset is their peak (parabola-refined): one badly moving sensor cannot pull it, and a
    sensor whose own peak is elsewhere is found anyway. Each sensor's offset is then refined to the peak of its own
    curve within :data:`REFINE_WINDOW_S` of the rig's (USB adapters add their own latency), reported, and used.
 2. **Each sensor-to-cluster rotation** ``q_cluster_sensor`` (Wahba over the moving samples).
@@ -212,10 +213,12 @@ def _peak(lags: np.ndarray, r: np.ndarray, keep: np.ndarray | None = None) -> tu
     return float(lags[i] + frac * step), float(score_[i])
 
 
-def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], time_offset_s: float = 0.0,
-              drift: bool = False) -> RigClock:
+def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], drift: bool = False) -> RigClock:
     """Combine each sensor's clock search into the rig's offset and refine each sensor's within
-    :data:`REFINE_WINDOW_S` of it (see the module docstring). ``imu_t``: each sensor's IMU times."""
+    :data:`REFINE_WINDOW_S` of it (see the module docstring). ``imu_t``: each sensor's IMU times. Each search's
+    :class:`~imurig.rig.align.TimeOffset` already holds any ``time_offset_s`` hint (offset and lags alike, see
+    :func:`imurig.rig.check.synchronise`). The rig's curve is the mean of the sensors' curves at the lags every
+    sensor's search covers; :class:`InputError` names the sensors when there is no such lag."""
     warnings: list[str] = []
     found = {s: c.found for s, c in syncs.items()}
     if drift:       # each sensor has its own line; the rig's offset is their median, for the report
@@ -228,10 +231,14 @@ def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], time_of
     grid = lo + step * np.arange(int(round((hi - lo) / step)) + 1)
     stack = np.vstack([np.interp(grid, f.lags_s, np.where(np.isfinite(f.correlation), f.correlation, -1.0),
                                  left=np.nan, right=np.nan) for f in found.values()])
-    with np.errstate(invalid="ignore"):
-        mean = np.nanmean(np.where(np.isfinite(stack), stack, np.nan), axis=0)
+    common = np.isfinite(stack).all(axis=0)     # where one sensor's window ends, the others alone must not decide
+    if not common.any():
+        spans = ", ".join(f"{s} [{f.lags_s[0]:+.3f}, {f.lags_s[-1]:+.3f}] s" for s, f in found.items())
+        raise InputError(f"the clock searches of sensors {', '.join(found)} share no candidate offset ({spans}); "
+                         f"give time_offset_s or a larger max_lag_s", param="time_offset_s")
+    mean = stack.mean(axis=0)                  # NaN wherever a sensor's search has no value
     lag, r = _peak(grid, mean)
-    offset = lag + time_offset_s
+    offset = lag
     per: dict[str, float] = {}
     clocks: dict[str, ClockSync] = {}
     for s, f in found.items():
@@ -240,11 +247,10 @@ def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], time_of
             warnings.append(f"sensor {s}: no correlation peak within {REFINE_WINDOW_S * 1e3:g} ms of the rig's "
                             f"offset; the rig's is used")
             own = lag
-        elif abs((f.offset_s - time_offset_s) - own) > 2 * f.grid_dt_s:
+        elif abs(f.offset_s - own) > 2 * f.grid_dt_s:
             warnings.append(f"sensor {s}: its own best offset ({f.offset_s * 1e3:.1f} ms) is not the rig's "
-                            f"({offset * 1e3:.1f} ms); the peak near the rig's is used "
-                            f"({(own + time_offset_s) * 1e3:.1f} ms)")
-        t_off = align.TimeOffset(own + time_offset_s, r_own, f.grid_dt_s, f.lags_s + time_offset_s, f.correlation,
+                            f"({offset * 1e3:.1f} ms); the peak near the rig's is used ({own * 1e3:.1f} ms)")
+        t_off = align.TimeOffset(own, r_own, f.grid_dt_s, f.lags_s, f.correlation,
                                  t0_imu_s=f.t0_imu_s, warnings=list(f.warnings))
         per[s] = t_off.offset_s
         clocks[s] = ClockSync(t_off, False, t_off.to_reference_clock(imu_t[s]))
@@ -358,7 +364,7 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
                                    time_offset_s=params.time_offset_s, drift=params.drift)
         except InputError as exc:
             raise InputError(f"sensor {s} (body {b!r}): {exc}", param=exc.param) from None
-    clock = rig_clock(syncs, {s: blocks[s].t_s for _, s in pairs}, params.time_offset_s, params.drift)
+    clock = rig_clock(syncs, {s: blocks[s].t_s for _, s in pairs}, drift=params.drift)
     warnings += list(clock.warnings)
     step(RIG_STEPS[1])
 

@@ -108,3 +108,51 @@ def test_building_the_command_line_does_not_load_the_check():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("drift", [False, True])
+def test_a_hinted_sync_keeps_its_lags_on_the_offsets_scale(drift):
+    """The ``time_offset_s`` hint is part of everything the search reports: the offset lies among the candidate lags
+    (the sync plot draws it on them) and at the peak of the correlation curve."""
+    tr = read_broad(TRIAL07)
+    sel = slice(int(25 * tr.rate_hz), int(75 * tr.rate_hz))
+    t = tr.t_s[sel]
+    imu = Motion.of_rates(t + 37.0, tr.block.gyro_rad_s[sel])     # the IMU clock 37 s ahead
+    ref = Motion.of_rates(t, align.body_rate_from_orientation(t, tr.opt_quat[sel]))
+    plain = synchronise(imu, ref, drift=drift).found
+    found = synchronise(imu, ref, time_offset_s=-36.9, drift=drift).found
+    assert found.offset_s == pytest.approx(plain.offset_s, abs=1.0 / tr.rate_hz)
+    assert found.lags_s.min() <= found.offset_s <= found.lags_s.max()
+    peak = found.lags_s[np.nanargmax(found.correlation)]
+    assert abs(peak - found.offset_s) <= found.grid_dt_s
+    assert abs(plain.lags_s[np.nanargmax(plain.correlation)] - peak) <= found.grid_dt_s
+
+
+def test_which_estimators_need_an_accelerometer_is_the_registrys_word(monkeypatch):
+    """default_estimators asks each class's ``needs_accel``, not its name: a gyro-only estimator of any name runs on
+    a block without accelerometer, one named gyro* that needs it does not."""
+    from imurig.drivers.sample import SampleBlock
+    from imurig.rig import estimators as E
+    from imurig.rig.check import default_estimators
+
+    class Spin(E.Estimator):
+        name = "spin-test"
+
+        def update(self, t_s, gyro_rad_s, *rest):
+            return np.tile(self.q0, (len(t_s), 1))
+
+    class GyroAccel(Spin):
+        name = "gyro-accel-test"
+        needs_accel = True
+
+    try:
+        monkeypatch.setattr(E, "ESTIMATORS", ("gyro", "spin-test", "gyro-accel-test"))
+        block = SampleBlock(t_s=np.arange(10) * 0.01, gyro_rad_s=np.zeros((10, 3)))
+        names, warnings = default_estimators(block, "imu.csv")
+        assert names == ["gyro", "spin-test"]
+        assert warnings == ["imu.csv: no accelerometer columns, so only gyro, spin-test ran"]
+        with_accel = SampleBlock(t_s=block.t_s, gyro_rad_s=block.gyro_rad_s, accel_m_s2=np.zeros((10, 3)))
+        assert default_estimators(with_accel)[0] == ["gyro", "spin-test", "gyro-accel-test"]
+    finally:
+        E.ESTIMATOR_CLASSES.pop("spin-test", None)
+        E.ESTIMATOR_CLASSES.pop("gyro-accel-test", None)

@@ -146,3 +146,28 @@ def test_marker_gaps_written_as_zeros_and_labels_behind_a_prefix(tmp_path):
     assert data.names == ("A2", "a1")
     assert np.isnan(data.positions_m[1, 1]).all() and np.allclose(data.positions_m[0, 1], [0.001, 0.002, 0.003])
     assert np.isnan(data.positions_m[2, 0]).all()
+
+
+def test_the_rig_clock_scores_only_lags_every_sensor_covers():
+    """Where one sensor's search window ends, the other alone must not decide the rig's offset; with no common lag
+    the sensors are named."""
+    import pytest as _pytest
+
+    from imurig.errors import InputError
+    from imurig.rig import align
+    from imurig.rig.check import ClockSync
+    from imurig.rig.rig_check import rig_clock
+
+    def sync(lo, r):
+        lags = lo + 0.01 * np.arange(len(r))
+        f = align.TimeOffset(float(lags[np.argmax(r)]), float(np.max(r)), 0.01, lags, np.asarray(r, float))
+        return ClockSync(f, False, np.zeros(3))
+
+    # a: lags 0.00..0.09 peaking at 0.03 (0.9); b: lags 0.05..0.14, its best (0.95) at 0.14 outside a's window
+    a = sync(0.0, [0.1, 0.5, 0.8, 0.9, 0.8, 0.5, 0.4, 0.3, 0.2, 0.1])
+    b = sync(0.05, [0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.3, 0.5, 0.8, 0.95])
+    clock = rig_clock({"a": a, "b": b}, {"a": np.zeros(3), "b": np.zeros(3)})
+    assert 0.05 - 1e-9 <= clock.offset_s <= 0.09 + 1e-9          # a common lag, not b's lone 0.14
+    far = sync(1.0, [0.1, 0.9, 0.1])
+    with _pytest.raises(InputError, match="a, far"):
+        rig_clock({"a": a, "far": far}, {"a": np.zeros(3), "far": np.zeros(3)})

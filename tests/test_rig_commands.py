@@ -176,3 +176,25 @@ def test_calibrate_writes_a_rig_file_replay_and_check_take(cli, tmp_path):
                           (["-o", str(tmp_path / "nope" / "r.toml")], "does not exist")):
         proc = cli("calibrate", "--rig", str(rig), str(rec), *args, check=False)
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr
+
+
+def test_export_common_rest_bias_skips_a_non_finite_gyro_row(monkeypatch):
+    """A sensor without a rest phase of its own takes its mean rate over the common rest window: one dropped
+    (non-finite) gyro row in it is skipped, as calibrate does, not a NaN bias."""
+    import imurig.rig.bias as bias_mod
+    import imurig.rig.calibrate as calibrate_mod
+    from imurig.drivers.sample import SampleBlock
+    from imurig.errors import InputError
+    from imurig.rig.export import _bias_setups
+
+    def no_rest(*_args, **_kwargs):
+        raise InputError("no rest")
+
+    monkeypatch.setattr(bias_mod, "estimate_bias", no_rest)
+    monkeypatch.setattr(calibrate_mod, "static_window", lambda blocks: (0.0, 1.0))
+    t = np.arange(0.0, 2.0, 0.01)
+    gyro = np.tile([0.01, -0.02, 0.03], (len(t), 1))
+    gyro[50] = np.nan
+    setups, notes = _bias_setups({"imu": SampleBlock(t_s=t, gyro_rad_s=gyro)}, "auto")
+    np.testing.assert_allclose(setups["imu"].bias.value_rad_s, [0.01, -0.02, 0.03], rtol=1e-12)
+    assert "common rest" in notes[0]
