@@ -5,8 +5,9 @@ sensor's samples on the recording's receive clock). Estimators know their earth 
 the gyro integrator starts anywhere, a 6D filter has an arbitrary heading per sensor. A **tare** puts each body in
 the rig file's calibration pose (``pose``, :attr:`imurig.rig.model.Body.q_ref_body_pose`) at one instant — the
 first window where every sensor rests (``auto``), a given time, or not at all: per sensor the constant earth-frame
-rotation ``C = q_ref_body_pose ⊗ q_body_sensor ⊗ q_ref_sensor(t_tare)⁻¹`` (full for the gyro estimator, its heading
-part only for a filter whose inclination comes from gravity), applied to the whole series.
+rotation ``C = q_ref_body_pose ⊗ q_body_sensor ⊗ q_ref_sensor(t_tare)⁻¹`` (``rig.stream.tare_rotation``, as the
+live keys; full for the gyro estimator, its heading part only for a filter whose inclination comes from gravity),
+applied to the whole series.
 
 Two formats:
 
@@ -48,25 +49,13 @@ class RigExport:
     notes: tuple[str, ...] = ()
 
 
-def heading_only(c: np.ndarray) -> np.ndarray:
-    """The rotation about the world z axis closest to ``c`` (4,) (its swing–twist twist about z)."""
-    q = np.array([c[0], 0.0, 0.0, c[3]])
-    n = np.linalg.norm(q)
-    return q / n if n > 1e-12 else quat.IDENTITY.copy()
-
-
 def tare(rig: Rig, q_ref_sensor: dict[str, np.ndarray], k: int, heading: bool) -> dict[str, np.ndarray]:
     """Each sensor's series turned in the earth frame so that its body is in its calibration pose at row ``k``
-    (``heading``: about the vertical only)."""
-    out = {}
-    for b in rig.bodies:
-        if b.sensor is None or b.sensor not in q_ref_sensor:
-            continue
-        q = q_ref_sensor[b.sensor]
-        c = quat.multiply(quat.multiply(b.q_ref_body_pose, b.q_body_sensor), quat.conjugate(q[k]))
-        c = heading_only(c) if heading else quat.normalize(c)
-        out[b.sensor] = quat.multiply(c, q)
-    return out
+    (``heading``: about the vertical only), as the live ``t``/``T`` keys do (``rig.stream.tare_rotation``)."""
+    from imurig.rig.stream import tare_rotation
+
+    return {b.sensor: quat.multiply(tare_rotation(b, q_ref_sensor[b.sensor][k], heading), q_ref_sensor[b.sensor])
+            for b in rig.bodies if b.sensor is not None and b.sensor in q_ref_sensor}
 
 
 def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None = None, protocol: str | None = None,
@@ -194,5 +183,5 @@ def write_export(path: str | Path, rig: Rig, data: RigExport) -> None:
         raise InputError(f"{path}: export writes {' or '.join(EXPORT_SUFFIXES)}", param="output")
 
 
-__all__ = ["EXPORT_SUFFIXES", "RigExport", "export_rig", "heading_only", "tare", "write_csv", "write_export",
+__all__ = ["EXPORT_SUFFIXES", "RigExport", "export_rig", "tare", "write_csv", "write_export",
            "write_sto"]

@@ -142,3 +142,15 @@ def from_axis_angle(axis: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarr
     axis = np.asarray(axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
     return from_rotvec(axis * np.asarray(angle_rad, dtype=np.float64)[..., None])
+
+
+def twist_z(q: np.ndarray) -> np.ndarray:
+    """The rotation about the z axis closest to ``q`` (..., 4): its swing–twist twist about z,
+    ``(cos ψ/2, 0, 0, sin ψ/2)`` with ``ψ = 2·atan2(q_z, q_w)`` (a heading); identity where ``q`` has none."""
+    q = np.asarray(q, dtype=np.float64)
+    out = np.zeros(q.shape)
+    n = np.hypot(q[..., 0], q[..., 3])
+    ok = n > 1e-12
+    out[..., 0] = np.where(ok, q[..., 0] / np.where(ok, n, 1.0), 1.0)
+    out[..., 3] = np.where(ok, q[..., 3] / np.where(ok, n, 1.0), 0.0)
+    return out

@@ -428,11 +428,12 @@ def rig_pose(body) -> np.ndarray:
     return quat.IDENTITY.copy() if q is None else quat.normalize(np.asarray(q, dtype=np.float64))
 
 
-def heading_part(q: np.ndarray) -> np.ndarray:
-    """The rotation about the world z axis closest to ``q`` (4,): its twist about z, ``(cos ψ/2, 0, 0, sin ψ/2)``
-    with ``ψ = 2·atan2(z, w)``; of all rotations about z it leaves the smallest angle to ``q``."""
-    psi = 2.0 * math.atan2(float(q[3]), float(q[0]))
-    return np.array([math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
+def tare_rotation(body, q_ref_sensor: np.ndarray, heading_only: bool = False) -> np.ndarray:
+    """The turn ``C`` of the reference frame that puts ``body`` in its rig-file pose (:func:`rig_pose`) when its
+    sensor is at ``q_ref_sensor`` (4,): ``C ⊗ q_ref_sensor ⊗ q_body_sensor* = pose``; ``heading_only``: its twist
+    about the world z axis alone (``quat.twist_z``: the body keeps its inclination, takes the pose's heading)."""
+    turn = quat.multiply(quat.multiply(rig_pose(body), body.q_body_sensor), quat.conjugate(q_ref_sensor))
+    return quat.twist_z(turn) if heading_only else quat.normalize(turn)
 
 
 def _body_sensors(rig: Rig) -> dict[str, str]:
@@ -543,7 +544,7 @@ class RigStream:
 
         Each sensor's orientations are turned by a constant rotation ``C`` of its reference frame,
         ``q_ref_sensor ← C ⊗ q_ref_sensor``, so that its body's newest orientation becomes the pose; with
-        ``heading_only`` the turn is about the world z axis alone (:func:`heading_part`): the body keeps its
+        ``heading_only`` the turn is about the world z axis alone (:func:`tare_rotation`): the body keeps its
         inclination and takes the pose's heading (a heading reset). A tare acts on what is shown now, so a heading
         tare after a full one keeps the full one's tilt. Bodies without a sensor follow their parent. Returns the
         rotations set, by sensor (empty, and nothing changed, before the first pose).
@@ -553,10 +554,7 @@ class RigStream:
             if b.sensor is None or b.sensor not in self._posed:
                 continue
             old = self.tare_rotations.get(b.sensor, quat.IDENTITY)
-            shown = quat.multiply(quat.multiply(old, self._posed[b.sensor]), quat.conjugate(b.q_body_sensor))
-            turn = quat.multiply(rig_pose(b), quat.conjugate(shown))
-            if heading_only:
-                turn = heading_part(turn)
+            turn = tare_rotation(b, quat.multiply(old, self._posed[b.sensor]), heading_only)   # from what is shown
             done[b.sensor] = quat.normalize(quat.multiply(turn, old))
         self.tare_rotations.update(done)
         if done:
@@ -660,5 +658,5 @@ def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams
 
 
 __all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSetup", "SensorStatus", "SensorStream",
-           "StreamParams", "block_rate_hz", "heading_part", "pose_batch", "rig_pose", "sensor_batch", "start_in_pose",
+           "StreamParams", "block_rate_hz", "tare_rotation", "pose_batch", "rig_pose", "sensor_batch", "start_in_pose",
            "warmup_rate_hz"]

@@ -10,7 +10,7 @@ from _view_helpers import replay_stream
 from conftest import BUNDLED_LOG, ROOT
 from imurig.rig import metrics, quat
 from imurig.rig.model import Body, Rig, load_rig, parse_mount
-from imurig.rig.stream import heading_part, rig_pose
+from imurig.rig.stream import rig_pose
 
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
 ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
@@ -136,10 +136,13 @@ def test_a_tare_of_a_rig_puts_every_sensor_body_at_its_pose():
     assert np.linalg.norm(f.points_m["fingertip"][0] - straight) < 0.05
 
 
-def test_heading_part_is_the_twist_about_z():
+def test_twist_z_is_the_twist_about_z():
     rng = np.random.default_rng(3)
     for q in quat.normalize(rng.normal(size=(50, 4))):
-        h = heading_part(q)
+        h = quat.twist_z(q)
         assert abs(np.linalg.norm(h) - 1.0) < 1e-12 and h[1] == h[2] == 0.0
         rest = quat.multiply(quat.conjugate(h), q)         # what is left turns about a horizontal axis
         assert abs(quat.canonical(rest)[3]) < 1e-12
+    qs = quat.normalize(rng.normal(size=(7, 3, 4)))           # batches give what one at a time gives
+    assert np.allclose(quat.twist_z(qs), np.array([[quat.twist_z(q) for q in row] for row in qs]), atol=0)
+    assert np.array_equal(quat.twist_z(np.array([0.0, 1.0, 0.0, 0.0])), quat.IDENTITY)   # a pure tilt: no heading
