@@ -116,8 +116,8 @@ class FoxgloveServer:
             if topic in LATCHED:
                 self._latched[topic] = (data, int(log_time_ns))
             now = time.monotonic()
-            repeat = [(self._channels[t], m) for t, m in self._latched.items()] \
-                if now - self._latched_sent_s >= self.latched_repeat_s else []
+            repeat = [(self._channels[t], m) for t, m in self._latched.items() if t != topic] \
+                if now - self._latched_sent_s >= self.latched_repeat_s else []   # (not the one sent just now)
             if repeat:
                 self._latched_sent_s = now
         channel.log(data, log_time=int(log_time_ns))
