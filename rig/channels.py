@@ -35,7 +35,7 @@ from imurig.rig.model import Rig
 from imurig.rig.ros2 import (IMU_SCHEMA, MAGNETIC_FIELD_SCHEMA, TESLA_PER_UNIT, TF_SCHEMA, ImuEncoder,
                              MagneticFieldEncoder, TfEncoder, moving_transforms, rig_frames)
 from imurig.rig.stream import (PoseFrame, RigStream, SensorSetup, StreamParams, block_rate_hz, pose_batch,
-                               sensor_batch)
+                               rig_sensor_batches)
 
 IMU_TOPIC_PREFIX = "/imu/"
 MAG_TOPIC_PREFIX = "/mag/"
@@ -295,21 +295,23 @@ def write_batch(channels: RigChannels, blocks: Mapping[str, SampleBlock], params
                 to_host: Mapping[str, Callable], log_offset_ns: int,
                 setups: Mapping[str, SensorSetup] | None = None) -> PoseFrame:
     """The standard channels of whole sample blocks (rig sensor id -> block, e.g. a recording's channels decoded):
-    each sensor's orientations by :func:`imurig.rig.stream.sensor_batch`, the rig's poses by
-    :func:`imurig.rig.stream.pose_batch`, with the same setups (default: each block's own rate, as a replay runs
-    it). ``to_host`` maps each sensor's device times to host times (s), ``log_offset_ns`` those to log times.
+    each sensor's orientations by :func:`imurig.rig.stream.rig_sensor_batches` (as the stream starts them), the
+    rig's poses by :func:`imurig.rig.stream.pose_batch` from those same orientations, with the same setups
+    (default: each block's own rate, as a replay runs it). ``to_host`` maps each sensor's device times to host
+    times (s), ``log_offset_ns`` those to log times.
     Returns the poses written."""
     rig = channels.rig
     setups = dict(setups) if setups is not None else {
         s: SensorSetup(rate_hz=block_rate_hz(blocks[s], params.estimator)) for s in rig.sensors}
+    batches = rig_sensor_batches(rig, blocks, params, setups)      # once, for the Imu messages and the poses
     for s in rig.sensors:
         block = blocks[s]
-        rows, kept = sensor_batch(block, params, setups.get(s, SensorSetup()), s)
+        rows, kept = batches[s]
         q = np.full((len(block), 4), np.nan)
         q[kept] = rows.q_ref_sensor
         t_ns = log_times_ns(to_host[s](block.t_s), log_offset_ns)
         channels.write_samples(s, t_ns, block.gyro_rad_s, block.accel_m_s2, block.mag, block.mag_unit, q)
-    frame = pose_batch(rig, blocks, params, setups, to_host if len(rig.sensors) > 1 else None)
+    frame = pose_batch(rig, blocks, params, setups, to_host if len(rig.sensors) > 1 else None, batches=batches)
     host = frame.t_s if len(rig.sensors) > 1 else to_host[rig.sensors[0]](frame.t_s)
     channels.write_poses(frame.q_ref_body, log_times_ns(host, log_offset_ns))
     return frame

@@ -629,15 +629,24 @@ class RigStream:
         return {s: list(ss.bias_tracker.changes) for s, ss in self.sensors.items() if ss.bias_tracker is not None}
 
 
+def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
+                       setups: Mapping[str, SensorSetup] | None = None) -> dict[str, tuple[SensorRows, np.ndarray]]:
+    """Every rig sensor's :func:`sensor_batch` (rows, kept row indices), each started as :class:`RigStream` starts
+    it (:func:`start_in_pose`)."""
+    setups = dict(setups or {})
+    return {s: sensor_batch(blocks[s], params, start_in_pose(rig, s, params, setups.get(s, SensorSetup())), s)
+            for s in rig.sensors}
+
+
 def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
                setups: Mapping[str, SensorSetup] | None = None,
-               to_host: Mapping[str, Callable] | None = None) -> PoseFrame:
+               to_host: Mapping[str, Callable] | None = None,
+               batches: Mapping[str, tuple[SensorRows, np.ndarray]] | None = None) -> PoseFrame:
     """:class:`RigStream`'s poses for whole sample blocks at once (rig sensor id -> block): one sensor posed at every
     kept sample; several posed at every kept lead sample, the others slerped to it on the host time line
-    (``to_host``, needed then) and held at their ends. ``status`` is empty."""
-    setups = dict(setups or {})
-    out = {s: sensor_batch(blocks[s], params, start_in_pose(rig, s, params, setups.get(s, SensorSetup())), s)
-           for s in rig.sensors}
+    (``to_host``, needed then) and held at their ends. ``batches``: :func:`rig_sensor_batches` of the same
+    arguments when the caller has them already. ``status`` is empty."""
+    out = batches if batches is not None else rig_sensor_batches(rig, blocks, params, setups)
     rows = {s: r for s, (r, _) in out.items()}
     lead = rig.sensors[0]
     lead_rows = out[lead][1]
@@ -658,5 +667,6 @@ def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams
 
 
 __all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSetup", "SensorStatus", "SensorStream",
-           "StreamParams", "block_rate_hz", "tare_rotation", "pose_batch", "rig_pose", "sensor_batch", "start_in_pose",
+           "StreamParams", "block_rate_hz", "pose_batch", "rig_pose", "rig_sensor_batches", "sensor_batch",
+           "start_in_pose", "tare_rotation",
            "warmup_rate_hz"]
