@@ -24,8 +24,9 @@ Stages:
 - **Posing**: one sensor, every kept sample is posed. Several: the rig is posed at every sample of its first
   sensor (the *lead*), the others slerped to that time; a lead sample waits until every other sensor has a sample
   at or after it, but no longer than ``max_lag_s``: a sensor that lags more (stopped, unplugged) is held at its
-  newest orientation (identity before its first sample) and those poses are counted (``held_poses``), so one lost
-  sensor never stalls the rest.
+  newest orientation (identity before its first sample) and those poses are counted (``held_poses``), so a lost
+  sensor other than the lead never stalls the rest. A lost lead does: the rig is posed at the lead's times, so no
+  pose is made until it comes back (the HUD shows it stale); posing at another sensor's times then is not built.
 - **Tare** (:meth:`RigStream.tare`): the current orientation of every body becomes its rig-file pose
   (``Body.q_ref_body_pose``, identity where the rig has none), by a constant rotation of each sensor's reference
   frame (about the world z axis only, for a heading reset) applied to everything posed after it.

@@ -120,6 +120,8 @@ def test_record_refuses_an_existing_file_unless_overwrite(capsys, tmp_path):
     (["live", *LIVE[1:], "--no-record", "--screenshot", "{tmp}/x.png", "--duration", "0"], "--duration",
      "positive"),
     (["convert", str(BUNDLED_LOG), "-o", str(BUNDLED_LOG)], "-o", "output is the input"),
+    (["replay", str(BUNDLED_LOG), "--port", "=ttyUSB0", "--screenshot", "{tmp}/x.png"], "--port",
+     "SENSOR=PORT"),
     (["record", *PORT, "-o", "{tmp}/r.mcap", "--duration", "-1"], "--duration", "positive"),
     (["live", *LIVE[1:-2], "--no-record", "--screenshot", "{tmp}/x.png", "--duration", "nan"], "--duration",
      "positive"),

@@ -262,10 +262,9 @@ def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> di
     if len(sensors) <= 1 and len(ports) <= 1:
         if not sensors and not ports:
             return None                      # the recording's ports, each its own sensor
-        port = ports[0].split("=", 1)[-1] if ports else None
-        sensor = sensors[0] if sensors else (ports[0].split("=", 1)[0] if "=" in ports[0] else
-                                             port.strip("/").rsplit("/", 1)[-1])
-        return {sensor: port}
+        given = parse_sensor_ports(ports)              # {} or one {sensor: port}, checked as everywhere
+        port = next(iter(given.values()), None)
+        return {sensors[0] if sensors else next(iter(given)): port}
     if len(sensors) == 1:
         raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
                          f"sensor per port")
