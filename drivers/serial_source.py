@@ -282,6 +282,10 @@ class SerialSource:
         read's host receive time (s, ``time.monotonic``), before they are queued. Keep it quick: it runs on the
         reader's time (latency measurements, a per-sample consumer that must not wait for the next frame). A tap
         that raises stops the source (one ``error`` event; ``status.failure`` says so).
+    read_loop : ReadLoop, optional
+        A :class:`~imurig.drivers.read_loop.ReadLoop` shared by several sources: while the port is open its reads
+        are made by the loop's one thread (one wake-up per read interval for all of them, the loop's interval
+        instead of ``read_interval_s``); the source's own thread only reconnects. None: the source's thread reads.
     """
 
     def __init__(self, port: str, baud: int | str | None, protocol: str, *, sensor_id: str | None = None,
@@ -290,7 +294,7 @@ class SerialSource:
                  read_timeout_s: float = READ_TIMEOUT_S, read_interval_s: float = READ_INTERVAL_S,
                  stale_after_s: float = STALE_AFTER_S,
                  backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S,
-                 tap=None) -> None:
+                 tap=None, read_loop=None) -> None:
         self.port = str(port)
         self.baud = None if baud in (None, "auto") else int(baud)
         self.protocol = protocol
@@ -305,6 +309,8 @@ class SerialSource:
         self.decoder_options = dict(decoder_options or {})
         self.record_samples = record_samples
         self.tap = tap
+        self.read_loop = read_loop
+        self._loop_returned = threading.Event()     # set by the loop when it hands the port back (lost, failed)
         self.read_timeout_s = read_timeout_s
         self.read_interval_s = read_interval_s
         self.stale_after_s = stale_after_s
@@ -379,6 +385,7 @@ class SerialSource:
     def stop(self) -> None:
         """Stop the thread, join it, flush the decoder and close the port (records a ``close`` event)."""
         self._stop.set()
+        self._loop_returned.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
@@ -542,6 +549,11 @@ class SerialSource:
                         break
                     continue
                 ser, fd = self._serial, self._fd
+                if self.read_loop is not None and fd is not None:
+                    self._lend_to_loop()
+                    if self._failure:          # failed in the loop: no reconnect, as below
+                        break
+                    continue
                 try:
                     # Wait for the first byte without taking it, so that one read takes what arrived together
                     # (read(1) first would split every burst in two). An unplugged port selects readable and
@@ -584,6 +596,56 @@ class SerialSource:
             self._fail(fault)
         finally:
             self.thread_cpu_s = time.thread_time()
+
+    def _lend_to_loop(self) -> None:
+        """Let the read loop read the open port until it hands it back (port lost, source failed) or the source
+        stops; this thread sleeps meanwhile (no wake-ups)."""
+        self._loop_returned.clear()
+        if self._stop.is_set():
+            return
+        self.read_loop.add(self)
+        try:
+            self._loop_returned.wait()
+        finally:
+            self.read_loop.remove(self)
+
+    def _loop_read(self, now: float) -> bool:
+        """One read of the ready port, in the loop's thread: what this source's own thread does with a read.
+        False hands the port back (lost: this source's thread reconnects; failed: it ends)."""
+        import serial
+
+        try:
+            try:
+                data = os.read(self._fd, READ_MAX_BYTES)
+            except BlockingIOError:
+                return True
+            except OSError as exc:
+                self._lost(exc)
+                return False
+            if not data:
+                self._lost(serial.SerialException("device reports readiness to read but returned no data "
+                                                  "(device disconnected or multiple access on port?)"))
+                return False
+            self._check_recorder()
+            self._handle(data, now)
+            return True
+        except _Fault as fault:
+            self._fail(fault)
+        except Exception as exc:  # noqa: BLE001 - a bug of this source ends this source, never the loop
+            fault = _Fault("reader", f"reader raised {type(exc).__name__}: {exc}")
+            fault.__cause__ = exc
+            self._fail(fault)
+        return False
+
+    def _loop_idle(self, now: float) -> bool:
+        """A pass of the loop with nothing to read on this port: report it stale once it has been silent too
+        long (as the source's own thread does)."""
+        if not self._stale and now - self._last_rx_s > self.stale_after_s:
+            with self._lock:
+                self._stale = True
+            self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
+                        f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+        return True
 
     def _handle(self, data: bytes, now: float) -> None:
         if self._recording and not self._record_paused:

@@ -17,6 +17,7 @@ from _serial_helpers import (FAST_BACKOFF, broad_chunks, recorded_bytes, referen
                              without_gap_flag)
 from conftest import DATA, ROOT
 from imurig.drivers.pty_feeder import PtyFeeder, uart_resample
+from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.sample import FLAG_GAP_BEFORE
 from imurig.drivers.serial_source import SerialSource, open_error
@@ -24,6 +25,29 @@ from imurig.drivers.xsens import XsensDecoder
 from imurig.errors import InputError
 
 XSENS = DATA / "xsens"
+
+
+@pytest.fixture(autouse=True, params=["own thread", "read loop"])
+def reader(request, monkeypatch):
+    """Every fault here is injected twice: with each source reading its port in its own thread, and with the reads
+    made by one shared :class:`ReadLoop` (what ``live`` and ``record`` use)."""
+    if request.param == "own thread":
+        yield None
+        return
+    loop = ReadLoop()
+    init = SerialSource.__init__
+    made = []
+
+    def with_loop(self, *args, **kwargs):
+        kwargs.setdefault("read_loop", loop)
+        init(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(SerialSource, "__init__", with_loop)
+    yield loop
+    loop.close()
+    if any(src.status.reads for src in made):       # the reads were the loop's, not the sources' own threads
+        assert loop.passes > 0 and loop.thread_cpu_s > 0
 
 
 def _frames(n: int) -> list[bytes]:
@@ -429,3 +453,46 @@ def test_a_raising_decoder_ends_in_one_error_event_and_a_truthful_status(monkeyp
         assert src.decoder.feeds == 3                       # nothing more was fed once it had raised
     assert error.text == f"{feeder.port_path}: {what}" and src.status.failure == what
     assert error.fields == {"origin": "decoder", "error": "ValueError"}
+
+
+def test_one_read_loop_for_two_ports_keeps_their_faults_apart(tmp_path, reader):
+    """Two ports on one ReadLoop. The first is unplugged and plugged back, the second's tap raises on its 5th call.
+    The first reconnects and delivers every sample that reached its port, the second fails alone with its one error
+    event, and the loop goes on reading the first throughout."""
+    loop = reader or ReadLoop()
+    link = tmp_path / "ttyA"
+    first = PtyFeeder(broad_chunks(120), speed=1.0, link=link)
+    second = PtyFeeder(broad_chunks(200), speed=2.0)
+    calls = []
+
+    def tap(samples, rx_time_s):
+        calls.append(len(samples))
+        if len(calls) == 5:
+            raise ValueError("tap bug")
+
+    a = SerialSource(str(link), 115200, "xsens", sensor_id="a", read_loop=loop, **FAST_BACKOFF).start()
+    b = SerialSource(second.port_path, 115200, "xsens", sensor_id="b", read_loop=loop, tap=tap).start()
+    first.start()
+    second.start()
+    try:
+        assert b.wait_for_event("error", 10.0) is not None
+        assert wait_until(lambda: len(first.written) >= 40)
+        first.unplug()
+        assert a.wait_for_event("error", 5.0) is not None
+        first.replug()
+        assert a.wait_for_event("reconnect", 5.0) is not None
+        assert first.done.wait(20.0)
+        assert wait_until(lambda: a.status.bytes_in == len(first.written_bytes()))
+        assert loop.members == 1                      # a is read by the loop again; b has left it for good
+    finally:
+        a.stop()
+        b.stop()
+        first.close()
+        second.close()
+        if reader is None:
+            loop.close()
+    expected = reference_samples(first.written_segments(), "a")
+    assert len(expected) > 100 and without_gap_flag(a.drain()) == without_gap_flag(expected)
+    assert b.status.failure == "tap raised ValueError: tap bug" and not b.status.connected
+    assert [e.kind for e in b.events].count("error") == 1 and b.status.reconnects == 0
+    assert a.status.reconnects == 1 and a.status.failure == ""

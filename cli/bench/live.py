@@ -55,6 +55,7 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
     ``process_cpu_pct_per_sensor`` (all of this process, drain loop included), RSS at start and end (MB).
     """
     from imurig.drivers.pty_feeder import feed_sensors_process
+    from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
 
@@ -64,6 +65,7 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
                        args=(child, n_sensors, rate_hz, seconds, write_period_s, MOTION_LOG), daemon=True)
     proc.start()
     sources = []
+    read_loop = ReadLoop()         # as live and record read their ports: one reader thread for all
     writer = RecordingWriter(record_to) if record_to is not None else None
     recorder = writer
     try:
@@ -78,8 +80,8 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
             latency_s = rx_time_s - (t_start + (samples[-1].counter + 1) * period_s)
             histogram[min(max(int(latency_s * 1e5), 0), LATENCY_BINS - 1)] += 1
 
-        sources = [SerialSource(p, BAUD, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=tap).start()
-                   for i, p in enumerate(paths)]
+        sources = [SerialSource(p, BAUD, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=tap,
+                                read_loop=read_loop).start() for i, p in enumerate(paths)]
         received = [0] * n_sensors
         last_counter = [None] * n_sensors
         breaks = 0
@@ -120,13 +122,16 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         for src in sources:
             src.stop()
         statuses = [src.status for src in sources]
-        reader_cpu = [src.thread_cpu_s for src in sources]
+        read_loop.close()
+        # the loop's thread reads every port: its CPU shared out, plus each source's own (reconnects)
+        reader_cpu = [src.thread_cpu_s + read_loop.thread_cpu_s / n_sensors for src in sources]
         parent.send("close")
         proc.join(10)
     finally:
         for src in sources:
             if src.running:
                 src.stop()
+        read_loop.close()
         if writer is not None:
             writer.close()
         if proc.is_alive():

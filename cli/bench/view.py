@@ -196,14 +196,16 @@ class _PtyDevice:
         import os
         import tty
 
+        from imurig.drivers.read_loop import ReadLoop
         from imurig.drivers.serial_source import SerialSource
 
         self.rate_hz = rate_hz
         self.messages = _bundled_messages(int(duration_s * rate_hz) + 10)
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
+        self.read_loop = ReadLoop()           # as live reads its ports
         self.source = SerialSource(os.ttyname(self.slave), 115200, "xsens", sensor_id="pty", exclusive=False,
-                                   reconnect=False, tap=tap)
+                                   reconnect=False, tap=tap, read_loop=self.read_loop)
         self.written: list[float] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._feed, daemon=True)
@@ -230,6 +232,7 @@ class _PtyDevice:
         if self._thread.is_alive():
             self._thread.join()
         self.source.stop()
+        self.read_loop.close()
         os.close(self.master)
         os.close(self.slave)
 

@@ -73,6 +73,7 @@ def run(args) -> int:
 
 
 def _run(args, stops: StopSignals) -> int:
+    from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
     from imurig.cli.commands._common import (check_output, port_settings, recording_metadata, require_display,
@@ -121,8 +122,9 @@ def _run(args, stops: StopSignals) -> int:
     title = "imurig live" + (f" {rig.name}" if rig is not None and rig.name else "")   # the HUD names the ports
     options = view_options(args, offscreen=False, title=title)
     pacer = FramePacer()
+    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
     sources = {sensor: SerialSource(port, port_baud, port_protocol, sensor_id=sensor, recorder=writer,
-                                    tap=pacer.notify)
+                                    tap=pacer.notify, read_loop=read_loop)
                for sensor, (port, port_baud, port_protocol) in settings.items()}
     if rig is None:
         rig = default_rig(next(iter(sources))) if len(sources) == 1 else pointers_rig(list(sources))
@@ -173,6 +175,7 @@ def _run(args, stops: StopSignals) -> int:
     finally:
         for src in started:
             src.stop()
+        read_loop.close()
         if recorder is not None and finished:   # what came since the last frame, and what waits for an orientation
             recorder.step()
             recorder.close()

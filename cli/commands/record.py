@@ -7,6 +7,7 @@ import time
 
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.drivers.recording import RecordingWriter
+from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.cli.commands._channels import rig_metadata
 from imurig.cli.commands._common import check_output, parse_baud, port_settings, recording_metadata, sensor_ports_and_rig
@@ -102,8 +103,9 @@ def _record(args, stops: StopSignals) -> int:
     stopped_by = "duration"
     status = 0
     interactive = sys.stderr.isatty()
+    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
     by_sensor = {sensor: SerialSource(port, port_baud, protocol, sensor_id=sensor, recorder=recorder,
-                                      reconnect=not args.no_reconnect, configure=args.configure)
+                                      reconnect=not args.no_reconnect, configure=args.configure, read_loop=read_loop)
                  for sensor, (port, port_baud, protocol) in settings.items()}
     if rig is None:
         rig = default_rig(next(iter(by_sensor))) if len(by_sensor) == 1 else pointers_rig(list(by_sensor))
@@ -147,6 +149,7 @@ def _record(args, stops: StopSignals) -> int:
     finally:
         for src in sources:
             src.stop()
+        read_loop.close()
         if finished and len(sources) == len(by_sensor):   # what came last, and what waits for an orientation
             channels.step()
             channels.close()
