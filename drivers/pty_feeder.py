@@ -374,6 +374,13 @@ def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, w
     gyro, accel = _broad_motion(motion_log)
     feeders = [PtyFeeder([], wait_for_reader=False, keep_written=False) for _ in range(n_sensors)]
     sims = [SimulatedXsens(rate_hz, np.roll(gyro, 1000 * i, axis=0), accel) for i in range(n_sensors)]
+    # Every frame is made before the start, so that the devices' side costs the shared CPUs only its writes (real
+    # devices encode on their own processors): one bytes object per sensor, frames FRAME_BYTES apart.
+    n_frames = int(seconds * rate_hz) + 1
+    streams = [sim.frames(n_frames) for sim in sims]
+    frame_bytes = len(streams[0]) // n_frames
+    assert all(len(b) == n_frames * frame_bytes for b in streams), "the simulated frames are not all one length"
+    sent = [0] * n_sensors
     conn.send([f.port_path for f in feeders])
     go, t0 = conn.recv()          # ("go", start time): time.monotonic is one clock for every process
     assert go == "go"
@@ -381,14 +388,15 @@ def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, w
     end = t0 + seconds
     while True:
         now = time.monotonic()
-        due = int((min(now, end) - t0) * rate_hz)
-        for feeder, sim in zip(feeders, sims):
-            if due > sim.sent:
-                feeder.write(sim.frames(due - sim.sent))
+        due = min(int((min(now, end) - t0) * rate_hz), n_frames)
+        for i, feeder in enumerate(feeders):
+            if due > sent[i]:
+                feeder.write(streams[i][sent[i] * frame_bytes:due * frame_bytes])
+                sent[i] = due
         if now >= end:
             break
         time.sleep(max(0.0, write_period_s - (time.monotonic() - now)))
-    conn.send({"t0": t0, "sent": [s.sent for s in sims], "overrun_bytes": [f.overrun_bytes for f in feeders],
+    conn.send({"t0": t0, "sent": sent, "overrun_bytes": [f.overrun_bytes for f in feeders],
                "feeder_cpu_s": time.process_time() - cpu0, "seconds": time.monotonic() - t0})
     conn.recv()
     for f in feeders:

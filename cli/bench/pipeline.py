@@ -129,6 +129,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     """One run of the whole pipeline with ``n_sensors`` (module docstring); needs a display (a real window).
     ``screenshot``: save the window's last frame there (PNG), to see what the run drew."""
     from imurig.drivers.pty_feeder import feed_sensors_process
+    from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.model import default_rig, pointers_rig
@@ -146,12 +147,14 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     writer = RecordingWriter(Path(tmp.name) / "pipeline.mcap", metadata={"protocol": "xsens"})
     recorder = _TimedRecorder(writer) if profile else writer
     sources: dict = {}
+    read_loop = ReadLoop()
     try:
         if not parent.poll(60):
             raise RuntimeError("feeder process did not start")
         paths = parent.recv()
         pacer = FramePacer(max_fps=MAX_FPS)
-        sources = {f"s{i}": SerialSource(p, BAUD, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=pacer.notify)
+        sources = {f"s{i}": SerialSource(p, BAUD, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=pacer.notify,
+                                           read_loop=read_loop)
                    for i, p in enumerate(paths)}
         counted = {s: _Counted(src) for s, src in sources.items()}
         rig = default_rig("s0") if n_sensors == 1 else pointers_rig(list(sources))
@@ -213,6 +216,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         for src in sources.values():
             if src.running:
                 src.stop()
+        read_loop.close()
         writer.close()
         if feeder.is_alive():
             feeder.kill()
@@ -231,7 +235,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     breaks = sum(c.breaks for c in counted.values())
     no_loss = lost == 0 and drops == 0 and checksum == 0 and overrun == 0 and breaks == 0
     stall_free = fps >= MIN_FPS and float(np.nanmax(intervals)) <= MAX_FRAME_INTERVAL_S
-    readers = sum(src.thread_cpu_s for src in sources.values())
+    readers = sum(src.thread_cpu_s for src in sources.values()) + read_loop.thread_cpu_s
     counting = sum(c.cpu_s for c in counted.values())
     stream_s = stream_stage.cpu_s - counting
     draw_s = draw_stage.cpu_s - stream_stage.cpu_s
