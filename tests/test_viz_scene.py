@@ -110,7 +110,12 @@ def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
     assert scene.pointers and not scene.pointer and view.options.colour == "point"
     a, b = (scene.offsets[s] for s in ("ttyUSB0", "ttyUSB1"))
     assert np.linalg.norm(a - b) == pytest.approx(2.6)
-    assert {"reach_grid0", "reach_grid1"} <= set(view.plotter.actors)
+    # both spheres in one grid actor (one draw, not one per pointer): every line point on one of the two spheres
+    grid = view.plotter.actors["reach_grid"].mapper.dataset.points
+    by_sphere = [np.abs(np.linalg.norm(grid - (scene.rig.body(s).lever_arm_m + off), axis=1) - 1.0) < 1e-9
+                 for s, off in ((s, scene.offsets[s]) for s in ("ttyUSB0", "ttyUSB1"))]
+    assert np.all(by_sphere[0] | by_sphere[1]) and by_sphere[0].sum() == by_sphere[1].sum() > 100
+    assert not any(k.startswith("reach_grid") and k != "reach_grid" for k in view.plotter.actors)
     stream.seek(30.0)
     view.step()
     f = view.last_frame

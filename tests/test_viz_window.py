@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from _xvfb_helpers import window_env, xvfb  # noqa: F401 (the fixture)
+from _xvfb_helpers import NO_X_CONNECTION, window_env, xvfb  # noqa: F401 (the fixture)
 from conftest import BUNDLED_LOG, ROOT
 
 CHILD = r"""
@@ -47,8 +47,11 @@ print(json.dumps(seen))
 
 
 def test_window_streams_the_replay_and_takes_keys(xvfb):
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(BUNDLED_LOG)], capture_output=True, text=True,
-                          env=window_env(xvfb), cwd=ROOT, timeout=120)
+    for _ in range(2):           # a loaded machine now and then refuses a connection: VTK falls back offscreen
+        proc = subprocess.run([sys.executable, "-c", CHILD, str(BUNDLED_LOG)], capture_output=True, text=True,
+                              env=window_env(xvfb), cwd=ROOT, timeout=120)
+        if NO_X_CONNECTION not in proc.stderr:
+            break
     assert proc.returncode == 0, proc.stderr
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
     assert not seen["offscreen"]

@@ -157,15 +157,15 @@ class RigScene:
                     self.path_sweeps[name] = sweep
                     self._add_sweep(f"path_{name}", sweep, style, lean)
         axis_length = r if self.pointers else 0.35 * r
-        self.body_actors: dict[str, list] = {}
-        for b in rig.bodies:
-            # a pointer's tip ball is part of its body's frame: one actor, moved by the body's pose
-            tip = next(iter(b.points.values())) if self.pointers and b.points else None
-            mesh = scene.body_frame_mesh(axis_length, tip=tip, tip_radius=0.035 * r)
-            actor = plotter.add_mesh(mesh, scalars="rgb", rgb=True, ambient=0.3, specular=0.4,
-                                     name=f"rig_frame_{b.name}", show_scalar_bar=False)
-            actor.user_matrix = scene.pose_matrix(np.eye(3), b.lever_arm_m + self.offsets[b.name])
-            self.body_actors[b.name] = [actor]
+        # a pointer's tip ball is part of its body's frame
+        self.frames = _BodyFrames({b.name: scene.body_frame_mesh(
+            axis_length, tip=next(iter(b.points.values())) if self.pointers and b.points else None,
+            tip_radius=0.035 * r) for b in rig.bodies})
+        self.frames.actor = plotter.add_mesh(self.frames.mesh, scalars="rgb", rgb=True, ambient=0.3, specular=0.4,
+                                             name="rig_frames", show_scalar_bar=False)
+        self.frames.actor.mapper.SetInputData(self.frames.mesh)
+        self.frames.move({b.name: scene.pose_matrix(np.eye(3), b.lever_arm_m + self.offsets[b.name])
+                          for b in rig.bodies})
         # Bones: parent joint -> joint for every body, and body joint -> each of its points of interest.
         self._segments = [] if self.pointers else [(b.parent, b.name, None) for b in rig.bodies]
         if not self.pointers:
@@ -225,10 +225,10 @@ class RigScene:
         """Spheres of reach for pointers (one per pivot; ``shell``: shaded inside), else a floor grid under the rig
         with its cell size written at a corner."""
         if self.pointers:
-            for i, b in enumerate(self.rig.bodies):
-                radius = float(np.linalg.norm(next(iter(b.points.values()))))
-                scene.add_reach(self.plotter, radius=radius, shell=shell, centre=b.lever_arm_m + self.offsets[b.name],
-                                tag=str(i))
+            bodies = self.rig.bodies
+            scene.add_reaches(self.plotter, [float(np.linalg.norm(next(iter(b.points.values())))) for b in bodies],
+                              [np.asarray(b.lever_arm_m, dtype=np.float64) + self.offsets[b.name] for b in bodies],
+                              shell=shell)
             return
         cell = scene.add_floor(self.plotter, self.centre, self.radius)
         if self.labels is not None:
@@ -259,10 +259,8 @@ class RigScene:
             if name in self.path_sweeps:
                 self._draw_path(name, points_m[name], t, values[body], times)
         for b in self.rig.bodies:
-            m = poses[b.name][-1]
-            self.newest[b.name] = m
-            for a in self.body_actors[b.name]:
-                a.user_matrix = m
+            self.newest[b.name] = poses[b.name][-1]
+        self.frames.move(self.newest)
         if self.labels is not None:
             self._move_labels(poses, points_m)
         if not self._segments:
@@ -390,3 +388,45 @@ class _Labels:
 
     def text(self, key: str) -> str:
         return self.actors[key].GetInput()
+
+
+class _BodyFrames:
+    """The frames of every body as one mesh, moved on the CPU: ``meshes`` body -> its frame mesh in body coordinates
+    (:func:`imurig.viz.scene.body_frame_mesh`, with ``rgb`` and ``Normals``). One actor instead of one per body: a
+    software renderer spends ~0.6 ms a frame on each actor, however small (8 pointers: 5 ms of a 25 ms frame), and
+    moving a few thousand points with numpy costs ~0.1 ms."""
+
+    def __init__(self, meshes: dict) -> None:
+        import pyvista as pv
+
+        self.slices: dict[str, slice] = {}
+        points, normals, rgb, faces = [], [], [], []
+        start = 0
+        for name, mesh in meshes.items():
+            n = mesh.n_points
+            self.slices[name] = slice(start, start + n)
+            points.append(np.asarray(mesh.points, dtype=np.float64))
+            normals.append(np.asarray(mesh.point_data["Normals"], dtype=np.float64))
+            rgb.append(np.asarray(mesh.point_data["rgb"]))
+            cells = mesh.faces.reshape(-1, 4)                 # triangles: (3, i, j, k)
+            faces.append(cells + np.array([0, start, start, start]))
+            start += n
+        self.body_points = np.concatenate(points)
+        self.body_normals = np.concatenate(normals)
+        self.mesh = pv.PolyData(self.body_points.copy(), faces=np.concatenate(faces).ravel())
+        self.mesh.point_data["rgb"] = np.concatenate(rgb)
+        self.mesh.point_data["Normals"] = self.body_normals.copy()
+        self.mesh.point_data.active_normals_name = "Normals"
+        self.actor = None
+
+    def move(self, poses: dict) -> None:
+        """Put each body's frame at its pose: ``poses`` body -> ``T_world_body`` (4, 4), m."""
+        points = self.mesh.points
+        normals = self.mesh.point_data["Normals"]
+        for name, m in poses.items():
+            sl = self.slices[name]
+            rotation = m[:3, :3]
+            points[sl] = self.body_points[sl] @ rotation.T + m[:3, 3]
+            normals[sl] = self.body_normals[sl] @ rotation.T
+        self.mesh.GetPoints().Modified()
+        self.mesh.GetPointData().GetNormals().Modified()

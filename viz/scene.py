@@ -98,38 +98,54 @@ def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
     return cell
 
 
-def add_reach(plotter, radius: float = 1.0, shell: bool = True, centre=(0.0, 0.0, 0.0), tag: str = "") -> None:
-    """The sphere a unit pointer's tip can reach: latitude/longitude lines every 30°, the equator and the world
-    z axis a little stronger, and (``shell``) its inside faintly shaded (front faces culled, so it never hides the
-    ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). ``centre`` in m; ``tag``
-    tells the actors of several spheres apart."""
+def add_reaches(plotter, radii, centres, shell: bool = True, tag: str = "") -> None:
+    """Spheres of reach, radius ``radii[i]`` (m) around ``centres[i]`` (m): latitude/longitude lines every 30°, the
+    equator and the world z axis a little stronger, and (``shell``) the inside faintly shaded (front faces culled, so
+    it never hides the ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). All the
+    spheres are one actor per kind (grid, equator, axis, shell): each actor costs a software renderer ~0.4 ms a frame
+    however little it covers, and eight pointers' spheres were 24 actors."""
     import pyvista as pv
 
-    c = np.asarray(centre, dtype=np.float64)
-
-    if shell:
-        sphere = pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36)
-        plotter.add_mesh(sphere, color="#e3e9f1", culling="front", ambient=0.55, diffuse=0.45, specular=0.0,
-                         smooth_shading=True, name=f"reach_shell{tag}", pickable=False)
-    lines = []
     phi = np.linspace(0, 2 * np.pi, 121)
+    theta = np.linspace(-np.pi / 2, np.pi / 2, 61)
+    unit_lines = []
     for lat_deg in (-60, -30, 30, 60):
         lat = np.radians(lat_deg)
-        lines.append(radius * np.stack([np.cos(lat) * np.cos(phi), np.cos(lat) * np.sin(phi),
-                                        np.full_like(phi, np.sin(lat))], axis=1))
-    theta = np.linspace(-np.pi / 2, np.pi / 2, 61)
+        unit_lines.append(np.stack([np.cos(lat) * np.cos(phi), np.cos(lat) * np.sin(phi),
+                                    np.full_like(phi, np.sin(lat))], axis=1))
     for lon_deg in range(0, 180, 30):
         lon = np.radians(lon_deg)
         half = np.stack([np.cos(theta) * np.cos(lon), np.cos(theta) * np.sin(lon), np.sin(theta)], axis=1)
-        lines.append(radius * np.vstack([half, -half[::-1] * [1, 1, -1]]))
-    grid = pv.MultipleLines(lines[0] + c)
-    for pts in lines[1:]:
-        grid = grid.merge(pv.MultipleLines(pts + c))
-    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name=f"reach_grid{tag}", pickable=False, lighting=False)
-    equator = pv.MultipleLines(c + radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1))
-    plotter.add_mesh(equator, color="#8d9bb0", line_width=2, name=f"reach_equator{tag}", lighting=False)
-    zaxis = pv.Line(c + (0, 0, -radius * 1.15), c + (0, 0, radius * 1.15))
-    plotter.add_mesh(zaxis, color="#8d9bb0", line_width=1, name=f"world_z{tag}", lighting=False)
+        unit_lines.append(np.vstack([half, -half[::-1] * [1, 1, -1]]))
+    equator = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1)
+    z_axis = np.array([[0.0, 0.0, -1.15], [0.0, 0.0, 1.15]])
+    grids, equators, axes, shells = [], [], [], []
+    for radius, centre in zip(radii, centres):
+        c = np.asarray(centre, dtype=np.float64)
+        grids += [c + radius * line for line in unit_lines]
+        equators.append(c + radius * equator)
+        axes.append(c + radius * z_axis)
+        if shell:
+            shells.append(pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36))
+    if shells:
+        plotter.add_mesh(pv.merge(shells) if len(shells) > 1 else shells[0], color="#e3e9f1", culling="front",
+                         ambient=0.55, diffuse=0.45, specular=0.0, smooth_shading=True, name=f"reach_shell{tag}",
+                         pickable=False)
+    plotter.add_mesh(polylines(grids), color="#b9c4d2", line_width=1, name=f"reach_grid{tag}", pickable=False,
+                     lighting=False)
+    plotter.add_mesh(polylines(equators), color="#8d9bb0", line_width=2, name=f"reach_equator{tag}", lighting=False)
+    plotter.add_mesh(polylines(axes), color="#8d9bb0", line_width=1, name=f"world_z{tag}", lighting=False)
+
+
+def polylines(lines) -> "pyvista.PolyData":
+    """One PolyData of several polylines (each an (n_i, 3) array of points, m)."""
+    import pyvista as pv
+
+    points = np.concatenate(lines)
+    sizes = np.array([len(line) for line in lines])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    cells = np.concatenate([np.concatenate([[n], np.arange(s, s + n)]) for n, s in zip(sizes, starts)])
+    return pv.PolyData(points, lines=cells)
 
 
 def body_frame_meshes(length: float = 1.0):
