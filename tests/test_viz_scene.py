@@ -123,6 +123,16 @@ def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
         sweep = scene.sweeps[f"{s}_tip"]
         v = sweep.recent_vertices()[-2:].astype(float)
         np.testing.assert_allclose(0.5 * (v[0] + v[1]), f.points_m[f"{s}_tip"][-1] + off, atol=1e-5)
+    # both bodies' frames in one mesh (one actor): each tip ball (the black points) sits on its drawn tip
+    frames = view.plotter.actors["rig_frames"].mapper.GetInput()
+    points = np.asarray(frames.GetPoints().GetData())
+    black = np.all(np.asarray(frames.GetPointData().GetArray("rgb")) == 17, axis=1)
+    for s, off in scene.offsets.items():
+        ball = black & (np.arange(len(points)) >= scene.frames.slices[s].start) & \
+            (np.arange(len(points)) < scene.frames.slices[s].stop)
+        assert ball.sum() > 20
+        np.testing.assert_allclose(points[ball].mean(axis=0), f.points_m[f"{s}_tip"][-1] + off, atol=2e-3)
+    assert not any(k.startswith("rig_frame_") for k in view.plotter.actors)
     assert {scene.labels.text(k) for k in scene.labels.actors} == {"ttyUSB0", "ttyUSB1"}
 
 

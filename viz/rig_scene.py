@@ -417,12 +417,16 @@ class _BodyFrames:
         self.mesh.point_data["rgb"] = np.concatenate(rgb)
         self.mesh.point_data["Normals"] = self.body_normals.copy()
         self.mesh.point_data.active_normals_name = "Normals"
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        # numpy views of the mesh's own arrays, taken once (pyvista's accessors wrap them anew on every call)
+        self._points = vtk_to_numpy(self.mesh.GetPoints().GetData())
+        self._normals = vtk_to_numpy(self.mesh.GetPointData().GetNormals())
         self.actor = None
 
     def move(self, poses: dict) -> None:
         """Put each body's frame at its pose: ``poses`` body -> ``T_world_body`` (4, 4), m."""
-        points = self.mesh.points
-        normals = self.mesh.point_data["Normals"]
+        points, normals = self._points, self._normals
         for name, m in poses.items():
             sl = self.slices[name]
             rotation = m[:3, :3]
