@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from imurig.cli.bench._window import NoWindow, private_xvfb, window_env  # noqa: F401 (re-exported)
+from imurig.cli.bench._window import NO_X_CONNECTION, NoWindow, private_xvfb, window_env  # noqa: F401 (re-exported)
 
 
 @pytest.fixture
@@ -57,7 +57,6 @@ def press(display: str, window: str, *keys: str, pause_s: float = 0.6) -> None:
 
 
 #: what VTK prints when it cannot open the X display and falls back to an EGL window (which has no events)
-NO_X_CONNECTION = "bad X server connection"
 
 
 def start_window_child(cmd: list[str], display: str, ready: str | None = None, tries: int = 2, **popen):

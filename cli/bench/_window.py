@@ -16,6 +16,10 @@ import sys
 import time
 
 
+#: what VTK prints when it cannot open the X display (it then falls back to an EGL window, which has no events)
+NO_X_CONNECTION = "bad X server connection"
+
+
 class NoWindow(RuntimeError):
     """No display and no Xvfb: the window figures are skipped (with this text as the note)."""
 
@@ -88,5 +92,15 @@ def run_child(module: str, args: list[str], display_name: str, timeout_s: float 
         lines = proc.stdout.strip().splitlines()
         if proc.returncode == 0 and lines:
             return json.loads(lines[-1])
+    if NO_X_CONNECTION in proc.stderr and not os.environ.get("DISPLAY"):
+        # Seen once in a full run: both tries on the bench's private Xvfb were refused, while the same child ran
+        # clean 7 times out of 7 on fresh servers. One last try on a server of its own.
+        with private_xvfb() as fresh:
+            proc = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
+                                  env=window_env(fresh), timeout=timeout_s)
+        lines = proc.stdout.strip().splitlines()
+        if proc.returncode == 0 and lines:
+            return json.loads(lines[-1])
     tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-    raise RuntimeError(f"{module} {' '.join(args)} exited {proc.returncode}: {tail}")
+    refused = " (the X server refused the connection: VTK fell back to EGL)" if NO_X_CONNECTION in proc.stderr else ""
+    raise RuntimeError(f"{module} {' '.join(args)} exited {proc.returncode}{refused}: {tail}")
