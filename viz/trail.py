@@ -133,6 +133,14 @@ class StreamingSweep:
         self.recent.point_data["Normals"] = self._normals.copy()
         self.recent.point_data.active_normals_name = "Normals"
         self.recent.point_data.active_scalars_name = "rgb"
+        # numpy views of the recent mesh's own VTK arrays, taken once: pyvista's accessors wrap them anew on every
+        # call (~10 % of a frame's step with 8 trails)
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        data = self.recent.GetPointData()
+        self._recent_arrays = [self.recent.GetPoints().GetData(), data.GetArray("Normals"), data.GetArray("value"),
+                               data.GetArray("rgb")]
+        self._recent_views = [vtk_to_numpy(a) for a in self._recent_arrays]
         self.frozen = pv.PolyData()
         self._set_frozen(*self._empty_frozen())
 
@@ -146,10 +154,10 @@ class StreamingSweep:
         if self.recent is None:
             return
         m = self.ring
-        self.recent.points[a * m:] = self._points[a * m:]
-        self.recent.point_data["Normals"][a * m:] = self._normals[a * m:]
-        self.recent.point_data["value"][a * m:] = self._scalars[a * m:]
-        self.recent.point_data["rgb"][a * m:] = self._rgb[a * m:]
+        for view, array, source in zip(self._recent_views, self._recent_arrays,
+                                       (self._points, self._normals, self._scalars, self._rgb)):
+            view[a * m:] = source[a * m:]
+            array.Modified()
 
     def _push_frozen(self) -> None:
         if self.frozen is None:
@@ -317,7 +325,8 @@ class StreamingSweep:
             self._rgb[:k] = self.paint(self._scalars[:k], np.repeat(self._times[:self.n_recent], m))
             self._rgb[k:] = self._rgb[k - 1]
         if self.recent is not None:
-            self.recent.point_data["rgb"][:] = self._rgb
+            self._recent_views[3][:] = self._rgb
+            self._recent_arrays[3].Modified()
             if self.n_frozen:
                 self.frozen.point_data["rgb"][:] = self._frgb[:self.n_frozen * m]
 
