@@ -58,3 +58,24 @@ def test_window_streams_the_replay_and_takes_keys(xvfb):
     assert seen["frames"] > 12                              # ≥ 3 frames/s through a real X window, even when busy
     assert seen["last_samples"] > seen["first_samples"]     # the trail grew while the window ran
     assert seen["paused"] and abs(seen["position"] - seen["paused_at"]) < 1e-9   # space paused the replay
+
+
+def test_a_window_the_x_server_refuses_is_asked_again_then_named(xvfb):
+    """When VTK cannot get its X window it silently gives an EGL one, which has no events (pyvista then fails in
+    the first update). new_plotter asks again a few times and then says which display refused, as one InputError.
+    Forced here by VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow on a display that works."""
+    env = window_env(xvfb)
+    env["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
+    code = ("from imurig.viz.scene import new_plotter\n"
+            "try:\n    new_plotter(False, (320, 240))\n"
+            "except Exception as exc:\n    print(type(exc).__name__, exc.param, exc)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == (f"InputError off_screen the X server at DISPLAY={xvfb} refused the window 4 times "
+                                   "(VTK fell back to an offscreen EGL window); try again, or render off screen")
+    # and the same display gives a real X window when nothing forces EGL
+    code = "from imurig.viz.scene import new_plotter\nprint(new_plotter(False, (320, 240)).ren_win.GetClassName())\n"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=window_env(xvfb),
+                          cwd=ROOT, timeout=120)
+    assert proc.stdout.strip().splitlines()[-1] == "vtkXOpenGLRenderWindow", proc.stderr

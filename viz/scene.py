@@ -4,6 +4,9 @@ Only this module and :mod:`viz.view` import pyvista, lazily. Everything here tak
 """
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 
 from imurig.errors import InputError
@@ -34,6 +37,9 @@ def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
 #: machine without a GPU draws with) 8 samples made the live window's frames 3-10x slower and its latency p99 ~10x;
 #: on a GPU a user can ask for it (``--msaa 4``).
 DEFAULT_MSAA = 0
+#: a window refused by the X server is asked for this many times, this long apart (s)
+WINDOW_TRIES = 4
+WINDOW_RETRY_S = 0.25
 
 
 def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), title: str = "imurig",
@@ -51,6 +57,19 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
     # One headlight: software rendering pays per light per fragment (pyvista's default light kit has five, and
     # made the sphere of reach alone cost 33 ms a frame at 800×600 on llvmpipe; one light: 8 ms).
     plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title, lighting="none")
+    for _ in range(WINDOW_TRIES - 1):
+        if off_screen or "EGL" not in plotter.ren_win.GetClassName():
+            break
+        # The X server answered display_problem() and then refused VTK's connection (seen now and then on a busy
+        # machine under Xvfb): VTK fell back to an EGL window, which has no events. Try again shortly.
+        plotter.close()
+        time.sleep(WINDOW_RETRY_S)
+        plotter = pv.Plotter(off_screen=False, window_size=list(window_size), title=title, lighting="none")
+    if not off_screen and "EGL" in plotter.ren_win.GetClassName():
+        display = os.environ.get("DISPLAY", "")
+        plotter.close()
+        raise InputError(f"the X server at DISPLAY={display} refused the window {WINDOW_TRIES} times (VTK fell back "
+                         "to an offscreen EGL window); try again, or render off screen", param="off_screen")
     plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
     plotter.ren_win.SetMultiSamples(0 if off_screen else int(multi_samples))   # MSAA costs 3-4x in software
     return plotter
