@@ -32,7 +32,7 @@ class ReadLoop:
     def __init__(self, interval_s: float = LOOP_INTERVAL_S, timeout_s: float = LOOP_TIMEOUT_S) -> None:
         self.interval_s = float(interval_s)
         self.timeout_s = float(timeout_s)
-        self.thread_cpu_s = 0.0          # CPU time of the loop's thread (s), updated after every pass
+        self.thread_cpu_s = 0.0          # CPU time of the loop's thread (s), set when it ends
         self.passes = 0
         self._members: dict[int, object] = {}     # descriptor -> source
         self._lock = threading.Lock()             # held while a pass serves the members: remove() waits for it
@@ -103,8 +103,7 @@ class ReadLoop:
                 fds = [*members, self._wake_r]
                 try:
                     ready = set(select.select(fds, [], [], self.timeout_s if members else None)[0])
-                except (OSError, ValueError):
-                    ready = set()          # a descriptor closed meanwhile: its source has left; look again
+                except (OSError, ValueError):      # a descriptor closed meanwhile: its source has left; look again
                     time.sleep(self.interval_s)
                     continue
                 now = time.monotonic()
@@ -122,7 +121,6 @@ class ReadLoop:
                             del self._members[fd]
                             source._loop_returned.set()
                 self.passes += 1
-                self.thread_cpu_s = time.thread_time()
                 pause = self.interval_s - (time.monotonic() - now)
                 if pause > 0 and members:
                     time.sleep(pause)

@@ -562,16 +562,9 @@ class SerialSource:
                         waiting = ser.in_waiting
                         data = ser.read(waiting if waiting > 0 else 1)
                     elif select.select([fd], [], [], self.read_timeout_s)[0]:
-                        # Straight from the (non-blocking) descriptor: everything that is there, in one system
-                        # call. pyserial's read() would select again and ask in_waiting first: three system calls
-                        # and its Python loop, per read, at 1 kHz per sensor.
-                        try:
-                            data = os.read(fd, READ_MAX_BYTES)
-                        except BlockingIOError:      # readable, yet nothing there after all: wait again
+                        data = self._read_fd(fd)
+                        if data is None:             # readable, yet nothing there after all: wait again
                             continue
-                        if not data:
-                            raise serial.SerialException("device reports readiness to read but returned no data "
-                                                         "(device disconnected or multiple access on port?)")
                     else:
                         data = b""
                 except (serial.SerialException, OSError, ValueError) as exc:
@@ -583,11 +576,8 @@ class SerialSource:
                     pause = self.read_interval_s - (time.monotonic() - now)
                     if pause > 0:
                         time.sleep(pause)          # (an Event wait costs more than the wake-up it saves)
-                elif not self._stale and now - self._last_rx_s > self.stale_after_s:
-                    with self._lock:
-                        self._stale = True
-                    self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
-                                f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+                else:
+                    self._check_stale(now)
         except _Fault as fault:
             self._fail(fault)
         except Exception as exc:  # noqa: BLE001 - a bug of the source itself ends the same way, never silently
@@ -609,25 +599,42 @@ class SerialSource:
         finally:
             self.read_loop.remove(self)
 
+    @staticmethod
+    def _read_fd(fd: int) -> bytes | None:
+        """Everything waiting on the (non-blocking) descriptor in one system call: pyserial's read() would select
+        again and ask in_waiting first (three system calls and its Python loop, per read, at 1 kHz per sensor).
+        None when nothing was there after all; an unplugged port reads empty, which raises as pyserial does."""
+        try:
+            data = os.read(fd, READ_MAX_BYTES)
+        except BlockingIOError:
+            return None
+        if not data:
+            import serial
+
+            raise serial.SerialException("device reports readiness to read but returned no data "
+                                         "(device disconnected or multiple access on port?)")
+        return data
+
+    def _check_stale(self, now: float) -> None:
+        """Report the port stale (once) when it has been silent longer than ``stale_after_s``."""
+        if not self._stale and now - self._last_rx_s > self.stale_after_s:
+            with self._lock:
+                self._stale = True
+            self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
+                        f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+
     def _loop_read(self, now: float) -> bool:
         """One read of the ready port, in the loop's thread: what this source's own thread does with a read.
         False hands the port back (lost: this source's thread reconnects; failed: it ends)."""
-        import serial
-
         try:
             try:
-                data = os.read(self._fd, READ_MAX_BYTES)
-            except BlockingIOError:
-                return True
-            except OSError as exc:
+                data = self._read_fd(self._fd)
+            except (OSError, ValueError) as exc:        # pyserial's SerialException is an OSError
                 self._lost(exc)
                 return False
-            if not data:
-                self._lost(serial.SerialException("device reports readiness to read but returned no data "
-                                                  "(device disconnected or multiple access on port?)"))
-                return False
-            self._check_recorder()
-            self._handle(data, now)
+            if data is not None:
+                self._check_recorder()
+                self._handle(data, now)
             return True
         except _Fault as fault:
             self._fail(fault)
@@ -638,13 +645,8 @@ class SerialSource:
         return False
 
     def _loop_idle(self, now: float) -> bool:
-        """A pass of the loop with nothing to read on this port: report it stale once it has been silent too
-        long (as the source's own thread does)."""
-        if not self._stale and now - self._last_rx_s > self.stale_after_s:
-            with self._lock:
-                self._stale = True
-            self._event("stale", now, f"{self.port}: no data for {now - self._last_rx_s:.1f} s "
-                        f"(device stopped sending?)", silent_s=round(now - self._last_rx_s, 3))
+        """A pass of the loop with nothing to read on this port (it may turn stale); True: keep it."""
+        self._check_stale(now)
         return True
 
     def _handle(self, data: bytes, now: float) -> None:
