@@ -56,20 +56,19 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
 
     # One headlight: software rendering pays per light per fragment (pyvista's default light kit has five, and
     # made the sphere of reach alone cost 33 ms a frame at 800×600 on llvmpipe; one light: 8 ms).
-    plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title, lighting="none")
-    for _ in range(WINDOW_TRIES - 1):
+    for attempt in range(1 if off_screen else WINDOW_TRIES):
+        plotter = pv.Plotter(off_screen=off_screen, window_size=list(window_size), title=title, lighting="none")
         if off_screen or "EGL" not in plotter.ren_win.GetClassName():
             break
         # The X server answered display_problem() and then refused VTK's connection (seen now and then on a busy
-        # machine under Xvfb): VTK fell back to an EGL window, which has no events. Try again shortly.
+        # machine under Xvfb): VTK fell back to an EGL window, which has no events. Ask again shortly.
         plotter.close()
-        time.sleep(WINDOW_RETRY_S)
-        plotter = pv.Plotter(off_screen=False, window_size=list(window_size), title=title, lighting="none")
-    if not off_screen and "EGL" in plotter.ren_win.GetClassName():
-        display = os.environ.get("DISPLAY", "")
-        plotter.close()
-        raise InputError(f"the X server at DISPLAY={display} refused the window {WINDOW_TRIES} times (VTK fell back "
-                         "to an offscreen EGL window); try again, or render off screen", param="off_screen")
+        if attempt + 1 < WINDOW_TRIES:
+            time.sleep(WINDOW_RETRY_S)
+    else:
+        raise InputError(f"the X server at DISPLAY={os.environ.get('DISPLAY', '')} refused the window {WINDOW_TRIES} "
+                         "times (VTK fell back to an offscreen EGL window); try again, or render off screen",
+                         param="off_screen")
     plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
     plotter.ren_win.SetMultiSamples(0 if off_screen else int(multi_samples))   # MSAA costs 3-4x in software
     return plotter
@@ -107,9 +106,7 @@ def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
     for u in ticks:
         lines.append([[c[0] + u, c[1] - half, z], [c[0] + u, c[1] + half, z]])
         lines.append([[c[0] - half, c[1] + u, z], [c[0] + half, c[1] + u, z]])
-    pts = np.array(lines, dtype=np.float64).reshape(-1, 3)
-    cells_arr = np.concatenate([[2, 2 * i, 2 * i + 1] for i in range(len(lines))])
-    grid = pv.PolyData(pts, lines=cells_arr)
+    grid = polylines(np.array(lines, dtype=np.float64))
     plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="floor_grid", pickable=False, lighting=False)
     # the root's vertical: where the rig hangs from, down to the floor
     plotter.add_mesh(pv.Line(c + (0, 0, -radius), c + (0, 0, 0.25 * radius)), color="#8d9bb0", line_width=1,
@@ -117,7 +114,7 @@ def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
     return cell
 
 
-def add_reaches(plotter, radii, centres, shell: bool = True, tag: str = "") -> None:
+def add_reaches(plotter, radii, centres, shell: bool = True) -> None:
     """Spheres of reach, radius ``radii[i]`` (m) around ``centres[i]`` (m): latitude/longitude lines every 30°, the
     equator and the world z axis a little stronger, and (``shell``) the inside faintly shaded (front faces culled, so
     it never hides the ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). All the
@@ -148,12 +145,12 @@ def add_reaches(plotter, radii, centres, shell: bool = True, tag: str = "") -> N
             shells.append(pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36))
     if shells:
         plotter.add_mesh(pv.merge(shells) if len(shells) > 1 else shells[0], color="#e3e9f1", culling="front",
-                         ambient=0.55, diffuse=0.45, specular=0.0, smooth_shading=True, name=f"reach_shell{tag}",
+                         ambient=0.55, diffuse=0.45, specular=0.0, smooth_shading=True, name="reach_shell",
                          pickable=False)
-    plotter.add_mesh(polylines(grids), color="#b9c4d2", line_width=1, name=f"reach_grid{tag}", pickable=False,
+    plotter.add_mesh(polylines(grids), color="#b9c4d2", line_width=1, name="reach_grid", pickable=False,
                      lighting=False)
-    plotter.add_mesh(polylines(equators), color="#8d9bb0", line_width=2, name=f"reach_equator{tag}", lighting=False)
-    plotter.add_mesh(polylines(axes), color="#8d9bb0", line_width=1, name=f"world_z{tag}", lighting=False)
+    plotter.add_mesh(polylines(equators), color="#8d9bb0", line_width=2, name="reach_equator", lighting=False)
+    plotter.add_mesh(polylines(axes), color="#8d9bb0", line_width=1, name="world_z", lighting=False)
 
 
 def polylines(lines) -> "pyvista.PolyData":

@@ -92,15 +92,6 @@ def run_child(module: str, args: list[str], display_name: str, timeout_s: float 
         lines = proc.stdout.strip().splitlines()
         if proc.returncode == 0 and lines:
             return json.loads(lines[-1])
-    if NO_X_CONNECTION in proc.stderr and not os.environ.get("DISPLAY"):
-        # Seen once in a full run: both tries on the bench's private Xvfb were refused, while the same child ran
-        # clean 7 times out of 7 on fresh servers. One last try on a server of its own.
-        with private_xvfb() as fresh:
-            proc = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
-                                  env=window_env(fresh), timeout=timeout_s)
-        lines = proc.stdout.strip().splitlines()
-        if proc.returncode == 0 and lines:
-            return json.loads(lines[-1])
     tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
     refused = " (the X server refused the connection: VTK fell back to EGL)" if NO_X_CONNECTION in proc.stderr else ""
     raise RuntimeError(f"{module} {' '.join(args)} exited {proc.returncode}{refused}: {tail}")
