@@ -3,8 +3,12 @@ replay; key presses reach the replay controls."""
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
+
+import numpy as np
+import pytest
 
 from _xvfb_helpers import NO_X_CONNECTION, window_env, xvfb  # noqa: F401 (the fixture)
 from conftest import BUNDLED_LOG, ROOT
@@ -79,3 +83,73 @@ def test_a_window_the_x_server_refuses_is_asked_again_then_named(xvfb):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=window_env(xvfb),
                           cwd=ROOT, timeout=120)
     assert proc.stdout.strip().splitlines()[-1] == "vtkXOpenGLRenderWindow", proc.stderr
+
+
+SHOWN_CHILD = r"""
+import sys, time
+import numpy as np
+from imurig.drivers.replay import ReplayClock
+from imurig.drivers.sources import open_replay
+from imurig.rig.model import default_rig
+from imurig.rig.stream import RigStream
+from imurig.viz.scene import new_plotter
+from imurig.viz.view import RibbonView, ViewOptions
+
+clock = ReplayClock(4.0)
+replay = open_replay(sys.argv[1], clock=clock)
+rig = default_rig(next(iter(replay.channels)))
+stream = RigStream(rig, replay.sources, replay=replay)
+plotter = new_plotter(False, (320, 240))
+plotter.ren_win.SetPosition(0, 0)
+view = RibbonView(plotter, rig, ViewOptions(lean=True), frames=stream.step, playback=stream)
+plotter.show(interactive_update=True, auto_close=False)
+clock.seek(0.0)
+for k in range(3):
+    for _ in range(20):
+        view.step()
+        plotter.update(1, force_redraw=True)
+    time.sleep(0.3)                     # the X server has drawn the last frame's image
+    np.save(f"{sys.argv[2]}/shot{k}.npy", plotter.screenshot(return_img=True))
+    with open(f"{sys.argv[3]}/Xvfb_screen0", "rb") as f, open(f"{sys.argv[2]}/screen{k}.xwd", "wb") as g:
+        g.write(f.read())
+print(plotter.ren_win.GetFrameBlitMode())
+"""
+
+
+def _xwd_rgb(path) -> np.ndarray:
+    """The (h, w, 3) RGB pixels of Xvfb's screen file (XWD, 32 bits a pixel, BGRX in memory)."""
+    data = path.read_bytes()
+    header_size, = struct.unpack(">I", data[:4])
+    width, height = struct.unpack(">II", data[16:24])
+    bytes_per_line, = struct.unpack(">I", data[48:52])
+    colours, = struct.unpack(">I", data[76:80])
+    start = header_size + colours * 12
+    pixels = np.frombuffer(data[start:start + bytes_per_line * height], np.uint8).reshape(height, bytes_per_line)
+    return pixels[:, :width * 4].reshape(height, width, 4)[:, :, 2::-1]
+
+
+def test_the_window_shows_the_frames_vtk_drew(tmp_path):
+    """new_plotter's windows end each frame with a colour blit alone (no depth copy into the window): what the X
+    server shows must be VTK's picture, pixel for pixel, frame after frame of a moving replay."""
+    from imurig.cli.bench._window import NoWindow, private_xvfb
+
+    screens = tmp_path / "fb"
+    screens.mkdir()
+    try:
+        with private_xvfb("640x480x24", framebuffer_dir=str(screens)) as display:
+            proc = subprocess.run([sys.executable, "-c", SHOWN_CHILD, str(BUNDLED_LOG), str(tmp_path), str(screens)],
+                                  capture_output=True, text=True, env=window_env(display), cwd=ROOT, timeout=120)
+    except NoWindow as exc:
+        pytest.skip(str(exc))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "1"           # vtkOpenGLRenderWindow.BlitToCurrent
+    previous = None
+    for k in range(3):
+        shot = np.load(tmp_path / f"shot{k}.npy")
+        shown = _xwd_rgb(tmp_path / f"screen{k}.xwd")[:shot.shape[0], :shot.shape[1]]
+        assert shot.shape == (240, 320, 3)
+        assert np.array_equal(shown, shot), f"frame set {k}: {np.mean(shown != shot):.1%} of the values differ"
+        assert shot.std() > 10                                   # a picture, not a blank window
+        if previous is not None:
+            assert not np.array_equal(shot, previous)            # the trail moved between the checks
+        previous = shot

@@ -71,6 +71,11 @@ def new_plotter(off_screen: bool, window_size: tuple[int, int] = (1024, 768), ti
                          param="off_screen")
     plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
     plotter.ren_win.SetMultiSamples(0 if off_screen else int(multi_samples))   # MSAA costs 3-4x in software
+    if not off_screen:
+        # VTK's default end of frame (BlitToHardware) also draws its depth buffer into the window's with a
+        # full-window shader quad, for GL drawn after VTK's; nothing draws after it here. The colour blit alone
+        # saves ~6 ms of CPU a frame on llvmpipe at 800×600 (of ~23), and the window shows the same pixels.
+        plotter.ren_win.SetFrameBlitModeToBlitToCurrent()
     return plotter
 
 

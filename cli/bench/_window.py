@@ -36,13 +36,15 @@ def display():
 
 
 @contextlib.contextmanager
-def private_xvfb(screen: str = "1280x1024x24"):
+def private_xvfb(screen: str = "1280x1024x24", framebuffer_dir: str | None = None):
     """Yield the display name of a new Xvfb server (``screen``: WIDTHxHEIGHTxDEPTH), stopped on exit. Raises
-    :class:`NoWindow` when Xvfb is not installed or does not start."""
+    :class:`NoWindow` when Xvfb is not installed or does not start. ``framebuffer_dir``: Xvfb keeps its screen
+    there as an XWD file, ``Xvfb_screen0`` (what the X server shows, for checking a window's pixels)."""
     if shutil.which("Xvfb") is None:
         raise NoWindow("no X display and no Xvfb (apt-get install xvfb): the real-window figures are skipped")
     read, write = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", screen, "-nolisten", "tcp"],
+    extra = ["-fbdir", str(framebuffer_dir)] if framebuffer_dir is not None else []
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", screen, "-nolisten", "tcp", *extra],
                             pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(write)
     with os.fdopen(read) as f:
