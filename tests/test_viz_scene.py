@@ -241,3 +241,81 @@ def test_a_closed_path_ribbon_closes_in_a_still(plotters):
     np.testing.assert_allclose(across / np.linalg.norm(across, axis=1, keepdims=True), n_fixed[-n:], atol=1e-5)
     assert np.degrees(np.arccos(np.clip(n_fixed[0] @ n_fixed[-1], -1, 1))) < 0.5      # it joins itself
     assert np.degrees(np.arccos(np.clip(n_open[0] @ n_open[-1], -1, 1))) > 30.0      # it would not
+
+
+def _one_actor_per_mesh(view):
+    """The trails drawn the old way, one plain actor per mesh with the merged actors' look, and the merged actors
+    hidden: a reference picture for them."""
+    import vtk
+
+    merged = view.rig_scene.actors
+    plain = []
+    sweeps = view.rig_scene.all_sweeps()
+    for mesh, like in [(s.frozen, merged[0]) for s in sweeps] + [(s.recent, merged[1]) for s in sweeps]:
+        mapper = vtk.vtkPolyDataMapper()
+        mapper.SetInputData(mesh)
+        m = like.GetMapper()
+        mapper.SetLookupTable(m.GetLookupTable())
+        mapper.SetScalarMode(m.GetScalarMode())
+        mapper.SetColorMode(m.GetColorMode())
+        mapper.SelectColorArray(m.GetArrayName())
+        mapper.SetScalarVisibility(m.GetScalarVisibility())
+        actor = vtk.vtkActor()
+        actor.SetMapper(mapper)
+        actor.SetProperty(like.GetProperty())
+        actor.SetVisibility(False)
+        view.plotter.renderer.AddActor(actor)
+        plain.append(actor)
+    return plain
+
+
+def _picture(view, plain, merged: bool | None) -> np.ndarray:
+    """The view with the merged trails (True), the plain ones (False) or no trail (None)."""
+    for a in view.rig_scene.actors:
+        a.SetVisibility(merged is True)
+    for a in plain:
+        a.SetVisibility(merged is False)
+    view.plotter.ren_win.Render()         # (pyvista's render() does nothing in a plotter never shown)
+    return view.plotter.screenshot(return_img=True).copy()
+
+
+def test_all_trails_are_two_actors_that_draw_what_one_per_mesh_draws(plotters):
+    """Every trail's frozen part is one actor and every recent part another (a composite mapper, a block per
+    trail), not two actors per trail. They must show every change of their meshes: streaming (recent part),
+    freezing (frozen part), a seek back (cleared and redrawn). Each time the picture equals the one drawn with a
+    plain actor per mesh, and it moved since the last check. Fast rotation (BROAD 07), each pointer's ribbon and
+    its parallel-transport path: two trails. The actors' bounds (what the renderer clips the view to) follow."""
+    view, stream = replay_view(plotters((640, 480)), BUNDLED_LOG, lean=True, paths=("frame", "parallel"))
+    trail_actors = [k for k in view.plotter.actors if k.startswith(("trails_", "rig_", "path_"))]
+    assert sorted(trail_actors) == ["rig_frames", "trails_frozen", "trails_recent"]
+    assert all(a.GetMapper().IsA("vtkCompositePolyDataMapper") for a in view.rig_scene.actors)
+    sweeps = view.rig_scene.all_sweeps()
+    plain = _one_actor_per_mesh(view)
+    assert len(sweeps) == 2 and len(plain) == 4
+    previous = None
+    freezes = 0
+    for target in (70.0, 100.0, 130.0, 80.0):
+        stream.seek(target)
+        view.step()
+        view.plotter.ren_win.Render()
+        # the renderer clips the view to the actors' bounds: they follow the trails (checked before any change of
+        # visibility, which would make VTK compute them again anyway)
+        for actor, part in zip(view.rig_scene.actors, ("frozen", "recent")):
+            points = np.vstack([np.asarray(getattr(s, part).points) for s in sweeps])
+            expected = np.ravel([points.min(axis=0), points.max(axis=0)], order="F")
+            np.testing.assert_allclose(actor.GetBounds(), expected, atol=1e-6)
+        merged, reference = _picture(view, plain, True), _picture(view, plain, False)
+        hidden = _picture(view, plain, None)                  # no trail at all
+        trail = np.any(merged != hidden, axis=2)
+        assert trail.mean() > 0.005                           # the trails cover > 0.5 % of the window ...
+        # ... and the two ways draw the same picture: the composite mapper's shader rounds ~2 % of the trail's
+        # pixels one level (of 255) the other way; beyond that, a few edge pixels at most
+        off = np.abs(merged.astype(int) - reference).max(axis=2)
+        assert (off > 0).sum() <= 0.05 * trail.sum()
+        assert (off > 2).sum() <= max(5, 0.001 * trail.sum()), f"at {target} s: {(off > 2).sum()} pixels"
+        if previous is not None:
+            assert not np.array_equal(merged, previous)
+        previous = merged
+        _picture(view, plain, True)                           # as the view draws
+        freezes = max(freezes, max(s.freezes for s in sweeps))
+    assert freezes > 0                                  # the frozen part was written (and shown) on the way

@@ -134,7 +134,8 @@ class RigScene:
         self.sweeps: dict[str, StreamingSweep] = {}
         self.path_sweeps: dict[str, StreamingSweep] = {}
         self.transports: dict[str, StreamingTransport] = {}
-        self.actors = []
+        self.actors = []                         # the trails' actors: frozen parts, recent parts
+        self._trails: _Trails | None = None
         self.point_body: dict[str, tuple[str, np.ndarray]] = {}
         self.point_colours: dict[str, np.ndarray] = {}
         paint = paint or {}
@@ -195,17 +196,11 @@ class RigScene:
                               max_step=DEFAULT_MAX_STEP * r)
 
     def _add_sweep(self, name: str, sweep: StreamingSweep, style: dict, lean: bool) -> None:
-        for i, mesh in enumerate((sweep.frozen, sweep.recent)):
-            a = self.plotter.add_mesh(mesh, name=f"{name}_{i}", **style)
-            # The mesh straight into its mapper: pyvista puts a Python filter (active scalars) between them that runs
-            # on every change of the trail, ~1 ms a frame; the mapper already reads the "rgb" colours. Gouraud
-            # shading with the trail's own normals (the design's frames, not normals VTK would pick).
-            a.mapper.SetInputData(mesh)
-            a.prop.interpolation = "gouraud"
-            a.prop.backface_culling = False
-            if lean:
-                a.prop.lighting = False
-            self.actors.append(a)
+        if self._trails is None:
+            self._trails = _Trails(self.plotter, sweep, style, lean)
+            self.actors.extend(self._trails.actors)
+        else:
+            self._trails.add(sweep)
 
     def _label_texts(self) -> dict[str, str]:
         """key -> text: ``point:NAME`` at each traced point, ``body:NAME`` at each body's joint. A pointer's tip is
@@ -388,6 +383,68 @@ class _Labels:
 
     def text(self, key: str) -> str:
         return self.actors[key].GetInput()
+
+
+class _Trails:
+    """Every trail's frozen part in one actor and every recent part in another (a ``vtkCompositePolyDataMapper``
+    each, one block per trail), where one actor per mesh made 16 for 8 pointers: a software renderer spends
+    ~0.5 ms a frame on each actor however small, and the merged draw of 16 synthetic trails took 33 against
+    47 ms of CPU a frame at 1024×768 (37 against 63 with half of them changing each frame).
+
+    A composite mapper draws its blocks' new data but keeps the bounds it computed (what the renderer clips the
+    view to) until its input, the block set, is modified. So before each render the block set of trails whose
+    meshes changed (``StreamingSweep.recent_changed`` / ``frozen_changed``) is marked modified: the recent one
+    with new samples each frame, the frozen one only at a freeze, trim or repaint."""
+
+    def __init__(self, plotter, first: StreamingSweep, style: dict, lean: bool) -> None:
+        import vtk
+
+        self.sweeps: list[StreamingSweep] = []
+        self.blocks = {"frozen": vtk.vtkMultiBlockDataSet(), "recent": vtk.vtkMultiBlockDataSet()}
+        self.actors = [self._actor(plotter, kind, mesh, style, lean)
+                       for kind, mesh in (("frozen", first.frozen), ("recent", first.recent))]
+        self.add(first)
+        plotter.renderer.AddObserver("StartEvent", self._before_render)
+
+    def _actor(self, plotter, kind: str, mesh, style: dict, lean: bool):
+        import vtk
+
+        a = plotter.add_mesh(mesh, name=f"trails_{kind}", **style)     # pyvista sets the look and colouring ...
+        colouring = a.mapper
+        mapper = vtk.vtkCompositePolyDataMapper()                       # ... drawn by one mapper of every trail
+        mapper.SetInputDataObject(self.blocks[kind])
+        mapper.SetLookupTable(colouring.GetLookupTable())
+        mapper.SetScalarVisibility(colouring.GetScalarVisibility())
+        mapper.SetScalarMode(colouring.GetScalarMode())
+        mapper.SetColorMode(colouring.GetColorMode())
+        mapper.SelectColorArray(colouring.GetArrayName())
+        mapper.SetScalarRange(colouring.GetScalarRange())
+        mapper.SetInterpolateScalarsBeforeMapping(colouring.GetInterpolateScalarsBeforeMapping())
+        a.SetMapper(mapper)
+        # Gouraud shading with the trail's own normals (the design's frames, not normals VTK would pick)
+        a.prop.interpolation = "gouraud"
+        a.prop.backface_culling = False
+        if lean:
+            a.prop.lighting = False
+        return a
+
+    def add(self, sweep: StreamingSweep) -> None:
+        for kind, mesh in (("frozen", sweep.frozen), ("recent", sweep.recent)):
+            blocks = self.blocks[kind]
+            blocks.SetBlock(blocks.GetNumberOfBlocks(), mesh)
+            blocks.Modified()
+        self.sweeps.append(sweep)
+
+    def _before_render(self, *_) -> None:
+        recent = frozen = False
+        for sweep in self.sweeps:
+            recent |= sweep.recent_changed
+            frozen |= sweep.frozen_changed
+            sweep.recent_changed = sweep.frozen_changed = False
+        if recent:
+            self.blocks["recent"].Modified()
+        if frozen:
+            self.blocks["frozen"].Modified()
 
 
 class _BodyFrames:

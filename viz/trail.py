@@ -120,6 +120,8 @@ class StreamingSweep:
         self.freezes = 0
         self.thinnings = 0
         self.recent = self.frozen = None
+        # set when a mesh's data change: whoever draws several trails as one actor (RigScene) tells VTK then
+        self.recent_changed = self.frozen_changed = False
         if meshes:
             self._build_meshes()
 
@@ -158,6 +160,7 @@ class StreamingSweep:
                                        (self._points, self._normals, self._scalars, self._rgb)):
             view[a * m:] = source[a * m:]
             array.Modified()
+        self.recent_changed = True
 
     def _push_frozen(self) -> None:
         if self.frozen is None:
@@ -181,6 +184,7 @@ class StreamingSweep:
         mesh.point_data.active_normals_name = "Normals"
         mesh.point_data.active_scalars_name = "rgb"
         self.frozen.ShallowCopy(mesh)
+        self.frozen_changed = True
 
     # --------------------------------------------------------------- numpy side
     def _ring_normals(self, start: int, stop: int) -> np.ndarray:
@@ -327,8 +331,10 @@ class StreamingSweep:
         if self.recent is not None:
             self._recent_views[3][:] = self._rgb
             self._recent_arrays[3].Modified()
+            self.recent_changed = True
             if self.n_frozen:
                 self.frozen.point_data["rgb"][:] = self._frgb[:self.n_frozen * m]
+                self.frozen_changed = True
 
     def trim_before(self, t_s: float) -> None:
         """Keep a time window: rings whose time is before ``t_s`` are not drawn (recent ones collapse onto the
