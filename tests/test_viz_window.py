@@ -13,8 +13,10 @@ import pytest
 from _xvfb_helpers import NO_X_CONNECTION, window_env, xvfb  # noqa: F401 (the fixture)
 from conftest import BUNDLED_LOG, ROOT
 
-CHILD = r"""
+#: a child's replay window: argv[1] the log, replayed at SPEED × real time, in a SIZE window
+REPLAY_WINDOW = r"""
 import json, sys, time
+import numpy as np
 from imurig.drivers.replay import ReplayClock
 from imurig.drivers.sources import open_replay
 from imurig.rig.model import default_rig
@@ -23,12 +25,16 @@ from imurig.viz.run import bind_replay_keys, run_window
 from imurig.viz.scene import new_plotter
 from imurig.viz.view import RibbonView, ViewOptions
 
-clock = ReplayClock(20.0)
+clock = ReplayClock(SPEED)
 replay = open_replay(sys.argv[1], clock=clock)
 rig = default_rig(next(iter(replay.channels)))
 stream = RigStream(rig, replay.sources, replay=replay)
-plotter = new_plotter(False, (480, 360))
+plotter = new_plotter(False, SIZE)
+plotter.ren_win.SetPosition(0, 0)
 view = RibbonView(plotter, rig, ViewOptions(lean=True), frames=stream.step, playback=stream)
+"""
+
+CHILD = REPLAY_WINDOW.replace("SPEED", "20.0").replace("SIZE", "(480, 360)") + r"""
 bind_replay_keys(view, stream)
 seen = {}
 
@@ -85,23 +91,7 @@ def test_a_window_the_x_server_refuses_is_asked_again_then_named(xvfb):
     assert proc.stdout.strip().splitlines()[-1] == "vtkXOpenGLRenderWindow", proc.stderr
 
 
-SHOWN_CHILD = r"""
-import sys, time
-import numpy as np
-from imurig.drivers.replay import ReplayClock
-from imurig.drivers.sources import open_replay
-from imurig.rig.model import default_rig
-from imurig.rig.stream import RigStream
-from imurig.viz.scene import new_plotter
-from imurig.viz.view import RibbonView, ViewOptions
-
-clock = ReplayClock(4.0)
-replay = open_replay(sys.argv[1], clock=clock)
-rig = default_rig(next(iter(replay.channels)))
-stream = RigStream(rig, replay.sources, replay=replay)
-plotter = new_plotter(False, (320, 240))
-plotter.ren_win.SetPosition(0, 0)
-view = RibbonView(plotter, rig, ViewOptions(lean=True), frames=stream.step, playback=stream)
+SHOWN_CHILD = REPLAY_WINDOW.replace("SPEED", "4.0").replace("SIZE", "(320, 240)") + r"""
 plotter.show(interactive_update=True, auto_close=False)
 clock.seek(0.0)
 for k in range(3):
