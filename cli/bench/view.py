@@ -10,7 +10,8 @@ skeleton drew it), in the same scene.
 
 ``latency_ms`` (offscreen) and ``latency_ms_window`` (the real window loop, in a child process on an X display):
 an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz) written to the
-master of a pty; a ``SerialSource`` reads the slave; the view loop is paced as the live window is
+master of a pty by a process of its own (a device is outside the process that reads it); a ``SerialSource`` reads
+the slave on a ``ReadLoop``; the view loop is paced as the live window is
 (``viz.run.FramePacer``: a frame when data arrive, at most 120/s). For each message the time from its
 ``write()`` to the end of the render of the first frame whose drain held its sample.
 
@@ -21,7 +22,6 @@ from __future__ import annotations
 import json
 import statistics
 import sys
-import threading
 import time
 
 import numpy as np
@@ -188,53 +188,78 @@ def _bundled_messages(n: int) -> list[bytes]:
     return out
 
 
+def _write_messages_process(conn, messages: list[bytes], rate_hz: float) -> None:
+    """Body of the latency device's process: make a raw pty and send its slave's path on ``conn``; at ``"go"``
+    write ``messages[k]`` to the master at ``0.3 + k / rate_hz`` s, noting each write's ``time.monotonic()`` (one
+    clock for every process); stop early at ``"stop"``; send the write times and keep the pty open until
+    ``"close"`` (the reader takes the last bytes)."""
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    conn.send(os.ttyname(slave))
+    conn.recv()                                       # "go"
+    t0 = time.monotonic() + 0.3
+    written: list[float] = []
+    for k, msg in enumerate(messages):
+        when = t0 + k / rate_hz
+        if conn.poll(max(0.0, when - time.monotonic())):
+            break                                     # "stop"
+        written.append(time.monotonic())
+        os.write(master, msg)
+    conn.send(written)
+    while conn.recv() != "close":
+        pass
+    os.close(master)
+    os.close(slave)
+
+
 class _PtyDevice:
-    """The bundled recording's Xbus messages written to a pty's master at ``rate_hz`` by a thread, each write's
-    ``time.monotonic()`` kept in :attr:`written`; the slave is read by a :class:`SerialSource` (``source``)."""
+    """The bundled recording's Xbus messages written to a pty's master at ``rate_hz`` by a process of its own (as a
+    real device is outside the process that reads it: a writer thread here would take the GIL from the reader and
+    the GUI ~200 times a second), each write's ``time.monotonic()`` in :attr:`written` after :meth:`close`; the
+    slave is read by a :class:`SerialSource` (``source``) on a :class:`ReadLoop`, as live reads its ports."""
 
     def __init__(self, duration_s: float, rate_hz: float, tap) -> None:
-        import os
-        import tty
+        import multiprocessing
 
         from imurig.drivers.read_loop import ReadLoop
         from imurig.drivers.serial_source import SerialSource
 
         self.rate_hz = rate_hz
         self.messages = _bundled_messages(int(duration_s * rate_hz) + 10)
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        self.read_loop = ReadLoop()           # as live reads its ports
-        self.source = SerialSource(os.ttyname(self.slave), 115200, "xsens", sensor_id="pty", exclusive=False,
-                                   reconnect=False, tap=tap, read_loop=self.read_loop)
+        self._conn, child = multiprocessing.get_context("spawn").Pipe()
+        self._process = multiprocessing.get_context("spawn").Process(
+            target=_write_messages_process, args=(child, self.messages, rate_hz), daemon=True)
+        self._process.start()
+        deadline = time.monotonic() + 60.0
+        while not self._conn.poll(0.1):
+            if not self._process.is_alive() or time.monotonic() > deadline:
+                self._process.kill()
+                raise RuntimeError(f"the latency bench's device process (exit {self._process.exitcode}) made no pty "
+                                   "within 60 s")
+        port = self._conn.recv()
+        self.read_loop = ReadLoop()
+        self.source = SerialSource(port, 115200, "xsens", sensor_id="pty", exclusive=False, reconnect=False,
+                                   tap=tap, read_loop=self.read_loop)
         self.written: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._feed, daemon=True)
-
-    def _feed(self) -> None:
-        import os
-
-        t0 = time.monotonic() + 0.3
-        for k, msg in enumerate(self.messages):
-            when = t0 + k / self.rate_hz
-            while (now := time.monotonic()) < when:
-                if self._stop.wait(min(when - now, 0.005)):
-                    return
-            self.written.append(time.monotonic())
-            os.write(self.master, msg)
 
     def start(self) -> None:
-        self._thread.start()
+        self._conn.send("go")
 
     def close(self) -> None:
-        import os
-
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
-        self.source.stop()
-        self.read_loop.close()
-        os.close(self.master)
-        os.close(self.slave)
+        try:
+            self._conn.send("stop")
+            self.written = self._conn.recv() if self._conn.poll(10.0) else []
+            self.source.stop()
+            self.read_loop.close()
+            self._conn.send("close")
+        finally:
+            self._process.join(timeout=10.0)
+            if self._process.is_alive():
+                self._process.kill()
+            self._conn.close()
 
 
 def _latencies(written: list[float], shown: list[float], rate_hz: float) -> np.ndarray:
