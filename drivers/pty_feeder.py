@@ -163,6 +163,11 @@ class PtyFeeder:
             os.close(self._slave)
             self._master = self._slave = -1
 
+    @property
+    def plugged(self) -> bool:
+        """True while the device is plugged in (False from :meth:`unplug` to :meth:`replug`)."""
+        return self._plugged.is_set()
+
     def replug(self) -> None:
         """Plug a device in again: a new pty pair, the link pointed at it; writing resumes once a reader opens it."""
         with self._lock:

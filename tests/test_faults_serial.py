@@ -287,6 +287,22 @@ def test_queue_overflow_is_counted_and_flagged():
     assert [s.counter for s in kept] == [s.counter for s in reference_samples([[(0, b"".join(frames))]], "x")][-10:]
 
 
+def _take_pty_node(path: str, timeout_s: float = 5.0) -> tuple[int, int]:
+    """A new pty (master, slave) on the node ``path``: a new pty gets the lowest free pts number, and the old
+    device's number is free only once its last descriptor is closed (the source may still hold it just after the
+    unplug), so ask again until it is."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        master, slave = os.openpty()
+        if os.ttyname(slave) == path:
+            return master, slave
+        os.close(master)
+        os.close(slave)
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{path} was not freed within {timeout_s} s of the unplug")
+        time.sleep(0.02)
+
+
 def test_reconnect_finds_the_device_by_usb_serial_number_on_a_new_path(monkeypatch):
     """A USB adapter comes back as another device node, and its old node now belongs to something else: the source
     follows the USB serial number, not the path. The USB enumeration is the only simulated layer (a pty has no USB
@@ -299,7 +315,8 @@ def test_reconnect_finds_the_device_by_usb_serial_number_on_a_new_path(monkeypat
     def comports(include_links=False):
         ours = list_ports_common.ListPortInfo(feeder.slave_name, skip_link_detection=True)
         ours.vid, ours.pid, ours.serial_number, ours.description = 0x0403, 0x6001, "FT9XK2QA", "FT232R USB UART"
-        return [ours] if os.path.exists(feeder.slave_name) else []
+        # an unplugged adapter is not enumerated, whatever holds its old node meanwhile
+        return [ours] if feeder.plugged and os.path.exists(feeder.slave_name) else []
 
     monkeypatch.setattr(list_ports, "comports", comports)
     src = SerialSource(first_path, 115200, "xsens", sensor_id="imu", **FAST_BACKOFF).start()
@@ -313,7 +330,7 @@ def test_reconnect_finds_the_device_by_usb_serial_number_on_a_new_path(monkeypat
         feeder.unplug()
         assert src.wait_for_event("error", 5.0) is not None
         assert wait_until(lambda: not os.path.exists(first_path) or not src.status.connected)
-        blocker = os.openpty()          # another device takes the old node name (the lowest free pts number)
+        blocker = _take_pty_node(first_path)    # another device takes the old node name
         feeder.replug()
         assert feeder.slave_name != first_path
         reconnect = src.wait_for_event("reconnect", 5.0)
