@@ -229,9 +229,10 @@ class _PtyDevice:
 
         self.rate_hz = rate_hz
         self.messages = _bundled_messages(int(duration_s * rate_hz) + 10)
-        self._conn, child = multiprocessing.get_context("spawn").Pipe()
-        self._process = multiprocessing.get_context("spawn").Process(
-            target=_write_messages_process, args=(child, self.messages, rate_hz), daemon=True)
+        spawn = multiprocessing.get_context("spawn")
+        self._conn, child = spawn.Pipe()
+        self._process = spawn.Process(target=_write_messages_process, args=(child, self.messages, rate_hz),
+                                      daemon=True)
         self._process.start()
         deadline = time.monotonic() + 60.0
         while not self._conn.poll(0.1):
@@ -249,17 +250,24 @@ class _PtyDevice:
         self._conn.send("go")
 
     def close(self) -> None:
+        """Stop writing, take the write times, stop the reader (it has read the last bytes), let the pty go."""
         try:
             self._conn.send("stop")
-            self.written = self._conn.recv() if self._conn.poll(10.0) else []
+            got = self._conn.poll(10.0)
+            if got:
+                self.written = self._conn.recv()
             self.source.stop()
             self.read_loop.close()
-            self._conn.send("close")
+            if got:
+                self._conn.send("close")
         finally:
             self._process.join(timeout=10.0)
             if self._process.is_alive():
                 self._process.kill()
             self._conn.close()
+        if not got:
+            raise RuntimeError(f"the latency bench's device process (exit {self._process.exitcode}) sent no write "
+                               "times within 10 s")
 
 
 def _latencies(written: list[float], shown: list[float], rate_hz: float) -> np.ndarray:
