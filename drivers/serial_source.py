@@ -38,7 +38,6 @@ from imurig.drivers.clockmap import HostClockMap
 from imurig.drivers.decoder import Decoder
 from imurig.drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
-from imurig.drivers.recording import sample_to_json
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
 from imurig.errors import InputError
 
@@ -693,8 +692,7 @@ class SerialSource:
                         sample_t_s=first.t_s, counter=first.counter)
         if self._recording and self.record_samples and not self._record_paused:
             try:
-                for s in samples:
-                    self.recorder.write_sample(self.sensor_id, sample_to_json(s), now)
+                self.recorder.write_decoded_samples(self.sensor_id, samples, now)
             except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
                 self._recorder_raised(exc)
         self.clock_map.update(samples[-1].t_s, now)

@@ -50,7 +50,8 @@ def is_standard_topic(topic: str) -> bool:
 
 
 class MessageSink(Protocol):
-    """Where messages go: a recording, a WebSocket server, a list."""
+    """Where messages go: a recording, a WebSocket server, a list. A sink may also have ``write_messages(topic,
+    datas, log_times_ns, message_encoding, schema)``, several messages of one topic in one call (a recording's)."""
 
     def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str,
                       schema: ChannelSchema | None = None) -> None: ...
@@ -105,10 +106,19 @@ class RigChannels:
             out.append((TF_STATIC_TOPIC, CDR, TF_SCHEMA))
         return out
 
-    def _write(self, topic: str, data: bytes, t_ns: int, schema: ChannelSchema) -> None:
+    def _write_many(self, topic: str, datas: list[bytes], t_ns: list[int], schema: ChannelSchema) -> None:
+        """The messages ``datas`` of ``topic`` at log times ``t_ns`` (ints) to every sink: in one call to a sink that
+        takes several (``write_messages``: one take of a recording's lock, not one per message), else one by one."""
+        if not datas:
+            return
         for sink in self.sinks:
-            sink.write_message(topic, data, t_ns, CDR, schema)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+            write_messages = getattr(sink, "write_messages", None)
+            if write_messages is not None:
+                write_messages(topic, datas, t_ns, CDR, schema)
+            else:
+                for data, t in zip(datas, t_ns):
+                    sink.write_message(topic, data, t, CDR, schema)
+        self.counts[topic] = self.counts.get(topic, 0) + len(datas)
 
     def write_static(self, t_ns: int) -> None:
         """The fixed transforms on ``/tf_static``, once (later calls do nothing)."""
@@ -117,7 +127,7 @@ class RigChannels:
         self._static_written = True
         static = self.frames.static
         data = self._static.encode(t_ns, [t.translation_m for t in static], [t.q_parent_child for t in static])
-        self._write(TF_STATIC_TOPIC, data, t_ns, TF_SCHEMA)
+        self._write_many(TF_STATIC_TOPIC, [data], [t_ns], TF_SCHEMA)
 
     def write_samples(self, sensor: str, t_ns: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None,
                       mag: np.ndarray | None, mag_unit: str, q_ref_sensor: np.ndarray) -> None:
@@ -132,8 +142,8 @@ class RigChannels:
         gyro = np.asarray(gyro_rad_s, dtype=np.float64).tolist()
         q = np.asarray(q_ref_sensor, dtype=np.float64).tolist()
         accel = np.asarray(accel_m_s2, dtype=np.float64).tolist() if accel_m_s2 is not None else [None] * len(times)
-        for t, qk, g, a in zip(times, q, gyro, accel):
-            self._write(topic, imu.encode(t, qk, g, a), t, IMU_SCHEMA)
+        self._write_many(topic, [imu.encode(t, qk, g, a) for t, qk, g, a in zip(times, q, gyro, accel)], times,
+                         IMU_SCHEMA)
         if mag is None:
             return
         unit = self.mag_units.get(sensor, mag_unit)
@@ -147,9 +157,8 @@ class RigChannels:
         encoder, topic = self._mag[sensor], MAG_TOPIC_PREFIX + sensor.strip("/")
         field_t = np.asarray(mag, dtype=np.float64) * scale
         finite = np.all(np.isfinite(field_t), axis=1)
-        for t, f, ok in zip(times, field_t.tolist(), finite.tolist()):
-            if ok:
-                self._write(topic, encoder.encode(t, f), t, MAGNETIC_FIELD_SCHEMA)
+        kept = [(t, f) for t, f, ok in zip(times, field_t.tolist(), finite.tolist()) if ok]
+        self._write_many(topic, [encoder.encode(t, f) for t, f in kept], [t for t, _ in kept], MAGNETIC_FIELD_SCHEMA)
 
     def write_poses(self, q_ref_body: Mapping[str, np.ndarray], t_ns: np.ndarray) -> None:
         """One ``TFMessage`` on ``/tf`` per pose: each sensor-driven body's orientation ``q_ref_body`` (K, 4)
@@ -158,8 +167,9 @@ class RigChannels:
             return
         self.write_static(int(t_ns[0]))
         translations, rotations = moving_transforms(self.rig, self.frames, q_ref_body)
-        for t, tr, rot in zip(t_ns.tolist(), translations.tolist(), rotations.tolist()):
-            self._write(TF_TOPIC, self._tf.encode(t, tr, rot), t, TF_SCHEMA)
+        times = t_ns.tolist()
+        self._write_many(TF_TOPIC, [self._tf.encode(t, tr, rot) for t, tr, rot in
+                                    zip(times, translations.tolist(), rotations.tolist())], times, TF_SCHEMA)
 
 
 class _Tap:

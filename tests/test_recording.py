@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import random
 import struct
@@ -11,13 +12,15 @@ import time
 import tracemalloc
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from _recording_helpers import (FILE_FAILURES, ONE_MESSAGE_INDEX, PORT, bundled_chunks, check_indexed,
                                 check_json_schema, fail_file, write_with_sizes)
 from conftest import BUNDLED_LOG
 from imurig.drivers.protocols import make_decoder
 from imurig.drivers.recording import (EVENT_SCHEMA, MCAP_MAGIC, SAMPLE_SCHEMA, RecordingWriter, is_mcap, read_recording,
-                               read_recording_bytes, sample_from_json, sample_to_json, session_metadata)
+                               read_recording_bytes, sample_from_json, sample_json_bytes, sample_to_json,
+                               session_metadata)
 from imurig.errors import InputError
 
 
@@ -369,6 +372,59 @@ def test_nan_in_a_sample_is_written_as_json_null(tmp_path):
     check_json_schema(obj, SAMPLE_SCHEMA)
     back = sample_from_json("imu", obj)
     assert back.gyro_rad_s[0] == 0.1 and math.isnan(back.gyro_rad_s[1]) and math.isnan(back.gyro_rad_s[2])
+
+
+_FLOATS = st.floats(allow_nan=True, allow_infinity=True) | st.integers(-3, 3) | st.sampled_from([0.0, -0.0, 1e-300])
+
+
+def _vectors(n):
+    return st.none() | st.tuples(*[_FLOATS] * n)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(t_s=_FLOATS, gyro=_vectors(3), accel=_vectors(3), mag=_vectors(3), unit=st.sampled_from(["", "uT", "é\"x"]),
+       quat=_vectors(4), delta_q=_vectors(4), delta_theta=_vectors(3), delta_t=st.none() | _FLOATS,
+       counter=st.none() | st.integers(-1, 1 << 40), flags=st.integers(0, 255))
+def test_a_samples_message_is_the_text_json_writes(t_s, gyro, accel, mag, unit, quat, delta_q, delta_theta, delta_t,
+                                                    counter, flags):
+    """The fast text of a sample (what the live readers record) is byte for byte what Python's json module writes
+    for its JSON object, non-finite values as null: for every field present or not, ints where floats go too."""
+    from imurig.drivers.sample import Sample
+
+    s = Sample("imu", t_s, gyro_rad_s=gyro, accel_m_s2=accel, mag=mag, mag_unit=unit if mag is not None else "",
+               quat_wxyz=quat, delta_q_wxyz=delta_q, delta_theta_rad=delta_theta, delta_t_s=delta_t, counter=counter,
+               flags=flags)
+
+    def null(v):
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    obj = {k: [null(x) for x in v] if isinstance(v, list) else null(v) for k, v in sample_to_json(s).items()}
+    assert sample_json_bytes(s) == json.dumps(obj, allow_nan=False).encode()
+
+
+def test_a_reads_samples_written_at_once_are_what_one_call_each_writes(tmp_path):
+    """write_decoded_samples (one lock for a read's samples) and write_sample per sample make the same messages:
+    real samples (the bundled log decoded), the same payload bytes, log times (from the first) and order, read back
+    by the official mcap reader."""
+    from mcap.reader import make_reader
+
+    decoder = make_decoder("xsens", sensor_id="imu")
+    reads = [(t, decoder.feed(data, t)) for t, data in bundled_chunks()[:300]]
+    assert sum(len(samples) for _, samples in reads) > 250
+    paths = tmp_path / "batch.mcap", tmp_path / "each.mcap"
+    with RecordingWriter(paths[0]) as batch, RecordingWriter(paths[1]) as each:
+        for t, samples in reads:
+            batch.write_decoded_samples("imu", samples, 1000.0 + t)
+            for sample in samples:
+                each.write_sample("imu", sample_to_json(sample), 1000.0 + t)
+    messages = []
+    for path in paths:
+        with open(path, "rb") as f:
+            read = [(ch.topic, m.log_time, m.sequence, m.data)
+                    for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+        # log times from each file's first message: each writer has its own wall-clock offset
+        messages.append([(topic, t - read[0][1], seq, data) for topic, t, seq, data in read])
+    assert messages[0] == messages[1] and len(messages[0]) == sum(len(samples) for _, samples in reads)
 
 
 def test_unreadable_rig_file_names_it(tmp_path):

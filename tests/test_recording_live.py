@@ -136,7 +136,7 @@ def test_a_failed_recording_stops_with_one_event_while_the_samples_keep_coming(t
         if how == "recorder raises":
             def broken(*args, **kwargs):
                 raise RuntimeError("recorder bug")
-            monkeypatch.setattr(writer, "write_sample", broken)
+            monkeypatch.setattr(writer, "write_decoded_samples", broken)
         else:
             fail_file(writer, how)
         stopped = src.wait_for_event("recording_stopped", 5.0)

@@ -114,14 +114,14 @@ class _TimedRecorder:
     def __init__(self, writer) -> None:
         self.writer = writer
         self.write_raw = _Stage(writer.write_raw)
-        self.write_sample = _Stage(writer.write_sample)
+        self.write_decoded_samples = _Stage(writer.write_decoded_samples)
 
     def __getattr__(self, name):
         return getattr(self.writer, name)
 
     @property
     def cpu_s(self) -> float:
-        return self.write_raw.cpu_s + self.write_sample.cpu_s
+        return self.write_raw.cpu_s + self.write_decoded_samples.cpu_s
 
 
 def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool = False,
