@@ -8,9 +8,11 @@ Per load (N sensors) one run in a child process with a real X window (the user's
   acceleration: 47-byte frames, BROAD trial 07's motion), one pty each, written every 1 ms;
 - :class:`~imurig.drivers.serial_source.SerialSource` per pty at 921600 baud (a pty does not pace bytes, so the line
   rate is virtual; 921600 baud carries 92 kB/s, twice a 1 kHz stream's 47 kB/s), every source recording into one
-  MCAP file (raw reads and a JSON copy of every sample, as ``imurig live -o`` does);
-- :class:`~imurig.rig.stream.RigStream` (gyro estimator, causal4, online bias: the live defaults) over a rig of N
-  pointers, each device clock on the host clock;
+  MCAP file (raw reads and a JSON copy of every sample);
+- the stream as ``imurig live`` builds it when it records (its default; :func:`imurig.cli.commands.live.live_stream`):
+  a :class:`~imurig.rig.stream.RigStream` (gyro estimator, causal4, online bias: the live defaults) over a rig of N
+  pointers, each device clock on the host clock, writing the standard channels of what it poses into the same file
+  (``/imu/<sensor>`` per sample, ``/tf`` per pose: :class:`~imurig.rig.channels.StreamRecorder`);
 - :class:`~imurig.viz.view.RibbonView` in a real window driven by :func:`imurig.viz.run.run_window`, paced by a
   :class:`~imurig.viz.run.FramePacer` capped at 60 frames/s (a frame as soon as data arrive, at most 60 a second).
 
@@ -133,7 +135,8 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.model import default_rig, pointers_rig
-    from imurig.rig.stream import RigStream, StreamParams
+    from imurig.rig.stream import StreamParams
+    from imurig.cli.commands.live import live_stream
     from imurig.viz.run import FramePacer, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView, ViewOptions
@@ -158,8 +161,8 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
                    for i, p in enumerate(paths)}
         counted = {s: _Counted(src) for s, src in sources.items()}
         rig = default_rig("s0") if n_sensors == 1 else pointers_rig(list(sources))
-        stream = RigStream(rig, counted, StreamParams())
-        stream_stage = _Stage(stream.step)
+        _, frames_of, _ = live_stream(rig, counted, StreamParams(), writer)    # with the standard channels
+        stream_stage = _Stage(frames_of)
         plotter = new_plotter(False, WINDOW, f"imurig bench: {n_sensors} sensors")
         if multi_samples is not None:
             plotter.ren_win.SetMultiSamples(multi_samples)
@@ -241,7 +244,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     draw_s = draw_stage.cpu_s - stream_stage.cpu_s
     render_s = render_stage.cpu_s
     per = 1e6 / max(received, 1)                  # s of CPU -> µs per sample
-    stages = {"reader_threads": readers * per, "stream (bias, estimator, posing)": stream_s * per,
+    stages = {"reader_threads": readers * per, "stream (bias, estimator, posing, standard channels)": stream_s * per,
               "draw (trail, bodies, HUD)": draw_s * per, "render + events (GUI thread)": render_s * per,
               "GUI thread other (loop, pacing, bench counting)": (main_cpu - stream_s - draw_s - render_s) * per,
               "other threads (software renderer, recorder timer)": (cpu - main_cpu - readers) * per}
@@ -285,10 +288,11 @@ def run(quick: bool = False) -> dict:
 
     seconds = 3.0 if quick else 8.0
     loads = (1, 2) if quick else LOADS
-    out: dict = {"pipeline_scope": "pty -> decode -> record (MCAP) -> bias + causal4 -> rig "
-                                   f"posing -> ribbon view (--lean, {WINDOW[0]}x{WINDOW[1]}) in the real "
-                                   f"window loop at <= {MAX_FPS:.0f} fps; {BAUD}-baud lines (virtual: ptys do not "
-                                   "pace bytes); the feeder (the devices) runs on the same 2 cores",
+    out: dict = {"pipeline_scope": "pty -> decode -> record (MCAP: raw reads, JSON samples) -> bias + causal4 -> "
+                                   "rig posing -> standard channels (MCAP: /imu per sample, /tf per pose) -> ribbon "
+                                   f"view (--lean, {WINDOW[0]}x{WINDOW[1]}) in the real window loop at <= "
+                                   f"{MAX_FPS:.0f} fps; {BAUD}-baud lines (virtual: ptys do not pace bytes); the "
+                                   "feeder (the devices) runs on the same 2 cores",
                  "pipeline_seconds_per_run": seconds}
     try:
         with display() as name:

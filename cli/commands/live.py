@@ -112,7 +112,6 @@ def _run(args, stops: StopSignals) -> int:
                 server.close()
             raise
     from imurig.rig.model import default_rig, pointers_rig
-    from imurig.rig.stream import RigStream
     from imurig.cli.commands.replay import view_options
     from imurig.viz.run import FramePacer, bind_live_keys, run_window
     from imurig.viz.scene import new_plotter
@@ -130,23 +129,9 @@ def _run(args, stops: StopSignals) -> int:
         rig = default_rig(next(iter(sources))) if len(sources) == 1 else pointers_rig(list(sources))
     elif len(rig.sensors) == 1:
         sources = {rig.sensors[0]: next(iter(sources.values()))}
-    recorder = None
-    sinks = [sink for sink in (writer, server) if sink is not None]
-    if sinks:                        # the standard channels of what the stream poses, recorded and served
-        import time as _time
-
-        from imurig.rig.channels import RigChannels, StreamRecorder
-
-        offset_ns = writer.clock_offset_ns if writer is not None else _time.time_ns() - _time.monotonic_ns()
-        channels = RigChannels(rig, sinks)
-        recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
-        stream, frames = recorder.stream, recorder.step
-        if server is not None:       # every channel made before a client can know the address (serve.declare)
-            server.declare(channels.topics())
-            _announce(server)
-    else:
-        stream = RigStream(rig, sources, params)
-        frames = stream.step
+    stream, frames, recorder = live_stream(rig, sources, params, writer, server)
+    if server is not None:
+        _announce(server)
     stopped_by = "closed"
     plotter = None
     started = []
@@ -205,6 +190,28 @@ def _run(args, stops: StopSignals) -> int:
         print(f"imurig live: {out}: " + (f"recording stopped early ({failed})" if failed else
                                           f"recording closed ({stopped_by})"), file=sys.stderr)
     return stops.exit_status or 0
+
+
+def live_stream(rig, sources: dict, params, writer=None, server=None):
+    """What ``imurig live`` poses the sources with: ``(stream, frames, recorder)``. With a recording ``writer``
+    or a ``server``, a :class:`~imurig.rig.channels.StreamRecorder` whose every frame also writes the standard
+    channels of what it posed (``frames`` is its ``step``; ``recorder`` it, to close at the end); with neither,
+    a plain :class:`~imurig.rig.stream.RigStream` (``recorder`` None). The capacity bench builds its stream here
+    too, so that it measures what live runs."""
+    from imurig.rig.stream import RigStream
+
+    sinks = [sink for sink in (writer, server) if sink is not None]
+    if not sinks:
+        stream = RigStream(rig, sources, params)
+        return stream, stream.step, None
+    from imurig.rig.channels import RigChannels, StreamRecorder
+
+    offset_ns = writer.clock_offset_ns if writer is not None else time.time_ns() - time.monotonic_ns()
+    channels = RigChannels(rig, sinks)
+    recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
+    if server is not None:           # every channel made before a client can know the address (serve.declare)
+        server.declare(channels.topics())
+    return recorder.stream, recorder.step, recorder
 
 
 def _start_server(address: str):
