@@ -25,6 +25,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from itertools import islice
 from typing import Callable, Mapping, Protocol, Sequence
 
 import numpy as np
@@ -133,15 +134,17 @@ class RigChannels:
                       mag: np.ndarray | None, mag_unit: str, q_ref_sensor: np.ndarray) -> None:
         """One ``Imu`` message per sample of ``sensor`` (and a ``MagneticField`` where there is a field in a unit
         of tesla): stamps ``t_ns`` (N,) int, gyro (N, 3) rad/s, accel (N, 3) m/s² or None, mag (N, 3) in
-        ``mag_unit`` or None, the estimate ``q_ref_sensor`` (N, 4), NaN rows where there is none."""
+        ``mag_unit`` or None, the estimate ``q_ref_sensor`` (N, 4), NaN rows where there is none. Each of gyro,
+        accel and mag may also be a list of N rows (tuples, as samples hold them; None for a sample without
+        accel or mag), which the live stream passes without making arrays of them."""
         if not len(t_ns):
             return
         self.write_static(int(t_ns[0]))
         imu, topic = self._imu[sensor], IMU_TOPIC_PREFIX + sensor.strip("/")
         times = [int(t) for t in t_ns]
-        gyro = np.asarray(gyro_rad_s, dtype=np.float64).tolist()
+        gyro = _rows(gyro_rad_s)
         q = np.asarray(q_ref_sensor, dtype=np.float64).tolist()
-        accel = np.asarray(accel_m_s2, dtype=np.float64).tolist() if accel_m_s2 is not None else [None] * len(times)
+        accel = _rows(accel_m_s2) if accel_m_s2 is not None else [None] * len(times)
         self._write_many(topic, [imu.encode(t, qk, g, a) for t, qk, g, a in zip(times, q, gyro, accel)], times,
                          IMU_SCHEMA)
         if mag is None:
@@ -155,6 +158,8 @@ class RigChannels:
                                   f"tesla: no {MAG_TOPIC_PREFIX}{sensor} channel (the field stays in the samples)")
             return
         encoder, topic = self._mag[sensor], MAG_TOPIC_PREFIX + sensor.strip("/")
+        if not isinstance(mag, np.ndarray):
+            mag = [_NAN3 if m is None else m for m in mag]
         field_t = np.asarray(mag, dtype=np.float64) * scale
         finite = np.all(np.isfinite(field_t), axis=1)
         kept = [(t, f) for t, f, ok in zip(times, field_t.tolist(), finite.tolist()) if ok]
@@ -194,6 +199,12 @@ def _identity(t):
 
 
 _NO_ESTIMATE = (math.nan,) * 4
+_NAN3 = (math.nan,) * 3
+
+
+def _rows(values) -> list:
+    """Rows of (N, k) values as Python lists for struct: an array's ``tolist`` (float64), a list as it is."""
+    return np.asarray(values, dtype=np.float64).tolist() if isinstance(values, np.ndarray) else values
 
 
 class StreamRecorder:
@@ -268,12 +279,10 @@ class StreamRecorder:
         n = len(samples)
         accel = [s.accel_m_s2 for s in samples]
         mag = [s.mag for s in samples]
-        nan3 = (math.nan,) * 3
         self.channels.write_samples(
-            sensor, self._monotonic(sensor, t_ns), np.array([s.gyro_rad_s for s in samples]),
-            None if all(a is None for a in accel) else np.array([nan3 if a is None else a for a in accel]),
-            None if all(m is None for m in mag) else np.array([nan3 if m is None else m for m in mag]),
-            next((s.mag_unit for s in samples if s.mag is not None), ""), np.array(estimates).reshape(n, 4))
+            sensor, self._monotonic(sensor, t_ns), [s.gyro_rad_s for s in samples],
+            None if all(a is None for a in accel) else accel, None if all(m is None for m in mag) else mag,
+            next((s.mag_unit for s in samples if s.mag is not None), ""), np.asarray(estimates).reshape(n, 4))
 
     def close(self) -> None:
         """Write the samples still waiting for an orientation, without one."""
@@ -288,6 +297,13 @@ class StreamRecorder:
 def _matched(pending: deque, times: list[float], q: np.ndarray) -> tuple[list[Sample], list]:
     """The pending samples up to the last of ``times`` (the stream's kept rows, in order), each with its row's
     orientation; a sample between them was dropped by the stream (repeated, out of order, not finite): none."""
+    k = len(times)
+    if len(pending) >= k:                   # the usual frame: the stream kept every sample, in order
+        head = list(islice(pending, k))
+        if [s.t_s for s in head] == times:
+            for _ in range(k):
+                pending.popleft()
+            return head, q[:k]
     samples, estimates = [], []
     j = 0
     while j < len(times) and pending:

@@ -201,3 +201,25 @@ def test_magnetometer_in_tesla_only_where_the_unit_has_a_value_in_tesla():
     assert (f.x, f.y, f.z) == pytest.approx((20e-6, -5e-6, 40e-6), rel=1e-15)
     assert len(writer.notes) == 1 and "sensor b" in writer.notes[0] and "'au'" in writer.notes[0]
     assert writer.counts["/imu/a"] == 3
+
+
+def test_samples_given_as_rows_make_the_messages_arrays_make():
+    """The live stream hands RigChannels.write_samples the samples' own tuples (None where a sample has no accel or
+    field); the messages are byte for byte those of the same values as arrays with NaN rows."""
+    rig = pointers_rig(["a"])
+    rng = np.random.default_rng(7)
+    n = 6
+    gyro, accel, mag, q = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * 40, \
+        rng.normal(size=(n, 4))
+    accel[2] = np.nan
+    mag[4] = np.nan
+    q[1] = np.nan
+    t = np.arange(n) + T_NS
+    as_arrays, as_rows = MessageList(), MessageList()
+    RigChannels(rig, [as_arrays]).write_samples("a", t, gyro, accel, mag, "uT", q)
+    RigChannels(rig, [as_rows]).write_samples(
+        "a", t, [tuple(g) for g in gyro.tolist()], [None if i == 2 else tuple(a) for i, a in enumerate(accel.tolist())],
+        [None if i == 4 else tuple(m) for i, m in enumerate(mag.tolist())], "uT", q)
+    assert as_rows.messages == as_arrays.messages
+    topics = [m[1] for m in as_rows.messages]
+    assert topics.count("/imu/a") == n and topics.count("/mag/a") == n - 1
