@@ -192,8 +192,9 @@ def view_section(r: dict) -> list[str]:
             lines.append(f"| {label} | {lat['median_runs']['median']:.1f} | {runs['median']:.1f} | "
                          f"{runs['min']:.1f}–{runs['max']:.1f} | {lat['frame_hz']:.0f} |")
     if lines:
-        out += ["Latency from a byte written to a pty to the frame that shows it (one 100 Hz Xsens stream, `--lean` "
-                "scene, 800×600, median over runs of 4 s; goal: p99 < 21.7 ms in every run):", "",
+        out += ["Latency from a byte written to a pty to the frame that shows it (one 100 Hz Xsens stream read, "
+                "recorded and posed as `imurig live` does by default, `--lean` scene, 800×600, median over runs of "
+                "4 s; goal: p99 < 21.7 ms in every run):", "",
                 "| where | median ms | p99 ms | p99 of each run | fps |", "|---|---|---|---|---|", *lines, ""]
     if r.get("latency_ms_window_note"):
         out += [r["latency_ms_window_note"], ""]

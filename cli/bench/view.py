@@ -11,7 +11,9 @@ skeleton drew it), in the same scene.
 ``latency_ms`` (offscreen) and ``latency_ms_window`` (the real window loop, in a child process on an X display):
 an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz) written to the
 master of a pty by a process of its own (a device is outside the process that reads it); a ``SerialSource`` reads
-the slave on a ``ReadLoop``; the view loop is paced as the live window is
+the slave on a ``ReadLoop`` and records it, and the stream and view are those ``imurig live`` opens when it records,
+its default (raw reads, JSON samples and the standard channels into a temporary MCAP file; bias auto; ``--lean``);
+the view loop is paced as the live window is
 (``viz.run.FramePacer``: a frame when data arrive, at most 120/s). For each message the time from its
 ``write()`` to the end of the render of the first frame whose drain held its sample.
 
@@ -33,7 +35,6 @@ MAX_FPS = 120.0         # latency: the live loop's frame cap (viz.run.FramePacer
 WINDOW = (800, 600)
 WARMUP_S = 0.5          # latency: the first messages are not counted (the reader and the loop settle)
 LATENCY_RUNS = 5        # latency: a shared machine stalls now and then; the p99 of one 4 s run is its 4th worst
-LOG_RATE_HZ = 285.714   # the bundled recording's sample rate (BROAD), the stream's nominal rate in the latency runs
 
 
 def _timing(values_s: list[float], cpu_s: list[float] | None = None) -> dict:
@@ -77,18 +78,34 @@ def _samples(t, gyro, sensor_id="bench"):
     return [Sample(sensor_id, float(ti), gyro_rad_s=tuple(map(float, wi))) for ti, wi in zip(t, gyro)]
 
 
-def _bench_view(plotter, source, title: str, lean: bool, sensor_id: str = "bench", rate_hz: float = RATE_HZ):
-    """The real view of a one-sensor pointer fed by the rig stream from ``source`` (the live pipeline: bias none,
-    causal4 at the input's rate ``rate_hz``)."""
+def _bench_view(plotter, source, title: str, lean: bool):
+    """The real view of a one-sensor pointer fed by the rig stream from ``source`` (bias none, causal4 at the
+    synthetic input's rate :data:`RATE_HZ`): the trail-length runs."""
     from imurig.rig.bias import BiasSpec
     from imurig.rig.model import default_rig
     from imurig.rig.stream import RigStream, SensorSetup, StreamParams
     from imurig.viz.view import RibbonView, ViewOptions
 
+    sensor_id = "bench"
     rig = default_rig(sensor_id)
     stream = RigStream(rig, {sensor_id: source}, StreamParams(bias=BiasSpec("none")),
-                       {sensor_id: SensorSetup(rate_hz=rate_hz)})
+                       {sensor_id: SensorSetup(rate_hz=RATE_HZ)})
     return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean), frames=stream.step)
+
+
+def _live_view(plotter, device: "_PtyDevice", title: str):
+    """The view ``imurig live`` opens on one port (``--lean``), fed by the stream live builds when it records, its
+    default (:func:`imurig.cli.commands.live.live_stream`: bias auto, the rate learned from the first samples, the
+    standard channels written into the device's recording)."""
+    from imurig.cli.commands.live import live_stream
+    from imurig.rig.model import default_rig
+    from imurig.rig.stream import StreamParams
+    from imurig.viz.view import RibbonView, ViewOptions
+
+    sensor_id = device.source.sensor_id
+    rig = default_rig(sensor_id)
+    _, frames, _ = live_stream(rig, {sensor_id: device.source}, StreamParams(), device.writer)
+    return RibbonView(plotter, rig, ViewOptions(title=title, lean=True), frames=frames)
 
 
 def _prefill(view, n: int) -> float:
@@ -219,12 +236,17 @@ class _PtyDevice:
     """The bundled recording's Xbus messages written to a pty's master at ``rate_hz`` by a process of its own (as a
     real device is outside the process that reads it: a writer thread here would take the GIL from the reader and
     the GUI ~200 times a second), each write's ``time.monotonic()`` in :attr:`written` after :meth:`close`; the
-    slave is read by a :class:`SerialSource` (``source``) on a :class:`ReadLoop`, as live reads its ports."""
+    slave is read by a :class:`SerialSource` (``source``) on a :class:`ReadLoop`, as live reads its ports, and
+    recorded into a temporary MCAP file as live records by default (:attr:`writer`: raw reads, JSON samples; the
+    view's stream adds the standard channels, :func:`_live_view`)."""
 
     def __init__(self, duration_s: float, rate_hz: float, tap) -> None:
         import multiprocessing
+        import tempfile
+        from pathlib import Path
 
         from imurig.drivers.read_loop import ReadLoop
+        from imurig.drivers.recording import RecordingWriter
         from imurig.drivers.serial_source import SerialSource
 
         self.rate_hz = rate_hz
@@ -242,8 +264,10 @@ class _PtyDevice:
                                    "within 60 s")
         port = self._conn.recv()
         self.read_loop = ReadLoop()
+        self._folder = tempfile.TemporaryDirectory(prefix="imurig-latency-")
+        self.writer = RecordingWriter(Path(self._folder.name) / "latency.mcap", metadata={"protocol": "xsens"})
         self.source = SerialSource(port, 115200, "xsens", sensor_id="pty", exclusive=False, reconnect=False,
-                                   tap=tap, read_loop=self.read_loop)
+                                   recorder=self.writer, tap=tap, read_loop=self.read_loop)
         self.written: list[float] = []
 
     def start(self) -> None:
@@ -265,6 +289,8 @@ class _PtyDevice:
             if self._process.is_alive():
                 self._process.kill()
             self._conn.close()
+            self.writer.close()
+            self._folder.cleanup()
         if not got:
             raise RuntimeError(f"the latency bench's device process (exit {self._process.exitcode}) sent no write "
                                "times within 10 s")
@@ -292,7 +318,7 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
     device = _PtyDevice(duration_s, rate_hz, pacer.notify)
     device.source.start()
     plotter = new_plotter(True, WINDOW)
-    view = _bench_view(plotter, device.source, "latency", True, sensor_id="pty", rate_hz=LOG_RATE_HZ)
+    view = _live_view(plotter, device, "latency")
     rw = plotter.render_window
     for _ in range(3):                # compile the shaders before the first byte
         view.image()
@@ -332,7 +358,7 @@ def latency_ms_window(duration_s: float = 3.0, rate_hz: float = 100.0, multi_sam
     if multi_samples is not None:
         plotter.ren_win.SetMultiSamples(multi_samples)
     msaa = int(plotter.ren_win.GetMultiSamples())
-    view = _bench_view(plotter, device.source, "latency", True, sensor_id="pty", rate_hz=LOG_RATE_HZ)
+    view = _live_view(plotter, device, "latency")
     drawn = [0]
     shown: list[float] = []
     step = view.step
