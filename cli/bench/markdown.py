@@ -209,11 +209,12 @@ def pipeline_section(r: dict) -> list[str]:
                 f"The whole live pipeline ({r['pipeline_scope']}) kept **{at_least}{r['sensors_1khz_no_loss']}** "
                 "sensors at 1 kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over "
                 "100 ms):", "",
-                "| sensors | no loss | fps | frame interval p99 ms | newest sample → screen ms | CPU µs per "
+                "| sensors | passes | no loss | fps | frame interval p99 ms | newest sample → screen ms | CPU µs per "
                 "sample | CPU % of a core per sensor |",
-                "|---|---|---|---|---|---|---|"]
-        for n, f in r["pipeline_loads"].items():
-            out.append(f"| {n} | {'yes' if f['no_loss'] else 'no'} | {f['fps_median']:.0f} | "
+                "|---|---|---|---|---|---|---|---|"]
+        for n, f in r["pipeline_loads"].items():      # fps to 0.1: 29.6 fails the 30 a pass needs
+            out.append(f"| {n} | {'yes' if f['ok'] else 'no'} | {'yes' if f['no_loss'] else 'no'} | "
+                       f"{f['fps_median']:.1f} | "
                        f"{f['frame_interval_ms']['p99']:.0f} | {f['newest_sample_to_frame_ms']['median']:.0f} | "
                        f"{f['cpu_us_per_sample']:.0f} | {f['process_cpu_pct'] / f['sensors']:.0f} |")
         d = r.get("pipeline_default_view_1_sensor")
