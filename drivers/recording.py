@@ -645,7 +645,7 @@ class RecordingWriter:
 
     def write_decoded(self, sample: Sample, rx_time_s: float) -> None:
         """Record a decoded :class:`Sample` on ``/samples/<sample.sensor_id>`` (a convenience copy)."""
-        self.write_sample(sample.sensor_id, sample_to_json(sample), rx_time_s)
+        self.write_decoded_samples(sample.sensor_id, [sample], rx_time_s)
 
     def _add(self, topic: str, encoding: str, schema_id: int, log_time_ns: int, data: bytes) -> None:
         self._add_many(topic, encoding, schema_id, (log_time_ns,), (data,))
