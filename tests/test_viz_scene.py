@@ -110,12 +110,21 @@ def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
     assert scene.pointers and not scene.pointer and view.options.colour == "point"
     a, b = (scene.offsets[s] for s in ("ttyUSB0", "ttyUSB1"))
     assert np.linalg.norm(a - b) == pytest.approx(2.6)
-    # both spheres in one grid actor (one draw, not one per pointer): every line point on one of the two spheres
+    # both spheres' lines in one actor (one draw, not one per pointer or per kind): every point of it on one of
+    # the two spheres or on its vertical axis (the world z line, ±1.15 radius), the same count for each
     grid = view.plotter.actors["reach_grid"].mapper.dataset.points
-    by_sphere = [np.abs(np.linalg.norm(grid - (scene.rig.body(s).lever_arm_m + off), axis=1) - 1.0) < 1e-9
-                 for s, off in ((s, scene.offsets[s]) for s in ("ttyUSB0", "ttyUSB1"))]
+    by_sphere = []
+    for s in ("ttyUSB0", "ttyUSB1"):
+        d = grid - (scene.rig.body(s).lever_arm_m + scene.offsets[s])
+        on_sphere = np.abs(np.linalg.norm(d, axis=1) - 1.0) < 1e-9
+        on_axis = (np.linalg.norm(d[:, :2], axis=1) < 1e-9) & np.isclose(np.abs(d[:, 2]), 1.15)
+        assert on_axis.sum() == 2
+        by_sphere.append(on_sphere | on_axis)
     assert np.all(by_sphere[0] | by_sphere[1]) and by_sphere[0].sum() == by_sphere[1].sum() > 100
-    assert not any(k.startswith("reach_grid") and k != "reach_grid" for k in view.plotter.actors)
+    rgb = view.plotter.actors["reach_grid"].mapper.dataset.cell_data["rgb"]
+    assert len({tuple(c) for c in rgb}) == 2                        # grid lines, and the darker equator + axis
+    assert not any(k.startswith(("reach_equator", "world_z")) or k.startswith("reach_grid") and k != "reach_grid"
+                   for k in view.plotter.actors)
     stream.seek(30.0)
     view.step()
     f = view.last_frame
@@ -319,3 +328,49 @@ def test_all_trails_are_two_actors_that_draw_what_one_per_mesh_draws(plotters):
         _picture(view, plain, True)                           # as the view draws
         freezes = max(freezes, max(s.freezes for s in sweeps))
     assert freezes > 0                                  # the frozen part was written (and shown) on the way
+
+
+@pytest.mark.parametrize("kind", ["pointer", "rig"])
+def test_lean_draws_the_world_axes_into_the_scene_instead_of_a_corner_marker(plotters, kind):
+    """``--lean``: no corner marker (its own renderer); the world's x, y, z are lines of the scene's one line actor,
+    each named where it ends, and the names sit in the picture on the side each axis points to. The full view keeps
+    the corner marker and draws no world x or y line."""
+    import vtk
+
+    kwargs = dict(rig=load_rig(ARM_RIG), channels={"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}) if kind == "rig" \
+        else {}
+    log = ARM_PAIR if kind == "rig" else BUNDLED_LOG
+    lean, _ = replay_view(plotters((800, 600)), log, lean=True, **kwargs)
+    full, _ = replay_view(plotters((800, 600)), log, **kwargs)
+    lean.image()
+    assert lean._axes is None and full._axes is not None
+    assert lean.plotter.render_window.GetRenderers().GetNumberOfItems() < \
+        full.plotter.render_window.GetRenderers().GetNumberOfItems()
+    labels = lean.rig_scene.labels
+    assert [labels.text(f"world:{a}") for a in "xyz"] == ["x", "y", "z"]
+    assert not any(k.startswith("world:") for k in full.rig_scene.labels.actors)
+    name = "reach_grid" if kind == "pointer" else "floor_grid"
+    lines = lean.plotter.actors[name].mapper.dataset
+    full_lines = full.plotter.actors[name].mapper.dataset
+    assert lines.n_cells == full_lines.n_cells + 2                  # + the world x and y lines, one draw still
+    # each name sits a little beyond its axis' end, on that axis
+    pts = np.asarray(lines.points)
+    origin = lean.rig_scene.centre - ([0.0, 0.0, lean.rig_scene.radius] if kind == "rig" else 0.0)
+    renderer = lean.plotter.renderer
+    to_display = vtk.vtkCoordinate()
+    to_display.SetCoordinateSystemToWorld()
+
+    def on_screen(p):
+        to_display.SetValue(*map(float, p))
+        return np.array(to_display.GetComputedDoubleDisplayValue(renderer))
+
+    o = on_screen(origin)
+    for k, axis in enumerate("xyz"):
+        anchor = np.array(labels.anchors[f"world:{axis}"].GetValue())
+        direction = anchor - origin
+        assert np.linalg.norm(np.cross(direction, np.eye(3)[k])) < 1e-9 and direction[k] > 0
+        ends = pts[np.linalg.norm(np.cross(pts - origin, np.eye(3)[k]), axis=1) < 1e-9]
+        assert (ends - origin)[:, k].max() < direction[k]           # beyond the line's far end, not on it
+        # on screen, from the origin's projection, towards where the axis points (the camera is the default one)
+        step = on_screen(origin + 0.1 * np.eye(3)[k]) - o
+        assert np.dot(on_screen(anchor) - o, step) > 0

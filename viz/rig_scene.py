@@ -216,19 +216,31 @@ class RigScene:
             out[f"body:{b.name}"] = b.name + (f" ({b.sensor})" if b.sensor else "")
         return out
 
-    def add_surroundings(self, shell: bool) -> None:
+    def add_surroundings(self, shell: bool, world_axes: bool = False) -> None:
         """Spheres of reach for pointers (one per pivot; ``shell``: shaded inside), else a floor grid under the rig
-        with its cell size written at a corner."""
+        with its cell size written at a corner. ``world_axes`` (needs labels): the world's x, y and z axes drawn
+        into the scene and named ``x``, ``y``, ``z`` at their ends (through the first sphere's centre, or from the
+        root's foot on the floor), in place of a corner marker (a renderer of its own, ~1 ms a frame in software
+        rendering)."""
+        world_axes = world_axes and self.labels is not None
         if self.pointers:
             bodies = self.rig.bodies
-            scene.add_reaches(self.plotter, [float(np.linalg.norm(next(iter(b.points.values())))) for b in bodies],
-                              [np.asarray(b.lever_arm_m, dtype=np.float64) + self.offsets[b.name] for b in bodies],
-                              shell=shell)
-            return
-        cell = scene.add_floor(self.plotter, self.centre, self.radius)
-        if self.labels is not None:
-            corner = self.centre + np.array([self.radius, -self.radius, -self.radius])
-            self.labels.add("floor", f"grid {scene.format_length(cell)}", corner, size_scale=0.85)
+            radii = [float(np.linalg.norm(next(iter(b.points.values())))) for b in bodies]
+            centres = [np.asarray(b.lever_arm_m, dtype=np.float64) + self.offsets[b.name] for b in bodies]
+            scene.add_reaches(self.plotter, radii, centres, shell=shell, world_axes=world_axes)
+            origin = centres[0]
+            ends = origin + radii[0] * scene.WORLD_AXIS_ENDS
+        else:
+            cell = scene.add_floor(self.plotter, self.centre, self.radius, world_axes=world_axes)
+            if self.labels is not None:
+                corner = self.centre + np.array([self.radius, -self.radius, -self.radius])
+                self.labels.add("floor", f"grid {scene.format_length(cell)}", corner, size_scale=0.85)
+            half = np.ceil(self.radius / cell) * cell
+            origin = self.centre - (0.0, 0.0, self.radius)               # the root's foot
+            ends = origin + np.diag([half, half, 1.25 * self.radius])    # z: the top of the root's vertical
+        if world_axes:
+            for axis, end in zip("xyz", ends):                           # a name just beyond each end
+                self.labels.add(f"world:{axis}", axis, origin + 1.07 * (end - origin), size_scale=1.15)
 
     # ------------------------------------------------------------------ update
     @property

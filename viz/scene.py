@@ -20,6 +20,13 @@ BACKGROUND_BOTTOM = "#dfe6ee"
 AXIS_COLOURS = ("#d62728", "#2ca02c", "#1f5fd6")   # body x, y, z
 TEXT_COLOUR = "#1b2733"
 FIXED_CAMERA = [(3.1, -3.3, 2.3), (0.0, 0.0, 0.05), (0.0, 0.0, 1.0)]
+GRID_COLOUR = "#b9c4d2"          # the sphere of reach's and the floor's lines
+AXIS_LINE_COLOUR = "#6e7e96"     # the equator and the world's vertical: a little darker
+#: where the world axes drawn through a sphere of reach end (shares of its radius): x, y, z
+WORLD_AXIS_ENDS = 1.15 * np.eye(3)
+#: the tip ball's sphere resolution (around, pole to pole): it is ~8 px across at 800×600; pyvista's default 30×30
+#: made it 1680 of the body frame's 2022 triangles, each one a software renderer sets up every frame
+TIP_BALL_RESOLUTION = (16, 10)
 
 
 def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
@@ -97,11 +104,10 @@ def format_length(metres: float) -> str:
     return f"{metres * 1000:g} mm"
 
 
-def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
+def add_floor(plotter, centre, radius: float, cells: int = 8, world_axes: bool = False) -> float:
     """A square grid on the plane under a rig's reach (z = centre z - radius), ±``radius`` around the centre, in
-    round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns the cell size (m)."""
-    import pyvista as pv
-
+    round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns the cell size (m). ``world_axes``: the
+    world x and y axes too, darker, from the root's foot to the grid's edge (:func:`world_axis_ends` names them)."""
     c = np.asarray(centre, dtype=np.float64)
     cell = round_step(2.0 * radius / cells)
     half = np.ceil(radius / cell) * cell
@@ -111,24 +117,32 @@ def add_floor(plotter, centre, radius: float, cells: int = 8) -> float:
     for u in ticks:
         lines.append([[c[0] + u, c[1] - half, z], [c[0] + u, c[1] + half, z]])
         lines.append([[c[0] - half, c[1] + u, z], [c[0] + half, c[1] + u, z]])
-    grid = polylines(np.array(lines, dtype=np.float64))
-    plotter.add_mesh(grid, color="#b9c4d2", line_width=1, name="floor_grid", pickable=False, lighting=False)
-    # the root's vertical: where the rig hangs from, down to the floor
-    plotter.add_mesh(pv.Line(c + (0, 0, -radius), c + (0, 0, 0.25 * radius)), color="#8d9bb0", line_width=1,
-                     name="floor_vertical", lighting=False)
+    # and the root's vertical: where the rig hangs from, down to the floor; one actor (one draw) for both
+    lines.append([c + (0, 0, -radius), c + (0, 0, 0.25 * radius)])
+    colours = [GRID_COLOUR] * (len(lines) - 1) + [AXIS_LINE_COLOUR]
+    if world_axes:
+        foot = c + (0, 0, -radius)
+        lines += [[foot, foot + (half, 0, 0)], [foot, foot + (0, half, 0)]]
+        colours += [AXIS_LINE_COLOUR] * 2
+    _add_lines(plotter, polylines(np.array(lines, dtype=np.float64), colours), "floor_grid")
     return cell
 
 
-def add_reaches(plotter, radii, centres, shell: bool = True) -> None:
+def add_reaches(plotter, radii, centres, shell: bool = True, world_axes: bool = False) -> None:
     """Spheres of reach, radius ``radii[i]`` (m) around ``centres[i]`` (m): latitude/longitude lines every 30°, the
-    equator and the world z axis a little stronger, and (``shell``) the inside faintly shaded (front faces culled, so
-    it never hides the ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600). All the
-    spheres are one actor per kind (grid, equator, axis, shell): each actor costs a software renderer ~0.4 ms a frame
-    however little it covers, and eight pointers' spheres were 24 actors."""
+    equator and the world z axis a little darker, and (``shell``) the inside faintly shaded (front faces culled, so
+    it never hides the ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600).
+    ``world_axes``: the world x and y axes too, as darker lines through each centre in the equator's plane (ends at
+    :func:`world_axis_ends`).
+
+    All the lines of all the spheres are one actor (``reach_grid``, colours per line) and the shells another: each
+    actor costs a software renderer a draw however little it covers (eight pointers' spheres were 24 actors), and
+    each line segment costs it too, so a circle is drawn in :func:`circle_chords` chords."""
     import pyvista as pv
 
-    phi = np.linspace(0, 2 * np.pi, 121)
-    theta = np.linspace(-np.pi / 2, np.pi / 2, 61)
+    chords = circle_chords(len(radii))
+    phi = np.linspace(0, 2 * np.pi, chords + 1)
+    theta = np.linspace(-np.pi / 2, np.pi / 2, chords // 2 + 1)
     unit_lines = []
     for lat_deg in (-60, -30, 30, 60):
         lat = np.radians(lat_deg)
@@ -139,34 +153,48 @@ def add_reaches(plotter, radii, centres, shell: bool = True) -> None:
         half = np.stack([np.cos(theta) * np.cos(lon), np.cos(theta) * np.sin(lon), np.sin(theta)], axis=1)
         unit_lines.append(np.vstack([half, -half[::-1] * [1, 1, -1]]))
     equator = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1)
-    z_axis = np.array([[0.0, 0.0, -1.15], [0.0, 0.0, 1.15]])
-    grids, equators, axes, shells = [], [], [], []
+    ends = WORLD_AXIS_ENDS if world_axes else WORLD_AXIS_ENDS[2:]          # x, y, z or only z (unit radius)
+    axes = [np.array([-end, end]) for end in ends]
+    lines, colours, shells = [], [], []
     for radius, centre in zip(radii, centres):
         c = np.asarray(centre, dtype=np.float64)
-        grids += [c + radius * line for line in unit_lines]
-        equators.append(c + radius * equator)
-        axes.append(c + radius * z_axis)
+        lines += [c + radius * line for line in unit_lines] + [c + radius * equator] + [c + radius * a for a in axes]
+        colours += [GRID_COLOUR] * len(unit_lines) + [AXIS_LINE_COLOUR] * (1 + len(axes))
         if shell:
             shells.append(pv.Sphere(radius=radius * 1.002, center=c, theta_resolution=72, phi_resolution=36))
     if shells:
         plotter.add_mesh(pv.merge(shells) if len(shells) > 1 else shells[0], color="#e3e9f1", culling="front",
                          ambient=0.55, diffuse=0.45, specular=0.0, smooth_shading=True, name="reach_shell",
                          pickable=False)
-    plotter.add_mesh(polylines(grids), color="#b9c4d2", line_width=1, name="reach_grid", pickable=False,
-                     lighting=False)
-    plotter.add_mesh(polylines(equators), color="#8d9bb0", line_width=2, name="reach_equator", lighting=False)
-    plotter.add_mesh(polylines(axes), color="#8d9bb0", line_width=1, name="world_z", lighting=False)
+    _add_lines(plotter, polylines(lines, colours), "reach_grid")
 
 
-def polylines(lines) -> "pyvista.PolyData":
-    """One PolyData of several polylines (each an (n_i, 3) array of points, m)."""
+def _add_lines(plotter, mesh, name: str) -> None:
+    """Lines coloured by their cell data ``rgb``, unlit, one pixel wide."""
+    plotter.add_mesh(mesh, scalars="rgb", rgb=True, line_width=1, name=name, pickable=False, lighting=False,
+                     show_scalar_bar=False)
+
+
+def circle_chords(n_spheres: int) -> int:
+    """Segments of a full circle of a sphere of reach when ``n_spheres`` sit side by side in the window: 6° chords
+    for one or two (off the true circle by r·(1 - cos 3°), 0.3 px on a sphere 440 px across), fewer for more, each
+    drawn smaller (15° for five or more, 0.5 px off on a sphere ~120 px across)."""
+    return 60 if n_spheres <= 2 else 36 if n_spheres <= 4 else 24
+
+
+def polylines(lines, colours=None) -> "pyvista.PolyData":
+    """One PolyData of several polylines (each an (n_i, 3) array of points, m); ``colours`` (one hex colour per
+    line) go to cell data ``rgb`` (uint8)."""
     import pyvista as pv
 
     points = np.concatenate(lines)
     sizes = np.array([len(line) for line in lines])
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     cells = np.concatenate([np.concatenate([[n], np.arange(s, s + n)]) for n, s in zip(sizes, starts)])
-    return pv.PolyData(points, lines=cells)
+    mesh = pv.PolyData(points, lines=cells)
+    if colours is not None:
+        mesh.cell_data["rgb"] = np.array([np.round(255 * hex_rgb(c)) for c in colours], dtype=np.uint8)
+    return mesh
 
 
 def body_frame_meshes(length: float = 1.0):
@@ -191,7 +219,9 @@ def body_frame_mesh(length: float = 1.0, tip: np.ndarray | None = None, tip_radi
 
     parts = list(body_frame_meshes(length))
     if tip is not None:
-        parts.append((pv.Sphere(radius=tip_radius, center=tuple(np.asarray(tip, dtype=float))), tip_colour))
+        around, poles = TIP_BALL_RESOLUTION
+        parts.append((pv.Sphere(radius=tip_radius, center=tuple(np.asarray(tip, dtype=float)), theta_resolution=around,
+                                phi_resolution=poles), tip_colour))
     meshes = []
     for mesh, colour in parts:
         mesh = mesh.triangulate()

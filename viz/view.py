@@ -82,7 +82,7 @@ class ViewOptions:
     frozen_budget: int = 3000       # decimated rings drawn before the older trail is thinned: keeps a frame flat
     title: str = "imurig"
     show_help: bool = False
-    lean: bool = False        # no shaded sphere, no gradient, unlit trail: cheaper frames in software rendering
+    lean: bool = False        # no shaded sphere or gradient, unlit trail, world axes drawn in the scene: cheaper frames
     hud_interval_s: float = 0.1   # the HUD text is re-rasterised (and old trails faded) at most this often
     speed_range_dps: float = 720.0
     trail_s: float | None = None
@@ -171,13 +171,16 @@ class RibbonView:
                                   width=o.width, tube=o.tube, tube_radius=o.tube_radius, lean=o.lean,
                                   paint=self.painters, path_paint=self.path_painter, labels=o.labels,
                                   paths=o.paths, still=o.still)
-        self.rig_scene.add_surroundings(shell=not o.lean)
+        # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
+        self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
         self._title = _text(pl, o.title, 14, "title")
         self._hud = _text(pl, "", 10, "hud", courier=True)
         self._help = _text(pl, "", 10, "help", courier=True)
         self._say = _text(pl, "", 11, "message")
-        self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
-                                 viewport=(0.0, 0.72, 0.12, 0.88))
+        self._axes = None
+        if "world:x" not in (self.rig_scene.labels.actors if self.rig_scene.labels is not None else {}):
+            self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
+                                     viewport=(0.0, 0.72, 0.12, 0.88))
         pl.camera.view_angle = 30.0
         pl.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         self._bar = None
