@@ -64,6 +64,45 @@ def test_decimation_keeps_twists_and_thins_steady_runs():
     assert len(keep_roll) > 8 * 180 / 3 * 0.95                            # ≥ one sample per 3° of roll
 
 
+def _polyline_error(centres, frames, keep):
+    """(largest distance of a dropped sample from the kept polyline, largest rotation between consecutive kept
+    frames in rad)."""
+    dist = 0.0
+    for a, b in zip(keep[:-1], keep[1:]):
+        if b - a > 1:
+            p, u = centres[a + 1:b] - centres[a], centres[b] - centres[a]
+            s = np.clip(p @ u / max(u @ u, 1e-300), 0.0, 1.0)
+            dist = max(dist, float(np.max(np.linalg.norm(p - s[:, None] * u, axis=1))))
+    trace = np.einsum("nij,nij->n", frames[keep[1:]], frames[keep[:-1]])
+    return dist, float(np.max(np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))))
+
+
+def test_decimation_drops_a_still_sensors_noise_and_keeps_real_motion_within_a_pixel(broad07):
+    """Real data (the bundled recording's 100 Hz Xsens gyro, integrated): in its still stretches the tip moves by
+    noise only, and nearly all of it goes; over the whole trial no dropped sample is a pixel off the kept path on a
+    sphere of reach 440 px across (an 800×600 window's), no two kept frames are more than the tolerance (plus one
+    sample's turn) apart, and fewer than 3/4 of the samples are kept."""
+    t, gyro, q = broad07
+    c, f = ribbon_inputs(q)
+    speed = np.linalg.norm(gyro, axis=1)
+    still = speed < np.radians(2.0)                                     # a sensor at rest: only noise and bias
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(int), [0]])))
+    starts, stops = runs[0::2], runs[1::2]
+    longest = int(np.argmax(stops - starts))
+    a, b = starts[longest], stops[longest]
+    assert b - a >= 200                                                 # seconds of rest, not a pause
+    kept_still = decimate_indices(c[a:b], f[a:b])
+    assert len(kept_still) <= 0.1 * (b - a)
+    per_sample = float(np.max(speed)) * float(np.max(np.diff(t)))
+    kept = 0
+    for start in range(0, len(q) - 512, 512):                           # the chunks a freeze decimates
+        keep = decimate_indices(c[start:start + 512], f[start:start + 512])
+        dist, turn = _polyline_error(c[start:start + 512], f[start:start + 512], keep)
+        assert dist < 1.0 / 220.0 and turn <= np.radians(3.0) + per_sample
+        kept += len(keep)
+    assert kept < 0.75 * (len(q) - 512)
+
+
 def test_trail_stays_bounded_however_long(broad07):
     _, _, q = broad07
     c, f = ribbon_inputs(q)

@@ -26,6 +26,7 @@ from imurig.viz.ribbon import sweep_faces
 
 DEFAULT_TURN_TOL_RAD = np.radians(3.0)   # keep a sample when tangent + frame have turned this much since the last
 DEFAULT_MAX_STEP = 0.03                  # … or the path has run this far (units of the centres)
+BEND_CHORD = 0.125                       # bends are measured on chords of this share of max_step (or longer)
 #: frozen rings older than the window are cut off once this many (or this share of the frozen part) are stale;
 #: they are faded to the background by then
 TRIM_MIN_RINGS = 64
@@ -45,20 +46,33 @@ def decimate_indices(centres: np.ndarray, frames: np.ndarray, turn_tol_rad: floa
     ``centres`` (N, 3); ``frames`` (N, 3, 3) rotation matrices. The cumulative turning (tangent direction change
     plus frame rotation angle, rad) and arc length are cut into steps of ``turn_tol_rad`` and ``max_step``; the
     first sample of each step is kept, so straight, steady runs keep few samples and fast twists keep them all.
+
+    The tangent is taken along chords of at least :data:`BEND_CHORD` × ``max_step`` of arc (one sample's step when
+    that is longer): a sensor at rest moves its tip by noise, whose sample-to-sample direction swings widely, and
+    summing those swings kept ~90 % of a real capture's still seconds at 1 kHz (every kept ring is drawn, every
+    frame). A bend inside so short a chord is a fraction of a pixel off the path.
     """
     n = len(centres)
     if n <= 2:
         return np.arange(n)
     d = np.diff(centres, axis=0)
     length = np.linalg.norm(d, axis=1)
-    t = d / np.maximum(length, 1e-300)[:, None]
-    cos_turn = np.clip(np.sum(t[1:] * t[:-1], axis=1), -1.0, 1.0)
-    turn = np.concatenate([[0.0], np.arccos(cos_turn)])
-    turn[length < 1e-12] = 0.0
+    cum_len = np.concatenate([[0.0], np.cumsum(length)])
+    # the first sample of each bin of arc length: the ends of the chords the bends are measured on
+    bins = np.floor(cum_len / (BEND_CHORD * max_step))
+    ends = np.flatnonzero(np.diff(bins, prepend=-1.0) != 0)
+    if ends[-1] != n - 1:
+        ends = np.append(ends, n - 1)
+    chord = np.diff(centres[ends], axis=0)
+    chord_len = np.linalg.norm(chord, axis=1)
+    t = chord / np.maximum(chord_len, 1e-300)[:, None]
+    bend = np.concatenate([[0.0], np.arccos(np.clip(np.sum(t[1:] * t[:-1], axis=1), -1.0, 1.0))])
+    bend[chord_len < 1e-12] = 0.0
+    turn = np.zeros(n - 1)
+    turn[ends[:-1]] = bend                     # a chord's bend counts at its first step
     trace = np.einsum("nij,nij->n", frames[1:], frames[:-1])
     twist = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
     cum_turn = np.concatenate([[0.0], np.cumsum(turn + twist)])
-    cum_len = np.concatenate([[0.0], np.cumsum(length)])
     key = np.floor(cum_turn / turn_tol_rad) + np.floor(cum_len / max_step) * (n + 1)
     keep = np.flatnonzero(np.diff(key) != 0) + 1
     return np.unique(np.concatenate([[0], keep, [n - 1]]))
