@@ -33,7 +33,8 @@ def add_view_options(p, live: bool) -> None:
     p.add_argument("--tube", action="store_true", help="sweep a tube (circular cross-section) instead of a ribbon")
     p.add_argument("--follow", action="store_true", help="camera follows the body (key f toggles)")
     p.add_argument("--lean", action="store_true",
-                   help="no shaded sphere or gradient, unlit trail: cheaper frames in software rendering")
+                   help="no shaded sphere or gradient, unlit trail, the world axes drawn in the scene instead of "
+                        "the corner marker: cheaper frames in software rendering")
     p.add_argument("--msaa", type=int, default=0, metavar="N",
                    help="anti-aliasing samples of the window (default 0: off; a software renderer, as on a machine "
                         "without a GPU, draws several times slower with 8; on a GPU 4 or 8 is cheap and smoother)")
