@@ -78,7 +78,7 @@ def _polyline_error(centres, frames, keep):
 
 
 def test_decimation_drops_a_still_sensors_noise_and_keeps_real_motion_within_a_pixel(broad07):
-    """Real data (the bundled recording's 100 Hz Xsens gyro, integrated): in its still stretches the tip moves by
+    """Real data (the bundled recording's 285.7 Hz Xsens gyro, integrated): in its still stretches the tip moves by
     noise only, and nearly all of it goes; over the whole trial no dropped sample is a pixel off the kept path on a
     sphere of reach 440 px across (an 800×600 window's), no two kept frames are more than the tolerance (plus one
     sample's turn) apart, and fewer than 3/4 of the samples are kept."""

@@ -107,7 +107,7 @@ def format_length(metres: float) -> str:
 def add_floor(plotter, centre, radius: float, cells: int = 8, world_axes: bool = False) -> float:
     """A square grid on the plane under a rig's reach (z = centre z - radius), ±``radius`` around the centre, in
     round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns the cell size (m). ``world_axes``: the
-    world x and y axes too, darker, from the root's foot to the grid's edge (:func:`world_axis_ends` names them)."""
+    world x and y axes too, darker, from the root's foot to the grid's edge (``RigScene`` names them)."""
     c = np.asarray(centre, dtype=np.float64)
     cell = round_step(2.0 * radius / cells)
     half = np.ceil(radius / cell) * cell
@@ -133,7 +133,7 @@ def add_reaches(plotter, radii, centres, shell: bool = True, world_axes: bool = 
     equator and the world z axis a little darker, and (``shell``) the inside faintly shaded (front faces culled, so
     it never hides the ribbon; it fills most of the window, ~8 ms a frame in software rendering at 800×600).
     ``world_axes``: the world x and y axes too, as darker lines through each centre in the equator's plane (ends at
-    :func:`world_axis_ends`).
+    :data:`WORLD_AXIS_ENDS` of the radius).
 
     All the lines of all the spheres are one actor (``reach_grid``, colours per line) and the shells another: each
     actor costs a software renderer a draw however little it covers (eight pointers' spheres were 24 actors), and

@@ -49,8 +49,8 @@ def decimate_indices(centres: np.ndarray, frames: np.ndarray, turn_tol_rad: floa
 
     The tangent is taken along chords of at least :data:`BEND_CHORD` × ``max_step`` of arc (one sample's step when
     that is longer): a sensor at rest moves its tip by noise, whose sample-to-sample direction swings widely, and
-    summing those swings kept ~90 % of a real capture's still seconds at 1 kHz (every kept ring is drawn, every
-    frame). A bend inside so short a chord is a fraction of a pixel off the path.
+    summing those swings kept ~90 % of a real capture's still seconds (the bundled 285.7 Hz recording; every kept
+    ring is drawn, every frame). A bend inside so short a chord is a fraction of a pixel off the path.
     """
     n = len(centres)
     if n <= 2:
