@@ -344,6 +344,8 @@ def test_lean_draws_the_world_axes_into_the_scene_instead_of_a_corner_marker(plo
     full, _ = replay_view(plotters((800, 600)), log, **kwargs)
     lean.image()
     assert lean._axes is None and full._axes is not None
+    unnamed, _ = replay_view(plotters((480, 360)), log, lean=True, labels=False, **kwargs)
+    assert unnamed._axes is not None                                # nothing to name the axes with: the marker stays
     assert lean.plotter.render_window.GetRenderers().GetNumberOfItems() < \
         full.plotter.render_window.GetRenderers().GetNumberOfItems()
     labels = lean.rig_scene.labels

@@ -216,12 +216,12 @@ class RigScene:
             out[f"body:{b.name}"] = b.name + (f" ({b.sensor})" if b.sensor else "")
         return out
 
-    def add_surroundings(self, shell: bool, world_axes: bool = False) -> None:
+    def add_surroundings(self, shell: bool, world_axes: bool = False) -> bool:
         """Spheres of reach for pointers (one per pivot; ``shell``: shaded inside), else a floor grid under the rig
         with its cell size written at a corner. ``world_axes`` (needs labels): the world's x, y and z axes drawn
         into the scene and named ``x``, ``y``, ``z`` at their ends (through the first sphere's centre, or from the
         root's foot on the floor), in place of a corner marker (a renderer of its own, ~1 ms a frame in software
-        rendering)."""
+        rendering). Returns whether the world axes were drawn."""
         world_axes = world_axes and self.labels is not None
         if self.pointers:
             bodies = self.rig.bodies
@@ -241,6 +241,7 @@ class RigScene:
         if world_axes:
             for axis, end in zip("xyz", ends):                           # a name just beyond each end
                 self.labels.add(f"world:{axis}", axis, origin + 1.07 * (end - origin), size_scale=1.15)
+        return world_axes
 
     # ------------------------------------------------------------------ update
     @property

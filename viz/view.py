@@ -172,13 +172,13 @@ class RibbonView:
                                   paint=self.painters, path_paint=self.path_painter, labels=o.labels,
                                   paths=o.paths, still=o.still)
         # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
-        self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
+        world_axes_drawn = self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
         self._title = _text(pl, o.title, 14, "title")
         self._hud = _text(pl, "", 10, "hud", courier=True)
         self._help = _text(pl, "", 10, "help", courier=True)
         self._say = _text(pl, "", 11, "message")
         self._axes = None
-        if "world:x" not in (self.rig_scene.labels.actors if self.rig_scene.labels is not None else {}):
+        if not world_axes_drawn:
             self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
                                      viewport=(0.0, 0.72, 0.12, 0.88))
         pl.camera.view_angle = 30.0
