@@ -77,8 +77,9 @@ def hue_deg(rgb):
 
 
 def test_ribbon_shows_its_colour_map_where_its_samples_are(replay_view):
-    """Project ring centres of the trail into the image: the pixel there has the hue of the colour map at that
-    ring's time (old rings purple-blue, new ones green-yellow), for most rings (some are hidden by others)."""
+    """Project ring centres of the trail into the image (rings spread evenly over the trail's time): the pixel there
+    has the hue of the colour map at that ring's time (old rings purple-blue, new ones green-yellow), for most rings
+    (some are hidden by others)."""
     view, source = replay_view()
     img = frame_at(view, source, 120.0)
     sweep = trail(view)
@@ -86,7 +87,10 @@ def test_ribbon_shows_its_colour_map_where_its_samples_are(replay_view):
     values = np.concatenate([np.asarray(sweep.frozen.point_data["value"]),
                              np.asarray(sweep.recent.point_data["value"])])[0::2]
     centres = 0.5 * (verts[0::2] + verts[1::2])
-    pick = np.linspace(0, len(centres) - 1, 400).astype(int)
+    # 400 rings evenly spread in time (the values are the rings' times): the decimation draws a still stretch with
+    # few rings and a fast one with many, so rings picked evenly by index would be mostly the fast stretches'
+    assert np.all(np.diff(values) >= 0)
+    pick = np.minimum(np.searchsorted(values, np.linspace(values[0], values[-1], 400)), len(values) - 1)
     xy = display_coords(view.plotter, centres[pick])
     lo, hi = view._lut.scalar_range
     h, w = img.shape[:2]

@@ -385,6 +385,15 @@ class StreamingSweep:
         """Rings the renderer draws (frozen + recent)."""
         return self.n_frozen + self.n_recent
 
+    def ring_centres_and_times(self) -> tuple[np.ndarray, np.ndarray]:
+        """The drawn rings' centres (R, 3) and sample times (R,) s, oldest first (frozen, then recent)."""
+        m = self.ring
+        frozen = self._fpoints[:self.n_frozen * m].reshape(-1, m, 3).mean(axis=1)
+        recent = self._points[:self.n_recent * m].reshape(-1, m, 3).mean(axis=1)
+        c = self._collapsed
+        return (np.vstack([frozen, recent[c:]]).astype(np.float64),
+                np.concatenate([self._ftimes[:self.n_frozen], self._times[c:self.n_recent]]))
+
     def recent_vertices(self) -> np.ndarray:
         """(n_recent·M, 3) float32 vertices of the full-resolution part (a copy)."""
         return self._points[:self.n_recent * self.ring].copy()

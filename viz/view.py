@@ -404,9 +404,7 @@ class RibbonView:
             self.plotter.camera_position = self._fixed_camera(fit=True)
             return
         origin, scale = self.rig_scene.centre, self.rig_scene.radius
-        pts = self.rig_scene.vertices()
-        pts = (pts if len(pts) else origin[None]).astype(np.float64)
-        centre = (pts.mean(axis=0) - origin) / scale
+        centre = (self._trail_centre(origin) - origin) / scale
         horizontal = np.array([centre[0], centre[1], 0.0])
         if np.linalg.norm(horizontal) < 0.15:
             eye = np.asarray(scene.FIXED_CAMERA[0]) / np.linalg.norm(scene.FIXED_CAMERA[0])
@@ -415,6 +413,23 @@ class RibbonView:
         horizontal /= np.linalg.norm(horizontal)
         self.plotter.camera_position = [tuple(origin + scale * distance * _side_view(horizontal, centre[2])),
                                         tuple(origin), (0.0, 0.0, 1.0)]
+
+    def _trail_centre(self, default: np.ndarray) -> np.ndarray:
+        """Where the trails spend their time (m): the mean of their rings' centres, each weighted by the time until
+        the next ring, so a still stretch that the decimation drew with a few rings counts for as long as it lasted
+        (``default`` when nothing is drawn)."""
+        weighted, total = np.zeros(3), 0.0
+        for sweep in self.rig_scene.all_sweeps():
+            centres, times = sweep.ring_centres_and_times()
+            if len(centres) == 0:
+                continue
+            w = np.diff(times, append=times[-1]) if len(times) > 1 else np.ones(1)
+            w = np.clip(np.nan_to_num(w), 0.0, None)
+            if w.sum() <= 0.0:
+                w = np.ones(len(centres))
+            weighted += w @ centres
+            total += float(w.sum())
+        return weighted / total if total > 0.0 else np.asarray(default, dtype=np.float64)
 
     def _frame_drawing(self) -> None:
         """A rig: look at the box around the trails and the bodies, from the side the trails lean to, close enough
