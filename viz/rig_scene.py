@@ -231,11 +231,10 @@ class RigScene:
             origin = centres[0]
             ends = origin + radii[0] * scene.WORLD_AXIS_ENDS
         else:
-            cell = scene.add_floor(self.plotter, self.centre, self.radius, world_axes=world_axes)
+            cell, half = scene.add_floor(self.plotter, self.centre, self.radius, world_axes=world_axes)
             if self.labels is not None:
                 corner = self.centre + np.array([self.radius, -self.radius, -self.radius])
                 self.labels.add("floor", f"grid {scene.format_length(cell)}", corner, size_scale=0.85)
-            half = np.ceil(self.radius / cell) * cell
             origin = self.centre - (0.0, 0.0, self.radius)               # the root's foot
             ends = origin + np.diag([half, half, 1.25 * self.radius])    # z: the top of the root's vertical
         if world_axes:

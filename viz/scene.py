@@ -104,10 +104,11 @@ def format_length(metres: float) -> str:
     return f"{metres * 1000:g} mm"
 
 
-def add_floor(plotter, centre, radius: float, cells: int = 8, world_axes: bool = False) -> float:
+def add_floor(plotter, centre, radius: float, cells: int = 8, world_axes: bool = False) -> tuple[float, float]:
     """A square grid on the plane under a rig's reach (z = centre z - radius), ±``radius`` around the centre, in
-    round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns the cell size (m). ``world_axes``: the
-    world x and y axes too, darker, from the root's foot to the grid's edge (``RigScene`` names them)."""
+    round cells (1, 2, 5 × 10^k m, about a quarter of the radius); returns (cell size, half the grid's width) in m,
+    the grid reaching a whole cell past the radius. ``world_axes``: the world x and y axes too, darker, from the
+    root's foot to the grid's edge (``RigScene`` names them)."""
     c = np.asarray(centre, dtype=np.float64)
     cell = round_step(2.0 * radius / cells)
     half = np.ceil(radius / cell) * cell
@@ -125,7 +126,7 @@ def add_floor(plotter, centre, radius: float, cells: int = 8, world_axes: bool =
         lines += [[foot, foot + (half, 0, 0)], [foot, foot + (0, half, 0)]]
         colours += [AXIS_LINE_COLOUR] * 2
     _add_lines(plotter, polylines(np.array(lines, dtype=np.float64), colours), "floor_grid")
-    return cell
+    return cell, half
 
 
 def add_reaches(plotter, radii, centres, shell: bool = True, world_axes: bool = False) -> None:

@@ -421,12 +421,9 @@ class RibbonView:
         weighted, total = np.zeros(3), 0.0
         for sweep in self.rig_scene.all_sweeps():
             centres, times = sweep.ring_centres_and_times()
-            if len(centres) == 0:
-                continue
-            w = np.diff(times, append=times[-1]) if len(times) > 1 else np.ones(1)
-            w = np.clip(np.nan_to_num(w), 0.0, None)
-            if w.sum() <= 0.0:
-                w = np.ones(len(centres))
+            w = np.clip(np.diff(times, append=times[-1:]), 0.0, None)
+            if len(w) and w.sum() <= 0.0:              # one ring, or all at one time: each counts alike
+                w = np.ones(len(w))
             weighted += w @ centres
             total += float(w.sum())
         return weighted / total if total > 0.0 else np.asarray(default, dtype=np.float64)
@@ -441,7 +438,7 @@ class RibbonView:
         centre = 0.5 * (lo + hi)
         radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.2 * self.rig_scene.reach)
         root = self.rig_scene.centre
-        lean = (pts.mean(axis=0) - root) / self.rig_scene.radius
+        lean = (self._trail_centre(pts.mean(axis=0)) - root) / self.rig_scene.radius
         horizontal = np.array([lean[0], lean[1], 0.0])
         if np.linalg.norm(horizontal) < 0.15:
             horizontal = np.asarray(scene.FIXED_CAMERA[0][:2] + (0.0,))
