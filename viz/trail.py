@@ -67,7 +67,9 @@ def decimate_indices(centres: np.ndarray, frames: np.ndarray, turn_tol_rad: floa
     chord_len = np.linalg.norm(chord, axis=1)
     t = chord / np.maximum(chord_len, 1e-300)[:, None]
     bend = np.concatenate([[0.0], np.arccos(np.clip(np.sum(t[1:] * t[:-1], axis=1), -1.0, 1.0))])
-    bend[chord_len < 1e-12] = 0.0
+    degenerate = chord_len < 1e-12           # a chord with no direction (the last, short one; a closed loop)
+    bend[degenerate] = 0.0
+    bend[1:][degenerate[:-1]] = 0.0
     turn = np.zeros(n - 1)
     turn[ends[:-1]] = bend                     # a chord's bend counts at its first step
     trace = np.einsum("nij,nij->n", frames[1:], frames[:-1])
