@@ -141,12 +141,8 @@ class RigChannels:
             return
         self.write_static(int(t_ns[0]))
         imu, topic = self._imu[sensor], IMU_TOPIC_PREFIX + sensor.strip("/")
-        times = [int(t) for t in t_ns]
-        gyro = _rows(gyro_rad_s)
-        q = np.asarray(q_ref_sensor, dtype=np.float64).tolist()
-        accel = _rows(accel_m_s2) if accel_m_s2 is not None else [None] * len(times)
-        self._write_many(topic, [imu.encode(t, qk, g, a) for t, qk, g, a in zip(times, q, gyro, accel)], times,
-                         IMU_SCHEMA)
+        times = np.asarray(t_ns, dtype=np.int64).tolist()
+        self._write_many(topic, imu.encode_many(t_ns, q_ref_sensor, gyro_rad_s, accel_m_s2), times, IMU_SCHEMA)
         if mag is None:
             return
         unit = self.mag_units.get(sensor, mag_unit)
@@ -162,8 +158,8 @@ class RigChannels:
             mag = [_NAN3 if m is None else m for m in mag]
         field_t = np.asarray(mag, dtype=np.float64) * scale
         finite = np.all(np.isfinite(field_t), axis=1)
-        kept = [(t, f) for t, f, ok in zip(times, field_t.tolist(), finite.tolist()) if ok]
-        self._write_many(topic, [encoder.encode(t, f) for t, f in kept], [t for t, _ in kept], MAGNETIC_FIELD_SCHEMA)
+        kept_ns = np.asarray(t_ns, dtype=np.int64)[finite]
+        self._write_many(topic, encoder.encode_many(kept_ns, field_t[finite]), kept_ns.tolist(), MAGNETIC_FIELD_SCHEMA)
 
     def write_poses(self, q_ref_body: Mapping[str, np.ndarray], t_ns: np.ndarray) -> None:
         """One ``TFMessage`` on ``/tf`` per pose: each sensor-driven body's orientation ``q_ref_body`` (K, 4)
@@ -172,9 +168,7 @@ class RigChannels:
             return
         self.write_static(int(t_ns[0]))
         translations, rotations = moving_transforms(self.rig, self.frames, q_ref_body)
-        times = t_ns.tolist()
-        self._write_many(TF_TOPIC, [self._tf.encode(t, tr, rot) for t, tr, rot in
-                                    zip(times, translations.tolist(), rotations.tolist())], times, TF_SCHEMA)
+        self._write_many(TF_TOPIC, self._tf.encode_many(t_ns, translations, rotations), t_ns.tolist(), TF_SCHEMA)
 
 
 class _Tap:
@@ -200,11 +194,6 @@ def _identity(t):
 
 _NO_ESTIMATE = (math.nan,) * 4
 _NAN3 = (math.nan,) * 3
-
-
-def _rows(values) -> list:
-    """Rows of (N, k) values as Python lists for struct: an array's ``tolist`` (float64), a list as it is."""
-    return np.asarray(values, dtype=np.float64).tolist() if isinstance(values, np.ndarray) else values
 
 
 class StreamRecorder:

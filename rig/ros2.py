@@ -153,29 +153,83 @@ class _Header:
         self.size = 8 + len(self.block)
 
 
+class _FixedLayout:
+    """Messages of one fixed layout built many at a time: a template message (its constant bytes, zeros where the
+    values go), then each value column written into all rows at its byte offset with numpy. The bytes are those one
+    ``struct`` call per message packs (little endian, no padding but the template's own), at ~1/10 of its cost for a
+    block of a few hundred messages (a live frame's samples)."""
+
+    def __init__(self, template: bytes) -> None:
+        self._template = np.frombuffer(template, dtype=np.uint8)
+        self.size = len(template)
+
+    def rows(self, n: int) -> np.ndarray:
+        """``n`` copies of the template, (n, size) uint8, to fill."""
+        return np.tile(self._template, (n, 1))
+
+    @staticmethod
+    def put(rows: np.ndarray, offset: int, dtype: str, values) -> None:
+        """Write ``values`` ((n,) or (n, k) of ``dtype``) into every row from byte ``offset`` on."""
+        values = np.asarray(values, dtype=dtype).reshape(len(rows), -1)
+        width = values.shape[1] * values.dtype.itemsize
+        rows[:, offset:offset + width].view(values.dtype)[:] = values
+
+    def put_stamps(self, rows: np.ndarray, offset: int, t_ns: np.ndarray) -> None:
+        """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) of ``t_ns`` (ns since the epoch) in every row."""
+        sec, nanosec = np.divmod(t_ns, 1_000_000_000)
+        if len(sec) and (sec.min() < -2**31 or sec.max() >= 2**31):
+            raise OverflowError("a stamp outside ROS 2's int32 seconds")
+        self.put(rows, offset, "<i4", sec)
+        self.put(rows, offset + 4, "<u4", nanosec)
+
+    def split(self, rows: np.ndarray) -> list[bytes]:
+        """The rows as one bytes object per message."""
+        data, size = rows.tobytes(), self.size
+        return [data[i:i + size] for i in range(0, len(data), size)]
+
+
+def _finite_rows(values, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, width) float64 of ``values`` (rows, None for a missing one) and which rows are whole and finite."""
+    if not isinstance(values, np.ndarray):
+        values = [(math.nan,) * width if v is None else v for v in values]
+    out = np.asarray(values, dtype=np.float64).reshape(-1, width)
+    return out, np.isfinite(out).all(axis=1)
+
+
 class ImuEncoder:
     """``sensor_msgs/msg/Imu`` messages of one sensor frame."""
 
     def __init__(self, frame_id: str) -> None:
         header = _Header(frame_id, 0, 8)
-        self._struct = struct.Struct(f"<4siI{len(header.block)}s37d")
-        self._block = header.block
+        self._layout = _FixedLayout(struct.pack(f"<4siI{len(header.block)}s37d", CDR_HEADER, 0, 0, header.block,
+                                                *(0.0,) * 37))
+        self._floats_at = 12 + len(header.block)
 
     def encode(self, t_ns: int, q_wxyz, gyro_rad_s, accel_m_s2=None) -> bytes:
         """One message: ``t_ns`` stamp (ns since the epoch), orientation ``q_ref_sensor`` (4,) wxyz or None (no
         estimate), angular velocity (3,) rad/s and linear acceleration (3,) m/s² or None, sensor frame."""
-        sec, nanosec = stamp(t_ns)
-        if q_wxyz is None or not all(math.isfinite(v) for v in q_wxyz):
-            q, q_cov = (0.0, 0.0, 0.0, 1.0), -1.0
+        return self.encode_many([t_ns], [q_wxyz], [gyro_rad_s], [accel_m_s2])[0]
+
+    def encode_many(self, t_ns, q_wxyz, gyro_rad_s, accel_m_s2=None) -> list[bytes]:
+        """One message per row: stamps ``t_ns`` (N,) ns since the epoch, ``q_ref_sensor`` (N, 4) wxyz (a row that
+        is None or not finite: no estimate), angular velocity (N, 3) rad/s, linear acceleration (N, 3) m/s² or None
+        (a row that is None or not finite: none), sensor frame. Arrays or lists of rows."""
+        t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        n = len(t_ns)
+        rows = self._layout.rows(n)
+        self._layout.put_stamps(rows, 4, t_ns)
+        at = self._floats_at
+        q, q_ok = _finite_rows(q_wxyz, 4)
+        self._layout.put(rows, at, "<f8", np.where(q_ok[:, None], q[:, [1, 2, 3, 0]], _NO_ORIENTATION_XYZW))
+        self._layout.put(rows, at + 4 * 8, "<f8", np.where(q_ok, 0.0, -1.0))
+        self._layout.put(rows, at + 13 * 8, "<f8", np.asarray(gyro_rad_s, dtype=np.float64).reshape(n, 3))
+        if accel_m_s2 is None:
+            self._layout.put(rows, at + 28 * 8, "<f8", np.full(n, -1.0))
         else:
-            w, x, y, z = q_wxyz
-            q, q_cov = (x, y, z, w), 0.0
-        if accel_m_s2 is None or not all(math.isfinite(v) for v in accel_m_s2):
-            a, a_cov = (0.0, 0.0, 0.0), -1.0
-        else:
-            a, a_cov = accel_m_s2, 0.0
-        return self._struct.pack(CDR_HEADER, sec, nanosec, self._block, *q, q_cov, *_ZEROS8, *gyro_rad_s,
-                                 *_ZEROS9, *a, a_cov, *_ZEROS8)
+            a, a_ok = _finite_rows(accel_m_s2, 3)
+            self._layout.put(rows, at + 25 * 8, "<f8", np.where(a_ok[:, None], a, 0.0))
+            self._layout.put(rows, at + 28 * 8, "<f8", np.where(a_ok, 0.0, -1.0))
+        return self._layout.split(rows)
 
 
 class MagneticFieldEncoder:
@@ -183,46 +237,65 @@ class MagneticFieldEncoder:
 
     def __init__(self, frame_id: str) -> None:
         header = _Header(frame_id, 0, 8)
-        self._struct = struct.Struct(f"<4siI{len(header.block)}s12d")
-        self._block = header.block
+        self._layout = _FixedLayout(struct.pack(f"<4siI{len(header.block)}s12d", CDR_HEADER, 0, 0, header.block,
+                                                *(0.0,) * 12))
+        self._floats_at = 12 + len(header.block)
 
     def encode(self, t_ns: int, field_t) -> bytes:
         """One message: ``t_ns`` stamp, magnetic field (3,) in T, sensor frame."""
-        sec, nanosec = stamp(t_ns)
-        return self._struct.pack(CDR_HEADER, sec, nanosec, self._block, *field_t, *_ZEROS9)
+        return self.encode_many([t_ns], [field_t])[0]
+
+    def encode_many(self, t_ns, field_t) -> list[bytes]:
+        """One message per row: stamps ``t_ns`` (N,) ns, magnetic field (N, 3) in T, sensor frame."""
+        t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        rows = self._layout.rows(len(t_ns))
+        self._layout.put_stamps(rows, 4, t_ns)
+        self._layout.put(rows, self._floats_at, "<f8", np.asarray(field_t, dtype=np.float64).reshape(-1, 3))
+        return self._layout.split(rows)
 
 
 class TfEncoder:
-    """``tf2_msgs/msg/TFMessage`` messages holding the same parent/child pairs every time (their layout is fixed,
-    so one ``struct`` packs a whole message)."""
+    """``tf2_msgs/msg/TFMessage`` messages holding the same parent/child pairs every time (their layout is fixed:
+    a template message, each pair's stamp and transform written at its offset)."""
 
     def __init__(self, pairs: list[tuple[str, str]]) -> None:
-        fmt, offset = ["<4sI"], 4
-        self._blocks = []
+        template, offset = [struct.pack("<4sI", CDR_HEADER, len(pairs))], 4
+        self._offsets = []                                  # per pair: its stamp's and its 7 float64's byte offsets
         for parent, child in pairs:
+            stamp_at = offset
             offset += 8                                     # stamp
             block = _cdr_string(parent, offset)
             block += _pad(offset + len(block), 4)
             block += _cdr_string(child, offset + len(block))
             block += _pad(offset + len(block), 8)
-            offset += len(block) + 56                       # translation, rotation: 7 float64
-            fmt.append(f"iI{len(block)}s7d")
-            self._blocks.append(block)
+            offset += len(block)
+            template.append(struct.pack(f"<iI{len(block)}s7d", 0, 0, block, *(0.0,) * 7))
+            self._offsets.append((stamp_at, 4 + offset))    # (the struct's offsets count the encapsulation too)
+            offset += 56                                    # translation, rotation: 7 float64
         self.pairs = list(pairs)
-        self._struct = struct.Struct("".join(fmt))
+        self._layout = _FixedLayout(b"".join(template))
 
     def encode(self, t_ns: int, translations_m, q_wxyz) -> bytes:
         """One message at stamp ``t_ns``: per pair, ``translations_m`` (N, 3) and rotations ``q_wxyz`` (N, 4) of
         the child in the parent frame."""
-        sec, nanosec = stamp(t_ns)
-        args: list = [CDR_HEADER, len(self._blocks)]
-        for block, (tx, ty, tz), (w, x, y, z) in zip(self._blocks, translations_m, q_wxyz):
-            args += (sec, nanosec, block, tx, ty, tz, x, y, z, w)
-        return self._struct.pack(*args)
+        return self.encode_many([t_ns], [translations_m], [q_wxyz])[0]
+
+    def encode_many(self, t_ns, translations_m, q_wxyz) -> list[bytes]:
+        """One message per stamp of ``t_ns`` (K,) ns: translations (K, N, 3) m and rotations (K, N, 4) wxyz of each
+        pair's child in its parent frame."""
+        t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        k = len(t_ns)
+        translations = np.asarray(translations_m, dtype=np.float64).reshape(k, len(self.pairs), 3)
+        rotations = np.asarray(q_wxyz, dtype=np.float64).reshape(k, len(self.pairs), 4)
+        rows = self._layout.rows(k)
+        for i, (stamp_at, floats_at) in enumerate(self._offsets):
+            self._layout.put_stamps(rows, stamp_at + 4, t_ns)
+            self._layout.put(rows, floats_at, "<f8", np.concatenate([translations[:, i],
+                                                                      rotations[:, i, [1, 2, 3, 0]]], axis=1))
+        return self._layout.split(rows)
 
 
-_ZEROS8 = (0.0,) * 8
-_ZEROS9 = (0.0,) * 9
+_NO_ORIENTATION_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def moving_transforms(rig: Rig, frames: RigFrames, q_ref_body: dict[str, np.ndarray]) -> tuple[np.ndarray,

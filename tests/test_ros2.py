@@ -65,6 +65,52 @@ def test_messages_are_the_bytes_ros2s_own_serialiser_writes(frame):
     assert ours == theirs
 
 
+def test_a_block_of_messages_is_the_bytes_ros2s_own_serialiser_writes_for_each_row():
+    """Forty rows at once, as a live frame or a conversion writes them: random stamps (across a second's turn),
+    orientations with some rows NaN or missing (no estimate), accelerations with some rows NaN or missing (none),
+    gyro rates with a NaN (kept as it is); each message is byte for byte what mcap_ros2 serialises from its row."""
+    rng = np.random.default_rng(7)
+    n, frame = 40, "dev/ttyUSB3"
+    t_ns = T_NS + np.sort(rng.integers(0, 3 * 10**9, n))
+    q = quat.normalize(rng.normal(size=(n, 4)))
+    q[[3, 17]] = np.nan
+    q_rows = [None if k == 30 else q[k] for k in range(n)]
+    gyro = rng.normal(size=(n, 3))
+    gyro[5, 1] = np.nan
+    accel = rng.normal(size=(n, 3)) * 9.8
+    accel[[8, 9]] = np.nan
+    accel_rows = [None if k == 21 else tuple(accel[k]) for k in range(n)]
+    ours = ImuEncoder(frame).encode_many(t_ns, q_rows, gyro, accel_rows)
+    assert len(ours) == n
+    for k in range(n):
+        known_q = q_rows[k] is not None and np.isfinite(q_rows[k]).all()
+        known_a = accel_rows[k] is not None and np.isfinite(accel_rows[k]).all()
+        qk = q_rows[k]
+        theirs = serialise(IMU_SCHEMA, {
+            "header": _header(int(t_ns[k]), frame),
+            "orientation": dict(zip("xyzw", (qk[1], qk[2], qk[3], qk[0]) if known_q else (0.0, 0.0, 0.0, 1.0))),
+            "orientation_covariance": [0.0 if known_q else -1.0] + [0.0] * 8, "angular_velocity": _vec(gyro[k]),
+            "angular_velocity_covariance": [0.0] * 9,
+            "linear_acceleration": _vec(accel_rows[k] if known_a else (0.0, 0.0, 0.0)),
+            "linear_acceleration_covariance": [0.0 if known_a else -1.0] + [0.0] * 8})
+        assert ours[k] == theirs, k
+    no_accel = ImuEncoder(frame).encode_many(t_ns[:2], q[:2], gyro[:2], None)
+    assert [decode(IMU_SCHEMA, m).linear_acceleration_covariance[0] for m in no_accel] == [-1.0, -1.0]
+    field = rng.normal(size=(n, 3)) * 4e-5
+    for k, m in enumerate(MagneticFieldEncoder(frame).encode_many(t_ns, field)):
+        assert m == serialise(MAGNETIC_FIELD_SCHEMA, {"header": _header(int(t_ns[k]), frame),
+                                                      "magnetic_field": _vec(field[k]),
+                                                      "magnetic_field_covariance": [0.0] * 9})
+    pairs = [("world", frame), (frame, "x"), ("x", frame + "_imu")]
+    translations = rng.normal(size=(n, 3, 3))
+    rotations = quat.normalize(rng.normal(size=(n, 3, 4)))
+    for k, m in enumerate(TfEncoder(pairs).encode_many(t_ns, translations, rotations)):
+        assert m == serialise(TF_SCHEMA, {"transforms": [
+            {"header": _header(int(t_ns[k]), p), "child_frame_id": c,
+             "transform": {"translation": _vec(t), "rotation": dict(zip("xyzw", (r[1], r[2], r[3], r[0])))}}
+            for (p, c), t, r in zip(pairs, translations[k], rotations[k])]}), k
+
+
 def test_frame_tree_follows_the_rig_file():
     """The arm: bodies under their parents, the hand (no sensor) rigid to the forearm by its lever arm, each
     sensor under its body by its mount, each point under its body at the point. Pointers without a rig file name
