@@ -5,7 +5,8 @@ loop's thread waits on every member's descriptor in one ``select``, reads each t
 per-read code as a source's own thread (record the read verbatim, decode, queue, tap), then sleeps out the read
 interval. Why: a thread that blocks and wakes costs ~40 µs of CPU on a small VM whatever it then does, and each
 wake-up also takes the GIL from whoever holds it (the GUI thread drawing). Eight 1 kHz sensors read each by its own
-thread every 2 ms make 4000 such wake-ups a second; one loop makes 500.
+thread every 2 ms make 4000 such wake-ups a second; one loop makes 250 (its interval grows with the ports it
+reads, :data:`PORTS_PER_INTERVAL`).
 
 What stays with each source: opening, reconnecting after an unplug (its own thread, which sleeps while the loop
 has the port), stopping, and its failures (a source whose decoder or tap raises is failed alone; the others go on).
@@ -19,8 +20,13 @@ import threading
 import time
 
 #: the least time from one pass over the ports to the next (s): the same as one source's own reads
-#: (``serial_source.READ_INTERVAL_S``)
+#: (``serial_source.READ_INTERVAL_S``), for up to PORTS_PER_INTERVAL ports
 LOOP_INTERVAL_S = 0.002
+#: each further PORTS_PER_INTERVAL ports add LOOP_INTERVAL_S to the pass interval (8 ports: 4 ms). Why: a read costs
+#: the same Python (select, read, record, decode, queue) whether it holds one frame or four, and every port is read
+#: each pass; eight 1 kHz ports read every 2 ms spent 37 µs of the shared interpreter lock per sample, every 4 ms 29
+#: (measured: the capacity bench at 8 sensors), for 1 ms more latency on average. A rig of up to 4 ports keeps 2 ms.
+PORTS_PER_INTERVAL = 4
 #: how long one select waits before the loop checks for silent ports (s)
 LOOP_TIMEOUT_S = 0.05
 
@@ -60,6 +66,11 @@ class ReadLoop:
                 if member is source:
                     del self._members[fd]
         self._wake()
+
+    def pass_interval_s(self, ports: int) -> float:
+        """The least time from one pass to the next (s) while the loop serves ``ports`` ports: ``interval_s`` per
+        started :data:`PORTS_PER_INTERVAL` of them."""
+        return self.interval_s * max(1, -(-ports // PORTS_PER_INTERVAL))
 
     @property
     def members(self) -> int:
@@ -121,7 +132,7 @@ class ReadLoop:
                             del self._members[fd]
                             source._loop_returned.set()
                 self.passes += 1
-                pause = self.interval_s - (time.monotonic() - now)
+                pause = self.pass_interval_s(len(members)) - (time.monotonic() - now)
                 if pause > 0 and members:
                     time.sleep(pause)
         finally:
