@@ -207,6 +207,30 @@ def test_a_rig_of_many_sensors_gets_a_line_each_and_keeps_the_window(plotters):
     assert view.rig_scene.labels.text("body:upper_arm_left") == "upper_arm_left"
 
 
+def test_the_trails_of_a_rig_share_one_frozen_budget(plotters):
+    """The bundled 16-IMU recording streamed to 60 s with its whole trail kept: each trail may hold its share of the
+    scene's frozen rings (ViewOptions.frozen_budget, 6000: 750 each for its 8 traced points) and is thinned to it, so the
+    scene draws no more old trail than two trails would; one pointer's trail keeps 3000 of its own."""
+    from imurig.viz.rig_scene import frozen_share
+    from imurig.viz.view import ViewOptions
+
+    budget = ViewOptions().frozen_budget
+    rig = load_rig(ROOT / "replay_logs" / "full_body.toml")
+    view, stream = replay_view(plotters((640, 480)), ROOT / "replay_logs" / "full_body_xsens.mcap", rig=rig)
+    sweeps = view.rig_scene.all_sweeps()
+    share = budget // len(sweeps)
+    assert len(sweeps) == sum(len(b.points) for b in rig.bodies) == 8
+    for k in range(1, 121):
+        stream.replay.clock.seek(0.5 * k)
+        view.step()
+    assert all(s.n_frozen <= share for s in sweeps), [s.n_frozen for s in sweeps]
+    assert sum(s.thinnings for s in sweeps) > 0                # the rule was what held them
+    assert sum(s.n_frozen for s in sweeps) <= budget
+    assert frozen_share(budget, 8) == share and all(s.frozen_budget == share for s in sweeps)
+    one, _ = replay_view(plotters(), BUNDLED_LOG)
+    assert [s.frozen_budget for s in one.rig_scene.all_sweeps()] == [budget // 2]
+
+
 def test_the_path_ribbon_streams_as_the_batch_form():
     """``StreamingTransport`` in read-sized blocks gives the frames of ``parallel_transport_frames`` of the whole
     path, at every point but the last (one late), on the bundled log's real tip path."""

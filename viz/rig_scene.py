@@ -107,11 +107,25 @@ def scene_extent(rig, offsets: dict[str, np.ndarray] | None = None) -> tuple[np.
     return centre, max(radius, 1e-3), max(max(trees.values()), 1e-3)
 
 
+#: a trail's share of the scene's frozen budget is at most that of one of this many trails (one trail: half of it)
+BUDGET_SHARES = 2
+
+
+def frozen_share(frozen_budget: int, n_trails: int) -> int:
+    """Each trail's share of a scene's ``frozen_budget`` (decimated rings) among ``n_trails``. Why shared: a software
+    renderer pays for every vertex every frame, so eight pointers drew 8× one pointer's old trail; at 8 pointers ×
+    1 kHz with a 6 s window, a share of 750 rings instead of 3000 each (540 drawn instead of ~1200) took 2–7 ms off
+    a 27–35 ms frame, with no difference to see at that size."""
+    return max(1, int(frozen_budget) // max(BUDGET_SHARES, int(n_trails)))
+
+
 class RigScene:
     """Ribbons of a rig's traced points and the frames of its bodies, in a plotter.
 
     ``style`` are the ``add_mesh`` keywords of the trails; each trail is painted by ``paint[point]`` (a
-    ``viz.colour.Painter``, set by the view), the parallel-transport ones by ``path_paint``. ``width`` (ribbon) and
+    ``viz.colour.Painter``, set by the view), the parallel-transport ones by ``path_paint``. ``frozen_budget``: the
+    decimated rings all trails draw together before their older parts are thinned, in equal shares, none larger
+    than that of :data:`BUDGET_SHARES` trails (:func:`frozen_share`). ``width`` (ribbon) and
     ``tube_radius`` (with ``tube``) are shares of the rig's reach (the pointer's length). ``labels``: name each
     point and body in the scene. ``paths``: ``frame`` (the frame-driven ribbons) and/or ``parallel``. ``still``: the
     first block drawn is a whole path (a screenshot), so a closed one gets the closed-loop correction.
@@ -140,6 +154,8 @@ class RigScene:
         self.point_colours: dict[str, np.ndarray] = {}
         paint = paint or {}
         r = self.reach
+        frozen_budget = frozen_share(frozen_budget, sum(len(b.points) for b in rig.bodies)
+                                     * sum(kind in paths for kind in ("frame", "parallel")))
         k = 0
         for b in rig.bodies:
             for name, p in b.points.items():

@@ -83,7 +83,8 @@ class ViewOptions:
     tube_radius: float = 0.03
     follow: bool = False
     recent_capacity: int = 1024     # rings at full resolution (the newest ~1 s at 1 kHz)
-    frozen_budget: int = 3000       # decimated rings drawn before the older trail is thinned: keeps a frame flat
+    frozen_budget: int = 6000       # decimated rings the trails draw together before their older parts are thinned
+    #                                 (each an equal share, that of two trails at most): keeps a frame flat
     title: str = "imurig"
     show_help: bool = False
     lean: bool = False        # no shaded sphere or gradient, unlit trail, world axes drawn in the scene: cheaper frames
