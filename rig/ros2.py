@@ -165,7 +165,9 @@ class _FixedLayout:
 
     def rows(self, n: int) -> np.ndarray:
         """``n`` copies of the template, (n, size) uint8, to fill."""
-        return np.tile(self._template, (n, 1))
+        rows = np.empty((n, self.size), dtype=np.uint8)
+        rows[:] = self._template
+        return rows
 
     @staticmethod
     def put(rows: np.ndarray, offset: int, dtype: str, values) -> None:
@@ -174,13 +176,15 @@ class _FixedLayout:
         width = values.shape[1] * values.dtype.itemsize
         rows[:, offset:offset + width].view(values.dtype)[:] = values
 
-    def put_stamps(self, rows: np.ndarray, offset: int, t_ns: np.ndarray) -> None:
+    @staticmethod
+    def put_stamps(rows: np.ndarray, offset: int, t_ns: np.ndarray) -> None:
         """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) of ``t_ns`` (ns since the epoch) in every row."""
-        sec, nanosec = np.divmod(t_ns, 1_000_000_000)
-        if len(sec) and (sec.min() < -2**31 or sec.max() >= 2**31):
+        if len(t_ns) and (t_ns.min() < -2**31 * 10**9 or t_ns.max() >= 2**31 * 10**9):
             raise OverflowError("a stamp outside ROS 2's int32 seconds")
-        self.put(rows, offset, "<i4", sec)
-        self.put(rows, offset + 4, "<u4", nanosec)
+        stamps = rows[:, offset:offset + 8].view("<i4")            # (nanosec < 10⁹: the same bits as a uint32)
+        sec = t_ns // 1_000_000_000
+        stamps[:, 0] = sec
+        stamps[:, 1] = t_ns - sec * 1_000_000_000
 
     def split(self, rows: np.ndarray) -> list[bytes]:
         """The rows as one bytes object per message."""
@@ -218,17 +222,25 @@ class ImuEncoder:
         n = len(t_ns)
         rows = self._layout.rows(n)
         self._layout.put_stamps(rows, 4, t_ns)
-        at = self._floats_at
+        # the 37 float64 after the header: orientation xyzw and its covariance (9), angular velocity and its (9),
+        # linear acceleration and its (9)
+        floats = np.zeros((n, 37))
         q, q_ok = _finite_rows(q_wxyz, 4)
-        self._layout.put(rows, at, "<f8", np.where(q_ok[:, None], q[:, [1, 2, 3, 0]], _NO_ORIENTATION_XYZW))
-        self._layout.put(rows, at + 4 * 8, "<f8", np.where(q_ok, 0.0, -1.0))
-        self._layout.put(rows, at + 13 * 8, "<f8", np.asarray(gyro_rad_s, dtype=np.float64).reshape(n, 3))
+        floats[:, 0:3] = q[:, 1:4]
+        floats[:, 3] = q[:, 0]
+        floats[:, 13:16] = np.asarray(gyro_rad_s, dtype=np.float64).reshape(n, 3)
+        if not q_ok.all():
+            floats[~q_ok, 0:4] = _NO_ORIENTATION_XYZW
+            floats[~q_ok, 4] = -1.0
         if accel_m_s2 is None:
-            self._layout.put(rows, at + 28 * 8, "<f8", np.full(n, -1.0))
+            floats[:, 28] = -1.0
         else:
             a, a_ok = _finite_rows(accel_m_s2, 3)
-            self._layout.put(rows, at + 25 * 8, "<f8", np.where(a_ok[:, None], a, 0.0))
-            self._layout.put(rows, at + 28 * 8, "<f8", np.where(a_ok, 0.0, -1.0))
+            floats[:, 25:28] = a
+            if not a_ok.all():
+                floats[~a_ok, 25:28] = 0.0
+                floats[~a_ok, 28] = -1.0
+        self._layout.put(rows, self._floats_at, "<f8", floats)
         return self._layout.split(rows)
 
 
