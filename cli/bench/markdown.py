@@ -223,8 +223,10 @@ def pipeline_section(r: dict) -> list[str]:
                         f"{d['fps_median']:.0f} fps with one sensor on this software renderer."]
         prof = r.get("pipeline_profile")
         if prof:
-            out += ["", f"Where the time goes at {prof['sensors']} sensors (CPU µs per sample, "
-                        f"{prof['cpu_us_per_sample']:.0f} in all):", "", "| stage | µs per sample |", "|---|---|"]
+            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own that also times the "
+                        f"readers' decode and record calls one by one (it drew {prof['fps_median']:.1f} fps; CPU µs "
+                        f"per sample, {prof['cpu_us_per_sample']:.0f} in all):", "", "| stage | µs per sample |",
+                    "|---|---|"]
             out += [f"| {k} | {v:.1f} |" for k, v in prof["stage_cpu_us_per_sample"].items()]
         out.append("")
     elif r.get("pipeline_note"):
