@@ -179,13 +179,24 @@ class PtyFeeder:
         buf = fcntl.ioctl(self._slave, termios.TIOCINQ, b"\0\0\0\0")
         return struct.unpack("i", buf)[0]
 
-    def reader_attached(self) -> bool:
-        """True if a file descriptor other than the feeder's own has the slave open (this process or any other)."""
+    def reader_attached(self, recheck_s: float = 0.02) -> bool:
+        """True if a file descriptor other than the feeder's own has the slave open (this process or any other), and
+        still has it ``recheck_s`` later. Why the second look: a child this process forks (``subprocess``, to start
+        the reader) holds copies of every descriptor, the slave's too, until it closes them before its ``exec``; a
+        scan in that moment found the copy, and a test started its feed ~2 s before the real reader opened the
+        port."""
+        found = self._slave_holders()
+        if not found or recheck_s <= 0:
+            return bool(found)
+        time.sleep(recheck_s)
+        return bool(found & self._slave_holders())
+
+    def _slave_holders(self) -> set[str]:
+        """``/proc/PID/fd/N`` paths, other than the feeder's own, that have the slave open."""
         name = self.slave_name
         own = f"/proc/{os.getpid()}/fd/{self._slave}"
-        pids = [str(os.getpid()), str(os.getppid())]
-        pids += [p for p in os.listdir("/proc") if p.isdigit() and p not in pids]
-        for pid in pids:
+        out = set()
+        for pid in (p for p in os.listdir("/proc") if p.isdigit()):
             try:
                 fds = os.listdir(f"/proc/{pid}/fd")
             except OSError:
@@ -193,11 +204,11 @@ class PtyFeeder:
             for fd in fds:
                 path = f"/proc/{pid}/fd/{fd}"
                 try:
-                    if os.readlink(path) == name and path != own:
-                        return True
+                    if path != own and os.readlink(path) == name:
+                        out.add(path)
                 except OSError:
                     continue
-        return False
+        return out
 
     def line_baud(self) -> int | None:
         """The baud rate the reader has set on the line (termios is shared by both ends of the tty)."""

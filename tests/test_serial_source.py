@@ -301,3 +301,27 @@ def test_bytes_queued_before_open_are_kept():
         assert len(got) > 100
     finally:
         feeder.close()
+
+
+def test_a_forked_child_holding_the_slave_for_a_moment_is_not_a_reader():
+    """A child forked to start the reader (``subprocess`` does this) holds a copy of every descriptor, the slave's
+    too, until it closes them: the feeder must not take that moment for a reader that opened the port (a test
+    started its feed ~2 s early that way). A real open of the slave is one, and stays one."""
+    feeder = PtyFeeder([], speed=0)
+    try:
+        pid = os.fork()
+        if pid == 0:                      # the child: hold the copies 10 ms, then go (no Python clean-up)
+            time.sleep(0.01)
+            os._exit(0)
+        try:
+            assert not feeder.reader_attached(recheck_s=0.2)     # (a long second look: robust on a busy machine)
+        finally:
+            os.waitpid(pid, 0)
+        fd = os.open(feeder.port_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            assert feeder.reader_attached()
+        finally:
+            os.close(fd)
+        assert not feeder.reader_attached()
+    finally:
+        feeder.close()
