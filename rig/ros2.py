@@ -14,9 +14,9 @@ point. A name that is already taken (pointers without a rig file name the body a
 ``child_frame_id`` the child is the pose of the child frame in the parent frame (``T_parent_child``).
 
 **CDR**: XCDR1, little endian (encapsulation ``00 01 00 00``), alignment counted from after those 4 bytes, as
-``rclcpp`` and ``mcap_ros2`` write it. Each message kind is packed by one precompiled ``struct`` (the frame id
-strings are constant per frame), a few µs per message. The tests compare the bytes with ``mcap_ros2``'s own
-serialiser and decode them with its reader.
+``rclcpp`` and ``mcap_ros2`` write it. Each message kind is a template (the frame id strings are constant per
+frame) whose values are written a block of messages at a time with numpy (``_FixedLayout``): ~0.7 µs a message in a
+block of hundreds. The tests compare the bytes with ``mcap_ros2``'s own serialiser and decode them with its reader.
 
 **Imu covariances** as the message defines them: all zeros = "covariance unknown" (imurig estimates none);
 element 0 set to -1 = "no such estimate" (a sample without accelerometer, a sample the estimator dropped or has
@@ -125,12 +125,6 @@ def rig_frames(rig: Rig, world: str = WORLD_FRAME) -> RigFrames:
     return RigFrames(world, bodies, parent, sensor, point, tuple(static), moving)
 
 
-def stamp(t_ns: int) -> tuple[int, int]:
-    """``builtin_interfaces/Time`` (sec, nanosec) of a time in ns since the Unix epoch."""
-    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-    return sec, nanosec
-
-
 def _cdr_string(text: str, offset: int) -> bytes:
     """A CDR string at ``offset`` (4-aligned): u32 length with the NUL, bytes, NUL."""
     assert offset % 4 == 0
@@ -156,8 +150,8 @@ class _Header:
 class _FixedLayout:
     """Messages of one fixed layout built many at a time: a template message (its constant bytes, zeros where the
     values go), then each value column written into all rows at its byte offset with numpy. The bytes are those one
-    ``struct`` call per message packs (little endian, no padding but the template's own), at ~1/10 of its cost for a
-    block of a few hundred messages (a live frame's samples)."""
+    ``struct`` call per message packs (little endian, no padding but the template's own): a third of its cost for a
+    block of a few hundred messages (a recording converted), two thirds for a live frame's ~33 of a 1 kHz sensor."""
 
     def __init__(self, template: bytes) -> None:
         self._template = np.frombuffer(template, dtype=np.uint8)
@@ -177,14 +171,17 @@ class _FixedLayout:
         rows[:, offset:offset + width].view(values.dtype)[:] = values
 
     @staticmethod
-    def put_stamps(rows: np.ndarray, offset: int, t_ns: np.ndarray) -> None:
-        """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) of ``t_ns`` (ns since the epoch) in every row."""
+    def put_stamps(rows: np.ndarray, offsets, t_ns: np.ndarray) -> None:
+        """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) of ``t_ns`` (ns since the epoch) at each byte
+        offset of ``offsets`` in every row."""
         if len(t_ns) and (t_ns.min() < -2**31 * 10**9 or t_ns.max() >= 2**31 * 10**9):
             raise OverflowError("a stamp outside ROS 2's int32 seconds")
-        stamps = rows[:, offset:offset + 8].view("<i4")            # (nanosec < 10⁹: the same bits as a uint32)
         sec = t_ns // 1_000_000_000
-        stamps[:, 0] = sec
-        stamps[:, 1] = t_ns - sec * 1_000_000_000
+        nanosec = t_ns - sec * 1_000_000_000
+        for offset in offsets:
+            stamps = rows[:, offset:offset + 8].view("<i4")        # (nanosec < 10⁹: the same bits as a uint32)
+            stamps[:, 0] = sec
+            stamps[:, 1] = nanosec
 
     def split(self, rows: np.ndarray) -> list[bytes]:
         """The rows as one bytes object per message."""
@@ -221,7 +218,7 @@ class ImuEncoder:
         t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         n = len(t_ns)
         rows = self._layout.rows(n)
-        self._layout.put_stamps(rows, 4, t_ns)
+        self._layout.put_stamps(rows, (4,), t_ns)
         # the 37 float64 after the header: orientation xyzw and its covariance (9), angular velocity and its (9),
         # linear acceleration and its (9)
         floats = np.zeros((n, 37))
@@ -261,7 +258,7 @@ class MagneticFieldEncoder:
         """One message per row: stamps ``t_ns`` (N,) ns, magnetic field (N, 3) in T, sensor frame."""
         t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         rows = self._layout.rows(len(t_ns))
-        self._layout.put_stamps(rows, 4, t_ns)
+        self._layout.put_stamps(rows, (4,), t_ns)
         self._layout.put(rows, self._floats_at, "<f8", np.asarray(field_t, dtype=np.float64).reshape(-1, 3))
         return self._layout.split(rows)
 
@@ -300,8 +297,8 @@ class TfEncoder:
         translations = np.asarray(translations_m, dtype=np.float64).reshape(k, len(self.pairs), 3)
         rotations = np.asarray(q_wxyz, dtype=np.float64).reshape(k, len(self.pairs), 4)
         rows = self._layout.rows(k)
-        for i, (stamp_at, floats_at) in enumerate(self._offsets):
-            self._layout.put_stamps(rows, stamp_at + 4, t_ns)
+        self._layout.put_stamps(rows, [stamp_at + 4 for stamp_at, _ in self._offsets], t_ns)
+        for i, (_, floats_at) in enumerate(self._offsets):
             self._layout.put(rows, floats_at, "<f8", np.concatenate([translations[:, i],
                                                                       rotations[:, i, [1, 2, 3, 0]]], axis=1))
         return self._layout.split(rows)
@@ -328,5 +325,4 @@ def moving_transforms(rig: Rig, frames: RigFrames, q_ref_body: dict[str, np.ndar
 
 
 __all__ = ["IMU_SCHEMA", "MAGNETIC_FIELD_SCHEMA", "TESLA_PER_UNIT", "TF_SCHEMA", "WORLD_FRAME", "ImuEncoder",
-           "MagneticFieldEncoder", "RigFrames", "StaticTransform", "TfEncoder", "moving_transforms", "rig_frames",
-           "stamp"]
+           "MagneticFieldEncoder", "RigFrames", "StaticTransform", "TfEncoder", "moving_transforms", "rig_frames"]
