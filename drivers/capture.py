@@ -57,8 +57,7 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
         raise InputError(f"{path}: no such file")
     if is_mcap(path):
         rec = read_recording(path, keep_decoded=False)
-        if not rec.raw:
-            raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
+        _require_raw(rec, path)
         if port is None:
             if len(rec.raw) > 1:
                 raise InputError(f"{path}: recording has several ports ({', '.join(rec.raw)}); choose one as port",
@@ -68,8 +67,7 @@ def open_capture(path: str | Path, port: str | None = None, baud: int = SYNTHETI
         raw = rec.raw[port]
         t0 = raw[0][0] if raw else 0
         chunks = [((t - t0) * 1e-9, data) for t, data in raw]
-        notes = [rec.describe()] if rec.truncated or rec.notes else []
-        return Capture(path, port, chunks, synthetic_times=False, recording=rec, notes=notes)
+        return Capture(path, port, chunks, synthetic_times=False, recording=rec, notes=rec.report_lines())
     data = path.read_bytes()
     if not data:
         raise InputError(f"{path}: file is empty")
@@ -98,14 +96,23 @@ def open_captures(path: str | Path, ports: list[str] | None = None) -> list[Capt
     if not is_mcap(path):
         raise InputError(f"{path}: not an .mcap recording; a raw byte capture holds one port")
     rec = read_recording(path, keep_decoded=False)
-    if not rec.raw:
-        raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
+    _require_raw(rec, path)
     ports = list(rec.raw) if ports is None else [find_channel(rec, p, path) for p in ports]
     firsts = [rec.raw[p][0][0] for p in ports if rec.raw[p]]
     t0 = min(firsts) if firsts else 0
-    notes = [rec.describe()] if rec.truncated or rec.notes else []
+    notes = rec.report_lines()
     return [Capture(path, p, [((t - t0) * 1e-9, data) for t, data in rec.raw[p]], synthetic_times=False,
                     recording=rec, notes=notes) for p in ports]
+
+
+def _require_raw(rec: Recording, path: Path) -> None:
+    """An :class:`InputError` for a recording without raw reads, saying where it is damaged when it is."""
+    if rec.raw:
+        return
+    if rec.damaged:
+        raise InputError(f"{path}: the recording is damaged and no raw read could be recovered: "
+                         f"{rec.damage_text()}")
+    raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
 
 
 def channel_protocols(rec: Recording) -> dict[str, str]:

@@ -738,12 +738,49 @@ class ChannelInfo:
 
 
 @dataclass
+class Hole:
+    """A span of a recording that could not be read and was skipped: bytes ``[start_byte, end_byte)``, why
+    (``reason``, naming the first damaged record and its byte) and how many damaged records it spans. ``kind`` is
+    ``"data"`` (messages were lost: those logged from ``lost_first_ns`` to ``lost_last_ns`` when the summary's
+    chunk index says so, else somewhere after ``before_ns``, the last message read before it) or ``"metadata"``
+    (the metadata record: no message lost)."""
+
+    start_byte: int
+    end_byte: int
+    reason: str
+    kind: str = "data"
+    records: int = 1
+    before_ns: int | None = None
+    after_ns: int | None = None
+    lost_first_ns: int | None = None
+    lost_last_ns: int | None = None
+
+    def describe(self, origin_ns: int | None) -> str:
+        """One line; times in s from ``origin_ns`` (the recording's first message)."""
+        where = f"bytes {self.start_byte}-{self.end_byte}"
+        if self.kind == "metadata":
+            return (f"the metadata record at {where} is damaged ({self.reason}): the recording's metadata (imurig "
+                    f"version, host, command line, protocol, ports, rig) is lost; no message is lost with it")
+
+        def s(t):
+            return "?" if t is None or origin_ns is None else f"{(t - origin_ns) * 1e-9:.3f} s"
+
+        records = f"{self.records} damaged records, the first: " if self.records > 1 else ""
+        if self.lost_first_ns is not None:
+            when = f"the messages logged from {s(self.lost_first_ns)} to {s(self.lost_last_ns)} are lost"
+        else:
+            when = f"the messages logged between {s(self.before_ns)} and {s(self.after_ns)} are lost"
+        return f"hole at {where} skipped ({records}{self.reason}): {when}"
+
+
+@dataclass
 class Recording:
     """What a recording holds, read back. Times are ``log_time`` in ns.
 
     ``truncated`` is True when the file did not end with its footer: cut short (a crash) or damaged from some
-    byte on (``truncation_reason`` says which and where). Everything before that point is in the lists;
-    ``recovered_bytes`` of ``file_bytes`` were read as whole records.
+    byte on to its end (``truncation_reason`` says which and where). Everything before that point is in the
+    lists; ``recovered_bytes`` of ``file_bytes`` were read as whole records. ``holes`` are the damaged spans
+    skipped inside the file, each with what it lost (:class:`Hole`); everything around them is in the lists.
     """
 
     path: Path
@@ -762,6 +799,40 @@ class Recording:
     other: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
     channels: dict[str, ChannelInfo] = field(default_factory=dict)            # topic -> what it is, how many
     notes: list[str] = field(default_factory=list)
+    holes: list[Hole] = field(default_factory=list)
+
+    @property
+    def damaged(self) -> bool:
+        """True when anything was skipped: a hole, or a cut or damaged end."""
+        return self.truncated or bool(self.holes)
+
+    @property
+    def lost_messages(self) -> bool:
+        """True when messages may be missing: a hole of data, or a cut that is not only in the summary."""
+        return any(h.kind == "data" for h in self.holes) or (
+            self.truncated and not self.truncation_reason.startswith("summary section"))
+
+    def damage_lines(self) -> list[str]:
+        """One line per hole (``"<file>: hole at bytes A-B skipped (why): the messages logged from .. to .. are
+        lost"``), for the commands to print."""
+        return [f"{self.path}: {h.describe(self.first_log_time_ns)}" for h in self.holes]
+
+    def report_lines(self) -> list[str]:
+        """What a command says about a damaged or unusual file: :meth:`describe`, then a line per hole; empty for a
+        sound file."""
+        if not (self.damaged or self.notes):
+            return []
+        return [self.describe(), *self.damage_lines()]
+
+    def damage_text(self) -> str:
+        """Where the file is damaged, in one line (the cut, else the first hole), for an error that ends a read."""
+        if self.truncated:
+            return f"damaged from byte {self.recovered_bytes} ({self.truncation_reason})"
+        if self.holes:
+            h = self.holes[0]
+            more = f" and {len(self.holes) - 1} more holes" if len(self.holes) > 1 else ""
+            return f"damaged at bytes {h.start_byte}-{h.end_byte} ({h.reason}){more}"
+        return "not damaged"
 
     @property
     def span_s(self) -> float:
@@ -798,6 +869,10 @@ class Recording:
         if self.truncated:
             text += (f"; file was cut short ({self.truncation_reason}); recovered {self.messages} whole messages, "
                      f"{self.recovered_bytes} of {self.file_bytes} bytes, {self.span_s:.3f} s of data")
+        if self.holes:
+            lost = sum(1 for h in self.holes if h.kind == "data")
+            text += (f"; {len(self.holes)} damaged spans skipped, {lost} with messages lost (one line each below), "
+                     f"everything else read")
         for note in self.notes:
             text += f"; {note}"
         return text
@@ -823,6 +898,8 @@ def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT,
 
     Raises :class:`InputError` if the file is missing, unreadable or is not MCAP; never for damage inside it.
     """
+    from imurig.drivers.recording_reader import parse_recording
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such recording")
@@ -834,7 +911,7 @@ def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT,
                                  f"with its protocol given", param="protocol")
             out = Recording(path=path, file_bytes=size)
             with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-                _Parser(out, record_size_limit, keep_decoded).parse(buf, size)
+                parse_recording(out, buf, size, record_size_limit, keep_decoded)
     except OSError as exc:
         raise InputError(f"{path}: cannot read the recording ({exc.strerror or exc})") from None
     return out
@@ -845,226 +922,11 @@ def read_recording_bytes(data: bytes | bytearray | memoryview, name: str = "<byt
     """:func:`read_recording` of a recording held in memory (``name`` stands for its path in messages)."""
     if bytes(data[:len(MCAP_MAGIC)]) != MCAP_MAGIC:
         raise InputError(f"{name}: not an MCAP recording (no MCAP magic)")
+    from imurig.drivers.recording_reader import parse_recording
+
     out = Recording(path=Path(name), file_bytes=len(data))
-    _Parser(out, record_size_limit).parse(memoryview(data), len(data))
+    parse_recording(out, memoryview(data), len(data), record_size_limit)
     return out
-
-
-class _Damage(Exception):
-    """The data stops making sense here (or ends): reading stops, what came before is kept."""
-
-
-
-
-class _Parser:
-    """Record-by-record reader over a bounded buffer: every length is checked against what is left before use."""
-
-    def __init__(self, out: Recording, record_size_limit: int, keep_decoded: bool = True) -> None:
-        self.out = out
-        self.limit = record_size_limit
-        self.keep_decoded = keep_decoded
-        self.topics: dict[int, str] = {}
-        self.schemas: dict[int, ChannelSchema] = {}
-        self.infos: dict[int, ChannelInfo] = {}
-
-    def parse(self, buf, size: int) -> None:
-        out = self.out
-        pos = len(MCAP_MAGIC)
-        out.recovered_bytes = pos
-        seen_header = seen_data_end = False
-        try:
-            for op, start, end in self._records(buf, pos, size, top_level=True):
-                if not seen_header:
-                    if op != _OP_HEADER:
-                        raise _Damage(f"first record at byte {start - 9} is not a Header")
-                    seen_header = True
-                elif op == _OP_FOOTER:
-                    if buf[end:end + len(MCAP_MAGIC)] != MCAP_MAGIC:
-                        raise _Damage(f"no closing magic after the Footer at byte {start - 9}")
-                    if not seen_data_end:
-                        out.notes.append("no DataEnd record before the Footer")
-                    out.recovered_bytes = end + len(MCAP_MAGIC)
-                    if size > out.recovered_bytes:
-                        out.notes.append(f"{size - out.recovered_bytes} bytes after the closing magic ignored")
-                    return
-                elif op == _OP_DATA_END:
-                    seen_data_end = True
-                elif not seen_data_end:
-                    self._record(buf, op, start, end)
-                if not seen_data_end or op == _OP_DATA_END:
-                    out.recovered_bytes = end
-            raise _Damage("no footer")
-        except _Damage as exc:
-            out.truncated = True
-            reason = str(exc)
-            if seen_data_end:   # every message is there; only the summary section is damaged
-                reason = f"summary section after the data is damaged: {reason}"
-            out.truncation_reason = reason
-
-    def _records(self, buf, pos: int, end: int, top_level: bool):
-        """Yield ``(opcode, body_start, body_end)``; raise :class:`_Damage` where the framing breaks."""
-        while pos < end:
-            if end - pos < 9:
-                raise _Damage(f"file ends inside a record header at byte {pos} ({end - pos} of 9 bytes)"
-                              if top_level else f"chunk ends inside a record header at byte {pos}")
-            op, length = _RECORD_HEAD.unpack_from(buf, pos)
-            if op == 0 or 0x0F < op < 0x80:
-                raise _Damage(f"garbage from byte {pos} (opcode 0x{op:02x} is not an MCAP record)")
-            body = pos + 9
-            if length > self.limit:
-                raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {pos} declares {length} bytes, more than "
-                              f"the {self.limit}-byte limit: garbage from there")
-            if length > end - body:
-                raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {pos} declares {length} bytes, only "
-                              f"{end - body} remain: ended mid-record")
-            yield op, body, body + length
-            pos = body + length
-
-    def _record(self, buf, op: int, start: int, end: int) -> None:
-        try:
-            if op == _OP_MESSAGE:
-                self._message(buf, start, end)
-            elif op == _OP_CHANNEL:
-                channel_id, schema_id = struct.unpack_from("<HH", buf, start) if end - start >= 4 else (None, None)
-                if channel_id is None:
-                    raise _Damage(f"Channel record at byte {start - 9} is too short")
-                topic, pos = _string(buf, start + 4, end)
-                encoding, pos = _string(buf, pos, end)
-                _string_map(buf, pos, end)
-                if schema_id != 0 and schema_id not in self.schemas:
-                    raise _Damage(f"Channel {topic!r} at byte {start - 9} names schema {schema_id}, never defined")
-                self.topics[channel_id] = topic
-                info = self.out.channels.get(topic)
-                if info is None:          # a topic defined twice (two writers' files joined) is one channel here
-                    info = self.out.channels[topic] = ChannelInfo(topic, encoding, self.schemas.get(schema_id))
-                self.infos[channel_id] = info
-            elif op == _OP_SCHEMA:
-                if end - start < 2:
-                    raise _Damage(f"Schema record at byte {start - 9} is too short")
-                (schema_id,) = _U16.unpack_from(buf, start)
-                name, pos = _string(buf, start + 2, end)
-                encoding, pos = _string(buf, pos, end)
-                data, _ = _bytes(buf, pos, end)
-                self.schemas[schema_id] = ChannelSchema(name, encoding, data)
-            elif op == _OP_METADATA:
-                name, pos = _string(buf, start, end)
-                meta, _ = _string_map(buf, pos, end)
-                if name == METADATA_NAME:
-                    self.out.metadata.update(meta)
-            elif op == _OP_CHUNK:
-                self._chunk(buf, start, end)
-        except (struct.error, UnicodeDecodeError) as exc:
-            raise _Damage(f"{_OP_NAMES.get(op, 'record')} at byte {start - 9} is malformed ({exc})") from None
-
-    def _message(self, buf, start: int, end: int) -> None:
-        if end - start < _MESSAGE_HEAD.size:
-            raise _Damage(f"Message at byte {start - 9} is shorter than a message header")
-        channel_id, _sequence, log_time, _publish_time = _MESSAGE_HEAD.unpack_from(buf, start)
-        topic = self.topics.get(channel_id)
-        if topic is None:
-            raise _Damage(f"Message at byte {start - 9} is on channel {channel_id}, never defined: garbage from there")
-        data = bytes(buf[start + _MESSAGE_HEAD.size:end])
-        out = self.out
-        out.messages += 1
-        self.infos[channel_id].messages += 1
-        if out.first_log_time_ns is None or log_time < out.first_log_time_ns:
-            out.first_log_time_ns = log_time
-        if out.last_log_time_ns is None or log_time > out.last_log_time_ns:
-            out.last_log_time_ns = log_time
-        if topic.startswith(RAW_TOPIC_PREFIX):
-            out.raw.setdefault(topic[len(RAW_TOPIC_PREFIX):], []).append((log_time, data))
-        elif topic == EVENTS_TOPIC:
-            out.events.append((log_time, _json_or_raw(data)))
-        elif not self.keep_decoded:
-            out.other_messages += 1
-        elif topic.startswith(SAMPLES_TOPIC_PREFIX):
-            out.samples.setdefault(topic[len(SAMPLES_TOPIC_PREFIX):], []).append((log_time, _json_or_raw(data)))
-        else:
-            out.other_messages += 1
-            out.other.setdefault(topic, []).append((log_time, data))
-
-    def _chunk(self, buf, start: int, end: int) -> None:
-        if end - start < _CHUNK_HEAD.size:
-            raise _Damage(f"Chunk at byte {start - 9} is too short")
-        _t0, _t1, uncompressed_size, crc = _CHUNK_HEAD.unpack_from(buf, start)
-        compression, pos = _string(buf, start + _CHUNK_HEAD.size, end)
-        if end - pos < 8:
-            raise _Damage(f"Chunk at byte {start - 9} is too short")
-        (n,) = _U64.unpack_from(buf, pos)
-        pos += 8
-        if n > end - pos:
-            raise _Damage(f"Chunk at byte {start - 9} declares {n} bytes of records, only {end - pos} remain")
-        if uncompressed_size > self.limit:
-            raise _Damage(f"Chunk at byte {start - 9} declares {uncompressed_size} uncompressed bytes, more than "
-                          f"the {self.limit}-byte limit")
-        data = _decompress(compression, bytes(buf[pos:pos + n]), uncompressed_size)
-        if data is None:
-            self.out.notes.append(f"a chunk compressed with {compression!r} was skipped: install "
-                                  f"{'zstandard' if compression == 'zstd' else compression} to read it")
-            return
-        if len(data) != uncompressed_size:
-            raise _Damage(f"Chunk at byte {start - 9} holds {len(data)} bytes, declares {uncompressed_size}")
-        if crc != 0 and zlib.crc32(data) != crc:
-            raise _Damage(f"Chunk at byte {start - 9} fails its CRC")
-        for op, s, e in self._records(data, 0, len(data), top_level=False):
-            if op in (_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA):
-                self._record(data, op, s, e)
-
-
-def _string(buf, pos: int, end: int) -> tuple[str, int]:
-    if end - pos < 4:
-        raise _Damage(f"string length at byte {pos} runs past its record")
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    if n > end - pos:
-        raise _Damage(f"string at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    return bytes(buf[pos:pos + n]).decode("utf-8"), pos + n
-
-
-def _bytes(buf, pos: int, end: int) -> tuple[bytes, int]:
-    if end - pos < 4:
-        raise _Damage(f"byte-array length at byte {pos} runs past its record")
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    if n > end - pos:
-        raise _Damage(f"byte array at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    return bytes(buf[pos:pos + n]), pos + n
-
-
-def _string_map(buf, pos: int, end: int) -> tuple[dict[str, str], int]:
-    if end - pos < 4:
-        raise _Damage(f"map length at byte {pos} runs past its record")
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    if n > end - pos:
-        raise _Damage(f"map at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    stop = pos + n
-    out = {}
-    while pos < stop:
-        key, pos = _string(buf, pos, stop)
-        value, pos = _string(buf, pos, stop)
-        out[key] = value
-    return out, stop
-
-
-def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes | None:
-    """Chunk records, never more than ``uncompressed_size`` bytes; None when the codec is not installed."""
-    if compression == "":
-        return data
-    try:
-        if compression == "zstd":
-            import zstandard
-
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-        if compression == "lz4":
-            import lz4.frame
-
-            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=uncompressed_size)
-    except ImportError:
-        return None
-    except Exception as exc:  # noqa: BLE001 - a codec's own error type on damaged data
-        raise _Damage(f"chunk does not decompress as {compression} ({type(exc).__name__})") from None
-    raise _Damage(f"chunk compression {compression!r} is not an MCAP compression")
 
 
 def _finite_or_null(obj):

@@ -193,23 +193,30 @@ def test_corrupt_length_field_allocates_nothing_big(small_recording, tmp_path):
         rec = read_recording(bad)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        assert len(rec.raw[PORT]) == 30 and rec.truncated and "declares" in rec.truncation_reason
+        # the damaged chunk is skipped (the summary's chunk index finds the next one): every other read is kept
+        assert [d for _, d in rec.raw[PORT]] == [d for _, d in chunks[:30] + chunks[31:]]
+        assert not rec.truncated and len(rec.holes) == 1 and "declares" in rec.holes[0].reason
+        assert rec.holes[0].start_byte == at
         assert peak < 4 * len(full) + (1 << 20), peak
     # a huge string length inside a record (a Channel's topic) is bounded by its record
     topic = f"/raw/{PORT}".encode()
     head = bytes(full[:sizes[0]])
     assert head.count(struct.pack("<I", len(topic)) + topic) == 1
     rec = read_recording_bytes(head.replace(struct.pack("<I", len(topic)) + topic, b"\xff\xff\xff\x7f" + topic))
-    assert rec.truncated and rec.messages == 0 and "declares 2147483647 bytes" in rec.truncation_reason
+    assert rec.messages == 0 and "declares 2147483647 bytes" in rec.holes[0].reason
+    assert "Channel record is lost" in rec.describe()
 
 
 def test_message_on_undefined_channel_is_garbage(small_recording):
-    """A message record (top-level, as an unchunked writer puts it) on a channel never defined, after 10 reads."""
+    """A message record (top-level, as an unchunked writer puts it) on a channel never defined, after 10 reads: a
+    hole of its own; the reads on either side are kept."""
     path, chunks, sizes = small_recording
     full = path.read_bytes()
     stray = struct.pack("<BQHIQQ", 0x05, 22 + 4, 777, 0, 1, 1) + b"data"
     rec = read_recording_bytes(full[:sizes[9]] + stray + full[sizes[9]:])
-    assert len(rec.raw[PORT]) == 10 and "channel 777, never defined" in rec.truncation_reason
+    assert [d for _, d in rec.raw[PORT]] == [d for _, d in chunks]
+    assert len(rec.holes) == 1 and "channel 777, never defined" in rec.holes[0].reason
+    assert (rec.holes[0].start_byte, rec.holes[0].end_byte) == (sizes[9], sizes[9] + len(stray))
 
 
 def test_chunked_file_from_another_writer(tmp_path):
@@ -229,12 +236,16 @@ def test_chunked_file_from_another_writer(tmp_path):
     rec = read_recording(path)
     assert not rec.truncated and [d for _, d in rec.raw[PORT]] == [d for _, d in chunks]
     assert rec.metadata["protocol"] == "xsens"
-    # a damaged chunk (CRC) stops the reading there
+    # a damaged chunk (CRC) is skipped: every read outside its time range is kept, and the hole says which
+    whole = rec.raw[PORT]
     data = bytearray(path.read_bytes())
     i = data.find(chunks[100][1])
     data[i + 3] ^= 0xFF
     rec = read_recording_bytes(bytes(data))
-    assert rec.truncated and "CRC" in rec.truncation_reason and len(rec.raw[PORT]) < 100
+    (hole,) = rec.holes
+    assert not rec.truncated and "CRC" in hole.reason and hole.start_byte < i < hole.end_byte
+    assert rec.raw[PORT] == [(t, d) for t, d in whole if not hole.lost_first_ns <= t <= hole.lost_last_ns]
+    assert 0 < len(whole) - len(rec.raw[PORT]) < 30
 
 
 def test_not_mcap_missing_and_empty_files_are_input_errors(tmp_path):

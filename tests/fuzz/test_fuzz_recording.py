@@ -40,6 +40,12 @@ def _valid():
             return f.read(), tuple(ends)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _warm():
+    """Build the valid file and read it once outside hypothesis's deadline (the first call writes a recording)."""
+    read_recording_bytes(_valid()[0])
+
+
 def _check_invariants(rec, data):
     assert rec.messages == (sum(len(v) for v in rec.raw.values()) + len(rec.events)
                             + sum(len(v) for v in rec.samples.values()) + rec.other_messages)
