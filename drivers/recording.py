@@ -827,7 +827,7 @@ class Recording:
     def damage_text(self) -> str:
         """Where the file is damaged, in one line (the cut, else the first hole), for an error that ends a read."""
         if self.truncated:
-            return f"damaged from byte {self.recovered_bytes} ({self.truncation_reason})"
+            return f"damaged from byte {self.recovered_bytes} on: {self.truncation_reason}"
         if self.holes:
             h = self.holes[0]
             more = f" and {len(self.holes) - 1} more holes" if len(self.holes) > 1 else ""

@@ -94,8 +94,11 @@ def run(args) -> int:
             _write_rrd(args, _pose_capture(args, capture, protocol), out)
         return 0
     rec = read_recording(args.input)
-    if rec.truncated or rec.notes:
-        _say(rec.describe())
+    if rec.messages == 0 and rec.damaged:
+        raise InputError(f"{args.input}: the recording is damaged and no message could be recovered: "
+                         f"{rec.damage_text()}; nothing written")
+    for line in rec.report_lines():
+        _say(line)
     if kind == ".mcap":
         return _copy_recording(args, rec, out)
     _write_rrd(args, _pose_recording(args, rec), out)
@@ -225,6 +228,8 @@ def _copy_recording(args, rec: Recording, out: Path) -> int:
     meta["converted_from"] = str(args.input)
     if rec.truncated:
         meta["converted_from_cut_file"] = rec.truncation_reason
+    if rec.holes:          # what the copy lacks, in the copy itself
+        meta["converted_from_damaged_file"] = "; ".join(h.describe(rec.first_log_time_ns) for h in rec.holes)
     has_standard = any(is_standard_topic(t) for t in rec.channels)
     posed = None
     if _asked_for_channels(args) or not has_standard:
@@ -235,7 +240,16 @@ def _copy_recording(args, rec: Recording, out: Path) -> int:
             _say(note)
     n = write_recording(out, rec, meta, posed)
     what = "copied" if posed is None else "written, with the standard channels"
-    _say(f"{args.input}: {n} messages {what}, to {out}")
+    lost = ""
+    if rec.lost_messages:
+        holes = sum(h.kind == "data" for h in rec.holes)
+        parts = [f"{holes} hole{'s' * (holes > 1)}"] if holes else []
+        if rec.truncated and not rec.truncation_reason.startswith("summary section"):
+            parts.append("the cut end")
+        lost = f"; not a whole copy: the messages of {' and '.join(parts)} of {args.input} are lost (above)"
+    elif rec.damaged:
+        lost = f"; {args.input} is damaged (above), no message lost"
+    _say(f"{args.input}: {n} messages {what}, to {out}{lost}")
     _say_channels(out)
     return 0
 
