@@ -826,13 +826,15 @@ class Recording:
 
     def damage_text(self) -> str:
         """Where the file is damaged, in one line (the cut, else the first hole), for an error that ends a read."""
-        if self.truncated:
-            return f"damaged from byte {self.recovered_bytes} on: {self.truncation_reason}"
+        parts = []
         if self.holes:
             h = self.holes[0]
+            first = f"{h.records} damaged records, the first: " if h.records > 1 else ""
             more = f" and {len(self.holes) - 1} more holes" if len(self.holes) > 1 else ""
-            return f"damaged at bytes {h.start_byte}-{h.end_byte} ({h.reason}){more}"
-        return "not damaged"
+            parts.append(f"damaged at bytes {h.start_byte}-{h.end_byte} ({first}{h.reason}){more}")
+        if self.truncated:
+            parts.append(f"damaged from byte {self.recovered_bytes} on: {self.truncation_reason}")
+        return "; ".join(parts) or "not damaged"
 
     @property
     def span_s(self) -> float:
