@@ -833,7 +833,8 @@ class Recording:
             more = f" and {len(self.holes) - 1} more holes" if len(self.holes) > 1 else ""
             parts.append(f"damaged at bytes {h.start_byte}-{h.end_byte} ({first}{h.reason}){more}")
         if self.truncated:
-            parts.append(f"damaged from byte {self.recovered_bytes} on: {self.truncation_reason}")
+            at = max([self.recovered_bytes] + [h.end_byte for h in self.holes])
+            parts.append(f"damaged from byte {at} on: {self.truncation_reason}")
         return "; ".join(parts) or "not damaged"
 
     @property

@@ -145,9 +145,13 @@ class _Parser:
                         return
                     framed = op is not None
                     nxt = self._resync(pos, end if framed else None)
+                    if nxt is None and framed and end < size:
+                        nxt = end          # a whole record that is damaged, and garbage after it: both said
                     if nxt is None:
+                        if framed:         # a whole damaged record at the very end: a hole, then no footer
+                            self._hole(pos, end, str(exc), op)
                         out.truncated = True
-                        out.truncation_reason = str(exc)
+                        out.truncation_reason = "no footer" if framed else str(exc)
                         return
                     self._hole(pos, nxt, str(exc), op if framed else None)
                     seen_header = True

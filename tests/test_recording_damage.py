@@ -159,7 +159,8 @@ def _text(s: str) -> bytes:
 
 
 def _bomb(chunks: int, each: int) -> bytes:
-    """A valid MCAP whose chunks each hold one raw read of ``each`` zero bytes, zstd-compressed to a few KB."""
+    """A valid MCAP whose chunks each decompress to ``each`` bytes (one raw read of zeros), zstd-compressed to a
+    few KB."""
     import zstandard
 
     out = bytearray(MCAP_MAGIC)
@@ -168,14 +169,15 @@ def _bomb(chunks: int, each: int) -> bytes:
                   + struct.pack("<I", 0))
     zeros = bytes(1 << 20)
     for k in range(chunks):
-        head = struct.pack("<BQHIQQ", 0x05, 22 + each, 1, k, 10**18 + k, 10**18 + k)
+        payload = each - 31
+        head = struct.pack("<BQHIQQ", 0x05, 22 + payload, 1, k, 10**18 + k, 10**18 + k)
         z = zstandard.ZstdCompressor(level=1).compressobj()
         parts = [z.compress(head)]
-        for _ in range(each >> 20):
-            parts.append(z.compress(zeros))
+        for at in range(0, payload, len(zeros)):
+            parts.append(z.compress(zeros[:payload - at]))
         parts.append(z.flush())
         compressed = b"".join(parts)
-        body = struct.pack("<QQQI", 10**18 + k, 10**18 + k, len(head) + each, 0) + _text("zstd") \
+        body = struct.pack("<QQQI", 10**18 + k, 10**18 + k, each, 0) + _text("zstd") \
             + struct.pack("<Q", len(compressed)) + compressed
         out += _frame(0x06, body)
     return bytes(out)
@@ -205,10 +207,10 @@ def test_a_decompression_bomb_is_refused_in_one_line_under_1_GB(bomb_file):
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
     peak_kib = usage.ru_maxrss
+    assert peak_kib < 1 << 20, f"peak {peak_kib} KiB"             # 2.5 GB before the bound (8 chunks)
     assert proc.returncode == 1, (stdout, stderr)
     assert len(stderr.strip().splitlines()) == 1, stderr
     assert "damaged" in stderr and "64 MiB a chunk may hold" in stderr and "Traceback" not in stderr
-    assert peak_kib < 1 << 20, f"peak {peak_kib} KiB"
 
 
 def test_chunks_under_the_chunk_limit_are_bounded_by_the_files_size():
@@ -216,7 +218,7 @@ def test_chunks_under_the_chunk_limit_are_bounded_by_the_files_size():
     one reason, before they are decompressed."""
     data = _bomb(3, 48 << 20)
     rec = read_recording_bytes(data)
-    assert len(rec.raw[PORT]) == 1 and len(rec.raw[PORT][0][1]) == 48 << 20
+    assert len(rec.raw[PORT]) == 1 and len(rec.raw[PORT][0][1]) == (48 << 20) - 31
     assert rec.truncated and "decompression bomb" in rec.truncation_reason and "64 MiB in all" in rec.truncation_reason
 
 
