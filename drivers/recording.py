@@ -188,11 +188,13 @@ def sample_from_json(sensor_id: str, obj: dict) -> Sample | None:
 
 
 def session_metadata(protocol: str | None = None, port: str | None = None, rig_path: str | Path | None = None,
-                     argv: list[str] | None = None, **extra) -> dict[str, str]:
+                     argv: list[str] | None = None, *, host_info: bool = True, **extra) -> dict[str, str]:
     """The metadata record of a session: imurig version, host, command line, start time and rig file contents.
 
     Parameters
     ----------
+    host_info : False leaves out the host name and the command line (which hold this machine's name, paths and
+        port names); the writer stores whatever metadata it is given.
     protocol, port : the wire protocol and port of a one-port session (convert and replay read ``protocol``).
     rig_path : the rig file; its text is stored under ``rig`` (an unreadable file raises :class:`InputError`).
     argv : the command line (default ``sys.argv``).
@@ -200,13 +202,12 @@ def session_metadata(protocol: str | None = None, port: str | None = None, rig_p
     """
     from imurig import __version__
 
-    meta = {
-        "imurig_version": __version__,
-        "host": socket.gethostname(),
-        "command_line": shlex.join(sys.argv if argv is None else argv),
-        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "python": sys.version.split()[0],
-    }
+    meta = {"imurig_version": __version__}
+    if host_info:
+        meta["host"] = socket.gethostname()
+        meta["command_line"] = shlex.join(sys.argv if argv is None else argv)
+    meta["started_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    meta["python"] = sys.version.split()[0]
     if protocol:
         meta["protocol"] = protocol
     if port:

@@ -190,17 +190,18 @@ def port_settings(ports: list[str], baud: int | None, protocol: str, command: st
     return settings, detections
 
 
-def recording_metadata(settings: list, **extra: str) -> dict[str, str]:
+def recording_metadata(settings: list, host_info: bool = True, **extra: str) -> dict[str, str]:
     """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
-    the ports with their baud and protocol (comma-separated, in order)."""
+    the ports with their baud and protocol (comma-separated, in order); ``host_info=False`` leaves out the host
+    name and the command line (``--no-host-info``)."""
     import shlex
     import socket
     import time
 
     from imurig import __version__
 
-    return {"imurig_version": __version__, "host": socket.gethostname(),
-            "command_line": shlex.join(["imurig", *sys.argv[1:]]),
+    host = {"host": socket.gethostname(), "command_line": shlex.join(["imurig", *sys.argv[1:]])} if host_info else {}
+    return {"imurig_version": __version__, **host,
             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "ports": ",".join(p for p, _, _ in settings),
             "baud": ",".join(str(b) for _, b, _ in settings),

@@ -41,6 +41,8 @@ def add_parser(sub) -> None:
     rec.add_argument("-o", "--output", metavar="REC.mcap",
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
     rec.add_argument("--no-record", action="store_true", help="show only, record nothing")
+    rec.add_argument("--no-host-info", action="store_true",
+                     help="leave this machine's host name and the full command line (paths, port names) out of the recording's metadata, where they are stored by default")
     p.add_argument("--overwrite", action="store_true", help="replace REC.mcap if it exists (as record does)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
     p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
@@ -104,7 +106,8 @@ def _run(args, stops: StopSignals) -> int:
     if out is not None:
         from imurig.cli.commands._channels import rig_metadata
 
-        metadata = recording_metadata(list(settings.values()), sensors=",".join(settings), **rig_metadata(args.rig))
+        metadata = recording_metadata(list(settings.values()), sensors=",".join(settings),
+                                      host_info=not args.no_host_info, **rig_metadata(args.rig))
         try:
             writer = RecordingWriter(out, metadata=metadata)
         except InputError:

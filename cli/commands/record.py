@@ -48,6 +48,8 @@ def add_parser(sub) -> None:
                    help="send the protocol's start command after opening (Xsens GoToMeasurement)")
     p.add_argument("--overwrite", action="store_true", help="replace F.mcap if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--no-host-info", action="store_true",
+                   help="leave this machine's host name and the full command line (paths, port names) out of the recording's metadata, where they are stored by default")
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file of the standard channels: frame ids and transform tree (default: a unit pointer "
                         "per sensor); a rig with several sensors needs a --port each; its text is kept in the "
@@ -89,7 +91,8 @@ def _record(args, stops: StopSignals) -> int:
 
     found, detections = port_settings(list(ports.values()), baud, args.protocol, "record")
     settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
-    metadata = recording_metadata(found, sensors=",".join(settings), **rig_metadata(args.rig))
+    metadata = recording_metadata(found, sensors=",".join(settings), host_info=not args.no_host_info,
+                                  **rig_metadata(args.rig))
     stops.defer()       # the file is about to exist: a signal now only stops the loop, which closes it
     try:
         writer = RecordingWriter(out, metadata=metadata)
