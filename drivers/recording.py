@@ -6,11 +6,14 @@ convenience copy that Foxglove and PlotJuggler can plot) and one ``imurig`` meta
 
 Written as compressed chunks (zstd by default), a chunk closed and written at least every ``flush_interval_s`` (a
 timer thread at the edge does it even when no message arrives), so a killed process loses at most the last fraction
-of a second. The reader never trusts a length field: every record must fit in what is left of the file (which is
-memory-mapped, so nothing is allocated for a length that is not there), a file cut short reads back to its last
-whole record (its last whole chunk, in a file imurig wrote; its last whole message, in an unchunked one), and a
-body that turns into garbage part way is read up to the garbage. Both are reported (:attr:`Recording.truncated`,
-:meth:`Recording.describe`), with how much was recovered. Nothing in a file is ever executed or unpickled.
+of a second. The reader (``drivers/recording_reader.py``) never trusts a length field: every record must fit in
+what is left of the file (which is memory-mapped, so nothing is allocated for a length that is not there), a file
+cut short reads back to its last whole record (its last whole chunk, in a file imurig wrote; its last whole
+message, in an unchunked one), a damaged record (a chunk failing its checksum, a malformed metadata record) is
+skipped as a :class:`Hole` and the reading goes on at the next sound record, chunks are bounded in what they may
+decompress to, and duplicated or swapped chunks are read once, in log-time order. All of it is reported
+(:attr:`Recording.truncated`, :attr:`Recording.holes`, :meth:`Recording.report_lines`). Nothing in a file is ever
+executed or unpickled.
 """
 from __future__ import annotations
 
@@ -897,8 +900,12 @@ def read_recording(path: str | Path, record_size_limit: int = RECORD_SIZE_LIMIT,
     memory) are counted in :attr:`Recording.other_messages` but not kept.
 
     Any MCAP file is read (unchunked, or chunked without compression; chunks compressed with zstd/lz4 are read
-    when ``zstandard``/``lz4`` is installed, else skipped with a note). A record longer than what is left of the
-    file, or than ``record_size_limit`` bytes, ends the reading there: the file is reported cut.
+    when ``zstandard``/``lz4`` is installed, else skipped with a note). A damaged record is skipped and reported
+    as a hole (:attr:`Recording.holes`, with the log times it lost); reading resumes at the next sound record.
+    Damage that runs to the end of the file (a record longer than what is left, or than ``record_size_limit``
+    bytes, with nothing sound after it) is reported as a cut. Chunks may decompress to at most
+    ``recording_reader.CHUNK_UNCOMPRESSED_LIMIT`` bytes each and ``DECOMPRESSED_PER_FILE_BYTE`` times the file's
+    size in all; the rest is refused.
 
     Raises :class:`InputError` if the file is missing, unreadable or is not MCAP; never for damage inside it.
     """
