@@ -97,6 +97,7 @@ class _Parser:
         self.orphans = 0                          # messages in sound chunks on a channel never defined
         self.decompressed = 0
         self.budget = 0
+        self.chunk_verified = False               # the chunk just read passed a CRC or a frame checksum
         self.last_ns: int | None = None           # log time of the last message read (file order)
         self.messages_at_hole = -1                # out.messages when the last hole was recorded
         self.open_hole: Hole | None = None        # the last hole, until a message after it is read
@@ -111,6 +112,8 @@ class _Parser:
         pos = len(MCAP_MAGIC)
         out.recovered_bytes = pos
         seen_header = seen_data_end = False
+        weak = None              # start of the last record whose length nothing checked (all but a sound chunk)
+        origin = -1              # where the last resynchronisation scanned from: each scans from further on
         try:
             while True:
                 op = None
@@ -137,6 +140,8 @@ class _Parser:
                         self._record(buf, op, start, end)
                     if not seen_data_end or op == _OP_DATA_END:
                         out.recovered_bytes = end
+                    weak = None if op == _OP_CHUNK and self.chunk_verified else pos
+                    self.chunk_verified = False
                     pos = end
                 except _Damage as exc:
                     if seen_data_end:   # every message is there; only the summary section is damaged
@@ -144,7 +149,14 @@ class _Parser:
                         out.truncation_reason = f"summary section after the data is damaged: {exc}"
                         return
                     framed = op is not None
-                    nxt = self._resync(pos, end if framed else None)
+                    # the record before may have had a wrong length that led here: look again from its start
+                    origin = weak if weak is not None and weak > origin else pos
+                    nxt = self._resync(origin, end if framed else None)
+                    weak = None
+                    if nxt is not None and nxt <= pos:
+                        out.notes.append(f"damage at byte {pos} ({exc}): read on from byte {nxt}, nothing skipped")
+                        pos = nxt
+                        continue
                     if nxt is None and framed and end < size:
                         nxt = end          # a whole record that is damaged, and garbage after it: both said
                     if nxt is None:
@@ -351,6 +363,8 @@ class _Parser:
     def _record(self, buf, op: int, start: int, end: int, in_chunk: bool = False) -> None:
         try:
             if op == _OP_MESSAGE:
+                if self.chunked and not in_chunk:     # e.g. a MessageIndex whose opcode was hit
+                    raise _Damage(f"Message record at byte {start - 9} outside any chunk of a chunked file")
                 self._message(buf, start, end, in_chunk)
             elif op == _OP_CHANNEL:
                 channel_id, schema_id = struct.unpack_from("<HH", buf, start) if end - start >= 4 else (None, None)
@@ -359,6 +373,12 @@ class _Parser:
                 topic, pos = _string(buf, start + 4, end)
                 encoding, pos = _string(buf, pos, end)
                 _string_map(buf, pos, end)
+                known = self.summary_channels.get(channel_id)
+                if known is not None and known != (schema_id, topic, encoding):
+                    # the summary's copy is under the footer's CRC; this one has no check of its own
+                    self.out.notes.append(f"the Channel record at byte {start - 9} ({topic!r}) differs from the "
+                                          f"summary's copy ({known[1]!r}), which is used")
+                    schema_id, topic, encoding = known
                 if schema_id != 0 and schema_id not in self.schemas and schema_id not in self.summary_schemas:
                     raise _Damage(f"Channel {topic!r} at byte {start - 9} names schema {schema_id}, never defined")
                 self._define_channel(channel_id, schema_id, topic, encoding)
@@ -369,7 +389,13 @@ class _Parser:
                 name, pos = _string(buf, start + 2, end)
                 encoding, pos = _string(buf, pos, end)
                 data, _ = _bytes(buf, pos, end)
-                self.schemas[schema_id] = ChannelSchema(name, encoding, data)
+                schema = ChannelSchema(name, encoding, data)
+                known = self.summary_schemas.get(schema_id)
+                if known is not None and known != schema:
+                    self.out.notes.append(f"the Schema record at byte {start - 9} ({name!r}) differs from the "
+                                          f"summary's copy ({known.name!r}), which is used")
+                    schema = known
+                self.schemas[schema_id] = schema
             elif op == _OP_METADATA:
                 name, pos = _string(buf, start, end)
                 meta, _ = _string_map(buf, pos, end)
@@ -467,7 +493,6 @@ class _Parser:
         if compression:
             self.decompressed += uncompressed_size
         data = _decompress(compression, compressed, uncompressed_size, at)
-        del compressed
         if data is None:
             self.out.notes.append(f"a chunk compressed with {compression!r} was skipped: install "
                                   f"{'zstandard' if compression == 'zstd' else compression} to read it")
@@ -476,6 +501,9 @@ class _Parser:
             raise _Damage(f"Chunk at byte {at} holds {len(data)} bytes, declares {uncompressed_size}")
         if crc != 0 and zlib.crc32(data) != crc:
             raise _Damage(f"Chunk at byte {at} fails its CRC")
+        # the contents are checked; the record's own length only when its records fill it exactly
+        verified = pos + n == end and (crc != 0 or compression == "lz4"
+                                       or (compression == "zstd" and _zstd_checksummed(compressed)))
         p, stop = 0, len(data)
         while p < stop:
             if stop - p < 9:
@@ -486,6 +514,16 @@ class _Parser:
             if op in (_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA):
                 self._record(data, op, p + 9, p + 9 + length, in_chunk=True)
             p += 9 + length
+        self.chunk_verified = verified
+
+
+def _zstd_checksummed(frame: bytes) -> bool:
+    import zstandard
+
+    try:
+        return bool(zstandard.get_frame_parameters(frame).has_checksum)
+    except zstandard.ZstdError:
+        return False
 
 
 def _string(buf, pos: int, end: int) -> tuple[str, int]:

@@ -208,14 +208,14 @@ def test_corrupt_length_field_allocates_nothing_big(small_recording, tmp_path):
 
 
 def test_message_on_undefined_channel_is_garbage(small_recording):
-    """A message record (top-level, as an unchunked writer puts it) on a channel never defined, after 10 reads: a
-    hole of its own; the reads on either side are kept."""
+    """A message record at the top level of a chunked file (where only an unchunked writer puts one), on a channel
+    never defined, after 10 reads: a hole of its own; the reads on either side are kept."""
     path, chunks, sizes = small_recording
     full = path.read_bytes()
     stray = struct.pack("<BQHIQQ", 0x05, 22 + 4, 777, 0, 1, 1) + b"data"
     rec = read_recording_bytes(full[:sizes[9]] + stray + full[sizes[9]:])
     assert [d for _, d in rec.raw[PORT]] == [d for _, d in chunks]
-    assert len(rec.holes) == 1 and "channel 777, never defined" in rec.holes[0].reason
+    assert len(rec.holes) == 1 and f"Message record at byte {sizes[9]} outside any chunk" in rec.holes[0].reason
     assert (rec.holes[0].start_byte, rec.holes[0].end_byte) == (sizes[9], sizes[9] + len(stray))
 
 

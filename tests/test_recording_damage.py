@@ -2,13 +2,17 @@
 metadata, chunks written twice or swapped, a decompression bomb, a file with nothing left to recover."""
 from __future__ import annotations
 
+import io
 import os
 import struct
 import subprocess
 import sys
+import tempfile
 from functools import lru_cache
+from pathlib import Path
 
 import pytest
+from hypothesis import given, settings, strategies as st
 from mcap.reader import make_reader
 
 from _recording_helpers import PORT, bundled_chunks, write_with_sizes
@@ -235,3 +239,33 @@ def test_convert_of_an_unrecoverable_file_writes_nothing(tmp_path):
         assert not (tmp_path / out).exists()
     with pytest.raises(InputError, match=f"damaged and no raw read could be recovered: damaged from byte {first}"):
         open_capture(dead)
+
+
+@lru_cache(maxsize=1)
+def _forty():
+    """40 real reads, one chunk each, closed with its summary: (file bytes, reads, each chunk's byte span)."""
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "forty.mcap"
+        write_with_sizes(path, bundled_chunks()[:40])
+        data = path.read_bytes()
+    reads = read_recording_bytes(data).raw[PORT]
+    index = make_reader(io.BytesIO(data)).get_summary().chunk_indexes
+    spans = [(c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in index]
+    assert len(reads) == len(spans) == 40
+    return data, reads, spans
+
+
+@settings(max_examples=400, deadline=None, database=None)
+@given(st.data())
+def test_a_bad_byte_anywhere_costs_at_most_the_chunk_it_is_in(draw):
+    """Any byte after the magic changed to any other value: every read of every other chunk is kept, in order,
+    and no read comes back altered."""
+    data, reads, spans = _forty()
+    at = draw.draw(st.integers(len(MCAP_MAGIC), len(data) - 1), label="byte")
+    bad = bytearray(data)
+    bad[at] ^= draw.draw(st.integers(1, 255), label="xor")
+    rec = read_recording_bytes(bytes(bad))
+    got = rec.raw.get(PORT, [])
+    hit = {i for i, (a, b) in enumerate(spans) if a <= at < b}
+    assert [r for i, r in enumerate(reads) if i not in hit] == [r for r in got if reads.index(r) not in hit]
+    assert all(r in reads for r in got) and got == sorted(got, key=lambda r: r[0])
