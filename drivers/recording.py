@@ -44,15 +44,9 @@ EVENTS_TOPIC = "/events"
 METADATA_NAME = "imurig"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
-_OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
-             0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
-             0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
-_RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_HEAD = struct.Struct("<HIQQ")
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_CHUNK_HEAD = struct.Struct("<QQQI")
+# the opcodes the writer uses (the reader, drivers/recording_reader.py, has the rest)
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
+_U64 = struct.Struct("<Q")
 
 #: No record of an imurig recording comes near this; a longer one is treated as damage, never allocated.
 RECORD_SIZE_LIMIT = 1 << 28   # 256 MiB
@@ -878,7 +872,8 @@ class Recording:
                      f"{self.recovered_bytes} of {self.file_bytes} bytes, {self.span_s:.3f} s of data")
         if self.holes:
             lost = sum(1 for h in self.holes if h.kind == "data")
-            text += (f"; {len(self.holes)} damaged spans skipped, {lost} with messages lost (one line each below), "
+            n = len(self.holes)
+            text += (f"; {n} damaged span{'s' * (n > 1)} skipped, {lost} with messages lost (one line each below), "
                      f"everything else read")
         for note in self.notes:
             text += f"; {note}"

@@ -6,7 +6,8 @@
   ``--baud`` line, ``--chunk-bytes`` a read), the decoded samples and the standard channels.
 - ``F.mcap -o G.mcap``: a clean, indexed copy of everything a recording holds, with the standard channels (ROS 2
   Imu, MagneticField, TF; ``imurig.rig.channels``) added when it has none or when ``--rig``, ``--estimator`` or
-  ``--bias`` asks for them anew; repairs a cut file.
+  ``--bias`` asks for them anew; repairs a cut file; of a damaged one, everything but its holes (said on stderr and
+  in the copy's metadata ``converted_from_damaged_file``).
 - ``F.mcap -o F.rrd`` (or a raw capture): the rig's poses, traced paths, ribbons and rates for Rerun.
 - ``CAPTURE.bin --protocol P -o F.csv``: the same as ``imurig decode``.
 """
@@ -38,7 +39,9 @@ def add_parser(sub) -> None:
                                    "file (.rrd). An .mcap written here holds the standard channels: per sensor a "
                                    "ROS 2 sensor_msgs/Imu (with imurig's orientation) and MagneticField, and tf2 "
                                    "transforms of every body and traced point, frames named after the rig file. A "
-                                   "cut recording is reported and everything before the cut is converted.")
+                                   "cut recording is reported and everything before the cut is converted; a "
+                                   "damaged one is reported hole by hole (bytes, the log times lost) and "
+                                   "everything else is converted, into a copy that says what it lacks.")
     p.add_argument("input", metavar="INPUT", help=".mcap recording or raw byte capture")
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="output file: .csv, .mcap or .rrd")
     p.add_argument("--protocol", choices=[*sorted(PROTOCOLS), AUTO],
