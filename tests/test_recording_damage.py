@@ -269,3 +269,28 @@ def test_a_bad_byte_anywhere_costs_at_most_the_chunk_it_is_in(draw):
     hit = {i for i, (a, b) in enumerate(spans) if a <= at < b}
     assert [r for i, r in enumerate(reads) if i not in hit] == [r for r in got if reads.index(r) not in hit]
     assert all(r in reads for r in got) and got == sorted(got, key=lambda r: r[0])
+
+
+@pytest.mark.parametrize("damage", ["flipped bit", "length field"])
+def test_without_a_summary_the_scan_finds_the_next_chunk(tmp_path, damage):
+    """A file cut before its summary (a crash) has no chunk index: after the damaged chunk, the scan finds the next
+    one, whether the chunk's framing held (a flipped bit in its data) or not (its length overwritten)."""
+    chunk = _damaged_chunk()
+    whole = BUNDLED_LOG.read_bytes()
+    (summary_start,) = struct.unpack_from("<Q", whole, len(whole) - len(MCAP_MAGIC) - 20)   # the Footer's field
+    data = bytearray(whole[:summary_start])
+    if damage == "flipped bit":
+        data[FLIPPED_BYTE] ^= 0x01
+    else:
+        data[chunk.chunk_start_offset + 1:chunk.chunk_start_offset + 9] = struct.pack("<Q", 2 ** 40)
+    rec = read_recording_bytes(bytes(data))
+    intact = _intact().raw[PORT]
+    assert rec.raw[PORT] == [(t, d) for t, d in intact
+                             if not chunk.message_start_time <= t <= chunk.message_end_time]
+    (hole,) = rec.holes
+    assert hole.start_byte == chunk.chunk_start_offset
+    assert hole.end_byte == chunk.chunk_start_offset + chunk.chunk_length + chunk.message_index_length \
+        or hole.end_byte == chunk.chunk_start_offset + chunk.chunk_length
+    assert hole.lost_first_ns is None                         # no index: the neighbours bound what was lost
+    assert hole.before_ns <= chunk.message_start_time and hole.after_ns >= chunk.message_end_time
+    assert rec.truncated and "between" in rec.damage_lines()[0]
