@@ -151,7 +151,7 @@ class _Parser:
                     framed = op is not None
                     # the record before may have had a wrong length that led here: look again from its start
                     origin = weak if weak is not None and weak > origin else pos
-                    nxt = self._resync(origin, end if framed else None)
+                    nxt = self._resync(origin, end if framed else None, pos)
                     weak = None
                     if nxt is not None and nxt <= pos:
                         out.notes.append(f"damage at byte {pos} ({exc}): read on from byte {nxt}, nothing skipped")
@@ -192,15 +192,21 @@ class _Parser:
 
     # --- damage -----------------------------------------------------------------------------------------------
 
-    def _resync(self, pos: int, framed_end: int | None) -> int | None:
-        """Where reading goes on after damage at ``pos``: the end of the damaged record when its framing held and a
-        sound record starts there; else the first sound record the scan finds before the next indexed chunk; else
-        that chunk. None: nothing sound follows."""
+    def _resync(self, pos: int, framed_end: int | None, damaged: int) -> int | None:
+        """Where reading goes on after damage found at byte ``damaged`` (looking from ``pos``, which may be the
+        start of the record before, when nothing checked its length): the end of the damaged record when its
+        framing held and a sound record starts there; else the first sound record the scan finds before the next
+        indexed chunk; else that chunk. Never the damaged record again. None: nothing sound follows."""
         if framed_end is not None and self._sound(framed_end):
             return framed_end
         i = bisect.bisect_right(self.chunk_offsets, pos)
+        if i < len(self.chunk_offsets) and self.chunk_offsets[i] == damaged:
+            i += 1                        # the damaged chunk is where the index points: the one after it
         indexed = self.chunk_offsets[i] if i < len(self.chunk_offsets) else None
-        found = self._scan(pos + 1, indexed if indexed is not None else self.size)
+        stop = indexed if indexed is not None else self.size
+        found = self._scan(pos + 1, stop)
+        if found == damaged:              # the damaged record itself looks sound from outside: past it
+            found = self._scan(damaged + 1, stop)
         return found if found is not None else indexed
 
     def _scan(self, start: int, stop: int) -> int | None:

@@ -269,6 +269,7 @@ def test_a_bad_byte_anywhere_costs_at_most_the_chunk_it_is_in(draw):
     hit = {i for i, (a, b) in enumerate(spans) if a <= at < b}
     assert [r for i, r in enumerate(reads) if i not in hit] == [r for r in got if reads.index(r) not in hit]
     assert all(r in reads for r in got) and got == sorted(got, key=lambda r: r[0])
+    assert len(got) == len(reads) or rec.damaged                 # a read lost is never lost silently
 
 
 @pytest.mark.parametrize("damage", ["flipped bit", "length field"])
