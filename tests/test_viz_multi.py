@@ -124,7 +124,7 @@ def test_replay_command_with_a_two_sensor_rig(cli, tmp_path, two_port_log):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--rig", str(TWO_IMUS)], "no port for sensor(s) imu0, imu1"),
+    (["--rig", str(TWO_IMUS)], "no port for sensors imu0, imu1"),
     (["--rig", str(TWO_IMUS), "--port", "imu0=ttyA", "--port", "imu9=ttyB"], "imu9 is not a sensor of"),
     (["--rig", str(TWO_IMUS), "--port", "imu0=ttyA", "--port", "imu1=ttyC"], "no port 'ttyC'"),
     (["--port", "ttyA", "--port", "ttyB", "--reference", str(ROOT / "replay_logs" / "broad" /

@@ -53,6 +53,59 @@ def recorded_ports(rec: Recording) -> list[str]:
     return [f"{s}={p}" for s, p in zip(sensors, ports)] if len(sensors) == len(ports) else []
 
 
+def recording_sensor_ports(rec: Recording) -> dict[str, str]:
+    """{sensor id: raw channel} of the sensors a live recording names (metadata ``sensors`` and ``ports``, as
+    ``imurig live``/``record`` write them), each port resolved to the recording's raw channel; a named port the
+    recording holds no bytes of is left out."""
+    from imurig.drivers.capture import find_channel
+
+    out = {}
+    for item in recorded_ports(rec):
+        sensor, _, port = item.partition("=")
+        try:
+            out[sensor] = find_channel(rec, port, rec.path)
+        except InputError:
+            continue
+    return out
+
+
+def rig_channels(rec: Recording, rig: Rig, given: dict[str, str], rig_path: str | None) -> dict[str, str]:
+    """{rig sensor id: raw channel} of a recording for every sensor of ``rig``, in the rig's order: the ``--port
+    SENSOR=PORT`` given (a rig of one sensor takes one bare port), else the port the recording itself names for the
+    sensor (metadata of ``imurig live``/``record``), else the port named like the sensor. Raises
+    :class:`InputError` naming the sensors without a port and the ports (and sensors) the recording has."""
+    from imurig.drivers.capture import find_channel
+
+    sensors = list(rig.sensors)
+    if len(sensors) == 1 and len(given) == 1:
+        given = {sensors[0]: next(iter(given.values()))}
+    unknown = [s for s in given if s not in sensors]
+    if unknown:
+        raise InputError(f"--port: {', '.join(unknown)} is not a sensor of {rig_path} (its sensors: "
+                         f"{', '.join(sensors)}); write SENSOR=PORT")
+    out = {s: find_channel(rec, port, rec.path) for s, port in given.items()}
+    if len(set(out.values())) != len(out):
+        raise InputError("--port: the same port drives two sensors")
+    names = list(rec.raw)
+    recorded = recording_sensor_ports(rec)
+    by_name = {n.rsplit("/", 1)[-1]: n for n in names}
+    for sensor in sensors:
+        for port in (recorded.get(sensor), by_name.get(sensor)):
+            if sensor not in out and port is not None and port not in out.values():
+                out[sensor] = port
+    if len(sensors) == 1 and not out and len(names) == 1:
+        out[sensors[0]] = names[0]                 # one sensor, one port: nothing to choose
+    missing = [s for s in sensors if s not in out]
+    if missing:
+        free = [n for n in names if n not in out.values()] or names
+        named = f" (recorded as sensors {', '.join(f'{s}={p}' for s, p in recorded.items())})" if recorded else ""
+        example = " ".join(f"--port {s}={p}" for s, p in zip(missing, free))
+        raise InputError(f"{rec.path}: the recording has no port for sensor{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(missing)} of {rig_path}; its ports: {', '.join(names)}{named}; say which port "
+                         f"drives {'each' if len(missing) > 1 else 'it'}, e.g. {example}")
+    return {s: out[s] for s in sensors}
+
+
 def mag_units(rec: Recording | None, channels: dict[str, ReplayChannel]) -> dict[str, str]:
     """Sensor id -> magnetometer unit where the recording says what its device's unit really is (metadata
     ``mag_unit:<port>`` or ``mag_unit``), overriding what the decoder reports (Xsens: ``au``)."""

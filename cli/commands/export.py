@@ -70,7 +70,7 @@ def run(args) -> int:
 
     estimator_class(args.estimator)          # a missing package is named before any work
     rig = load_rig(args.rig)
-    ports = parse_sensor_ports(args.port) if args.port else None
+    ports = _sensor_ports(args.log, rig, parse_sensor_ports(args.port or []), args.rig)
     data = export_rig(rig, args.log, ports=ports, protocol=args.protocol, estimator=args.estimator, bias=args.bias,
                       tare_at=tare_at)
     for note in data.notes:
@@ -85,6 +85,22 @@ def run(args) -> int:
         draw_export(rig, data, shot, args.at, args.trail, f"imurig export {args.log}")
         print(f"imurig export: wrote {shot}", file=sys.stderr)
     return 0
+
+
+def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[str, str] | None:
+    """{rig sensor: port} of a recording as ``imurig replay`` matches them (the ``--port`` given, else the ports
+    a live recording names for its sensors, else the ports named like them); a raw capture keeps what is given."""
+    from pathlib import Path
+
+    from imurig.cli.commands._channels import rig_channels
+    from imurig.drivers.recording import is_mcap, read_recording
+
+    if not (Path(log).is_file() and is_mcap(log)):
+        return given or None
+    rec = read_recording(log, keep_decoded=False)
+    if not rec.raw:
+        return given or None                         # the export says what the file lacks
+    return rig_channels(rec, rig, given, rig_path)
 
 
 def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str) -> None:

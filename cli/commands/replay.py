@@ -3,6 +3,7 @@ or movie)."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from imurig.cli.commands._common import add_estimator_options
 from imurig.drivers.protocols import PROTOCOLS
@@ -254,31 +255,37 @@ def replay_stream(args, clock, say=lambda text: None):
 def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> dict[str, str | None] | None:
     """Sensor id -> recording channel to replay (one channel: ``{sensor: port or None}``), or None for every port
     of the recording, each its own sensor. Several channels replay together for several ``--port`` or a rig with
-    several sensors. Raises :class:`InputError` saying how to map what is missing."""
-    from imurig.cli.commands._common import match_rig_sensors, parse_sensor_ports
+    several sensors. A rig's sensors take the ``--port SENSOR=PORT`` given, else the port a live recording names
+    for them (its metadata), else the port named like them. Raises :class:`InputError` saying how to map what is
+    missing."""
+    from imurig.cli.commands._channels import rig_channels
+    from imurig.cli.commands._common import parse_sensor_ports
     from imurig.drivers.capture import find_channel
     from imurig.drivers.recording import is_mcap, read_recording
 
     sensors = rig.sensors if rig is not None else ()
-    if len(sensors) <= 1 and len(ports) <= 1:
-        if not sensors and not ports:
-            return None                      # the recording's ports, each its own sensor
-        given = parse_sensor_ports(ports)              # {} or one {sensor: port}, checked as everywhere
-        port = next(iter(given.values()), None)
-        return {sensors[0] if sensors else next(iter(given)): port}
-    if len(sensors) == 1:
+    given = parse_sensor_ports(ports)                  # checked as everywhere
+    if len(sensors) == 1 and len(given) > 1:
         raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
                          f"sensor per port")
-    if not is_mcap(log):
-        raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+    if not sensors and len(given) <= 1:
+        return dict(given) or None                     # None: the recording's ports, each its own sensor
+    mcap = Path(log).is_file() and is_mcap(log)
+    if not mcap:
+        if len(sensors) > 1 or len(given) > 1:
+            raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+        return {sensors[0]: next(iter(given.values()), None)}
+    if len(sensors) == 1 and given:
+        return {sensors[0]: next(iter(given.values()))}
     rec = read_recording(log, keep_decoded=False)
-    names = list(rec.raw)
-    given = {sensor: find_channel(rec, port, log) for sensor, port in parse_sensor_ports(ports).items()}
-    if len(set(given.values())) != len(given):
-        raise InputError("--port: the same port drives two sensors")
     if not sensors:
+        given = {sensor: find_channel(rec, port, log) for sensor, port in given.items()}
+        if len(set(given.values())) != len(given):
+            raise InputError("--port: the same port drives two sensors")
         return given
-    return match_rig_sensors(given, rig, rig_path, {n.rsplit("/", 1)[-1]: n for n in names})
+    if not rec.raw:                                    # open_replay says what the file lacks
+        return {s: None for s in sensors} if len(sensors) == 1 else {s: s for s in sensors}
+    return rig_channels(rec, rig, given, rig_path)
 
 
 def _movie_progress(path: str):
