@@ -1,6 +1,7 @@
 """The live web view: a Foxglove WebSocket server (foxglove-sdk) that streams the standard channels as they are
 made, so that Foxglove (the web app or the desktop app, ``Open connection`` -> ``Foxglove WebSocket`` ->
-``ws://HOST:PORT``) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
+``ws://HOST:PORT``; Lichtblick and older Foxglove releases, which offer the protocol's older name
+``foxglove.websocket.v1``, connect too: see :mod:`imurig.cli.serve_front`) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
 
 A sink of :mod:`imurig.rig.channels` (``write_message``): each topic becomes a channel of the server with its
 ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent when it is made, again to a client
@@ -75,12 +76,21 @@ class FoxgloveServer:
         self.latched_repeat_s = latched_repeat_s
         self.host = host
         self.subscriptions = 0
+        # The SDK's server on a free loopback port, behind a relay at the address asked for that also lets in
+        # clients of the protocol's older name (foxglove.websocket.v1: Lichtblick, Foxglove before the SDK).
+        from imurig.cli.serve_front import SubprotocolFront
+
         try:
-            self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context,
+            self._server = foxglove.start_server(name=name, host="127.0.0.1", port=0, context=self._context,
                                                  server_listener=_listener(self))
         except Exception as exc:  # noqa: BLE001 - the SDK's own error type for a socket it cannot bind
-            raise InputError(f"--serve {host}:{port}: cannot listen there ({exc})") from None
-        self.port = self._server.port
+            raise InputError(f"--serve {host}:{port}: cannot start the server ({exc})") from None
+        try:
+            self._front = SubprotocolFront(host, port, ("127.0.0.1", self._server.port))
+        except OSError as exc:
+            self._server.stop()
+            raise InputError(f"--serve {host}:{port}: cannot listen there ({exc.strerror or exc})") from None
+        self.port = self._front.port
 
     @property
     def url(self) -> str:
@@ -134,6 +144,7 @@ class FoxgloveServer:
 
     def close(self) -> None:
         """Stop serving (clients see the connection close)."""
+        self._front.close()
         self._server.stop()
 
 
