@@ -182,16 +182,30 @@ def screenshot_at(view, playback, t_s: float | None, path: str | Path) -> None:
     view.save_screenshot(path)
 
 
-def write_movie(view, playback, path: str | Path, speed: float, fps: int = 30,
-                end_s: float | None = None, progress=None) -> int:
-    """Render the replay from 0 to ``end_s`` (default: the end) at ``speed`` × real time to an MP4 or GIF.
+def movie_span(duration_s: float, start_s: float | None = None, length_s: float | None = None
+               ) -> tuple[float, float]:
+    """(start, end) replay positions in s of a movie from ``start_s`` (default 0) for ``length_s`` s of replay
+    (default: to the end), clipped to the replay; raises :class:`InputError` for a start outside it."""
+    start = 0.0 if start_s is None else float(start_s)
+    if not 0.0 <= start <= duration_s + 1e-9:
+        raise InputError(f"movie start {start:g} s is outside the replay (0 to {duration_s:.2f} s)", param="at")
+    end = duration_s if length_s is None else min(start + float(length_s), duration_s)
+    return min(start, duration_s), end
 
-    Frame k shows replay position ``k·speed/fps``. The camera is aimed once, at the whole replay's trail.
+
+def write_movie(view, playback, path: str | Path, speed: float, fps: int = 30, start_s: float | None = None,
+                end_s: float | None = None, progress=None) -> int:
+    """Render the replay from ``start_s`` (default 0) to ``end_s`` (default: the end) at ``speed`` × real time to
+    an MP4 or GIF.
+
+    Frame k shows replay position ``start_s + k·speed/fps``, with everything before it drawn as a screenshot there
+    would; the HUD says it plays (``xspeed``). The camera is aimed once, at the trail up to the end.
     ``progress(frames_done, frames_total)`` is called after each frame. Returns the number of frames.
     """
     import imageio.v2 as imageio
 
-    end = playback.duration_s if end_s is None else min(end_s, playback.duration_s)
+    start = 0.0 if start_s is None else max(0.0, min(start_s, playback.duration_s))
+    end = playback.duration_s if end_s is None else max(start, min(end_s, playback.duration_s))
     _check_output(path)
     suffix = Path(path).suffix.lower()
     if suffix not in (".mp4", ".gif"):
@@ -199,17 +213,21 @@ def write_movie(view, playback, path: str | Path, speed: float, fps: int = 30,
     playback.seek(end)
     view.step()
     view.aim_camera()
-    playback.seek(0.0)
-    n = int(np.floor(end * fps / speed)) + 1
+    playback.seek(start)
+    n = int(np.floor((end - start) * fps / speed + 1e-9)) + 1
     kwargs = {"fps": fps, "macro_block_size": 8} if suffix == ".mp4" else {"duration": 1000.0 / fps, "loop": 0}
-    with imageio.get_writer(str(path), **kwargs) as writer:
-        for k in range(n):
-            playback.clock.seek(min(k * speed / fps, end))
-            playback.clock.pause()
-            view.step()
-            writer.append_data(view.image())
-            if progress is not None:
-                progress(k + 1, n)
+    view.movie_speed = speed
+    try:
+        with imageio.get_writer(str(path), **kwargs) as writer:
+            for k in range(n):
+                playback.clock.seek(min(start + k * speed / fps, end))
+                playback.clock.pause()
+                view.step()
+                writer.append_data(view.image())
+                if progress is not None:
+                    progress(k + 1, n)
+    finally:
+        view.movie_speed = None
     return n
 
 

@@ -75,7 +75,7 @@ class ViewOptions:
     several; error needs a reference in the stream, ``error_label`` names its kind); ``trail_s`` the trails'
     time window in s (None: everything); ``paths`` the ribbons of each point: ``frame`` (frame-driven) and/or
     ``parallel`` (the parallel-transport ribbon of its path); ``still``: a picture of a whole replay (a closed path
-    gets the loop correction)."""
+    gets the loop correction); ``time_origin_s``: the HUD's ``t = 0`` (None: the first pose drawn)."""
 
     colour: str | None = None
     width: float = 0.09
@@ -95,6 +95,8 @@ class ViewOptions:
     paths: tuple[str, ...] = ("frame",)
     still: bool = False
     error_label: str = "error"
+    #: the time the HUD's ``t`` counts from (s, on the frames' clock); None: the first pose drawn since a restart
+    time_origin_s: float | None = None
 
 
 class RibbonView:
@@ -132,6 +134,9 @@ class RibbonView:
         self.last_frame: PoseFrame | None = None
         #: a line the HUD ends with (the live command's recording state), or None
         self.status_line: Callable[[], str] | None = None
+        #: a movie's speed: its frames are drawn with the clock paused at each, but the movie plays at this speed
+        #: (the HUD says ``xS``, not ``paused``); None for a window or a still
+        self.movie_speed: float | None = None
         self.quit_requested = False
         self.help_text = ""                 # the keys (set when they are bound); "" shows no help corner
         #: share of the window's height kept free at the bottom (a replay window's slider)
@@ -511,10 +516,13 @@ class RibbonView:
         pb = self.playback
         if self._t_last is not None and self._t_zero is not None:
             clock = ""
-            if pb is not None:
+            if self.movie_speed is not None:
+                clock = f"  x{self.movie_speed:g}"
+            elif pb is not None:
                 clock = "  paused" if pb.clock.paused else f"  x{pb.clock.speed:g}"
             window = f"  (last {self.options.trail_s:g} s)" if self.options.trail_s is not None else ""
-            lines.append(f"t = {self._t_last - self._t_zero:8.2f} s{clock}{window}")
+            origin = self._t_zero if self.options.time_origin_s is None else self.options.time_origin_s
+            lines.append(f"t = {self._t_last - origin:8.2f} s{clock}{window}")
         if pb is not None:
             lines.append(f"replay {pb.position_s:7.1f} / {pb.duration_s:.1f} s")
         if self.status_line is not None:

@@ -82,7 +82,9 @@ def run(args) -> int:
           f"{len(data.points_m)} points, {angles} joint angles, {args.estimator}, {tare}; wrote {out}",
           file=sys.stderr)
     if shot is not None:
-        draw_export(rig, data, shot, args.at, args.trail, f"imurig export {args.log}")
+        from pathlib import Path
+
+        draw_export(rig, data, shot, args.at, args.trail, f"imurig export {Path(args.log).name}")
         print(f"imurig export: wrote {shot}", file=sys.stderr)
     return 0
 
@@ -122,7 +124,7 @@ def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str)
     frame = PoseFrame(t_s=data.t_s[sel], q_ref_body=q_body, poses=poses, points_m=points, speed_rad_s=zeros,
                       error_rad={b: np.full(n, np.nan) for b in zeros},
                       q_ref_sensor={s: q[sel] for s, q in data.q_ref_sensor.items()})
-    options = ViewOptions(title=title)
+    options = ViewOptions(title=title, time_origin_s=0.0)      # t: the export's time, as --at gives it
     options.frozen_budget = 1_000_000
     plotter = new_plotter(True, (1024, 768), title)
     view = RibbonView(plotter, rig, options)

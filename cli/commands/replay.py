@@ -73,8 +73,15 @@ def add_parser(sub) -> None:
                         "sensor ids matched to the ports' names)")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1: real time)")
     p.add_argument("--screenshot", metavar="PNG", help="render offscreen at --at (default: the end), save, exit")
-    p.add_argument("--movie", metavar="MP4|GIF", help="render the replay offscreen to a movie (paced by --speed)")
-    p.add_argument("--at", type=float, metavar="T", help="replay position in s for --screenshot; end of --movie")
+    p.add_argument("--movie", metavar="MP4|GIF",
+                   help="render the replay offscreen to a movie: from --at (default 0) for --length s of replay "
+                        "(default: to the end), paced by --speed, so it lasts LENGTH/SPEED s; the command says "
+                        "what it records")
+    p.add_argument("--at", type=float, metavar="T",
+                   help="replay position in s of the --screenshot (default: the end), or where the --movie starts "
+                        "(default 0; everything before it is drawn in its first frame)")
+    p.add_argument("--length", type=float, metavar="S",
+                   help="seconds of replay the --movie records from --at (default: to the end)")
     p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
     p.add_argument("--colour", choices=COLOURS, default=None,
                    help="colour the trails by time, angular speed, traced point (a colour each, time fading), or "
@@ -149,8 +156,13 @@ def check_args(args) -> bool:
             require_module("imageio_ffmpeg", "movie", "--movie (MP4)")
     offscreen = bool(args.screenshot or args.movie)
     if args.at is not None and not offscreen:
-        raise InputError("--at is the replay position of --screenshot or the end of --movie; a window starts at "
+        raise InputError("--at is the replay position of --screenshot or the start of --movie; a window starts at "
                          "0 (seek with the slider or the arrow keys)")
+    if getattr(args, "length", None) is not None:
+        if not args.movie:
+            raise InputError("--length is the seconds of replay a --movie records; give --movie MP4|GIF")
+        if not args.length > 0:
+            raise InputError(f"--length takes seconds of replay > 0, got {args.length:g}")
     if args.at is not None and args.at < 0:
         raise InputError(f"--at takes a replay position in s (≥ 0), got {args.at:g}")
     if not offscreen:
@@ -311,15 +323,22 @@ def _movie_progress(path: str):
 
 def _show(args, view, stream, plotter, offscreen: bool) -> int:
     """Screenshot, movie or the interactive window of a prepared replay view."""
-    from imurig.viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
+    import math
+
+    from imurig.viz.run import bind_replay_keys, movie_span, run_window, screenshot_at, write_movie
 
     if args.screenshot:
         screenshot_at(view, stream, args.at, args.screenshot)
         print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
     if args.movie:
-        n = write_movie(view, stream, args.movie, args.speed, fps=args.fps, end_s=args.at,
+        start, end = movie_span(stream.duration_s, args.at, args.length)
+        frames = int(math.floor((end - start) * args.fps / args.speed + 1e-9)) + 1
+        what = (f"replay {start:.1f}–{end:.1f} s ({end - start:.1f} s of log at x{args.speed:g}: {frames} frames, "
+                f"{frames / args.fps:.1f} s at {args.fps} fps)")
+        print(f"imurig replay: {args.movie}: {what}", file=sys.stderr)
+        n = write_movie(view, stream, args.movie, args.speed, fps=args.fps, start_s=start, end_s=end,
                         progress=_movie_progress(args.movie))
-        print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
+        print(f"imurig replay: wrote {args.movie} ({n} frames: {what.split(' (')[0]})", file=sys.stderr)
     if offscreen:
         plotter.close()
         return 0
