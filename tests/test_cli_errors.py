@@ -112,7 +112,7 @@ def test_record_refuses_an_existing_file_unless_overwrite(capsys, tmp_path):
 @pytest.mark.parametrize("argv, option, says", [
     (["replay", str(BUNDLED_LOG), "--colour", "error", "--screenshot", "{tmp}/x.png"], "--colour error",
      "needs --reference"),
-    (["replay", str(BUNDLED_LOG), "--at", "10"], "--at", "--screenshot or the end of --movie"),
+    (["replay", str(BUNDLED_LOG), "--at", "10"], "--at", "--screenshot or the start of --movie"),
     (["replay", str(BUNDLED_LOG), "--screenshot", "{tmp}/x.png", "--at", "-1"], "--at", "≥ 0"),
     (["replay", str(BUNDLED_LOG), "--speed", "0"], "--speed", "> 0"),
     (["replay", str(BUNDLED_LOG), "--size", "10x10", "--screenshot", "{tmp}/x.png"], "--size", "at least 64"),

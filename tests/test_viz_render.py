@@ -178,7 +178,7 @@ def test_replay_movie_frames_follow_the_replay(cli, tmp_path):
     import imageio.v2 as imageio
 
     gif = tmp_path / "r.gif"
-    proc = cli("replay", str(BUNDLED_LOG), "--movie", str(gif), "--speed", "150", "--fps", "5", "--at", "90",
+    proc = cli("replay", str(BUNDLED_LOG), "--movie", str(gif), "--speed", "150", "--fps", "5", "--length", "90",
                "--size", "320x240", "--lean")
     assert "(4 frames)" in proc.stderr
     frames = [np.asarray(f)[..., :3].astype(int) for f in imageio.mimread(gif)]

@@ -42,6 +42,10 @@ DEFAULT_TRAIL_S = 6.0
 #: up to this many sensors the HUD gives each a block of 3-5 lines; more get a line each (16 blocks of 3 lines
 #: filled a 1024x768 window's height and covered the rig)
 HUD_BLOCKS_UP_TO = 4
+#: where the corner axes go (normalised viewport), unless a wide HUD reaches down over them
+AXES_VIEWPORT = (0.0, 0.72, 0.12, 0.88)
+#: the smallest font (px) the HUD shrinks to in a small window before its lines are cut
+HUD_MIN_FONT = 8
 HELP_TEXT = "h: help"          # what the help corner says until h is pressed (only where keys are bound)
 
 
@@ -147,6 +151,9 @@ class RibbonView:
         self._value_max = 1e-3
         self._hud_time = -math.inf
         self._layout_size: tuple[int, int] | None = None
+        self._hud_full = ""                 # the HUD's text before it is fitted to the window
+        self._hud_head = 0
+        self._hud_fs = 11
         self._build_scene()
 
     # ------------------------------------------------------------------ scene
@@ -185,13 +192,13 @@ class RibbonView:
         # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
         world_axes_drawn = self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
         self._title = _text(pl, o.title, 14, "title")
-        self._hud = _text(pl, "", 10, "hud", courier=True)
-        self._help = _text(pl, "", 10, "help", courier=True)
+        self._hud = _text(pl, "", 10, "hud", courier=True, backdrop=True)
+        self._help = _text(pl, "", 10, "help", courier=True, backdrop=True)
         self._say = _text(pl, "", 11, "message")
         self._axes = None
         if not world_axes_drawn:
             self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
-                                     viewport=(0.0, 0.72, 0.12, 0.88))
+                                     viewport=AXES_VIEWPORT)
         pl.camera.view_angle = 30.0
         pl.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         self._bar = None
@@ -255,6 +262,7 @@ class RibbonView:
         for actor, fs in ((self._title, title_fs), (self._hud, hud_fs), (self._help, hud_fs),
                           (self._say, hud_fs + 1)):
             actor.GetTextProperty().SetFontSize(fs)
+        self._hud_fs = hud_fs
         if self.rig_scene.labels is not None:
             self.rig_scene.labels.set_font_size(int(np.clip(round(13 * small), 8, 13)))
         if self._bar is not None:
@@ -265,25 +273,78 @@ class RibbonView:
         self._place_text()
 
     def _place_text(self) -> None:
-        """Title top left, HUD top right (under the title if they overlap), help and messages bottom left."""
+        """Title top left, HUD top right (under the title if they overlap), help and messages bottom left. The HUD
+        is fitted inside the window, above the help (where they share columns) and the legend: its font shrinks to
+        :data:`HUD_MIN_FONT`, then its long lines are cut in the middle and its sensor lines cut short (the time
+        lines kept), saying so."""
         w, h = (int(v) for v in self.plotter.window_size)
         margin = max(4, int(0.008 * w))
         renderer = self.plotter.renderer
+        self._title.SetInput(self.options.title)
         tw, th = _extent(self._title, renderer)
-        hw, hh = _extent(self._hud, renderer)
+        if tw > w - 2 * margin:                      # a long title loses its middle, not its end
+            chars = max(8, int(len(self.options.title) * (w - 2 * margin) / tw))
+            self._title.SetInput(fit_lines([self.options.title], chars, 1, 0)[0])
+            tw, th = _extent(self._title, renderer)
         self._title.SetPosition(margin, h - margin - th)
-        below = tw + hw + 3 * margin > w
-        top = h - margin - (th + margin if below else 0)
-        self._hud.SetPosition(w - margin - hw, top - hh)
         bottom = margin + int(self.bottom_band * h)
         self._help.SetPosition(margin, bottom)
-        _, help_h = _extent(self._help, renderer)
+        help_w, help_h = _extent(self._help, renderer)
         self._say.SetPosition(margin, bottom + help_h + (margin if help_h else 0))
+        say_w, say_h = _extent(self._say, renderer)
+        left_w, left_top = max(help_w, say_w), bottom + help_h + say_h + (2 * margin if say_h else margin)
+        legend_top = self._legend.top if self._legend is not None else 0
+        hw, hh, top = self._fit_hud(w, h, margin, tw, th, left_w, left_top, legend_top)
+        self._hud.SetPosition(max(margin, w - margin - hw), top - hh)
         hud_bottom = (top - hh) / h
+        widget = getattr(renderer, "axes_widget", None)
+        if self._axes is not None and widget is not None:
+            x0, y0, x1, y1 = AXES_VIEWPORT
+            if w - margin - hw < x1 * w and hud_bottom < y1:      # the HUD reaches over the corner: go under it
+                y1 = max(y1 - y0, hud_bottom - 0.01)
+                y0 = y1 - (AXES_VIEWPORT[3] - AXES_VIEWPORT[1])
+            widget.SetViewport(x0, y0, x1, y1)
         if self._bar is not None:
             bar_top = min(0.62, hud_bottom - 0.08)
             self._bar.SetPosition(0.885, 0.12)
             self._bar.SetPosition2(0.06, max(0.15, bar_top - 0.12))
+
+    def _fit_hud(self, w: int, h: int, margin: int, tw: int, th: int, left_w: int, left_top: int,
+                 legend_top: int) -> tuple[int, int, int]:
+        """Set the HUD's font and text so that it fits the window (see :meth:`_place_text`); returns its extent
+        and the y of its top edge (px)."""
+        renderer, prop = self.plotter.renderer, self._hud.GetTextProperty()
+        full = self._hud_full or self._hud.GetInput() or ""
+        self._hud.SetInput(full)
+        hw = hh = top = 0
+        for fs in range(self._hud_fs, min(self._hud_fs, HUD_MIN_FONT) - 1, -1):
+            prop.SetFontSize(fs)
+            hw, hh = _extent(self._hud, renderer)
+            top, floor = self._hud_room(w, h, margin, tw, th, hw, left_w, left_top, legend_top)
+            if hw <= w - 2 * margin and hh <= top - floor:
+                return hw, hh, top
+        lines = full.splitlines()
+        if not lines:
+            return hw, hh, top
+        char_w = hw / max(len(line) for line in lines)      # a monospaced font: every glyph as wide
+        line_h = hh / len(lines)
+        max_chars = max(12, int((w - 2 * margin) / char_w))
+        top, floor = self._hud_room(w, h, margin, tw, th, min(hw, w - 2 * margin), left_w, left_top, legend_top)
+        max_lines = max(2, int((top - floor) / line_h))
+        self._hud.SetInput("\n".join(fit_lines(lines, max_chars, max_lines, self._hud_head)))
+        hw, hh = _extent(self._hud, renderer)
+        return hw, hh, top
+
+    @staticmethod
+    def _hud_room(w: int, h: int, margin: int, tw: int, th: int, hw: int, left_w: int, left_top: int,
+                  legend_top: int) -> tuple[int, int]:
+        """(top, floor) in px between which a HUD ``hw`` px wide goes: under the title when they would meet, above
+        the legend (always in its column) and above the help and messages when they share columns."""
+        below = tw + hw + 3 * margin > w
+        top = h - margin - (th + margin if below else 0)
+        floor = max(margin, legend_top + margin if legend_top else 0,
+                    left_top if left_w and left_w + hw + 3 * margin > w else 0)
+        return top, floor
 
     # ----------------------------------------------------------------- update
     def step(self) -> int:
@@ -509,6 +570,7 @@ class RibbonView:
         than :data:`HUD_BLOCKS_UP_TO` sensors), then the time."""
         compact = self._layout_size is not None and self._layout_size[0] < 700
         lines = self._sensor_lines(compact) if len(self.status) > HUD_BLOCKS_UP_TO else self._sensor_blocks(compact)
+        self._hud_head = len(lines)         # the sensors' lines; what follows is kept whole when the HUD is cut
         if self.held_poses:
             lines.append(f"poses with a sensor held: {self.held_poses}")
         if self.lead and self.lead != self.rig.sensors[0]:
@@ -588,7 +650,8 @@ class RibbonView:
 
     def _update_hud(self) -> None:
         self._layout()
-        self._hud.SetInput(self.hud_text())
+        self._hud_full = self.hud_text()
+        self._hud.SetInput(self._hud_full)
         if self._messages and time.monotonic() > self._messages[0][1]:
             self._messages = []
             self._say.SetInput("")
@@ -621,6 +684,25 @@ class RibbonView:
         self.plotter.screenshot(str(path))
 
 
+def fit_lines(lines: list[str], max_chars: int, max_lines: int, head: int) -> list[str]:
+    """``lines`` cut to at most ``max_lines`` lines of at most ``max_chars`` characters: a long line loses its middle
+    (``...``: a path keeps its start and its file name), and when there are too many lines the first ``head`` (the
+    sensors') are cut short with a line saying how many are not shown; the lines after them (the times) stay."""
+    def cut(line: str) -> str:
+        if len(line) <= max_chars:
+            return line
+        keep = max_chars - 3
+        return line[:keep - keep * 2 // 5] + "..." + line[len(line) - keep * 2 // 5:]
+
+    tail = lines[head:]
+    if len(lines) > max_lines:
+        shown = max(0, max_lines - len(tail) - 1)
+        hidden = head - shown
+        note = [f"... {hidden} more line{'s' if hidden > 1 else ''}: a larger window shows them"] if hidden > 0 else []
+        lines = (lines[:shown] + note + tail)[-max_lines:]
+    return [cut(line) for line in lines]
+
+
 def _side_view(horizontal: np.ndarray, height: float) -> np.ndarray:
     """A unit view direction 35° to the side of ``horizontal`` (unit, z = 0) and above it by ``height`` (clipped)
     + 0.55 rad, so the trail sits off-centre on the near side."""
@@ -630,8 +712,9 @@ def _side_view(horizontal: np.ndarray, height: float) -> np.ndarray:
     return direction * np.cos(elevation) + np.array([0.0, 0.0, np.sin(elevation)])
 
 
-def _text(plotter, text: str, font_size: int, name: str, courier: bool = False):
-    """A 2D text actor placed in pixels (the view lays it out), in the scene's text colour."""
+def _text(plotter, text: str, font_size: int, name: str, courier: bool = False, backdrop: bool = False):
+    """A 2D text actor placed in pixels (the view lays it out), in the scene's text colour; ``backdrop``: on a
+    translucent patch of the background's colour, legible where a small window puts it over the scene."""
     import vtk
 
     actor = vtk.vtkTextActor()
@@ -639,6 +722,9 @@ def _text(plotter, text: str, font_size: int, name: str, courier: bool = False):
     prop = actor.GetTextProperty()
     prop.SetFontSize(font_size)
     prop.SetColor(*colour.hex_rgb(scene.TEXT_COLOUR))
+    if backdrop:
+        prop.SetBackgroundColor(*colour.hex_rgb(scene.BACKGROUND_TOP))
+        prop.SetBackgroundOpacity(0.7)
     if courier:
         prop.SetFontFamilyToCourier()
     actor.GetPositionCoordinate().SetCoordinateSystemToDisplay()
@@ -704,6 +790,7 @@ class _Legend:
         self.legend.GetPositionCoordinate().SetCoordinateSystemToDisplay()
         self.legend.GetPosition2Coordinate().SetCoordinateSystemToDisplay()
         self.n = len(entries)
+        self.top = 0
         self.longest = max((len(name) for name, _ in entries), default=1)
         plotter.renderer.AddViewProp(self.legend)
 
@@ -715,3 +802,4 @@ class _Legend:
         margin = max(4, int(0.008 * w))
         self.legend.SetPosition(w - margin - width, margin + bottom)
         self.legend.SetPosition2(width, height)
+        self.top = int(math.ceil(margin + bottom + height))     # px from the bottom: the HUD keeps above it
