@@ -82,11 +82,16 @@ def run(args) -> int:
           f"{len(data.points_m)} points, {angles} joint angles, {args.estimator}, {tare}; wrote {out}",
           file=sys.stderr)
     if shot is not None:
-        from pathlib import Path
-
-        draw_export(rig, data, shot, args.at, args.trail, f"imurig export {Path(args.log).name}")
+        draw_export(rig, data, shot, args.at, args.trail, export_title(args.log))
         print(f"imurig export: wrote {shot}", file=sys.stderr)
     return 0
+
+
+def export_title(log: str) -> str:
+    """The picture's title: the command and the recording's file name (a path is too long for a small window)."""
+    from pathlib import Path
+
+    return f"imurig export {Path(log).name}"
 
 
 def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[str, str] | None:
