@@ -180,7 +180,7 @@ def test_replay_movie_frames_follow_the_replay(cli, tmp_path):
     gif = tmp_path / "r.gif"
     proc = cli("replay", str(BUNDLED_LOG), "--movie", str(gif), "--speed", "150", "--fps", "5", "--length", "90",
                "--size", "320x240", "--lean")
-    assert "(4 frames)" in proc.stderr
+    assert "(4 frames: replay 0.0–90.0 s)" in proc.stderr
     frames = [np.asarray(f)[..., :3].astype(int) for f in imageio.mimread(gif)]
     assert len(frames) == 4 and frames[0].shape == (240, 320, 3)
     scene = np.s_[:, :270]
