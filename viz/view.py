@@ -154,6 +154,7 @@ class RibbonView:
         self._hud_full = ""                 # the HUD's text before it is fitted to the window
         self._hud_head = 0
         self._hud_fs = 11
+        self._title_fitted: tuple[int, int, str] | None = None
         self._build_scene()
 
     # ------------------------------------------------------------------ scene
@@ -280,12 +281,14 @@ class RibbonView:
         w, h = (int(v) for v in self.plotter.window_size)
         margin = max(4, int(0.008 * w))
         renderer = self.plotter.renderer
-        self._title.SetInput(self.options.title)
+        if self._title_fitted != (w, h, self.options.title):   # (a text set again is drawn again: only on a change)
+            self._title_fitted = (w, h, self.options.title)
+            self._title.SetInput(self.options.title)
+            tw, _ = _extent(self._title, renderer)
+            if tw > w - 2 * margin:                  # a long title loses its middle, not its end
+                chars = max(8, int(len(self.options.title) * (w - 2 * margin) / tw))
+                self._title.SetInput(fit_lines([self.options.title], chars, 1, 0)[0])
         tw, th = _extent(self._title, renderer)
-        if tw > w - 2 * margin:                      # a long title loses its middle, not its end
-            chars = max(8, int(len(self.options.title) * (w - 2 * margin) / tw))
-            self._title.SetInput(fit_lines([self.options.title], chars, 1, 0)[0])
-            tw, th = _extent(self._title, renderer)
         self._title.SetPosition(margin, h - margin - th)
         bottom = margin + int(self.bottom_band * h)
         self._help.SetPosition(margin, bottom)
@@ -315,7 +318,8 @@ class RibbonView:
         and the y of its top edge (px)."""
         renderer, prop = self.plotter.renderer, self._hud.GetTextProperty()
         full = self._hud_full or self._hud.GetInput() or ""
-        self._hud.SetInput(full)
+        if self._hud.GetInput() != full:
+            self._hud.SetInput(full)
         hw = hh = top = 0
         for fs in range(self._hud_fs, min(self._hud_fs, HUD_MIN_FONT) - 1, -1):
             prop.SetFontSize(fs)
