@@ -70,7 +70,7 @@ def run(args) -> int:
 
     estimator_class(args.estimator)          # a missing package is named before any work
     rig = load_rig(args.rig)
-    ports = parse_sensor_ports(args.port) if args.port else None
+    ports = _sensor_ports(args.log, rig, parse_sensor_ports(args.port or []), args.rig)
     data = export_rig(rig, args.log, ports=ports, protocol=args.protocol, estimator=args.estimator, bias=args.bias,
                       tare_at=tare_at)
     for note in data.notes:
@@ -82,9 +82,32 @@ def run(args) -> int:
           f"{len(data.points_m)} points, {angles} joint angles, {args.estimator}, {tare}; wrote {out}",
           file=sys.stderr)
     if shot is not None:
-        draw_export(rig, data, shot, args.at, args.trail, f"imurig export {args.log}")
+        draw_export(rig, data, shot, args.at, args.trail, export_title(args.log))
         print(f"imurig export: wrote {shot}", file=sys.stderr)
     return 0
+
+
+def export_title(log: str) -> str:
+    """The picture's title: the command and the recording's file name (a path is too long for a small window)."""
+    from pathlib import Path
+
+    return f"imurig export {Path(log).name}"
+
+
+def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[str, str] | None:
+    """{rig sensor: port} of a recording as ``imurig replay`` matches them (the ``--port`` given, else the ports
+    a live recording names for its sensors, else the ports named like them); a raw capture keeps what is given."""
+    from pathlib import Path
+
+    from imurig.cli.commands._channels import rig_channels
+    from imurig.drivers.recording import is_mcap, read_recording
+
+    if not (Path(log).is_file() and is_mcap(log)):
+        return given or None
+    rec = read_recording(log, keep_decoded=False)
+    if not rec.raw:
+        return given or None                         # the export says what the file lacks
+    return rig_channels(rec, rig, given, rig_path)
 
 
 def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str) -> None:
@@ -106,7 +129,7 @@ def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str)
     frame = PoseFrame(t_s=data.t_s[sel], q_ref_body=q_body, poses=poses, points_m=points, speed_rad_s=zeros,
                       error_rad={b: np.full(n, np.nan) for b in zeros},
                       q_ref_sensor={s: q[sel] for s, q in data.q_ref_sensor.items()})
-    options = ViewOptions(title=title)
+    options = ViewOptions(title=title, time_origin_s=0.0)      # t: the export's time, as --at gives it
     options.frozen_budget = 1_000_000
     plotter = new_plotter(True, (1024, 768), title)
     view = RibbonView(plotter, rig, options)

@@ -3,6 +3,7 @@ or movie)."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from imurig.cli.commands._common import add_estimator_options
 from imurig.drivers.protocols import PROTOCOLS
@@ -72,8 +73,15 @@ def add_parser(sub) -> None:
                         "sensor ids matched to the ports' names)")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1: real time)")
     p.add_argument("--screenshot", metavar="PNG", help="render offscreen at --at (default: the end), save, exit")
-    p.add_argument("--movie", metavar="MP4|GIF", help="render the replay offscreen to a movie (paced by --speed)")
-    p.add_argument("--at", type=float, metavar="T", help="replay position in s for --screenshot; end of --movie")
+    p.add_argument("--movie", metavar="MP4|GIF",
+                   help="render the replay offscreen to a movie: from --at (default 0) for --length s of replay "
+                        "(default: to the end), paced by --speed, so it lasts LENGTH/SPEED s; the command says "
+                        "what it records")
+    p.add_argument("--at", type=float, metavar="T",
+                   help="replay position in s of the --screenshot (default: the end), or where the --movie starts "
+                        "(default 0; everything before it is drawn in its first frame)")
+    p.add_argument("--length", type=float, metavar="S",
+                   help="seconds of replay the --movie records from --at (default: to the end)")
     p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
     p.add_argument("--colour", choices=COLOURS, default=None,
                    help="colour the trails by time, angular speed, traced point (a colour each, time fading), or "
@@ -148,8 +156,13 @@ def check_args(args) -> bool:
             require_module("imageio_ffmpeg", "movie", "--movie (MP4)")
     offscreen = bool(args.screenshot or args.movie)
     if args.at is not None and not offscreen:
-        raise InputError("--at is the replay position of --screenshot or the end of --movie; a window starts at "
+        raise InputError("--at is the replay position of --screenshot or the start of --movie; a window starts at "
                          "0 (seek with the slider or the arrow keys)")
+    if getattr(args, "length", None) is not None:
+        if not args.movie:
+            raise InputError("--length is the seconds of replay a --movie records; give --movie MP4|GIF")
+        if not args.length > 0:
+            raise InputError(f"--length takes seconds of replay > 0, got {args.length:g}")
     if args.at is not None and args.at < 0:
         raise InputError(f"--at takes a replay position in s (≥ 0), got {args.at:g}")
     if not offscreen:
@@ -254,31 +267,37 @@ def replay_stream(args, clock, say=lambda text: None):
 def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> dict[str, str | None] | None:
     """Sensor id -> recording channel to replay (one channel: ``{sensor: port or None}``), or None for every port
     of the recording, each its own sensor. Several channels replay together for several ``--port`` or a rig with
-    several sensors. Raises :class:`InputError` saying how to map what is missing."""
-    from imurig.cli.commands._common import match_rig_sensors, parse_sensor_ports
+    several sensors. A rig's sensors take the ``--port SENSOR=PORT`` given, else the port a live recording names
+    for them (its metadata), else the port named like them. Raises :class:`InputError` saying how to map what is
+    missing."""
+    from imurig.cli.commands._channels import rig_channels
+    from imurig.cli.commands._common import parse_sensor_ports
     from imurig.drivers.capture import find_channel
     from imurig.drivers.recording import is_mcap, read_recording
 
     sensors = rig.sensors if rig is not None else ()
-    if len(sensors) <= 1 and len(ports) <= 1:
-        if not sensors and not ports:
-            return None                      # the recording's ports, each its own sensor
-        given = parse_sensor_ports(ports)              # {} or one {sensor: port}, checked as everywhere
-        port = next(iter(given.values()), None)
-        return {sensors[0] if sensors else next(iter(given)): port}
-    if len(sensors) == 1:
+    given = parse_sensor_ports(ports)                  # checked as everywhere
+    if len(sensors) == 1 and len(given) > 1:
         raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
                          f"sensor per port")
-    if not is_mcap(log):
-        raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+    if not sensors and len(given) <= 1:
+        return dict(given) or None                     # None: the recording's ports, each its own sensor
+    mcap = Path(log).is_file() and is_mcap(log)
+    if not mcap:
+        if len(sensors) > 1 or len(given) > 1:
+            raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+        return {sensors[0]: next(iter(given.values()), None)}
+    if len(sensors) == 1 and given:
+        return {sensors[0]: next(iter(given.values()))}
     rec = read_recording(log, keep_decoded=False)
-    names = list(rec.raw)
-    given = {sensor: find_channel(rec, port, log) for sensor, port in parse_sensor_ports(ports).items()}
-    if len(set(given.values())) != len(given):
-        raise InputError("--port: the same port drives two sensors")
     if not sensors:
+        given = {sensor: find_channel(rec, port, log) for sensor, port in given.items()}
+        if len(set(given.values())) != len(given):
+            raise InputError("--port: the same port drives two sensors")
         return given
-    return match_rig_sensors(given, rig, rig_path, {n.rsplit("/", 1)[-1]: n for n in names})
+    if not rec.raw:                                    # open_replay says what the file lacks
+        return {s: None for s in sensors} if len(sensors) == 1 else {s: s for s in sensors}
+    return rig_channels(rec, rig, given, rig_path)
 
 
 def _movie_progress(path: str):
@@ -304,15 +323,22 @@ def _movie_progress(path: str):
 
 def _show(args, view, stream, plotter, offscreen: bool) -> int:
     """Screenshot, movie or the interactive window of a prepared replay view."""
-    from imurig.viz.run import bind_replay_keys, run_window, screenshot_at, write_movie
+    import math
+
+    from imurig.viz.run import bind_replay_keys, movie_span, run_window, screenshot_at, write_movie
 
     if args.screenshot:
         screenshot_at(view, stream, args.at, args.screenshot)
         print(f"imurig replay: wrote {args.screenshot}", file=sys.stderr)
     if args.movie:
-        n = write_movie(view, stream, args.movie, args.speed, fps=args.fps, end_s=args.at,
+        start, end = movie_span(stream.duration_s, args.at, args.length)
+        frames = int(math.floor((end - start) * args.fps / args.speed + 1e-9)) + 1
+        what = (f"replay {start:.1f}–{end:.1f} s ({end - start:.1f} s of log at x{args.speed:g}: {frames} frames, "
+                f"{frames / args.fps:.1f} s at {args.fps} fps)")
+        print(f"imurig replay: {args.movie}: {what}", file=sys.stderr)
+        n = write_movie(view, stream, args.movie, args.speed, fps=args.fps, start_s=start, end_s=end,
                         progress=_movie_progress(args.movie))
-        print(f"imurig replay: wrote {args.movie} ({n} frames)", file=sys.stderr)
+        print(f"imurig replay: wrote {args.movie} ({n} frames: {what.split(' (')[0]})", file=sys.stderr)
     if offscreen:
         plotter.close()
         return 0
