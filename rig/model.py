@@ -59,6 +59,16 @@ BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor"
              "angles", "hinge", "hinge_axis", "pose")
 TOP_KEYS = ("name", "description", "body")
 _AXES = {"x": 0, "y": 1, "z": 2}
+
+# Limits no real rig reaches (a full-body suit has 16-23 bodies, a rig file a few kB): beyond them a file is a
+# mistake or an attack, and the poses it asks for would take gigabytes (every body is an (N, 4, 4) pose series).
+MAX_RIG_BYTES = 1_000_000          # the rig file's text
+MAX_BODIES = 256
+MAX_POINTS = 1024                  # points of interest over the whole rig
+MAX_MARKERS = 64                   # markers of one body's cluster
+MAX_LENGTH_M = 1000.0              # |lever arm| and |point| components, m
+LIMITS = (f"at most {MAX_RIG_BYTES // 1000} kB, {MAX_BODIES} bodies, {MAX_POINTS} points, {MAX_MARKERS} markers "
+          f"a body, lengths within ±{MAX_LENGTH_M:g} m")
 _TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
 
 
@@ -230,13 +240,14 @@ class _Lines:
         return 1
 
 
-def _vector(value, n: int) -> np.ndarray | None:
+def _vector(value, n: int, limit: float = np.inf) -> np.ndarray | None:
+    """``n`` finite numbers within ±``limit`` as an array, else None."""
     if not isinstance(value, list) or len(value) != n:
         return None
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         return None
     arr = np.array(value, dtype=np.float64)
-    return arr if np.isfinite(arr).all() else None
+    return arr if np.isfinite(arr).all() and (np.abs(arr) <= limit).all() else None
 
 
 def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
@@ -246,10 +257,11 @@ def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
         fail(lines.body(i, "reference"), f"{where}: give either 'markers' or 'reference', not both")
     if "markers" in b:
         m = b["markers"]
-        if (not isinstance(m, list) or len(m) < 3 or not all(isinstance(x, str) and x for x in m)
+        if (not isinstance(m, list) or not 3 <= len(m) <= MAX_MARKERS or not all(isinstance(x, str) and x for x in m)
                 or len(set(m)) != len(m)):
-            fail(lines.body(i, "markers"), f"{where}: key 'markers' must be 3 or more distinct marker names, "
-                                           f"e.g. [\"A1\", \"A2\", \"A3\"], got {m!r}")
+            shown = repr(m) if len(repr(m)) <= 80 else repr(m)[:77] + "..."
+            fail(lines.body(i, "markers"), f"{where}: key 'markers' must be 3 to {MAX_MARKERS} distinct marker "
+                                           f"names, e.g. [\"A1\", \"A2\", \"A3\"], got {shown}")
         out["markers"] = tuple(m)
     if "reference" in b:
         if not isinstance(b["reference"], str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", b["reference"]):
@@ -292,12 +304,37 @@ def load_rig(path: str | Path) -> Rig:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such rig file")
-    text = path.read_text()
+    try:
+        size = path.stat().st_size
+        if size > MAX_RIG_BYTES:
+            raise InputError(f"{path}: rig file of {size} bytes; a rig file is at most {MAX_RIG_BYTES} bytes "
+                             f"({LIMITS})")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the rig file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) rig file (byte {exc.start} cannot be decoded); a rig file "
+                         f"is TOML, see docs/rig.md") from None
+    return rig_from_text(text, str(path))
+
+
+def rig_from_text(text: str, source: str = "<rig>") -> Rig:
+    """Parse and validate the TOML text of a rig (a file's, or the one a recording's metadata carries);
+    :class:`InputError` names ``source`` and what is wrong, also for text beyond the limits (:data:`LIMITS`)."""
+    if len(text) > MAX_RIG_BYTES:
+        raise InputError(f"{source}: rig text of {len(text)} characters; a rig file is at most {MAX_RIG_BYTES} "
+                         f"bytes ({LIMITS})")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
-    return rig_from_dict(data, text, str(path))
+        raise InputError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        # tomllib parses nested arrays and tables by recursion: thousands of levels exhaust the stack
+        raise InputError(f"{source}: arrays or tables nested too deeply to be a rig file (a rig nests at most "
+                         f"three levels; see docs/rig.md)") from None
+    return rig_from_dict(data, text, source)
 
 
 def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
@@ -313,6 +350,12 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
     raw = data.get("body")
     if not isinstance(raw, list) or not raw or not all(isinstance(b, dict) for b in raw):
         fail(lines.top("body"), "expected at least one [[body]] table with name, sensor, lever_arm_m, points")
+    if len(raw) > MAX_BODIES:
+        fail(lines.top("body"), f"{len(raw)} bodies; a rig has at most {MAX_BODIES} ({LIMITS})")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            fail(lines.top(key), f"top-level key {key!r} must be a string, e.g. {key} = \"arm\", "
+                                 f"got {data[key]!r}")
     bodies: list[Body] = []
     names: dict[str, int] = {}
     sensors: dict[str, str] = {}
@@ -341,10 +384,11 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
             sensors[sensor] = name
         elif parent is None:
             fail(lines.body(i, "name"), f"{where}: a root body (no 'parent') needs key 'sensor'")
-        lever = _vector(b.get("lever_arm_m", [0.0, 0.0, 0.0]), 3)
+        lever = _vector(b.get("lever_arm_m", [0.0, 0.0, 0.0]), 3, MAX_LENGTH_M)
         if lever is None:
-            fail(lines.body(i, "lever_arm_m"), f"{where}: key 'lever_arm_m' must be 3 numbers in m, "
-                                               f"e.g. [0.3, 0.0, 0.0], got {b.get('lever_arm_m')!r}")
+            fail(lines.body(i, "lever_arm_m"), f"{where}: key 'lever_arm_m' must be 3 numbers in m within "
+                                               f"±{MAX_LENGTH_M:g} m, e.g. [0.3, 0.0, 0.0], "
+                                               f"got {_shown(b.get('lever_arm_m'))}")
         if "mount" in b and "q_body_sensor" in b:
             fail(lines.body(i, "q_body_sensor"), f"{where}: give either 'mount' or 'q_body_sensor', not both")
         q_bs = quat.IDENTITY.copy()
@@ -365,10 +409,14 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
         if not isinstance(points_raw, dict):
             fail(lines.body(i, "points"), f"{where}: key 'points' must be a table name = [x, y, z] in m")
         points = {}
+        if len(point_owner) + len(points_raw) > MAX_POINTS:
+            fail(lines.body(i, "points"), f"{where}: {len(point_owner) + len(points_raw)} points so far; a rig has "
+                                          f"at most {MAX_POINTS} ({LIMITS})")
         for pname, value in points_raw.items():
-            p = _vector(value, 3)
+            p = _vector(value, 3, MAX_LENGTH_M)
             if p is None:
-                fail(lines.body(i, "points"), f"{where}: point {pname!r} must be 3 numbers in m, got {value!r}")
+                fail(lines.body(i, "points"), f"{where}: point {pname!r} must be 3 numbers in m within "
+                                              f"±{MAX_LENGTH_M:g} m, got {_shown(value)}")
             if pname in point_owner:
                 fail(lines.body(i, "points"), f"{where}: point name {pname!r} is already used by body "
                                               f"{point_owner[pname]!r}")
@@ -382,19 +430,35 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
         if b.parent is not None and b.parent not in by_name:
             fail(lines.body(i, "parent"), f"body {b.name!r}: parent {b.parent!r} is not a body of this rig "
                                           f"({', '.join(by_name)})")
-    ordered: list[Body] = []
-    placed: set[str] = set()
-    while len(ordered) < len(bodies):
-        ready = [b for b in bodies if b.name not in placed and (b.parent is None or b.parent in placed)]
-        if not ready:
-            stuck = next(b for b in bodies if b.name not in placed)
-            fail(lines.body(names[stuck.name], "parent"), f"body {stuck.name!r}: the parents form a cycle; "
-                                                           f"a rig is a tree")
-        for b in ready:
-            ordered.append(b)
-            placed.add(b.name)
-    name = data.get("name", "")
-    return Rig(tuple(ordered), name=name if isinstance(name, str) else "")
+    # parents first, level by level in file order (roots, then their children, ...), as a stable sort by depth:
+    # each body's depth found once by walking up to a body of known depth (linear in the number of bodies). A walk
+    # that comes back to a body on its own path is a cycle of parents.
+    depth: dict[str, int] = {}
+    for b in bodies:
+        path: list[str] = []
+        on_path: set[str] = set()
+        name = b.name
+        while name not in depth:
+            if name in on_path:
+                fail(lines.body(names[name], "parent"), f"body {name!r}: the parents form a cycle; a rig is a tree")
+            path.append(name)
+            on_path.add(name)
+            parent = by_name[name].parent
+            if parent is None:
+                depth[name] = 0
+                path.pop()
+                break
+            name = parent
+        for level, child in enumerate(reversed(path), start=depth[name] + 1):
+            depth[child] = level
+    ordered = sorted(bodies, key=lambda b: depth[b.name])
+    return Rig(tuple(ordered), name=data.get("name", ""))
+
+
+def _shown(value) -> str:
+    """``repr(value)``, cut to 80 characters for a message."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _toml_value(value) -> str:

@@ -2,7 +2,6 @@
 it knows, the batch posing of its channels, and the channel list a command prints."""
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,7 +9,7 @@ from imurig.drivers.recording import Recording
 from imurig.drivers.sources import ReplayChannel
 from imurig.errors import InputError
 from imurig.rig.channels import MessageList, RigChannels, write_batch
-from imurig.rig.model import Rig, default_rig, load_rig, pointers_rig, rig_from_dict
+from imurig.rig.model import Rig, default_rig, load_rig, pointers_rig, rig_from_text
 from imurig.rig.stream import PoseFrame, StreamParams
 
 
@@ -33,9 +32,9 @@ def recording_rig(rec: Recording) -> Rig | None:
         return None
     source = f"{rec.path} (metadata rig, from {rec.metadata.get('rig_path', 'the rig file')})"
     try:
-        return rig_from_dict(tomllib.loads(text), text, source)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML ({exc}); give the rig with --rig", param="rig") from None
+        return rig_from_text(text, source)
+    except InputError as exc:
+        raise InputError(f"{exc}; give the rig with --rig", param="rig") from None
 
 
 def choose_rig(rig_path: str | None, rec: Recording | None) -> tuple[Rig | None, str | None]:
