@@ -36,12 +36,34 @@ def write_samples_csv(out: IO[str], samples: Iterable[Sample]) -> int:
     return len(rows)
 
 
+#: a median step longer than this (s) is no sensor's or motion capture's rate (< 2 Hz): the times are not in s,
+#: most likely ms (a 100 Hz stream in ms has a "step" of 10 s)
+MAX_PLAUSIBLE_STEP_S = 0.5
+#: header names of a time column in milliseconds, read as such (and said so)
+MS_TIME_COLUMNS = ("t_ms", "time_ms")
+
+
+def check_seconds(t_s: np.ndarray, where: str, column: str = "t", hint: str = "") -> None:
+    """Raise :class:`InputError` (naming ``where`` and ``column``) when the times ``t_s`` cannot be seconds: their
+    median step is longer than :data:`MAX_PLAUSIBLE_STEP_S` (they are most likely milliseconds). ``hint`` ends
+    the message (another way the file may say ms)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    t = t[np.isfinite(t)]
+    if len(t) < 3:
+        return
+    step = float(np.median(np.abs(np.diff(t))))
+    if step > MAX_PLAUSIBLE_STEP_S:
+        raise InputError(f"{where}: column {column}: the median time step is {step:.6g} s ({1.0 / step:.3g} Hz), "
+                         f"no sensor's rate: the times look like milliseconds; give {column} in s (divide by "
+                         f"1000){hint}")
+
+
 OPTIONAL_GROUPS = (ACCEL_COLUMNS, MAG_COLUMNS)
 EXPECTED = "t,gx,gy,gz[,ax,ay,az][,mx,my,mz] in s, rad/s, m/s²"
 
 
 def is_samples_csv(path: str | Path) -> bool:
-    """True if the file's first line is a samples CSV header (it names ``t``, ``gx``, ``gy`` and ``gz``)."""
+    """True if the file's first line is a samples CSV header (it names ``t`` or ``t_ms``, ``gx``, ``gy`` and ``gz``)."""
     with open(path, "rb") as f:
         head = f.read(4096)
     line, newline, _ = head.partition(b"\n")
@@ -51,13 +73,15 @@ def is_samples_csv(path: str | Path) -> bool:
         fields = {c.strip() for c in line.decode("utf-8-sig").split(",")}
     except UnicodeDecodeError:
         return False
-    return {"t", *GYRO_COLUMNS} <= fields
+    return {*GYRO_COLUMNS} <= fields and ("t" in fields or any(c in fields for c in MS_TIME_COLUMNS))
 
 
 def read_samples_csv(path: str | Path) -> SampleBlock:
     """Read a samples CSV (``t,gx,gy,gz[,ax,ay,az][,mx,my,mz]``, SI units, a header line) into a :class:`SampleBlock`.
 
-    Columns may come in any order; other columns are ignored. An empty ``ax..mz`` cell is a missing value (NaN);
+    Columns may come in any order; other columns are ignored. A time column ``t_ms`` (or ``time_ms``) instead of
+    ``t`` is read as milliseconds; a ``t`` whose median step is beyond :data:`MAX_PLAUSIBLE_STEP_S` is refused
+    (milliseconds taken for seconds). An empty ``ax..mz`` cell is a missing value (NaN);
     ``t`` and the gyro must be finite numbers on every row. Raises :class:`InputError` naming the file, the line
     and the column of the first value that is not what is expected, or the missing column.
     """
@@ -81,6 +105,11 @@ def _read(path: Path, reader) -> SampleBlock:
         header = [h.strip() for h in next(reader)]
     except StopIteration:
         raise InputError(f"{path}: empty file; expected a header {EXPECTED}") from None
+    notes: tuple[str, ...] = ()
+    ms_column = next((c for c in MS_TIME_COLUMNS if c in header), None)
+    if "t" not in header and ms_column is not None:
+        header[header.index(ms_column)] = "t"
+        notes = (f"{path}: column {ms_column} read as milliseconds",)
     missing = [c for c in ("t", *GYRO_COLUMNS) if c not in header]
     if missing:
         shown = ",".join(header)
@@ -125,9 +154,13 @@ def _read(path: Path, reader) -> SampleBlock:
             values.append(value)
         rows.append(values)
     table = np.array(rows, dtype=np.float64).reshape(-1, len(wanted))
+    if notes:
+        table[:, 0] *= 1e-3
+    else:
+        check_seconds(table[:, 0], str(path), hint=f", or name the column {MS_TIME_COLUMNS[0]}")
 
     def cols(names):
         return table[:, [wanted.index(n) for n in names]] if names[0] in wanted else None
 
     return SampleBlock(t_s=table[:, 0].copy(), gyro_rad_s=table[:, 1:4].copy(), accel_m_s2=cols(ACCEL_COLUMNS),
-                       mag=cols(MAG_COLUMNS))
+                       mag=cols(MAG_COLUMNS), notes=notes)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig.drivers.samples_csv import check_seconds
 from imurig.errors import InputError
 
 UNIT_SCALE_TO_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
@@ -131,6 +132,7 @@ def read_trc(path: str | Path, unit: str | None = None) -> MarkerData:
     if not rows:
         raise InputError(f"{path}: TRC file has no frames")
     table = np.array(rows)
+    check_seconds(table[:, 1], str(path), "Time")
     positions = table[:, 2:].reshape(len(table), len(names), 3) * scale
     return MarkerData(table[:, 1], names, positions, str(path))
 
@@ -145,13 +147,23 @@ def read_marker_csv(path: str | Path, unit: str | None = None) -> MarkerData:
         except StopIteration:
             raise InputError(f"{path}: empty file; expected a header t,<name>_x,<name>_y,<name>_z,...") from None
         rows = []
-        for line_no, row in enumerate(reader, start=2):
-            if not row:
+        for row in reader:
+            if not row or all(not c.strip() for c in row):
                 continue
-            try:
-                rows.append([float(c) if c.strip() else np.nan for c in row])
-            except ValueError:
-                raise InputError(f"{path}:{line_no}: a value is not a number: {row}") from None
+            line_no = reader.line_num
+            if len(row) != len(header):
+                raise InputError(f"{path}:{line_no}: {len(row)} fields, the header has {len(header)}")
+            values = []
+            for name, cell in zip(header, row):
+                try:
+                    values.append(float(cell) if cell.strip() else np.nan)
+                except ValueError:
+                    shown = cell.strip() if len(cell.strip()) <= 20 else cell.strip()[:17] + "..."
+                    raise InputError(f"{path}:{line_no}: column {name}: {shown!r} is not a number") from None
+            if not np.isfinite(values[0]):
+                raise InputError(f"{path}:{line_no}: column {header[0]} is empty or not finite; every frame needs "
+                                 f"its time in s")
+            rows.append(values)
     names = []
     for h in header[1:]:
         if h[-2:] in ("_x", "_y", "_z") and h[:-2] not in names:
@@ -164,6 +176,7 @@ def read_marker_csv(path: str | Path, unit: str | None = None) -> MarkerData:
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
     table = np.array(rows, dtype=np.float64).reshape(-1, len(header))
+    check_seconds(table[:, 0], str(path))
     idx = [col[f"{n}_{a}"] for n in names for a in "xyz"]
     positions = table[:, idx].reshape(len(table), len(names), 3) * _scale("", path, unit)
     return MarkerData(table[:, 0], tuple(names), positions, str(path))

@@ -2,6 +2,7 @@
 by traced point positions ``NAME_x,NAME_y,NAME_z`` (m)."""
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import IO
 
@@ -26,15 +27,75 @@ def write_orientation_csv(out: IO[str], t_s: np.ndarray, q_wxyz: np.ndarray,
 
 
 def read_orientation_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read ``t,qw,qx,qy,qz``; returns ``(t_s (N,), q (N, 4))``. Raises InputError naming the file and column."""
+    """Read ``t,qw,qx,qy,qz`` (other columns ignored); returns ``(t_s (N,), q (N, 4))``.
+
+    ``nan`` or four empty quaternion cells are a gap (a NaN row). Raises :class:`InputError` naming the file, the
+    line and the column for: a missing column, a ragged row, an empty or non-numeric cell, a header without rows,
+    times that do not increase (unsorted, repeated or reversed: an orientation series is scored by time, so a
+    jump back would pair the wrong rows), and times that are not seconds (see
+    :func:`imurig.drivers.samples_csv.check_seconds`)."""
+    from imurig.drivers.samples_csv import check_seconds
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such orientation file")
-    with open(path) as f:
-        header = [h.strip() for h in f.readline().strip().split(",")]
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            t, q = _read(path, csv.reader(f))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) orientation CSV (byte {exc.start} cannot be decoded); "
+                         f"expected {EXPECTED}") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV ({exc}); expected {EXPECTED}") from None
+    check_seconds(t, str(path))
+    return t, q
+
+
+EXPECTED = "a header t,qw,qx,qy,qz (s; unit quaternion, scalar first) and one row per time"
+
+
+def _read(path: Path, reader) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise InputError(f"{path}: empty file; expected {EXPECTED}") from None
     missing = [c for c in COLUMNS if c not in header]
     if missing:
-        raise InputError(f"{path}: missing column(s) {', '.join(missing)}; expected header t,qw,qx,qy,qz")
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        raise InputError(f"{path}:1: missing column(s) {', '.join(missing)}; expected header t,qw,qx,qy,qz")
     idx = [header.index(c) for c in COLUMNS]
-    return table[:, idx[0]], table[:, idx[1:]]
+    t: list[float] = []
+    q: list[list[float]] = []
+    last_t, last_line = -np.inf, 0
+    for row in reader:
+        if not row or all(not c.strip() for c in row):
+            continue
+        line = reader.line_num
+        if len(row) != len(header):
+            raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+        cells = [row[i].strip() for i in idx]
+        if not cells[0]:
+            raise InputError(f"{path}:{line}: column t is empty; every row needs its time in s")
+        if not any(cells[1:]):
+            cells[1:] = ["nan"] * 4          # four empty quaternion cells: a gap
+        values = []
+        for name, cell in zip(COLUMNS, cells):
+            if not cell:
+                raise InputError(f"{path}:{line}: column {name} is empty; give all four of qw,qx,qy,qz or none "
+                                 f"(a gap)")
+            try:
+                values.append(float(cell))
+            except ValueError:
+                shown = cell if len(cell) <= 20 else cell[:17] + "..."
+                raise InputError(f"{path}:{line}: column {name}: {shown!r} is not a number") from None
+        if not np.isfinite(values[0]):
+            raise InputError(f"{path}:{line}: column t is {cells[0]}; times must be finite numbers in s")
+        if not values[0] > last_t:
+            raise InputError(f"{path}:{line}: column t: {cells[0]} s is not later than {last_t:.9g} s on line "
+                             f"{last_line}; the times of an orientation series must increase (sort the rows by t, "
+                             f"drop repeated ones)")
+        last_t, last_line = values[0], line
+        t.append(values[0])
+        q.append(values[1:])
+    if not t:
+        raise InputError(f"{path}: a header and no rows; expected {EXPECTED}")
+    return np.array(t), np.array(q).reshape(-1, 4)

@@ -37,9 +37,13 @@ inverse = conjugate
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
-    """``q / |q|``."""
+    """``q / |q|``; NaN where ``|q|`` is zero or not finite (no rotation: a gap, never a numpy warning)."""
     q = np.asarray(q, dtype=np.float64)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    ok = (norm > 0.0) & np.isfinite(norm)
+    if ok.all():
+        return q / norm
+    return np.where(ok, q / np.where(ok, norm, 1.0), np.nan)
 
 
 def canonical(q: np.ndarray) -> np.ndarray:
@@ -148,7 +152,8 @@ def angle_between_rad(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def from_axis_angle(axis: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
     """Rotation by ``angle_rad`` about ``axis`` ((..., 3), normalised here)."""
     axis = np.asarray(axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    axis = np.where(norm > 0.0, axis / np.where(norm > 0.0, norm, 1.0), np.nan)   # no axis: NaN, no warning
     return from_rotvec(axis * np.asarray(angle_rad, dtype=np.float64)[..., None])
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
-from imurig.cli.commands._common import check_output, open_output, parse_floats
+from imurig.cli.commands._common import check_output, open_output
 from imurig.errors import InputError
 from imurig.rig.bias import BiasSpec
 from imurig.rig.estimators import ALL_ESTIMATORS
@@ -68,9 +68,15 @@ def _q0(text: str, trial) -> tuple[np.ndarray, int]:
         if not len(valid):
             raise InputError(f"{trial.name}: no valid reference orientation for --q0 ref")
         return trial.opt_quat[valid[0]], int(valid[0])
-    q0 = np.array(parse_floats(text, 4, "--q0"))
+    try:
+        q0 = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        q0 = np.zeros(0)
+    if len(q0) != 4 or not np.isfinite(q0).all():
+        raise InputError(f"--q0 takes a unit quaternion W,X,Y,Z (e.g. 1,0,0,0, the identity) or ref, got {text!r}")
     if not np.isclose(np.linalg.norm(q0), 1.0, atol=1e-6):
-        raise InputError(f"--q0 must be a unit quaternion W,X,Y,Z, got norm {np.linalg.norm(q0):.6g}")
+        raise InputError(f"--q0 must be a unit quaternion W,X,Y,Z (e.g. 1,0,0,0), got norm "
+                         f"{np.linalg.norm(q0):.6g}")
     return q0, 0
 
 
