@@ -37,8 +37,8 @@ import numpy as np
 from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
 from imurig.rig import quat
-from imurig.rig.integrate import (DEFAULT_STREAMING_METHOD, RATE_METHODS, STREAMING_METHODS, StreamingIntegrator,
-                                  compose_increments, integrate, nominal_step_s)
+from imurig.rig.integrate import (DEFAULT_STREAMING_METHOD, MAX_RATE_RAD_S, RATE_METHODS, STREAMING_METHODS,
+                                  StreamingIntegrator, compose_increments, integrate, nominal_step_s)
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 
@@ -60,9 +60,11 @@ class FusionParams:
 def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
                last_t_s: float = -math.inf) -> np.ndarray:
     """(N,) bool: the rows an estimator keeps. Time finite and later than every earlier kept row (and than
-    ``last_t_s``, the newest time kept before these rows), gyro finite, and ``accel_m_s2`` finite when given."""
+    ``last_t_s``, the newest time kept before these rows), gyro finite and within
+    :data:`imurig.rig.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
+    finite when given."""
     t = np.asarray(t_s, dtype=np.float64)
-    ok = np.isfinite(t) & np.isfinite(gyro_rad_s).all(axis=1)
+    ok = np.isfinite(t) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
     if accel_m_s2 is not None:
         ok &= np.isfinite(accel_m_s2).all(axis=1)
     if len(t):

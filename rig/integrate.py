@@ -33,7 +33,8 @@ coning). Orientations at the first and second increment of each triple use the o
 triple ends are chained, so their lower order does not accumulate.
 
 Time and gaps: the input times must increase; a sample whose time is not later than every earlier one (repeated
-or out of order), or that has a non-finite time or rate, is dropped and counted. A step longer than
+or out of order) is dropped and counted. One with a non-finite time or rate, or a rate beyond ``MAX_RATE_RAD_S``
+(no sensor measures one: a corrupt value), is dropped, counted with its time, and the step over it is a gap. A step longer than
 ``GAP_FACTOR`` × the nominal step (the median, unless given), or onto a sample flagged ``gap_before``, is a gap:
 the step across it uses the hold rule ``φ = ω_k·Δt`` (increments: the device's own increment), no stencil reaches
 across it, and it is listed in the report.
@@ -58,6 +59,11 @@ STREAMING_METHODS = ("zoh", "causal4")
 DEFAULT_RATE_METHOD = "centred4"
 DEFAULT_STREAMING_METHOD = "causal4"
 GAP_FACTOR = 2.5   # a step longer than this times the nominal step is a gap
+#: a rate component beyond this (rad/s, ≈ 57,000 °/s; gyros measure up to a few thousand °/s) is not a
+#: measurement but a corrupt value: the sample is dropped as invalid and the step over it is a gap
+MAX_RATE_RAD_S = 1000.0
+#: how many invalid samples' times a report keeps (the count is exact)
+REPORT_TIMES = 5
 NOMINAL_SAMPLE = 65536   # batch: steps whose median is the nominal step
 NOMINAL_WARMUP_STEPS = 8   # streaming: steps whose median becomes the nominal step when none is given
 
@@ -96,7 +102,9 @@ class IntegrationReport:
 
     ``kept_indices``: input rows used, in order (the output rows correspond to these). ``gap_indices``: output
     row index of the sample *after* each gap; ``gap_durations_s`` the length of those steps. ``dropped_*``:
-    input rows left out (time not increasing; non-finite time, rate or increment).
+    input rows left out (time not increasing; non-finite time, rate or increment, or a rate beyond
+    :data:`MAX_RATE_RAD_S`); ``invalid_times_s`` the times of the first :data:`REPORT_TIMES` invalid rows (NaN
+    where the time itself is not finite).
     """
 
     nominal_dt_s: float = float("nan")
@@ -104,10 +112,20 @@ class IntegrationReport:
     gap_durations_s: list[float] = field(default_factory=list)
     dropped_out_of_order: int = 0
     dropped_invalid: int = 0
+    invalid_times_s: list[float] = field(default_factory=list)
     bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     method: str = DEFAULT_RATE_METHOD
     kept_indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     compiled: bool = False
+
+    def invalid_summary(self) -> str:
+        """One phrase on the invalid samples dropped (empty when none): how many and when."""
+        if not self.dropped_invalid:
+            return ""
+        times = ", ".join(f"{t:.4f} s" for t in self.invalid_times_s)
+        more = ", ..." if self.dropped_invalid > len(self.invalid_times_s) else ""
+        return (f"{self.dropped_invalid} invalid sample(s) dropped (a rate not finite or beyond "
+                f"{MAX_RATE_RAD_S:g} rad/s, or no time), at {times}{more}; each is a gap, not integrated across")
 
     def summary(self) -> str:
         longest = f" (longest {max(self.gap_durations_s):.3g} s)" if self.gap_durations_s else ""
@@ -286,7 +304,8 @@ def _compose_dq_loop(q0, dq, out):
 _S_Q, _S_Q_START, _S_T, _S_W, _S_PHI = 0, 4, 8, 12, 24
 _S_N, _S_LAST_T, _S_NOMINAL, _S_FIXED, _S_WARM_N, _S_WARM = 27, 28, 29, 30, 31, 32
 _S_STEPS, _S_GAPS, _S_DROPPED, _S_MODE, _S_BIAS = 40, 41, 42, 43, 44
-_S_SIZE = 47
+_S_PENDING_GAP = 47   # 1.0 after an invalid sample was dropped: the next step is a gap
+_S_SIZE = 48
 
 
 def _stream_update(st, t, gx, gy, gz, gap_before):
@@ -296,10 +315,18 @@ def _stream_update(st, t, gx, gy, gz, gap_before):
     gx -= st[_S_BIAS]
     gy -= st[_S_BIAS + 1]
     gz -= st[_S_BIAS + 2]
-    if not (t > st[_S_LAST_T]) or not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy)
-                                       and math.isfinite(gz)):
+    # abs(x) <= MAX is False for NaN too: one test for a non-finite and an impossible rate
+    if not (math.isfinite(t) and abs(gx) <= MAX_RATE_RAD_S and abs(gy) <= MAX_RATE_RAD_S
+            and abs(gz) <= MAX_RATE_RAD_S):
+        st[_S_DROPPED] += 1.0
+        st[_S_PENDING_GAP] = 1.0
+        return
+    if not (t > st[_S_LAST_T]):
         st[_S_DROPPED] += 1.0
         return
+    if st[_S_PENDING_GAP] != 0.0:
+        gap_before = True
+        st[_S_PENDING_GAP] = 0.0
     q = st[_S_Q:_S_Q + 4]
     q_start = st[_S_Q_START:_S_Q_START + 4]
     tb = st[_S_T:_S_T + 4]
@@ -425,19 +452,24 @@ def warm_up() -> None:
 # ----------------------------------------------------------------------------------------------------------------
 # Batch preparation shared by all methods.
 
-def _prepare(t_s, columns, gap_before, nominal_dt_s, report):
-    """Drop invalid and non-increasing rows; find gaps. Returns (t, kept columns, gap (M-1,) bool)."""
+def _prepare(t_s, columns, gap_before, nominal_dt_s, report, max_abs=np.inf):
+    """Drop invalid and non-increasing rows; find gaps. Returns (t, kept columns, gap (M-1,) bool). A value beyond
+    ``max_abs`` is invalid, and a dropped invalid row is a gap before the next kept one."""
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     dt = np.diff(t)
+    # |x| <= max_abs is False for NaN as well: one test for both
     if (len(t) and math.isfinite(t[0]) and math.isfinite(t[-1]) and bool((dt > 0.0).all())
-            and all(bool(np.isfinite(c).all()) for c in columns)):
+            and all(bool((np.abs(c) <= max_abs).all()) for c in columns)):
         # fast path: every row valid and increasing, nothing to copy
         report.kept_indices = np.arange(len(t))
         return _find_gaps(t, dt, list(columns), gap_before, nominal_dt_s, report, None)
     valid = np.isfinite(t)
     for c in columns:
-        valid &= np.isfinite(c).all(axis=1)
+        valid &= (np.abs(c) <= max_abs).all(axis=1)
     report.dropped_invalid = int((~valid).sum())
+    report.invalid_times_s = [float(x) for x in t[~valid][:REPORT_TIMES]]
+    if report.dropped_invalid:
+        gap_before = ~valid if gap_before is None else (np.asarray(gap_before, dtype=bool).reshape(-1) | ~valid)
     keep = valid.copy()
     if len(t) > 1:
         prior = np.maximum.accumulate(np.where(valid, t, -np.inf))
@@ -691,7 +723,7 @@ def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray | None, *, method: str | N
             bias = np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
             w = w - bias
             report.bias_rad_s = tuple(float(b) for b in bias)
-        t, (w,), gap = _prepare(t_s, [w], gap_before, nominal_dt_s, report)
+        t, (w,), gap = _prepare(t_s, [w], gap_before, nominal_dt_s, report, MAX_RATE_RAD_S)
         if len(t) == 0:
             return np.empty((0, 4)), report
         starts, ends = _segments(gap, len(t))

@@ -147,3 +147,36 @@ def test_zero_quaternions_give_nan_without_numpy_warnings(tmp_path, reference_li
     ref = _write(tmp_path, lines)
     proc = run_cli("check", str(TRIAL), "--reference", str(ref), "-o", str(tmp_path / "out"), check=False)
     assert "RuntimeWarning" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("value", ["1e300", "-4e3"])
+def test_one_impossible_gyro_value_is_a_gap_not_nan_forever(tmp_path, samples_lines, value):
+    """One gyro value of 1e300 made every later orientation NaN with exit 0; now that sample is dropped, reported
+    with its time, and the step over it is a gap: the rest of the run matches the undamaged one."""
+    good = _write(tmp_path, samples_lines, "good.csv")
+    bad = _write(tmp_path, _cell(samples_lines, 1501, 2, value), "bad.csv")
+    run_cli("integrate", str(good), "-o", str(tmp_path / "good_q.csv"))
+    proc = run_cli("integrate", str(bad), "-o", str(tmp_path / "bad_q.csv"))
+    t_bad = float(samples_lines[1501].split(",")[0])
+    warning = next(line for line in proc.stderr.splitlines() if "warning" in line)
+    assert "bad.csv: 1 invalid sample(s) dropped" in warning and f"{t_bad:.4f} s" in warning and "gap" in warning
+    _, q_good = read_orientation_csv(tmp_path / "good_q.csv")
+    _, q_bad = read_orientation_csv(tmp_path / "bad_q.csv")
+    nan_rows = np.flatnonzero(np.isnan(q_bad).any(axis=1))
+    assert nan_rows.tolist() == [1500]
+    after = np.degrees(quat.angle_between_rad(q_good[1501:], q_bad[1501:]))
+    assert after.max() < 1.0, after.max()    # one step held over a 7 ms gap, not a poisoned integral
+
+
+def test_streaming_integrator_holds_over_an_impossible_rate(samples_lines):
+    from imurig.rig.integrate import StreamingIntegrator
+
+    table = np.array([[float(x) for x in r.split(",")[:4]] for r in samples_lines[1:]])
+    t, w = table[:, 0], table[:, 1:4]
+    bad = w.copy()
+    bad[1500, 0] = 1e300
+    good_q = StreamingIntegrator("causal4").update_block(t, w).copy()
+    s = StreamingIntegrator("causal4")
+    q = s.update_block(t, bad)
+    assert s.dropped == 1 and np.isfinite(q[1501:]).all()
+    assert np.degrees(quat.angle_between_rad(good_q[1501:], q[1501:])).max() < 1.0

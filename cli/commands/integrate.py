@@ -14,7 +14,8 @@ from imurig.cli.commands._common import check_output, open_output
 from imurig.errors import InputError
 from imurig.rig.bias import BiasSpec
 from imurig.rig.estimators import ALL_ESTIMATORS
-from imurig.rig.integrate import METHODS, RATE_METHODS, integrate
+from imurig.drivers.sample import FLAG_GAP_BEFORE
+from imurig.rig.integrate import MAX_RATE_RAD_S, METHODS, RATE_METHODS, integrate
 from imurig.rig.model import default_rig, load_rig
 from imurig.rig.orientation_csv import write_orientation_csv
 from imurig.rig.stream import SensorSetup, StreamParams, pose_batch
@@ -92,8 +93,15 @@ def run(args) -> int:
                              f"have; use one of {', '.join(RATE_METHODS)}")
     # The bias comes from the whole input (a rest before the first reference row counts), then the pipeline runs
     # from the start row on the corrected rates.
+    # A rate that is not finite or beyond any sensor's range is a corrupt sample: it is dropped (by every estimator)
+    # and the step over it is a gap, flagged here so the pipeline never integrates across it; nor does it enter the
+    # bias (it would poison a rest's mean).
+    invalid = ~(np.abs(block.gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
+    if invalid.any():
+        flags = block.flags if len(block.flags) == len(block) else np.zeros(len(block), dtype=np.int64)
+        block = replace(block, flags=np.where(invalid, flags | FLAG_GAP_BEFORE, flags))
     spec = BiasSpec.parse(args.bias, offline=True)
-    bias, bias_summary = spec.resolve(block.t_s, block.gyro_rad_s)
+    bias, bias_summary = spec.resolve(block.t_s, np.where(invalid[:, None], np.nan, block.gyro_rad_s))
     corrected = replace(block, gyro_rad_s=block.gyro_rad_s - bias)
     params = StreamParams(estimator=args.estimator, method=args.method, bias=BiasSpec("none"))
     sub = corrected if start == 0 else corrected.rows(slice(start, None))
@@ -115,6 +123,8 @@ def run(args) -> int:
             points[name][rows] = path
     _, report = integrate(sub.t_s, sub.gyro_rad_s, method=args.method if args.method in RATE_METHODS else None,
                           q0=q0)   # the report of gaps and drops for stderr
+    if report.dropped_invalid:
+        print(f"imurig integrate: warning: {args.samples}: {report.invalid_summary()}", file=sys.stderr)
     report.bias_rad_s = tuple(float(b) for b in np.mean(np.reshape(bias, (-1, 3)), axis=0))
     with open_output(args.output) as out:
         write_orientation_csv(out, block.t_s, q, points)
