@@ -15,6 +15,9 @@ from imurig.errors import InputError
 MIN_REST_S = 1.0
 MAX_REST_RATE_RAD_S = 0.1     # mean |ω| at rest (≈ 5.7 °/s: room for a poor MEMS bias)
 MAX_REST_STD_RAD_S = 0.02     # per-axis spread at rest (≈ 1.1 °/s)
+#: a rest window the user names may exceed the rest thresholds by this factor (a noisier sensor than the
+#: automatic search expects); beyond it the sensor moves there and its mean rate is no bias
+WINDOW_MARGIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -93,13 +96,27 @@ def estimate_bias(t_s: np.ndarray, gyro_rad_s: np.ndarray, **thresholds) -> Bias
 
 
 def bias_from_window(t_s: np.ndarray, gyro_rad_s: np.ndarray, t0_s: float, t1_s: float) -> BiasEstimate:
-    """Bias = mean rate over ``t0_s ≤ t ≤ t1_s`` (a rest the user knows of)."""
+    """Bias = mean rate over ``t0_s ≤ t ≤ t1_s`` (a rest the user knows of).
+
+    Raises :class:`InputError` naming the window when it holds fewer than 2 samples, or when the sensor moves in
+    it: mean ``|ω|`` or an axis' spread beyond :data:`WINDOW_MARGIN` times the rest thresholds (the mean rate of a
+    motion is no bias: it would tilt every later orientation)."""
     t = np.asarray(t_s, dtype=np.float64)
     rows = np.flatnonzero((t >= t0_s) & (t <= t1_s))
     if len(rows) < 2:
         raise InputError(f"rest window {t0_s}-{t1_s} s holds {len(rows)} samples; the data spans "
-                         f"{t[0]:.3f}-{t[-1]:.3f} s")
-    return _from_rows(t_s, gyro_rad_s, int(rows[0]), int(rows[-1]) + 1, source="window")
+                         f"{t[0]:.3f}-{t[-1]:.3f} s", param="bias")
+    found = _from_rows(t_s, gyro_rad_s, int(rows[0]), int(rows[-1]) + 1, source="window")
+    g = np.asarray(gyro_rad_s, dtype=np.float64)[rows]
+    g = g[np.isfinite(g).all(axis=1)]
+    mean_rate = float(np.linalg.norm(g, axis=1).mean()) if len(g) else float("nan")
+    spread = max(found.std_rad_s)
+    if not (mean_rate <= WINDOW_MARGIN * MAX_REST_RATE_RAD_S and spread <= WINDOW_MARGIN * MAX_REST_STD_RAD_S):
+        raise InputError(f"rest window {t0_s:g}-{t1_s:g} s: the sensor moves there (mean |ω| {mean_rate:.3g} rad/s, "
+                         f"spread {spread:.3g} rad/s; at rest below {WINDOW_MARGIN * MAX_REST_RATE_RAD_S:g} and "
+                         f"{WINDOW_MARGIN * MAX_REST_STD_RAD_S:g}); give a window where it is still, or auto to "
+                         f"find one", param="bias")
+    return found
 
 
 def _from_rows(t_s, gyro_rad_s, start: int, stop: int, source: str) -> BiasEstimate:

@@ -155,6 +155,28 @@ def static_window(blocks: dict[str, SampleBlock], min_s: float = MIN_STATIC_S) -
                      f"calibration pose, or give the window (static)", param="static_s")
 
 
+#: a static window the user names: at least this share of each sensor's samples in it must be still
+MIN_STILL_SHARE = 0.9
+
+
+def _check_still(block: SampleBlock, window: tuple[float, float], sensor: str) -> None:
+    """Raise :class:`InputError` naming the window and the sensor when the sensor moves in ``window`` (s): fewer
+    than :data:`MIN_STILL_SHARE` of its samples there are still (gyro below :data:`REST_RATE_RAD_S`, accelerometer
+    within :data:`REST_ACCEL_SHARE` of 1 g). A moving "static" pose gives mounts off by the motion's tilt."""
+    sel = (block.t_s >= window[0]) & (block.t_s <= window[1])
+    if sel.sum() < 2 or block.accel_m_s2 is None:
+        return            # said by the caller (no accelerometer samples in the window)
+    g, a = block.gyro_rad_s[sel], block.accel_m_s2[sel]
+    rate = np.linalg.norm(g, axis=1)
+    tilt = np.abs(np.linalg.norm(a, axis=1) / GRAVITY_M_S2 - 1.0)
+    still = float(((rate < REST_RATE_RAD_S) & (tilt < REST_ACCEL_SHARE)).mean())
+    if still < MIN_STILL_SHARE:
+        raise InputError(f"static window {window[0]:g}-{window[1]:g} s: sensor {sensor} moves there (only "
+                         f"{still:.0%} of its samples are still: |ω| < {REST_RATE_RAD_S:g} rad/s and |accel| within "
+                         f"{REST_ACCEL_SHARE:.0%} of 1 g; max |ω| {np.nanmax(rate):.3g} rad/s); give a window where "
+                         f"the rig stands still, or none to find one", param="static_s")
+
+
 def _shortest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit ``a`` onto unit ``b``."""
     a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
@@ -238,6 +260,10 @@ def calibrate(rig: Rig, blocks: dict[str, SampleBlock], *, static: bool = True,
     if static:
         window = tuple(static_s) if static_s is not None else static_window({s: blocks[s] for s in rig.sensors
                                                                             if s in blocks})
+        if static_s is not None:
+            for s in rig.sensors:
+                if s in blocks:
+                    _check_still(blocks[s], window, s)
     bias = dict(bias_rad_s or {})
     up: dict[str, np.ndarray] = {}
     for b in rig.bodies:
