@@ -28,6 +28,33 @@ from imurig.rig.reference import Reference, load_reference, read_estimate
 #: what :func:`check_one` tells its ``progress`` callback, in order
 CHECK_STEPS = ("inputs read", "time offset", "sensor-to-cluster rotation", "estimators", "metrics")
 LAB_UP_AXES = ("x", "y", "z")
+#: a reference that overlaps less than this share of the IMU's time is a warning (a cut or short capture), not
+#: only a note: the score speaks for that part alone
+MIN_COVERAGE = 0.25
+#: at or above this share the reference is taken to cover the IMU's time (a BROAD trial lacks a few s at its ends)
+FULL_COVERAGE = 0.9
+
+
+def reference_coverage(t_imu_on_ref_s: np.ndarray, t_ref_s: np.ndarray, valid_ref: np.ndarray) -> dict:
+    """How much of the IMU's time the reference covers, both on the reference clock (s): the spans of the IMU
+    and of the reference's valid rows, their overlap, and ``fraction`` = overlap / the IMU's span."""
+    t_imu = np.asarray(t_imu_on_ref_s, dtype=np.float64)
+    t_imu = t_imu[np.isfinite(t_imu)]
+    t_ref = np.asarray(t_ref_s, dtype=np.float64)[np.asarray(valid_ref, dtype=bool)]
+    imu = (float(t_imu.min()), float(t_imu.max())) if len(t_imu) else (np.nan, np.nan)
+    ref = (float(t_ref.min()), float(t_ref.max())) if len(t_ref) else (np.nan, np.nan)
+    overlap = max(0.0, min(imu[1], ref[1]) - max(imu[0], ref[0])) if len(t_imu) and len(t_ref) else 0.0
+    span = imu[1] - imu[0]
+    return {"imu_span_s": imu, "reference_span_s": ref, "overlap_s": overlap,
+            "fraction": overlap / span if span > 0 else 0.0}
+
+
+def coverage_line(c: dict, ref_path) -> str:
+    """One line on :func:`reference_coverage`'s result."""
+    imu_s = c["imu_span_s"][1] - c["imu_span_s"][0]
+    return (f"{ref_path}: the reference covers {c['overlap_s']:.1f} s of the IMU's {imu_s:.1f} s "
+            f"({c['fraction']:.0%}; reference {c['reference_span_s'][0]:.2f}-{c['reference_span_s'][1]:.2f} s, IMU "
+            f"{c['imu_span_s'][0]:.2f}-{c['imu_span_s'][1]:.2f} s on the reference clock): only that part is scored")
 
 
 @dataclass(frozen=True)
@@ -406,7 +433,7 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     block = open_samples(imu_path, params.protocol, params.port)
     ref = load_reference(ref_path, params.markers, params.marker_unit, params.static_s)
     step(CHECK_STEPS[0])
-    warnings: list[str] = []
+    warnings: list[str] = list(ref.notes)
     imu_motion, ref_motion = Motion.of_imu(block), Motion.of_reference(ref)
     same_file = ref.given_alignment and imu_path.resolve() == ref.path.resolve()
     clock = synchronise(imu_motion, ref_motion, max_lag_s=params.max_lag_s, time_offset_s=params.time_offset_s,
@@ -426,6 +453,13 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     out["movement_mask"] = "reference file" if ref.movement is not None else \
         f"|ω| > {metrics.MOVING_RATE_RAD_S} rad/s dilated {metrics.MOVEMENT_DILATE_S} s"
     out["reference_gap_fraction"] = float(1.0 - valid_ref.mean())
+    coverage = reference_coverage(clock.t_imu_on_ref_s, ref.t_s, valid_ref)
+    out["reference_coverage"] = coverage
+    # said whenever part of the IMU's time has no reference (nothing to say when it all has)
+    notes = (*block.notes, coverage_line(coverage, ref_path)) if coverage["fraction"] < FULL_COVERAGE else block.notes
+    if coverage["fraction"] < MIN_COVERAGE:
+        warnings.append(f"only {coverage['fraction']:.0%} of the IMU's time has a reference (a cut or short "
+                        f"capture?); the scores speak for that part alone")
     if ref.marker_residual_m is not None:
         res = ref.marker_residual_m[np.isfinite(ref.marker_residual_m)]
         out["marker_residual_rms_mm"] = {"median": float(np.median(res) * 1e3), "max": float(res.max() * 1e3)}
@@ -468,4 +502,4 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
                          f"overlap in movement)")
     step(CHECK_STEPS[4])
     return CheckResult(out, ref.t_s, scores.errors_deg, scores.scored, series, clock.found, ref_motion.speed_rad_s,
-                       imu_motion.speed_rad_s, clock.t_imu_on_ref_s, block.notes)
+                       imu_motion.speed_rad_s, clock.t_imu_on_ref_s, notes)

@@ -24,7 +24,7 @@ class ErrorAngles:
 def error_angles(q_est: np.ndarray, q_ref: np.ndarray) -> ErrorAngles:
     """Error angles of ``q_est`` against ``q_ref`` ((N, 4) each, ``q_earth_body``)."""
     q_err = quat.multiply(q_est, quat.conjugate(q_ref))
-    q_err = q_err / np.linalg.norm(q_err, axis=-1, keepdims=True)
+    q_err = quat.normalize(q_err)          # NaN where a zero quaternion came in, without a numpy warning
     w = np.abs(q_err[..., 0])
     x, y, z = q_err[..., 1], q_err[..., 2], q_err[..., 3]
     # The same angles as 2·acos|w|, 2·atan|z/w|, 2·acos√(w²+z²), written with atan2 so that they keep full

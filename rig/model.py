@@ -41,6 +41,10 @@ technical frame from the first three, all of them in the fit) or ``reference`` (
 or ``hinge = true``: one angle about ``hinge_axis`` (a unit vector, the same in both bodies' frames; default z).
 ``pose`` is the body's orientation in the rig's static calibration pose (``Body.q_ref_body_pose``), which
 ``imurig calibrate`` and a tare read.
+
+Limits (:data:`LIMITS`, docs/rig.md): a rig is at most 1 MB of UTF-8 TOML, :data:`MAX_BODIES` bodies,
+:data:`MAX_POINTS` points, :data:`MAX_MARKERS` markers a body, lengths within ±:data:`MAX_LENGTH_M` m; beyond
+them a file is refused in one line (no real rig comes near; the poses it would ask for take gigabytes).
 """
 from __future__ import annotations
 
@@ -67,7 +71,7 @@ MAX_BODIES = 256
 MAX_POINTS = 1024                  # points of interest over the whole rig
 MAX_MARKERS = 64                   # markers of one body's cluster
 MAX_LENGTH_M = 1000.0              # |lever arm| and |point| components, m
-LIMITS = (f"at most {MAX_RIG_BYTES // 1000} kB, {MAX_BODIES} bodies, {MAX_POINTS} points, {MAX_MARKERS} markers "
+LIMITS = (f"at most {MAX_RIG_BYTES / 1e6:g} MB of text, {MAX_BODIES} bodies, {MAX_POINTS} points, {MAX_MARKERS} markers "
           f"a body, lengths within ±{MAX_LENGTH_M:g} m")
 _TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
 

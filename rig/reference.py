@@ -20,6 +20,10 @@ from imurig.rig import quat
 REFERENCE_KINDS = ("markers", "orientation", "broad")
 #: a marker reference needs this share of frames with at least three markers visible
 MIN_VISIBLE_SHARE = 0.5
+#: a marker frame whose cluster residual is beyond both of these is an outlier, dropped (a marker swapped,
+#: jumping or corrupt: one flipped byte in a C3D gave 483 mm; a real cluster fits to about a millimetre)
+OUTLIER_MIN_RESIDUAL_M = 0.01
+OUTLIER_MEDIAN_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -29,7 +33,8 @@ class Reference:
     ``kind`` is one of :data:`REFERENCE_KINDS`; ``body`` is the marker cluster, the reference's own body, or
     (BROAD) the IMU itself. ``movement`` (N,) bool: the samples to score, when the file says. ``given_alignment``:
     synchronised with the IMU and aligned to it by its authors. ``marker_residual_m`` (N,): RMS distance of the
-    visible markers to the fitted cluster, m.
+    visible markers to the fitted cluster, m (NaN where a frame was dropped). ``notes``: what the loader had to
+    say (marker frames dropped as outliers), for the user.
     """
 
     kind: str
@@ -39,6 +44,7 @@ class Reference:
     movement: np.ndarray | None = None
     given_alignment: bool = False
     marker_residual_m: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
 
 def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None = None,
@@ -107,12 +113,26 @@ def marker_reference(data, path: str | Path, static_s: tuple[float, float] | Non
         fit = fit_cluster(data.positions_m, geometry)
     except InputError as exc:
         raise InputError(f"{who}: {exc}", param=exc.param) from None
-    valid = fit.valid
+    q, residual = fit.q_lab_cluster.copy(), fit.residual_rms_m.copy()
+    notes: tuple[str, ...] = ()
+    finite = np.isfinite(residual)
+    if finite.any():
+        limit = max(OUTLIER_MIN_RESIDUAL_M, OUTLIER_MEDIAN_FACTOR * float(np.median(residual[finite])))
+        with np.errstate(invalid="ignore"):
+            outlier = residual > limit
+        if outlier.any():
+            worst = int(np.nanargmax(np.where(outlier, residual, np.nan)))
+            notes = (f"{who}: {int(outlier.sum())} of {len(residual)} marker frames dropped as outliers (cluster "
+                     f"residual above {limit * 1e3:.3g} mm, worst {residual[worst] * 1e3:.0f} mm at "
+                     f"{data.t_s[worst]:.3f} s: a marker swapped, jumping or corrupt)",)
+            q[outlier] = np.nan
+            residual[outlier] = np.nan
+    valid = np.isfinite(q[:, 0])
     if valid.mean() < MIN_VISIBLE_SHARE:
         raise InputError(f"{who}: too few visible markers: only {valid.sum()} of {len(valid)} frames have at "
                          f"least 3 of {', '.join(data.names)} visible (need half); check the markers chosen",
                          param="markers")
-    return Reference("markers", path, data.t_s, fit.q_lab_cluster, marker_residual_m=fit.residual_rms_m)
+    return Reference("markers", path, data.t_s, q, marker_residual_m=residual, notes=notes)
 
 
 def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -133,6 +153,16 @@ def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.n
     table = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2, filling_values=np.nan)
     if table.ndim != 2 or table.shape[1] != len(header):
         raise InputError(f"{path}: rows do not have the {len(header)} columns of the header")
+    from imurig.drivers.samples_csv import check_seconds
+
+    t = table[:, col["t"]]
+    back = np.flatnonzero(~(np.diff(t) > 0))
+    if len(back):
+        # line numbers as the file has them when no row is blank (genfromtxt skips blank lines)
+        raise InputError(f"{path}:{int(back[0]) + 3}: column t: {t[back[0] + 1]:.9g} s is not later than "
+                         f"{t[back[0]]:.9g} s on the row before; the times of a reference must increase (sort the "
+                         f"rows by t, drop repeated ones)")
+    check_seconds(t, str(path))
     out = {}
     for n in names:
         missing = [f"{n}_{c}" for c in ("qx", "qy", "qz") if f"{n}_{c}" not in col]

@@ -170,6 +170,7 @@ def rig_references(rig: Rig, ref_path: str | Path, marker_unit: str | None = Non
                              param="reference")
         for b in with_markers:
             out[b.name] = marker_reference(data.select(b.markers), ref_path, static_s, label=f"body {b.name!r}")
+            warnings += list(out[b.name].notes)
     if with_columns:
         if is_markers:
             raise InputError(f"{ref_path}: bodies {', '.join(b.name for b in with_columns)} name quaternion columns "
