@@ -58,6 +58,13 @@ def check_seconds(t_s: np.ndarray, where: str, column: str = "t", hint: str = ""
                          f"1000){hint}")
 
 
+def check_csv_seconds(path: str | Path, t_s: np.ndarray) -> None:
+    """:func:`check_seconds` for the times of a samples CSV ``path`` (nothing for another kind of file): what
+    ``integrate`` and ``check`` call before taking the file as a sensor's stream."""
+    if Path(path).suffix.lower() == ".csv" and Path(path).is_file() and is_samples_csv(path):
+        check_seconds(t_s, str(path), hint=f", or name the column {MS_TIME_COLUMNS[0]}")
+
+
 OPTIONAL_GROUPS = (ACCEL_COLUMNS, MAG_COLUMNS)
 EXPECTED = "t,gx,gy,gz[,ax,ay,az][,mx,my,mz] in s, rad/s, m/s²"
 
@@ -80,9 +87,9 @@ def read_samples_csv(path: str | Path) -> SampleBlock:
     """Read a samples CSV (``t,gx,gy,gz[,ax,ay,az][,mx,my,mz]``, SI units, a header line) into a :class:`SampleBlock`.
 
     Columns may come in any order; other columns are ignored. A time column ``t_ms`` (or ``time_ms``) instead of
-    ``t`` is read as milliseconds; a ``t`` whose median step is beyond :data:`MAX_PLAUSIBLE_STEP_S` is refused
-    (milliseconds taken for seconds). An empty ``ax..mz`` cell is a missing value (NaN);
-    ``t`` and the gyro must be finite numbers on every row. Raises :class:`InputError` naming the file, the line
+    ``t`` is read as milliseconds. The reader keeps any times (a round trip of what was written); the commands that
+    take a samples CSV as a sensor's stream refuse times that cannot be seconds (:func:`check_csv_seconds`). An
+    empty ``ax..mz`` cell is a missing value (NaN); ``t`` and the gyro must be finite numbers on every row. Raises :class:`InputError` naming the file, the line
     and the column of the first value that is not what is expected, or the missing column.
     """
     path = Path(path)
@@ -156,8 +163,6 @@ def _read(path: Path, reader) -> SampleBlock:
     table = np.array(rows, dtype=np.float64).reshape(-1, len(wanted))
     if notes:
         table[:, 0] *= 1e-3
-    else:
-        check_seconds(table[:, 0], str(path), hint=f", or name the column {MS_TIME_COLUMNS[0]}")
 
     def cols(names):
         return table[:, [wanted.index(n) for n in names]] if names[0] in wanted else None

@@ -423,6 +423,7 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     cannot be checked (naming the file or the parameter); what is only doubtful becomes a warning in the metrics.
     """
     from imurig.drivers.inputs import open_samples
+    from imurig.drivers.samples_csv import check_csv_seconds
 
     def step(what: str) -> None:
         if progress is not None:
@@ -431,6 +432,7 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     params = CheckParams() if params is None else params
     imu_path, ref_path = Path(imu_path), Path(ref_path)
     block = open_samples(imu_path, params.protocol, params.port)
+    check_csv_seconds(imu_path, block.t_s)
     ref = load_reference(ref_path, params.markers, params.marker_unit, params.static_s)
     step(CHECK_STEPS[0])
     warnings: list[str] = list(ref.notes)

@@ -83,6 +83,7 @@ def load_rig_imus(rig: Rig, items: list[str] | tuple[str, ...], protocol: str | 
     Sensors of the rig given no input are left out (their bodies are not scored; a note says so).
     """
     from imurig.drivers.inputs import open_samples
+    from imurig.drivers.samples_csv import check_csv_seconds
 
     recording, files = parse_imu_inputs(items)
     notes: list[str] = []
@@ -121,6 +122,7 @@ def load_rig_imus(rig: Rig, items: list[str] | tuple[str, ...], protocol: str | 
         blocks = {}
         for s, path in files.items():
             block = open_samples(path, protocol)
+            check_csv_seconds(path, block.t_s)
             blocks[s] = block
             notes += list(block.notes)
         label = ", ".join(f"{s}={p}" for s, p in files.items())

@@ -89,17 +89,20 @@ def samples_lines(tmp_path_factory) -> list[str]:
 
 
 def test_samples_times_in_ms(tmp_path, samples_lines):
-    """A samples CSV in ms was integrated as if the sensor ran at 0.29 Hz; now it is refused, or read as ms
-    when its column says so."""
+    """A samples CSV in ms was integrated as if the sensor ran at 0.29 Hz; now integrate and check refuse it, and
+    read it as ms when its column says so (the reader itself keeps any times: a written file reads back)."""
     from imurig.drivers.samples_csv import read_samples_csv
 
     ms = [samples_lines[0]] + [",".join([repr(float(r.split(",")[0]) * 1e3), *r.split(",")[1:]])
                                for r in samples_lines[1:]]
     path = _write(tmp_path, ms, "s_ms.csv")
-    with pytest.raises(InputError, match=r"s_ms.csv: column t: the median time step is 3.5 s .*milliseconds"):
-        read_samples_csv(path)
     proc = run_cli("integrate", str(path), "-o", str(tmp_path / "o.csv"), check=False)
-    assert proc.returncode == 1 and "milliseconds" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "s_ms.csv: column t: the median time step is 3.5 s (0.286 Hz)" in proc.stderr
+    assert "milliseconds" in proc.stderr and not (tmp_path / "o.csv").exists()
+    proc = run_cli("check", str(path), "--reference", str(BUNDLED_LOG.with_name("broad07_markers.c3d")),
+                   "-o", str(tmp_path / "out"), check=False)
+    assert proc.returncode == 1 and "s_ms.csv: column t: the median time step is 3.5 s" in proc.stderr
     named = _write(tmp_path, ["t_ms" + ms[0][1:]] + ms[1:], "named.csv")
     block = read_samples_csv(named)
     assert np.allclose(block.t_s, [float(r.split(",")[0]) for r in samples_lines[1:]])

@@ -10,6 +10,7 @@ import numpy as np
 
 from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
+from imurig.drivers.samples_csv import check_csv_seconds
 from imurig.cli.commands._common import check_output, open_output
 from imurig.errors import InputError
 from imurig.rig.bias import BiasSpec
@@ -56,6 +57,7 @@ def _read_input(args):
     from imurig.drivers.broad import is_broad, read_broad
 
     block = open_samples(args.samples, args.protocol, args.port)
+    check_csv_seconds(args.samples, block.t_s)
     for note in block.notes:
         print(f"imurig integrate: {note}", file=sys.stderr)
     return block, read_broad(args.samples) if is_broad(args.samples) else None
