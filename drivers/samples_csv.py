@@ -87,10 +87,11 @@ def read_samples_csv(path: str | Path) -> SampleBlock:
     """Read a samples CSV (``t,gx,gy,gz[,ax,ay,az][,mx,my,mz]``, SI units, a header line) into a :class:`SampleBlock`.
 
     Columns may come in any order; other columns are ignored. A time column ``t_ms`` (or ``time_ms``) instead of
-    ``t`` is read as milliseconds. The reader keeps any times (a round trip of what was written); the commands that
-    take a samples CSV as a sensor's stream refuse times that cannot be seconds (:func:`check_csv_seconds`). An
-    empty ``ax..mz`` cell is a missing value (NaN); ``t`` and the gyro must be finite numbers on every row. Raises :class:`InputError` naming the file, the line
-    and the column of the first value that is not what is expected, or the missing column.
+    ``t`` is read as milliseconds. The reader keeps any times (a round trip of what was written); the commands
+    that take a samples CSV as a sensor's stream refuse times that cannot be seconds
+    (:func:`check_csv_seconds`). An empty ``ax..mz`` cell is a missing value (NaN); ``t`` and the gyro must be
+    finite numbers on every row. Raises :class:`InputError` naming the file, the line and the column of the
+    first value that is not what is expected, or the missing column.
     """
     path = Path(path)
     if not path.is_file():

@@ -32,12 +32,12 @@ coning). Orientations at the first and second increment of each triple use the o
 (``θ + 1/12·θ_prev×θ``) and two-sample (``θ1 + θ2 + 2/3·θ1×θ2``) corrections from the triple's start; only the
 triple ends are chained, so their lower order does not accumulate.
 
-Time and gaps: the input times must increase; a sample whose time is not later than every earlier one (repeated
-or out of order) is dropped and counted. One with a non-finite time or rate, or a rate beyond ``MAX_RATE_RAD_S``
-(no sensor measures one: a corrupt value), is dropped, counted with its time, and the step over it is a gap. A step longer than
-``GAP_FACTOR`` × the nominal step (the median, unless given), or onto a sample flagged ``gap_before``, is a gap:
-the step across it uses the hold rule ``φ = ω_k·Δt`` (increments: the device's own increment), no stencil reaches
-across it, and it is listed in the report.
+Time and gaps: the input times must increase; a sample whose time is not later than every earlier one (repeated or
+out of order) is dropped and counted. One with a non-finite time or rate, or a rate beyond ``MAX_RATE_RAD_S`` (no
+sensor measures one: a corrupt value), is dropped, counted with its time, and the step over it is a gap. A step
+longer than ``GAP_FACTOR`` × the nominal step (the median, unless given), or onto a sample flagged ``gap_before``,
+is a gap: the step across it uses the hold rule ``φ = ω_k·Δt`` (increments: the device's own increment), no stencil
+reaches across it, and it is listed in the report.
 
 The batch path runs a compiled (numba, ``cache=True``) loop when numba imports and a vectorised numpy path
 otherwise (or with ``IMURIG_NO_NUMBA=1``); :class:`StreamingIntegrator` runs the same per-step kernel one sample

@@ -71,8 +71,8 @@ MAX_BODIES = 256
 MAX_POINTS = 1024                  # points of interest over the whole rig
 MAX_MARKERS = 64                   # markers of one body's cluster
 MAX_LENGTH_M = 1000.0              # |lever arm| and |point| components, m
-LIMITS = (f"at most {MAX_RIG_BYTES / 1e6:g} MB of text, {MAX_BODIES} bodies, {MAX_POINTS} points, {MAX_MARKERS} markers "
-          f"a body, lengths within ±{MAX_LENGTH_M:g} m")
+LIMITS = (f"at most {MAX_RIG_BYTES / 1e6:g} MB of text, {MAX_BODIES} bodies, {MAX_POINTS} points, "
+          f"{MAX_MARKERS} markers a body, lengths within ±{MAX_LENGTH_M:g} m")
 _TERM = re.compile(r"^\s*([xyz])\s*->\s*([+-]?)\s*([xyz])\s*$")
 
 

@@ -62,7 +62,8 @@ def test_deeply_nested_rig_in_a_recording_is_one_line(tmp_path):
     assert "rig_rec.mcap (metadata rig" in line and "nested too deeply" in line and "--rig" in line
 
 
-@pytest.mark.parametrize("key, value", [("lever_arm_m", "[1e300, 0.0, 0.0]"), ("points", "{ tip = [0.0, 1e300, 0.0] }")])
+@pytest.mark.parametrize("key, value", [("lever_arm_m", "[1e300, 0.0, 0.0]"),
+                                        ("points", "{ tip = [0.0, 1e300, 0.0] }")])
 def test_lever_arms_and_points_of_1e300(tmp_path, key, value):
     text = ('[[body]]\nname = "a"\nsensor = "imu0"\n'
             f'{key} = {value}\n')
