@@ -288,7 +288,7 @@ def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
             fail(lines.body(i, "hinge"), f"{where}: key 'hinge' must be true or false, got {b['hinge']!r}")
         out["hinge"] = b["hinge"]
     if "hinge_axis" in b:
-        axis = _vector(b["hinge_axis"], 3)
+        axis = _vector(b["hinge_axis"], 3, MAX_LENGTH_M)    # 1e300 would overflow the norm
         if axis is None or np.linalg.norm(axis) < 1e-9:
             fail(lines.body(i, "hinge_axis"), f"{where}: key 'hinge_axis' must be 3 numbers (a direction in the "
                                               f"body frame), e.g. [0, 0, 1], got {b['hinge_axis']!r}")

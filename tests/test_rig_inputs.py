@@ -154,3 +154,11 @@ def test_a_non_string_top_level_name(tmp_path):
     bad.write_text("name = 42\n" + ARM.read_text().replace('name = "arm"\n', "", 1))
     with pytest.raises(InputError, match=r"named.toml:1: top-level key 'name' must be a string.*got 42"):
         load_rig(bad)
+
+
+def test_a_hinge_axis_of_1e300(tmp_path):
+    path = tmp_path / "hinge.toml"
+    path.write_text(ARM.read_text().replace('parent = "upper_arm"\n',
+                                            'parent = "upper_arm"\nhinge = true\nhinge_axis = [1e300, 1e300, 0]\n', 1))
+    with pytest.raises(InputError, match=r"hinge.toml:\d+: body 'forearm': key 'hinge_axis' must be 3 numbers"):
+        load_rig(path)
