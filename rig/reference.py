@@ -137,41 +137,65 @@ def marker_reference(data, path: str | Path, static_s: tuple[float, float] | Non
 
 def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A reference CSV of several bodies: a ``t`` column (s) and, per body, ``NAME_qw, NAME_qx, NAME_qy, NAME_qz``
-    (unit quaternions ``q_lab_body``; empty cells are gaps). Returns ``(t_s (N,), {NAME: (N, 4)})``."""
+    (unit quaternions ``q_lab_body``; empty cells are gaps). Returns ``(t_s (N,), {NAME: (N, 4)})``.
+
+    Raises :class:`InputError` naming the file, the line and the column for a ragged row, an empty ``t`` or a cell
+    that is not a number, a header without rows, times that do not increase, and times that are not seconds."""
     import csv
+
+    from imurig.drivers.samples_csv import check_seconds
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such reference file")
-    with open(path, newline="") as f:
-        header = [h.strip() for h in next(csv.reader(f), [])]
-    if "t" not in header:
-        raise InputError(f"{path}: a reference CSV needs a 't' column (s) and NAME_qw,NAME_qx,NAME_qy,NAME_qz per "
-                         f"body; header is {','.join(header[:8])}")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = [h.strip() for h in next(reader, [])]
+            if "t" not in header:
+                raise InputError(f"{path}: a reference CSV needs a 't' column (s) and NAME_qw,NAME_qx,NAME_qy,"
+                                 f"NAME_qz per body; header is {','.join(header[:8])}")
+            it = header.index("t")
+            rows: list[list[float]] = []
+            last_t, last_line = -np.inf, 0
+            for row in reader:
+                if not row or all(not c.strip() for c in row):
+                    continue
+                line = reader.line_num
+                if len(row) != len(header):
+                    raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+                values = []
+                for name, cell in zip(header, row):
+                    cell = cell.strip()
+                    try:
+                        values.append(float(cell) if cell else np.nan)
+                    except ValueError:
+                        shown = cell if len(cell) <= 20 else cell[:17] + "..."
+                        raise InputError(f"{path}:{line}: column {name}: {shown!r} is not a number") from None
+                if not np.isfinite(values[it]):
+                    raise InputError(f"{path}:{line}: column t is empty or not finite; every row needs its time "
+                                     f"in s")
+                if not values[it] > last_t:
+                    raise InputError(f"{path}:{line}: column t: {values[it]:.9g} s is not later than "
+                                     f"{last_t:.9g} s on line {last_line}; the times of a reference must increase "
+                                     f"(sort the rows by t, drop repeated ones)")
+                last_t, last_line = values[it], line
+                rows.append(values)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) reference CSV (byte {exc.start} cannot be decoded)") from None
+    if not rows:
+        raise InputError(f"{path}: a header and no rows; expected t,NAME_qw,NAME_qx,NAME_qy,NAME_qz,... per time")
+    table = np.array(rows, dtype=np.float64)
     names = [h[:-3] for h in header if h.endswith("_qw")]
     col = {h: i for i, h in enumerate(header)}
-    table = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2, filling_values=np.nan)
-    if table.ndim != 2 or table.shape[1] != len(header):
-        raise InputError(f"{path}: rows do not have the {len(header)} columns of the header")
-    from imurig.drivers.samples_csv import check_seconds
-
-    t = table[:, col["t"]]
-    back = np.flatnonzero(~(np.diff(t) > 0))
-    if len(back):
-        # line numbers as the file has them when no row is blank (genfromtxt skips blank lines)
-        raise InputError(f"{path}:{int(back[0]) + 3}: column t: {t[back[0] + 1]:.9g} s is not later than "
-                         f"{t[back[0]]:.9g} s on the row before; the times of a reference must increase (sort the "
-                         f"rows by t, drop repeated ones)")
-    check_seconds(t, str(path))
     out = {}
     for n in names:
         missing = [f"{n}_{c}" for c in ("qx", "qy", "qz") if f"{n}_{c}" not in col]
         if missing:
             raise InputError(f"{path}: body {n!r} has {n}_qw but no {', '.join(missing)}")
-        q = table[:, [col[f"{n}_{c}"] for c in ("qw", "qx", "qy", "qz")]]
-        with np.errstate(invalid="ignore"):
-            out[n] = quat.normalize(q)
-    return table[:, col["t"]], out
+        out[n] = quat.normalize(table[:, [col[f"{n}_{c}"] for c in ("qw", "qx", "qy", "qz")]])
+    check_seconds(table[:, it], str(path))
+    return table[:, it], out
 
 
 def reference_for(imu_path: str | Path, reference: str | Path | None = None) -> Path:

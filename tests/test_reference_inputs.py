@@ -183,3 +183,20 @@ def test_streaming_integrator_holds_over_an_impossible_rate(samples_lines):
     q = s.update_block(t, bad)
     assert s.dropped == 1 and np.isfinite(q[1501:]).all()
     assert np.degrees(quat.angle_between_rad(good_q[1501:], q[1501:])).max() < 1.0
+
+
+def test_damaged_rig_reference_table(tmp_path, reference_lines):
+    """The rig check's reference CSV (t,NAME_qw..NAME_qz): the same damage is one line naming line and column."""
+    from imurig.rig.reference import read_orientation_table
+
+    lines = ["t,ARM_qw,ARM_qx,ARM_qy,ARM_qz"] + reference_lines[1:]
+    t, table = read_orientation_table(_write(tmp_path, lines, "table.csv"))
+    assert len(t) == 3000 and set(table) == {"ARM"}
+    for damaged, message in [
+            (_cell(lines, 101, 3, "abc"), r"table.csv:102: column ARM_qy: 'abc' is not a number"),
+            (lines[:101] + [lines[101] + ",0.5"] + lines[102:], r"table.csv:102: 6 fields, the header has 5"),
+            (lines[:1000] + lines[1500:2000] + lines[1000:1500] + lines[2000:], r"table.csv:1501: column t: .* not "
+                                                                                  r"later"),
+            (lines[:1], r"table.csv: a header and no rows")]:
+        with pytest.raises(InputError, match=message):
+            read_orientation_table(_write(tmp_path, damaged, "table.csv"))
