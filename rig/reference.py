@@ -20,6 +20,10 @@ from imurig.rig import quat
 REFERENCE_KINDS = ("markers", "orientation", "broad")
 #: a marker reference needs this share of frames with at least three markers visible
 MIN_VISIBLE_SHARE = 0.5
+#: a marker frame whose cluster residual is beyond both of these is an outlier, dropped (a marker swapped,
+#: jumping or corrupt: one flipped byte in a C3D gave 483 mm; a real cluster fits to about a millimetre)
+OUTLIER_MIN_RESIDUAL_M = 0.01
+OUTLIER_MEDIAN_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -29,7 +33,8 @@ class Reference:
     ``kind`` is one of :data:`REFERENCE_KINDS`; ``body`` is the marker cluster, the reference's own body, or
     (BROAD) the IMU itself. ``movement`` (N,) bool: the samples to score, when the file says. ``given_alignment``:
     synchronised with the IMU and aligned to it by its authors. ``marker_residual_m`` (N,): RMS distance of the
-    visible markers to the fitted cluster, m.
+    visible markers to the fitted cluster, m (NaN where a frame was dropped). ``notes``: what the loader had to
+    say (marker frames dropped as outliers), for the user.
     """
 
     kind: str
@@ -39,6 +44,7 @@ class Reference:
     movement: np.ndarray | None = None
     given_alignment: bool = False
     marker_residual_m: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
 
 def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None = None,
@@ -107,41 +113,89 @@ def marker_reference(data, path: str | Path, static_s: tuple[float, float] | Non
         fit = fit_cluster(data.positions_m, geometry)
     except InputError as exc:
         raise InputError(f"{who}: {exc}", param=exc.param) from None
-    valid = fit.valid
+    q, residual = fit.q_lab_cluster.copy(), fit.residual_rms_m.copy()
+    notes: tuple[str, ...] = ()
+    finite = np.isfinite(residual)
+    if finite.any():
+        limit = max(OUTLIER_MIN_RESIDUAL_M, OUTLIER_MEDIAN_FACTOR * float(np.median(residual[finite])))
+        with np.errstate(invalid="ignore"):
+            outlier = residual > limit
+        if outlier.any():
+            worst = int(np.nanargmax(np.where(outlier, residual, np.nan)))
+            notes = (f"{who}: {int(outlier.sum())} of {len(residual)} marker frames dropped as outliers (cluster "
+                     f"residual above {limit * 1e3:.3g} mm, worst {residual[worst] * 1e3:.0f} mm at "
+                     f"{data.t_s[worst]:.3f} s: a marker swapped, jumping or corrupt)",)
+            q[outlier] = np.nan
+            residual[outlier] = np.nan
+    valid = np.isfinite(q[:, 0])
     if valid.mean() < MIN_VISIBLE_SHARE:
         raise InputError(f"{who}: too few visible markers: only {valid.sum()} of {len(valid)} frames have at "
                          f"least 3 of {', '.join(data.names)} visible (need half); check the markers chosen",
                          param="markers")
-    return Reference("markers", path, data.t_s, fit.q_lab_cluster, marker_residual_m=fit.residual_rms_m)
+    return Reference("markers", path, data.t_s, q, marker_residual_m=residual, notes=notes)
 
 
 def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A reference CSV of several bodies: a ``t`` column (s) and, per body, ``NAME_qw, NAME_qx, NAME_qy, NAME_qz``
-    (unit quaternions ``q_lab_body``; empty cells are gaps). Returns ``(t_s (N,), {NAME: (N, 4)})``."""
+    (unit quaternions ``q_lab_body``; empty cells are gaps). Returns ``(t_s (N,), {NAME: (N, 4)})``.
+
+    Raises :class:`InputError` naming the file, the line and the column for a ragged row, an empty ``t`` or a cell
+    that is not a number, a header without rows, times that do not increase, and times that are not seconds."""
     import csv
+
+    from imurig.drivers.samples_csv import check_seconds
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such reference file")
-    with open(path, newline="") as f:
-        header = [h.strip() for h in next(csv.reader(f), [])]
-    if "t" not in header:
-        raise InputError(f"{path}: a reference CSV needs a 't' column (s) and NAME_qw,NAME_qx,NAME_qy,NAME_qz per "
-                         f"body; header is {','.join(header[:8])}")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = [h.strip() for h in next(reader, [])]
+            if "t" not in header:
+                raise InputError(f"{path}: a reference CSV needs a 't' column (s) and NAME_qw,NAME_qx,NAME_qy,"
+                                 f"NAME_qz per body; header is {','.join(header[:8])}")
+            it = header.index("t")
+            rows: list[list[float]] = []
+            last_t, last_line = -np.inf, 0
+            for row in reader:
+                if not row or all(not c.strip() for c in row):
+                    continue
+                line = reader.line_num
+                if len(row) != len(header):
+                    raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+                values = []
+                for name, cell in zip(header, row):
+                    cell = cell.strip()
+                    try:
+                        values.append(float(cell) if cell else np.nan)
+                    except ValueError:
+                        shown = cell if len(cell) <= 20 else cell[:17] + "..."
+                        raise InputError(f"{path}:{line}: column {name}: {shown!r} is not a number") from None
+                if not np.isfinite(values[it]):
+                    raise InputError(f"{path}:{line}: column t is empty or not finite; every row needs its time "
+                                     f"in s")
+                if not values[it] > last_t:
+                    raise InputError(f"{path}:{line}: column t: {values[it]:.9g} s is not later than "
+                                     f"{last_t:.9g} s on line {last_line}; the times of a reference must increase "
+                                     f"(sort the rows by t, drop repeated ones)")
+                last_t, last_line = values[it], line
+                rows.append(values)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) reference CSV (byte {exc.start} cannot be decoded)") from None
+    if not rows:
+        raise InputError(f"{path}: a header and no rows; expected t,NAME_qw,NAME_qx,NAME_qy,NAME_qz,... per time")
+    table = np.array(rows, dtype=np.float64)
     names = [h[:-3] for h in header if h.endswith("_qw")]
     col = {h: i for i, h in enumerate(header)}
-    table = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2, filling_values=np.nan)
-    if table.ndim != 2 or table.shape[1] != len(header):
-        raise InputError(f"{path}: rows do not have the {len(header)} columns of the header")
     out = {}
     for n in names:
         missing = [f"{n}_{c}" for c in ("qx", "qy", "qz") if f"{n}_{c}" not in col]
         if missing:
             raise InputError(f"{path}: body {n!r} has {n}_qw but no {', '.join(missing)}")
-        q = table[:, [col[f"{n}_{c}"] for c in ("qw", "qx", "qy", "qz")]]
-        with np.errstate(invalid="ignore"):
-            out[n] = quat.normalize(q)
-    return table[:, col["t"]], out
+        out[n] = quat.normalize(table[:, [col[f"{n}_{c}"] for c in ("qw", "qx", "qy", "qz")]])
+    check_seconds(table[:, it], str(path))
+    return table[:, it], out
 
 
 def reference_for(imu_path: str | Path, reference: str | Path | None = None) -> Path:
