@@ -3,13 +3,22 @@
 Decoders are sans-I/O: ``feed(data, rx_time_s)`` takes the bytes of one read and returns the samples completed by
 them; partial frames are kept for the next call. They never block, sleep, read a clock or raise on device garbage:
 they count it, slide one byte on and resynchronise.
+
+Host-clocked samples (``FLAG_HOST_TIME``: the protocol, or this message, has no device time) are stamped by the
+decoder with their read's receive time; the base class then gives them their times on the decoder's
+:class:`~imurig.drivers.host_clock.HostClock` (spread at the stream's rate, ending at or before the receive time),
+for every decoder, in every caller: live, replay and the offline decode of a recording all run this same code on
+the same receive times. While the rate is still unknown (the first ~0.1 s) reads of several samples are held back
+and come out of a later ``feed`` or ``flush``.
 """
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from imurig.drivers.host_clock import HostClock
 from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
 
 
@@ -22,11 +31,13 @@ class DecoderStats:
     samples: int = 0            # samples emitted
     checksum_errors: int = 0    # candidate frames whose checksum/CRC failed
     bytes_skipped: int = 0      # bytes dropped while searching for a frame
-    gaps: int = 0               # counter jumps or time gaps flagged on emitted samples
+    gaps: int = 0               # counter jumps or time gaps flagged on emitted samples (host clock: stalls)
+    rate_changes: int = 0       # host-clocked streams: rate changes the host clock saw
 
     def summary(self) -> str:
-        return (f"{self.samples} samples, {self.bytes_in} bytes, {self.frames} frames, "
+        text = (f"{self.samples} samples, {self.bytes_in} bytes, {self.frames} frames, "
                 f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps")
+        return text + (f", {self.rate_changes} rate changes" if self.rate_changes else "")
 
 
 #: Every protocol, by name: each concrete decoder class that sets ``protocol`` adds itself when it is defined
@@ -52,8 +63,15 @@ class Decoder(ABC):
     #: bytes a serial source sends after opening the port to make the device stream (empty: none needed)
     start_command: bytes = b""
 
+    _feeding = False                # inside feed/flush: a subclass's feed calling its parent's is timed once
+    _last_feed_rx_s: float | None = None    # receive time of the newest read fed
+
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
+        for method, wrap in (("feed", _timed_feed), ("flush", _timed_flush)):
+            own = cls.__dict__.get(method)
+            if own is not None and not getattr(own, "_host_timed", False):
+                setattr(cls, method, wrap(own))
         name = cls.__dict__.get("protocol")
         if not name:
             return                  # a shared base (DelimitedDecoder) or a subclass that keeps its parent's name
@@ -66,6 +84,8 @@ class Decoder(ABC):
     def __init__(self, sensor_id: str = "imu") -> None:
         self.sensor_id = sensor_id
         self.stats = DecoderStats()
+        #: the times of this stream's host-clocked samples (its ``rate_hz``, ``changes``, ``stalls``)
+        self.host_clock = HostClock()
 
     @abstractmethod
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
@@ -82,6 +102,76 @@ class Decoder(ABC):
             self.stats.gaps += 1
             return FLAG_GAP_BEFORE
         return 0
+
+    def _host_timed(self, out: list[Sample], rx_time_s: float | None, flushing: bool) -> list[Sample]:
+        """``out`` (one read's samples, or a flush's) with the host-clocked ones on the host clock.
+
+        A read whose samples all carry ``FLAG_HOST_TIME`` goes through :attr:`host_clock`; each sample keeps its
+        own shift from the receive time (WitMotion's device offset, once a stream has carried device time). A read
+        that mixes device and host times (a WitMotion cycle whose time frame was lost) keeps the decoder's times,
+        as does a read without a receive time."""
+        clock = self.host_clock
+        timed_here = bool(out) and rx_time_s is not None and all(s.flags & FLAG_HOST_TIME for s in out)
+        placed = clock.stamp(rx_time_s, [(s, s.t_s - rx_time_s) for s in out]) if timed_here else []
+        if flushing:
+            placed += clock.flush()          # what it held came before these (stamp kept them in order)
+        if timed_here:
+            return self._retimed(placed)
+        return self._retimed(placed) + out if placed else out
+
+    def _retimed(self, placed) -> list[Sample]:
+        out = []
+        for (sample, shift), t_s, gap in placed:
+            flags = sample.flags
+            if gap:
+                flags |= FLAG_GAP_BEFORE
+                self.stats.gaps += 1
+            out.append(replace(sample, t_s=t_s + shift, flags=flags))
+        changes = self.host_clock.change_count
+        if changes != self.stats.rate_changes:
+            self.stats.rate_changes = changes
+        return out
+
+
+def _timed_feed(feed):
+    """``feed`` with its host-clocked samples put on the decoder's host clock (see :meth:`Decoder._host_timed`)."""
+
+    @functools.wraps(feed)
+    def timed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
+        if self._feeding:
+            return feed(self, data, rx_time_s)
+        self._feeding = True
+        self._last_feed_rx_s = rx_time_s
+        try:
+            out = feed(self, data, rx_time_s)
+        finally:
+            self._feeding = False
+        return self._host_timed(out, rx_time_s, flushing=False)
+
+    timed._host_timed = True
+    return timed
+
+
+def _timed_flush(flush):
+    """``flush`` that also places what the host clock still holds (before the flush's own samples)."""
+
+    @functools.wraps(flush)
+    def timed(self) -> list[Sample]:
+        if self._feeding:
+            return flush(self)
+        self._feeding = True
+        try:
+            out = flush(self)
+        finally:
+            self._feeding = False
+        # the flush's own samples came with the last read: its receive time
+        return self._host_timed(out, self._last_feed_rx_s, flushing=True)
+
+    timed._host_timed = True
+    return timed
+
+
+Decoder.flush = _timed_flush(Decoder.flush)     # a decoder without a flush of its own still releases the clock's
 
 
 class DelimitedDecoder(Decoder):

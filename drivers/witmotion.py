@@ -91,9 +91,10 @@ class WitmotionDecoder(Decoder):
 
     Time: the 0x50 frame is the module's on-chip clock (1 ms resolution). A cycle with a valid 0x50 frame is
     stamped with it (s since 2000-01-01 of that clock; steps over 1.5 typical intervals set ``FLAG_GAP_BEFORE``);
-    otherwise the host receive time of the bytes that completed the gyro frame is used and ``FLAG_HOST_TIME`` is
-    set, shifted by the last seen (device - host) offset once the stream has carried device time, so that both
-    kinds share one time base. The magnetometer is in raw LSB (``mag_unit="au"``: the scale is model-specific).
+    otherwise ``FLAG_HOST_TIME`` is set and the sample gets the receive time of the read that completed it,
+    which the decoder's host clock turns into times spread at the stream's rate (``drivers.host_clock``), shifted
+    by the last seen (device - host) offset once the stream has carried device time, so that both kinds share one
+    time base. The magnetometer is in raw LSB (``mag_unit="au"``: the scale is model-specific).
     """
 
     protocol = "witmotion"
@@ -105,13 +106,14 @@ class WitmotionDecoder(Decoder):
         self._cycle: dict[int, bytes] = {}
         self._last_type = -1
         self._cycle_end_type: int | None = None   # the type that closed the last complete cycle
-        self._cycle_rx: float | None = None       # host time of the gyro frame of the open cycle
+        self._rx: float | None = None             # receive time of the read being decoded
         self._host_offset_s: float | None = None  # device time - host time, once device time was seen
         self._gaps = GapDetector()
         self.register_replies: list[bytes] = []   # payloads of 0x5F frames (register reads), bounded
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
         self.stats.bytes_in += len(data)
+        self._rx = rx_time_s
         buf = self._buffer
         buf += data
         out: list[Sample] = []
@@ -148,8 +150,6 @@ class WitmotionDecoder(Decoder):
                 self._close_cycle(out)
             self._cycle[frame_type] = payload
             self._last_type = frame_type
-            if frame_type == TYPE_GYRO:
-                self._cycle_rx = rx_time_s
             if frame_type == self._cycle_end_type:
                 self._close_cycle(out)
         del buf[:pos]
@@ -175,8 +175,7 @@ class WitmotionDecoder(Decoder):
         gyro = cycle.get(TYPE_GYRO)
         if gyro is None:
             return
-        rx = self._cycle_rx
-        self._cycle_rx = None
+        rx = self._rx
         t_s = device_time_s(cycle[TYPE_TIME]) if TYPE_TIME in cycle else None
         if t_s is not None:
             if rx is not None:

@@ -174,6 +174,20 @@ def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool) -> tuple[np.
     return out, bool(marks[-1] > at[-1])
 
 
+def _kept_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None,
+               last_t_s: float) -> np.ndarray:
+    """(N,) bool: :func:`valid_rows`, except that a time equal to the newest kept one is kept too. Only a time
+    earlier than one kept is late: two samples given one time (a device clock too coarse for its rate) are both
+    data, never dropped as repeats."""
+    ok = np.isfinite(t_s) & np.isfinite(gyro_rad_s).all(axis=1)
+    if accel_m_s2 is not None:
+        ok &= np.isfinite(accel_m_s2).all(axis=1)
+    if len(t_s):
+        prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t_s, -math.inf)]))
+        ok &= t_s >= prior[:-1]
+    return ok
+
+
 def _concat(a: SampleBlock, b: SampleBlock) -> SampleBlock:
     def cat(x, y, width):
         if x is None and y is None:
@@ -247,7 +261,7 @@ class SensorStream:
             return SensorRows.empty()
         if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
             self._new_segment()
-        keep = valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None,
+        keep = _kept_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None,
                           self._last_t)
         if self.cls.needs_accel and block.accel_m_s2 is None:
             raise InputError(f"sensor {self.sensor_id}: estimator {self.cls.name!r} needs the accelerometer, which "

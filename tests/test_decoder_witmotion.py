@@ -55,10 +55,10 @@ def test_a_steady_stream_emits_each_sample_when_its_cycle_is_complete():
     rows = fusion_rows(5)
     cycles = [witmotion_cycle(r[1:4], r[4:7]) for r in rows]
     dec = wm.WitmotionDecoder()
-    assert dec.feed(cycles[0], 1.0) == []            # the cycle's end is not known yet
-    got = [dec.feed(c, 2.0 + i) for i, c in enumerate(cycles[1:])]
+    # no receive times: the framing alone (the host clock that times such samples is tests/test_host_clock.py's)
+    assert dec.feed(cycles[0]) == []                  # the cycle's end is not known yet
+    got = [dec.feed(c) for c in cycles[1:]]
     assert [len(g) for g in got] == [2, 1, 1, 1]      # the first closes at the next accel, then at each mag frame
-    assert got[0][0].t_s == 1.0 and got[1][0].t_s == 3.0   # host time of the read that carried the gyro frame
     assert dec.flush() == []
 
 

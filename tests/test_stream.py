@@ -106,10 +106,13 @@ def test_late_samples_are_dropped_and_counter_jumps_held():
     assert s.dropped == 1
     np.testing.assert_allclose(rows.q_ref_sensor[-1], [np.cos(0.055), 0, 0, np.sin(0.055)], atol=1e-12)
     # a flag on a dropped sample moves to the next kept one, as in the batch integrator
-    flagged = [Sample("imu", 0.12, gyro_rad_s=(0.0, 0.0, 1.0)), Sample("imu", 0.12, gyro_rad_s=(0, 0, 1.0), flags=1),
+    flagged = [Sample("imu", 0.12, gyro_rad_s=(0.0, 0.0, 1.0)), Sample("imu", 0.115, gyro_rad_s=(0, 0, 1.0), flags=1),
                Sample("imu", 0.13, gyro_rad_s=(0.0, 0.0, 1.0))]
-    s.push(flagged)
-    assert s.gaps == 1 and s.dropped == 2
+    rows = s.push(flagged)
+    assert rows.t_s.tolist() == [0.12, 0.13] and s.gaps == 1 and s.dropped == 2
+    # a time equal to the newest kept one is no late sample: kept (a coarse device clock gives ties)
+    rows = s.push([Sample("imu", 0.13, gyro_rad_s=(0.0, 0.0, 1.0)), Sample("imu", 0.14, gyro_rad_s=(0, 0, 1.0))])
+    assert rows.t_s.tolist() == [0.13, 0.14] and s.dropped == 2 and np.isfinite(rows.q_ref_sensor).all()
 
 
 def test_online_bias_streams_as_its_batch_twin_and_finds_the_rest_bias():
