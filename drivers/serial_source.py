@@ -62,7 +62,8 @@ DIALOUT_HINT = "add yourself to the dialout group (sudo usermod -aG dialout $USE
 @dataclass(frozen=True)
 class SourceEvent:
     """Something that happened to the port: ``kind`` is open, close, error, reconnect, gap, stale, resumed,
-    no_frames, overflow, recording_stopped, record_paused or record_resumed; ``t_s`` is host monotonic time (s); ``fields`` are the details,
+    no_frames, overflow, rate_change (a host-clocked stream's rate moved: ``from_hz``, ``to_hz``),
+    recording_stopped, record_paused or record_resumed; ``t_s`` is host monotonic time (s); ``fields`` are the details,
     JSON-able (an error from inside the source has ``origin``: decoder, tap or reader)."""
 
     kind: str
@@ -93,6 +94,7 @@ class SourceStatus:
     failure: str = ""            # what ended the reader on its own ("decoder xsens raised ...", "tap raised ...")
     recording_error: str = ""    # "recording stopped: <file>: <reason>" once the recorder failed; data go on
     record_paused: bool = False  # reads and samples are not being written (pause_recording)
+    rate_changes: int = 0        # host-clocked streams: rate changes seen (``rate_change`` events)
 
     def summary(self) -> str:
         state = "connected" if self.connected else "disconnected"
@@ -104,6 +106,8 @@ class SourceStatus:
         text = (f"{self.port} {state}: {self.samples} samples ({rate}), {self.bytes_in} bytes in {self.reads} reads, "
                 f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps, "
                 f"{self.reconnects} reconnects, {self.queue_dropped} dropped")
+        if self.rate_changes:
+            text += f", {self.rate_changes} rate changes"
         return text + (f"; {self.recording_error}" if self.recording_error else "")
 
 
@@ -345,6 +349,7 @@ class SerialSource:
         self._bytes_since_open = 0
         self._frames_at_open = 0
         self._rate_times: deque[tuple[float, int]] = deque()
+        self._rate_changes_seen = 0
 
     # -- lifecycle -----------------------------------------------------------------------------------------------
     def start(self) -> "SerialSource":
@@ -479,7 +484,8 @@ class SerialSource:
                 checksum_errors=stats.checksum_errors if stats else 0,
                 bytes_skipped=stats.bytes_skipped if stats else 0, sample_rate_hz=rate,
                 last_error=self._last_error, stale=self._stale, baud=self.baud, protocol=self.protocol or "",
-                failure=self._failure, recording_error=self._recording_error, record_paused=self._record_paused)
+                failure=self._failure, recording_error=self._recording_error, record_paused=self._record_paused,
+                rate_changes=stats.rate_changes if stats else 0)
 
     # -- internals -----------------------------------------------------------------------------------------------
     def _event(self, kind: str, t_s: float, text: str, **fields) -> None:
@@ -670,6 +676,7 @@ class SerialSource:
             self._reads += 1
         if samples:
             self._put(samples, now)
+        self._report_rate_change(now)
         if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
@@ -678,6 +685,17 @@ class SerialSource:
             with self._lock:
                 self._last_error = text
             self._event("no_frames", now, text, bytes=self._bytes_since_open)
+
+    def _report_rate_change(self, now: float) -> None:
+        """A ``rate_change`` event for each rate change the decoder's host clock saw since the last read."""
+        clock = self.decoder.host_clock
+        while self._rate_changes_seen < clock.change_count:
+            back = clock.change_count - self._rate_changes_seen      # 1: the newest
+            self._rate_changes_seen += 1
+            if back <= len(clock.changes):
+                change = clock.changes[-back]
+                self._event("rate_change", now, f"{self.port}: {change.describe()}",
+                            from_hz=round(change.from_hz, 2), to_hz=round(change.to_hz, 2))
 
     def _put(self, samples: list[Sample], now: float) -> None:
         if not samples:

@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 from _decoders_helpers import _raw16, fusion_rows, witmotion_cycle
+from _serial_helpers import wait_until
 from conftest import run_cli
 
 from imurig.drivers import vectornav, witmotion
@@ -241,3 +242,28 @@ def test_a_stall_on_the_pty_is_one_gap_and_loses_nothing(tmp_path):
     assert 200 in gaps and len(gaps) <= 2 and t[200] - t[199] > 0.45      # (a loaded machine may add one)
     assert np.delete(np.diff(t), 199).max() < 0.02
     assert len(open_samples(path)) == n
+
+
+def test_a_rate_change_on_the_pty_is_an_event_and_in_the_status(tmp_path):
+    """200 Hz for 1.5 s, then 100 Hz: one ``rate_change`` event (recorded too), the count in the status line, and
+    every sample kept with its times following the new rate."""
+    frames = _frames("witmotion", 450)
+    t = np.concatenate([np.arange(300) / 200.0, 1.5 + np.arange(150) / 100.0])
+    slots = np.floor(t / 0.010).astype(int)
+    chunks = [((s + 1) * 0.010, b"".join(frames[i] for i in np.flatnonzero(slots == s))) for s in np.unique(slots)]
+    feeder = PtyFeeder(chunks)
+    src = SerialSource(feeder.port_path, 115200, "witmotion", sensor_id="imu")
+    try:
+        src.start()
+        feeder.start()
+        assert wait_until(lambda: feeder.done.is_set() and src.status.samples >= 450, timeout_s=20.0)
+        src.stop()
+    finally:
+        feeder.close()
+    samples = src.drain()
+    assert len(samples) == 450 and np.diff([s.t_s for s in samples]).min() > 0
+    changes = [e for e in src.events if e.kind == "rate_change"]
+    assert len(changes) == 1 and changes[0].fields["from_hz"] > 130 > changes[0].fields["to_hz"], changes
+    assert src.status.rate_changes == 1 and "1 rate changes" in src.status.summary()
+    steps = np.diff([s.t_s for s in samples[-60:]])
+    assert 0.008 < steps.min() and steps.max() < 0.012

@@ -128,7 +128,8 @@ def _record(args, stops: StopSignals) -> int:
             channels.step()             # the raw bytes and samples are recorded by the reader threads
             for src in sources:
                 for event in src.drain_events():
-                    if event.kind in ("error", "reconnect", "stale", "resumed", "no_frames", "overflow"):
+                    if event.kind in ("error", "reconnect", "stale", "resumed", "no_frames", "overflow",
+                                      "rate_change"):
                         _clear_line(interactive)
                         print(f"imurig record: {event.text}", file=sys.stderr)
             if not args.quiet and now >= next_progress:
