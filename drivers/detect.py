@@ -95,3 +95,13 @@ def detect_protocol(data: bytes) -> Detection:
     if len(ok) > 1:
         note += "; also matched: " + ", ".join(f"{s.protocol} ({s.coverage:.0%})" for s in ok[1:])
     return Detection(best.protocol, best.frames, note)
+
+
+def protocol_hint(data: bytes, protocol: str) -> str:
+    """What to say when ``data`` gave no (or too few) frames as ``protocol``: "" when detection finds nothing
+    better, else ``"the bytes look like <what was found>: give protocol <name>"`` (``imurig decode`` and the serial
+    source's no-frames message both say it)."""
+    found = detect_protocol(data)
+    if found.protocol in (None, protocol):
+        return ""
+    return f"the bytes look like {found.note}: give protocol {found.protocol}"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from imurig.drivers.broad import is_hdf5, read_broad
 from imurig.drivers.capture import Capture, decode_capture, open_capture
-from imurig.drivers.detect import detect_protocol
+from imurig.drivers.detect import detect_protocol, protocol_hint
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
 from imurig.drivers.recording import is_mcap
 from imurig.drivers.sample import SampleBlock, samples_to_block
@@ -105,10 +105,8 @@ def _decode(capture: Capture, protocol: str | None) -> SampleBlock:
     block = samples_to_block(decode_capture(capture, decoder))
     stats = decoder.stats.summary()
     if len(block) < 2:
-        hint = ""
-        found = detect_protocol(capture.head(DETECT_BYTES))
-        if found.protocol not in (None, protocol):
-            hint = f"; the bytes look like {found.note}: give protocol {found.protocol}"
+        hint = protocol_hint(capture.head(DETECT_BYTES), protocol)
+        hint = f"; {hint}" if hint else ""
         raise InputError(f"{capture.path}: fewer than 2 gyro samples decoded as {protocol} ({stats}){hint}",
                          param="protocol")
     port = "" if capture.synthetic_times else f" port {capture.port}:"

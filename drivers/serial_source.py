@@ -95,9 +95,10 @@ class SourceStatus:
     recording_error: str = ""    # "recording stopped: <file>: <reason>" once the recorder failed; data go on
     record_paused: bool = False  # reads and samples are not being written (pause_recording)
     rate_changes: int = 0        # host-clocked streams: rate changes seen (``rate_change`` events)
+    stopped: bool = False        # stop() was called: not connected because it was closed, not lost
 
     def summary(self) -> str:
-        state = "connected" if self.connected else "disconnected"
+        state = "connected" if self.connected else ("closed" if self.stopped else "disconnected")
         if self.stale:
             state = "stale (no data)"
         if self.failure:
@@ -211,32 +212,68 @@ def detect_baud(port: str, protocol: str | None = None, rates: tuple[int, ...] =
                 listen_s: float = 0.3, exclusive: bool = True, min_frames: int = 2) -> BaudDetection:
     """Open ``port`` at each rate in turn, listen ``listen_s`` s, and pick the rate whose bytes hold the most valid
     frames (of ``protocol``, or of any known protocol when None/"auto", via ``drivers.detect``). Stops at the first
-    rate with a clear match. Raises :class:`InputError` if the port cannot be opened."""
+    rate with a clear match. Raises :class:`InputError` if the port cannot be opened. The port is closed after
+    (:class:`SerialSource` keeps it open instead, with the bytes read: see :func:`_detect_baud`)."""
+    found, ser, _ = _detect_baud(port, protocol, rates, listen_s, exclusive, min_frames)
+    if ser is not None:
+        ser.close()
+    return found
+
+
+def _listen(ser, seconds: float) -> list[tuple[float, bytes]]:
+    """The reads of an open port for ``seconds``: ``[(receive time s, bytes)]``, as the reader stamps them."""
+    reads: list[tuple[float, bytes]] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        data = ser.read(max(1, ser.in_waiting))
+        if data:
+            reads.append((time.monotonic(), data))
+    return reads
+
+
+def _detect_baud(port: str, protocol: str | None, rates: tuple[int, ...] = COMMON_BAUDS, listen_s: float = 0.3,
+                 exclusive: bool = True, min_frames: int = 2, opened: list | None = None):
+    """:func:`detect_baud`, returning also the port still open at the rate found when it was the last one tried
+    (else None: the caller opens it again) and the reads made at the rate found (``[(receive time, bytes)]``):
+    the first bytes of the recording, not to be thrown away. Port errors while listening propagate."""
     frames_by_baud: dict[int, int] = {}
     bytes_by_baud: dict[int, int] = {}
     protocols: dict[int, str] = {}
+    reads_by_baud: dict[int, list[tuple[float, bytes]]] = {}
+    ser = None
     for baud in rates:
-        ser = _open_serial(port, baud, exclusive, READ_TIMEOUT_S)
-        data = bytearray()
-        try:
-            end = time.monotonic() + listen_s
-            while time.monotonic() < end:
-                data += ser.read(max(1, ser.in_waiting))
-        finally:
+        if ser is not None:
             ser.close()
-        found, frames, clear = _count_frames(bytes(data), protocol)
+        ser = _open_serial(port, baud, exclusive, READ_TIMEOUT_S)
+        if opened is not None:
+            opened.append(baud)
+        try:
+            reads = _listen(ser, listen_s)
+        except BaseException:
+            ser.close()
+            raise
+        data = b"".join(d for _, d in reads)
+        found, frames, clear = _count_frames(data, protocol)
         frames_by_baud[baud], bytes_by_baud[baud], protocols[baud] = frames, len(data), found
+        reads_by_baud[baud] = reads
         if clear:
             break
+    last = baud
     best = max(frames_by_baud, key=lambda b: frames_by_baud[b])
     if frames_by_baud[best] < min_frames or not protocols[best]:
+        ser.close()
         tried = ", ".join(f"{b}: {n} bytes" for b, n in bytes_by_baud.items())
         silent = all(n == 0 for n in bytes_by_baud.values())
         why = "no bytes arrived at any rate (is the device sending? does it need configure?)" if silent else \
             "bytes arrived but held no valid frames at any rate"
-        return BaudDetection(port, None, "", frames_by_baud, bytes_by_baud, f"{port}: {why} (tried {tried})")
+        return BaudDetection(port, None, "", frames_by_baud, bytes_by_baud, f"{port}: {why} (tried {tried})"), \
+            None, []
+    if best != last:
+        ser.close()
+        ser = None
     return BaudDetection(port, best, protocols[best], frames_by_baud, bytes_by_baud,
-                         f"{port}: {frames_by_baud[best]} valid {protocols[best]} frames at {best} baud")
+                         f"{port}: {frames_by_baud[best]} valid {protocols[best]} frames at {best} baud"), \
+        ser, reads_by_baud[best]
 
 
 def _posix_fd(ser) -> int | None:
@@ -320,6 +357,9 @@ class SerialSource:
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.detection: BaudDetection | None = None
+        self.baud_auto = self.baud is None  # the baud is detected (again, after a port lost while detecting)
+        self._detected = False
+        self._kept: tuple = (None, [])      # (port left open by detection, its reads [(receive time, bytes)])
         self.port_identity: PortInfo | None = None
         self.decoder: Decoder | None = None
         self.thread_cpu_s = 0.0           # CPU time of the reader thread, set when it ends
@@ -347,6 +387,7 @@ class SerialSource:
         self.clock_map = HostClockMap()
         self._no_frames_reported = False
         self._bytes_since_open = 0
+        self._head_since_open = bytearray()
         self._frames_at_open = 0
         self._rate_times: deque[tuple[float, int]] = deque()
         self._rate_changes_seen = 0
@@ -354,42 +395,96 @@ class SerialSource:
     # -- lifecycle -----------------------------------------------------------------------------------------------
     def start(self) -> "SerialSource":
         """Open the port (in the caller's thread, so a wrong path, permission or busy port raises
-        :class:`InputError` here) and start the reader thread."""
-        if self.baud is None:
-            self.detection = detect_baud(self.port, self.protocol, exclusive=self.exclusive)
-            if self.detection.baud is None:
-                raise InputError(f"{self.detection.note}; give baud and protocol if you know them", param="baud")
-            self.baud = self.detection.baud
-            if self.protocol in (None, "auto"):
-                self.protocol = self.detection.protocol
-            self._event("detected", time.monotonic(), self.detection.note, baud=self.baud, protocol=self.protocol)
-        elif self.protocol in (None, "auto"):
-            found, _, _ = _count_frames(self._listen(0.5), None)
-            if not found:
-                raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
-                                 f"try baud auto, or give the protocol", param="baud")
-            self.protocol = found
+        :class:`InputError` here) and start the reader thread. A baud or protocol still "auto" is detected first
+        (:meth:`detect`); the port detection left open is read on without a reopen, and the bytes detection read
+        are recorded and decoded first, with their receive times."""
+        self.detect()
         self.decoder = make_decoder(self.protocol, sensor_id=self.sensor_id, **self.decoder_options)
-        self._open(self.port)
+        ser, reads = self._kept
+        self._kept = (None, [])
+        self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None)
+        for rx_time_s, data in reads:
+            self._handle(data, rx_time_s)
+        if reads and ser is None:      # read at the rate found, then other rates were tried: a hole follows
+            self._gap_pending = True
         self._thread = threading.Thread(target=self._run, name=f"serial {self.port}", daemon=True)
         self._thread.start()
         return self
 
-    def _listen(self, seconds: float) -> bytes:
-        ser = _open_serial(self.port, self.baud, self.exclusive, self.read_timeout_s)
-        data = bytearray()
-        try:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                data += ser.read(max(1, ser.in_waiting))
-        finally:
-            ser.close()
-        return bytes(data)
+    def detect(self, report=None) -> "SerialSource":
+        """Find the baud and/or the protocol given as "auto" (``drivers.detect`` on the bytes; a 0.5 s listen when
+        only the protocol is to be found), keeping the port open and the bytes read for :meth:`start`: nothing
+        read for detection is lost, and the port is not opened twice. A port that vanishes while being detected
+        (after it opened) is waited for, with the reconnect back-off, and detection starts again (``reconnect``;
+        ``report(text)`` is told, e.g. to print it). Raises :class:`InputError` when no rate or protocol fits, or
+        the port cannot be opened at all. Nothing to do when baud and protocol are given, or after a first call."""
+        import serial
+
+        if self._detected or (self.baud is not None and self.protocol not in (None, "auto")):
+            return self
+        opened: list = []
+        delay = self.backoff_initial_s
+        while True:
+            try:
+                self._detect_once(opened)
+                break
+            except (serial.SerialException, OSError, InputError) as exc:
+                vanished = self.reconnect and opened and not (isinstance(exc, InputError) and
+                                                              os.path.exists(self.port))
+                if not vanished:
+                    if isinstance(exc, InputError):
+                        raise
+                    raise InputError(f"{self.port}: lost while detecting its baud and protocol ({exc})") from exc
+                text = f"{self.port}: lost while detecting ({exc}); waiting for it to come back"
+                self._event("error", time.monotonic(), text, error=type(exc).__name__)
+                if report is not None:
+                    report(text)
+                while not self._stop.wait(delay) and not os.path.exists(self.port):
+                    delay = min(delay * 2, self.backoff_max_s)
+                if self._stop.is_set():
+                    raise InputError(f"{self.port}: stopped while waiting for the port to come back") from exc
+        self._detected = True
+        return self
+
+    def _detect_once(self, opened: list) -> None:
+        ser, reads = None, []
+        if self.baud_auto:
+            found, ser, reads = _detect_baud(self.port, self.protocol, exclusive=self.exclusive, opened=opened)
+            self.detection = found
+            if found.baud is None:
+                raise InputError(f"{found.note}; give baud and protocol if you know them", param="baud")
+            self.baud = found.baud
+            if self.protocol in (None, "auto"):
+                self.protocol = found.protocol
+            self._event("detected", time.monotonic(), found.note, baud=self.baud, protocol=self.protocol)
+        else:
+            ser = _open_serial(self.port, self.baud, self.exclusive, self.read_timeout_s)
+            opened.append(self.baud)
+            try:
+                reads = _listen(ser, 0.5)
+            except BaseException:
+                ser.close()
+                raise
+            found, _, _ = _count_frames(b"".join(d for _, d in reads), None)
+            if not found:
+                ser.close()
+                raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
+                                 f"try baud auto, or give the protocol", param="baud")
+            self.protocol = found
+        self._kept = (ser, reads)
+
+    def set_recorder(self, recorder) -> None:
+        """Record to ``recorder`` from now on (before :meth:`start`: a source detected before the file existed)."""
+        self.recorder = recorder
+        self._recording = recorder is not None
 
     def stop(self) -> None:
         """Stop the thread, join it, flush the decoder and close the port (records a ``close`` event)."""
         self._stop.set()
         self._loop_returned.set()
+        kept, self._kept = self._kept[0], (None, [])
+        if kept is not None:                  # detected, never started: the port detection left open
+            kept.close()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
@@ -485,7 +580,7 @@ class SerialSource:
                 bytes_skipped=stats.bytes_skipped if stats else 0, sample_rate_hz=rate,
                 last_error=self._last_error, stale=self._stale, baud=self.baud, protocol=self.protocol or "",
                 failure=self._failure, recording_error=self._recording_error, record_paused=self._record_paused,
-                rate_changes=stats.rate_changes if stats else 0)
+                rate_changes=stats.rate_changes if stats else 0, stopped=self._stop.is_set())
 
     # -- internals -----------------------------------------------------------------------------------------------
     def _event(self, kind: str, t_s: float, text: str, **fields) -> None:
@@ -500,9 +595,10 @@ class SerialSource:
             except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
                 self._recorder_raised(exc)
 
-    def _open(self, path: str) -> None:
-        ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
-        now = time.monotonic()
+    def _open(self, path: str, ser=None, t_open_s: float | None = None) -> None:
+        if ser is None:
+            ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
+        now = time.monotonic() if t_open_s is None else t_open_s
         identity = port_info(path)
         if identity is not None:
             self.port_identity = identity
@@ -513,6 +609,7 @@ class SerialSource:
             self._stale = False
             self._last_rx_s = now
         self._bytes_since_open = 0
+        self._head_since_open = bytearray()      # the first bytes since the open, for the no-frames hint
         self._frames_at_open = self.decoder.stats.frames
         fields = {"baud": self.baud, "protocol": self.protocol, "device": path, "parity": "N", "bytesize": 8,
                   "stopbits": 1, "exclusive": self.exclusive}
@@ -667,6 +764,8 @@ class SerialSource:
             self._event("resumed", now, f"{self.port}: data again after {silent:.1f} s", silent_s=round(silent, 3))
         self._last_rx_s = now
         self._bytes_since_open += len(data)
+        if len(self._head_since_open) < NO_FRAMES_AFTER_BYTES:
+            self._head_since_open += data[:NO_FRAMES_AFTER_BYTES - len(self._head_since_open)]
         try:
             samples = self.decoder.feed(data, now)
         except Exception as exc:
@@ -680,8 +779,11 @@ class SerialSource:
         if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
+            from imurig.drivers.detect import protocol_hint
+
+            hint = protocol_hint(bytes(self._head_since_open), self.protocol)
             text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
-                    f"{self.baud} baud: wrong baud rate or protocol? try baud auto")
+                    f"{self.baud} baud: " + (hint if hint else "wrong baud rate or protocol? try baud auto"))
             with self._lock:
                 self._last_error = text
             self._event("no_frames", now, text, bytes=self._bytes_since_open)

@@ -245,6 +245,6 @@ def test_live_command_says_its_recording_stopped_and_the_view_goes_on(tmp_path):
     said = [line for line in stderr.splitlines() if "recording stopped:" in line]
     assert said[0] == f"imurig live: recording stopped: {out}: the file was removed while recording; the view goes on"
     assert png.exists() and f"imurig live: {out}: recording stopped early (" in stderr
-    samples = int(re.search(r"disconnected: (\d+) samples", stderr).group(1))
+    samples = int(re.search(r"(?:disconnected|closed): (\d+) samples", stderr).group(1))
     per_chunk = len(reference_samples([feeder.written], "x")) / len(feeder.written)
     assert samples > per_chunk * (sent_at_removal[0] + 60)       # a second and more of samples after the removal

@@ -180,9 +180,9 @@ def port_settings(ports: list[str], baud: int | None, protocol: str, command: st
     for port in ports:
         if baud is None:
             found = detect_baud(port, None if protocol == "auto" else protocol)
-            print(f"imurig {command}: {found.note}", file=sys.stderr)
-            if found.baud is None:
+            if found.baud is None:          # (the note once, in the error)
                 raise InputError(f"{found.note}; give --baud and --protocol if you know them")
+            print(f"imurig {command}: {found.note}", file=sys.stderr)
             settings.append((port, found.baud, found.protocol))
             detections.append(found)
         else:

@@ -10,7 +10,7 @@ from imurig.drivers.recording import RecordingWriter
 from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.cli.commands._channels import rig_metadata
-from imurig.cli.commands._common import check_output, parse_baud, port_settings, recording_metadata, sensor_ports_and_rig
+from imurig.cli.commands._common import check_output, parse_baud, recording_metadata, sensor_ports_and_rig
 from imurig.cli.commands.replay import stream_params
 from imurig.rig.channels import RigChannels, StreamRecorder
 from imurig.rig.model import default_rig, pointers_rig
@@ -87,26 +87,44 @@ def _record(args, stops: StopSignals) -> int:
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
     params = stream_params(args, offline=False)
 
-    found, detections = port_settings(list(ports.values()), baud, args.protocol, "record")
-    settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
-    metadata = recording_metadata(found, sensors=",".join(settings), **rig_metadata(args.rig))
+    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
+    by_sensor = {sensor: SerialSource(port, baud, args.protocol, sensor_id=sensor, reconnect=not args.no_reconnect,
+                                      configure=args.configure, read_loop=read_loop)
+                 for sensor, port in ports.items()}
+    try:
+        # Detection before the file exists (its metadata names baud and protocol): each source keeps the port it
+        # detected on open, and the bytes it read, which it records and decodes first when it starts.
+        for src in by_sensor.values():
+            src.detect(report=lambda text: print(f"imurig record: {text}", file=sys.stderr))
+            if src.detection is not None:
+                print(f"imurig record: {src.detection.note}", file=sys.stderr)
+    except BaseException:
+        for src in by_sensor.values():
+            src.stop()                          # the ports detection left open
+        read_loop.close()
+        raise
+    found = [(src.port, src.baud, src.protocol) for src in by_sensor.values()]
+    metadata = recording_metadata(found, sensors=",".join(by_sensor), **rig_metadata(args.rig))
     stops.defer()       # the file is about to exist: a signal now only stops the loop, which closes it
     try:
         writer = RecordingWriter(out, metadata=metadata)
     except OSError as exc:
+        for src in by_sensor.values():
+            src.stop()
+        read_loop.close()
         raise InputError(f"{out}: cannot write the recording ({exc.strerror})") from exc
     recorder = writer
-    for found in detections:
-        recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud, protocol=found.protocol,
-                             frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
+    for src in by_sensor.values():
+        src.set_recorder(recorder)
+        found = src.detection
+        if found is not None:
+            recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud,
+                                 protocol=found.protocol,
+                                 frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
     sources: list[SerialSource] = []
     stopped_by = "duration"
     status = 0
     interactive = sys.stderr.isatty()
-    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
-    by_sensor = {sensor: SerialSource(port, port_baud, protocol, sensor_id=sensor, recorder=recorder,
-                                      reconnect=not args.no_reconnect, configure=args.configure, read_loop=read_loop)
-                 for sensor, (port, port_baud, protocol) in settings.items()}
     if rig is None:
         rig = default_rig(next(iter(by_sensor))) if len(by_sensor) == 1 else pointers_rig(list(by_sensor))
     elif len(rig.sensors) == 1:
@@ -148,8 +166,8 @@ def _record(args, stops: StopSignals) -> int:
                 break
         finished = True
     finally:
-        for src in sources:
-            src.stop()
+        for src in by_sensor.values():
+            src.stop()                  # (one never started closes the port its detection left open)
         read_loop.close()
         if finished and len(sources) == len(by_sensor):   # what came last, and what waits for an orientation
             channels.step()
