@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from imurig.drivers.host_clock import HostClock
 from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
@@ -112,7 +112,10 @@ class Decoder(ABC):
         as does a read without a receive time."""
         clock = self.host_clock
         timed_here = bool(out) and rx_time_s is not None and all(s.flags & FLAG_HOST_TIME for s in out)
-        placed = clock.stamp(rx_time_s, [(s, s.t_s - rx_time_s) for s in out]) if timed_here else []
+        if timed_here:
+            for sample in out:       # keep each one's shift from the receive time (in place: not yet handed out)
+                _set(sample, "t_s", sample.t_s - rx_time_s)
+        placed = clock.stamp(rx_time_s, out) if timed_here else []
         if flushing:
             placed += clock.flush()          # what it held came before these (stamp kept them in order)
         if timed_here:
@@ -120,17 +123,20 @@ class Decoder(ABC):
         return self._retimed(placed) + out if placed else out
 
     def _retimed(self, placed) -> list[Sample]:
+        """The placed samples with their times (placed time + own shift) and a stall's gap flag, in place: a
+        sample is a frozen value once it leaves the decoder, and these have not left it yet."""
         out = []
-        for (sample, shift), t_s, gap in placed:
-            flags = sample.flags
+        for sample, t_s, gap in placed:
+            _set(sample, "t_s", t_s + sample.t_s)
             if gap:
-                flags |= FLAG_GAP_BEFORE
+                _set(sample, "flags", sample.flags | FLAG_GAP_BEFORE)
                 self.stats.gaps += 1
-            out.append(replace(sample, t_s=t_s + shift, flags=flags))
-        changes = self.host_clock.change_count
-        if changes != self.stats.rate_changes:
-            self.stats.rate_changes = changes
+            out.append(sample)
+        self.stats.rate_changes = self.host_clock.change_count
         return out
+
+
+_set = object.__setattr__       # (a frozen dataclass's own __init__ sets its fields this way)
 
 
 def _timed_feed(feed):
