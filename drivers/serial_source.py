@@ -194,11 +194,14 @@ class BaudDetection:
 
 
 def _count_frames(data: bytes, protocol: str | None) -> tuple[str, int, bool]:
-    """(protocol, valid frames, clear match) for ``data``: ``drivers.detect.detect_protocol`` when the protocol is
-    None/"auto", else the named decoder (a clear match: frames cover at least half of the bytes)."""
-    if protocol in (None, "auto"):
-        from imurig.drivers.detect import detect_protocol
+    """(protocol, valid frames, clear match) for the newest bytes of ``data``: ``drivers.detect.detect_protocol``
+    when the protocol is None/"auto", else the named decoder (a clear match: frames cover at least half of the
+    bytes). The newest, because the first read after opening may bring what the port queued before, at the line
+    settings it had then (garbage at another rate)."""
+    from imurig.drivers.detect import DETECT_MAX_BYTES, detect_protocol
 
+    data = data[-DETECT_MAX_BYTES:]
+    if protocol in (None, "auto"):
         found = detect_protocol(data)
         return (found.protocol or ""), int(found.frames), found.protocol is not None
     decoder = make_decoder(protocol)
