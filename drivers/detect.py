@@ -97,11 +97,16 @@ def detect_protocol(data: bytes) -> Detection:
     return Detection(best.protocol, best.frames, note)
 
 
+def better_protocol(data: bytes, protocol: str) -> Detection | None:
+    """What :func:`detect_protocol` finds in ``data`` when that is a protocol other than ``protocol`` (the bytes gave
+    no, or too few, frames as ``protocol``), else None."""
+    found = detect_protocol(data)
+    return None if found.protocol in (None, protocol) else found
+
+
 def protocol_hint(data: bytes, protocol: str) -> str:
     """What to say when ``data`` gave no (or too few) frames as ``protocol``: "" when detection finds nothing
-    better, else ``"the bytes look like <what was found>: give protocol <name>"`` (``imurig decode`` and the serial
-    source's no-frames message both say it)."""
-    found = detect_protocol(data)
-    if found.protocol in (None, protocol):
-        return ""
-    return f"the bytes look like {found.note}: give protocol {found.protocol}"
+    better, else ``"the bytes look like <what was found>: give protocol <name>"`` (``imurig decode`` says it; the
+    serial source's no-frames message says it with :func:`better_protocol`, the advice first)."""
+    found = better_protocol(data, protocol)
+    return "" if found is None else f"the bytes look like {found.note}: give protocol {found.protocol}"

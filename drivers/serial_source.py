@@ -782,11 +782,15 @@ class SerialSource:
         if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
-            from imurig.drivers.detect import protocol_hint
+            from imurig.drivers.detect import better_protocol
 
-            hint = protocol_hint(bytes(self._head_since_open), self.protocol)
-            text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
-                    f"{self.baud} baud: " + (hint if hint else "wrong baud rate or protocol? try baud auto"))
+            found = better_protocol(bytes(self._head_since_open), self.protocol)
+            if found is not None:       # the advice first: the HUD shows the first 60 characters
+                text = (f"{self.port}: no {self.protocol} frames: give protocol {found.protocol} (the bytes look "
+                        f"like {found.note}; {self._bytes_since_open} bytes at {self.baud} baud)")
+            else:
+                text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
+                        f"{self.baud} baud: wrong baud rate or protocol? try baud auto")
             with self._lock:
                 self._last_error = text
             self._event("no_frames", now, text, bytes=self._bytes_since_open)

@@ -107,5 +107,5 @@ def test_wrong_protocol_live_suggests_the_one_the_bytes_look_like():
         src.stop()
         feeder.close()
     assert event is not None
-    assert "the bytes look like xsens" in event.text and "give protocol xsens" in event.text, event.text
-    assert "give protocol xsens" in src.status.last_error
+    assert "the bytes look like xsens" in event.text, event.text
+    assert "give protocol xsens" in src.status.last_error[:60]          # what the HUD shows of it
