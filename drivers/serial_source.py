@@ -403,6 +403,7 @@ class SerialSource:
         are recorded and decoded first, with their receive times."""
         self.detect()
         self.decoder = make_decoder(self.protocol, sensor_id=self.sensor_id, **self.decoder_options)
+        self._stop_keeping()
         ser, reads = self._kept
         self._kept = (None, [])
         self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None)
@@ -475,6 +476,34 @@ class SerialSource:
                                  f"try baud auto, or give the protocol", param="baud")
             self.protocol = found
         self._kept = (ser, reads)
+        if ser is not None:
+            self._keep_reading()
+
+    def _keep_reading(self) -> None:
+        """Until :meth:`start` takes the port, a thread goes on reading it into the kept reads: what comes between
+        detection and the start (a file created, a rig set up, a compile on first use) is kept too, not left to
+        overflow the kernel's buffer. A port error ends it; :meth:`start` then finds the port gone and reconnects."""
+        ser, reads = self._kept
+        done = self._keeper_done = threading.Event()
+
+        def keep() -> None:
+            try:
+                while not done.is_set():
+                    data = ser.read(max(1, ser.in_waiting))
+                    if data:
+                        reads.append((time.monotonic(), data))
+            except Exception:  # noqa: BLE001 - the port went away: start() meets it on its first read
+                pass
+
+        self._keeper = threading.Thread(target=keep, name=f"serial {self.port} (detected)", daemon=True)
+        self._keeper.start()
+
+    def _stop_keeping(self) -> None:
+        keeper = getattr(self, "_keeper", None)
+        if keeper is not None:
+            self._keeper_done.set()
+            keeper.join(timeout=5.0)
+            self._keeper = None
 
     def set_recorder(self, recorder) -> None:
         """Record to ``recorder`` from now on (before :meth:`start`: a source detected before the file existed)."""
@@ -485,6 +514,7 @@ class SerialSource:
         """Stop the thread, join it, flush the decoder and close the port (records a ``close`` event)."""
         self._stop.set()
         self._loop_returned.set()
+        self._stop_keeping()
         kept, self._kept = self._kept[0], (None, [])
         if kept is not None:                  # detected, never started: the port detection left open
             kept.close()
