@@ -3,23 +3,27 @@
 one-line message (``--debug`` shows the traceback)."""
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
 
-from imurig import __version__
-from imurig.errors import ImurigError
+# Nothing else is imported at module level: a Ctrl-C while Python imports this module (before main() runs) would
+# give a traceback; every other import happens in main(), where a Ctrl-C ends with one line.
 
 # Order is the order of `imurig --help`.
 COMMANDS = ("decode", "integrate", "replay", "live", "record", "check", "calibrate", "export", "convert", "devices",
             "bench")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    """The ``imurig`` argument parser, with every command's subparser."""
+    import argparse
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="imurig",
         description="Raw IMU byte streams to orientation you can see and trust: decode, integrate, view, check.",
     )
+    from imurig import __version__
+
     parser.add_argument("--version", action="version", version=f"imurig {__version__}")
     parser.add_argument("--debug", action="store_true", help="show Python tracebacks for errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -28,9 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def option_for(parser: argparse.ArgumentParser, command: str, param: str | None) -> str:
+def option_for(parser, command: str, param: str | None) -> str:
     """The command's flag for a library parameter (``baud`` -> ``--baud``), or "" when it has none: library errors
     name parameters, the command line names its flags."""
+    import argparse
+
     if not param:
         return ""
     sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
@@ -42,8 +48,15 @@ def option_for(parser: argparse.ArgumentParser, command: str, param: str | None)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        from imurig.errors import ImurigError
+
+        # Building the parser imports every command (about 1 s on a loaded machine): Ctrl-C there is a normal stop
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt as exc:
+        print("imurig: interrupted", file=sys.stderr)
+        return getattr(exc, "exit_code", 130)
     if not args.command:
         parser.print_help()
         return 2

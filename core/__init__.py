@@ -6,9 +6,18 @@ what all of them share, at the bottom of the import graph: the version and the e
 In the repository the parts are the top folders ``drivers/``, ``rig/``, ``viz/`` and ``cli/``
 (``pyproject.toml`` maps them into this namespace).
 """
-from importlib.metadata import PackageNotFoundError, version as _version
 
-try:
-    __version__ = _version("imurig")
-except PackageNotFoundError:  # not installed (pip install -e . maps the checkout into the namespace)
-    __version__ = "0.1.0+src"
+
+def __getattr__(name: str):
+    # The version is looked up on first use: importing importlib.metadata costs ~80 ms, and every ``imurig``
+    # command starts by importing this package, before the command line can catch a Ctrl-C.
+    if name != "__version__":
+        raise AttributeError(f"module 'imurig' has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        value = version("imurig")
+    except PackageNotFoundError:  # not installed (pip install -e . maps the checkout into the namespace)
+        value = "0.1.0+src"
+    globals()["__version__"] = value
+    return value
