@@ -60,10 +60,19 @@ def main(argv: list[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return 2
+    from imurig.cli.commands import _common
+
+    _common.OUTPUTS.clear()
     try:
         return int(args.run(args) or 0)
-    except ImurigError as exc:
+    except (ImurigError, OSError) as exc:
         if args.debug:
+            raise
+        full = _common.no_room_error(exc)
+        if full is not None:              # a full disk: one line, and no cut file left behind
+            print(f"imurig {args.command}: error: {_common.no_room_message(full)}", file=sys.stderr)
+            return 1
+        if not isinstance(exc, ImurigError):
             raise
         flag = option_for(parser, args.command, exc.param)
         print(f"imurig {args.command}: error: {flag + ': ' if flag else ''}{exc}", file=sys.stderr)

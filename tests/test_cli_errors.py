@@ -119,7 +119,7 @@ def test_record_refuses_an_existing_file_unless_overwrite(capsys, tmp_path):
     (["live", *PORT, "--screenshot", "{tmp}/x.png"], "--screenshot", "needs --duration"),
     (["live", *LIVE[1:], "--no-record", "--screenshot", "{tmp}/x.png", "--duration", "0"], "--duration",
      "positive"),
-    (["convert", str(BUNDLED_LOG), "-o", str(BUNDLED_LOG)], "-o", "output is the input"),
+    (["convert", str(BUNDLED_LOG), "-o", str(BUNDLED_LOG)], "-o", "is an input of this command"),
     (["replay", str(BUNDLED_LOG), "--port", "=ttyUSB0", "--screenshot", "{tmp}/x.png"], "--port",
      "SENSOR=PORT"),
     (["record", *PORT, "-o", "{tmp}/r.mcap", "--duration", "-1"], "--duration", "positive"),

@@ -172,7 +172,7 @@ def test_calibrate_writes_a_rig_file_replay_and_check_take(cli, tmp_path):
     cli("replay", str(rec), "--rig", str(out), "--screenshot", str(shot), "--at", "40")
     assert shot.stat().st_size > 10_000
     # refusals before any work
-    for args, message in ((["-o", str(rig)], "is the input rig file"), (["-o", str(tmp_path / "x.txt")], ".toml"),
+    for args, message in ((["-o", str(rig)], "is an input of this command"), (["-o", str(tmp_path / "x.txt")], ".toml"),
                           (["-o", str(tmp_path / "nope" / "r.toml")], "does not exist")):
         proc = cli("calibrate", "--rig", str(rig), str(rec), *args, check=False)
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr

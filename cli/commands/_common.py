@@ -1,6 +1,7 @@
 """Helpers the subcommands share: output files, parsing of vector options."""
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from contextlib import contextmanager
@@ -22,27 +23,51 @@ def open_output(path: str | None):
         yield f
 
 
+def add_overwrite_option(p, what: str = "the output") -> None:
+    """``--overwrite``: the one switch that lets a command replace an existing output (see :func:`check_output`)."""
+    p.add_argument("--overwrite", action="store_true", help=f"replace {what} if it exists (default: refuse)")
+
+
 def check_output(path: str | None, option: str, *, folder: bool = False, suffixes: tuple[str, ...] = (),
-                 overwrite: bool = True, example: str = "out") -> Path | None:
+                 overwrite: bool = False, example: str = "out", inputs=(), writes: tuple[str, ...] = (),
+                 keep_partial: bool = False) -> Path | None:
     """Refuse a bad output path before any work is done, with one :class:`InputError` that names ``option``.
 
-    A file (or, with ``folder``, a folder that is made if missing) is refused when its parent folder is missing
-    or is a file, when it cannot be written there (tried with a probe file: root passes ``os.access`` on a
-    read-only file system), when it is a folder (a file where a folder is wanted), when its suffix is not one of
-    ``suffixes`` (lower case, with the dot), or when it exists and ``overwrite`` is False. ``example`` is the file
-    name a message suggests. None and ``-`` (stdout) pass as None.
+    The one rule for every command that writes: an output is never one of the command's ``inputs`` (paths; a
+    ``SENSOR=PATH`` item counts as PATH, a folder as the files in it; compared as the same file, so links and
+    relative paths count), with or without ``overwrite``; an existing output is replaced only with ``overwrite``
+    (``--overwrite``). For a ``folder``, the files it would replace are ``writes`` (paths relative to it).
+
+    A file (or, with ``folder``, a folder that is made if missing) is also refused when its parent folder is
+    missing or is a file, when it cannot be written there (tried with a probe file: root passes ``os.access`` on a
+    read-only file system), when it is a folder (a file where a folder is wanted), or when its suffix is not one
+    of ``suffixes`` (lower case, with the dot). ``example`` is the file name a message suggests. None and ``-``
+    (stdout) pass as None.
+
+    The output is remembered (:data:`OUTPUTS`) so that a full disk while it is written removes what this run
+    wrote of it (:func:`remove_partial_outputs`); ``keep_partial`` keeps it (a recording keeps every chunk).
     """
     if path in (None, "-"):
         return None
     text = str(path)
     p = Path(text)
     what = f"{option} {text}"
+    sources = _input_files(inputs)
     if folder:
         if p.exists() and not p.is_dir():
             raise InputError(f"{what}: is a file, and a folder is wanted here; give a new or existing folder")
+        for name in writes:
+            _refuse_input(p / name, sources, what, f"would replace {p / name}, an input", "folder")
+        if p.is_dir() and not overwrite:
+            existing = [name for name in writes if (p / name).exists()]
+            if existing:
+                more = f" and {len(existing) - 1} more of its files" if len(existing) > 1 else ""
+                raise InputError(f"{what}: holds {p / existing[0]}{more} from an earlier run; give another folder, "
+                                 f"or --overwrite to replace them")
     else:
         if text.endswith(("/", "\\")) or p.is_dir():
             raise InputError(f"{what}: is a folder; give a file name such as {p / example}")
+        _refuse_input(p, sources, what, "is an input of this command", "file")
         if suffixes and p.suffix.lower() not in suffixes:
             raise InputError(f"{what}: give a file ending in {' or '.join(suffixes)}")
         if p.exists() and not overwrite:
@@ -59,6 +84,8 @@ def check_output(path: str | None, option: str, *, folder: bool = False, suffixe
     if not _writable(target) or (not folder and p.exists() and not os.access(p, os.W_OK)):
         raise InputError(f"{what}: cannot write in {target} (permission denied or a read-only file system); "
                          f"choose another folder")
+    if not keep_partial:
+        OUTPUTS.append(_Output(p, folder))
     return p
 
 
@@ -72,6 +99,112 @@ def _writable(folder: Path) -> bool:
             return True
     except OSError:
         return False
+
+
+def _input_files(inputs) -> list[Path]:
+    """The files a command reads, from its input arguments (None skipped, ``SENSOR=PATH`` -> PATH, a folder -> the
+    files in it)."""
+    out: list[Path] = []
+    for item in inputs:
+        if item in (None, "", "-"):
+            continue
+        p = Path(str(item))
+        if not p.exists() and "=" in str(item):
+            p = Path(str(item).partition("=")[2])
+        if p.is_dir():
+            out += [f for f in sorted(p.iterdir()) if f.is_file()]
+        else:
+            out.append(p)
+    return out
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:                         # one of them does not exist (yet)
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _refuse_input(p: Path, sources: list[Path], what: str, problem: str, kind: str) -> None:
+    for source in sources:
+        if _same_file(p, source):
+            same = "" if str(source) == str(p) else f" ({source})"
+            raise InputError(f"{what}: {problem}{same}; write to another {kind} (nothing was changed)")
+
+
+class _Output:
+    """An output file or folder of this run, and what was there before it (to tell what the run wrote)."""
+
+    def __init__(self, path: Path, folder: bool) -> None:
+        self.path, self.folder, self.existed = path, folder, path.exists()
+        self.before = _snapshot(path, folder)
+
+    def written(self) -> list[Path]:
+        """The files of this output the run made or changed."""
+        return [f for f, st in _snapshot(self.path, self.folder).items() if self.before.get(f) != st]
+
+
+def _snapshot(path: Path, folder: bool) -> dict[Path, tuple[int, int, int]]:
+    files = ([f for f in path.rglob("*") if f.is_file()] if path.is_dir() else []) if folder else [path]
+    out = {}
+    for f in files:
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        out[f] = (st.st_mtime_ns, st.st_size, st.st_ino)
+    return out
+
+
+#: the outputs :func:`check_output` passed in this run (``imurig.cli.main`` empties it at the start)
+OUTPUTS: list[_Output] = []
+
+
+def remove_partial_outputs() -> list[Path]:
+    """Remove what this run wrote of its outputs (after a full disk: a cut file is worse than none), and the
+    folders it made that are empty then; returns the files removed, the last written first."""
+    written = sorted(((f.stat().st_mtime_ns, f) for out in OUTPUTS for f in out.written()), reverse=True)
+    removed: list[Path] = []
+    for _, f in written:
+        try:
+            f.unlink()
+            removed.append(f)
+        except OSError:
+            pass
+    for out in OUTPUTS:
+        if out.folder and out.path.is_dir() and not out.existed:
+            for d in sorted((d for d in out.path.rglob("*") if d.is_dir()), key=lambda d: len(d.parts),
+                            reverse=True) + [out.path]:
+                try:
+                    d.rmdir()
+                except OSError:
+                    pass
+    OUTPUTS.clear()
+    return removed
+
+
+#: the errors of a device that has no room left (a full disk, a quota), and how a message says it
+NO_ROOM = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded",
+           errno.EFBIG: "file too large for its file system"}
+
+
+def no_room_error(exc: BaseException) -> OSError | None:
+    """The OSError of a full disk behind ``exc`` (itself, or what it was raised from), else None."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno in NO_ROOM:
+            return exc
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def no_room_message(error: OSError) -> str:
+    """After a full disk: remove what this run wrote of its outputs and say, in one line, which file could not be
+    written (``error.filename``, else the output written last) and what to do."""
+    removed = remove_partial_outputs()
+    name = error.filename or (removed[0] if removed else None)
+    where = f" writing {name}" if name else ""
+    gone = "; the partial output was removed" if removed else ""
+    return f"{NO_ROOM[error.errno]}{where}{gone}: free some space or write to another disk"
 
 
 def require_display(command: str, picture_options: str) -> None:

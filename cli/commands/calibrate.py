@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 from imurig.drivers.inputs import AUTO
 from imurig.drivers.protocols import PROTOCOLS
@@ -27,6 +26,7 @@ def add_parser(sub) -> None:
                    help="one recording with a port per sensor, or SENSOR=PATH for each sensor")
     p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig (bodies, poses, hinges)")
     p.add_argument("-o", "--output", required=True, metavar="RIG_OUT.toml", help="the calibrated rig file")
+    p.add_argument("--overwrite", action="store_true", help="replace RIG_OUT.toml if it exists (default: refuse)")
     p.add_argument("--static", dest="static_s", metavar="T0,T1",
                    help="the static pose's window, s on the IMU time line (default: the first 1 s where every "
                         "sensor rests)")
@@ -43,11 +43,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from imurig.cli.commands._common import check_output
 
-    out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml")
+    out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml", overwrite=args.overwrite,
+                       inputs=[*args.imu, args.rig])
     if args.no_static and args.no_hinges:
         raise InputError("--no-static and --no-hinges leave nothing to calibrate from")
-    if Path(args.rig).resolve() == out.resolve():
-        raise InputError(f"-o {out}: is the input rig file; write the calibrated rig to another file")
     from imurig.cli.commands._common import parse_floats, parse_sensor_ports
     from imurig.rig.calibrate import calibrate
     from imurig.rig.model import dump_rig, load_rig

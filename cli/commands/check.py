@@ -83,6 +83,8 @@ def add_parser(sub) -> None:
                    help="fit a constant gyro bias with the sensor-to-cluster rotation")
     p.add_argument("--no-ribbon", action="store_true", help="skip the ribbon picture (faster)")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for metrics.json, plots, report")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the files of an earlier check in OUTDIR (default: refuse; other files are kept)")
     p.add_argument("--json", action="store_true", help="print the metrics JSON on stdout")
     p.set_defaults(run=run)
 
@@ -239,7 +241,9 @@ def run(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs takes a positive number of processes, got {args.jobs}")
     params = params_from(args)
-    outdir = check_output(args.output, "-o", folder=True)
+    outdir = check_output(args.output, "-o", folder=True, overwrite=args.overwrite,
+                          inputs=[*args.imu, args.reference, args.rig, args.pairs, *(args.estimate_path or ())],
+                          writes=_writes(args))
     from imurig.errors import require_module
 
     require_module("matplotlib", "report", "the check's report (its plots)")
@@ -260,6 +264,27 @@ def run(args) -> int:
     jobs = [(str(p), str(reference_of(p, args.reference, pairs)), params, str(outdir / p.stem), ribbon, None)
             for p in imus]
     return _run_batch(jobs, outdir, args)
+
+
+#: the files one check writes in its folder (a single check's and a rig check's)
+REPORT_FILES = ("metrics.json", "report.html", "errors.png", "sync.png", "ribbon_error.png", "bodies.png",
+                "joints.png")
+SUMMARY_FILES = ("summary.csv", "summary.html")
+
+
+def _writes(args) -> tuple[str, ...]:
+    """The files (relative to -o) this check would write: one report, or a summary and a report per log."""
+    items = list(args.imu)
+    if args.rig:
+        folders = [i for i in items if "=" not in i and Path(i).is_dir()]
+        logs = _expand(folders, (".mcap",)) if folders and len(folders) == len(items) else []
+    else:
+        logs = _expand(items)
+        if len(logs) == 1 and args.pairs is None and not (args.reference and Path(args.reference).is_dir()):
+            logs = []
+    if not logs:
+        return REPORT_FILES
+    return SUMMARY_FILES + tuple(f"{p.stem}/{name}" for p in logs for name in REPORT_FILES)
 
 
 def _finish(result, summary: str, as_json: bool) -> int:

@@ -21,7 +21,7 @@ from imurig.drivers.protocols import PROTOCOLS, make_decoder
 from imurig.drivers.recording import (Recording, RecordingWriter, is_mcap, read_recording, sample_to_json,
                                       session_metadata)
 from imurig.drivers.samples_csv import write_samples_csv
-from imurig.cli.commands._common import check_output, open_output
+from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
 from imurig.errors import InputError
 from imurig.rig.estimators import ALL_ESTIMATORS
 
@@ -41,6 +41,7 @@ def add_parser(sub) -> None:
                                    "cut recording is reported and everything before the cut is converted.")
     p.add_argument("input", metavar="INPUT", help=".mcap recording or raw byte capture")
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="output file: .csv, .mcap or .rrd")
+    add_overwrite_option(p, "OUTPUT")
     p.add_argument("--protocol", choices=[*sorted(PROTOCOLS), AUTO],
                    help="wire protocol of the bytes (default: the one the recording names; a raw capture needs it); "
                         "auto: guess it from the first bytes")
@@ -69,12 +70,10 @@ def _say(text: str) -> None:
 
 
 def run(args) -> int:
-    out = check_output(args.output, "-o", example="out.csv")
-    kind = out.suffix.lower()
+    kind = Path(args.output).suffix.lower()
     if kind not in OUTPUT_KINDS:
         raise InputError(f"-o {args.output}: output must end with .csv (samples), .mcap (recording) or .rrd (Rerun)")
-    if Path(args.input).resolve() == out.resolve():
-        raise InputError(f"-o {args.output}: output is the input; choose another name")
+    out = check_output(args.output, "-o", example="out.csv", overwrite=args.overwrite, inputs=[args.input, args.rig])
     ports = args.port or []
     if kind == ".csv" or not (Path(args.input).is_file() and is_mcap(args.input)):
         if len(ports) > 1:
@@ -274,7 +273,7 @@ def _write_entries(out: Path, meta: dict, entries: list, computed: list) -> int:
                 topic, data, encoding, schema = payload
                 w.write_message(topic, data, t, encoding, schema)
     if w.error is not None:
-        raise InputError(f"cannot write the recording: {w.error_text}")
+        raise InputError(f"cannot write the recording: {w.error_text}") from w.error
     return len(entries)
 
 
@@ -290,7 +289,15 @@ def _say_channels(out: Path) -> None:
 def _write_rrd(args, posed, out: Path) -> None:
     from imurig.cli.rrd import write_rrd
 
-    summary = write_rrd(out, posed)
+    try:
+        summary = write_rrd(out, posed)
+    except RuntimeError as exc:          # Rerun's file writer says only that its thread stopped: tell why
+        import errno
+        import shutil
+
+        if shutil.disk_usage(out.parent).free < 1 << 20:
+            raise OSError(errno.ENOSPC, "No space left on device", str(out)) from exc
+        raise InputError(f"cannot write {out}: {exc}") from exc
     for note in posed.notes:
         _say(note)
     _say(f"{args.input}: {summary} written to {out}")

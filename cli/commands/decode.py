@@ -11,7 +11,7 @@ from imurig.drivers.detect import detect_protocol
 from imurig.drivers.inputs import AUTO, DETECT_BYTES, capture_protocol
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
 from imurig.drivers.samples_csv import write_samples_csv
-from imurig.cli.commands._common import check_output, open_output
+from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
 from imurig.errors import InputError
 
 
@@ -25,6 +25,7 @@ def add_parser(sub) -> None:
                         "auto: guess it from the first bytes")
     p.add_argument("--port", help="raw channel of a recording with several ports")
     p.add_argument("-o", "--output", help="samples CSV to write (default: stdout)")
+    add_overwrite_option(p, "OUT.csv")
     csv = p.add_argument_group("csv protocol (Arduino-style lines)")
     csv.add_argument("--columns", help=f"column names in order, _ skips one (default {DEFAULT_COLUMNS}; "
                                        "without t the receive time is used)")
@@ -35,7 +36,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    check_output(args.output, "-o", example="samples.csv")
+    check_output(args.output, "-o", example="samples.csv", overwrite=args.overwrite, inputs=[args.input])
     capture = open_capture(args.input, port=args.port)
     for note in capture.notes:
         print(f"imurig decode: {note}", file=sys.stderr)

@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("log", metavar="REC", help="a recording with a port per sensor (or one sensor's file)")
     p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv|OUT.sto", help="the table to write")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT and PNG if they exist (default: refuse)")
     p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
                    help="orientation estimator per sensor (default gyro)")
     p.add_argument("--bias", default="auto", metavar="SPEC",
@@ -58,8 +59,11 @@ def run(args) -> int:
     from imurig.cli.commands._common import check_output
     from imurig.rig.export import EXPORT_SUFFIXES
 
-    out = check_output(args.output, "-o", suffixes=EXPORT_SUFFIXES, example="rig.sto")
-    shot = check_output(args.screenshot, "--screenshot", suffixes=(".png",), example="rig.png")
+    inputs = [args.log, args.rig]
+    out = check_output(args.output, "-o", suffixes=EXPORT_SUFFIXES, example="rig.sto", overwrite=args.overwrite,
+                       inputs=inputs)
+    shot = check_output(args.screenshot, "--screenshot", suffixes=(".png",), example="rig.png",
+                        overwrite=args.overwrite, inputs=inputs)
     if args.trail <= 0:
         raise InputError(f"--trail must be > 0 s, got {args.trail}")
     tare_at = _tare(args.tare)

@@ -10,7 +10,7 @@ import numpy as np
 
 from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
-from imurig.cli.commands._common import check_output, open_output, parse_floats
+from imurig.cli.commands._common import add_overwrite_option, check_output, open_output, parse_floats
 from imurig.errors import InputError
 from imurig.rig.bias import BiasSpec
 from imurig.rig.estimators import ALL_ESTIMATORS
@@ -34,6 +34,7 @@ def add_parser(sub) -> None:
                         "it from the first bytes")
     p.add_argument("--port", help="raw channel of a recording with several ports")
     p.add_argument("-o", "--output", help="orientation CSV to write (default: stdout)")
+    add_overwrite_option(p, "ORIENT.csv")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="gyro integration method (default: centred4, the most accurate one for rate samples)")
     p.add_argument("--bias", default="none",
@@ -75,7 +76,8 @@ def _q0(text: str, trial) -> tuple[np.ndarray, int]:
 
 
 def run(args) -> int:
-    check_output(args.output, "-o", example="orientation.csv")
+    check_output(args.output, "-o", example="orientation.csv", overwrite=args.overwrite,
+                 inputs=[args.samples, args.rig])
     block, trial = _read_input(args)
     if len(block) == 0:
         raise InputError(f"{args.samples}: no samples")

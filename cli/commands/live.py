@@ -41,7 +41,8 @@ def add_parser(sub) -> None:
     rec.add_argument("-o", "--output", metavar="REC.mcap",
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
     rec.add_argument("--no-record", action="store_true", help="show only, record nothing")
-    p.add_argument("--overwrite", action="store_true", help="replace REC.mcap if it exists (as record does)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace REC.mcap and PNG if they exist (as record does; default: refuse)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
     p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
     p.add_argument("--colour", choices=("time", "speed", "point"), default=None,
@@ -84,10 +85,12 @@ def _run(args, stops: StopSignals) -> int:
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     if args.screenshot and args.duration is None:
         raise InputError("--screenshot needs --duration S (how long to run before the picture)")
-    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="live.png")
+    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="live.png",
+                 overwrite=args.overwrite, inputs=[args.rig])
     size = parse_size(args.size)
     out = None if args.no_record else check_output(args.output or str(default_output()), "-o",
-                                                     overwrite=args.overwrite, example="session.mcap")
+                                                     overwrite=args.overwrite, example="session.mcap",
+                                                     inputs=[args.rig], keep_partial=True)
     if not args.screenshot:
         require_display("live", "--screenshot PNG with --duration S")
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port

@@ -80,7 +80,8 @@ def run(args) -> int:
 
 
 def _record(args, stops: StopSignals) -> int:
-    out = check_output(args.output, "-o", overwrite=args.overwrite, example="session.mcap")
+    out = check_output(args.output, "-o", overwrite=args.overwrite, example="session.mcap", inputs=[args.rig],
+                       keep_partial=True)
     if args.duration is not None and not args.duration > 0:      # nan too: a recording that would never end
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     baud = parse_baud(args.baud)
@@ -154,6 +155,8 @@ def _record(args, stops: StopSignals) -> int:
             channels.step()
             channels.close()
         writer.close()
+        if not (finished and status == 0) and not any(src.status.bytes_in for src in sources):
+            _discard_empty(out)        # a failed start: an empty file would only block the retry
     stops.defer(False)     # the file is closed: a second Ctrl-C may cut the rest short
     if stops.stopped:
         stopped_by = stops.name
@@ -177,6 +180,15 @@ def _record(args, stops: StopSignals) -> int:
                               f"it)")
         raise InputError(f"{text} (recording kept in {out}; drop --no-reconnect to reopen the port on its own)")
     return 0
+
+
+def _discard_empty(out) -> None:
+    """Remove a recording that holds no byte of any port (only its metadata and the events of a failed start)."""
+    try:
+        out.unlink()
+    except OSError:
+        return
+    print(f"imurig record: nothing was recorded; {out} removed", file=sys.stderr)
 
 
 def _suggest_baud(src: SerialSource) -> None:

@@ -75,6 +75,7 @@ def add_parser(sub) -> None:
     p.add_argument("--movie", metavar="MP4|GIF", help="render the replay offscreen to a movie (paced by --speed)")
     p.add_argument("--at", type=float, metavar="T", help="replay position in s for --screenshot; end of --movie")
     p.add_argument("--fps", type=int, default=30, help="movie frames per second (default 30)")
+    p.add_argument("--overwrite", action="store_true", help="replace PNG or MP4 if it exists (default: refuse)")
     p.add_argument("--colour", choices=COLOURS, default=None,
                    help="colour the trails by time, angular speed, traced point (a colour each, time fading), or "
                         "the total, heading or inclination error against --reference (default: time for one "
@@ -138,8 +139,11 @@ def check_args(args) -> bool:
         raise InputError("--from-check needs --reference: the file the check scored against")
     if args.reference and not Path(args.reference).is_file():
         raise InputError(f"--reference {args.reference}: no such file")
-    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="replay.png")
-    check_output(args.movie, "--movie", suffixes=MOVIE_SUFFIXES, example="replay.mp4")
+    inputs = [args.log, args.rig, args.reference, args.from_check]
+    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="replay.png",
+                 overwrite=args.overwrite, inputs=inputs)
+    check_output(args.movie, "--movie", suffixes=MOVIE_SUFFIXES, example="replay.mp4", overwrite=args.overwrite,
+                 inputs=inputs)
     if args.movie:
         from imurig.errors import require_module
 
