@@ -137,8 +137,8 @@ FULL_DISK = [
 ]
 
 
-@pytest.mark.parametrize("command, args", FULL_DISK, ids=[f"{c} {a[-1].rsplit('/', 1)[-1]}"
-                                                           if c != "check" else c for c, a in FULL_DISK])
+@pytest.mark.parametrize("command, args", FULL_DISK,
+                         ids=[f"{c} {next(x for x in a if '{}' in x).rsplit('/', 1)[-1]}" for c, a in FULL_DISK])
 def test_a_full_disk_gives_one_line_and_leaves_no_partial_file(full_disk, command, args):
     """Before: a traceback of OSError 28 and a cut file the size of the disk left behind."""
     argv = [a.replace("{}", str(full_disk)) for a in args]
