@@ -69,6 +69,76 @@ class MessageList:
         self.messages.append((int(log_time_ns), topic, data, message_encoding, schema))
 
 
+class PausableSink:
+    """A sink (a recording) that can be paused: the messages stamped inside a pause are not written to it.
+
+    ``clock()`` is now as a log time (ns; a recording's ``log_time_ns(time.monotonic())``). :meth:`pause` opens a
+    pause at now and :meth:`resume` closes it; a message whose log time falls in a pause is dropped, whenever it
+    comes (a sample read before the pause but posed after it is kept; one read during the pause and posed after
+    it is not), so that the standard channels have the same hole as the raw reads a paused
+    :class:`~imurig.drivers.serial_source.SerialSource` skips. ``/tf_static`` (the rig's fixed frames, written
+    once) is always kept. Every other attribute is the sink's.
+    """
+
+    def __init__(self, sink: MessageSink, clock: Callable[[], int]) -> None:
+        self.sink = sink
+        self.clock = clock
+        self.pauses: list[list[float]] = []     # [start_ns, end_ns] each; the open one ends at +inf
+        self.dropped = 0                        # messages not written because they fell in a pause
+
+    @property
+    def paused(self) -> bool:
+        return bool(self.pauses) and self.pauses[-1][1] == math.inf
+
+    def pause(self) -> bool:
+        """Start a pause now (False when already paused)."""
+        if self.paused:
+            return False
+        self.pauses.append([self.clock(), math.inf])
+        return True
+
+    def resume(self) -> bool:
+        """End the pause now (False when not paused)."""
+        if not self.paused:
+            return False
+        self.pauses[-1][1] = self.clock()
+        return True
+
+    def _kept(self, topic: str, t_ns) -> np.ndarray:
+        t = np.asarray(t_ns, dtype=np.float64)
+        keep = np.ones(t.shape, dtype=bool)
+        if topic != TF_STATIC_TOPIC:
+            for start, end in self.pauses:
+                keep &= ~((t >= start) & (t < end))
+        return keep
+
+    def write_message(self, topic: str, data: bytes, log_time_ns: int, message_encoding: str,
+                      schema: ChannelSchema) -> None:
+        if self.pauses and not self._kept(topic, [log_time_ns])[0]:
+            self.dropped += 1
+            return
+        self.sink.write_message(topic, data, log_time_ns, message_encoding, schema)
+
+    def write_messages(self, topic: str, datas, log_times_ns, message_encoding: str, schema: ChannelSchema) -> None:
+        if self.pauses:
+            keep = self._kept(topic, log_times_ns)
+            if not keep.all():
+                self.dropped += int((~keep).sum())
+                datas = [d for d, k in zip(datas, keep) if k]
+                log_times_ns = [t for t, k in zip(log_times_ns, keep) if k]
+                if not datas:
+                    return
+        write_messages = getattr(self.sink, "write_messages", None)
+        if write_messages is not None:
+            write_messages(topic, datas, log_times_ns, message_encoding, schema)
+        else:
+            for data, t in zip(datas, log_times_ns):
+                self.sink.write_message(topic, data, t, message_encoding, schema)
+
+    def __getattr__(self, name: str):
+        return getattr(self.sink, name)
+
+
 def log_times_ns(host_s: np.ndarray, offset_ns: int) -> np.ndarray:
     """Host times (s) to log times (ns since the epoch): ``round(host_s · 1e9) + offset_ns`` (int64)."""
     return np.rint(np.asarray(host_s, dtype=np.float64) * 1e9).astype(np.int64) + int(offset_ns)

@@ -146,7 +146,7 @@ def _run(args, stops: StopSignals) -> int:
             src.start()
             started.append(src)
         said = _RecordingErrors(started)
-        keys = RecordingKeys(writer, started, out)
+        keys = RecordingKeys(writer, started, out, file_sink(recorder))
         view.status_line = keys.status
         if offscreen:
             _run_offscreen(view, args.duration, stops, said)
@@ -207,9 +207,11 @@ def live_stream(rig, sources: dict, params, writer=None, server=None):
     if not sinks:
         stream = RigStream(rig, sources, params)
         return stream, stream.step, None
-    from imurig.rig.channels import RigChannels, StreamRecorder
+    from imurig.rig.channels import PausableSink, RigChannels, StreamRecorder
 
     offset_ns = writer.clock_offset_ns if writer is not None else time.time_ns() - time.monotonic_ns()
+    if writer is not None:     # the r key pauses the file's standard channels with its reads (RecordingKeys)
+        sinks[0] = PausableSink(writer, lambda: writer.log_time_ns(time.monotonic()))
     channels = RigChannels(rig, sinks)
     recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
     if server is not None:           # every channel made before a client can know the address (serve.declare)
@@ -249,19 +251,30 @@ def _run_offscreen(view, duration_s: float, stop=None, on_frame=None) -> None:
     view.step()
 
 
+def file_sink(recorder):
+    """The recording's :class:`~imurig.rig.channels.PausableSink` among a live stream's sinks (None without)."""
+    from imurig.rig.channels import PausableSink
+
+    sinks = recorder.channels.sinks if recorder is not None else []
+    return next((s for s in sinks if isinstance(s, PausableSink)), None)
+
+
 class RecordingKeys:
     """What the recording keys of a live window do (``m``, ``r``; ``imurig.viz.keys``), and the HUD's recording line.
 
     ``m`` writes a ``mark`` event numbered 1, 2, … through the writer (also while recording is paused: events are
-    always written); ``r`` pauses or resumes recording at every source (``SerialSource.pause_recording``: the reads
-    are not written meanwhile, and ``record_paused`` / ``record_resumed`` events say where). Each says so on
-    stderr as well as in the window.
+    always written); ``r`` pauses or resumes everything written to the file: the reads and samples at every source
+    (``SerialSource.pause_recording``) and the standard channels (``channels``, the recording's
+    :class:`~imurig.rig.channels.PausableSink`: /imu, /mag and /tf stamped inside the pause are dropped), with
+    ``record_paused`` / ``record_resumed`` events saying where. The live web view (``--serve``) goes on. Each says
+    so on stderr as well as in the window.
     """
 
-    def __init__(self, writer, sources, path) -> None:
+    def __init__(self, writer, sources, path, channels=None) -> None:
         self.writer = writer
         self.sources = sources
         self.path = path
+        self.channels = channels
         self.marks = 0
         self.paused = False
         self.t0 = time.monotonic()
@@ -283,9 +296,13 @@ class RecordingKeys:
             return "not recording (--no-record)"
         if self.paused:
             done = [s.resume_recording() for s in self.sources]
+            if self.channels is not None:     # last, so that the channels' hole ends at the sources' event
+                self.channels.resume()
             self.paused = False
             text = "recording resumed"
         else:
+            if self.channels is not None:     # first, so that the channels' hole starts at the sources' event
+                self.channels.pause()
             done = [s.pause_recording() for s in self.sources]
             self.paused = True
             text = "recording paused (r resumes)"
