@@ -13,6 +13,7 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt")
 PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
@@ -37,6 +38,9 @@ def add_parser(sub) -> None:
     p.add_argument("--only", nargs="+", choices=PARTS, metavar="PART", help=f"run only these parts: {', '.join(PARTS)}")
     p.add_argument("--from", dest="from_json", metavar="RUN.json",
                    help="measure nothing: print the table or --markdown of a saved --json run")
+    p.add_argument("--data", metavar="CHECKOUT",
+                   help="the imurig repository folder whose replay_logs/ most parts read (default: found from the "
+                        "installed package, else the current folder)")
     p.set_defaults(run=run)
 
 
@@ -140,7 +144,14 @@ def run(args) -> int:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise InputError(f"{args.from_json}: not a saved `imurig bench --json` run ({exc})") from None
     else:
-        result = run_parts(args.only or PARTS, args.quick, progress=lambda m: print(m, file=sys.stderr, flush=True))
+        from imurig.cli.bench import _data
+
+        parts = args.only or PARTS
+        if args.data is not None:
+            _data.data_root = Path(args.data)
+        if any(part in _data.NEEDS_DATA for part in parts):
+            _data.bundled_file("replay_logs/broad07_xsens.mcap")   # said in one line before anything is measured
+        result = run_parts(parts, args.quick, progress=lambda m: print(m, file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps(result, indent=2, default=float))
     elif args.markdown:

@@ -70,10 +70,10 @@ def _say(text: str) -> None:
 
 
 def run(args) -> int:
-    kind = Path(args.output).suffix.lower()
+    out = check_output(args.output, "-o", example="out.csv", overwrite=args.overwrite, inputs=[args.input, args.rig])
+    kind = out.suffix.lower()
     if kind not in OUTPUT_KINDS:
         raise InputError(f"-o {args.output}: output must end with .csv (samples), .mcap (recording) or .rrd (Rerun)")
-    out = check_output(args.output, "-o", example="out.csv", overwrite=args.overwrite, inputs=[args.input, args.rig])
     ports = args.port or []
     if kind == ".csv" or not (Path(args.input).is_file() and is_mcap(args.input)):
         if len(ports) > 1:
