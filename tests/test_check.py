@@ -213,7 +213,7 @@ def test_check_a_recording_against_its_broad_trial(cli, tmp_path):
 
     args = ("check", str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", str(tmp_path), "--no-ribbon", "--estimator", "gyro")
     m = json.loads(cli(*args, "--json").stdout)
-    hinted = json.loads(cli(*args, "--time-offset", "-100", "--json").stdout)
+    hinted = json.loads(cli(*args, "--time-offset", "-100", "--json", "--overwrite").stdout)
     assert abs(hinted["time_offset_s"] - m["time_offset_s"]) < 1e-9
     tr = read_broad(TRIAL07)
     t = tr.t_s

@@ -85,7 +85,7 @@ def check_output(path: str | None, option: str, *, folder: bool = False, suffixe
         raise InputError(f"{what}: cannot write in {target} (permission denied or a read-only file system); "
                          f"choose another folder")
     if not keep_partial:
-        OUTPUTS.append(_Output(p, folder))
+        OUTPUTS.append(_Output(p, [p / name for name in writes] if folder else [p], folder))
     return p
 
 
@@ -133,19 +133,19 @@ def _refuse_input(p: Path, sources: list[Path], what: str, problem: str, kind: s
 
 
 class _Output:
-    """An output file or folder of this run, and what was there before it (to tell what the run wrote)."""
+    """An output of this run: its ``files`` (for a folder, those the command writes in it), and what was there
+    before (to tell what the run wrote)."""
 
-    def __init__(self, path: Path, folder: bool) -> None:
-        self.path, self.folder, self.existed = path, folder, path.exists()
-        self.before = _snapshot(path, folder)
+    def __init__(self, path: Path, files: list[Path], folder: bool) -> None:
+        self.path, self.files, self.folder, self.existed = path, files, folder, path.exists()
+        self.before = _snapshot(files)
 
     def written(self) -> list[Path]:
         """The files of this output the run made or changed."""
-        return [f for f, st in _snapshot(self.path, self.folder).items() if self.before.get(f) != st]
+        return [f for f, st in _snapshot(self.files).items() if self.before.get(f) != st]
 
 
-def _snapshot(path: Path, folder: bool) -> dict[Path, tuple[int, int, int]]:
-    files = ([f for f in path.rglob("*") if f.is_file()] if path.is_dir() else []) if folder else [path]
+def _snapshot(files: list[Path]) -> dict[Path, tuple[int, int, int]]:
     out = {}
     for f in files:
         try:
@@ -163,7 +163,7 @@ OUTPUTS: list[_Output] = []
 def remove_partial_outputs() -> list[Path]:
     """Remove what this run wrote of its outputs (after a full disk: a cut file is worse than none), and the
     folders it made that are empty then; returns the files removed, the last written first."""
-    written = sorted(((f.stat().st_mtime_ns, f) for out in OUTPUTS for f in out.written()), reverse=True)
+    written = sorted(((_snapshot([f]).get(f, (0,))[0], f) for out in OUTPUTS for f in out.written()), reverse=True)
     removed: list[Path] = []
     for _, f in written:
         try:
@@ -172,9 +172,9 @@ def remove_partial_outputs() -> list[Path]:
         except OSError:
             pass
     for out in OUTPUTS:
-        if out.folder and out.path.is_dir() and not out.existed:
-            for d in sorted((d for d in out.path.rglob("*") if d.is_dir()), key=lambda d: len(d.parts),
-                            reverse=True) + [out.path]:
+        if out.folder and out.path.is_dir():       # the subfolders it made, and the folder if it made it
+            made = {f.parent for f in out.files if f.parent != out.path}
+            for d in sorted(made, key=lambda d: len(d.parts), reverse=True) + ([] if out.existed else [out.path]):
                 try:
                     d.rmdir()
                 except OSError:
