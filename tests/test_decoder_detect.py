@@ -51,7 +51,7 @@ def test_decode_auto_prints_what_it_found(cli, tmp_path):
     proc = cli("decode", str(VN_PACKETS), "--protocol", "auto", "-o", str(out))
     assert "detected vectornav" in proc.stderr and "99 gyro samples written (vectornav)" in proc.stderr
     assert len(out.read_text().splitlines()) == 100
-    proc = cli("decode", str(BUNDLED_LOG), "--protocol", "auto", "-o", str(out))
+    proc = cli("decode", str(BUNDLED_LOG), "--protocol", "auto", "-o", str(out), "--overwrite")
     assert "detected xsens" in proc.stderr
 
 
