@@ -182,5 +182,5 @@ def test_a_failed_record_leaves_no_empty_file_to_block_the_retry(tmp_path):
         proc = run_cli(*argv, check=False, timeout=60)
         assert proc.returncode == 1, proc.stderr
         assert "no such serial port" in proc.stderr and "already exists" not in proc.stderr, proc.stderr
-        assert "nothing was recorded" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert not out.exists()

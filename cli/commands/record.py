@@ -183,12 +183,12 @@ def _record(args, stops: StopSignals) -> int:
 
 
 def _discard_empty(out) -> None:
-    """Remove a recording that holds no byte of any port (only its metadata and the events of a failed start)."""
+    """Remove a recording that holds no byte of any port (only its metadata and the events of a failed start);
+    the error that ended the start is the one line said."""
     try:
         out.unlink()
     except OSError:
-        return
-    print(f"imurig record: nothing was recorded; {out} removed", file=sys.stderr)
+        pass
 
 
 def _suggest_baud(src: SerialSource) -> None:
