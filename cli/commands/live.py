@@ -42,8 +42,10 @@ def add_parser(sub) -> None:
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
     rec.add_argument("--no-record", action="store_true", help="show only, record nothing")
     rec.add_argument("--no-host-info", action="store_true",
-                     help="leave this machine's host name and the full command line (paths, port names) out of the recording's metadata, where they are stored by default")
-    p.add_argument("--overwrite", action="store_true", help="replace REC.mcap if it exists (as record does)")
+                     help="leave this machine's host name and the full command line (paths, port names) out of the "
+                          "recording's metadata, where they are stored by default")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace REC.mcap and PNG if they exist (as record does; default: refuse)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
     p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
     p.add_argument("--colour", choices=("time", "speed", "point"), default=None,
@@ -86,10 +88,12 @@ def _run(args, stops: StopSignals) -> int:
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     if args.screenshot and args.duration is None:
         raise InputError("--screenshot needs --duration S (how long to run before the picture)")
-    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="live.png")
+    check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="live.png",
+                 overwrite=args.overwrite, inputs=[args.rig])
     size = parse_size(args.size)
     out = None if args.no_record else check_output(args.output or str(default_output()), "-o",
-                                                     overwrite=args.overwrite, example="session.mcap")
+                                                     overwrite=args.overwrite, example="session.mcap",
+                                                     inputs=[args.rig], keep_partial=True)
     if not args.screenshot:
         require_display("live", "--screenshot PNG with --duration S")
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
@@ -146,7 +150,7 @@ def _run(args, stops: StopSignals) -> int:
             src.start()
             started.append(src)
         said = _RecordingErrors(started)
-        keys = RecordingKeys(writer, started, out)
+        keys = RecordingKeys(writer, started, out, file_sink(recorder))
         view.status_line = keys.status
         if offscreen:
             _run_offscreen(view, args.duration, stops, said)
@@ -207,9 +211,11 @@ def live_stream(rig, sources: dict, params, writer=None, server=None):
     if not sinks:
         stream = RigStream(rig, sources, params)
         return stream, stream.step, None
-    from imurig.rig.channels import RigChannels, StreamRecorder
+    from imurig.rig.channels import PausableSink, RigChannels, StreamRecorder
 
     offset_ns = writer.clock_offset_ns if writer is not None else time.time_ns() - time.monotonic_ns()
+    if writer is not None:     # the r key pauses the file's standard channels with its reads (RecordingKeys)
+        sinks[0] = PausableSink(writer, lambda: writer.log_time_ns(time.monotonic()))
     channels = RigChannels(rig, sinks)
     recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
     if server is not None:           # every channel made before a client can know the address (serve.declare)
@@ -249,19 +255,30 @@ def _run_offscreen(view, duration_s: float, stop=None, on_frame=None) -> None:
     view.step()
 
 
+def file_sink(recorder):
+    """The recording's :class:`~imurig.rig.channels.PausableSink` among a live stream's sinks (None without)."""
+    from imurig.rig.channels import PausableSink
+
+    sinks = recorder.channels.sinks if recorder is not None else []
+    return next((s for s in sinks if isinstance(s, PausableSink)), None)
+
+
 class RecordingKeys:
     """What the recording keys of a live window do (``m``, ``r``; ``imurig.viz.keys``), and the HUD's recording line.
 
     ``m`` writes a ``mark`` event numbered 1, 2, … through the writer (also while recording is paused: events are
-    always written); ``r`` pauses or resumes recording at every source (``SerialSource.pause_recording``: the reads
-    are not written meanwhile, and ``record_paused`` / ``record_resumed`` events say where). Each says so on
-    stderr as well as in the window.
+    always written); ``r`` pauses or resumes everything written to the file: the reads and samples at every source
+    (``SerialSource.pause_recording``) and the standard channels (``channels``, the recording's
+    :class:`~imurig.rig.channels.PausableSink`: /imu, /mag and /tf stamped inside the pause are dropped), with
+    ``record_paused`` / ``record_resumed`` events saying where. The live web view (``--serve``) goes on. Each says
+    so on stderr as well as in the window.
     """
 
-    def __init__(self, writer, sources, path) -> None:
+    def __init__(self, writer, sources, path, channels=None) -> None:
         self.writer = writer
         self.sources = sources
         self.path = path
+        self.channels = channels
         self.marks = 0
         self.paused = False
         self.t0 = time.monotonic()
@@ -283,9 +300,13 @@ class RecordingKeys:
             return "not recording (--no-record)"
         if self.paused:
             done = [s.resume_recording() for s in self.sources]
+            if self.channels is not None:     # last, so that the channels' hole ends at the sources' event
+                self.channels.resume()
             self.paused = False
             text = "recording resumed"
         else:
+            if self.channels is not None:     # first, so that the channels' hole starts at the sources' event
+                self.channels.pause()
             done = [s.pause_recording() for s in self.sources]
             self.paused = True
             text = "recording paused (r resumes)"
