@@ -109,3 +109,33 @@ def test_wrong_protocol_live_suggests_the_one_the_bytes_look_like():
     assert event is not None
     assert "the bytes look like xsens" in event.text, event.text
     assert "give protocol xsens" in src.status.last_error[:60]          # what the HUD shows of it
+
+
+def test_live_auto_detection_keeps_every_byte_and_opens_once(tmp_path):
+    """`imurig live` detects as record does: the recording of an offscreen live run holds every byte sent from the
+    first, in one open, and every frame decodes (it used to detect, close, and reopen the port: a hole at the
+    start, and a frame cut at the reopen)."""
+    link = tmp_path / "ttyIMU"
+    feeder = PtyFeeder(broad_chunks(300), link=link, settle_s=0.0)     # starts when the port is opened
+    feeder.start()
+    out = tmp_path / "live.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "imurig.cli", "live", "--port", str(link), "-o", str(out),
+                             "--screenshot", str(tmp_path / "live.png"), "--duration", "2.5"], cwd=ROOT,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        feeder.close()
+    assert proc.returncode == 0, stderr
+    rec = read_recording(out)
+    raw = b"".join(d for _, d in rec.raw[str(link).strip("/")])
+    assert len(raw) > 20000 and feeder.written_bytes().startswith(raw)
+    kinds = [e["event"] for _, e in rec.events]
+    assert kinds.count("open") == 1 and "gap" not in kinds and "detected" in kinds, kinds
+    dec = XsensDecoder()
+    expected = dec.feed(raw, 0.0) + dec.flush()
+    assert dec.stats.checksum_errors == 0 and dec.stats.gaps == 0
+    assert [s["counter"] for _, s in rec.samples["ttyIMU"]] == [s.counter for s in expected]
+    assert stderr.count("valid xsens frames at 115200 baud") == 1, stderr

@@ -304,25 +304,6 @@ def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[di
     return ports, rig
 
 
-def port_settings(ports: list[str], baud: int | None, protocol: str, command: str) -> tuple[list, list]:
-    """``[(port, baud, protocol)]`` for each port, detecting the baud (and protocol) where ``baud`` is None, and the
-    detections made (``drivers.serial_source.BaudDetection``); each detection's note goes to stderr."""
-    from imurig.drivers.serial_source import detect_baud
-
-    settings, detections = [], []
-    for port in ports:
-        if baud is None:
-            found = detect_baud(port, None if protocol == "auto" else protocol)
-            if found.baud is None:          # (the note once, in the error)
-                raise InputError(f"{found.note}; give --baud and --protocol if you know them")
-            print(f"imurig {command}: {found.note}", file=sys.stderr)
-            settings.append((port, found.baud, found.protocol))
-            detections.append(found)
-        else:
-            settings.append((port, baud, protocol))
-    return settings, detections
-
-
 def recording_metadata(settings: list, host_info: bool = True, **extra: str) -> dict[str, str]:
     """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
     the ports with their baud and protocol (comma-separated, in order); ``host_info=False`` leaves out the host

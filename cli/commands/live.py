@@ -80,7 +80,7 @@ def _run(args, stops: StopSignals) -> int:
     from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
-    from imurig.cli.commands._common import (check_output, port_settings, recording_metadata, require_display,
+    from imurig.cli.commands._common import (check_output, recording_metadata, require_display,
                                              sensor_ports_and_rig)
     from imurig.cli.commands.replay import SCREENSHOT_SUFFIXES, parse_size, stream_params
 
@@ -101,10 +101,33 @@ def _run(args, stops: StopSignals) -> int:
     if baud is not None and protocol == "auto":
         raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
     params = stream_params(args, offline=False)
-    found, _ = port_settings(list(ports.values()), baud, protocol, "live")
-    settings = dict(zip(ports, found))               # sensor id -> (port, baud, protocol)
+    from imurig.viz.run import FramePacer
 
-    server = _start_server(args.serve) if args.serve is not None else None
+    pacer = FramePacer()
+    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
+    sources = {sensor: SerialSource(port, baud, protocol, sensor_id=sensor, tap=pacer.notify, read_loop=read_loop)
+               for sensor, port in ports.items()}
+    try:
+        # Detection before the file exists (its metadata names baud and protocol), as record does: each source
+        # keeps the port it detected open and the bytes it read, which it records and decodes first on start.
+        for src in sources.values():
+            src.detect(report=lambda text: print(f"imurig live: {text}", file=sys.stderr))
+            if src.detection is not None:
+                print(f"imurig live: {src.detection.note}", file=sys.stderr)
+    except BaseException:
+        for src in sources.values():
+            src.stop()                          # the ports detection left open
+        read_loop.close()
+        raise
+    settings = {sensor: (src.port, src.baud, src.protocol) for sensor, src in sources.items()}
+
+    try:
+        server = _start_server(args.serve) if args.serve is not None else None
+    except BaseException:
+        for src in sources.values():
+            src.stop()
+        read_loop.close()
+        raise
     stops.defer()                    # from here a signal only stops the loops, which then close the file
     writer = None
     if out is not None:
@@ -117,21 +140,26 @@ def _run(args, stops: StopSignals) -> int:
         except InputError:
             if server is not None:
                 server.close()
+            for src in sources.values():
+                src.stop()
+            read_loop.close()
             raise
+        for src in sources.values():
+            src.set_recorder(writer)
+            found = src.detection
+            if found is not None:
+                writer.write_event("detected", port=found.port, text=found.note, baud=found.baud,
+                                   protocol=found.protocol,
+                                   frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.cli.commands.replay import view_options
-    from imurig.viz.run import FramePacer, bind_live_keys, run_window
+    from imurig.viz.run import bind_live_keys, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView
 
     offscreen = bool(args.screenshot)
     title = "imurig live" + (f" {rig.name}" if rig is not None and rig.name else "")   # the HUD names the ports
     options = view_options(args, offscreen=False, title=title)
-    pacer = FramePacer()
-    read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
-    sources = {sensor: SerialSource(port, port_baud, port_protocol, sensor_id=sensor, recorder=writer,
-                                    tap=pacer.notify, read_loop=read_loop)
-               for sensor, (port, port_baud, port_protocol) in settings.items()}
     if rig is None:
         rig = default_rig(next(iter(sources))) if len(sources) == 1 else pointers_rig(list(sources))
     elif len(rig.sensors) == 1:
