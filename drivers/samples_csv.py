@@ -15,6 +15,17 @@ ACCEL_COLUMNS = ("ax", "ay", "az")
 MAG_COLUMNS = ("mx", "my", "mz")
 
 
+
+def data_rows(path, reader, n_fields: int):
+    """``(line number, row)`` of each row of a ``csv.reader`` after its header, blank rows skipped; a row with
+    other than ``n_fields`` fields (the header's) is an :class:`InputError` naming ``path`` and the line."""
+    for row in reader:
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != n_fields:
+            raise InputError(f"{path}:{reader.line_num}: {len(row)} fields, the header has {n_fields}")
+        yield reader.line_num, row
+
 def write_samples_csv(out: IO[str], samples: Iterable[Sample]) -> int:
     """Write the gyro-bearing samples, one row each; accel/mag columns appear when any sample has them.
 
@@ -136,12 +147,7 @@ def _read(path: Path, reader) -> SampleBlock:
     index = [header.index(c) for c in wanted]
     required = 4
     rows: list[list[float]] = []
-    for row in reader:
-        if not row or all(not c.strip() for c in row):
-            continue
-        line = reader.line_num
-        if len(row) != len(header):
-            raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+    for line, row in data_rows(path, reader, len(header)):
         values = []
         for k, i in enumerate(index):
             cell = row[i].strip()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imurig.drivers.samples_csv import check_seconds
+from imurig.drivers.samples_csv import check_seconds, data_rows
 from imurig.errors import InputError
 
 UNIT_SCALE_TO_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
@@ -147,12 +147,7 @@ def read_marker_csv(path: str | Path, unit: str | None = None) -> MarkerData:
         except StopIteration:
             raise InputError(f"{path}: empty file; expected a header t,<name>_x,<name>_y,<name>_z,...") from None
         rows = []
-        for row in reader:
-            if not row or all(not c.strip() for c in row):
-                continue
-            line_no = reader.line_num
-            if len(row) != len(header):
-                raise InputError(f"{path}:{line_no}: {len(row)} fields, the header has {len(header)}")
+        for line_no, row in data_rows(path, reader, len(header)):
             values = []
             for name, cell in zip(header, row):
                 try:

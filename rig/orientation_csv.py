@@ -8,6 +8,7 @@ from typing import IO
 
 import numpy as np
 
+from imurig.drivers.samples_csv import check_seconds, data_rows
 from imurig.errors import InputError
 
 COLUMNS = ("t", "qw", "qx", "qy", "qz")
@@ -34,8 +35,6 @@ def read_orientation_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     times that do not increase (unsorted, repeated or reversed: an orientation series is scored by time, so a
     jump back would pair the wrong rows), and times that are not seconds (see
     :func:`imurig.drivers.samples_csv.check_seconds`)."""
-    from imurig.drivers.samples_csv import check_seconds
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such orientation file")
@@ -66,12 +65,7 @@ def _read(path: Path, reader) -> tuple[np.ndarray, np.ndarray]:
     t: list[float] = []
     q: list[list[float]] = []
     last_t, last_line = -np.inf, 0
-    for row in reader:
-        if not row or all(not c.strip() for c in row):
-            continue
-        line = reader.line_num
-        if len(row) != len(header):
-            raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+    for line, row in data_rows(path, reader, len(header)):
         cells = [row[i].strip() for i in idx]
         if not cells[0]:
             raise InputError(f"{path}:{line}: column t is empty; every row needs its time in s")

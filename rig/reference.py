@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig.drivers.samples_csv import check_seconds, data_rows
 from imurig.errors import InputError
 from imurig.rig import quat
 
@@ -143,8 +144,6 @@ def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.n
     that is not a number, a header without rows, times that do not increase, and times that are not seconds."""
     import csv
 
-    from imurig.drivers.samples_csv import check_seconds
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such reference file")
@@ -158,12 +157,7 @@ def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.n
             it = header.index("t")
             rows: list[list[float]] = []
             last_t, last_line = -np.inf, 0
-            for row in reader:
-                if not row or all(not c.strip() for c in row):
-                    continue
-                line = reader.line_num
-                if len(row) != len(header):
-                    raise InputError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+            for line, row in data_rows(path, reader, len(header)):
                 values = []
                 for name, cell in zip(header, row):
                     cell = cell.strip()
