@@ -406,7 +406,9 @@ class SerialSource:
         self._stop_keeping()
         ser, reads = self._kept
         self._kept = (None, [])
-        self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None)
+        # reopened after other rates were tried: what the port holds now came in at another rate (garbage)
+        self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None,
+                   flush_input=bool(reads) and ser is None)
         for rx_time_s, data in reads:
             self._handle(data, rx_time_s)
         if reads and ser is None:      # read at the rate found, then other rates were tried: a hole follows
@@ -476,6 +478,9 @@ class SerialSource:
                                  f"try baud auto, or give the protocol", param="baud")
             self.protocol = found
         self._kept = (ser, reads)
+        #: host time (s) the detection's kept bytes begin at: its event is stamped there, so that it stays before
+        #: the open event (stamped at the first kept read) in log time, as it is in the file
+        self.detected_at_s = reads[0][0] if reads else time.monotonic()
         if ser is not None:
             self._keep_reading()
 
@@ -628,9 +633,11 @@ class SerialSource:
             except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
                 self._recorder_raised(exc)
 
-    def _open(self, path: str, ser=None, t_open_s: float | None = None) -> None:
+    def _open(self, path: str, ser=None, t_open_s: float | None = None, flush_input: bool = False) -> None:
         if ser is None:
             ser = _open_serial(path, self.baud, self.exclusive, self.read_timeout_s)
+            if flush_input:
+                ser.reset_input_buffer()
         now = time.monotonic() if t_open_s is None else t_open_s
         identity = port_info(path)
         if identity is not None:

@@ -80,7 +80,8 @@ def _run(args, stops: StopSignals) -> int:
     from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
-    from imurig.cli.commands._common import (check_output, recording_metadata, require_display,
+    from imurig.cli.commands._common import (check_output, close_sources, detect_sources, record_detections,
+                                             recording_metadata, require_display,
                                              sensor_ports_and_rig)
     from imurig.cli.commands.replay import SCREENSHOT_SUFFIXES, parse_size, stream_params
 
@@ -107,26 +108,13 @@ def _run(args, stops: StopSignals) -> int:
     read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
     sources = {sensor: SerialSource(port, baud, protocol, sensor_id=sensor, tap=pacer.notify, read_loop=read_loop)
                for sensor, port in ports.items()}
-    try:
-        # Detection before the file exists (its metadata names baud and protocol), as record does: each source
-        # keeps the port it detected open and the bytes it read, which it records and decodes first on start.
-        for src in sources.values():
-            src.detect(report=lambda text: print(f"imurig live: {text}", file=sys.stderr))
-            if src.detection is not None:
-                print(f"imurig live: {src.detection.note}", file=sys.stderr)
-    except BaseException:
-        for src in sources.values():
-            src.stop()                          # the ports detection left open
-        read_loop.close()
-        raise
+    detect_sources(sources, read_loop, "live")
     settings = {sensor: (src.port, src.baud, src.protocol) for sensor, src in sources.items()}
 
     try:
         server = _start_server(args.serve) if args.serve is not None else None
     except BaseException:
-        for src in sources.values():
-            src.stop()
-        read_loop.close()
+        close_sources(sources, read_loop)
         raise
     stops.defer()                    # from here a signal only stops the loops, which then close the file
     writer = None
@@ -140,17 +128,9 @@ def _run(args, stops: StopSignals) -> int:
         except InputError:
             if server is not None:
                 server.close()
-            for src in sources.values():
-                src.stop()
-            read_loop.close()
+            close_sources(sources, read_loop)
             raise
-        for src in sources.values():
-            src.set_recorder(writer)
-            found = src.detection
-            if found is not None:
-                writer.write_event("detected", port=found.port, text=found.note, baud=found.baud,
-                                   protocol=found.protocol,
-                                   frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
+        record_detections(writer, sources)
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.cli.commands.replay import view_options
     from imurig.viz.run import bind_live_keys, run_window

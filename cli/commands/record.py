@@ -10,7 +10,8 @@ from imurig.drivers.recording import RecordingWriter
 from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.cli.commands._channels import rig_metadata
-from imurig.cli.commands._common import check_output, parse_baud, recording_metadata, sensor_ports_and_rig
+from imurig.cli.commands._common import (check_output, close_sources, detect_sources, parse_baud, record_detections,
+                                         recording_metadata, sensor_ports_and_rig)
 from imurig.cli.commands.replay import stream_params
 from imurig.rig.channels import RigChannels, StreamRecorder
 from imurig.rig.model import default_rig, pointers_rig
@@ -94,18 +95,7 @@ def _record(args, stops: StopSignals) -> int:
     by_sensor = {sensor: SerialSource(port, baud, args.protocol, sensor_id=sensor, reconnect=not args.no_reconnect,
                                       configure=args.configure, read_loop=read_loop)
                  for sensor, port in ports.items()}
-    try:
-        # Detection before the file exists (its metadata names baud and protocol): each source keeps the port it
-        # detected on open, and the bytes it read, which it records and decodes first when it starts.
-        for src in by_sensor.values():
-            src.detect(report=lambda text: print(f"imurig record: {text}", file=sys.stderr))
-            if src.detection is not None:
-                print(f"imurig record: {src.detection.note}", file=sys.stderr)
-    except BaseException:
-        for src in by_sensor.values():
-            src.stop()                          # the ports detection left open
-        read_loop.close()
-        raise
+    detect_sources(by_sensor, read_loop, "record")
     found = [(src.port, src.baud, src.protocol) for src in by_sensor.values()]
     metadata = recording_metadata(found, sensors=",".join(by_sensor), host_info=not args.no_host_info,
                                   **rig_metadata(args.rig))
@@ -113,18 +103,10 @@ def _record(args, stops: StopSignals) -> int:
     try:
         writer = RecordingWriter(out, metadata=metadata)
     except OSError as exc:
-        for src in by_sensor.values():
-            src.stop()
-        read_loop.close()
+        close_sources(by_sensor, read_loop)
         raise InputError(f"{out}: cannot write the recording ({exc.strerror})") from exc
     recorder = writer
-    for src in by_sensor.values():
-        src.set_recorder(recorder)
-        found = src.detection
-        if found is not None:
-            recorder.write_event("detected", port=found.port, text=found.note, baud=found.baud,
-                                 protocol=found.protocol,
-                                 frames_by_baud={str(b): n for b, n in found.frames_by_baud.items()})
+    record_detections(recorder, by_sensor)
     sources: list[SerialSource] = []
     stopped_by = "duration"
     status = 0
