@@ -20,9 +20,12 @@ the subclasses themselves (their ``name``); :data:`ESTIMATORS` lists the names u
     quaternion is ``q_ENU_sensor`` (its default NWU would need a +90° turn about z). Its float32 state is cast to
     float64. ``q0`` is not used.
 
-Which samples are kept is decided once, by :func:`valid_rows`, for both forms: a finite time later than every
-earlier kept one, a finite gyro, and (for the filters) a finite accelerometer. Bias is subtracted by the caller's
-pipeline (``bias_rad_s`` here: one (3,) value or one row per sample).
+Which samples are kept is decided once, by :func:`valid_rows`, for both forms: a finite time not earlier than any
+earlier kept one, a finite gyro within :data:`imurig.rig.integrate.MAX_RATE_RAD_S`, and (for the filters) a finite
+accelerometer. A time equal to the previous one (a clock coarser than the rate, a resend) is kept: the gyro
+estimator integrates nothing over the zero step and gives the row its neighbour's orientation; the filters, which
+take no times, update on it as on any sample. Bias is subtracted by the caller's pipeline (``bias_rad_s`` here: one
+(3,) value or one row per sample).
 """
 from __future__ import annotations
 
@@ -57,19 +60,26 @@ class FusionParams:
     rejection_timeout_s: float = 5.0
 
 
-def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
-               last_t_s: float = -math.inf) -> np.ndarray:
-    """(N,) bool: the rows an estimator keeps. Time finite and later than every earlier kept row (and than
-    ``last_t_s``, the newest time kept before these rows), gyro finite and within
+def usable_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: the rows that are measurements at all, whatever their order: time finite, gyro finite and within
     :data:`imurig.rig.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
-    finite when given."""
-    t = np.asarray(t_s, dtype=np.float64)
-    ok = np.isfinite(t) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
+    finite when given. A row that is not is an invalid sample: dropped, and a gap before the next kept one."""
+    ok = np.isfinite(np.asarray(t_s, dtype=np.float64)) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
     if accel_m_s2 is not None:
         ok &= np.isfinite(accel_m_s2).all(axis=1)
+    return ok
+
+
+def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None,
+               last_t_s: float = -math.inf, usable: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: the rows an estimator keeps: :func:`usable_rows` (or ``usable``, when the caller has it) whose time
+    is not earlier than any earlier kept row's (nor than ``last_t_s``, the newest time kept before these rows). A
+    time equal to the newest kept one is kept: two samples given one time are both data, never late."""
+    t = np.asarray(t_s, dtype=np.float64)
+    ok = usable_rows(t, gyro_rad_s, accel_m_s2) if usable is None else usable.copy()
     if len(t):
         prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t, -math.inf)]))
-        ok &= t > prior[:-1]
+        ok &= t >= prior[:-1]
     return ok
 
 
@@ -173,12 +183,14 @@ class GyroEstimator(Estimator):
         self._q = self.q0.copy()
         self._started = False
         self._first: tuple | None = None      # the session's first row while the method is still undecided
+        self._last_t = math.nan               # deltaq: the newest row's time (a row at it is a zero step)
 
     def describe(self) -> str:
         return f"gyro {self.method or DEFAULT_STREAMING_METHOD}"
 
     def new_segment(self) -> None:
         """The device clock restarted (a reconnect): the next row starts a new segment, orientation held."""
+        self._last_t = math.nan
         if self._integrator is not None:
             self._integrator.new_segment()
 
@@ -197,6 +209,7 @@ class GyroEstimator(Estimator):
                 first, self._first = self._first, None
                 if self.method == "deltaq":
                     self._started = True      # the held first row was shown at q0
+                    self._last_t = float(first[0][-1])
                 else:
                     t0, w0, g0 = first
                     gap = None
@@ -208,22 +221,28 @@ class GyroEstimator(Estimator):
                     return self._integrator.update_block(np.concatenate([t0, t_s]),
                                                          np.vstack([w0, gyro_rad_s]), gap)[1:]
         if self.method == "deltaq":
-            return self._compose(delta_q_wxyz, n)
+            return self._compose(delta_q_wxyz, n, t_s)
         if self._integrator is None:
             self._integrator = StreamingIntegrator(self.method, q0=self.q0, nominal_dt_s=1.0 / self.rate_hz)
         return self._integrator.update_block(t_s, gyro_rad_s, gap_before)
 
-    def _compose(self, dq, n: int) -> np.ndarray:
+    def _compose(self, dq, n: int, t_s=None) -> np.ndarray:
         """Device increments: ``q_k = q_{k-1} ⊗ Δq_k``, the first row ever at ``q0`` (its increment predates it).
         A row without an increment (a later read that lacks DeltaQ) is a gap: the orientation is held there and the
-        next increment composes onto it, as the batch ``deltaq`` method does with the rows it drops."""
+        next increment composes onto it, as the batch ``deltaq`` method does with the rows it drops. A row at the
+        previous row's time (a zero step: a resend) composes nothing, as in the batch."""
         if dq is None and not self._started:
             raise InputError("method 'deltaq' needs device increments on the samples (Xsens DeltaQ)",
                              param="method")
         steps = np.tile(quat.IDENTITY, (n + 1, 1))
         if dq is not None and n:
             ok = np.isfinite(dq).all(axis=1)
+            if t_s is not None:
+                t = np.asarray(t_s, dtype=np.float64)
+                ok &= t != np.concatenate([[self._last_t], t[:-1]])
             steps[1:][ok] = quat.normalize(dq[ok])
+        if t_s is not None and n:
+            self._last_t = float(t_s[-1])
         if not self._started and n:
             steps[1] = quat.IDENTITY          # the first sample's orientation is q0
             self._started = True
@@ -358,7 +377,8 @@ def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
     """Orientation (N, 4) at every sample of ``block`` by estimator ``name``: its batch form (module docstring).
 
     ``bias_rad_s`` (3,) or (N, 3) is subtracted from the gyro first (all estimators). ``method`` picks the gyro
-    integration method. Rows of dropped samples (non-finite, repeated or out-of-order time) are NaN.
+    integration method. Rows of dropped samples (invalid, or out-of-order time) are NaN; a row whose time equals
+    the previous one's is kept (see :func:`valid_rows`).
     """
     return estimator_class(name).batch(block, q0=q0, bias_rad_s=bias_rad_s, method=method, rate_hz=rate_hz,
                                        fusion=fusion)
@@ -371,4 +391,4 @@ def new_estimator(name: str, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, 
 
 
 __all__ = ["ALL_ESTIMATORS", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
-           "estimator_class", "new_estimator", "valid_rows", "RATE_METHODS"]
+           "estimator_class", "new_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]

@@ -32,12 +32,14 @@ coning). Orientations at the first and second increment of each triple use the o
 (``θ + 1/12·θ_prev×θ``) and two-sample (``θ1 + θ2 + 2/3·θ1×θ2``) corrections from the triple's start; only the
 triple ends are chained, so their lower order does not accumulate.
 
-Time and gaps: the input times must increase; a sample whose time is not later than every earlier one (repeated or
-out of order) is dropped and counted. One with a non-finite time or rate, or a rate beyond ``MAX_RATE_RAD_S`` (no
-sensor measures one: a corrupt value), is dropped, counted with its time, and the step over it is a gap. A step
-longer than ``GAP_FACTOR`` × the nominal step (the median, unless given), or onto a sample flagged ``gap_before``,
-is a gap: the step across it uses the hold rule ``φ = ω_k·Δt`` (increments: the device's own increment), no stencil
-reaches across it, and it is listed in the report.
+Time and gaps: the input times must not decrease; a sample earlier than one before it (out of order) is dropped
+and counted. A sample whose time equals the newest kept one (a device clock coarser than its rate, a resend) is
+kept: the zero step integrates nothing (no increment is composed, no stencil uses it), and its row gets the
+orientation of the earlier sample at that time. One with a non-finite time or rate, or a rate beyond
+``MAX_RATE_RAD_S`` (no sensor measures one: a corrupt value), is dropped, counted with its time, and the step over
+it is a gap. A step longer than ``GAP_FACTOR`` × the nominal step (the median, unless given), or onto a sample
+flagged ``gap_before``, is a gap: the step across it uses the hold rule ``φ = ω_k·Δt`` (increments: the device's
+own increment), no stencil reaches across it, and it is listed in the report.
 
 The batch path runs a compiled (numba, ``cache=True``) loop when numba imports and a vectorised numpy path
 otherwise (or with ``IMURIG_NO_NUMBA=1``); :class:`StreamingIntegrator` runs the same per-step kernel one sample
@@ -102,9 +104,10 @@ class IntegrationReport:
 
     ``kept_indices``: input rows used, in order (the output rows correspond to these). ``gap_indices``: output
     row index of the sample *after* each gap; ``gap_durations_s`` the length of those steps. ``dropped_*``:
-    input rows left out (time not increasing; non-finite time, rate or increment, or a rate beyond
+    input rows left out (time earlier than an earlier row's; non-finite time, rate or increment, or a rate beyond
     :data:`MAX_RATE_RAD_S`); ``invalid_times_s`` the times of the first :data:`REPORT_TIMES` invalid rows (NaN
-    where the time itself is not finite).
+    where the time itself is not finite). ``repeated_times``: rows kept whose time equals the previous kept row's
+    (they have its orientation).
     """
 
     nominal_dt_s: float = float("nan")
@@ -113,6 +116,7 @@ class IntegrationReport:
     dropped_out_of_order: int = 0
     dropped_invalid: int = 0
     invalid_times_s: list[float] = field(default_factory=list)
+    repeated_times: int = 0
     bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     method: str = DEFAULT_RATE_METHOD
     kept_indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -120,19 +124,26 @@ class IntegrationReport:
 
     def invalid_summary(self) -> str:
         """One phrase on the invalid samples dropped (empty when none): how many and when."""
-        if not self.dropped_invalid:
-            return ""
-        times = ", ".join(f"{t:.4f} s" for t in self.invalid_times_s)
-        more = ", ..." if self.dropped_invalid > len(self.invalid_times_s) else ""
-        return (f"{self.dropped_invalid} invalid sample(s) dropped (a rate not finite or beyond "
-                f"{MAX_RATE_RAD_S:g} rad/s, or no time), at {times}{more}; each is a gap, not integrated across")
+        return invalid_summary(self.dropped_invalid, self.invalid_times_s)
 
     def summary(self) -> str:
         longest = f" (longest {max(self.gap_durations_s):.3g} s)" if self.gap_durations_s else ""
         return (f"method {self.method}, nominal step {self.nominal_dt_s * 1e3:.3f} ms, "
                 f"{len(self.gap_indices)} gaps{longest}, "
-                f"{self.dropped_out_of_order} out-of-order/repeated and {self.dropped_invalid} invalid samples "
-                f"dropped, bias [{', '.join(f'{b:.3g}' for b in self.bias_rad_s)}] rad/s")
+                f"{self.dropped_out_of_order} out-of-order and {self.dropped_invalid} invalid samples "
+                f"dropped, {self.repeated_times} repeated times kept, "
+                f"bias [{', '.join(f'{b:.3g}' for b in self.bias_rad_s)}] rad/s")
+
+
+def invalid_summary(count: int, times_s) -> str:
+    """One phrase on ``count`` invalid samples dropped, the first of them at ``times_s`` (s); empty when none. The
+    batch report and the live stream say it alike."""
+    if not count:
+        return ""
+    times = ", ".join(f"{t:.4f} s" for t in times_s)
+    more = ", ..." if count > len(times_s) else ""
+    return (f"{count} invalid sample(s) dropped (a rate not finite or beyond {MAX_RATE_RAD_S:g} rad/s, or no "
+            f"time), at {times}{more}; each is a gap, not integrated across")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -305,7 +316,8 @@ _S_Q, _S_Q_START, _S_T, _S_W, _S_PHI = 0, 4, 8, 12, 24
 _S_N, _S_LAST_T, _S_NOMINAL, _S_FIXED, _S_WARM_N, _S_WARM = 27, 28, 29, 30, 31, 32
 _S_STEPS, _S_GAPS, _S_DROPPED, _S_MODE, _S_BIAS = 40, 41, 42, 43, 44
 _S_PENDING_GAP = 47   # 1.0 after an invalid sample was dropped: the next step is a gap
-_S_SIZE = 48
+_S_REPEATED = 48      # samples taken whose time equals the newest one's (a zero step: nothing integrated)
+_S_SIZE = 49
 
 
 def _stream_update(st, t, gx, gy, gz, gap_before):
@@ -320,6 +332,13 @@ def _stream_update(st, t, gx, gy, gz, gap_before):
             and abs(gz) <= MAX_RATE_RAD_S):
         st[_S_DROPPED] += 1.0
         st[_S_PENDING_GAP] = 1.0
+        return
+    if t == st[_S_LAST_T]:
+        # a zero step integrates nothing: the sample shows the orientation of the one before at its time; a gap
+        # flagged on it belongs to the next step (as the batch carries it)
+        st[_S_REPEATED] += 1.0
+        if gap_before:
+            st[_S_PENDING_GAP] = 1.0
         return
     if not (t > st[_S_LAST_T]):
         st[_S_DROPPED] += 1.0
@@ -453,7 +472,9 @@ def warm_up() -> None:
 # Batch preparation shared by all methods.
 
 def _prepare(t_s, columns, gap_before, nominal_dt_s, report, max_abs=np.inf):
-    """Drop invalid and non-increasing rows; find gaps. Returns (t, kept columns, gap (M-1,) bool). A value beyond
+    """Drop invalid and non-increasing rows; find gaps. Returns (t, kept columns, gap (M-1,) bool, tied): the rows
+    with increasing times, and ``tied`` (N,) bool (or None) the valid rows whose time equals the newest kept one
+    (left out of the integration, given their neighbour's orientation by :func:`_with_ties`). A value beyond
     ``max_abs`` is invalid, and a dropped invalid row is a gap before the next kept one."""
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     dt = np.diff(t)
@@ -462,7 +483,7 @@ def _prepare(t_s, columns, gap_before, nominal_dt_s, report, max_abs=np.inf):
             and all(bool((np.abs(c) <= max_abs).all()) for c in columns)):
         # fast path: every row valid and increasing, nothing to copy
         report.kept_indices = np.arange(len(t))
-        return _find_gaps(t, dt, list(columns), gap_before, nominal_dt_s, report, None)
+        return (*_find_gaps(t, dt, list(columns), gap_before, nominal_dt_s, report, None), None)
     valid = np.isfinite(t)
     for c in columns:
         valid &= (np.abs(c) <= max_abs).all(axis=1)
@@ -471,14 +492,32 @@ def _prepare(t_s, columns, gap_before, nominal_dt_s, report, max_abs=np.inf):
     if report.dropped_invalid:
         gap_before = ~valid if gap_before is None else (np.asarray(gap_before, dtype=bool).reshape(-1) | ~valid)
     keep = valid.copy()
+    tied = np.zeros(len(t), dtype=bool)
     if len(t) > 1:
         prior = np.maximum.accumulate(np.where(valid, t, -np.inf))
         keep[1:] &= t[1:] > prior[:-1]
-    report.dropped_out_of_order = int((valid & ~keep).sum())
+        tied[1:] = valid[1:] & (t[1:] == prior[:-1])
+    report.dropped_out_of_order = int((valid & ~keep & ~tied).sum())
+    report.repeated_times = int(tied.sum())
     report.kept_indices = np.flatnonzero(keep)
     t = t[keep]
     kept = [c[keep] for c in columns]
-    return _find_gaps(t, np.diff(t), kept, gap_before, nominal_dt_s, report, keep)
+    return (*_find_gaps(t, np.diff(t), kept, gap_before, nominal_dt_s, report, keep),
+            tied if report.repeated_times else None)
+
+
+def _with_ties(q, report, tied):
+    """The orientations ``q`` of the increasing rows with a row added for each tied row (``tied`` from
+    :func:`_prepare`), the orientation of the kept row before it (same time: a zero step); ``report``'s
+    ``kept_indices`` and ``gap_indices`` then count those rows too."""
+    if tied is None:
+        return q
+    strict = report.kept_indices
+    rows = np.sort(np.concatenate([strict, np.flatnonzero(tied)]))
+    src = np.searchsorted(strict, rows, side="right") - 1      # each row's increasing row (itself, or the one before)
+    report.gap_indices = np.searchsorted(src, report.gap_indices).tolist()
+    report.kept_indices = rows
+    return q[src]
 
 
 def _find_gaps(t, dt, kept, gap_before, nominal_dt_s, report, keep):
@@ -502,10 +541,13 @@ def _find_gaps(t, dt, kept, gap_before, nominal_dt_s, report, keep):
 
 
 def nominal_step_s(dt_s: np.ndarray) -> float:
-    """The nominal step (s): the median step, over at most ``NOMINAL_SAMPLE`` evenly strided steps (enough for a
-    gap threshold, and it keeps 1e7 samples fast)."""
+    """The nominal step (s): the median positive step (a zero step, between samples given one time, is no sample
+    interval), over at most ``NOMINAL_SAMPLE`` evenly strided steps (enough for a gap threshold, and it keeps 1e7
+    samples fast); NaN without a positive step."""
     stride = max(1, len(dt_s) // NOMINAL_SAMPLE)
-    return float(np.median(dt_s[::stride]))
+    steps = dt_s[::stride]
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if len(steps) else math.nan
 
 
 def _segments(gap: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -723,7 +765,7 @@ def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray | None, *, method: str | N
             bias = np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
             w = w - bias
             report.bias_rad_s = tuple(float(b) for b in bias)
-        t, (w,), gap = _prepare(t_s, [w], gap_before, nominal_dt_s, report, MAX_RATE_RAD_S)
+        t, (w,), gap, tied = _prepare(t_s, [w], gap_before, nominal_dt_s, report, MAX_RATE_RAD_S)
         if len(t) == 0:
             return np.empty((0, 4)), report
         starts, ends = _segments(gap, len(t))
@@ -732,20 +774,20 @@ def integrate(t_s: np.ndarray, gyro_rad_s: np.ndarray | None, *, method: str | N
             out = np.empty((len(t), 4))
             _rates_loop(t, np.ascontiguousarray(w), gap, starts, ends, mode, q0, out)
             report.compiled = True
-            return out, report
-        return _rates_numpy(t, w, gap, starts, ends, mode, q0), report
+            return _with_ties(out, report, tied), report
+        return _with_ties(_rates_numpy(t, w, gap, starts, ends, mode, q0), report, tied), report
     if method == "deltaq":
         if delta_q_wxyz is None:
             raise ValueError("method 'deltaq' needs delta_q_wxyz (N, 4)")
         dq = np.asarray(delta_q_wxyz, dtype=np.float64).reshape(-1, 4)
-        t, (dq,), _ = _prepare(t_s, [dq], gap_before, nominal_dt_s, report)
+        t, (dq,), _, tied = _prepare(t_s, [dq], gap_before, nominal_dt_s, report)
         report.compiled = bool(use_numba and _HAVE_NUMBA)
-        return _compose_dq(q0, quat.normalize(dq) if len(dq) else dq, use_numba), report
+        return _with_ties(_compose_dq(q0, quat.normalize(dq) if len(dq) else dq, use_numba), report, tied), report
     if delta_theta_rad is None:
         raise ValueError("method 'deltatheta' needs delta_theta_rad (N, 3)")
     th = np.asarray(delta_theta_rad, dtype=np.float64).reshape(-1, 3)
-    t, (th,), gap = _prepare(t_s, [th], gap_before, nominal_dt_s, report)
-    return _integrate_deltatheta(q0, th, gap), report
+    t, (th,), gap, tied = _prepare(t_s, [th], gap_before, nominal_dt_s, report)
+    return _with_ties(_integrate_deltatheta(q0, th, gap), report, tied), report
 
 
 def integrate_zoh(t_s: np.ndarray, gyro_rad_s: np.ndarray, q0: np.ndarray = quat.IDENTITY,
@@ -788,7 +830,9 @@ class StreamingIntegrator:
     (4,) view owned by the integrator (overwritten by the next update; copy it to keep it). The first sample
     returns ``q0``. The hot path is one call of the compiled kernel's entry point (no per-call type dispatch) on a
     preallocated state vector: no array is created.
-    Repeated/out-of-order or non-finite samples are dropped (``dropped``), returning the current orientation.
+    Out-of-order, non-finite or impossible (beyond :data:`MAX_RATE_RAD_S`) samples are dropped (``dropped``;
+    after an invalid one the next step is a gap), returning the current orientation; a sample at the newest
+    sample's time is a zero step (``repeated``): it integrates nothing and returns the current orientation too.
     Without ``nominal_dt_s`` the nominal step is the median of the first :data:`NOMINAL_WARMUP_STEPS` steps
     (the smallest step seen until then). ``gap_before=True`` marks a counter jump.
     """
@@ -836,6 +880,11 @@ class StreamingIntegrator:
     @property
     def dropped(self) -> int:
         return int(self._st[_S_DROPPED])
+
+    @property
+    def repeated(self) -> int:
+        """Samples taken at the newest sample's time: a zero step, nothing integrated (not dropped)."""
+        return int(self._st[_S_REPEATED])
 
     def update(self, t_s: float, gyro_rad_s, gap_before: bool = False) -> np.ndarray:
         """Take one sample (``gyro_rad_s``: any 3-sequence, a numpy row or a tuple); return ``q_ref_body`` at

@@ -47,8 +47,8 @@ from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_
 from imurig.errors import InputError
 from imurig.rig import quat
 from imurig.rig.bias import BiasSpec, OnlineBias
-from imurig.rig.estimators import Estimator, FusionParams, estimator_class, valid_rows
-from imurig.rig.integrate import NOMINAL_WARMUP_STEPS, nominal_step_s, warm_up
+from imurig.rig.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
+from imurig.rig.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
 from imurig.rig.model import Rig
 
 #: longest wait (s, on the time line) for a sensor's samples before the lead's are posed with its newest orientation
@@ -102,7 +102,8 @@ class SensorRows:
 @dataclass(frozen=True)
 class SensorStatus:
     """One sensor's health as the HUD and the command line print it: the pipeline's part (estimator, bias, rate,
-    samples, gaps, dropped, newest error) and its source's (port, connection, checksum errors, ...)."""
+    samples, gaps, dropped, newest error, and ``invalid``: how many of the dropped were invalid samples) and its
+    source's (port, connection, checksum errors, ...)."""
 
     sensor_id: str
     estimator: str
@@ -112,6 +113,7 @@ class SensorStatus:
     gaps: int
     dropped: int
     error_deg: float = math.nan
+    invalid: int = 0
     port: str = ""
     connected: bool = True
     checksum_errors: int = 0
@@ -159,10 +161,14 @@ class SampleSource(Protocol):
     def drain(self) -> list[Sample]: ...
 
 
-def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool) -> tuple[np.ndarray, bool]:
+def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool,
+               invalid: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """FLAG_GAP_BEFORE of the kept rows, a flag on a dropped row moved to the next kept one (as the batch integrator
-    does); returns the flags and whether one is still to carry into the next block."""
+    does), and an ``invalid`` (N,) row flagged too (the step over a dropped invalid sample is a gap); returns the
+    flags and whether one is still to carry into the next block."""
     gap = (block.flags & FLAG_GAP_BEFORE) != 0
+    if invalid is not None:
+        gap = gap | invalid
     if not carried and not gap.any():        # the usual read: no flag to move (a fast path, same result)
         return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
     marks = np.cumsum(gap) + int(carried)
@@ -172,20 +178,6 @@ def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool) -> tuple[np.
     at = marks[kept]
     out = np.diff(np.concatenate([[0], at])) > 0
     return out, bool(marks[-1] > at[-1])
-
-
-def _kept_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None,
-               last_t_s: float) -> np.ndarray:
-    """(N,) bool: :func:`valid_rows`, except that a time equal to the newest kept one is kept too. Only a time
-    earlier than one kept is late: two samples given one time (a device clock too coarse for its rate) are both
-    data, never dropped as repeats."""
-    ok = np.isfinite(t_s) & np.isfinite(gyro_rad_s).all(axis=1)
-    if accel_m_s2 is not None:
-        ok &= np.isfinite(accel_m_s2).all(axis=1)
-    if len(t_s):
-        prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t_s, -math.inf)]))
-        ok &= t_s >= prior[:-1]
-    return ok
 
 
 def _concat(a: SampleBlock, b: SampleBlock) -> SampleBlock:
@@ -211,10 +203,16 @@ def block_rate_hz(block: SampleBlock, estimator: str = "gyro") -> float:
     return 1.0 / nominal_step_s(np.diff(t))
 
 
+def _positive_steps(t_s: np.ndarray) -> np.ndarray:
+    steps = np.diff(t_s)
+    return steps[steps > 0]
+
+
 def warmup_rate_hz(t_s: np.ndarray) -> float:
-    """The nominal rate (Hz) a stream learns: 1 / the median of the first :data:`NOMINAL_WARMUP_STEPS` steps of
-    the kept times ``t_s`` (needs that many steps)."""
-    steps = np.sort(np.diff(t_s[:NOMINAL_WARMUP_STEPS + 1]))
+    """The nominal rate (Hz) a stream learns: 1 / the median of the first :data:`NOMINAL_WARMUP_STEPS` positive
+    steps of the kept times ``t_s`` (needs that many; a zero step, between samples given one time, is none), as
+    :class:`imurig.rig.integrate.StreamingIntegrator` learns it."""
+    steps = np.sort(_positive_steps(t_s)[:NOMINAL_WARMUP_STEPS])
     mid = NOMINAL_WARMUP_STEPS // 2
     return 1.0 / (0.5 * (steps[mid - 1] + steps[mid]))
 
@@ -223,7 +221,11 @@ class SensorStream:
     """One sensor's stages: kept rows -> bias -> estimator -> error against the reference (incremental).
 
     :meth:`push` takes the samples of one read and returns the :class:`SensorRows` completed (none while the sample
-    rate is still being learnt). Counters: ``samples`` kept, ``dropped`` (repeated, out-of-order or non-finite).
+    rate is still being learnt). Counters: ``samples`` kept, ``dropped`` (out-of-order or invalid), ``invalid``
+    (a rate not finite or beyond :data:`imurig.rig.integrate.MAX_RATE_RAD_S`, or no time: each is a gap before the
+    next kept sample, never integrated across) with ``invalid_times_s`` the times of the first
+    :data:`imurig.rig.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report does).
+    A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimators.valid_rows`).
     """
 
     def __init__(self, sensor_id: str, params: StreamParams = StreamParams(),
@@ -244,6 +246,8 @@ class SensorStream:
         self._carry_gap = False
         self.samples = 0
         self.dropped = 0
+        self.invalid = 0
+        self.invalid_times_s: list[float] = []
         self.gaps = 0
         self.t_first_s: float | None = None
         self.t_last_s: float | None = None
@@ -261,12 +265,19 @@ class SensorStream:
             return SensorRows.empty()
         if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
             self._new_segment()
-        keep = _kept_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None,
-                          self._last_t)
         if self.cls.needs_accel and block.accel_m_s2 is None:
             raise InputError(f"sensor {self.sensor_id}: estimator {self.cls.name!r} needs the accelerometer, which "
                              f"these samples do not have; use the gyro estimator", param="estimator")
-        gap, self._carry_gap = _gap_flags(block, keep, self._carry_gap)
+        usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None)
+        keep = valid_rows(block.t_s, block.gyro_rad_s, last_t_s=self._last_t, usable=usable)
+        invalid = None
+        if not usable.all():
+            invalid = ~usable
+            self.invalid += int(np.count_nonzero(invalid))
+            room = REPORT_TIMES - len(self.invalid_times_s)
+            if room > 0:
+                self.invalid_times_s += [float(x) for x in block.t_s[invalid][:room]]
+        gap, self._carry_gap = _gap_flags(block, keep, self._carry_gap, invalid)
         n_kept = int(np.count_nonzero(keep))
         self.dropped += len(keep) - n_kept
         if not n_kept:
@@ -279,7 +290,7 @@ class SensorStream:
         self._last_t = float(kept.t_s[-1])
         if self.estimator is None:
             self._waiting = kept if self._waiting is None else _concat(self._waiting, kept)
-            if len(self._waiting) <= NOMINAL_WARMUP_STEPS:
+            if len(_positive_steps(self._waiting.t_s)) < NOMINAL_WARMUP_STEPS:
                 return SensorRows.empty()
             self.rate_hz = warmup_rate_hz(self._waiting.t_s)
             self._start()
@@ -317,6 +328,10 @@ class SensorStream:
             self.last_error_rad = float(err[finite][-1])
         return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err)
 
+    def invalid_summary(self) -> str:
+        """One phrase on the invalid samples dropped so far (empty when none), worded as the batch report's."""
+        return invalid_summary(self.invalid, self.invalid_times_s)
+
     def describe_bias(self) -> str:
         if self.bias_tracker is not None:
             return self.bias_tracker.describe()
@@ -331,7 +346,8 @@ class SensorStream:
         rate = (self.samples - 1) / span if span > 0 else (self.rate_hz or math.nan)
         return SensorStatus(
             sensor_id=self.sensor_id, estimator=desc, bias=self.describe_bias(), rate_hz=float(rate),
-            samples=self.samples, gaps=self.gaps, dropped=self.dropped, error_deg=math.degrees(self.last_error_rad),
+            samples=self.samples, gaps=self.gaps, dropped=self.dropped, invalid=self.invalid,
+            error_deg=math.degrees(self.last_error_rad),
             port=str(getattr(st, "port", "")), connected=bool(getattr(st, "connected", True)),
             checksum_errors=int(getattr(st, "checksum_errors", 0)), bytes_skipped=int(getattr(st, "bytes_skipped", 0)),
             queue_dropped=int(getattr(st, "queue_dropped", 0)), reconnects=int(getattr(st, "reconnects", 0)),
@@ -356,12 +372,13 @@ def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setu
     kept row indices. The bias may also be ``rest``/``window`` here (they look ahead); the rate defaults to the
     block's median step (a stream without ``rate_hz`` learns it from the first steps instead)."""
     cls = estimator_class(params.estimator)
-    keep = valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)
+    usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)
+    keep = valid_rows(block.t_s, block.gyro_rad_s, usable=usable)
     rows = np.flatnonzero(keep)
     if len(rows) < 2:
         raise InputError(f"{sensor_id or block.sensor_id or 'sensor'}: fewer than 2 valid samples")
     kept = block.rows(rows)
-    gap, _ = _gap_flags(block, keep, False)
+    gap, _ = _gap_flags(block, keep, False, ~usable)   # the step over an invalid sample is a gap, as live
     kept = replace(kept, flags=np.where(gap, FLAG_GAP_BEFORE, 0).astype(np.int64))
     spec = setup.bias if setup.bias is not None else params.bias
     bias, _ = spec.resolve(kept.t_s, kept.gyro_rad_s)

@@ -48,10 +48,12 @@ def test_a_new_estimator_class_registers_itself():
 
 def test_gyro_estimate_is_the_integrator_with_nan_rows_for_dropped_samples(block):
     t = block.t_s.copy()
-    t[100] = t[99]                                   # a repeated time
+    t[100] = t[98]                                   # a late time: dropped
+    t[200] = t[199]                                  # a repeated time: kept, a zero step
     b = SampleBlock(t_s=t, gyro_rad_s=block.gyro_rad_s)
     q = E.estimate("gyro", b, q0=quat.from_rotvec([0.3, 0, 0]))
     assert q.shape == (len(b), 4) and np.isnan(q[100]).all() and np.isfinite(np.delete(q, 100, 0)).all()
+    np.testing.assert_array_equal(q[200], q[199])
     ref, report = integrate(t, block.gyro_rad_s, q0=quat.from_rotvec([0.3, 0, 0]))
     np.testing.assert_array_equal(q[report.kept_indices], ref)
 

@@ -150,17 +150,19 @@ def test_gaps_are_reported_and_held_across():
     assert report.gap_indices == [300, 500]
 
 
-def test_out_of_order_and_repeated_times_are_dropped_and_counted():
+def test_out_of_order_dropped_and_repeated_times_kept_and_counted():
     t = np.arange(100) * 0.01
     t = np.insert(t, 50, [0.495, 0.3])            # a repeat-ish late sample and an old one
     t = np.insert(t, 10, t[9])                    # an exact repeat
     w = np.ones((len(t), 3)) * 0.1
     w[20] = np.nan                                # a non-finite rate
     q, report = I.integrate(t, w)
-    assert report.dropped_out_of_order == 2       # 0.3 after 0.49, repeated 0.09 (0.495 is later than 0.49: kept)
+    assert report.dropped_out_of_order == 1       # 0.3 after 0.49 (0.495 is later than 0.49: kept)
+    assert report.repeated_times == 1             # the repeated 0.09: kept, a zero step, its neighbour's orientation
     assert report.dropped_invalid == 1
-    assert len(q) == len(t) - 3 == len(report.kept_indices)
-    assert np.all(np.diff(t[report.kept_indices]) > 0)
+    assert len(q) == len(t) - 2 == len(report.kept_indices)
+    assert np.all(np.diff(t[report.kept_indices]) >= 0)
+    np.testing.assert_array_equal(q[10], q[9])
 
 
 @pytest.mark.parametrize("method", I.STREAMING_METHODS)
@@ -190,7 +192,7 @@ def test_streaming_equals_batch_and_split_with_restored_state_equals_whole(metho
     np.testing.assert_array_equal(q, whole[-1])
 
 
-def test_streaming_learns_the_nominal_step_and_drops_repeats():
+def test_streaming_learns_the_nominal_step_keeps_repeats_drops_late():
     t = np.arange(300) * 0.01
     t[200:] += 0.5
     w = np.full((300, 3), 0.2)
@@ -198,7 +200,9 @@ def test_streaming_learns_the_nominal_step_and_drops_repeats():
     s.update_block(t, w)
     assert s.nominal_dt_s == pytest.approx(0.01) and s.gaps == 1
     before = s.q.copy()
-    assert np.array_equal(s.update(t[-1], (1.0, 2.0, 3.0)), before) and s.dropped == 1
+    # a repeated time is a zero step (kept, nothing integrated), an earlier one is dropped
+    assert np.array_equal(s.update(t[-1], (1.0, 2.0, 3.0)), before) and s.repeated == 1 and s.dropped == 0
+    assert np.array_equal(s.update(t[-2], (1.0, 2.0, 3.0)), before) and s.dropped == 1
     with pytest.raises(ValueError, match="causal"):
         I.StreamingIntegrator(method="centred4")
 

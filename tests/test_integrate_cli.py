@@ -68,12 +68,13 @@ def samples_csv(tmp_path, t, w):
 def test_gaps_and_drops_are_reported_and_bias_given(cli, tmp_path):
     t = np.arange(400) * 0.01
     t[200:] += 0.3
-    t[50] = t[49]
+    t[50] = t[48]                   # late: dropped (a NaN row)
+    t[60] = t[59]                   # repeated: kept (a zero step)
     w = np.tile([0.0, 0.0, 0.5], (400, 1))
     out = tmp_path / "q.csv"
     proc = cli("integrate", str(samples_csv(tmp_path, t, w)), "--bias", "0,0,0.5", "-o", str(out))
-    assert "1 gaps (longest 0.31 s)" in proc.stderr and "1 out-of-order/repeated" in proc.stderr
-    assert "(given)" in proc.stderr
+    assert "1 gaps (longest 0.31 s)" in proc.stderr and "1 out-of-order and" in proc.stderr
+    assert "1 repeated times kept" in proc.stderr and "(given)" in proc.stderr
     _, table = load(out)
     assert len(table) == 400 and np.isnan(table[50, 1:]).all()
     np.testing.assert_allclose(table[np.arange(400) != 50, 1:], np.tile([1.0, 0, 0, 0], (399, 1)), atol=1e-15)

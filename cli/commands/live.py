@@ -181,6 +181,9 @@ def _run(args, stops: StopSignals) -> int:
     for st in stream.statuses():
         print(f"imurig live: {st.sensor_id}: {st.samples} samples posed by {st.estimator}, bias {st.bias}",
               file=sys.stderr)
+        if st.invalid:
+            print(f"imurig live: warning: {st.sensor_id}: {stream.sensors[st.sensor_id].invalid_summary()}",
+                  file=sys.stderr)
     for sensor, changes in stream.bias_changes().items():
         for change in changes:
             print(f"imurig live: {sensor}: {change.summary()}", file=sys.stderr)
