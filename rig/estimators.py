@@ -76,10 +76,10 @@ def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray |
     is not earlier than any earlier kept row's (nor than ``last_t_s``, the newest time kept before these rows). A
     time equal to the newest kept one is kept: two samples given one time are both data, never late."""
     t = np.asarray(t_s, dtype=np.float64)
-    ok = usable_rows(t, gyro_rad_s, accel_m_s2) if usable is None else usable.copy()
+    ok = usable_rows(t, gyro_rad_s, accel_m_s2) if usable is None else usable
     if len(t):
         prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t, -math.inf)]))
-        ok &= t >= prior[:-1]
+        ok = ok & (t >= prior[:-1])          # a new array: the caller's ``usable`` is left as it was
     return ok
 
 
