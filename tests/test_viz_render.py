@@ -122,6 +122,23 @@ def test_hud_reports_rate_health_and_time(replay_view):
     assert "replay   100.0 / 183.8 s" in hud
 
 
+def test_hud_tells_invalid_samples_from_late_ones(replay_view):
+    """The stream counts an invalid sample (an impossible rate, dropped as a gap) among its dropped ones; the HUD
+    shows it apart, so a corrupt sensor is not read as a slow one."""
+    from dataclasses import replace
+
+    view, stream = replay_view()
+    stream.seek(50.0)
+    view.step()
+    st = view.status[0]
+    view.status = (replace(st, dropped=st.dropped + 3, invalid=2),)
+    hud = view.hud_text()
+    late = st.dropped + 1
+    assert (f"late/dropped {late} " in hud or f"late {late} " in hud) and "invalid 2" in hud, hud
+    view.status = (st,)
+    assert "invalid" not in view.hud_text()
+
+
 def test_colour_by_angular_speed_writes_degrees_per_second(replay_view):
     from imurig.drivers.capture import decode_capture
 

@@ -604,14 +604,16 @@ class RibbonView:
 
     def _sensor_lines(self, compact: bool) -> list[str]:
         """A rig of many sensors: the estimator once, then one line per sensor with its rate and samples and only
-        what is wrong (gaps, late samples, checksum errors, skipped bytes, queue drops, reconnects, a bias still
-        searching, DISCONNECTED, the newest error), so that 16 sensors take 17 lines, not 48."""
+        what is wrong (gaps, late samples, invalid samples, checksum errors, skipped bytes, queue drops,
+        reconnects, a bias still searching, DISCONNECTED, the newest error), so that 16 sensors take 17 lines, not
+        48."""
         methods = sorted({st.estimator for st in self.status})
         lines = [f"{len(self.status)} sensors: {methods[0] if len(methods) == 1 else ', '.join(methods)}"]
         names = [self._sensor_name(st) + ":" for st in self.status]
         width = max(len(name) for name in names)
         for name, st in zip(names, self.status):
-            notes = [f"{label} {n}" for label, n in (("gaps", st.gaps), ("late", st.dropped),
+            notes = [f"{label} {n}" for label, n in (("gaps", st.gaps), ("late", st.dropped - st.invalid),
+                                                      ("invalid", st.invalid),
                                                       ("checksum errors", st.checksum_errors),
                                                       ("queue dropped", st.queue_dropped),
                                                       ("reconnects", st.reconnects)) if n]
@@ -637,11 +639,13 @@ class RibbonView:
             lines.append(f"{name}: {st.rate_hz:7.1f} Hz  {st.samples} samples")
             if compact:
                 lines.append(f"  {st.estimator.split(',')[0]}, bias {st.bias.split(' [')[0]}")
-                lines.append(f"  gaps {st.gaps}  late {st.dropped}  checksum errors {st.checksum_errors}")
+                lines.append(f"  gaps {st.gaps}  late {st.dropped - st.invalid}  checksum errors {st.checksum_errors}"
+                             + (f"  invalid {st.invalid}" if st.invalid else ""))
             else:
                 lines.append(f"  {st.estimator}, bias {st.bias}")
-                lines.append(f"  gaps {st.gaps}  late/dropped {st.dropped}  checksum errors {st.checksum_errors}  "
-                             f"skipped {st.bytes_skipped} B")
+                lines.append(f"  gaps {st.gaps}  late/dropped {st.dropped - st.invalid}  checksum errors "
+                             f"{st.checksum_errors}  skipped {st.bytes_skipped} B"
+                             + (f"  invalid {st.invalid}" if st.invalid else ""))
             if st.queue_dropped or st.reconnects:
                 lines.append(f"  queue dropped {st.queue_dropped}  reconnects {st.reconnects}")
             if not st.connected:
