@@ -32,8 +32,9 @@ def read_orientation_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
     ``nan`` or four empty quaternion cells are a gap (a NaN row). Raises :class:`InputError` naming the file, the
     line and the column for: a missing column, a ragged row, an empty or non-numeric cell, a header without rows,
-    times that do not increase (unsorted, repeated or reversed: an orientation series is scored by time, so a
-    jump back would pair the wrong rows), and times that are not seconds (see
+    times that go back (unsorted or reversed: an orientation series is scored by time, so a jump back would pair
+    the wrong rows); of rows repeating a time, the first is kept (``imurig integrate`` writes one row per input
+    sample, a repeated sample time too), and times that are not seconds (see
     :func:`imurig.drivers.samples_csv.check_seconds`)."""
     path = Path(path)
     if not path.is_file():
@@ -83,10 +84,11 @@ def _read(path: Path, reader) -> tuple[np.ndarray, np.ndarray]:
                 raise InputError(f"{path}:{line}: column {name}: {shown!r} is not a number") from None
         if not np.isfinite(values[0]):
             raise InputError(f"{path}:{line}: column t is {cells[0]}; times must be finite numbers in s")
+        if values[0] == last_t:
+            continue           # a repeated time (imurig integrate keeps a repeated sample): its first row holds
         if not values[0] > last_t:
-            raise InputError(f"{path}:{line}: column t: {cells[0]} s is not later than {last_t:.9g} s on line "
-                             f"{last_line}; the times of an orientation series must increase (sort the rows by t, "
-                             f"drop repeated ones)")
+            raise InputError(f"{path}:{line}: column t: {cells[0]} s is earlier than {last_t:.9g} s on line "
+                             f"{last_line}; the times of an orientation series must increase (sort the rows by t)")
         last_t, last_line = values[0], line
         t.append(values[0])
         q.append(values[1:])

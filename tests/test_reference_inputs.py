@@ -54,14 +54,29 @@ def test_the_undamaged_copy_reads(tmp_path, reference_lines):
     (lambda ls: _cell(ls, 101, 3, "abc"), r"ref.csv:102: column qy: 'abc' is not a number"),
     (lambda ls: ls[:101] + [ls[101] + ",0.5"] + ls[102:], r"ref.csv:102: 6 fields, the header has 5"),
     (lambda ls: ls[:1], r"ref.csv: a header and no rows"),
-    (lambda ls: ls[:1] + ls[:0:-1], r"ref.csv:3: column t: \S+ s is not later than \S+ s on line 2"),
-    (lambda ls: ls[:1000] + ls[1500:2000] + ls[1000:1500] + ls[2000:], r"ref.csv:1501: column t: .* is not later"),
-    (lambda ls: _cell(ls, 1200, 0, "9999"), r"ref.csv:1202: column t: .* is not later than 9999 s"),
+    (lambda ls: ls[:1] + ls[:0:-1], r"ref.csv:3: column t: \S+ s is earlier than \S+ s on line 2"),
+    (lambda ls: ls[:1000] + ls[1500:2000] + ls[1000:1500] + ls[2000:], r"ref.csv:1501: column t: .* is earlier"),
+    (lambda ls: _cell(ls, 1200, 0, "9999"), r"ref.csv:1202: column t: .* is earlier than 9999 s"),
 ])
 def test_damaged_orientation_csv_is_one_error(tmp_path, reference_lines, damage, message):
     path = _write(tmp_path, damage(reference_lines))
     with pytest.raises(InputError, match=message):
         read_orientation_csv(path)
+
+
+def test_a_repeated_time_keeps_its_first_row(tmp_path, reference_lines):
+    """``imurig integrate`` writes one row per input sample, a repeated sample time too: such a series reads back
+    (as ``check --estimate`` reads it) with one row per time, the first (it was refused as unsorted)."""
+    lines = list(reference_lines)
+    for row in (101, 700, 2500):
+        t = lines[row].split(",")[0]
+        lines[row + 1] = ",".join([t, "1", "0", "0", "0"])         # same time, another orientation: not kept
+    t, q = read_orientation_csv(_write(tmp_path, lines))
+    full_t, full_q = read_orientation_csv(_write(tmp_path, reference_lines, name="full.csv"))
+    assert len(t) == len(full_t) - 3 and np.all(np.diff(t) > 0)
+    keep = np.ones(len(full_t), bool)
+    keep[[101, 700, 2500]] = False                                  # the data rows given a repeated time
+    assert np.array_equal(q, full_q[keep], equal_nan=True)
 
 
 def test_an_unsorted_reference_is_not_scored(tmp_path, reference_lines):
