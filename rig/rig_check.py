@@ -35,8 +35,9 @@ import numpy as np
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
 from imurig.rig import align, metrics, quat
-from imurig.rig.check import (CheckParams, ClockSync, Motion, Target, default_estimators, given_estimate,
-                              gyro_bias, mount_rotation, run_estimators, score, synchronise)
+from imurig.rig.check import (FULL_COVERAGE, MIN_COVERAGE, CheckParams, ClockSync, Motion, Target, coverage_line,
+                              default_estimators, given_estimate, gyro_bias, mount_rotation, reference_coverage,
+                              run_estimators, score, synchronise)
 from imurig.rig.joints import joint_angles, joint_rotation, rig_joints, rms, rotation_error_deg, wrap_deg
 from imurig.rig.model import Rig
 from imurig.rig.reference import Reference
@@ -391,6 +392,12 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
         warnings += [f"sensor {s}: {w}" for w in mount.warnings]
         q_ref = quat.multiply(ref.q_lab_body, mount.q_cluster_sensor)
         valid = np.isfinite(q_ref).all(axis=1)
+        coverage = reference_coverage(c.t_imu_on_ref_s, ref.t_s, valid)
+        if coverage["fraction"] < FULL_COVERAGE:       # as check says it of one IMU: only that part is scored
+            notes.append(f"sensor {s}: {coverage_line(coverage, f'{ref_path} (body {b})')}")
+        if coverage["fraction"] < MIN_COVERAGE:
+            warnings.append(f"sensor {s}: only {coverage['fraction']:.0%} of its time has a reference (a cut or "
+                            f"short capture?); its scores speak for that part alone")
         movement = metrics.movement_mask(ref.t_s, ref_motion[b].rate_rad_s) & valid
         target = Target(ref.t_s, q_ref, movement, "full", f"{ref_path} (body {b})")
         bias, more = gyro_bias(blocks[s], params.bias)
@@ -409,7 +416,8 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
                **{k: primary[k] for k in ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg",
                                           "max_total_deg", "drift_deg_per_min", "samples_scored")},
                "gyro_bias_rad_s": bias.bias_rad_s, "gyro_bias_source": bias.summary(),
-               "reference_gap_fraction": float(1.0 - valid.mean()), "estimators": scores.per_estimate}
+               "reference_gap_fraction": float(1.0 - valid.mean()), "reference_coverage": coverage,
+               "estimators": scores.per_estimate}
         if ref.marker_residual_m is not None:
             res = ref.marker_residual_m[np.isfinite(ref.marker_residual_m)]
             out["marker_residual_rms_mm"] = {"median": float(np.median(res) * 1e3), "max": float(res.max() * 1e3)}

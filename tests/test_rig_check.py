@@ -171,3 +171,25 @@ def test_the_rig_clock_scores_only_lags_every_sensor_covers():
     far = sync(1.0, [0.1, 0.9, 0.1])
     with _pytest.raises(InputError, match="a, far"):
         rig_clock({"a": a, "far": far}, {"a": np.zeros(3), "far": np.zeros(3)})
+
+
+def test_rig_check_says_how_much_of_each_imu_the_reference_covers(real_rig, tmp_path):
+    """As check does for one IMU: each body's reference coverage is in the metrics, and a marker capture cut to its
+    first 80 % is said per sensor (a note; under 25 % a warning), not a silent score of what is left."""
+    import ezc3d
+
+    rig = load_rig(real_rig.rig_path)
+    full = check_rig(rig, _items(real_rig), real_rig.markers_path, CheckParams(estimators=("gyro",)))
+    for b in full.metrics["bodies"].values():
+        assert b["reference_coverage"]["fraction"] > 0.9, b["reference_coverage"]
+    assert not any("has a reference" in w for w in full.warnings)
+    src = ezc3d.c3d(str(real_rig.markers_path))
+    cut = ezc3d.c3d()
+    for key in ("RATE", "LABELS", "UNITS"):
+        cut["parameters"]["POINT"][key]["value"] = list(src["parameters"]["POINT"][key]["value"])
+    cut["data"]["points"] = src["data"]["points"][:, :, :src["data"]["points"].shape[2] * 4 // 5]
+    cut.write(str(tmp_path / "cut.c3d"))
+    res = check_rig(rig, _items(real_rig), tmp_path / "cut.c3d", CheckParams(estimators=("gyro",)))
+    for body, b in res.metrics["bodies"].items():
+        assert 0.75 < b["reference_coverage"]["fraction"] < 0.85, (body, b["reference_coverage"])
+        assert any(n.startswith(f"sensor {SENSORS[body]}: ") and "only that part is scored" in n for n in res.notes)
