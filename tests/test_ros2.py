@@ -170,8 +170,8 @@ class _Batches:
 
 def test_stream_recorder_writes_every_sample_with_its_own_orientation():
     """Two sensors of the arm (20 s of the bundled arm log), drained in 50 ms batches, one sample of the forearm's
-    repeated (the stream drops it): every sample becomes one Imu message with the orientation the stream's estimator
-    gave it at its own time (the repeat: none), and each /tf message, composed, is the frame the stream returned,
+    repeated (kept: a time equal to its neighbour's is a zero step, not a late sample): every sample becomes one Imu
+    message with the orientation the stream's estimator gave it at its own time (the repeat: its neighbour's), and each /tf message, composed, is the frame the stream returned,
     to 1e-9 (the stamps are the poses' times on the host clock)."""
     channels = open_replay(ARM_PAIR, {"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}).channels
     arm = load_rig(ARM_RIG)
@@ -213,10 +213,12 @@ def test_stream_recorder_writes_every_sample_with_its_own_orientation():
         known = np.array([m.orientation_covariance[0] == 0.0 for _, m in imu])
         q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z] for _, m in imu])[known]
         np.testing.assert_array_equal(q, np.vstack(twin_rows[s]))     # the very estimate, nothing recomputed
-        dropped = np.flatnonzero(~known)
-        assert list(dropped) == ([3000] if s == "ttyUSB1" else [])
+        assert known.all()
         stamps = np.array([t for t, _ in imu])
-        assert np.all(np.diff(np.delete(stamps, dropped)) > 0)
+        steps = np.diff(stamps)
+        assert np.all(steps >= 0) and list(np.flatnonzero(steps == 0)) == ([2999] if s == "ttyUSB1" else [])
+        if s == "ttyUSB1":
+            np.testing.assert_array_equal(q[3000], q[2999])
         assert by_topic.get(f"/mag/{s}") is None                  # "au" has no tesla value
     posed = [f for f in frames if len(f)]
     t = np.concatenate([f.t_s for f in posed])
