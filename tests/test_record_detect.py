@@ -21,16 +21,17 @@ def _record(*args, timeout=60):
                             stderr=subprocess.PIPE, text=True)
 
 
-def test_auto_detection_keeps_every_byte_from_the_first_and_opens_once(tmp_path):
-    """Xsens at its recorded pace, sent from the moment the port is opened: the recording's bytes are everything
-    sent, from the first byte, in one open; every frame decodes (no gap, no checksum error from a cut frame)."""
+def _run_on_fed_port(tmp_path, command: list[str], out, timeout_s: float):
+    """Run ``imurig COMMAND`` (with ``{port}`` in it) on a pty fed Xsens at its recorded pace from the moment the
+    port is opened; check that the recording ``out`` holds every byte sent, from the first, in one open, and that
+    every frame decodes (no gap, no checksum error from a cut frame). Returns ``(recording, stderr)``."""
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(300), link=link, settle_s=0.0)     # starts when the port is opened
     feeder.start()
-    out = tmp_path / "r.mcap"
-    proc = _record("--port", str(link), "-o", str(out), "--duration", "2.5", "--quiet")
+    proc = subprocess.Popen([sys.executable, "-m", "imurig.cli", *[a.format(port=link) for a in command]], cwd=ROOT,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        _, stderr = proc.communicate(timeout=60)
+        _, stderr = proc.communicate(timeout=timeout_s)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -38,19 +39,27 @@ def test_auto_detection_keeps_every_byte_from_the_first_and_opens_once(tmp_path)
     assert proc.returncode == 0, stderr
     rec = read_recording(out)
     raw = b"".join(d for _, d in rec.raw[str(link).strip("/")])
-    sent = feeder.written_bytes()
-    assert len(raw) > 20000 and sent.startswith(raw)                  # nothing before the first read lost
+    assert len(raw) > 20000 and feeder.written_bytes().startswith(raw)      # nothing before the first read lost
     kinds = [e["event"] for _, e in rec.events]
-    assert kinds.count("open") == 1 and "gap" not in kinds, kinds
+    assert kinds.count("open") == 1 and "gap" not in kinds and "detected" in kinds, kinds
     dec = XsensDecoder()
     expected = dec.feed(raw, 0.0) + dec.flush()
     counters = [s["counter"] for _, s in rec.samples["ttyIMU"]]
     assert counters == [s.counter for s in expected] and counters == list(range(counters[0], counters[-1] + 1))
     assert dec.stats.checksum_errors == 0 and dec.stats.gaps == 0
+    assert stderr.count("valid xsens frames at 115200 baud") == 1, stderr
+    return rec, stderr
+
+
+def test_auto_detection_keeps_every_byte_from_the_first_and_opens_once(tmp_path):
+    """`imurig record` with --baud/--protocol auto: the recording's bytes are everything sent, from the first byte,
+    in one open; every frame decodes."""
+    out = tmp_path / "r.mcap"
+    _, stderr = _run_on_fed_port(tmp_path, ["record", "--port", "{port}", "-o", str(out), "--duration", "2.5",
+                                            "--quiet"], out, timeout_s=60)
     summary = [line for line in stderr.splitlines() if " samples (" in line]
     assert "0 checksum errors" in summary[0] and "0 gaps" in summary[0]
     assert " closed: " in summary[0] and "disconnected" not in stderr       # a normal end of --duration
-    assert stderr.count("valid xsens frames at 115200 baud") == 1
 
 
 def test_a_port_that_vanishes_while_detected_is_waited_for(tmp_path):
@@ -115,27 +124,6 @@ def test_live_auto_detection_keeps_every_byte_and_opens_once(tmp_path):
     """`imurig live` detects as record does: the recording of an offscreen live run holds every byte sent from the
     first, in one open, and every frame decodes (it used to detect, close, and reopen the port: a hole at the
     start, and a frame cut at the reopen)."""
-    link = tmp_path / "ttyIMU"
-    feeder = PtyFeeder(broad_chunks(300), link=link, settle_s=0.0)     # starts when the port is opened
-    feeder.start()
     out = tmp_path / "live.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "imurig.cli", "live", "--port", str(link), "-o", str(out),
-                             "--screenshot", str(tmp_path / "live.png"), "--duration", "2.5"], cwd=ROOT,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        _, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        feeder.close()
-    assert proc.returncode == 0, stderr
-    rec = read_recording(out)
-    raw = b"".join(d for _, d in rec.raw[str(link).strip("/")])
-    assert len(raw) > 20000 and feeder.written_bytes().startswith(raw)
-    kinds = [e["event"] for _, e in rec.events]
-    assert kinds.count("open") == 1 and "gap" not in kinds and "detected" in kinds, kinds
-    dec = XsensDecoder()
-    expected = dec.feed(raw, 0.0) + dec.flush()
-    assert dec.stats.checksum_errors == 0 and dec.stats.gaps == 0
-    assert [s["counter"] for _, s in rec.samples["ttyIMU"]] == [s.counter for s in expected]
-    assert stderr.count("valid xsens frames at 115200 baud") == 1, stderr
+    _run_on_fed_port(tmp_path, ["live", "--port", "{port}", "-o", str(out), "--screenshot",
+                                str(tmp_path / "live.png"), "--duration", "2.5"], out, timeout_s=120)
