@@ -42,7 +42,7 @@ def rig_recording(tmp_path_factory):
     assert proc.returncode == 0, proc.stderr
     rec = read_recording(out, keep_decoded=False)
     channels = [str(link).strip("/") for link in links]
-    assert list(rec.raw) == channels
+    assert sorted(rec.raw) == sorted(channels)      # (in the order their first reads came: either)
     for c, feeder in zip(channels, feeders):                    # every byte sent, each on its own port
         assert b"".join(data for _, data in rec.raw[c]) == feeder.written_bytes()
     assert rec.metadata["sensors"] == "imu0,imu1"          # what replay and export read
