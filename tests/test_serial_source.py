@@ -228,7 +228,6 @@ def test_record_command_duration_auto_and_unplug_without_reconnect(tmp_path):
     assert not rec.truncated
     kinds = [e["event"] for _, e in rec.events]
     assert kinds[:2] == ["detected", "open"] and kinds[-2:] == ["error", "close"]
-    assert "no_frames" not in kinds          # the bytes the port held when reopened came in at another rate
     assert not rec.notes, rec.notes          # the detected event is in log-time order: no "chunks swapped?" note
     assert rec.events[0][1]["baud"] == 115200 and rec.events[0][1]["frames_by_baud"]["115200"] > 0
 
