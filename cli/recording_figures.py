@@ -107,7 +107,7 @@ def write_cost(path: Path, folder: Path, n: int, runs: int) -> dict:
     """µs per message of the writers on ``n`` of the bundled log's raw reads, and of the standard channels."""
     from imurig.cli.bench.recording import bench_write
     from imurig.drivers.recording import RecordingWriter, read_recording
-    from imurig.rig.channels import RigChannels
+    from imurig.rig.channels.writer import RigChannels
     from imurig.rig.model import default_rig
 
     raw = read_recording(path).raw["ttyUSB0"]

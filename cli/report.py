@@ -169,7 +169,7 @@ td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{max-width:10
 
 def plot_body_errors(path: str | Path, t_s: np.ndarray, bodies: dict, estimator: str, title: str = "") -> None:
     """Each body's total error (deg) over time for one estimator, one panel per body (``bodies``: name ->
-    ``rig.rig_check.BodyArrays``); unscored time shaded."""
+    ``rig.check.rig_check.BodyArrays``); unscored time shaded."""
     plt = _pyplot()
     names = list(bodies)
     fig, axes = plt.subplots(len(names), 1, figsize=(10, 1.6 + 1.5 * len(names)), sharex=True, squeeze=False)
@@ -196,7 +196,7 @@ def plot_body_errors(path: str | Path, t_s: np.ndarray, bodies: dict, estimator:
 
 def plot_joint_angles(path: str | Path, t_s: np.ndarray, joints: dict, estimator: str, title: str = "") -> bool:
     """Per joint with an angle convention, each angle (deg) against time: the IMUs' (``estimator``) and the
-    reference's overlaid (``joints``: child -> ``rig.rig_check.JointArrays``). False when no joint has angles."""
+    reference's overlaid (``joints``: child -> ``rig.check.rig_check.JointArrays``). False when no joint has angles."""
     rows = [(child, a) for child, j in joints.items() for a in j.angles_ref]
     if not rows:
         return False

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from imurig.errors import InputError
-from imurig.rig.channels import log_times_ns
-from imurig.rig.ros2 import moving_transforms, rig_frames
+from imurig.rig.channels.messages import moving_transforms, rig_frames
+from imurig.rig.channels.writer import log_times_ns
 from imurig.viz.ribbon import frame_ribbon_vertices
 from imurig.viz.rig_scene import rig_reach
 

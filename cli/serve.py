@@ -3,7 +3,7 @@ made, so that Foxglove (the web app or the desktop app, ``Open connection`` -> `
 ``ws://HOST:PORT``; Lichtblick and older Foxglove releases, which offer the protocol's older name
 ``foxglove.websocket.v1``, connect too: see :mod:`imurig.cli.serve_front`) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
 
-A sink of :mod:`imurig.rig.channels` (``write_message``): each topic becomes a channel of the server with its
+A sink of :mod:`imurig.rig.channels.writer` (``write_message``): each topic becomes a channel of the server with its
 ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent when it is made, again to a client
 that subscribes later (the server keeps no history of its own), and again every :data:`LATCHED_REPEAT_S`: the
 server's queue to a slow client drops its oldest messages when full, and a static transform lost that way would

@@ -621,7 +621,7 @@ class RecordingWriter:
         """Record one message of any channel: ``topic`` with its ``message_encoding`` (``cdr``, ``json``, ...) and
         ``schema`` (None: schemaless), at ``log_time`` (ns). A channel is defined by its first message; the same
         topic with another encoding or schema later keeps the first. How the standard channels (ROS 2 messages of
-        ``imurig.rig.ros2``) and the channels of other tools reach a recording."""
+        ``imurig.rig.channels.messages``) and the channels of other tools reach a recording."""
         self.write_messages(topic, (bytes(data),), (int(log_time_ns),), message_encoding, schema)
 
     def write_messages(self, topic: str, datas, log_times_ns, message_encoding: str,

@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from imurig.rig import quat  # noqa: E402
+from imurig import quat  # noqa: E402
 
 #: the cluster in its own frame (mm): the first three span it, the fourth is off its plane
 CLUSTER_MM = np.array([[0.0, 0.0, 0.0], [110.0, 0.0, 0.0], [25.0, 85.0, 0.0], [60.0, 35.0, 55.0]])

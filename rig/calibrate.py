@@ -27,9 +27,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
-from imurig.rig import quat
 from imurig.rig.model import Rig
 
 #: a sample is at rest below this angular speed (rad/s) and within this share of 1 g

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
 from imurig.rig.joints import rig_joint_angles
 from imurig.rig.model import Rig
 
@@ -62,8 +62,8 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
                estimator: str = "gyro", bias: str = "auto", tare_at: str | float | None = "auto") -> RigExport:
     """Pose the rig over a recording with a port per sensor (or one sensor's file) and tare it (see the module
     docstring). ``tare_at``: ``"auto"``, a time in s from the first pose, or None for no tare."""
-    from imurig.rig.bias import BiasSpec
-    from imurig.rig.rig_check import load_rig_imus
+    from imurig.rig.estimate.bias import BiasSpec
+    from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.stream import StreamParams, block_rate_hz, pose_batch
 
     blocks, _, _ = load_rig_imus(rig, [str(recording)], protocol, ports) if len(rig.sensors) > 1 else \
@@ -104,8 +104,8 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
 def _bias_setups(blocks: dict, bias: str) -> tuple[dict, list[str]]:
     """With ``auto``, each sensor's first rest phase; a sensor that has none takes its mean rate over the first
     window where every sensor rests, or no bias (a note says which)."""
-    from imurig.rig.bias import BiasSpec, estimate_bias
     from imurig.rig.calibrate import static_window
+    from imurig.rig.estimate.bias import BiasSpec, estimate_bias
     from imurig.rig.stream import SensorSetup
 
     if bias != "auto":

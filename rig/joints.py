@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from imurig.rig import quat
+from imurig import quat
 from imurig.rig.model import Body, Rig
 
 HINGE_KEY = "flexion"

@@ -34,7 +34,7 @@ the tree as a matrix stack, ``T_world_child = T_world_parent · T_parent_joint �
 ``T_parent_joint`` the translation by the child's lever arm and ``q_parent_child = q_ref_parent⁻¹ ⊗ q_ref_child``
 (both IMU orientations are relative to the same reference). A root body's joint is at ``lever_arm_m`` in the world.
 
-The check of a rig (``rig.rig_check``) reads each body's reference: ``markers`` (a cluster in a marker file; the
+The check of a rig (``rig.check.rig_check``) reads each body's reference: ``markers`` (a cluster in a marker file; the
 technical frame from the first three, all of them in the fit) or ``reference`` (the quaternion columns
 ``NAME_qw … NAME_qz`` of a reference CSV). Joint angles (``rig.joints``) of a child relative to its parent:
 ``angles`` an intrinsic Cardan sequence of three distinct axes (ISB style, e.g. ``"zxy"``: flexion about z first),
@@ -55,8 +55,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
 from imurig.rig.paths import pose_matrices, transform_point, translation
 
 BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points", "markers", "reference",

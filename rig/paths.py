@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imurig.rig import quat
+from imurig import quat
 
 
 def pose_matrices(q_world_body: np.ndarray, origin_m: np.ndarray | None = None) -> np.ndarray:

@@ -17,10 +17,10 @@ Stages:
 - **Clock**: with one sensor the time line is its device clock. With several, each sensor's device times are put on
   the host receive clock (``to_host``: a serial source's ``clock_map``, or a recording's offline map), so that
   every device's samples meet on one time line.
-- **Bias** (:class:`imurig.rig.bias.BiasSpec`): none, fixed, or ``auto`` (found from rest online,
-  :class:`imurig.rig.bias.OnlineBias`); subtracted before the estimator.
-- **Estimator**: any of :data:`imurig.rig.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or the median
-  of its first :data:`imurig.rig.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until it is known).
+- **Bias** (:class:`imurig.rig.estimate.bias.BiasSpec`): none, fixed, or ``auto`` (found from rest online,
+  :class:`imurig.rig.estimate.bias.OnlineBias`); subtracted before the estimator.
+- **Estimator**: any of :data:`imurig.rig.estimate.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or the median
+  of its first :data:`imurig.rig.estimate.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until it is known).
 - **Posing**: one sensor, every kept sample is posed. Several: the rig is posed at every sample of its first
   sensor (the *lead*), the others slerped to that time; a lead sample waits until every other sensor has a sample
   at or after it, but no longer than ``max_lag_s``: a sensor that lags more (stopped, unplugged) is held at its
@@ -43,12 +43,12 @@ from typing import Callable, Mapping, Protocol
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.bias import BiasSpec, OnlineBias
-from imurig.rig.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
-from imurig.rig.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
+from imurig.rig.estimate.bias import BiasSpec, OnlineBias
+from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
+from imurig.rig.estimate.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
 from imurig.rig.model import Rig
 
 #: longest wait (s, on the time line) for a sensor's samples before the lead's are posed with its newest orientation
@@ -211,7 +211,7 @@ def _positive_steps(t_s: np.ndarray) -> np.ndarray:
 def warmup_rate_hz(t_s: np.ndarray) -> float:
     """The nominal rate (Hz) a stream learns: 1 / the median of the first :data:`NOMINAL_WARMUP_STEPS` positive
     steps of the kept times ``t_s`` (needs that many; a zero step, between samples given one time, is none), as
-    :class:`imurig.rig.integrate.StreamingIntegrator` learns it."""
+    :class:`imurig.rig.estimate.integrate.StreamingIntegrator` learns it."""
     steps = np.sort(_positive_steps(t_s)[:NOMINAL_WARMUP_STEPS])
     mid = NOMINAL_WARMUP_STEPS // 2
     return 1.0 / (0.5 * (steps[mid - 1] + steps[mid]))
@@ -222,10 +222,10 @@ class SensorStream:
 
     :meth:`push` takes the samples of one read and returns the :class:`SensorRows` completed (none while the sample
     rate is still being learnt). Counters: ``samples`` kept, ``dropped`` (out-of-order or invalid), ``invalid``
-    (a rate not finite or beyond :data:`imurig.rig.integrate.MAX_RATE_RAD_S`, or no time: each is a gap before the
+    (a rate not finite or beyond :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, or no time: each is a gap before the
     next kept sample, never integrated across) with ``invalid_times_s`` the times of the first
-    :data:`imurig.rig.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report does).
-    A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimators.valid_rows`).
+    :data:`imurig.rig.estimate.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report does).
+    A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimate.estimators.valid_rows`).
     """
 
     def __init__(self, sensor_id: str, params: StreamParams = StreamParams(),
@@ -680,7 +680,7 @@ class RigStream:
         return tuple(self.sensors[s].status(getattr(self.sources[s], "status", None)) for s in self.rig.sensors)
 
     def bias_changes(self) -> dict[str, list]:
-        """Per sensor, the online bias changes so far (:class:`imurig.rig.bias.BiasChange`)."""
+        """Per sensor, the online bias changes so far (:class:`imurig.rig.estimate.bias.BiasChange`)."""
         return {s: list(ss.bias_tracker.changes) for s, ss in self.sensors.items() if ss.bias_tracker is not None}
 
 

@@ -12,8 +12,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
-from imurig.rig import quat
 
 TRIAL07 = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
 

@@ -15,9 +15,9 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from _check_helpers import rot
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.sample import SampleBlock
-from imurig.rig import quat
 
 HINGE_AXIS = np.array([0.0, 0.0, 1.0])
 MOUNT_PARENT = rot([15, -40, 70])          # q_body_sensor, secret

@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from _check_helpers import rot, write_c3d, write_samples_csv
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
-from imurig.rig import quat
 
 TRIALS = {"pelvis": "07_undisturbed_fast_rotation_B.hdf5", "thigh": "02_undisturbed_slow_rotation_B.hdf5",
           "shank": "24_disturbed_tapping_A.hdf5"}

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from imurig.drivers.replay import ReplayClock
 from imurig.drivers.sources import open_replay
-from imurig.rig.bias import BiasSpec
+from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.model import default_rig, pointers_rig
 from imurig.rig.stream import RigStream, SensorSetup, StreamParams, block_rate_hz
 

@@ -6,9 +6,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.errors import InputError
-from imurig.rig import align, quat
+from imurig.rig.check import align
 
 TRIALS = sorted(BROAD.glob("*.hdf5"))
 

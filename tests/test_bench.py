@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from imurig.rig import quat
+from imurig import quat
 
 
 def test_accuracy_table_is_broads_and_says_what_the_4th_order_scheme_gains_on_real_data():

@@ -6,7 +6,7 @@ import pytest
 
 from conftest import BROAD
 from imurig.errors import InputError
-from imurig.rig.bias import estimate_bias, find_rest, resolve_bias
+from imurig.rig.estimate.bias import estimate_bias, find_rest, resolve_bias
 
 
 def synthetic(rate_hz=200.0, rest_s=3.0, seed=0):

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.sample import SampleBlock
-from imurig.rig import estimators as E
-from imurig.rig import quat
-from imurig.rig.bias import estimate_bias
-from imurig.rig.metrics import broad_rmse_deg
+from imurig.rig.check.metrics import broad_rmse_deg
+from imurig.rig.estimate import estimators as E
+from imurig.rig.estimate.bias import estimate_bias
 
 # trial: (gyro total RMSE, vqf, fusion), degrees, as measured (see the module docstring)
 MEASURED = {

@@ -10,7 +10,7 @@ import pytest
 from _check_helpers import rot
 from _hinge_truth import make_hinge_truth, rig_text
 from conftest import REPLAY_LOGS
-from imurig.rig import quat
+from imurig import quat
 from imurig.rig.calibrate import axis_angle_deg, calibrate, hinge_axes
 from imurig.rig.model import dump_rig, load_rig, rig_from_dict
 
@@ -86,7 +86,7 @@ def test_knees_and_elbows_agree_with_qmt_olsson():
     """The same data, the same cost family: imurig's axes against ``qmt.jointAxisEstHingeOlsson`` (default
     settings) on the bundled full-body recording, within 2° each; both times printed."""
     qmt = pytest.importorskip("qmt", reason="qmt (extra 'peers') is needed for the comparison")
-    from imurig.rig.rig_check import load_rig_imus
+    from imurig.rig.imu_inputs import load_rig_imus
 
     rig = load_rig(FULL_BODY_RIG)
     blocks, _, _ = load_rig_imus(rig, [str(FULL_BODY)])

@@ -12,10 +12,11 @@ import pytest
 
 from _check_helpers import TRIAL07, make_synthetic, rot, write_c3d, write_samples_csv
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
-from imurig.rig import align, metrics, quat
-from imurig.rig.bias import estimate_bias
-from imurig.rig.estimators import ESTIMATORS, estimate
+from imurig.rig.check import align, metrics
+from imurig.rig.estimate.bias import estimate_bias
+from imurig.rig.estimate.estimators import ESTIMATORS, estimate
 
 RATE_HZ = read_broad(TRIAL07).rate_hz
 

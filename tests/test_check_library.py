@@ -1,4 +1,4 @@
-"""The accuracy check as a library (``rig.check``): typed parameters, a typed result, and steps that a check of
+"""The accuracy check as a library (``rig.check.sensor_check``): typed parameters, a typed result, and steps that a check of
 several IMUs can run one sensor at a time. The end-to-end behaviour of ``imurig check`` is in test_check.py."""
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import pytest
 
 from _check_helpers import TRIAL07, rot
 from conftest import BROAD, REPLAY_LOGS, run_cli
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.inputs import open_samples
 from imurig.errors import InputError
-from imurig.rig import align, quat
-from imurig.rig.check import CHECK_STEPS, CheckParams, Motion, check_one, mount_rotation, synchronise
-from imurig.rig.reference import load_reference
+from imurig.rig.check import align
+from imurig.rig.check.reference import load_reference
+from imurig.rig.check.sensor_check import CHECK_STEPS, CheckParams, Motion, check_one, mount_rotation, synchronise
 
 TRIAL02 = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
 
@@ -104,7 +105,7 @@ def test_building_the_command_line_does_not_load_the_check():
     import sys
 
     code = ("import sys; from imurig.cli import build_parser; build_parser(); "
-            "print(sorted(m for m in ('scipy.signal', 'imurig.rig.check', 'imurig.rig.align', 'h5py') "
+            "print(sorted(m for m in ('scipy.signal', 'imurig.rig.check.sensor_check', 'imurig.rig.check.align', 'h5py') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
@@ -132,8 +133,8 @@ def test_which_estimators_need_an_accelerometer_is_the_registrys_word(monkeypatc
     """default_estimators asks each class's ``needs_accel``, not its name: a gyro-only estimator of any name runs on
     a block without accelerometer, one named gyro* that needs it does not."""
     from imurig.drivers.sample import SampleBlock
-    from imurig.rig import estimators as E
-    from imurig.rig.check import default_estimators
+    from imurig.rig.check.sensor_check import default_estimators
+    from imurig.rig.estimate import estimators as E
 
     class Spin(E.Estimator):
         name = "spin-test"

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from conftest import BROAD
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
-from imurig.rig import estimators as E
-from imurig.rig import quat
-from imurig.rig.integrate import integrate
+from imurig.rig.estimate import estimators as E
+from imurig.rig.estimate.integrate import integrate
 
 
 @pytest.fixture(scope="module")

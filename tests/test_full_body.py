@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from conftest import REPLAY_LOGS
-from imurig.rig import quat
+from imurig import quat
+from imurig.rig.imu_inputs import load_rig_imus
 from imurig.rig.model import load_rig
-from imurig.rig.rig_check import load_rig_imus
 from imurig.rig.stream import StreamParams, pose_batch
 
 FULL_BODY = REPLAY_LOGS / "full_body_xsens.mcap"

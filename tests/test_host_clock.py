@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 import pytest
+
 from _decoders_helpers import _raw16, fusion_rows, witmotion_cycle
 from _serial_helpers import wait_until
 from conftest import run_cli
-
 from imurig.drivers import vectornav, witmotion
 from imurig.drivers.host_clock import HostClock
 from imurig.drivers.inputs import open_samples
@@ -25,9 +25,8 @@ from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME
 from imurig.drivers.serial_source import SerialSource
+from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.stream import SensorStream, StreamParams
-from imurig.rig.bias import BiasSpec
-
 
 # -- the clock alone ------------------------------------------------------------------------------------------------
 

@@ -6,9 +6,9 @@ import pickle
 import numpy as np
 import pytest
 
+from imurig import quat
 from imurig.cli.bench.integrate import coning
-from imurig.rig import integrate as I
-from imurig.rig import quat
+from imurig.rig.estimate import integrate as I
 
 
 def final_error_deg(q, q_true):
@@ -244,7 +244,7 @@ def test_per_sample_update_takes_numpy_rows_tuples_and_lists_alike():
 NO_NUMBA_CHILD = r"""
 import sys
 import numpy as np
-from imurig.rig import integrate as I
+from imurig.rig.estimate import integrate as I
 assert not I.have_numba()
 ref = np.load(sys.argv[1])
 t, w = ref["t"], ref["w"]

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import BUNDLED_LOG, REPLAY_LOGS
-
-from imurig.rig import quat
-from imurig.rig.check import check_one
-from imurig.rig.markers import read_markers
-from imurig.rig.reference import load_reference
+from imurig import quat
+from imurig.rig.check.markers import read_markers
+from imurig.rig.check.reference import load_reference
+from imurig.rig.check.sensor_check import check_one
 
 C3D = REPLAY_LOGS / "broad07_markers.c3d"
 

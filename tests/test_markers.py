@@ -6,10 +6,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from _check_helpers import GEOMETRY_M, MARKER_NAMES, make_synthetic, write_c3d
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.markers import read_markers
-from imurig.rig.technical_frames import cluster_geometry, fit_cluster, three_marker_frame
+from imurig.rig.check.markers import read_markers
+from imurig.rig.check.technical_frames import cluster_geometry, fit_cluster, three_marker_frame
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from conftest import BROAD
 from imurig.drivers.broad import read_broad
-from imurig.rig import metrics
-from imurig.rig.estimators import estimate
+from imurig.rig.check import metrics
+from imurig.rig.estimate.estimators import estimate
 
 TRIALS = sorted(BROAD.glob("*.hdf5"))
 

@@ -1,5 +1,5 @@
 """The ``r`` key of ``imurig live`` pauses everything written to the recording: the raw reads and samples (at the
-source) and the standard channels (``/imu/<sensor>``, ``/tf``; ``rig.channels.PausableSink``); the events saying
+source) and the standard channels (``/imu/<sensor>``, ``/tf``; ``rig.channels.writer.PausableSink``); the events saying
 paused / resumed stay. Before, /imu and /tf went on being written through the pause (1515 messages in 5.6 s).
 
 Two ways: through the objects the key handler calls (``live_stream``, ``RecordingKeys``, a ``SerialSource`` on a
@@ -17,10 +17,9 @@ from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.serial_source import SerialSource
-from imurig.rig.bias import BiasSpec
+from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.model import default_rig
 from imurig.rig.stream import StreamParams
-
 
 
 def _hole(rec, port: str) -> dict[str, tuple[int, int, int]]:

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from imurig.rig import quat
+from imurig import quat
 
 
 @pytest.fixture

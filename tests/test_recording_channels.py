@@ -14,12 +14,12 @@ from _recording_helpers import PORT, bundled_chunks, check_indexed
 from _ros2_helpers import imu_arrays, ros2_messages, world_poses
 from _serial_helpers import broad_chunks
 from conftest import BUNDLED_LOG, ROOT, run_cli
+from imurig import quat
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.samples_csv import read_samples_csv
 from imurig.drivers.sources import open_replay
-from imurig.rig import quat
-from imurig.rig.channels import log_times_ns
+from imurig.rig.channels.writer import log_times_ns
 from imurig.rig.model import default_rig, load_rig
 from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch, sensor_batch
 

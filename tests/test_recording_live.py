@@ -20,14 +20,22 @@ import pytest
 from _recording_helpers import FILE_FAILURES, fail_file
 from _serial_helpers import broad_chunks, reference_samples, wait_until
 from conftest import ROOT
+from imurig import quat
 from imurig.drivers import vectornav as vn
 from imurig.drivers.protocols import make_decoder
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import RecordingWriter, read_recording, sample_from_json, sample_to_json
 from imurig.drivers.serial_source import SerialSource
-from imurig.drivers.xsens import (XDI_ACCELERATION, XDI_DELTA_Q, XDI_MAGNETIC_FIELD, XDI_PACKET_COUNTER,
-                                  XDI_QUATERNION, XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE, encode_mtdata2)
-from imurig.rig import quat
+from imurig.drivers.xsens import (
+    XDI_ACCELERATION,
+    XDI_DELTA_Q,
+    XDI_MAGNETIC_FIELD,
+    XDI_PACKET_COUNTER,
+    XDI_QUATERNION,
+    XDI_RATE_OF_TURN,
+    XDI_SAMPLE_TIME_FINE,
+    encode_mtdata2,
+)
 
 
 def _real_motion(n: int):

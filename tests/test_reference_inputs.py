@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 from conftest import BROAD, BUNDLED_LOG, run_cli
-
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.orientation_csv import read_orientation_csv, write_orientation_csv
+from imurig.rig.check.orientation_csv import read_orientation_csv, write_orientation_csv
 
 TRIAL = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
 
@@ -125,7 +124,7 @@ def test_samples_times_in_ms(tmp_path, samples_lines):
 
 
 def test_marker_csv_ragged_row_and_ms(tmp_path):
-    from imurig.rig.markers import read_c3d, read_markers
+    from imurig.rig.check.markers import read_c3d, read_markers
 
     data = read_c3d(BUNDLED_LOG.with_name("broad07_markers.c3d"))
     names = data.names[:3]
@@ -187,7 +186,7 @@ def test_one_impossible_gyro_value_is_a_gap_not_nan_forever(tmp_path, samples_li
 
 
 def test_streaming_integrator_holds_over_an_impossible_rate(samples_lines):
-    from imurig.rig.integrate import StreamingIntegrator
+    from imurig.rig.estimate.integrate import StreamingIntegrator
 
     table = np.array([[float(x) for x in r.split(",")[:4]] for r in samples_lines[1:]])
     t, w = table[:, 0], table[:, 1:4]
@@ -202,7 +201,7 @@ def test_streaming_integrator_holds_over_an_impossible_rate(samples_lines):
 
 def test_damaged_rig_reference_table(tmp_path, reference_lines):
     """The rig check's reference CSV (t,NAME_qw..NAME_qz): the same damage is one line naming line and column."""
-    from imurig.rig.reference import read_orientation_table
+    from imurig.rig.check.reference import read_orientation_table
 
     lines = ["t,ARM_qw,ARM_qx,ARM_qy,ARM_qz"] + reference_lines[1:]
     t, table = read_orientation_table(_write(tmp_path, lines, "table.csv"))

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from conftest import BROAD, BUNDLED_LOG, REPLAY_LOGS
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.replay import ReplayClock
-from imurig.rig import metrics, quat
-from imurig.rig.integrate import integrate
+from imurig.rig.check import metrics
+from imurig.rig.estimate.integrate import integrate
 
 MARKERS = REPLAY_LOGS / "broad07_markers.c3d"
 TRIAL07 = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
@@ -45,7 +46,7 @@ def _offline(delay_s: float):
     """The same gyro estimate computed here from BROAD itself, with the IMU ``delay_s`` late on the optical clock
     (what the norm matching finds): causal4 from BROAD's reference at the first sample inside the capture, and
     its BROAD error angles against ``opt_quat`` (ENU) ``delay_s`` earlier, at every trial row from there."""
-    from imurig.rig.align import interpolate_quat
+    from imurig.rig.check.align import interpolate_quat
 
     tr = read_broad(TRIAL07)
     first_frame_s = tr.t_s[int(np.ceil(FIRST_TRIAL_S * tr.rate_hz))]

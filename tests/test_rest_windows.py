@@ -8,12 +8,11 @@ import pytest
 from _check_helpers import rot
 from _hinge_truth import make_hinge_truth, rig_text
 from conftest import BROAD, run_cli
-
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.bias import bias_from_window
 from imurig.rig.calibrate import calibrate
+from imurig.rig.estimate.bias import bias_from_window
 from imurig.rig.model import load_rig
 
 TRIAL = BROAD / "07_undisturbed_fast_rotation_B.hdf5"

@@ -6,12 +6,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from _rig_truth import PARENTS, SENSORS, make_rig_truth
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import align, metrics, quat
-from imurig.rig.check import CheckParams
+from imurig.rig.check import align, metrics
+from imurig.rig.check.orientation_csv import write_orientation_csv
+from imurig.rig.check.rig_check import check_rig
+from imurig.rig.check.sensor_check import CheckParams
 from imurig.rig.model import load_rig
-from imurig.rig.orientation_csv import write_orientation_csv
-from imurig.rig.rig_check import check_rig
 
 pytest.importorskip("ezc3d", reason="the known-truth markers are written as C3D (ezc3d, extra 'markers')")
 
@@ -135,7 +136,7 @@ def test_rig_check_reads_a_reference_csv_of_quaternion_columns(real_rig, tmp_pat
 
 def test_marker_gaps_written_as_zeros_and_labels_behind_a_prefix(tmp_path):
     """A TRC whose exporter wrote an unseen marker as 0 0 0, labels 'Subj:NAME': both read as a user expects."""
-    from imurig.rig.markers import read_markers
+    from imurig.rig.check.markers import read_markers
 
     trc = tmp_path / "m.trc"
     rows = ["PathFileType\t4\t(X/Y/Z)\tm.trc", "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits",
@@ -154,9 +155,9 @@ def test_the_rig_clock_scores_only_lags_every_sensor_covers():
     import pytest as _pytest
 
     from imurig.errors import InputError
-    from imurig.rig import align
-    from imurig.rig.check import ClockSync
-    from imurig.rig.rig_check import rig_clock
+    from imurig.rig.check import align
+    from imurig.rig.check.rig_check import rig_clock
+    from imurig.rig.check.sensor_check import ClockSync
 
     def sync(lo, r):
         lags = lo + 0.01 * np.arange(len(r))

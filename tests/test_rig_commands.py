@@ -12,7 +12,7 @@ from _check_helpers import rot
 from _hinge_truth import make_hinge_truth, rig_text
 from _rig_truth import SENSORS, make_rig_truth
 from conftest import REPLAY_LOGS
-from imurig.rig import quat
+from imurig import quat
 
 sys.path.insert(0, str(REPLAY_LOGS))
 from make_broad_recording import encode_stream, write_recording  # noqa: E402
@@ -181,8 +181,8 @@ def test_calibrate_writes_a_rig_file_replay_and_check_take(cli, tmp_path):
 def test_export_common_rest_bias_skips_a_non_finite_gyro_row(monkeypatch):
     """A sensor without a rest phase of its own takes its mean rate over the common rest window: one dropped
     (non-finite) gyro row in it is skipped, as calibrate does, not a NaN bias."""
-    import imurig.rig.bias as bias_mod
     import imurig.rig.calibrate as calibrate_mod
+    import imurig.rig.estimate.bias as bias_mod
     from imurig.drivers.sample import SampleBlock
     from imurig.errors import InputError
     from imurig.rig.export import _bias_setups

@@ -6,8 +6,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import DATA
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
 from imurig.rig.model import default_rig, load_rig, parse_mount
 from imurig.rig.paths import path_length_m, pointer_path
 

@@ -1,5 +1,5 @@
-"""The ROS 2 messages and frame tree of a rig (rig/ros2.py) and the recorder that writes them from a running rig
-stream (rig/channels.py): bytes as ROS 2's own serialiser writes them, transforms that compose to the rig's poses,
+"""The ROS 2 messages and frame tree of a rig (rig/channels/messages.py) and the recorder that writes them from a running rig
+stream (rig/channels/writer.py): bytes as ROS 2's own serialiser writes them, transforms that compose to the rig's poses,
 every sample with the orientation its estimator gave it."""
 from __future__ import annotations
 
@@ -11,13 +11,21 @@ from scipy.spatial.transform import Rotation
 
 from _ros2_helpers import decode, serialise, world_poses
 from conftest import ROOT
+from imurig import quat
 from imurig.drivers.sample import Sample
 from imurig.drivers.sources import open_replay
-from imurig.rig import quat
-from imurig.rig.channels import MessageList, RigChannels, StreamRecorder, TF_STATIC_TOPIC, TF_TOPIC
+from imurig.rig.channels.messages import (
+    IMU_SCHEMA,
+    MAGNETIC_FIELD_SCHEMA,
+    TF_SCHEMA,
+    ImuEncoder,
+    MagneticFieldEncoder,
+    TfEncoder,
+    moving_transforms,
+    rig_frames,
+)
+from imurig.rig.channels.writer import TF_STATIC_TOPIC, TF_TOPIC, MessageList, RigChannels, StreamRecorder
 from imurig.rig.model import load_rig, pointers_rig, rig_from_dict
-from imurig.rig.ros2 import (IMU_SCHEMA, MAGNETIC_FIELD_SCHEMA, TF_SCHEMA, ImuEncoder, MagneticFieldEncoder,
-                             TfEncoder, moving_transforms, rig_frames)
 from imurig.rig.stream import RigStream, SensorSetup, StreamParams, block_rate_hz
 
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from conftest import ROOT, run_cli  # noqa: E402
 from imurig.drivers.recording import RecordingWriter, read_recording  # noqa: E402
 from imurig.drivers.sources import open_replay  # noqa: E402
-from imurig.rig.channels import log_times_ns  # noqa: E402
+from imurig.rig.channels.writer import log_times_ns  # noqa: E402
 from imurig.rig.model import load_rig  # noqa: E402
 from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch  # noqa: E402
 

@@ -27,8 +27,8 @@ from imurig.drivers.pty_feeder import PtyFeeder  # noqa: E402
 from imurig.drivers.recording import ChannelSchema, read_recording  # noqa: E402
 from imurig.drivers.samples_csv import read_samples_csv  # noqa: E402
 from imurig.errors import InputError  # noqa: E402
+from imurig.rig.channels.messages import IMU_SCHEMA, TF_SCHEMA, ImuEncoder  # noqa: E402
 from imurig.rig.model import default_rig  # noqa: E402
-from imurig.rig.ros2 import IMU_SCHEMA, TF_SCHEMA, ImuEncoder  # noqa: E402
 
 #: what Foxglove offers when it opens a connection (the SDK's server takes the first; older ones the second)
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]

@@ -16,7 +16,7 @@ websockets = pytest.importorskip("websockets", reason="websockets (the test extr
 
 from imurig.cli.serve import FoxgloveServer  # noqa: E402
 from imurig.cli.serve_front import rename_answer, rename_offer  # noqa: E402
-from imurig.rig.ros2 import IMU_SCHEMA, ImuEncoder  # noqa: E402
+from imurig.rig.channels.messages import IMU_SCHEMA, ImuEncoder  # noqa: E402
 
 LEGACY = "foxglove.websocket.v1"
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import BROAD, BUNDLED_LOG, ROOT
+from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.drivers.capture import decode_capture, open_capture
 from imurig.drivers.protocols import make_decoder
@@ -13,13 +14,21 @@ from imurig.drivers.replay import ReplayClock
 from imurig.drivers.sample import Sample, SampleBlock, samples_to_block
 from imurig.drivers.sources import open_replay
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.bias import BiasSpec, OnlineBias, estimate_bias, online_bias
-from imurig.rig.estimators import ESTIMATORS, estimate
-from imurig.rig.integrate import integrate
+from imurig.rig.estimate.bias import BiasSpec, OnlineBias, estimate_bias, online_bias
+from imurig.rig.estimate.estimators import ESTIMATORS, estimate
+from imurig.rig.estimate.integrate import integrate
 from imurig.rig.model import default_rig, load_rig
-from imurig.rig.stream import (MAX_LAG_S, RigStream, SensorSetup, SensorStream, StreamParams, block_rate_hz,
-                               pose_batch, sensor_batch, warmup_rate_hz)
+from imurig.rig.stream import (
+    MAX_LAG_S,
+    RigStream,
+    SensorSetup,
+    SensorStream,
+    StreamParams,
+    block_rate_hz,
+    pose_batch,
+    sensor_batch,
+    warmup_rate_hz,
+)
 
 TRIAL07 = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"

@@ -8,7 +8,8 @@ import numpy as np
 
 from _view_helpers import replay_stream
 from conftest import BUNDLED_LOG, ROOT
-from imurig.rig import metrics, quat
+from imurig import quat
+from imurig.rig.check import metrics
 from imurig.rig.model import Body, Rig, load_rig, parse_mount
 from imurig.rig.stream import rig_pose
 

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 from conftest import BUNDLED_LOG, run_cli
+from imurig import quat
 from imurig.drivers.capture import decode_capture, open_capture
 from imurig.drivers.protocols import make_decoder
 from imurig.drivers.sample import Sample, samples_to_block
-from imurig.rig import quat
-from imurig.rig.bias import BiasSpec
-from imurig.rig.estimators import ESTIMATORS, estimate
+from imurig.rig.estimate.bias import BiasSpec
+from imurig.rig.estimate.estimators import ESTIMATORS, estimate
 from imurig.rig.stream import SensorSetup, SensorStream, StreamParams, block_rate_hz, sensor_batch
 
 ROWS = 15000          # 52.5 s of the recording: rest, then the fast rotation

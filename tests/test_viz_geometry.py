@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imurig.rig import quat
-from imurig.viz.ribbon import (frame_ribbon_vertices, minimal_rotations, parallel_transport_frames, path_tangents,
-                        pointer_tip_path, profile_vertices, ribbon_normals, sweep_faces,
-                        tube_normals, tube_profile)
+from imurig import quat
+from imurig.viz.ribbon import (
+    frame_ribbon_vertices,
+    minimal_rotations,
+    parallel_transport_frames,
+    path_tangents,
+    pointer_tip_path,
+    profile_vertices,
+    ribbon_normals,
+    sweep_faces,
+    tube_normals,
+    tube_profile,
+)
 
 
 def coning(n: int = 2000, alpha_deg: float = 30.0, omega: float = 2.0, t_end: float = 10.0):

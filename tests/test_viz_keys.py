@@ -12,9 +12,10 @@ import numpy as np
 from _serial_helpers import broad_chunks
 from _xvfb_helpers import find_window, keyboard, press, start_window_child, xvfb  # noqa: F401 (the fixtures)
 from conftest import BUNDLED_LOG, ROOT
+from imurig import quat
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import read_recording
-from imurig.rig import metrics, quat
+from imurig.rig.check import metrics
 
 CHILD = r"""
 import json, sys

@@ -97,8 +97,8 @@ def test_live_rig_of_two_ports_records_both_and_poses_them_together(cli, tmp_pat
 
     from _view_helpers import replay_stream
     from _xsens_restamp import restamp_chunks
+    from imurig import quat
     from imurig.drivers.capture import open_captures
-    from imurig.rig import quat
     from imurig.rig.model import load_rig
 
     rig_path = "tests/data/rigs/two_imus.toml"

@@ -18,12 +18,12 @@ import pytest
 
 from _xsens_restamp import restamp_chunks
 from conftest import BUNDLED_LOG, ROOT
+from imurig import quat
 from imurig.drivers.capture import open_captures
 from imurig.drivers.protocols import make_decoder
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.replay import ReplayClock
-from imurig.rig import quat
-from imurig.rig.integrate import integrate
+from imurig.rig.estimate.integrate import integrate
 from imurig.rig.model import load_rig
 
 TWO_IMUS = ROOT / "tests" / "data" / "rigs" / "two_imus.toml"

@@ -158,12 +158,12 @@ def test_reference_error_matches_the_batch_integrator_against_broad(replay_view)
     its error (HUD and colour) is the angle between the batch causal4 orientation and ``opt_quat``."""
     from _view_helpers import PARAMS
     from conftest import BROAD
+    from imurig import quat
     from imurig.cli.commands.replay import broad_reference
     from imurig.drivers.broad import read_broad
     from imurig.drivers.capture import decode_capture
     from imurig.drivers.sample import samples_to_block
-    from imurig.rig import quat
-    from imurig.rig.integrate import integrate
+    from imurig.rig.estimate.integrate import integrate
     from imurig.rig.stream import SensorSetup, block_rate_hz
 
     trial_path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
@@ -211,7 +211,7 @@ def test_rig_points_sweep_their_traced_paths(replay_view):
     from conftest import DATA
     from imurig.drivers.capture import decode_capture
     from imurig.drivers.sample import samples_to_block
-    from imurig.rig.integrate import integrate
+    from imurig.rig.estimate.integrate import integrate
     from imurig.rig.model import load_rig
 
     rig = load_rig(DATA / "viz" / "stick.toml")
@@ -236,12 +236,10 @@ def test_rig_points_sweep_their_traced_paths(replay_view):
 def test_streaming_colour_range_grows_through_round_values(replay_view):
     """While streaming, the time colour range covers every drawn value, steps through 1, 2, 5 × 10^k (each change
     re-maps the trail and re-rasterises the bar's labels) and its labels fall on round steps."""
-    from imurig.viz.view import round_ceiling
-
     from imurig.rig.model import default_rig
     from imurig.rig.stream import RigStream, SensorSetup
     from imurig.viz.scene import new_plotter
-    from imurig.viz.view import RibbonView
+    from imurig.viz.view import RibbonView, round_ceiling
 
     cap = open_capture(BUNDLED_LOG)
     decoder = make_decoder("xsens", sensor_id=cap.port)

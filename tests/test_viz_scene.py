@@ -8,7 +8,7 @@ import pytest
 
 from _view_helpers import replay_view
 from conftest import BUNDLED_LOG, ROOT
-from imurig.rig import quat
+from imurig import quat
 from imurig.rig.model import load_rig
 from imurig.viz import colour
 from imurig.viz.trail import TRIM_MIN_RINGS
@@ -237,7 +237,7 @@ def test_the_path_ribbon_streams_as_the_batch_form():
     from imurig.drivers.capture import decode_capture, open_capture
     from imurig.drivers.protocols import make_decoder
     from imurig.drivers.sample import samples_to_block
-    from imurig.rig.integrate import integrate
+    from imurig.rig.estimate.integrate import integrate
     from imurig.viz.ribbon import StreamingTransport, parallel_transport_frames
 
     block = samples_to_block(decode_capture(open_capture(BUNDLED_LOG), make_decoder("xsens")))
@@ -275,8 +275,8 @@ def test_a_closed_path_ribbon_closes_in_a_still(plotters):
     ribbon, farther from the lower body's joint by PATH_OFFSET of the tip's lever."""
     from imurig.rig.model import Body, Rig
     from imurig.rig.stream import PoseFrame
-    from imurig.viz.rig_scene import PATH_OFFSET
     from imurig.viz.ribbon import parallel_transport_frames
+    from imurig.viz.rig_scene import PATH_OFFSET
     from imurig.viz.view import RibbonView, ViewOptions
 
     u = np.linspace(0.0, 2 * np.pi, 2401)[:-1]

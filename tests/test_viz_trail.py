@@ -7,12 +7,12 @@ import pytest
 from conftest import BUNDLED_LOG
 from imurig.drivers.capture import decode_capture, open_capture
 from imurig.drivers.protocols import make_decoder
-from imurig.drivers.sample import samples_to_block
-from imurig.rig.integrate import integrate_zoh
-from imurig.rig.quat import as_matrix as quat_to_matrices
-from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile
 from imurig.drivers.replay import ReplayClock
+from imurig.drivers.sample import samples_to_block
 from imurig.drivers.sources import ReplaySource
+from imurig.quat import as_matrix as quat_to_matrices
+from imurig.rig.estimate.integrate import integrate_zoh
+from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile
 from imurig.viz.trail import StreamingSweep, decimate_indices
 
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from imurig.rig import quat
-from imurig.rig.integrate import prefix_product
+from imurig import quat
+from imurig.rig.estimate.integrate import prefix_product
 
 BODY_X = np.array([1.0, 0.0, 0.0])
 BODY_Y = np.array([0.0, 1.0, 0.0])

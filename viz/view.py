@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from imurig.rig.bias import SEARCHING
+from imurig.rig.estimate.bias import SEARCHING
 from imurig.rig.stream import PoseFrame, SensorStatus
 from imurig.viz import colour, scene
 from imurig.viz.keys import MESSAGE_S

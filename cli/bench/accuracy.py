@@ -3,7 +3,7 @@
 The coning oracle (``cli/bench/integrate.py``) measures an integration scheme on noise-free synthetic motion. Real
 gyros add bias and noise, and this table shows what is left of the scheme's lead there. Every estimate gets the
 same input: the trial's gyro (and, for vqf and fusion, accelerometer and magnetometer) from the first sample with a
-valid optical reference, less the gyro bias of the first rest phase (``rig.bias.estimate_bias``, as ``imurig check
+valid optical reference, less the gyro bias of the first rest phase (``rig.estimate.bias.estimate_bias``, as ``imurig check
 --bias auto`` takes it). Gyro-only integration (``zoh``, ``causal4``, ``centred4``) starts at that sample's
 ``opt_quat``; vqf and fusion read the magnetometer, so their ENU frame is BROAD's and they are scored as they are.
 Scores: BROAD's total, heading and inclination RMSE (degrees) over the trial's ``movement`` samples.
@@ -31,9 +31,9 @@ SCOPE = ("real BROAD trials (285.7 Hz, hand-moved IMU, optical reference); gyro 
 def trial_rmse(path) -> dict:
     """``{method: {"total", "heading", "inclination"}}`` for one trial (see the module docstring)."""
     from imurig.drivers.broad import read_broad
-    from imurig.rig.bias import estimate_bias
-    from imurig.rig.estimators import ESTIMATORS, estimate
-    from imurig.rig.metrics import broad_rmse_deg
+    from imurig.rig.check.metrics import broad_rmse_deg
+    from imurig.rig.estimate.bias import estimate_bias
+    from imurig.rig.estimate.estimators import ESTIMATORS, estimate
 
     trial = read_broad(path)
     block = trial.block

@@ -54,7 +54,7 @@ def _clusters(n: int, seed: int = 0) -> np.ndarray:
 
 
 def bench_frames(quick: bool) -> dict:
-    from imurig.rig.technical_frames import fit_cluster
+    from imurig.rig.check.technical_frames import fit_cluster
 
     n, n_peer = (20000, 1000) if quick else (100000, 5000)
     p, g = _clusters(n)
@@ -74,7 +74,7 @@ def bench_frames(quick: bool) -> dict:
 
 def _speeds():
     from imurig.drivers.broad import read_broad
-    from imurig.rig import align
+    from imurig.rig.check import align
 
     tr = read_broad(TRIAL07)
     s_ref = np.linalg.norm(align.lowpass(align.body_rate_from_orientation(tr.t_s, tr.opt_quat), tr.rate_hz), axis=1)
@@ -83,7 +83,7 @@ def _speeds():
 
 
 def bench_time_offset(quick: bool) -> dict:
-    from imurig.rig import align
+    from imurig.rig.check import align
 
     tr, s_imu, s_ref = _speeds()
     max_lag_s = 0.5
@@ -111,7 +111,7 @@ def bench_time_offset(quick: bool) -> dict:
 
 
 def bench_metrics(quick: bool) -> dict:
-    from imurig.rig import metrics
+    from imurig.rig.check import metrics
 
     n = 200000 if quick else 1000000
     q_ref = Rotation.random(n, random_state=1).as_quat(scalar_first=True)
@@ -128,7 +128,7 @@ def bench_metrics(quick: bool) -> dict:
 
 
 def bench_check(quick: bool) -> dict:
-    from imurig.rig.check import CheckParams, check_one
+    from imurig.rig.check.sensor_check import CheckParams, check_one
 
     params = CheckParams(estimators=("gyro",))
     check_one(TRIAL07, TRIAL07, params)          # warm-up: compiled kernels, file cache

@@ -6,7 +6,7 @@ the trial's optical orientation through a secret sensor-to-cluster mount ``q_clu
 from ENU, with 0.5 mm noise and 3 % dropouts. Both tools start from the same two files (an IMU samples CSV, a marker
 CSV) inside the timer:
 
-- imurig: :func:`imurig.rig.check.check_one` with :class:`~imurig.rig.check.CheckParams` (gyro estimator only), the
+- imurig: :func:`imurig.rig.check.sensor_check.check_one` with :class:`~imurig.rig.check.sensor_check.CheckParams` (gyro estimator only), the
   whole check: read, technical frames, time offset, mount, estimate, score.
 - qmt: ``qmt.syncOptImu`` (offset and clock rate from the gyro norms) and ``qmt.alignOptImu`` (sensor-to-segment
   and lab-to-earth rotations from gyro and accelerometer) on the IMU data mapped onto the marker samples, both with
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig import quat
 from imurig.cli.bench._data import bundled_file
-from imurig.rig import quat
 
 CLUSTER_M = np.array([[0.0, 0.0, 0.0], [0.11, 0.0, 0.0], [0.02, 0.085, 0.0], [0.06, 0.035, 0.055],
                       [0.095, 0.075, 0.015]])    # five markers, the first three not collinear
@@ -88,7 +88,7 @@ def make_case(folder: Path, trial: str, t_start_s: float, shift_s: float, mount_
 
 def run_imurig(case: Case) -> tuple[float, np.ndarray]:
     """``(time offset s, q_cluster_sensor)`` found by ``imurig check`` (library form)."""
-    from imurig.rig.check import CheckParams, check_one
+    from imurig.rig.check.sensor_check import CheckParams, check_one
 
     m = check_one(case.imu_csv, case.markers_csv, CheckParams(estimators=("gyro",))).metrics
     return float(m["time_offset_s"]), np.asarray(m["q_cluster_sensor"], dtype=np.float64)
@@ -98,8 +98,8 @@ def run_qmt(case: Case) -> tuple[float, np.ndarray]:
     """``(time offset s, q_cluster_sensor)`` found by qmt's ``syncOptImu`` + ``alignOptImu`` (module docstring)."""
     import qmt
 
-    from imurig.rig.markers import read_markers
-    from imurig.rig.reference import load_reference
+    from imurig.rig.check.markers import read_markers
+    from imurig.rig.check.reference import load_reference
 
     imu = np.loadtxt(case.imu_csv, delimiter=",", skiprows=1)
     t_imu, gyr, acc, mag = imu[:, 0], imu[:, 1:4], imu[:, 4:7], imu[:, 7:10]

@@ -21,10 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imurig.rig import quat
-from imurig.rig.integrate import (DEFAULT_RATE_METHOD, DEFAULT_STREAMING_METHOD, StreamingIntegrator, integrate,
-                                  warm_up)
+from imurig import quat
 from imurig.cli.bench._timing import timed as _timed
+from imurig.rig.estimate.integrate import (
+    DEFAULT_RATE_METHOD,
+    DEFAULT_STREAMING_METHOD,
+    StreamingIntegrator,
+    integrate,
+    warm_up,
+)
 
 PEERS = ("imurig", "scipy", "ahrs", "imufusion", "vqf")
 CONING_CASES = {"1Hz_100Hz": (1.0, 100.0), "1Hz_400Hz": (1.0, 400.0), "10Hz_1kHz": (10.0, 1000.0)}
@@ -276,7 +281,7 @@ def run(quick: bool = False) -> dict:
     ``integrate_samples_per_s`` compares imurig's default offline method with the peers; scipy and ahrs, which
     loop in Python at tens of thousands of samples/s, are timed on fewer samples (their ``samples`` field).
     """
-    from imurig.rig.integrate import have_numba
+    from imurig.rig.estimate.integrate import have_numba
 
     warm_up()   # compile or load the numba kernels now, so first-call JIT time is not counted
     available = {}

@@ -12,7 +12,7 @@ Per load (N sensors) one run in a child process with a real X window (the user's
 - the stream as ``imurig live`` builds it when it records (its default; :func:`imurig.cli.commands.live.live_stream`):
   a :class:`~imurig.rig.stream.RigStream` (gyro estimator, causal4, online bias: the live defaults) over a rig of N
   pointers, each device clock on the host clock, writing the standard channels of what it poses into the same file
-  (``/imu/<sensor>`` per sample, ``/tf`` per pose: :class:`~imurig.rig.channels.StreamRecorder`);
+  (``/imu/<sensor>`` per sample, ``/tf`` per pose: :class:`~imurig.rig.channels.writer.StreamRecorder`);
 - :class:`~imurig.viz.view.RibbonView` in a real window driven by :func:`imurig.viz.run.run_window`, paced by a
   :class:`~imurig.viz.run.FramePacer` capped at 60 frames/s (a frame as soon as data arrive, at most 60 a second).
 
@@ -130,13 +130,13 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
              multi_samples: int | None = None, screenshot: str | None = None) -> dict:
     """One run of the whole pipeline with ``n_sensors`` (module docstring); needs a display (a real window).
     ``screenshot``: save the window's last frame there (PNG), to see what the run drew."""
+    from imurig.cli.commands.live import live_stream
     from imurig.drivers.pty_feeder import feed_sensors_process
     from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.rig.stream import StreamParams
-    from imurig.cli.commands.live import live_stream
     from imurig.viz.run import FramePacer, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView, ViewOptions

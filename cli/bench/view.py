@@ -81,7 +81,7 @@ def _samples(t, gyro, sensor_id="bench"):
 def _bench_view(plotter, source, title: str, lean: bool):
     """The real view of a one-sensor pointer fed by the rig stream from ``source`` (bias none, causal4 at the
     synthetic input's rate :data:`RATE_HZ`): the trail-length runs."""
-    from imurig.rig.bias import BiasSpec
+    from imurig.rig.estimate.bias import BiasSpec
     from imurig.rig.model import default_rig
     from imurig.rig.stream import RigStream, SensorSetup, StreamParams
     from imurig.viz.view import RibbonView, ViewOptions
@@ -110,8 +110,8 @@ def _live_view(plotter, device: "_PtyDevice", title: str):
 
 def _prefill(view, n: int) -> float:
     """Put n samples of trail into the view (through the trail code, in blocks). Returns the log time reached."""
-    from imurig.rig import quat
-    from imurig.rig.integrate import integrate
+    from imurig import quat
+    from imurig.rig.estimate.integrate import integrate
     from imurig.viz.ribbon import pointer_tip_path
 
     t, gyro = motion(n)
@@ -159,7 +159,7 @@ def frame_time_rebuild(n: int, frames: int) -> dict:
     """Peer: rebuild the full-resolution ribbon of all n samples every frame, and draw it (same scene)."""
     import pyvista as pv
 
-    from imurig.rig.integrate import integrate
+    from imurig.rig.estimate.integrate import integrate
     from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, strip_faces
     from imurig.viz.scene import new_plotter
 
@@ -189,9 +189,8 @@ def frame_time_rebuild(n: int, frames: int) -> dict:
 
 def _bundled_messages(n: int) -> list[bytes]:
     """The first n complete Xbus messages of the bundled recording (one sample each)."""
-    from imurig.drivers.capture import open_capture
-
     from imurig.cli.bench._data import bundled_file
+    from imurig.drivers.capture import open_capture
 
     log = bundled_file("replay_logs/broad07_xsens.mcap")
     data = b"".join(chunk for _, chunk in open_capture(log).chunks[: 4 * n + 50])

@@ -8,7 +8,7 @@ from pathlib import Path
 from imurig.drivers.recording import Recording
 from imurig.drivers.sources import ReplayChannel
 from imurig.errors import InputError
-from imurig.rig.channels import MessageList, RigChannels, write_batch
+from imurig.rig.channels.writer import MessageList, RigChannels, write_batch
 from imurig.rig.model import Rig, default_rig, load_rig, pointers_rig, rig_from_text
 from imurig.rig.stream import PoseFrame, StreamParams
 

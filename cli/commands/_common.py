@@ -358,7 +358,7 @@ def recording_metadata(settings: list, host_info: bool = True, **extra: str) -> 
 
 def add_estimator_options(p, bias_auto: str) -> None:
     """``--estimator`` and ``--bias`` of the view commands (live, replay); ``bias_auto`` says when auto finds it."""
-    from imurig.rig.estimators import ALL_ESTIMATORS
+    from imurig.rig.estimate.estimators import ALL_ESTIMATORS
 
     p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
                    help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "

@@ -3,13 +3,13 @@ orientation CSV, a BROAD trial), put on the replayed sensor's clock and in its f
 
 - The clock offset (and drift) and the sensor-to-cluster mount come from a ``check`` output folder
   (``metrics.json``) when one is given, else they are found here by the check's own steps
-  (``imurig.rig.check.synchronise`` over the whole overlap of the two recordings, ``mount_rotation``). A BROAD trial
+  (``imurig.rig.check.sensor_check.synchronise`` over the whole overlap of the two recordings, ``mount_rotation``). A BROAD trial
   the log was made from keeps its authors' synchronisation (the log's first sample is the trial's first row) and
   needs no mount.
 - The gyro estimate starts at the reference's orientation at the first sample where it has one; another estimator
-  has its earth frame fitted to the reference's (``rig.align.fit_reference_alignment``: heading only against
+  has its earth frame fitted to the reference's (``rig.check.align.fit_reference_alignment``: heading only against
   BROAD, the whole rotation against a lab frame), or taken from the check folder.
-- The error is the total angle, or its heading or inclination part (``rig.metrics.error_angles``, in the
+- The error is the total angle, or its heading or inclination part (``rig.check.metrics.error_angles``, in the
   reference's z-up earth frame).
 """
 from __future__ import annotations
@@ -21,8 +21,8 @@ from typing import Callable
 
 import numpy as np
 
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
 
 ERROR_KINDS = ("total", "heading", "inclination")
 
@@ -44,7 +44,7 @@ class StreamReference:
         return quat.multiply(quat.conjugate(self.q_lab_estimate), self.q_lab_sensor_at(t_rel_s))
 
     def error_rad(self, t_rel_s: np.ndarray, q_est: np.ndarray) -> np.ndarray:
-        from imurig.rig import metrics
+        from imurig.rig.check import metrics
 
         q_ref = self.q_lab_sensor_at(t_rel_s)
         q_lab = quat.multiply(self.q_lab_estimate, q_est)
@@ -100,10 +100,10 @@ def replay_reference(path: str, block, params, rate_hz: float, *, kind: str = "t
     """``(q0, StreamReference)`` for the replayed sensor of ``block`` (module docstring): ``q0`` the gyro
     estimate's start (None for the other estimators). ``say`` gets a line on where the alignment came from."""
     from imurig.drivers.broad import is_broad
-    from imurig.rig import align
-    from imurig.rig.check import Motion, mount_rotation, synchronise
-    from imurig.rig.estimators import valid_rows
-    from imurig.rig.reference import load_reference
+    from imurig.rig.check import align
+    from imurig.rig.check.reference import load_reference
+    from imurig.rig.check.sensor_check import Motion, mount_rotation, synchronise
+    from imurig.rig.estimate.estimators import valid_rows
 
     if kind not in ERROR_KINDS:
         raise InputError(f"error kind must be one of {', '.join(ERROR_KINDS)}, got {kind!r}", param="colour")
@@ -178,7 +178,7 @@ def _in_estimator_frame(reference: StreamReference, block, params, rate_hz: floa
     magnetometer), else fitted to the reference over the whole recording (heading only, or the whole rotation)."""
     if params.estimator == "gyro" or given:
         return reference
-    from imurig.rig import align
+    from imurig.rig.check import align
     from imurig.rig.stream import SensorSetup, sensor_batch
 
     rows, _ = sensor_batch(block, params, SensorSetup(rate_hz=rate_hz))

@@ -87,7 +87,7 @@ def run_parts(parts, quick: bool, progress=None) -> dict:
     if "integrate" in result["parts"]:
         result["kernels"] = result["parts"]["integrate"]["kernels"]
     else:
-        from imurig.rig.integrate import have_numba
+        from imurig.rig.estimate.integrate import have_numba
 
         result["kernels"] = "numba" if have_numba() else "numpy (no numba)"
     return result

@@ -49,8 +49,8 @@ def run(args) -> int:
         raise InputError("--no-static and --no-hinges leave nothing to calibrate from")
     from imurig.cli.commands._common import parse_floats, parse_sensor_ports
     from imurig.rig.calibrate import calibrate
+    from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.model import dump_rig, load_rig
-    from imurig.rig.rig_check import load_rig_imus
 
     static = tuple(parse_floats(args.static_s, 2, "--static")) if args.static_s else None
     rig = load_rig(args.rig)

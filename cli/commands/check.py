@@ -1,8 +1,8 @@
 """``imurig check IMU... [--reference REF] [--rig RIG.toml] -o OUTDIR``: score orientation against optical markers or
 a reference, one sensor or a whole rig.
 
-The check itself is the library's (``rig.check`` for one sensor: time offset, sensor-to-cluster rotation,
-estimators, BROAD error metrics; ``rig.rig_check`` for a rig: the same per sensor and body, one clock, and the
+The check itself is the library's (``rig.check.sensor_check`` for one sensor: time offset, sensor-to-cluster rotation,
+estimators, BROAD error metrics; ``rig.check.rig_check`` for a rig: the same per sensor and body, one clock, and the
 joints); this command turns its arguments into a ``CheckParams``, shows progress, runs a folder of logs in a
 process pool (``--jobs``), each paired with its own reference, and writes ``metrics.json``, plots, a ribbon coloured
 by error and ``report.html`` (``cli.report``), and for several logs ``summary.csv`` and ``summary.html``.
@@ -21,8 +21,8 @@ from imurig.drivers.inputs import AUTO, FILE_SUFFIXES
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
 
-if TYPE_CHECKING:   # rig.check pulls in scipy (a second at start-up): every command's parser is built at start
-    from imurig.rig.check import CheckParams, CheckResult
+if TYPE_CHECKING:   # rig.check.sensor_check pulls in scipy (a second at start-up): every command's parser is built at start
+    from imurig.rig.check.sensor_check import CheckParams, CheckResult
 
 SUMMARY_KEYS = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "max_total_deg",
                 "drift_deg_per_min", "samples_scored")
@@ -112,7 +112,7 @@ class Progress:
 
 def params_from(args) -> CheckParams:
     """The library's parameters from the parsed arguments (argparse dests are the field names)."""
-    from imurig.rig.check import CheckParams
+    from imurig.rig.check.sensor_check import CheckParams
 
     static = None
     if args.static_s:
@@ -154,7 +154,7 @@ def write_report(outdir: Path, result: CheckResult, ribbon: bool) -> None:
 
 def _check_and_report(imu_path: str, ref_path: str, params: CheckParams, outdir: str, ribbon: bool,
                       show_progress: bool) -> CheckResult:
-    from imurig.rig.check import CHECK_STEPS, check_one
+    from imurig.rig.check.sensor_check import CHECK_STEPS, check_one
 
     progress = Progress(len(CHECK_STEPS) + 1, Path(imu_path).name, enabled=show_progress)
     result = check_one(imu_path, ref_path, params, progress.step)
@@ -218,7 +218,7 @@ def read_pairs(path: str) -> dict[str, Path]:
 def reference_of(log: Path, reference: str | None, pairs: dict[str, Path] | None) -> Path:
     """A log's reference in a batch: its ``--pairs`` entry, else the file of the same stem in a ``--reference``
     folder, else ``--reference`` itself (one reference for all), else the log itself when it is a BROAD trial."""
-    from imurig.rig.reference import reference_for
+    from imurig.rig.check.reference import reference_for
 
     if pairs is not None:
         for key in (log.name, log.stem, str(log)):
@@ -253,7 +253,7 @@ def run(args) -> int:
     imus = _expand(args.imu)
     ribbon = not args.no_ribbon
     if len(imus) == 1 and pairs is None and not (args.reference and Path(args.reference).is_dir()):
-        from imurig.rig.reference import reference_for
+        from imurig.rig.check.reference import reference_for
 
         result = _check_and_report(str(imus[0]), str(reference_for(imus[0], args.reference)), params, str(outdir),
                                    ribbon, True)
@@ -341,8 +341,8 @@ def _rig_inputs(args) -> tuple[dict[str, str] | None, dict[str, str] | None]:
 def _check_rig_and_report(imu_items: list[str], ref_path: str, params, outdir: str, rig_path: str,
                           show_progress: bool, ports=None, estimates=None):
     from imurig.cli import report
+    from imurig.rig.check.rig_check import RIG_STEPS, check_rig
     from imurig.rig.model import load_rig
-    from imurig.rig.rig_check import RIG_STEPS, check_rig
 
     rig = load_rig(rig_path)
     label = Path(imu_items[0]).name if len(imu_items) == 1 else Path(rig_path).stem

@@ -5,7 +5,7 @@
 - ``CAPTURE.bin --protocol P -o F.mcap``: a plain raw capture as a recording, with synthetic receive times (a
   ``--baud`` line, ``--chunk-bytes`` a read), the decoded samples and the standard channels.
 - ``F.mcap -o G.mcap``: a clean, indexed copy of everything a recording holds, with the standard channels (ROS 2
-  Imu, MagneticField, TF; ``imurig.rig.channels``) added when it has none or when ``--rig``, ``--estimator`` or
+  Imu, MagneticField, TF; ``imurig.rig.channels.writer``) added when it has none or when ``--rig``, ``--estimator`` or
   ``--bias`` asks for them anew; repairs a cut file; of a damaged one, everything but its holes (said on stderr and
   in the copy's metadata ``converted_from_damaged_file``).
 - ``F.mcap -o F.rrd`` (or a raw capture): the rig's poses, traced paths, ribbons and rates for Rerun.
@@ -16,15 +16,21 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
 from imurig.drivers.capture import SYNTHETIC_BAUD, SYNTHETIC_CHUNK_BYTES, Capture, decode_capture, open_capture
 from imurig.drivers.inputs import AUTO, capture_protocol
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
-from imurig.drivers.recording import (Recording, RecordingWriter, is_mcap, read_recording, sample_to_json,
-                                      session_metadata)
+from imurig.drivers.recording import (
+    Recording,
+    RecordingWriter,
+    is_mcap,
+    read_recording,
+    sample_to_json,
+    session_metadata,
+)
 from imurig.drivers.samples_csv import write_samples_csv
-from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
 from imurig.errors import InputError
-from imurig.rig.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS
 
 OUTPUT_KINDS = (".csv", ".mcap", ".rrd")
 DEFAULT_ESTIMATOR = "gyro"
@@ -224,7 +230,7 @@ def _write_capture_recording(args, capture: Capture, protocol: str, out: Path) -
 def _copy_recording(args, rec: Recording, out: Path) -> int:
     """Everything a recording holds (raw reads of every port, events, samples, other channels, metadata) into a
     clean indexed file, with the standard channels computed when it has none or when asked."""
-    from imurig.rig.channels import is_standard_topic
+    from imurig.rig.channels.writer import is_standard_topic
 
     meta = dict(rec.metadata)
     meta["converted_from"] = str(args.input)
@@ -259,7 +265,7 @@ def _copy_recording(args, rec: Recording, out: Path) -> int:
 def write_recording(out: Path, rec: Recording, meta: dict, posed=None) -> int:
     """Everything ``rec`` holds, with ``meta`` as its metadata and, given ``posed``, its standard channels in place
     of any it had, written to ``out`` in log-time order; returns the number of messages."""
-    from imurig.rig.channels import is_standard_topic
+    from imurig.rig.channels.writer import is_standard_topic
 
     entries = [(t, 0, "raw", (port, data)) for port, reads in rec.raw.items() for t, data in reads]
     entries += [(t, 1, "event", ev) for t, ev in rec.events]

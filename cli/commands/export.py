@@ -11,7 +11,7 @@ import sys
 from imurig.drivers.inputs import AUTO
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
-from imurig.rig.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS
 
 
 def add_parser(sub) -> None:
@@ -68,7 +68,7 @@ def run(args) -> int:
         raise InputError(f"--trail must be > 0 s, got {args.trail}")
     tare_at = _tare(args.tare)
     from imurig.cli.commands._common import parse_sensor_ports
-    from imurig.rig.estimators import estimator_class
+    from imurig.rig.estimate.estimators import estimator_class
     from imurig.rig.export import export_rig, write_export
     from imurig.rig.model import load_rig
 

@@ -8,17 +8,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
 from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
-from imurig.drivers.samples_csv import check_csv_seconds
-from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
-from imurig.errors import InputError
-from imurig.rig.bias import BiasSpec
-from imurig.rig.estimators import ALL_ESTIMATORS
 from imurig.drivers.sample import FLAG_GAP_BEFORE
-from imurig.rig.integrate import MAX_RATE_RAD_S, METHODS, RATE_METHODS, integrate
+from imurig.drivers.samples_csv import check_csv_seconds
+from imurig.errors import InputError
+from imurig.rig.check.orientation_csv import write_orientation_csv
+from imurig.rig.estimate.bias import BiasSpec
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.integrate import MAX_RATE_RAD_S, METHODS, RATE_METHODS, integrate
 from imurig.rig.model import default_rig, load_rig
-from imurig.rig.orientation_csv import write_orientation_csv
 from imurig.rig.stream import SensorSetup, StreamParams, pose_batch
 
 
@@ -139,7 +139,7 @@ def run(args) -> int:
     print(f"imurig integrate: {name}: {int(np.isfinite(q[:, 0]).sum())} orientations by {what}; "
           f"{bias_summary}", file=sys.stderr)
     if trial is not None and (args.estimator != "gyro" or args.q0.strip() == "ref"):
-        from imurig.rig.metrics import broad_rmse_deg
+        from imurig.rig.check.metrics import broad_rmse_deg
 
         rmse = broad_rmse_deg(q, trial.opt_quat, trial.movement)
         print(f"imurig integrate: BROAD RMSE vs opt_quat: total {rmse['total']:.2f}°, heading "

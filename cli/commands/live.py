@@ -5,9 +5,9 @@ import sys
 import time
 from pathlib import Path
 
-from imurig.drivers.protocols import PROTOCOLS
 from imurig.cli.commands._common import add_estimator_options, parse_baud
 from imurig.cli.signals import StopSignals
+from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
 from imurig.viz.keys import help_sentence
 
@@ -77,13 +77,19 @@ def run(args) -> int:
 
 
 def _run(args, stops: StopSignals) -> int:
+    from imurig.cli.commands._common import (
+        check_output,
+        close_sources,
+        detect_sources,
+        record_detections,
+        recording_metadata,
+        require_display,
+        sensor_ports_and_rig,
+    )
+    from imurig.cli.commands.replay import SCREENSHOT_SUFFIXES, parse_size, stream_params
     from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter
     from imurig.drivers.serial_source import SerialSource
-    from imurig.cli.commands._common import (check_output, close_sources, detect_sources, record_detections,
-                                             recording_metadata, require_display,
-                                             sensor_ports_and_rig)
-    from imurig.cli.commands.replay import SCREENSHOT_SUFFIXES, parse_size, stream_params
 
     if args.duration is not None and not args.duration > 0:      # nan too: a window that would never end
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
@@ -131,8 +137,8 @@ def _run(args, stops: StopSignals) -> int:
             close_sources(sources, read_loop)
             raise
         record_detections(writer, sources)
-    from imurig.rig.model import default_rig, pointers_rig
     from imurig.cli.commands.replay import view_options
+    from imurig.rig.model import default_rig, pointers_rig
     from imurig.viz.run import bind_live_keys, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView
@@ -212,7 +218,7 @@ def _run(args, stops: StopSignals) -> int:
 
 def live_stream(rig, sources: dict, params, writer=None, server=None):
     """What ``imurig live`` poses the sources with: ``(stream, frames, recorder)``. With a recording ``writer``
-    or a ``server``, a :class:`~imurig.rig.channels.StreamRecorder` whose every frame also writes the standard
+    or a ``server``, a :class:`~imurig.rig.channels.writer.StreamRecorder` whose every frame also writes the standard
     channels of what it posed (``frames`` is its ``step``; ``recorder`` it, to close at the end); with neither,
     a plain :class:`~imurig.rig.stream.RigStream` (``recorder`` None). The capacity bench builds its stream here
     too, so that it measures what live runs."""
@@ -222,7 +228,7 @@ def live_stream(rig, sources: dict, params, writer=None, server=None):
     if not sinks:
         stream = RigStream(rig, sources, params)
         return stream, stream.step, None
-    from imurig.rig.channels import PausableSink, RigChannels, StreamRecorder
+    from imurig.rig.channels.writer import PausableSink, RigChannels, StreamRecorder
 
     offset_ns = writer.clock_offset_ns if writer is not None else time.time_ns() - time.monotonic_ns()
     if writer is not None:     # the r key pauses the file's standard channels with its reads (RecordingKeys)
@@ -267,8 +273,8 @@ def _run_offscreen(view, duration_s: float, stop=None, on_frame=None) -> None:
 
 
 def file_sink(recorder):
-    """The recording's :class:`~imurig.rig.channels.PausableSink` among a live stream's sinks (None without)."""
-    from imurig.rig.channels import PausableSink
+    """The recording's :class:`~imurig.rig.channels.writer.PausableSink` among a live stream's sinks (None without)."""
+    from imurig.rig.channels.writer import PausableSink
 
     sinks = recorder.channels.sinks if recorder is not None else []
     return next((s for s in sinks if isinstance(s, PausableSink)), None)
@@ -280,7 +286,7 @@ class RecordingKeys:
     ``m`` writes a ``mark`` event numbered 1, 2, … through the writer (also while recording is paused: events are
     always written); ``r`` pauses or resumes everything written to the file: the reads and samples at every source
     (``SerialSource.pause_recording``) and the standard channels (``channels``, the recording's
-    :class:`~imurig.rig.channels.PausableSink`: /imu, /mag and /tf stamped inside the pause are dropped), with
+    :class:`~imurig.rig.channels.writer.PausableSink`: /imu, /mag and /tf stamped inside the pause are dropped), with
     ``record_paused`` / ``record_resumed`` events saying where. The live web view (``--serve``) goes on. Each says
     so on stderr as well as in the window.
     """

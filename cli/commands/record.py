@@ -5,19 +5,26 @@ import math
 import sys
 import time
 
-from imurig.drivers.protocols import PROTOCOLS
-from imurig.drivers.recording import RecordingWriter
-from imurig.drivers.read_loop import ReadLoop
-from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.cli.commands._channels import rig_metadata
-from imurig.cli.commands._common import (check_output, close_sources, detect_sources, parse_baud, record_detections,
-                                         recording_metadata, sensor_ports_and_rig)
+from imurig.cli.commands._common import (
+    check_output,
+    close_sources,
+    detect_sources,
+    parse_baud,
+    record_detections,
+    recording_metadata,
+    sensor_ports_and_rig,
+)
 from imurig.cli.commands.replay import stream_params
-from imurig.rig.channels import RigChannels, StreamRecorder
-from imurig.rig.model import default_rig, pointers_rig
 from imurig.cli.signals import StopSignals
+from imurig.drivers.protocols import PROTOCOLS
+from imurig.drivers.read_loop import ReadLoop
+from imurig.drivers.recording import RecordingWriter
+from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.errors import ImurigError, InputError
-from imurig.rig.estimators import ALL_ESTIMATORS
+from imurig.rig.channels.writer import RigChannels, StreamRecorder
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+from imurig.rig.model import default_rig, pointers_rig
 
 PROGRESS_INTERVAL_S = 0.5      # on a terminal (rewritten in place); 2 s to a log file
 

@@ -122,8 +122,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def stream_params(args, offline: bool):
     """The rig stream's settings from ``--estimator`` and ``--bias``."""
-    from imurig.rig.bias import BiasSpec
-    from imurig.rig.estimators import estimator_class
+    from imurig.rig.estimate.bias import BiasSpec
+    from imurig.rig.estimate.estimators import estimator_class
     from imurig.rig.stream import StreamParams
 
     estimator_class(args.estimator)        # a missing package is named before any work

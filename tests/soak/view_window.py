@@ -22,10 +22,10 @@ from imurig.cli.bench.view import RATE_HZ, motion  # noqa: E402
 
 
 def frame_times(n: int, frames: int, trail_s: float | None, labels: bool) -> dict:
+    from imurig import quat
     from imurig.drivers.sample import Sample
-    from imurig.rig import quat
-    from imurig.rig.bias import BiasSpec
-    from imurig.rig.integrate import integrate
+    from imurig.rig.estimate.bias import BiasSpec
+    from imurig.rig.estimate.integrate import integrate
     from imurig.rig.model import default_rig
     from imurig.rig.stream import RigStream, SensorSetup, StreamParams
     from imurig.viz.ribbon import pointer_tip_path

@@ -22,8 +22,8 @@ import numpy as np
 from scipy import signal
 from scipy.spatial.transform import Rotation
 
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import quat
 
 LOWPASS_HZ = 10.0
 MOVING_RATE_RAD_S = 0.3          # a sample is "moving" above this angular speed

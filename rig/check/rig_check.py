@@ -4,10 +4,10 @@ What a lab with a rig and an optical system asks: how far off is each segment, a
 which reference measures each body (``markers = [...]``, a cluster in a C3D/TRC/CSV marker file, or ``reference =
 "NAME"``, the ``NAME_qw … NAME_qz`` columns of a reference CSV) and, per joint, its angle convention. The IMUs are
 one recording with a port per sensor (each device clock put on the recording's receive clock, as a replay does) or
-one file per sensor. The steps are those of the one-sensor check (``rig.check``), per sensor and per body:
+one file per sensor. The steps are those of the one-sensor check (``rig.check.sensor_check``), per sensor and per body:
 
 1. **One clock offset for the rig.** Each sensor's angular-speed norm is correlated with its body's reference
-   (:func:`imurig.rig.check.synchronise`); the correlation curves of all sensors, put on one lag grid, are
+   (:func:`imurig.rig.check.sensor_check.synchronise`); the correlation curves of all sensors, put on one lag grid, are
    averaged over the lags every sensor's search covers (where one sensor's window ends, the others alone do not
    decide) and the rig's offset is their peak (parabola-refined): one badly moving sensor cannot pull it, and a
    sensor whose own peak is elsewhere is found anyway. Each sensor's offset is then refined to the peak of its own
@@ -26,21 +26,36 @@ one file per sensor. The steps are those of the one-sensor check (``rig.check``)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from imurig.drivers.sample import SampleBlock
+from imurig import quat
 from imurig.errors import InputError
-from imurig.rig import align, metrics, quat
-from imurig.rig.check import (FULL_COVERAGE, MIN_COVERAGE, CheckParams, ClockSync, Motion, Target, coverage_line,
-                              default_estimators, given_estimate, gyro_bias, mount_rotation, reference_coverage,
-                              run_estimators, score, synchronise)
+from imurig.rig.check import align, metrics
+from imurig.rig.check.reference import Reference
+from imurig.rig.check.sensor_check import (
+    FULL_COVERAGE,
+    MIN_COVERAGE,
+    CheckParams,
+    ClockSync,
+    Motion,
+    Target,
+    coverage_line,
+    default_estimators,
+    given_estimate,
+    gyro_bias,
+    mount_rotation,
+    reference_coverage,
+    run_estimators,
+    score,
+    synchronise,
+)
+from imurig.rig.imu_inputs import load_rig_imus
 from imurig.rig.joints import joint_angles, joint_rotation, rig_joints, rms, rotation_error_deg, wrap_deg
 from imurig.rig.model import Rig
-from imurig.rig.reference import Reference
 
 #: a sensor's own offset is its correlation peak within this window around the rig's (s)
 REFINE_WINDOW_S = 0.05
@@ -48,90 +63,7 @@ REFINE_WINDOW_S = 0.05
 RIG_STEPS = ("inputs read", "rig clock offset", "per sensor: mount and estimators", "joints")
 
 
-# --- inputs --------------------------------------------------------------------------------------------------
-
-def parse_imu_inputs(items: list[str] | tuple[str, ...]) -> tuple[Path | None, dict[str, Path]]:
-    """``IMU...`` of a rig check: one recording of several ports (``(path, {})``) or ``SENSOR=PATH`` items
-    (``(None, {sensor: path})``). Raises :class:`InputError` for a mix or a repeated sensor."""
-    items = list(items)
-    pairs = [i for i in items if "=" in i]
-    if not pairs:
-        if len(items) != 1:
-            raise InputError(f"a rig check takes one recording with a port per sensor, or SENSOR=PATH for each "
-                             f"sensor; got {len(items)} paths ({', '.join(items)})", param="imu")
-        return Path(items[0]), {}
-    if len(pairs) != len(items):
-        raise InputError(f"give every IMU of a rig as SENSOR=PATH (or one recording); got {', '.join(items)}",
-                         param="imu")
-    out: dict[str, Path] = {}
-    for item in pairs:
-        sensor, _, path = item.partition("=")
-        if not sensor or not path:
-            raise InputError(f"{item!r}: write SENSOR=PATH", param="imu")
-        if sensor in out:
-            raise InputError(f"sensor {sensor!r} is given twice", param="imu")
-        out[sensor] = Path(path)
-    return None, out
-
-
-def load_rig_imus(rig: Rig, items: list[str] | tuple[str, ...], protocol: str | None = None,
-                  ports: dict[str, str] | None = None) -> tuple[dict[str, SampleBlock], list[str], str]:
-    """Each rig sensor's samples on the rig's IMU time line: ``({sensor: block}, notes, label)``.
-
-    One recording: a port per sensor (``ports`` sensor -> port, else the port named like the sensor), each device
-    clock mapped to the recording's receive clock (``drivers.sources.open_replay``). ``SENSOR=PATH`` items: each
-    file as ``drivers.inputs.open_samples`` reads it, on its own time base (one clock for all, e.g. one logger).
-    Sensors of the rig given no input are left out (their bodies are not scored; a note says so).
-    """
-    from imurig.drivers.inputs import open_samples
-    from imurig.drivers.samples_csv import check_csv_seconds
-
-    recording, files = parse_imu_inputs(items)
-    notes: list[str] = []
-    if recording is not None:
-        from imurig.drivers.capture import open_captures
-        from imurig.drivers.recording import is_mcap
-        from imurig.drivers.sources import open_replay
-
-        if not recording.is_file():
-            raise InputError(f"{recording}: no such IMU file", param="imu")
-        if not is_mcap(recording):
-            raise InputError(f"{recording}: a rig check needs an .mcap recording with a port per sensor, or "
-                             f"SENSOR=PATH for each sensor", param="imu")
-        names = {c.port.rsplit("/", 1)[-1]: c.port for c in open_captures(recording)}
-        channels: dict[str, str] = {}
-        for s in rig.sensors:
-            if ports and s in ports:
-                channels[s] = ports[s]
-            elif s in names:
-                channels[s] = names[s]
-        if not channels:
-            raise InputError(f"{recording}: none of its ports ({', '.join(names)}) is named like a sensor of the rig "
-                             f"({', '.join(rig.sensors)}); say which port drives which sensor (port SENSOR=PORT)",
-                             param="port")
-        replay = open_replay(recording, channels, protocol)
-        blocks = {}
-        for s, ch in replay.channels.items():
-            blocks[s] = replace(ch.block, t_s=np.asarray(ch.to_host(ch.block.t_s), dtype=np.float64))
-            notes += list(ch.capture.notes)
-        label = str(recording)
-    else:
-        unknown = [s for s in files if s not in rig.sensors]
-        if unknown:
-            raise InputError(f"{', '.join(unknown)}: not a sensor of the rig (its sensors: {', '.join(rig.sensors)})",
-                             param="imu")
-        blocks = {}
-        for s, path in files.items():
-            block = open_samples(path, protocol)
-            check_csv_seconds(path, block.t_s)
-            blocks[s] = block
-            notes += list(block.notes)
-        label = ", ".join(f"{s}={p}" for s, p in files.items())
-    left = [s for s in rig.sensors if s not in blocks]
-    if left:
-        notes.append(f"no IMU input for sensor(s) {', '.join(left)}: their bodies are not scored")
-    return {s: blocks[s] for s in rig.sensors if s in blocks}, notes, label
-
+# --- references ---------------------------------------------------------------------------------------------
 
 def rig_references(rig: Rig, ref_path: str | Path, marker_unit: str | None = None,
                    static_s: tuple[float, float] | None = None) -> tuple[dict[str, Reference], list[str]]:
@@ -141,8 +73,8 @@ def rig_references(rig: Rig, ref_path: str | Path, marker_unit: str | None = Non
     ``NAME_qw … NAME_qz``. A body with a sensor but neither key is left out with a warning; no body with a reference
     is an error naming the keys to add.
     """
-    from imurig.rig.markers import is_marker_csv, read_markers
-    from imurig.rig.reference import marker_reference, read_orientation_table
+    from imurig.rig.check.markers import is_marker_csv, read_markers
+    from imurig.rig.check.reference import marker_reference, read_orientation_table
 
     ref_path = Path(ref_path)
     if not ref_path.is_file():
@@ -220,8 +152,8 @@ def _peak(lags: np.ndarray, r: np.ndarray, keep: np.ndarray | None = None) -> tu
 def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], drift: bool = False) -> RigClock:
     """Combine each sensor's clock search into the rig's offset and refine each sensor's within
     :data:`REFINE_WINDOW_S` of it (see the module docstring). ``imu_t``: each sensor's IMU times. Each search's
-    :class:`~imurig.rig.align.TimeOffset` already holds any ``time_offset_s`` hint (offset and lags alike, see
-    :func:`imurig.rig.check.synchronise`). The rig's curve is the mean of the sensors' curves at the lags every
+    :class:`~imurig.rig.check.align.TimeOffset` already holds any ``time_offset_s`` hint (offset and lags alike, see
+    :func:`imurig.rig.check.sensor_check.synchronise`). The rig's curve is the mean of the sensors' curves at the lags every
     sensor's search covers; :class:`InputError` names the sensors when there is no such lag."""
     warnings: list[str] = []
     found = {s: c.found for s, c in syncs.items()}
@@ -472,4 +404,4 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
 
 
 __all__ = ["BodyArrays", "JointArrays", "REFINE_WINDOW_S", "RIG_STEPS", "RigCheckResult", "RigClock", "check_rig",
-           "load_rig_imus", "parse_imu_inputs", "rig_clock", "rig_references"]
+           "rig_clock", "rig_references"]

@@ -3,7 +3,7 @@
 
 What viewers of the field (Foxglove's 3D panel and plots, PlotJuggler, Rerun's MCAP importer, ``ros2 bag``) read
 without being told anything about imurig. Pure encoding: values in, bytes out (the channels that carry them and
-when are ``imurig.rig.channels``).
+when are ``imurig.rig.channels.writer``).
 
 **Frames** (:func:`rig_frames`): one fixed frame ``world`` (the reference frame of the IMUs); each body a frame of
 its name, child of its parent body's frame (a root body: of ``world``); each sensor a frame of its id, child of its
@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.recording import ChannelSchema
-from imurig.rig import quat
 from imurig.rig.model import Rig
 
 WORLD_FRAME = "world"

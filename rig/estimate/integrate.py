@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from imurig.rig import quat
+from imurig import quat
 
 METHODS = ("zoh", "causal4", "centred4", "deltaq", "deltatheta")
 RATE_METHODS = ("zoh", "causal4", "centred4")

@@ -4,7 +4,7 @@ Per sensor ``/imu/<sensor>`` (``sensor_msgs/msg/Imu``: the decoded gyro and acce
 estimate) and, where the magnetometer has a unit in tesla, ``/mag/<sensor>`` (``sensor_msgs/msg/MagneticField``);
 ``/tf`` (``tf2_msgs/msg/TFMessage``: every sensor-driven body in its parent frame, one message per pose of the rig)
 and ``/tf_static`` (the sensor mounts, the traced points, bodies rigid to their parent). All CDR (``ros2msg``
-schemas, :mod:`imurig.rig.ros2`); frame ids and tree from the rig file (:func:`imurig.rig.ros2.rig_frames`).
+schemas, :mod:`imurig.rig.channels.messages`); frame ids and tree from the rig file (:func:`imurig.rig.channels.messages.rig_frames`).
 
 Times: a message's stamp is the time of its sample (or pose) on the host receive clock (the device clock mapped
 onto it, ``drivers.clockmap``), in ns since the Unix epoch; its ``log_time`` is the same, so a viewer's timeline and
@@ -32,11 +32,27 @@ import numpy as np
 
 from imurig.drivers.recording import ChannelSchema
 from imurig.drivers.sample import Sample, SampleBlock
+from imurig.rig.channels.messages import (
+    IMU_SCHEMA,
+    MAGNETIC_FIELD_SCHEMA,
+    TESLA_PER_UNIT,
+    TF_SCHEMA,
+    ImuEncoder,
+    MagneticFieldEncoder,
+    TfEncoder,
+    moving_transforms,
+    rig_frames,
+)
 from imurig.rig.model import Rig
-from imurig.rig.ros2 import (IMU_SCHEMA, MAGNETIC_FIELD_SCHEMA, TESLA_PER_UNIT, TF_SCHEMA, ImuEncoder,
-                             MagneticFieldEncoder, TfEncoder, moving_transforms, rig_frames)
-from imurig.rig.stream import (PoseFrame, RigStream, SensorSetup, StreamParams, block_rate_hz, pose_batch,
-                               rig_sensor_batches)
+from imurig.rig.stream import (
+    PoseFrame,
+    RigStream,
+    SensorSetup,
+    StreamParams,
+    block_rate_hz,
+    pose_batch,
+    rig_sensor_batches,
+)
 
 IMU_TOPIC_PREFIX = "/imu/"
 MAG_TOPIC_PREFIX = "/mag/"

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imurig.rig import quat
+from imurig import quat
 
 
 @dataclass(frozen=True)

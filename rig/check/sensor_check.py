@@ -1,10 +1,10 @@
 """The accuracy check: how far an IMU's orientation is from a reference, as BROAD scores it.
 
-IMU samples (any file ``drivers.inputs.open_samples`` reads) and a reference (``rig.reference``) go through four
+IMU samples (any file ``drivers.inputs.open_samples`` reads) and a reference (``rig.check.reference``) go through four
 steps, each a function of its own so that a check of a rig of several IMUs can run them per sensor and per body:
 
 1. :func:`synchronise`: the time offset (and optionally the clock drift) from the angular-speed norms, which are
-   the same in every frame (``rig.align``);
+   the same in every frame (``rig.check.align``);
 2. :func:`mount_rotation`: the sensor-to-cluster rotation ``q_cluster_sensor`` (Wahba, over the moving samples);
 3. :func:`run_estimators`: each estimator started at the reference (gyro-only) or aligned to it (the others);
 4. :func:`score`: the BROAD error angles (total, heading, inclination) over the movement samples.
@@ -20,10 +20,11 @@ from typing import Callable
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
-from imurig.rig import align, metrics, quat
-from imurig.rig.reference import Reference, load_reference, read_estimate
+from imurig.rig.check import align, metrics
+from imurig.rig.check.reference import Reference, load_reference, read_estimate
 
 #: what :func:`check_one` tells its ``progress`` callback, in order
 CHECK_STEPS = ("inputs read", "time offset", "sensor-to-cluster rotation", "estimators", "metrics")
@@ -69,13 +70,13 @@ class CheckParams:
     static_s : ``(t0, t1)`` s on the reference clock to take the cluster geometry from (default: every frame where
         all the markers are visible).
     lab_up : the up axis of the marker lab frame, for heading and inclination (a BROAD reference is ENU: z).
-    estimators : names of ``rig.estimators.ESTIMATORS`` to score side by side (default: every one the input can
+    estimators : names of ``rig.estimate.estimators.ESTIMATORS`` to score side by side (default: every one the input can
         feed: the gyro-only ones always, the others when there is an accelerometer).
     estimate_path : an orientation CSV (``t,qw,qx,qy,qz`` on the IMU clock) to score instead of estimating.
     bias : gyro bias subtracted before estimating: ``auto`` (first rest phase; none, with a warning, if there is
-        no rest), ``none``, ``X,Y,Z`` rad/s or ``rest:T0,T1`` s (``rig.bias.resolve_bias``).
+        no rest), ``none``, ``X,Y,Z`` rad/s or ``rest:T0,T1`` s (``rig.estimate.bias.resolve_bias``).
     max_lag_s : the fine clock search looks within ±max_lag_s (s) of the best match of a coarse search over the
-        whole overlap of the two recordings (``rig.align.estimate_time_offset``).
+        whole overlap of the two recordings (``rig.check.align.estimate_time_offset``).
     time_offset_s : an offset (s) added to the IMU times before the search; only a hint, since the coarse search
         finds offsets of any size; the offset reported includes it.
     drift : also fit a linear clock drift.
@@ -97,8 +98,8 @@ class CheckParams:
     gyro_bias_term: bool = False
 
     def __post_init__(self) -> None:
-        from imurig.rig.estimators import ESTIMATORS
-        from imurig.rig.markers import UNIT_SCALE_TO_M
+        from imurig.rig.check.markers import UNIT_SCALE_TO_M
+        from imurig.rig.estimate.estimators import ESTIMATORS
 
         for name in ("markers", "estimators", "static_s"):      # lists from a caller: keep the value immutable
             value = getattr(self, name)
@@ -185,7 +186,7 @@ class ClockSync:
 
 def synchronise(imu: Motion, ref: Motion, *, max_lag_s: float = 2.0, time_offset_s: float = 0.0,
                 drift: bool = False, keep_given: bool = False) -> ClockSync:
-    """Find the time to add to the IMU clock to put it on the reference clock (``rig.align``).
+    """Find the time to add to the IMU clock to put it on the reference clock (``rig.check.align``).
 
     ``time_offset_s`` (a hint) is added to the IMU times before the search (coarse over the whole overlap, then
     ±``max_lag_s`` about its peak); with ``drift``, a linear clock
@@ -280,7 +281,7 @@ class Target:
 def default_estimators(block: SampleBlock, label: str = "the IMU") -> tuple[list[str], list[str]]:
     """(every estimator the block can feed, warnings): the gyro-only ones always, the others with an accelerometer.
     ``label`` names the IMU in the warning (its file)."""
-    from imurig.rig.estimators import ESTIMATORS, estimator_class
+    from imurig.rig.estimate.estimators import ESTIMATORS, estimator_class
 
     names = [n for n in ESTIMATORS if not estimator_class(n).needs_accel or block.accel_m_s2 is not None]
     warnings = []
@@ -290,9 +291,9 @@ def default_estimators(block: SampleBlock, label: str = "the IMU") -> tuple[list
 
 
 def gyro_bias(block: SampleBlock, spec: str = "auto"):
-    """``(rig.bias.BiasEstimate, warnings)`` for the ``bias`` parameter (see :class:`CheckParams`): ``auto`` with
+    """``(rig.estimate.bias.BiasEstimate, warnings)`` for the ``bias`` parameter (see :class:`CheckParams`): ``auto`` with
     no rest phase is a warning and no bias, any other spec that does not fit the data an error (``param="bias"``)."""
-    from imurig.rig.bias import BiasEstimate, resolve_bias
+    from imurig.rig.estimate.bias import BiasEstimate, resolve_bias
 
     try:
         return resolve_bias(spec, block.t_s, block.gyro_rad_s, option="bias"), []
@@ -307,10 +308,10 @@ def run_estimators(block: SampleBlock, names: list[str], clock: ClockSync, targe
     """Each estimator's ``q_lab_sensor`` at the target times, with its alignment and the warnings.
 
     A gyro-only estimator starts at the target's orientation at the first IMU sample where it is valid (no frame
-    to fit); the others are fitted to it as ``target.fit_mode`` says (``rig.align.fit_reference_alignment``).
+    to fit); the others are fitted to it as ``target.fit_mode`` says (``rig.check.align.fit_reference_alignment``).
     Returns ``(series, alignments, warnings)``.
     """
-    from imurig.rig.estimators import estimate, estimator_class
+    from imurig.rig.estimate.estimators import estimate, estimator_class
 
     series: dict[str, np.ndarray] = {}
     alignments: dict[str, dict] = {}

@@ -7,7 +7,7 @@ Every estimator gives ``q_ref_sensor`` (N, 4) at every sample it keeps. ``Estima
 the subclasses themselves (their ``name``); :data:`ESTIMATORS` lists the names usable here (``gyro`` always).
 
 ``gyro``
-    The gyro integrator (:mod:`imurig.rig.integrate`) from ``q0``: ``deltaq`` when the samples carry device
+    The gyro integrator (:mod:`imurig.rig.estimate.integrate`) from ``q0``: ``deltaq`` when the samples carry device
     increments (Xsens DeltaQ), else the rate methods (batch default ``centred4``, one sample of look-ahead;
     streaming default ``causal4``). No gravity or heading correction: it drifts with the bias left in the data.
 ``vqf``
@@ -21,7 +21,7 @@ the subclasses themselves (their ``name``); :data:`ESTIMATORS` lists the names u
     float64. ``q0`` is not used.
 
 Which samples are kept is decided once, by :func:`valid_rows`, for both forms: a finite time not earlier than any
-earlier kept one, a finite gyro within :data:`imurig.rig.integrate.MAX_RATE_RAD_S`, and (for the filters) a finite
+earlier kept one, a finite gyro within :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, and (for the filters) a finite
 accelerometer. A time equal to the previous one (a clock coarser than the rate, a resend) is kept: the gyro
 estimator integrates nothing over the zero step and gives the row its neighbour's orientation; the filters, which
 take no times, update on it as on any sample. Bias is subtracted by the caller's pipeline (``bias_rad_s`` here: one
@@ -37,11 +37,19 @@ from typing import ClassVar
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
-from imurig.rig import quat
-from imurig.rig.integrate import (DEFAULT_STREAMING_METHOD, MAX_RATE_RAD_S, RATE_METHODS, STREAMING_METHODS,
-                                  StreamingIntegrator, compose_increments, integrate, nominal_step_s)
+from imurig.rig.estimate.integrate import (
+    DEFAULT_STREAMING_METHOD,
+    MAX_RATE_RAD_S,
+    RATE_METHODS,
+    STREAMING_METHODS,
+    StreamingIntegrator,
+    compose_increments,
+    integrate,
+    nominal_step_s,
+)
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 
@@ -62,7 +70,7 @@ class FusionParams:
 
 def usable_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray | None = None) -> np.ndarray:
     """(N,) bool: the rows that are measurements at all, whatever their order: time finite, gyro finite and within
-    :data:`imurig.rig.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
+    :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
     finite when given. A row that is not is an invalid sample: dropped, and a gap before the next kept one."""
     ok = np.isfinite(np.asarray(t_s, dtype=np.float64)) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
     if accel_m_s2 is not None:
@@ -166,7 +174,7 @@ def _rows(block: SampleBlock, rows: np.ndarray, bias_rad_s) -> tuple:
 
 
 class GyroEstimator(Estimator):
-    """Gyro integration (see the module docstring); ``method`` one of :data:`imurig.rig.integrate.METHODS`."""
+    """Gyro integration (see the module docstring); ``method`` one of :data:`imurig.rig.estimate.integrate.METHODS`."""
 
     name = "gyro"
 

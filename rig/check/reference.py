@@ -2,7 +2,7 @@
 of file.
 
 - ``markers``: optical markers (C3D, TRC, marker CSV) turned into the technical frame of their cluster
-  (``rig.technical_frames``); ``body`` is the cluster, the lab is the motion-capture system's frame.
+  (``rig.check.technical_frames``); ``body`` is the cluster, the lab is the motion-capture system's frame.
 - ``orientation``: an orientation CSV ``t,qw,qx,qy,qz`` of the reference's own body.
 - ``broad``: a BROAD trial's ``opt_quat`` (``q_ENU_imu``), already synchronised with the IMU and aligned to it by
   its authors, with their ``movement`` mask.
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig import quat
 from imurig.drivers.samples_csv import check_seconds, data_rows
 from imurig.errors import InputError
-from imurig.rig import quat
 
 REFERENCE_KINDS = ("markers", "orientation", "broad")
 #: a marker reference needs this share of frames with at least three markers visible
@@ -61,7 +61,7 @@ def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None
 
     Raises :class:`InputError` naming the file and what is wrong with it.
     """
-    from imurig.rig.markers import is_marker_csv, read_markers
+    from imurig.rig.check.markers import is_marker_csv, read_markers
 
     path = Path(path)
     if not path.is_file():
@@ -75,7 +75,7 @@ def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None
         trial = read_broad(path)
         return Reference("broad", path, trial.t_s, trial.opt_quat, trial.movement, given_alignment=True)
     if suffix == ".csv" and not is_marker_csv(path):
-        from imurig.rig.orientation_csv import read_orientation_csv
+        from imurig.rig.check.orientation_csv import read_orientation_csv
 
         with open(path) as f:
             header = f.readline().strip()
@@ -93,10 +93,10 @@ def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None
 
 def marker_reference(data, path: str | Path, static_s: tuple[float, float] | None = None,
                      label: str = "") -> Reference:
-    """The ``markers`` reference of one cluster: ``data`` (:class:`imurig.rig.markers.MarkerData`, its markers in
+    """The ``markers`` reference of one cluster: ``data`` (:class:`imurig.rig.check.markers.MarkerData`, its markers in
     order, the first three defining the frame) fitted in every frame. ``label`` names the cluster in errors (a
     rig's body)."""
-    from imurig.rig.technical_frames import cluster_geometry, fit_cluster
+    from imurig.rig.check.technical_frames import cluster_geometry, fit_cluster
 
     path = Path(path)
     who = f"{path}: {label}" if label else f"{path}"
@@ -205,7 +205,7 @@ def reference_for(imu_path: str | Path, reference: str | Path | None = None) -> 
 
 def read_estimate(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """An orientation series to score instead of estimating: ``(t_s (N,) on the IMU clock, q (N, 4) unit)``."""
-    from imurig.rig.orientation_csv import read_orientation_csv
+    from imurig.rig.check.orientation_csv import read_orientation_csv
 
     t, q = read_orientation_csv(path)
     return t, quat.normalize(q)
