@@ -2,7 +2,8 @@
 
 The library is ``imurig.drivers`` (bytes -> samples), ``imurig.rig`` (samples -> orientations -> poses) and
 ``imurig.viz`` (poses -> pictures); ``imurig.cli`` is the command line at the edge. This package itself holds only
-what all of them share, at the bottom of the import graph: the version and the error types (``imurig.errors``).
+what all of them share, at the bottom of the import graph: the version, the error types (``imurig.errors``) and the
+quaternion maths (``imurig.quat``).
 In the repository the parts are the top folders ``drivers/``, ``rig/``, ``viz/`` and ``cli/``
 (``pyproject.toml`` maps them into this namespace).
 """
