@@ -114,13 +114,17 @@ def as_matrix(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def from_matrix(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4), ``w ≥ 0``, of rotation matrices (..., 3, 3) (via scipy, robust near π)."""
+def from_matrix(r: np.ndarray, canonical_sign: bool = True) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation matrices (..., 3, 3) (via scipy: robust near π, and a matrix a little
+    off orthonormal, such as a float32 one off the wire, is taken as its nearest rotation). ``canonical_sign``: with
+    ``w ≥ 0`` (default); False keeps scipy's sign (what the Xsens decoder has always emitted). One call for many
+    matrices: the decoders convert a whole read's at once. Raises ``ValueError`` for a matrix whose determinant is
+    not positive (the caller sorts such rows out first)."""
     from scipy.spatial.transform import Rotation
 
     r = np.asarray(r, dtype=np.float64)
-    q = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat(scalar_first=True)
-    return canonical(q.reshape(r.shape[:-2] + (4,)))
+    q = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat(scalar_first=True).reshape(r.shape[:-2] + (4,))
+    return canonical(q) if canonical_sign else q
 
 
 def to_scipy(q: np.ndarray):

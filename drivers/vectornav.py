@@ -14,6 +14,11 @@ from __future__ import annotations
 import math
 import struct
 from binascii import crc_hqx
+from dataclasses import replace
+
+import numpy as np
+
+from imurig import quat
 
 from imurig.drivers.decoder import Decoder, GapDetector, host_time, quat_from_ypr_deg
 from imurig.drivers.sample import FLAG_HOST_TIME, Sample
@@ -161,6 +166,8 @@ class VectorNavDecoder(Decoder):
         self._layouts: dict[bytes, tuple[int, dict[tuple[int, int], int]] | None] = {}
         self._gaps = GapDetector()
         self.messages: list[str] = []        # non-sample ASCII messages (register replies, errors), bounded
+        self._dcms: list[tuple[int, tuple[float, ...]]] = []   # this read's (row in its samples, DCM)
+        self._read_samples = 0
         self._last_rx: float | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
@@ -271,15 +278,21 @@ class VectorNavDecoder(Decoder):
                 break
             self.stats.bytes_skipped += best_start - pos
             self.stats.frames += 1
+            self._read_samples = len(out)
+            n_dcm = len(self._dcms)
             sample = self._decode(best_start, best_end, rx_time_s)
             if sample is not None:
                 out.append(sample)
+            else:
+                del self._dcms[n_dcm:]
             pos = best_end
         del buf[:pos]
         self._base += pos
         if self._crc_failed:
             base = self._base
             self._crc_failed = {o for o in self._crc_failed if o >= base}
+        out = _matrices_to_quats(out, self._dcms)
+        self._dcms.clear()
         return out
 
     # -- decoding --------------------------------------------------------------------------------------------------
@@ -310,24 +323,24 @@ class VectorNavDecoder(Decoder):
         accel = accel or get(IMU_UNCOMP_ACCEL, _F3)
         mag_pres = get(COMMON_MAG_PRES, _F3)
         mag = mag_pres or get(IMU_MAG, _F3) or get(IMU_UNCOMP_MAG, _F3)
-        quat = None
+        q_wxyz = None
         dcm = get(ATT_DCM, _F9)
         if dcm is not None:
-            quat = _quat_from_matrix_rows(dcm)
+            self._dcms.append((self._read_samples, dcm))    # converted with the read's others (_scan)
         else:
             ypr = get(ATT_YPR, _F3) or get(COMMON_YPR, _F3)
             if ypr is not None:
-                quat = quat_from_ypr_deg(*ypr)
+                q_wxyz = quat_from_ypr_deg(*ypr)
             else:
                 xyzw = get(ATT_QUATERNION, _F4) or get(COMMON_QUATERNION, _F4)
                 if xyzw is not None:
-                    quat = _unit((xyzw[3], xyzw[0], xyzw[1], xyzw[2]))
+                    q_wxyz = _unit((xyzw[3], xyzw[0], xyzw[1], xyzw[2]))
         delta_theta = delta_t = None
         dtheta = get(COMMON_DELTA_THETA, _F4) or get(IMU_DELTA_THETA, _F4)
         if dtheta is not None:
             delta_t = float(dtheta[0])
             delta_theta = tuple(math.radians(v) for v in dtheta[1:])
-        if gyro is None and accel is None and mag is None and quat is None:
+        if gyro is None and accel is None and mag is None and q_wxyz is None and dcm is None:
             return None
         ns = get(COMMON_TIME_STARTUP, _U64) or get(TIME_STARTUP, _U64)
         if ns is not None:
@@ -339,7 +352,7 @@ class VectorNavDecoder(Decoder):
             sensor_id=self.sensor_id, t_s=t_s,
             gyro_rad_s=_floats(gyro), accel_m_s2=_floats(accel),
             mag=_floats(mag), mag_unit="gauss" if mag is not None else "",
-            quat_wxyz=quat, delta_theta_rad=delta_theta, delta_t_s=delta_t, flags=flags,
+            quat_wxyz=q_wxyz, delta_theta_rad=delta_theta, delta_t_s=delta_t, flags=flags,
         )
 
     def _ascii_sample(self, line: bytes, rx_time_s: float | None) -> Sample | None:
@@ -358,13 +371,13 @@ class VectorNavDecoder(Decoder):
             return None
         t_s = float("nan") if rx_time_s is None else rx_time_s
         if kind == "VNYMR":
-            quat, mag, accel, gyro = quat_from_ypr_deg(v[0], v[1], v[2]), v[3:6], v[6:9], v[9:12]
+            q_wxyz, mag, accel, gyro = quat_from_ypr_deg(v[0], v[1], v[2]), v[3:6], v[6:9], v[9:12]
         elif kind == "VNQMR":
-            quat, mag, accel, gyro = _unit((v[3], v[0], v[1], v[2])), v[4:7], v[7:10], v[10:13]
+            q_wxyz, mag, accel, gyro = _unit((v[3], v[0], v[1], v[2])), v[4:7], v[7:10], v[10:13]
         else:
-            quat, mag, accel, gyro = None, v[0:3], v[3:6], v[6:9]
+            q_wxyz, mag, accel, gyro = None, v[0:3], v[3:6], v[6:9]
         return Sample(sensor_id=self.sensor_id, t_s=t_s, gyro_rad_s=tuple(gyro), accel_m_s2=tuple(accel),
-                      mag=tuple(mag), mag_unit="gauss", quat_wxyz=quat, flags=FLAG_HOST_TIME)
+                      mag=tuple(mag), mag_unit="gauss", quat_wxyz=q_wxyz, flags=FLAG_HOST_TIME)
 
 
 def _next_start(buf: bytearray, pos: int, n: int) -> int:
@@ -409,23 +422,25 @@ def _unit(q: tuple[float, float, float, float]) -> tuple[float, float, float, fl
     return (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
 
 
-def _quat_from_matrix_rows(m: tuple[float, ...]) -> tuple[float, float, float, float] | None:
-    """Unit quaternion ``[w, x, y, z]`` of a rotation matrix given row by row (Shepperd's method)."""
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
-    trace = m00 + m11 + m22
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-12))
-        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 1e-12))
-        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 1e-12))
-        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-    q = _unit(q)
-    if q is not None and q[0] < 0.0:
-        q = (-q[0], -q[1], -q[2], -q[3])
-    return q
+def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[float, ...]]]) -> list[Sample]:
+    """``samples`` with ``samples[i]`` given the orientation ``q_ned_body`` of its DCM (row by row), for every
+    ``(i, dcm)`` of ``pending``: one vectorised conversion for the whole read (``w ≥ 0``). A DCM that is not a
+    rotation (not finite, determinant not near 1: a sensor not yet aligned sends zeros) gives no orientation, and a
+    sample that then carries nothing is left out."""
+    if not pending:
+        return samples
+    rows, dcm = zip(*pending)
+    m = np.array(dcm, dtype=np.float64).reshape(-1, 3, 3)
+    ok = np.isfinite(m).all(axis=(1, 2))
+    ok[ok] = np.abs(np.linalg.det(m[ok]) - 1.0) < 0.5
+    q = np.full((len(m), 4), np.nan)
+    if ok.any():
+        q[ok] = quat.from_matrix(m[ok])
+    empty = set()
+    for i, good, qi in zip(rows, ok.tolist(), q.tolist()):
+        s = samples[i]
+        if good:
+            samples[i] = replace(s, quat_wxyz=tuple(qi))
+        elif s.gyro_rad_s is None and s.accel_m_s2 is None and s.mag is None:
+            empty.add(i)
+    return [s for i, s in enumerate(samples) if i not in empty] if empty else samples

@@ -7,7 +7,11 @@ all big-endian. The XDI's low bits give the number format (float32, FP12.20, FP1
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from imurig import quat
 
 from imurig.drivers.decoder import Decoder, Unwrapper
 from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample
@@ -186,12 +190,16 @@ def _parse_items(payload: bytes | memoryview) -> MTData2:
     return out
 
 
-def _matrix_to_quat_wxyz(m9: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """Xsens RotationMatrix (column-major a..i) to a unit quaternion [w, x, y, z]."""
-    from scipy.spatial.transform import Rotation
-
-    matrix = [[m9[0], m9[3], m9[6]], [m9[1], m9[4], m9[7]], [m9[2], m9[5], m9[8]]]
-    return tuple(float(v) for v in Rotation.from_matrix(matrix).as_quat(scalar_first=True))
+def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[float, ...]]]) -> None:
+    """Give ``samples[i]`` the orientation of its RotationMatrix (column-major a..i), for every ``(i, m9)`` of
+    ``pending``: one vectorised conversion for the whole read (scipy's sign, as the decoder has always emitted)."""
+    if not pending:
+        return
+    rows, m9 = zip(*pending)
+    # column-major on the wire: a..i are R[0,0], R[1,0], R[2,0], R[0,1], ...; transposing the row-major reshape
+    matrices = np.array(m9, dtype=np.float64).reshape(-1, 3, 3).transpose(0, 2, 1)
+    for i, q in zip(rows, quat.from_matrix(matrices, canonical_sign=False).tolist()):
+        samples[i] = replace(samples[i], quat_wxyz=tuple(q))
 
 
 class XsensDecoder(Decoder):
@@ -234,6 +242,7 @@ class XsensDecoder(Decoder):
     def _scan(self, rx_time_s: float | None, final: bool) -> list[Sample]:
         buf = self._buffer
         samples: list[Sample] = []
+        matrices: list[tuple[int, tuple[float, ...]]] = []    # (row in samples, RotationMatrix): one call per read
         pos = 0
         n = len(buf)
         while True:
@@ -282,12 +291,17 @@ class XsensDecoder(Decoder):
             pos += total
             self.stats.frames += 1
             if mid == MID_MTDATA2:
-                sample = self._sample_from(parse_mtdata2(payload), rx_time_s)
+                msg = parse_mtdata2(payload)
+                sample = self._sample_from(msg, rx_time_s)
                 if sample is not None:
+                    m9 = msg.items.get(XDI_ROTATION_MATRIX)
+                    if msg.items.get(XDI_QUATERNION) is None and m9 is not None and len(m9) == 9:
+                        matrices.append((len(samples), m9))
                     samples.append(sample)
             elif len(self.messages) < self.MAX_KEPT_MESSAGES:
                 self.messages.append((mid, payload))
         del buf[:pos]
+        _matrices_to_quats(samples, matrices)
         self.stats.samples += len(samples)
         return samples
 
@@ -314,9 +328,7 @@ class XsensDecoder(Decoder):
             flags |= FLAG_SATURATED
         if flags & FLAG_GAP_BEFORE:
             self.stats.gaps += 1
-        quat = items.get(XDI_QUATERNION)
-        if quat is None and XDI_ROTATION_MATRIX in items and len(items[XDI_ROTATION_MATRIX]) == 9:
-            quat = _matrix_to_quat_wxyz(items[XDI_ROTATION_MATRIX])
+        q_wxyz = items.get(XDI_QUATERNION)    # (a RotationMatrix instead is converted with the read's others)
         mag = items.get(XDI_MAGNETIC_FIELD)
         return Sample(
             sensor_id=self.sensor_id,
@@ -325,7 +337,7 @@ class XsensDecoder(Decoder):
             accel_m_s2=_vec(items.get(XDI_ACCELERATION), 3),
             mag=_vec(mag, 3),
             mag_unit="au" if mag is not None else "",
-            quat_wxyz=_vec(quat, 4),
+            quat_wxyz=_vec(q_wxyz, 4),
             delta_q_wxyz=_vec(items.get(XDI_DELTA_Q), 4),
             counter=counter,
             flags=flags,
