@@ -20,7 +20,8 @@ are, and a ``record_paused`` and a ``record_resumed`` event say where the hole i
 nothing of it.
 
 The GUI (or the ``record`` command) calls :meth:`SerialSource.drain` and :meth:`SerialSource.drain_events` once
-per frame and reads :attr:`SerialSource.status`, a snapshot dataclass.
+per frame and reads :attr:`SerialSource.status`, a snapshot
+:class:`~imurig.drivers.source_status.SourceStatus`.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from imurig.drivers.decoder import Decoder
 from imurig.drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
+from imurig.drivers.source_status import SourceStatus
 from imurig.errors import InputError
 
 #: Rates tried by baud auto-detection, most common for IMUs first.
@@ -70,46 +72,6 @@ class SourceEvent:
     t_s: float
     text: str
     fields: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class SourceStatus:
-    """A snapshot of a source's health (the HUD and the ``record`` progress line print it)."""
-
-    port: str
-    connected: bool
-    bytes_in: int
-    reads: int
-    samples: int
-    queue_dropped: int
-    reconnects: int
-    gaps: int
-    checksum_errors: int
-    bytes_skipped: int
-    sample_rate_hz: float        # over the last ~1 s of samples; NaN before there are two
-    last_error: str
-    stale: bool                  # connected, but nothing arrived for ``stale_after_s``
-    baud: int | None = None
-    protocol: str = ""
-    failure: str = ""            # what ended the reader on its own ("decoder xsens raised ...", "tap raised ...")
-    recording_error: str = ""    # "recording stopped: <file>: <reason>" once the recorder failed; data go on
-    record_paused: bool = False  # reads and samples are not being written (pause_recording)
-    rate_changes: int = 0        # host-clocked streams: rate changes seen (``rate_change`` events)
-    stopped: bool = False        # stop() was called: not connected because it was closed, not lost
-
-    def summary(self) -> str:
-        state = "connected" if self.connected else ("closed" if self.stopped else "disconnected")
-        if self.stale:
-            state = "stale (no data)"
-        if self.failure:
-            state = f"stopped ({self.failure})"
-        rate = "-" if math.isnan(self.sample_rate_hz) else f"{self.sample_rate_hz:.0f} Hz"
-        text = (f"{self.port} {state}: {self.samples} samples ({rate}), {self.bytes_in} bytes in {self.reads} reads, "
-                f"{self.checksum_errors} checksum errors, {self.bytes_skipped} bytes skipped, {self.gaps} gaps, "
-                f"{self.reconnects} reconnects, {self.queue_dropped} dropped")
-        if self.rate_changes:
-            text += f", {self.rate_changes} rate changes"
-        return text + (f"; {self.recording_error}" if self.recording_error else "")
 
 
 class _Fault(Exception):

@@ -1,7 +1,8 @@
 """Sample sources for the rig stream: recordings replayed at their recorded pace, one source per sensor.
 
 Live, a source is :class:`imurig.drivers.serial_source.SerialSource`. For replay, :class:`ReplaySource` puts the same
-face (``drain() -> list[Sample]`` once per frame, ``status``) on :class:`imurig.drivers.replay.Replayer`: the
+face (``drain() -> list[Sample]`` once per frame, ``status``: a
+:class:`~imurig.drivers.source_status.SourceStatus`) on :class:`imurig.drivers.replay.Replayer`: the
 capture's chunks go through the live decoder as a :class:`imurig.drivers.replay.ReplayClock` passes their receive
 times, so a stream cannot tell a replay from a port. :class:`Replay` holds the channels of one recording on one
 clock (seek, pause and speed act on all of them) with, for each, its device clock mapped to the recording's receive
@@ -24,23 +25,8 @@ from imurig.drivers.protocols import make_decoder
 from imurig.drivers.recording import is_mcap
 from imurig.drivers.replay import ReplayClock, Replayer
 from imurig.drivers.sample import Sample, SampleBlock, samples_to_block
+from imurig.drivers.source_status import SourceStatus
 from imurig.errors import InputError
-
-
-@dataclass
-class ReplayStatus:
-    """A replay's health, with the field names of ``SourceStatus`` that the stream and the HUD read."""
-
-    port: str = ""
-    connected: bool = True
-    bytes_in: int = 0
-    samples: int = 0
-    queue_dropped: int = 0
-    reconnects: int = 0
-    gaps: int = 0
-    checksum_errors: int = 0
-    bytes_skipped: int = 0
-    last_error: str = ""
 
 
 class ReplaySource:
@@ -58,7 +44,7 @@ class ReplaySource:
         self.replayer = Replayer(capture, decoder_factory)
         self.duration_s = self.replayer.duration_s
         self._pending: list[Sample] = []
-        self.status = ReplayStatus(port=capture.port)
+        self.port = capture.port
 
     @property
     def position_s(self) -> float:
@@ -69,13 +55,19 @@ class ReplaySource:
     def finished(self) -> bool:
         return self.replayer.finished
 
+    @property
+    def status(self) -> SourceStatus:
+        """The replay's health as a port's: its decoder's counters so far (chunks fed as reads); always connected,
+        no measured rate."""
+        dec = self.replayer.stats
+        return SourceStatus(port=self.port, bytes_in=dec.bytes_in, reads=self.replayer.chunks_fed,
+                            samples=dec.samples, gaps=dec.gaps, checksum_errors=dec.checksum_errors,
+                            bytes_skipped=dec.bytes_skipped)
+
     def drain(self) -> list[Sample]:
         """Samples whose chunk arrived since the last call (non-blocking)."""
         out = self._pending + self.replayer.samples_until(self.clock.now())
         self._pending = []
-        st, dec = self.status, self.replayer.stats
-        st.bytes_in, st.samples, st.gaps = dec.bytes_in, dec.samples, dec.gaps
-        st.checksum_errors, st.bytes_skipped = dec.checksum_errors, dec.bytes_skipped
         return out
 
     def seek(self, t_s: float) -> None:

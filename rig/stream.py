@@ -12,8 +12,9 @@ estimator, method, bias and sample rate).
 
 Stages:
 
-- **Samples**: each source yields the samples of one sensor (``drain() -> list[Sample]``, and ``status``: a
-  ``drivers`` serial source or replay source); the rig's sensor id is the key it is given under.
+- **Samples**: each source yields the samples of one sensor (``drain() -> list[Sample]``, and ``status``, its
+  :class:`~imurig.drivers.source_status.SourceStatus`: a ``drivers`` serial source or replay source); the rig's
+  sensor id is the key it is given under.
 - **Clock**: with one sensor the time line is its device clock. With several, each sensor's device times are put on
   the host receive clock (``to_host``: a serial source's ``clock_map``, or a recording's offline map), so that
   every device's samples meet on one time line.
@@ -45,6 +46,7 @@ import numpy as np
 
 from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
+from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
 from imurig.rig.estimate.bias import BiasSpec, OnlineBias
 from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
@@ -102,8 +104,9 @@ class SensorRows:
 @dataclass(frozen=True)
 class SensorStatus:
     """One sensor's health as the HUD and the command line print it: the pipeline's part (estimator, bias, rate,
-    samples, gaps, dropped, newest error, and ``invalid``: how many of the dropped were invalid samples) and its
-    source's (port, connection, checksum errors, ...)."""
+    samples, gaps, dropped, newest error, and ``invalid``: how many of the dropped were invalid samples) and
+    ``source``: its source's own :class:`~imurig.drivers.source_status.SourceStatus` as the source returned it
+    (port, connection, checksum errors, ...)."""
 
     sensor_id: str
     estimator: str
@@ -114,13 +117,7 @@ class SensorStatus:
     dropped: int
     error_deg: float = math.nan
     invalid: int = 0
-    port: str = ""
-    connected: bool = True
-    checksum_errors: int = 0
-    bytes_skipped: int = 0
-    queue_dropped: int = 0
-    reconnects: int = 0
-    last_error: str = ""
+    source: SourceStatus = NO_SOURCE_STATUS
 
 
 @dataclass(frozen=True)
@@ -154,9 +151,10 @@ class PoseFrame:
 
 
 class SampleSource(Protocol):
-    """What the stream drains: non-blocking ``drain()`` of new samples, and a ``status`` (fields read by name)."""
+    """What the stream drains: non-blocking ``drain()`` of new samples, and its health ``status`` (None, or no
+    such attribute, for a stand-in that reports none)."""
 
-    status: object
+    status: SourceStatus | None
 
     def drain(self) -> list[Sample]: ...
 
@@ -339,8 +337,9 @@ class SensorStream:
             return "fixed [" + " ".join(f"{x:+.4f}" for x in self.bias_spec.value_rad_s) + "] rad/s"
         return "none"
 
-    def status(self, source_status=None) -> SensorStatus:
-        st = source_status
+    def status(self, source_status: SourceStatus | None = None) -> SensorStatus:
+        """This sensor's :class:`SensorStatus`, holding its source's ``source_status`` as it is (None: a source
+        that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`)."""
         desc = self.estimator.describe() if self.estimator is not None else self.cls.name
         span = (self.t_last_s - self.t_first_s) if self.t_first_s is not None else 0.0
         rate = (self.samples - 1) / span if span > 0 else (self.rate_hz or math.nan)
@@ -348,10 +347,7 @@ class SensorStream:
             sensor_id=self.sensor_id, estimator=desc, bias=self.describe_bias(), rate_hz=float(rate),
             samples=self.samples, gaps=self.gaps, dropped=self.dropped, invalid=self.invalid,
             error_deg=math.degrees(self.last_error_rad),
-            port=str(getattr(st, "port", "")), connected=bool(getattr(st, "connected", True)),
-            checksum_errors=int(getattr(st, "checksum_errors", 0)), bytes_skipped=int(getattr(st, "bytes_skipped", 0)),
-            queue_dropped=int(getattr(st, "queue_dropped", 0)), reconnects=int(getattr(st, "reconnects", 0)),
-            last_error=str(getattr(st, "last_error", "")))
+            source=NO_SOURCE_STATUS if source_status is None else source_status)
 
 
 def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -180,7 +180,7 @@ def test_replay_of_a_log_equals_the_batch_pipeline(name):
     tips = np.vstack([f.points_m["tip"] for f in frames])
     np.testing.assert_allclose(tips, quat.rotate(q, [1.0, 0.0, 0.0]), atol=1e-12)
     st = frames[-1].status[0]
-    assert st.samples == len(q) and st.checksum_errors == 0 and st.estimator.startswith(name)
+    assert st.samples == len(q) and st.source.checksum_errors == 0 and st.estimator.startswith(name)
     # a seek starts over: the next frame says so and brings the history up to the new position
     stream.seek(5.0)
     again = stream.step()
@@ -406,3 +406,22 @@ def test_a_reconnect_that_restarts_the_device_clock_starts_a_new_segment(rate_hz
     # an unflagged step back is still a late sample, dropped
     s.push([Sample("imu", 1.0, gyro_rad_s=(0.0, 0.0, 1.0))])
     assert s.dropped == 1
+
+
+def test_each_sensor_status_holds_its_sources_health_as_the_source_returned_it():
+    """A replayed log's source reports a SourceStatus, and the stream's SensorStatus holds it whole (what the old
+    field-by-field copy dropped, such as the reads, comes through); a source without a status reports none."""
+    from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
+
+    replay = open_replay(BUNDLED_LOG, clock=ReplayClock(1.0, paused=True))
+    (sensor, channel), = replay.channels.items()
+    stream = RigStream(default_rig(sensor), replay.sources, StreamParams(method="causal4"), replay=replay)
+    replay.clock.seek(5.0)
+    st = stream.step().status[0]
+    src = replay.sources[sensor].status
+    assert isinstance(src, SourceStatus) and st.source == src
+    assert src.port == channel.capture.port and src.reads == replay.sources[sensor].replayer.chunks_fed > 0
+    assert 0 < src.bytes_in < sum(len(c) for _, c in channel.capture.chunks) and src.samples >= st.samples > 0
+    assert f"{src.samples} samples" in src.summary()
+
+    assert SensorStream(sensor).status(None).source is NO_SOURCE_STATUS     # a stand-in with no health of its own

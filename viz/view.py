@@ -599,7 +599,7 @@ class RibbonView:
 
     @staticmethod
     def _sensor_name(st: SensorStatus) -> str:
-        port = st.port.strip("/")
+        port = st.source.port.strip("/")
         return st.sensor_id if not port or port.rsplit("/", 1)[-1] == st.sensor_id else f"{st.sensor_id} ({port})"
 
     def _sensor_lines(self, compact: bool) -> list[str]:
@@ -614,19 +614,19 @@ class RibbonView:
         for name, st in zip(names, self.status):
             notes = [f"{label} {n}" for label, n in (("gaps", st.gaps), ("late", st.dropped - st.invalid),
                                                       ("invalid", st.invalid),
-                                                      ("checksum errors", st.checksum_errors),
-                                                      ("queue dropped", st.queue_dropped),
-                                                      ("reconnects", st.reconnects)) if n]
-            if st.bytes_skipped:
-                notes.append(f"skipped {st.bytes_skipped} B")
+                                                      ("checksum errors", st.source.checksum_errors),
+                                                      ("queue dropped", st.source.queue_dropped),
+                                                      ("reconnects", st.source.reconnects)) if n]
+            if st.source.bytes_skipped:
+                notes.append(f"skipped {st.source.bytes_skipped} B")
             if st.bias == SEARCHING:
                 notes.append("bias: searching for rest")
-            if not st.connected:
+            if not st.source.connected:
                 notes.append("DISCONNECTED")
             if math.isfinite(st.error_deg):
                 notes.append(f"{self.options.error_label} {st.error_deg:.2f} deg")
-            if st.last_error:
-                notes.append(st.last_error[:40 if compact else 60])
+            if st.source.last_error:
+                notes.append(st.source.last_error[:40 if compact else 60])
             lines.append(f"{name:<{width}} {st.rate_hz:6.1f} Hz {st.samples:>7}" +
                          (f"  {', '.join(notes)}" if notes else "  ok"))
         return lines
@@ -639,21 +639,22 @@ class RibbonView:
             lines.append(f"{name}: {st.rate_hz:7.1f} Hz  {st.samples} samples")
             if compact:
                 lines.append(f"  {st.estimator.split(',')[0]}, bias {st.bias.split(' [')[0]}")
-                lines.append(f"  gaps {st.gaps}  late {st.dropped - st.invalid}  checksum errors {st.checksum_errors}"
+                lines.append(f"  gaps {st.gaps}  late {st.dropped - st.invalid}  "
+                             f"checksum errors {st.source.checksum_errors}"
                              + (f"  invalid {st.invalid}" if st.invalid else ""))
             else:
                 lines.append(f"  {st.estimator}, bias {st.bias}")
                 lines.append(f"  gaps {st.gaps}  late/dropped {st.dropped - st.invalid}  checksum errors "
-                             f"{st.checksum_errors}  skipped {st.bytes_skipped} B"
+                             f"{st.source.checksum_errors}  skipped {st.source.bytes_skipped} B"
                              + (f"  invalid {st.invalid}" if st.invalid else ""))
-            if st.queue_dropped or st.reconnects:
-                lines.append(f"  queue dropped {st.queue_dropped}  reconnects {st.reconnects}")
-            if not st.connected:
+            if st.source.queue_dropped or st.source.reconnects:
+                lines.append(f"  queue dropped {st.source.queue_dropped}  reconnects {st.source.reconnects}")
+            if not st.source.connected:
                 lines.append("  DISCONNECTED")
             if math.isfinite(st.error_deg):
                 lines.append(f"  {self.options.error_label} {st.error_deg:6.2f} deg")
-            if st.last_error:
-                lines.append(f"  {st.last_error[:40 if compact else 60]}")
+            if st.source.last_error:
+                lines.append(f"  {st.source.last_error[:40 if compact else 60]}")
         return lines
 
     def _update_hud(self) -> None:
