@@ -27,7 +27,7 @@ def test_time_offset_on_broad_and_a_known_shift(path):
     t, w_imu, w_ref = _speeds(tr)
     s_imu, s_ref = np.linalg.norm(w_imu, axis=1), np.linalg.norm(w_ref, axis=1)
     unshifted = align.estimate_time_offset(t, s_imu, t, s_ref)
-    # design.md: on these already-synchronised trials the gyro comes out ~4.2-4.6 ms late.
+    # docs/check.md: on these already-synchronised trials the gyro comes out ~4.2 ms late.
     assert -5.0e-3 < unshifted.offset_s < -3.5e-3
     assert unshifted.peak_correlation > 0.99
     shift = 0.61803

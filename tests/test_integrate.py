@@ -52,7 +52,7 @@ def test_causal4_converges_at_fourth_order_once_started():
 
 
 def test_design_figures_for_rate_and_increment_methods():
-    """design.md's 60 s table: peers 0.107° at 1 Hz / 100 Hz; Ignagni 1.5e-6° there and 1.5e-5° at 10 Hz / 1 kHz."""
+    """docs/rig.md's 60 s table: peers 0.107° at 1 Hz / 100 Hz; Ignagni 1.5e-6° there and 1.5e-5° at 10 Hz / 1 kHz."""
     c = coning(1.0, 10.0, 100.0, 60.0)
     assert final_error_deg(run(c, "zoh"), c.q_true) == pytest.approx(0.107, rel=0.01)
     assert final_error_deg(run(c, "centred4"), c.q_true) < 2.6e-4

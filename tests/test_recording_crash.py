@@ -130,6 +130,9 @@ def test_sigkill_at_random_moments_loses_at_most_200ms(source, tmp_path):
     assert "cut short" in proc.stderr and "with the standard channels" in proc.stderr
     rec = read_recording(repaired)
     assert not rec.truncated and [d for _, d in rec.raw[PORT]] == [d for _, d in chunks[:n_reads]]
-    assert "ended mid-record" in rec.metadata["converted_from_cut_file"] or rec.metadata["converted_from_cut_file"]
+    # the repaired file says why the original was cut: the reader's reason for it (a kill ends it mid-record, in
+    # a record header or without its footer, whichever write it interrupted)
+    cut_reason = read_recording(out).truncation_reason
+    assert cut_reason and rec.metadata["converted_from_cut_file"] == cut_reason
     assert rec.channels[f"/imu/{PORT}"].messages == len(direct)
     check_indexed(repaired, rec.messages)

@@ -65,7 +65,7 @@ def test_replay_errors_against_markers_are_those_against_broad(kind):
     assert "found" in line                                        # no hint given
     offset_s = float(line.split("clock offset ")[1].split(" s")[0])
     delay_s = -(offset_s + 125.0)                                 # the clocks are 125 s apart, plus the gyro's lag
-    assert 3.5e-3 < delay_s < 5.5e-3                              # design.md: 4.2-4.6 ms on these trials
+    assert 3.5e-3 < delay_s < 5.5e-3                              # docs/check.md: 4.16-4.17 ms on these trials
     k0, tr, e = _offline(delay_s)
     rows = np.rint(t_rel * tr.rate_hz).astype(int)                # the log's sample k is the trial's row k
     ok = np.isfinite(err) & (rows >= k0) & tr.movement[np.clip(rows, 0, len(tr.movement) - 1)]

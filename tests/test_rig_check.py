@@ -34,7 +34,7 @@ def test_rig_check_recovers_every_mount_and_the_clock(real_rig, tmp_path):
     res = check_rig(rig, _items(real_rig), real_rig.markers_path, CheckParams(estimators=("gyro",)))
     m = res.metrics
     # The same rig with no shift: what the norm matching finds on BROAD's own time base is the gyro's lag behind
-    # the optics (design.md measured 4.2-4.6 ms on single trials; an independent bound of 2-6 ms here).
+    # the optics (docs/check.md: 4.16-4.17 ms on these trials; an independent bound of 2-6 ms here).
     unshifted = make_rig_truth(tmp_path / "unshifted", shift_s=0.0)
     m0 = check_rig(rig, _items(unshifted), unshifted.markers_path, CheckParams(estimators=("gyro",))).metrics
     assert -6e-3 < m0["time_offset_s"] < -2e-3

@@ -41,7 +41,7 @@ seen = {}
 def on_frame(v):
     n = v.rig_scene.n_samples
     seen.setdefault("first_samples", n)
-    if v.frames == 25:                      # press space: the replay pauses
+    if v.frames_drawn == 25:                      # press space: the replay pauses
         iren = v.plotter.iren.interactor
         iren.SetKeySym("space")
         iren.InvokeEvent("KeyPressEvent")

@@ -131,7 +131,7 @@ class RibbonView:
             raise ValueError(f"trail_s must be > 0 s or None, got {o.trail_s}")
         self.frames_source = frames
         self.playback = playback
-        self.frames = 0
+        self.frames_drawn = 0          # how many frames draw() has taken so far
         self.status: tuple[SensorStatus, ...] = ()
         self.held_poses = 0
         self.lead = ""                      # whose sample times the rig is posed at ("" with one sensor)
@@ -386,7 +386,7 @@ class RibbonView:
             if self.options.trail_s is None and self._update_colour_range():
                 self._repaint()
             self._update_camera(frame)
-        self.frames += 1
+        self.frames_drawn += 1
         now = time.monotonic()
         if now - self._hud_time >= self.options.hud_interval_s:
             if self.options.trail_s is not None and self._t_last is not None:
