@@ -73,7 +73,9 @@ class SampleBlock:
     """Many samples of one sensor as arrays (N rows), for batch work.
 
     ``t_s`` (N,) s; ``gyro_rad_s`` (N, 3) rad/s sensor frame; ``accel_m_s2`` (N, 3) m/s² or None;
-    ``mag`` (N, 3) in ``mag_unit`` or None; ``delta_q_wxyz`` (N, 4) or None; ``flags`` (N,) int.
+    ``mag`` (N, 3) in ``mag_unit`` or None; ``delta_q_wxyz`` (N, 4) or None; ``flags`` (N,) int;
+    ``delta_theta_rad`` (N, 3) rad, sensor frame, or None: the device's angle increment over the interval ending at
+    each row (VectorNav DeltaTheta; the ``deltatheta`` integration method composes them).
     Missing values inside a present column are NaN. ``notes``: what the loader had to say (the decoder's health,
     a detected protocol, a recording that was cut), one line each, for a command to print.
     """
@@ -87,12 +89,13 @@ class SampleBlock:
     flags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     sensor_id: str = ""
     notes: tuple[str, ...] = ()
+    delta_theta_rad: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
         if self.gyro_rad_s.shape != (n, 3):
             raise ValueError(f"gyro_rad_s must have shape ({n}, 3), got {self.gyro_rad_s.shape}")
-        for name in ("accel_m_s2", "mag"):
+        for name in ("accel_m_s2", "mag", "delta_theta_rad"):
             arr = getattr(self, name)
             if arr is not None and arr.shape != (n, 3):
                 raise ValueError(f"{name} must have shape ({n}, 3), got {arr.shape}")
@@ -112,7 +115,8 @@ class SampleBlock:
 
         return SampleBlock(t_s=self.t_s[cut], gyro_rad_s=self.gyro_rad_s[cut], accel_m_s2=part(self.accel_m_s2),
                            mag=part(self.mag), mag_unit=self.mag_unit, delta_q_wxyz=part(self.delta_q_wxyz),
-                           flags=self.flags[cut], sensor_id=self.sensor_id, notes=self.notes)
+                           flags=self.flags[cut], sensor_id=self.sensor_id, notes=self.notes,
+                           delta_theta_rad=part(self.delta_theta_rad))
 
 
 def _column(values: list, width: int) -> np.ndarray | None:
@@ -148,4 +152,5 @@ def samples_to_block(samples: Iterable[Sample]) -> SampleBlock:
         delta_q_wxyz=_column([s.delta_q_wxyz for s in rows], 4),
         flags=np.fromiter((s.flags for s in rows), dtype=np.int64, count=n),
         sensor_id=sensor_id,
+        delta_theta_rad=_column([s.delta_theta_rad for s in rows], 3),
     )

@@ -1,12 +1,15 @@
 """``imurig integrate`` as a user runs it: BROAD input, bias from rest, estimators, rig points, errors."""
 from __future__ import annotations
 
+import csv
 import re
 
 import numpy as np
 import pytest
 
 from conftest import BROAD, DATA
+from imurig import quat
+from imurig.rig.estimate.integrate import integrate
 
 TRIAL = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
 
@@ -95,3 +98,38 @@ def test_user_errors_are_one_line(cli, tmp_path, extra, message):
     assert proc.returncode == 1, proc.stderr
     assert message in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_deltatheta_on_a_vectornav_capture_composes_the_devices_own_increments(cli, tmp_path):
+    """A VN-310's real output with DeltaTheta (tests/data/vectornav/vn310_imu_deltatheta.bin, made from INSTINCT's
+    log instinct_vn310_imu.csv by make_vn310_deltatheta.py): ``--method deltatheta`` integrates the increments the
+    log holds (read here from the CSV, not through the decoder), and agrees with the same sensor's angular rate
+    integrated; a capture without DeltaTheta is still refused."""
+    vn = DATA / "vectornav"
+    with open(vn / "instinct_vn310_imu.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if None not in r.values()]
+    t = np.array([int(r["Time::TimeStartup [ns]"]) for r in rows]) / 1e9
+    theta_deg = np.array([[float(r[f"IMU::DeltaTheta::{a} [deg]"]) for a in "XYZ"] for r in rows])
+    theta = np.radians(theta_deg.astype(np.float32).astype(np.float64))       # float32 on the wire
+    q_expected, _ = integrate(t, None, method="deltatheta", delta_theta_rad=theta)
+
+    out = tmp_path / "q.csv"
+    proc = cli("integrate", str(vn / "vn310_imu_deltatheta.bin"), "--protocol", "vectornav",
+               "--method", "deltatheta", "--bias", "none", "-o", str(out))
+    assert "method deltatheta" in proc.stderr
+    _, table = load(out)
+    assert len(table) == len(rows) == 18
+    np.testing.assert_allclose(table[:, 0], t, atol=1e-9)
+    np.testing.assert_allclose(table[:, 1:], q_expected, atol=1e-12)
+
+    rate = tmp_path / "rate.csv"
+    cli("integrate", str(vn / "vn310_imu_deltatheta.bin"), "--protocol", "vectornav", "--method", "centred4",
+        "--bias", "none", "-o", str(rate))
+    _, by_rate = load(rate)
+    turned = np.degrees(quat.angle_between_rad(quat.IDENTITY, q_expected[-1]))
+    apart = np.degrees(quat.angle_between_rad(table[-1, 1:], by_rate[-1, 1:]))
+    assert turned > 0.03 and apart < 0.3 * turned         # the same motion, seen by increments and by rates
+
+    proc = cli("integrate", str(vn / "vn100_binary_packets_F00294.bin"), "--protocol", "vectornav",
+               "--method", "deltatheta", "-o", str(tmp_path / "no.csv"), check=False)
+    assert proc.returncode == 1 and "--method deltatheta needs device increments" in proc.stderr

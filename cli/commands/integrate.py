@@ -92,7 +92,8 @@ def run(args) -> int:
         raise InputError(f"{args.samples}: no samples")
     q0, start = _q0(args.q0, trial)
     if args.method is not None and args.method not in RATE_METHODS and args.estimator == "gyro":
-        if args.method == "deltaq" and block.delta_q_wxyz is None or args.method == "deltatheta":
+        if (args.method == "deltaq" and block.delta_q_wxyz is None
+                or args.method == "deltatheta" and block.delta_theta_rad is None):
             raise InputError(f"--method {args.method} needs device increments, which {args.samples} does not "
                              f"have; use one of {', '.join(RATE_METHODS)}")
     # The bias comes from the whole input (a rest before the first reference row counts), then the pipeline runs
@@ -125,8 +126,10 @@ def run(args) -> int:
         for name, path in frame.points_m.items():
             points[name] = np.full((len(block), 3), np.nan)
             points[name][rows] = path
-    _, report = integrate(sub.t_s, sub.gyro_rad_s, method=args.method if args.method in RATE_METHODS else None,
-                          q0=q0)   # the report of gaps and drops for stderr
+    theta = sub.delta_theta_rad if args.method == "deltatheta" and args.estimator == "gyro" else None
+    _, report = integrate(sub.t_s, sub.gyro_rad_s, method=args.method if args.method in RATE_METHODS or
+                          theta is not None else None, q0=q0,
+                          delta_theta_rad=theta)   # the report of gaps and drops for stderr
     if report.dropped_invalid:
         print(f"imurig integrate: warning: {args.samples}: {report.invalid_summary()}", file=sys.stderr)
     report.bias_rad_s = tuple(float(b) for b in np.mean(np.reshape(bias, (-1, 3)), axis=0))

@@ -267,12 +267,18 @@ class GyroEstimator(Estimator):
             method = "deltaq"   # the device's own increments compose exactly: the most accurate there is
         if method == "deltaq" and dq is not None and not np.isfinite(dq[0]).all():
             dq = np.vstack([quat.IDENTITY, dq[1:]])   # row 0's increment is never used
+        theta = block.delta_theta_rad if method == "deltatheta" else None
+        if method == "deltatheta":
+            if theta is None or len(theta) > 1 and not np.isfinite(theta[1:]).all():
+                raise InputError(f"{block.sensor_id or 'sensor'}: method 'deltatheta' needs the device's angle "
+                                 f"increments on every sample (VectorNav DeltaTheta)", param="method")
+            theta = np.vstack([np.zeros((1, 3)), theta[1:]])   # row 0's increment is never used
         gyro = block.gyro_rad_s
         bias = None if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64)
         if bias is not None and bias.ndim == 2:
             gyro, bias = gyro - bias, None
         q, report = integrate(block.t_s, gyro, method=method, q0=q0, bias_rad_s=bias, gap_before=gap,
-                              delta_q_wxyz=dq if method == "deltaq" else None,
+                              delta_q_wxyz=dq if method == "deltaq" else None, delta_theta_rad=theta,
                               nominal_dt_s=None if rate_hz is None else 1.0 / rate_hz)
         out = np.full((len(block), 4), np.nan)
         out[report.kept_indices] = q
