@@ -121,10 +121,10 @@ def test_reference_alignment_full_and_heading():
     a_true = Rotation.from_rotvec(np.radians([5, -3, 120])).as_quat(scalar_first=True)
     q_ref = quat.multiply(a_true, q_est)
     fit = align.fit_reference_alignment(q_est, q_ref)
-    assert np.degrees(quat.angle_between_rad(fit.q_refomc_refimu, a_true)) < 1e-9 and fit.spread_deg < 1e-6
+    assert np.degrees(quat.angle_between_rad(fit.q_ref_imuref, a_true)) < 1e-9 and fit.spread_deg < 1e-6
     heading = Rotation.from_rotvec([0, 0, np.radians(-150)]).as_quat(scalar_first=True)
     fit_h = align.fit_reference_alignment(q_est, quat.multiply(heading, q_est), heading_only=True)
-    assert np.degrees(quat.angle_between_rad(fit_h.q_refomc_refimu, heading)) < 1e-9
+    assert np.degrees(quat.angle_between_rad(fit_h.q_ref_imuref, heading)) < 1e-9
     noisy = quat.multiply(Rotation.random(500, random_state=6).as_quat(scalar_first=True), q_est)
     assert align.fit_reference_alignment(q_est, noisy).warnings
 

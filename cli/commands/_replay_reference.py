@@ -184,5 +184,5 @@ def _in_estimator_frame(reference: StreamReference, block, params, rate_hz: floa
     rows, _ = sensor_batch(block, params, SensorSetup(rate_hz=rate_hz))
     q_ref = reference.q_lab_sensor_at(rows.t_s - rows.t_s[0])
     fit = align.fit_reference_alignment(rows.q_ref_sensor, q_ref, heading_only=heading_only)
-    reference.q_lab_estimate = fit.q_refomc_refimu
+    reference.q_lab_estimate = fit.q_ref_imuref
     return reference

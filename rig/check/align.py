@@ -9,8 +9,10 @@
   windows.
 - **Sensor-to-cluster** ``q_cluster_sensor``: body rates satisfy ``ω_cluster ≈ R·ω_sensor``; Wahba's problem
   solved by SVD over moving samples (optionally with a constant gyro bias term).
-- **Reference alignment** ``q_refomc_refimu``: the constant earth-frame rotation between an estimator's frame
-  and the reference frame, ``q_ref ≈ q_refomc_refimu ⊗ q_est`` (full rotation, or heading about z only).
+- **Reference alignment** ``q_ref_imuref``: the constant earth-frame rotation that takes vectors of an
+  estimator's reference frame (``imuref``) into the reference's frame (``ref``: the optical or marker frame, or an
+  orientation CSV's), ``q_ref ≈ q_ref_imuref ⊗ q_est`` (full rotation, or heading about z only). The check's JSON
+  keeps the key ``q_refomc_refimu`` for it (files written before read back alike).
 
 Each fit carries a quality figure and warnings when poorly determined.
 """
@@ -363,10 +365,11 @@ def sensor_to_cluster(omega_sensor_rad_s: np.ndarray, omega_cluster_rad_s: np.nd
 
 @dataclass
 class ReferenceAlignment:
-    """``q_refomc_refimu`` with ``q_ref ≈ q_refomc_refimu ⊗ q_est``; ``spread_deg``: RMS angle of the
+    """``q_ref_imuref`` (the estimator's reference frame into the reference's) with ``q_ref ≈ q_ref_imuref ⊗
+    q_est``; ``spread_deg``: RMS angle of the
     per-sample rotations about it (a constant offset has none); ``mode``: ``full``, ``heading`` or ``start``."""
 
-    q_refomc_refimu: np.ndarray
+    q_ref_imuref: np.ndarray
     spread_deg: float
     n_samples: int
     mode: str
@@ -374,7 +377,7 @@ class ReferenceAlignment:
 
     @property
     def angle_deg(self) -> float:
-        return float(np.degrees(quat.angle_between_rad(quat.IDENTITY, self.q_refomc_refimu)))
+        return float(np.degrees(quat.angle_between_rad(quat.IDENTITY, self.q_ref_imuref)))
 
 
 def fit_reference_alignment(q_est: np.ndarray, q_ref: np.ndarray, mask: np.ndarray | None = None,

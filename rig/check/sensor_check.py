@@ -354,9 +354,9 @@ def given_estimate(path: Path, clock: ClockSync, target: Target,
 def _fit(t_on_ref_s: np.ndarray, q_est: np.ndarray, target: Target, heading_only: bool):
     fit = align.fit_reference_alignment(align.interpolate_quat(t_on_ref_s, q_est, target.t_s), target.q_lab_sensor,
                                         target.mask, heading_only=heading_only)
-    alignment = {"mode": fit.mode, "q_refomc_refimu": fit.q_refomc_refimu, "angle_deg": fit.angle_deg,
+    alignment = {"mode": fit.mode, "q_refomc_refimu": fit.q_ref_imuref, "angle_deg": fit.angle_deg,
                  "spread_deg": fit.spread_deg}
-    return quat.multiply(fit.q_refomc_refimu, q_est), alignment, fit.warnings
+    return quat.multiply(fit.q_ref_imuref, q_est), alignment, fit.warnings
 
 
 # --- step 4: the score ------------------------------------------------------------------------------------------

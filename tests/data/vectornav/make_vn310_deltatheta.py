@@ -22,7 +22,7 @@ IMU = vn.GROUP_IMU
 #: (IMU group field bit, CSV columns) in the order of the bits
 FIELDS = ((1, "IMU::UncompMag::{} [Gauss]"), (2, "IMU::UncompAccel::{} [m/s^2]"), (3, "IMU::UncompGyro::{} [rad/s]"),
           (4, ("IMU::Temp [Celsius]",)), (5, ("IMU::Pres [kPa]",)),
-          (6, ("IMU::DeltaTime [s]", "IMU::DeltaTheta::X [deg]", "IMU::DeltaTheta::Y [deg]", "IMU::DeltaTheta::Z [deg]")),
+          (6, ("IMU::DeltaTime [s]", *(f"IMU::DeltaTheta::{a} [deg]" for a in "XYZ"))),
           (7, "IMU::DeltaVel::{} [m/s]"), (8, "IMU::Mag::{} [Gauss]"), (9, "IMU::Accel::{} [m/s^2]"),
           (10, "IMU::AngularRate::{} [rad/s]"))
 
