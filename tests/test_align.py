@@ -27,7 +27,7 @@ def test_time_offset_on_broad_and_a_known_shift(path):
     t, w_imu, w_ref = _speeds(tr)
     s_imu, s_ref = np.linalg.norm(w_imu, axis=1), np.linalg.norm(w_ref, axis=1)
     unshifted = align.estimate_time_offset(t, s_imu, t, s_ref)
-    # design.md: on these already-synchronised trials the gyro comes out ~4.2-4.6 ms late.
+    # docs/check.md: on these already-synchronised trials the gyro comes out ~4.2 ms late.
     assert -5.0e-3 < unshifted.offset_s < -3.5e-3
     assert unshifted.peak_correlation > 0.99
     shift = 0.61803
@@ -121,10 +121,10 @@ def test_reference_alignment_full_and_heading():
     a_true = Rotation.from_rotvec(np.radians([5, -3, 120])).as_quat(scalar_first=True)
     q_ref = quat.multiply(a_true, q_est)
     fit = align.fit_reference_alignment(q_est, q_ref)
-    assert np.degrees(quat.angle_between_rad(fit.q_refomc_refimu, a_true)) < 1e-9 and fit.spread_deg < 1e-6
+    assert np.degrees(quat.angle_between_rad(fit.q_ref_imuref, a_true)) < 1e-9 and fit.spread_deg < 1e-6
     heading = Rotation.from_rotvec([0, 0, np.radians(-150)]).as_quat(scalar_first=True)
     fit_h = align.fit_reference_alignment(q_est, quat.multiply(heading, q_est), heading_only=True)
-    assert np.degrees(quat.angle_between_rad(fit_h.q_refomc_refimu, heading)) < 1e-9
+    assert np.degrees(quat.angle_between_rad(fit_h.q_ref_imuref, heading)) < 1e-9
     noisy = quat.multiply(Rotation.random(500, random_state=6).as_quat(scalar_first=True), q_est)
     assert align.fit_reference_alignment(q_est, noisy).warnings
 
