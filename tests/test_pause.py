@@ -12,7 +12,7 @@ import time
 from _serial_helpers import broad_chunks, wait_until
 from _xvfb_helpers import find_window, keyboard, press, start_window_child, xvfb  # noqa: F401 (the fixtures)
 from conftest import ROOT
-from imurig.cli.commands.live import RecordingKeys, file_sink, live_stream
+from imurig.cli.sessions.live import RecordingKeys, file_sink, live_stream
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.read_loop import ReadLoop
 from imurig.drivers.recording import RecordingWriter, read_recording

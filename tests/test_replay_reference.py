@@ -33,7 +33,7 @@ def _args(**extra) -> argparse.Namespace:
 
 def _errors_until(args, t_s: float, says: list[str]):
     """(device time from the first sample, error rad) of every pose of the replay up to log time ``t_s``."""
-    from imurig.cli.commands.replay import replay_stream
+    from imurig.cli.sessions.replay import replay_stream
 
     stream = replay_stream(args, ReplayClock(1.0, paused=True), say=says.append)
     stream.seek(t_s)

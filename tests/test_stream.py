@@ -360,7 +360,7 @@ def test_replay_command_stream_equals_integrate_command(cli, tmp_path, estimator
     with the online bias in both. And the replay draws its screenshot."""
     import argparse
 
-    from imurig.cli.commands.replay import replay_stream
+    from imurig.cli.sessions.replay import replay_stream
 
     if estimator not in ESTIMATORS:
         pytest.skip(f"{estimator} is not installed")

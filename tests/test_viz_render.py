@@ -159,7 +159,7 @@ def test_reference_error_matches_the_batch_integrator_against_broad(replay_view)
     from _view_helpers import PARAMS
     from conftest import BROAD
     from imurig import quat
-    from imurig.cli.commands.replay import broad_reference
+    from imurig.rig.check.replay_reference import broad_reference
     from imurig.drivers.broad import read_broad
     from imurig.drivers.capture import decode_capture
     from imurig.drivers.sample import samples_to_block

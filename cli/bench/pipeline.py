@@ -9,7 +9,7 @@ Per load (N sensors) one run in a child process with a real X window (the user's
 - :class:`~imurig.drivers.serial_source.SerialSource` per pty at 921600 baud (a pty does not pace bytes, so the line
   rate is virtual; 921600 baud carries 92 kB/s, twice a 1 kHz stream's 47 kB/s), every source recording into one
   MCAP file (raw reads and a JSON copy of every sample);
-- the stream as ``imurig live`` builds it when it records (its default; :func:`imurig.cli.commands.live.live_stream`):
+- the stream as ``imurig live`` builds it when it records (its default; :func:`imurig.cli.sessions.live.live_stream`):
   a :class:`~imurig.rig.stream.RigStream` (gyro estimator, causal4, online bias: the live defaults) over a rig of N
   pointers, each device clock on the host clock, writing the standard channels of what it poses into the same file
   (``/imu/<sensor>`` per sample, ``/tf`` per pose: :class:`~imurig.rig.channels.writer.StreamRecorder`);
@@ -130,7 +130,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
              multi_samples: int | None = None, screenshot: str | None = None) -> dict:
     """One run of the whole pipeline with ``n_sensors`` (module docstring); needs a display (a real window).
     ``screenshot``: save the window's last frame there (PNG), to see what the run drew."""
-    from imurig.cli.commands.live import live_stream
+    from imurig.cli.sessions.live import live_stream
     from imurig.drivers.pty_feeder import feed_sensors_process
     from imurig.drivers.read_loop import ReadLoop
     from imurig.drivers.recording import RecordingWriter

@@ -95,9 +95,9 @@ def _bench_view(plotter, source, title: str, lean: bool):
 
 def _live_view(plotter, device: "_PtyDevice", title: str):
     """The view ``imurig live`` opens on one port (``--lean``), fed by the stream live builds when it records, its
-    default (:func:`imurig.cli.commands.live.live_stream`: bias auto, the rate learned from the first samples, the
+    default (:func:`imurig.cli.sessions.live.live_stream`: bias auto, the rate learned from the first samples, the
     standard channels written into the device's recording)."""
-    from imurig.cli.commands.live import live_stream
+    from imurig.cli.sessions.live import live_stream
     from imurig.rig.model import default_rig
     from imurig.rig.stream import StreamParams
     from imurig.viz.view import RibbonView, ViewOptions

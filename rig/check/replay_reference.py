@@ -3,9 +3,9 @@ orientation CSV, a BROAD trial), put on the replayed sensor's clock and in its f
 
 - The clock offset (and drift) and the sensor-to-cluster mount come from a ``check`` output folder
   (``metrics.json``) when one is given, else they are found here by the check's own steps
-  (``imurig.rig.check.sensor_check.synchronise`` over the whole overlap of the two recordings, ``mount_rotation``). A BROAD trial
-  the log was made from keeps its authors' synchronisation (the log's first sample is the trial's first row) and
-  needs no mount.
+  (``rig.check.sensor_check.synchronise`` over the whole overlap of the two recordings, ``mount_rotation``). A
+  BROAD trial the log was made from keeps its authors' synchronisation (the log's first sample is the trial's
+  first row) and needs no mount.
 - The gyro estimate starts at the reference's orientation at the first sample where it has one; another estimator
   has its earth frame fitted to the reference's (``rig.check.align.fit_reference_alignment``: heading only against
   BROAD, the whole rotation against a lab frame), or taken from the check folder.
