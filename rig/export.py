@@ -183,5 +183,20 @@ def write_export(path: str | Path, rig: Rig, data: RigExport) -> None:
         raise InputError(f"{path}: export writes {' or '.join(EXPORT_SUFFIXES)}", param="output")
 
 
-__all__ = ["EXPORT_SUFFIXES", "RigExport", "export_rig", "tare", "write_csv", "write_export",
+def export_frame(rig: Rig, data: RigExport, end_s: float, trail_s: float):
+    """The exported poses from ``end_s - trail_s`` to ``end_s`` (s of the export's time) as a
+    :class:`imurig.rig.stream.PoseFrame` a view draws: bodies posed, points traced; no speed, no error (NaN)."""
+    from imurig.rig.stream import PoseFrame
+
+    sel = (data.t_s >= end_s - trail_s) & (data.t_s <= end_s)
+    q_body, poses = rig.pose({s: q[sel] for s, q in data.q_ref_sensor.items()})
+    points = rig.traced_paths(poses=poses)
+    n = int(sel.sum())
+    zeros = {b.name: np.zeros(n) for b in rig.bodies}
+    return PoseFrame(t_s=data.t_s[sel], q_ref_body=q_body, poses=poses, points_m=points, speed_rad_s=zeros,
+                     error_rad={b: np.full(n, np.nan) for b in zeros},
+                     q_ref_sensor={s: q[sel] for s, q in data.q_ref_sensor.items()})
+
+
+__all__ = ["EXPORT_SUFFIXES", "RigExport", "export_frame", "export_rig", "tare", "write_csv", "write_export",
            "write_sto"]

@@ -116,23 +116,14 @@ def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[s
 
 def draw_export(rig, data, path, at_s: float | None, trail_s: float, title: str) -> None:
     """The exported poses from ``at_s − trail_s`` to ``at_s`` in the ribbon view, offscreen, to a PNG."""
-    import numpy as np
-
-    from imurig.rig.stream import PoseFrame
+    from imurig.rig.export import export_frame
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView, ViewOptions
 
     end = data.t_s[-1] if at_s is None else float(at_s)
     if not data.t_s[0] <= end <= data.t_s[-1]:
         raise InputError(f"--at {end:g} s is outside the export (0–{data.t_s[-1]:.2f} s)")
-    sel = (data.t_s >= end - trail_s) & (data.t_s <= end)
-    q_body, poses = rig.pose({s: q[sel] for s, q in data.q_ref_sensor.items()})
-    points = rig.traced_paths(poses=poses)
-    n = int(sel.sum())
-    zeros = {b.name: np.zeros(n) for b in rig.bodies}
-    frame = PoseFrame(t_s=data.t_s[sel], q_ref_body=q_body, poses=poses, points_m=points, speed_rad_s=zeros,
-                      error_rad={b: np.full(n, np.nan) for b in zeros},
-                      q_ref_sensor={s: q[sel] for s, q in data.q_ref_sensor.items()})
+    frame = export_frame(rig, data, end, trail_s)
     options = ViewOptions(title=title, time_origin_s=0.0)      # t: the export's time, as --at gives it
     options.frozen_budget = 1_000_000
     plotter = new_plotter(True, (1024, 768), title)
