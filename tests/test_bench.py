@@ -91,7 +91,7 @@ def test_pipeline_counter_sees_wraps_as_consecutive_and_a_skip_as_a_break():
 
 def test_markdown_is_regenerated_from_a_saved_run(cli, tmp_path):
     from imurig.cli.bench import accuracy
-    from imurig.cli.commands.bench import machine
+    from imurig.cli.bench.machine import machine
 
     run = {"machine": machine(), "quick": False, "parts": {"accuracy": {"elapsed_s": 1.0}}, "errors": {},
            "kernels": "numba", **accuracy.run(quick=True),

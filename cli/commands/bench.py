@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -44,22 +42,10 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def machine() -> dict:
-    """The facts a figure needs to be read with."""
-    import numpy
-
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": numpy.__version__,
-            "platform": platform.platform(), "date": time.strftime("%Y-%m-%d")}
-
-
 def run_parts(parts, quick: bool, progress=None) -> dict:
     """Run the parts' benchmarks; a part that fails is reported under ``errors`` and the others still run."""
+    from imurig.cli.bench.machine import machine
+
     result: dict = {"machine": machine(), "quick": quick, "parts": {}, "errors": {}}
     for part in parts:
         if progress:
