@@ -21,7 +21,8 @@ from imurig.drivers.inputs import AUTO, FILE_SUFFIXES
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
 
-if TYPE_CHECKING:   # rig.check.sensor_check pulls in scipy (a second at start-up): every command's parser is built at start
+# rig.check.sensor_check pulls in scipy (a second at start-up), and every command's parser is built at start
+if TYPE_CHECKING:
     from imurig.rig.check.sensor_check import CheckParams, CheckResult
 
 SUMMARY_KEYS = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "max_total_deg",
