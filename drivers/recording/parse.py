@@ -1,4 +1,4 @@
-"""The tolerant MCAP reader behind :func:`imurig.drivers.recording.read_recording`: a file's records into a
+"""The tolerant MCAP parser behind :func:`imurig.drivers.recording.read_recording`: a file's records into a
 :class:`~imurig.drivers.recording.Recording`, whatever damage it holds (see ``docs/recording.md``).
 
 - **No length is trusted**: every record must fit in what is left of the file (memory-mapped: nothing is allocated
@@ -23,9 +23,9 @@ import struct
 import zlib
 from operator import itemgetter
 
-from imurig.drivers.recording import (EVENTS_TOPIC, MCAP_MAGIC, METADATA_NAME, RAW_TOPIC_PREFIX,
-                                      SAMPLES_TOPIC_PREFIX, ChannelInfo, ChannelSchema, Hole, Recording,
-                                      _json_or_raw)
+from imurig.drivers.recording.codec import (EVENTS_TOPIC, MCAP_MAGIC, METADATA_NAME, RAW_TOPIC_PREFIX,
+                                            SAMPLES_TOPIC_PREFIX, ChannelSchema, _json_or_raw)
+from imurig.drivers.recording.contents import ChannelInfo, Hole, Recording
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _OP_CHUNK_INDEX, _OP_METADATA, _OP_DATA_END = 0x08, 0x0C, 0x0F
