@@ -100,6 +100,16 @@ class SensorRows:
 
 
 @dataclass(frozen=True)
+class SensorSamples:
+    """One sensor's samples handed over with the orientations the stream gave them (what the standard channels
+    write): ``samples`` (N) as they came (those with a gyro), ``q_ref_sensor`` (N, 4), a NaN row for a sample the
+    stream dropped (out of order, not finite: no estimate)."""
+
+    samples: list[Sample]
+    q_ref_sensor: np.ndarray
+
+
+@dataclass(frozen=True)
 class SensorStatus:
     """One sensor's health as the HUD and the command line print it: the pipeline's part (estimator, bias, rate,
     samples, gaps, dropped, newest error, and ``invalid``: how many of the dropped were invalid samples) and its
@@ -226,10 +236,14 @@ class SensorStream:
     next kept sample, never integrated across) with ``invalid_times_s`` the times of the first
     :data:`imurig.rig.estimate.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report does).
     A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimate.estimators.valid_rows`).
+
+    With ``hand_over``, the samples pushed as lists are kept until their orientations are out: a push that returns
+    rows sets :attr:`handed` (the samples up to the newest of those rows, with which of them were kept, in order);
+    a dropped sample after them waits for the next rows, and :meth:`take_rest` gives what still waits.
     """
 
     def __init__(self, sensor_id: str, params: StreamParams = StreamParams(),
-                 setup: SensorSetup = SensorSetup()) -> None:
+                 setup: SensorSetup = SensorSetup(), hand_over: bool = False) -> None:
         self.sensor_id = sensor_id
         self.params = params
         self.setup = setup
@@ -252,6 +266,10 @@ class SensorStream:
         self.t_first_s: float | None = None
         self.t_last_s: float | None = None
         self.last_error_rad = math.nan
+        self.hand_over = hand_over
+        self._taken: list[Sample] = []          # hand_over: samples whose orientation is not out yet
+        self._taken_kept: list[bool] = []       # ... and whether each was kept
+        self.handed: tuple[list[Sample], np.ndarray] = ([], np.zeros(0, dtype=bool))
         if self.rate_hz is not None:
             self._start()
 
@@ -270,6 +288,9 @@ class SensorStream:
                              f"these samples do not have; use the gyro estimator", param="estimator")
         usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None)
         keep = valid_rows(block.t_s, block.gyro_rad_s, last_t_s=self._last_t, usable=usable)
+        if self.hand_over and not isinstance(samples, SampleBlock):
+            self._taken += [s for s in samples if s.gyro_rad_s is not None]      # the block's rows, in order
+            self._taken_kept += keep.tolist()
         invalid = None
         if not usable.all():
             invalid = ~usable
@@ -295,7 +316,22 @@ class SensorStream:
             self.rate_hz = warmup_rate_hz(self._waiting.t_s)
             self._start()
             kept, self._waiting = self._waiting, None
-        return self._run(kept)
+        rows = self._run(kept)
+        if self.hand_over:
+            self._hand_over()
+        return rows
+
+    def _hand_over(self) -> None:
+        """:attr:`handed`: the taken samples up to the newest kept one (each kept one has its row now)."""
+        flags = self._taken_kept
+        n = len(flags) - flags[::-1].index(True) if True in flags else 0
+        self.handed = (self._taken[:n], np.array(flags[:n], dtype=bool))
+        del self._taken[:n], self._taken_kept[:n]
+
+    def take_rest(self) -> list[Sample]:
+        """The samples taken (``hand_over``) that have no orientation yet, in order (none are kept after this)."""
+        rest, self._taken, self._taken_kept = self._taken, [], []
+        return rest
 
     def _new_segment(self) -> None:
         """A reconnect restarted the device clock (the block's first sample is flagged FLAG_GAP_BEFORE and earlier
@@ -308,6 +344,7 @@ class SensorStream:
             # still learning the rate: the steps before the restart cannot be joined to the new ones
             self.dropped += len(self._waiting)
             self._waiting = None
+            self._taken_kept = [False] * len(self._taken_kept)     # they get no orientation
 
     def _run(self, kept: SampleBlock) -> SensorRows:
         if self.bias_tracker is not None:
@@ -496,11 +533,14 @@ class RigStream:
         each source's ``clock_map.to_host`` (a live serial source).
     replay : the replay the sources belong to, when they are one (``seek(t)``, ``position_s``, ``duration_s``,
         ``clock``, ``finished``): :meth:`seek` starts the stream over with it.
+    hand_over : each :meth:`step` also hands over the samples it gave orientations, with them
+        (:attr:`new_samples`; what the standard channels are written from), and :meth:`take_rest` those still
+        waiting for one.
     """
 
     def __init__(self, rig: Rig, sources: Mapping[str, SampleSource], params: StreamParams = StreamParams(),
                  setups: Mapping[str, SensorSetup] | None = None, to_host: Mapping[str, Callable] | None = None,
-                 replay=None) -> None:
+                 replay=None, hand_over: bool = False) -> None:
         missing = [s for s in rig.sensors if s not in sources]
         if missing:
             raise InputError(f"rig {rig.name or ''}: no source for sensor(s) {', '.join(missing)}", param="sources")
@@ -509,6 +549,7 @@ class RigStream:
         self.params = params
         self.setups = dict(setups or {})
         self.replay = replay
+        self.hand_over = hand_over
         self.single = len(rig.sensors) == 1
         if self.single:
             self.to_host = {}
@@ -531,7 +572,8 @@ class RigStream:
 
     def _reset(self) -> None:
         self.sensors = {s: SensorStream(s, self.params, start_in_pose(self.rig, s, self.params,
-                                                                      self.setups.get(s, SensorSetup())))
+                                                                      self.setups.get(s, SensorSetup())),
+                                        hand_over=self.hand_over)
                         for s in self.rig.sensors}
         self.lead = self.rig.sensors[0]
         #: every hand-over of the lead (module docstring): (the newest pose's time on the line then, s, or the new
@@ -546,6 +588,9 @@ class RigStream:
         #: each sensor's orientations completed by the last :meth:`step`, at its own sample times (the recorder of
         #: the standard channels writes them with the samples they come from)
         self.new_rows: dict[str, SensorRows] = {}
+        #: with ``hand_over``: each sensor's samples the last :meth:`step` gave orientations (and those dropped
+        #: before them), with those orientations (tared as the rows are)
+        self.new_samples: dict[str, SensorSamples] = {}
 
     # -- replay control ----------------------------------------------------------------------------------------
     def seek(self, t_s: float) -> None:
@@ -619,6 +664,8 @@ class RigStream:
         # (tared as the poses are, so that the standard channels' orientations match their transforms)
         self.new_rows = {s: replace(r, q_ref_sensor=quat.multiply(self.tare_rotations[s], r.q_ref_sensor))
                          if s in self.tare_rotations else r for s, r in new.items()}
+        if self.hand_over:
+            self.new_samples = {s: self._handed(s) for s in self.new_rows}
         restart, self._restart = self._restart, False
         extra = dict(restart=restart, status=self.statuses(), held_poses=self.held_poses)
         if self.single:
@@ -632,6 +679,20 @@ class RigStream:
         self._hand_over_lead()
         extra["lead"] = self.lead
         return self._pose(extra)
+
+    def _handed(self, sensor: str) -> SensorSamples:
+        """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
+        samples, kept = self.sensors[sensor].handed
+        if int(np.count_nonzero(kept)) != len(self.new_rows[sensor]):      # pushed as blocks: no samples to hand
+            return SensorSamples([], np.zeros((0, 4)))
+        q = np.full((len(samples), 4), np.nan)
+        q[kept] = self.new_rows[sensor].q_ref_sensor
+        return SensorSamples(samples, q)
+
+    def take_rest(self) -> dict[str, list[Sample]]:
+        """Per sensor, the samples taken (``hand_over``) that have no orientation yet (still learning the rate, or
+        dropped after the newest row), in order; they are let go."""
+        return {s: ss.take_rest() for s, ss in self.sensors.items()}
 
     def _hand_over_lead(self) -> None:
         """Make the freshest sensor the lead when the lead has lagged it by more than ``max_lag_s`` (module
@@ -722,7 +783,8 @@ def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams
     return _frame(rig, t, q, speed, err, lead_rows=lead_rows)
 
 
-__all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSetup", "SensorStatus", "SensorStream",
+__all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSamples", "SensorSetup", "SensorStatus",
+           "SensorStream",
            "StreamParams", "block_rate_hz", "pose_batch", "rig_pose", "rig_sensor_batches", "sensor_batch",
            "start_in_pose", "tare_rotation",
            "warmup_rate_hz"]

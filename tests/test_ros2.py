@@ -279,3 +279,34 @@ def test_samples_given_as_rows_make_the_messages_arrays_make():
     assert as_rows.messages == as_arrays.messages
     topics = [m[1] for m in as_rows.messages]
     assert topics.count("/imu/a") == n and topics.count("/mag/a") == n - 1
+
+
+def test_the_stream_hands_over_each_sample_with_its_own_orientation():
+    """RigStream(hand_over=True) gives, per step, the samples it gave orientations with those very rows (a late and
+    an invalid sample between them with a NaN row, in the order they came), and ``take_rest`` the ones still
+    waiting (the rate being learnt, or dropped after the newest row): no sample caught twice, none matched by time."""
+    channels = open_replay(ARM_PAIR, {"ttyUSB0": "ttyUSB0"}).channels
+    block = channels["ttyUSB0"].block.rows(slice(0, 400))
+    listed = [Sample("ttyUSB0", float(t), gyro_rad_s=tuple(g)) for t, g in zip(block.t_s, block.gyro_rad_s)]
+    listed.insert(100, Sample("ttyUSB0", listed[50].t_s, gyro_rad_s=(0.1, 0.0, 0.0)))          # late: dropped
+    listed[200] = Sample("ttyUSB0", listed[200].t_s, gyro_rad_s=(math.nan, 0.0, 0.0))         # invalid: dropped
+    listed.append(Sample("ttyUSB0", listed[10].t_s, gyro_rad_s=(0.1, 0.0, 0.0)))              # late, at the end
+    batches = [listed[i:i + 7] for i in range(0, len(listed), 7)]
+    rig = pointers_rig(["ttyUSB0"])
+    stream = RigStream(rig, {"ttyUSB0": _Batches(batches)}, StreamParams(), hand_over=True)
+    handed, rows = [], []
+    for _ in batches:
+        stream.step()
+        if "ttyUSB0" in stream.new_rows:
+            got = stream.new_samples["ttyUSB0"]
+            handed += got.samples
+            rows.append(got.q_ref_sensor)
+            known = ~np.isnan(got.q_ref_sensor[:, 0])
+            np.testing.assert_array_equal(got.q_ref_sensor[known], stream.new_rows["ttyUSB0"].q_ref_sensor)
+    rest = stream.take_rest()["ttyUSB0"]
+    assert [id(s) for s in handed + rest] == [id(s) for s in listed]        # each sample once, in order
+    assert rest == [listed[-1]]
+    q = np.vstack(rows)
+    dropped = list(np.flatnonzero(np.isnan(q[:, 0])))
+    assert dropped == [100, 200]
+    assert stream.sensors["ttyUSB0"].dropped == 3

@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass, field
-from itertools import islice
 from typing import Callable, Mapping, Protocol, Sequence
 
 import numpy as np
@@ -257,23 +255,6 @@ class RigChannels:
         self._write_many(TF_TOPIC, self._tf.encode_many(t_ns, translations, rotations), t_ns.tolist(), TF_SCHEMA)
 
 
-class _Tap:
-    """A sample source whose drained gyro samples are kept, in order, for the standard channels (every other
-    attribute is the source's: ``status``, ``clock_map``, ...)."""
-
-    def __init__(self, source) -> None:
-        self.source = source
-        self.pending: deque[Sample] = deque()
-
-    def drain(self) -> list[Sample]:
-        out = self.source.drain()
-        self.pending.extend(s for s in out if s.gyro_rad_s is not None)
-        return out
-
-    def __getattr__(self, name: str):
-        return getattr(self.source, name)
-
-
 def _identity(t):
     return t
 
@@ -287,22 +268,23 @@ class StreamRecorder:
 
     Parameters
     ----------
-    rig, sources, params, setups, to_host : as :class:`RigStream` (the sources are wrapped, the stream is
-        :attr:`stream`).
+    rig, sources, params, setups, to_host : as :class:`RigStream` (the stream is :attr:`stream`, which hands
+        over the samples it gives orientations: ``hand_over``).
     channels : where the messages go (:class:`RigChannels`).
     log_offset_ns : host monotonic time (s) -> log time: ``round(t · 1e9) + log_offset_ns`` (a
         :class:`imurig.drivers.recording.RecordingWriter`'s ``clock_offset_ns``).
 
-    Each sample's orientation is the one its sensor's estimator gave it (``RigStream.new_rows``), matched by
-    device time; a sample the stream dropped (repeated, out of order, not finite) gets an Imu message without an
-    estimate. Samples still waiting for their orientation when :meth:`close` is called (the stream learns the
-    sample rate from the first steps) are written without one.
+    Each sample's orientation is the one its sensor's estimator gave it, handed over with the sample by the
+    stream (``RigStream.new_samples``); a sample the stream dropped (out of order, not finite) gets an Imu message
+    without an estimate, with the samples of the next step that has orientations. Samples still waiting for their
+    orientation when :meth:`close` is called (the stream learns the sample rate from the first steps) are written
+    without one.
     """
 
     def __init__(self, rig: Rig, sources: Mapping, params: StreamParams, channels: RigChannels, log_offset_ns: int,
                  setups: Mapping[str, SensorSetup] | None = None, to_host: Mapping[str, Callable] | None = None):
-        self.taps = {s: _Tap(src) for s, src in sources.items()}
-        self.stream = RigStream(rig, self.taps, params, setups, to_host)
+        self.stream = RigStream(rig, sources, params, setups, to_host, hand_over=True)
+        self._sensors = [s for s in sources if s in self.stream.sensors]     # the order the messages are written in
         self.channels = channels
         self.log_offset_ns = int(log_offset_ns)
         self.to_host = dict(to_host) if to_host is not None else {
@@ -332,11 +314,9 @@ class StreamRecorder:
         """:meth:`RigStream.step`, writing the samples and poses it completed; returns its frame."""
         frame = self.stream.step()
         lead, single = self.stream.lead, self.stream.single
-        for sensor, tap in self.taps.items():
-            rows = self.stream.new_rows.get(sensor)
-            samples, estimates = [], []
-            if rows is not None and len(rows):
-                samples, estimates = _matched(tap.pending, rows.t_s.tolist(), rows.q_ref_sensor)
+        for sensor in self._sensors:
+            handed = self.stream.new_samples.get(sensor)
+            samples, estimates = (handed.samples, handed.q_ref_sensor) if handed is not None else ([], None)
             poses_here = single and sensor == lead and len(frame)
             if not samples and not poses_here:
                 continue
@@ -361,35 +341,12 @@ class StreamRecorder:
 
     def close(self) -> None:
         """Write the samples still waiting for an orientation, without one."""
-        for sensor, tap in self.taps.items():
-            rest = list(tap.pending)
-            tap.pending.clear()
+        rests = self.stream.take_rest()
+        for sensor in self._sensors:
+            rest = rests[sensor]
             if rest:
                 (t_ns,) = self._stamps(sensor, [s.t_s for s in rest])
                 self._write_samples(sensor, rest, [_NO_ESTIMATE] * len(rest), t_ns)
-
-
-def _matched(pending: deque, times: list[float], q: np.ndarray) -> tuple[list[Sample], list]:
-    """The pending samples up to the last of ``times`` (the stream's kept rows, in order), each with its row's
-    orientation; a sample between them was dropped by the stream (repeated, out of order, not finite): none."""
-    k = len(times)
-    if len(pending) >= k:                   # the usual frame: the stream kept every sample, in order
-        head = list(islice(pending, k))
-        if [s.t_s for s in head] == times:
-            for _ in range(k):
-                pending.popleft()
-            return head, q[:k]
-    samples, estimates = [], []
-    j = 0
-    while j < len(times) and pending:
-        s = pending.popleft()
-        samples.append(s)
-        if s.t_s == times[j]:
-            estimates.append(q[j])
-            j += 1
-        else:
-            estimates.append(_NO_ESTIMATE)
-    return samples, estimates
 
 
 def write_batch(channels: RigChannels, blocks: Mapping[str, SampleBlock], params: StreamParams,
