@@ -59,7 +59,7 @@ def entity_paths(rig) -> dict[str, str]:
 
 
 def write_rrd(path: str | Path, posed) -> str:
-    """Write ``posed`` (:class:`imurig.cli.commands._channels.Posed`) to ``path``; returns a one-line summary."""
+    """Write ``posed`` (:class:`imurig.rig.channels.recording_rig.Posed`) to ``path``; returns a one-line summary."""
     try:
         import rerun as rr
     except ImportError:

@@ -34,9 +34,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from imurig.cli.commands._channels import rig_metadata  # noqa: E402
-from imurig.cli.commands.convert import pose_recording, write_recording as write_posed  # noqa: E402
-from imurig.drivers.recording import RecordingWriter, read_recording  # noqa: E402
+from imurig.drivers.recording import RecordingWriter, read_recording, rig_metadata  # noqa: E402
+from imurig.rig.channels.convert import pose_recording, write_recording as write_posed  # noqa: E402
 from imurig.rig.stream import StreamParams  # noqa: E402
 from imurig.drivers.xsens import (XDI_ACCELERATION, XDI_MAGNETIC_FIELD, XDI_PACKET_COUNTER,  # noqa: E402
                            XDI_RATE_OF_TURN, XDI_SAMPLE_TIME_FINE, encode_mtdata2)

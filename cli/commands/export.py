@@ -103,7 +103,7 @@ def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[s
     a live recording names for its sensors, else the ports named like them); a raw capture keeps what is given."""
     from pathlib import Path
 
-    from imurig.cli.commands._channels import rig_channels
+    from imurig.rig.channels.recording_rig import rig_channels
     from imurig.drivers.recording import is_mcap, read_recording
 
     if not (Path(log).is_file() and is_mcap(log)):

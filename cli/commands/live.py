@@ -125,7 +125,7 @@ def _run(args, stops: StopSignals) -> int:
     stops.defer()                    # from here a signal only stops the loops, which then close the file
     writer = None
     if out is not None:
-        from imurig.cli.commands._channels import rig_metadata
+        from imurig.drivers.recording import rig_metadata
 
         metadata = recording_metadata(list(settings.values()), sensors=",".join(settings),
                                       host_info=not args.no_host_info, **rig_metadata(args.rig))

@@ -5,7 +5,7 @@ import math
 import sys
 import time
 
-from imurig.cli.commands._channels import rig_metadata
+from imurig.drivers.recording import rig_metadata
 from imurig.cli.commands._common import (
     check_output,
     close_sources,

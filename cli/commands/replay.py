@@ -274,7 +274,7 @@ def sensor_channels(log: str, ports: list[str], rig, rig_path: str | None) -> di
     several sensors. A rig's sensors take the ``--port SENSOR=PORT`` given, else the port a live recording names
     for them (its metadata), else the port named like them. Raises :class:`InputError` saying how to map what is
     missing."""
-    from imurig.cli.commands._channels import rig_channels
+    from imurig.rig.channels.recording_rig import rig_channels
     from imurig.cli.commands._common import parse_sensor_ports
     from imurig.drivers.capture import find_channel
     from imurig.drivers.recording import is_mcap, read_recording

@@ -162,3 +162,13 @@ class Recording:
         for note in self.notes:
             text += f"; {note}"
         return text
+
+
+def channel_lines(rec: Recording) -> list[str]:
+    """The channel list of a recording: topic, schema, encoding and message count, one line each."""
+    width = max((len(t) for t in rec.channels), default=0)
+    out = []
+    for topic, info in rec.channels.items():
+        schema = info.schema.name if info.schema is not None else "(no schema)"
+        out.append(f"  {topic:<{width}}  {schema} ({info.message_encoding}): {info.messages} messages")
+    return out

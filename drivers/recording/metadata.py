@@ -43,3 +43,14 @@ def session_metadata(protocol: str | None = None, port: str | None = None, rig_p
         meta["rig_path"] = str(rig_path)
     meta.update({k: str(v) for k, v in extra.items()})
     return meta
+
+
+def rig_metadata(rig_path: str | None) -> dict[str, str]:
+    """The metadata keys that carry a rig file into a recording (``rig``: its text, ``rig_path``), so that
+    ``imurig convert`` and others find the same frames later; empty without a rig file."""
+    if not rig_path:
+        return {}
+    try:
+        return {"rig": Path(rig_path).read_text(encoding="utf-8"), "rig_path": str(rig_path)}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{rig_path}: cannot read the rig file ({exc})", param="rig") from None

@@ -1,9 +1,9 @@
-"""What the commands that write the standard channels share: the rig a recording names, the magnetometer units
-it knows, the batch posing of its channels, and the channel list a command prints."""
+"""A recording's rig: the rig it carries (or the file given), which of its ports drives each rig sensor, the
+magnetometer units it knows, and its channels posed in batch with the standard channels' messages (:class:`Posed`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Sequence
 
 from imurig.drivers.recording import Recording
 from imurig.drivers.sources import ReplayChannel
@@ -11,17 +11,6 @@ from imurig.errors import InputError
 from imurig.rig.channels.writer import MessageList, RigChannels, write_batch
 from imurig.rig.model import Rig, default_rig, load_rig, pointers_rig, rig_from_text
 from imurig.rig.stream import PoseFrame, StreamParams
-
-
-def rig_metadata(rig_path: str | None) -> dict[str, str]:
-    """The metadata keys that carry a rig file into a recording (``rig``: its text, ``rig_path``), so that
-    ``imurig convert`` and others find the same frames later; empty without a rig file."""
-    if not rig_path:
-        return {}
-    try:
-        return {"rig": Path(rig_path).read_text(encoding="utf-8"), "rig_path": str(rig_path)}
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{rig_path}: cannot read the rig file ({exc})", param="rig") from None
 
 
 def recording_rig(rec: Recording) -> Rig | None:
@@ -105,6 +94,52 @@ def rig_channels(rec: Recording, rig: Rig, given: dict[str, str], rig_path: str 
     return {s: out[s] for s in sensors}
 
 
+def sensor_ports(items: Sequence[str]) -> dict[str, str]:
+    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
+    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``). (The rule of the command line's ``parse_sensor_ports``.)"""
+    out: dict[str, str] = {}
+    for item in items:
+        sensor, sep, port = item.partition("=")
+        if not sep:
+            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
+        if not sensor or not port:
+            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
+        if sensor in out:
+            raise InputError(f"--port: sensor {sensor!r} is given twice")
+        out[sensor] = port
+    if len(set(out.values())) != len(out):
+        raise InputError("--port: the same port is given twice")
+    return out
+
+
+def recording_channels(rec: Recording, ports: Sequence[str], rig: Rig | None,
+                       rig_path: str | None) -> dict[str, str | None] | None:
+    """Sensor id -> raw channel of ``rec`` to decode (one channel: ``{sensor: port or None}``), or None for every
+    port of the recording, each its own sensor: what ``imurig replay`` replays for the same ``--port`` values
+    (``ports``) and rig. A rig's sensors take the ``SENSOR=PORT`` given, else the port a live recording names for
+    them, else the port named like them (:func:`rig_channels`). Raises :class:`InputError` saying how to map what
+    is missing."""
+    from imurig.drivers.capture import find_channel
+
+    sensors = rig.sensors if rig is not None else ()
+    given = sensor_ports(ports)
+    if len(sensors) == 1 and len(given) > 1:
+        raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
+                         f"sensor per port")
+    if not sensors and len(given) <= 1:
+        return dict(given) or None                     # None: the recording's ports, each its own sensor
+    if len(sensors) == 1 and given:
+        return {sensors[0]: next(iter(given.values()))}
+    if not sensors:
+        given = {sensor: find_channel(rec, port, str(rec.path)) for sensor, port in given.items()}
+        if len(set(given.values())) != len(given):
+            raise InputError("--port: the same port drives two sensors")
+        return given
+    if not rec.raw:                                    # open_replay says what the file lacks
+        return {s: None for s in sensors} if len(sensors) == 1 else {s: s for s in sensors}
+    return rig_channels(rec, rig, given, rig_path)
+
+
 def mag_units(rec: Recording | None, channels: dict[str, ReplayChannel]) -> dict[str, str]:
     """Sensor id -> magnetometer unit where the recording says what its device's unit really is (metadata
     ``mag_unit:<port>`` or ``mag_unit``), overriding what the decoder reports (Xsens: ``au``)."""
@@ -146,13 +181,3 @@ def pose_channels(channels: dict[str, ReplayChannel], rig: Rig | None, params: S
     to_host = {s: channels[s].to_host for s in rig.sensors}
     frame = write_batch(writer, blocks, params, to_host, offset_ns)
     return Posed(rig, channels, params, frame, messages, offset_ns, writer.notes)
-
-
-def channel_lines(rec: Recording) -> list[str]:
-    """The channel list of a recording: topic, schema, encoding and message count, one line each."""
-    width = max((len(t) for t in rec.channels), default=0)
-    out = []
-    for topic, info in rec.channels.items():
-        schema = info.schema.name if info.schema is not None else "(no schema)"
-        out.append(f"  {topic:<{width}}  {schema} ({info.message_encoding}): {info.messages} messages")
-    return out
