@@ -40,7 +40,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     stops.defer()                    # from here a signal only stops the loops, which then close the file
     writer = None
     if out is not None:
-        from imurig.cli.commands._channels import rig_metadata
+        from imurig.drivers.recording import rig_metadata
         from imurig.cli.commands._common import recording_metadata
 
         metadata = recording_metadata(list(settings.values()), sensors=",".join(settings),

@@ -7,7 +7,7 @@ import math
 import sys
 import time
 
-from imurig.cli.commands._channels import rig_metadata
+from imurig.drivers.recording import rig_metadata
 from imurig.cli.commands._common import recording_metadata
 from imurig.cli.sessions.sources import close_sources, detect_sources, record_detections
 from imurig.cli.signals import StopSignals
