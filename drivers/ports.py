@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Sequence
+
+from imurig.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -75,3 +78,21 @@ def find_port_by_serial(serial_number: str, vid: int | None = None, pid: int | N
 def existing_port_names() -> list[str]:
     """Device paths of the ports that exist now (for 'no such port' messages)."""
     return [p.device for p in list_ports()]
+
+
+def sensor_ports(items: Sequence[str]) -> dict[str, str]:
+    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
+    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``)."""
+    out: dict[str, str] = {}
+    for item in items:
+        sensor, sep, port = item.partition("=")
+        if not sep:
+            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
+        if not sensor or not port:
+            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
+        if sensor in out:
+            raise InputError(f"--port: sensor {sensor!r} is given twice")
+        out[sensor] = port
+    if len(set(out.values())) != len(out):
+        raise InputError("--port: the same port is given twice")
+    return out

@@ -68,6 +68,16 @@ class StreamParams:
     fusion: FusionParams = FusionParams()
     max_lag_s: float = MAX_LAG_S
 
+    @classmethod
+    def from_options(cls, estimator: str, bias: str, offline: bool = False) -> "StreamParams":
+        """The settings an ``--estimator`` and a ``--bias`` option give (``offline``: the whole input is at hand,
+        so ``auto`` may look ahead). Raises :class:`InputError` naming a missing estimator package before any
+        work, and a bias that does not parse."""
+        from imurig.rig.estimate.estimators import estimator_class
+
+        estimator_class(estimator)
+        return cls(estimator=estimator, bias=BiasSpec.parse(bias, offline=offline))
+
 
 @dataclass(frozen=True)
 class SensorSetup:

@@ -63,7 +63,7 @@ def test_replay_takes_the_sensor_ports_from_the_recording(cli, rig_recording, tm
 def test_an_explicit_port_wins_over_the_recorded_mapping(rig_recording):
     """``--port imu0=ttyB --port imu1=ttyA`` swaps them; one ``--port`` moves its sensor and leaves the other
     without a port it would share, which is named."""
-    from imurig.cli.sessions.streams import sensor_channels
+    from imurig.rig.channels.recording_rig import sensor_channels
     from imurig.errors import InputError
     from imurig.rig.model import load_rig
 

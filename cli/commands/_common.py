@@ -245,24 +245,6 @@ def parse_floats(text: str, count: int, option: str) -> list[float]:
     return values
 
 
-def parse_sensor_ports(items: list[str]) -> dict[str, str]:
-    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
-    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``)."""
-    out: dict[str, str] = {}
-    for item in items:
-        sensor, sep, port = item.partition("=")
-        if not sep:
-            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
-        if not sensor or not port:
-            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
-        if sensor in out:
-            raise InputError(f"--port: sensor {sensor!r} is given twice")
-        out[sensor] = port
-    if len(set(out.values())) != len(out):
-        raise InputError("--port: the same port is given twice")
-    return out
-
-
 def match_rig_sensors(given: dict[str, str], rig, rig_path: str | None,
                       by_name: dict[str, str] | None = None) -> dict[str, str]:
     """{rig sensor id: port} for a rig with several sensors: the ``--port SENSOR=PORT`` given, and for the others a
@@ -290,7 +272,9 @@ def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[di
     """``--port`` values and ``--rig`` of a command that reads serial ports into a rig: {sensor id: port} and the
     rig (None without a rig file). A rig with several sensors takes a port each (SENSOR=PORT, or ports named like
     its sensors); a rig with one sensor takes one port."""
-    ports = parse_sensor_ports(port_args)
+    from imurig.drivers.ports import sensor_ports
+
+    ports = sensor_ports(port_args)
     if not rig_path:
         return ports, None
     from imurig.rig.model import load_rig
@@ -302,24 +286,6 @@ def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[di
         raise InputError(f"{rig_path}: the rig has one sensor ({rig.sensors[0]}) and {len(ports)} ports are "
                          f"given; give one --port, or a rig with a sensor per port")
     return ports, rig
-
-
-def recording_metadata(settings: list, host_info: bool = True, **extra: str) -> dict[str, str]:
-    """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
-    the ports with their baud and protocol (comma-separated, in order); ``host_info=False`` leaves out the host
-    name and the command line (``--no-host-info``)."""
-    import shlex
-    import socket
-    import time
-
-    from imurig import __version__
-
-    host = {"host": socket.gethostname(), "command_line": shlex.join(["imurig", *sys.argv[1:]])} if host_info else {}
-    return {"imurig_version": __version__, **host,
-            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "ports": ",".join(p for p, _, _ in settings),
-            "baud": ",".join(str(b) for _, b, _ in settings),
-            "protocol": ",".join(p for _, _, p in settings), **extra}
 
 
 def add_estimator_options(p, bias_auto: str) -> None:

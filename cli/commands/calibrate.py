@@ -47,14 +47,15 @@ def run(args) -> int:
                        inputs=[*args.imu, args.rig])
     if args.no_static and args.no_hinges:
         raise InputError("--no-static and --no-hinges leave nothing to calibrate from")
-    from imurig.cli.commands._common import parse_floats, parse_sensor_ports
+    from imurig.cli.commands._common import parse_floats
+    from imurig.drivers.ports import sensor_ports
     from imurig.rig.calibrate import calibrate
     from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.model import dump_rig, load_rig
 
     static = tuple(parse_floats(args.static_s, 2, "--static")) if args.static_s else None
     rig = load_rig(args.rig)
-    ports = parse_sensor_ports(args.port) if args.port else None
+    ports = sensor_ports(args.port) if args.port else None
     blocks, notes, label = load_rig_imus(rig, args.imu, args.protocol, ports)
     for note in notes:
         print(f"imurig calibrate: {note}", file=sys.stderr)

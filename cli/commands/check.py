@@ -322,9 +322,9 @@ def _rig_inputs(args) -> tuple[dict[str, str] | None, dict[str, str] | None]:
     """``--port SENSOR=PORT`` and ``--estimate SENSOR=PATH`` of a rig check."""
     ports = None
     if args.port:
-        from imurig.cli.commands._common import parse_sensor_ports
+        from imurig.drivers.ports import sensor_ports
 
-        ports = {s: p for s, p in parse_sensor_ports(args.port).items()}
+        ports = {s: p for s, p in sensor_ports(args.port).items()}
         bare = [p for p in args.port if "=" not in p]
         if bare:
             raise InputError(f"--port with --rig takes SENSOR=PORT, got {', '.join(bare)}")

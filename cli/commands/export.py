@@ -67,14 +67,14 @@ def run(args) -> int:
     if args.trail <= 0:
         raise InputError(f"--trail must be > 0 s, got {args.trail}")
     tare_at = _tare(args.tare)
-    from imurig.cli.commands._common import parse_sensor_ports
+    from imurig.drivers.ports import sensor_ports
     from imurig.rig.estimate.estimators import estimator_class
     from imurig.rig.export import export_rig, write_export
     from imurig.rig.model import load_rig
 
     estimator_class(args.estimator)          # a missing package is named before any work
     rig = load_rig(args.rig)
-    ports = _sensor_ports(args.log, rig, parse_sensor_ports(args.port or []), args.rig)
+    ports = _sensor_ports(args.log, rig, sensor_ports(args.port or []), args.rig)
     data = export_rig(rig, args.log, ports=ports, protocol=args.protocol, estimator=args.estimator, bias=args.bias,
                       tare_at=tare_at)
     for note in data.notes:
@@ -103,8 +103,8 @@ def _sensor_ports(log: str, rig, given: dict[str, str], rig_path: str) -> dict[s
     a live recording names for its sensors, else the ports named like them); a raw capture keeps what is given."""
     from pathlib import Path
 
-    from imurig.rig.channels.recording_rig import rig_channels
     from imurig.drivers.recording import is_mcap, read_recording
+    from imurig.rig.channels.recording_rig import rig_channels
 
     if not (Path(log).is_file() and is_mcap(log)):
         return given or None

@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from imurig.cli.commands._common import add_estimator_options, parse_baud
-from imurig.cli.commands._view_options import add_view_options
+from imurig.cli.sessions.view_options import add_view_options
 from imurig.cli.signals import StopSignals
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
@@ -73,9 +73,9 @@ def run(args) -> int:
 
 def _run(args, stops: StopSignals) -> int:
     from imurig.cli.commands._common import check_output, require_display, sensor_ports_and_rig
-    from imurig.cli.commands._view_options import SCREENSHOT_SUFFIXES, parse_size
     from imurig.cli.sessions.live import run_live
     from imurig.cli.sessions.streams import stream_params
+    from imurig.cli.sessions.view_options import SCREENSHOT_SUFFIXES, parse_size
 
     if args.duration is not None and not args.duration > 0:      # nan too: a window that would never end
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")

@@ -3,7 +3,7 @@ or movie). This command checks its options; the session (``cli/sessions/replay.p
 from __future__ import annotations
 
 from imurig.cli.commands._common import add_estimator_options
-from imurig.cli.commands._view_options import (
+from imurig.cli.sessions.view_options import (
     COLOURS,
     ERROR_COLOURS,
     MOVIE_SUFFIXES,

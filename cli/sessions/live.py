@@ -40,8 +40,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     stops.defer()                    # from here a signal only stops the loops, which then close the file
     writer = None
     if out is not None:
-        from imurig.drivers.recording import rig_metadata
-        from imurig.cli.commands._common import recording_metadata
+        from imurig.drivers.recording import recording_metadata, rig_metadata
 
         metadata = recording_metadata(list(settings.values()), sensors=",".join(settings),
                                       host_info=not args.no_host_info, **rig_metadata(args.rig))
@@ -53,7 +52,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
             close_sources(sources, read_loop)
             raise
         record_detections(writer, sources)
-    from imurig.cli.commands._view_options import view_options
+    from imurig.cli.sessions.view_options import view_options
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.viz.run import bind_live_keys, run_window
     from imurig.viz.scene import new_plotter

@@ -7,12 +7,10 @@ import math
 import sys
 import time
 
-from imurig.drivers.recording import rig_metadata
-from imurig.cli.commands._common import recording_metadata
 from imurig.cli.sessions.sources import close_sources, detect_sources, record_detections
 from imurig.cli.signals import StopSignals
 from imurig.drivers.read_loop import ReadLoop
-from imurig.drivers.recording import RecordingWriter
+from imurig.drivers.recording import RecordingWriter, recording_metadata, rig_metadata
 from imurig.drivers.serial_source import SerialSource, detect_baud
 from imurig.errors import ImurigError, InputError
 from imurig.rig.channels.writer import RigChannels, StreamRecorder

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from imurig.cli.commands._view_options import ERROR_COLOURS, view_options
-from imurig.cli.sessions.streams import sensor_channels, stream_params
+from imurig.cli.sessions.streams import stream_params
+from imurig.cli.sessions.view_options import ERROR_COLOURS, view_options
 from imurig.errors import InputError
+from imurig.rig.channels.recording_rig import sensor_channels
 
 
 def run_replay(args, offscreen: bool, size: tuple[int, int]) -> int:
@@ -37,8 +38,8 @@ def replay_stream(args, clock, say=lambda text: None):
     """The rig stream a replay runs (``args``: log, port, rig, protocol, estimator, bias, reference and its
     options): every channel decoded once for its rate and clock map, then replayed on ``clock`` through
     :class:`RigStream`. ``say`` gets a line per channel."""
-    from imurig.rig.check.replay_reference import replay_reference
     from imurig.drivers.sources import open_replay
+    from imurig.rig.check.replay_reference import replay_reference
     from imurig.rig.model import default_rig, load_rig, pointers_rig
     from imurig.rig.stream import RigStream, SensorSetup, block_rate_hz
 

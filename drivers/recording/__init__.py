@@ -43,12 +43,12 @@ from imurig.drivers.recording.codec import (
 )
 from imurig.drivers.recording.contents import ChannelInfo, Hole, Recording, channel_lines
 from imurig.drivers.recording.mcap_stream import CHUNK_BYTES, DEFAULT_COMPRESSION, ZSTD_LEVEL
-from imurig.drivers.recording.metadata import rig_metadata, session_metadata
+from imurig.drivers.recording.metadata import recording_metadata, rig_metadata, session_metadata
 from imurig.drivers.recording.read import is_mcap, read_recording, read_recording_bytes
 from imurig.drivers.recording.writer import RecordingWriter
 
 __all__ = ["CHUNK_BYTES", "DEFAULT_COMPRESSION", "EVENTS_TOPIC", "EVENT_SCHEMA", "MCAP_MAGIC", "METADATA_NAME",
            "RAW_TOPIC_PREFIX", "RECORD_SIZE_LIMIT", "SAMPLES_TOPIC_PREFIX", "SAMPLE_SCHEMA", "ZSTD_LEVEL",
            "ChannelInfo", "ChannelSchema", "Hole", "Recording", "RecordingWriter", "is_mcap", "read_recording",
-           "channel_lines", "read_recording_bytes", "rig_metadata", "sample_from_json", "sample_json_bytes",
+           "channel_lines", "read_recording_bytes", "recording_metadata", "rig_metadata", "sample_from_json", "sample_json_bytes",
            "sample_to_json", "session_metadata"]

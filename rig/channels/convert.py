@@ -23,7 +23,7 @@ from imurig.rig.channels.recording_rig import (
     mag_units,
     pose_channels,
     recorded_ports,
-    recording_channels,
+    sensor_channels,
 )
 from imurig.rig.channels.writer import is_standard_topic
 from imurig.rig.stream import StreamParams
@@ -34,24 +34,19 @@ DEFAULT_BIAS = "auto"
 def channel_params(estimator: str | None = None, bias: str | None = None) -> StreamParams:
     """The stream settings of the standard channels: live's defaults (what a replay of the recording would show),
     ``estimator`` (default :data:`DEFAULT_ESTIMATOR`) and ``bias`` (default :data:`DEFAULT_BIAS`, found online)."""
-    from imurig.rig.estimate.bias import BiasSpec
-    from imurig.rig.estimate.estimators import estimator_class
-
-    name = estimator or DEFAULT_ESTIMATOR
-    estimator_class(name)        # a missing package is named before any work
-    return StreamParams(estimator=name, bias=BiasSpec.parse(bias or DEFAULT_BIAS, offline=False))
+    return StreamParams.from_options(estimator or DEFAULT_ESTIMATOR, bias or DEFAULT_BIAS)
 
 
 def pose_recording(rec: Recording, params: StreamParams, rig_path: str | None = None, ports: Sequence[str] = (),
                    protocol: str | None = None) -> Posed:
     """A recording's channels decoded and posed: the rig file given, else the one it carries, else a pointer per
-    port; its sensors matched to the ports as ``imurig replay`` matches them (:func:`recording_channels`;
+    port; its sensors matched to the ports as ``imurig replay`` matches them (:func:`~imurig.rig.channels.recording_rig.sensor_channels`;
     ``ports``: ``SENSOR=PORT``; default the sensors a live recording names)."""
     from imurig.drivers.sources import open_replay
 
     rig, rig_name = choose_rig(rig_path, rec)
     ports = list(ports) or (recorded_ports(rec) if rig is not None and len(rig.sensors) > 1 else [])
-    mapping = recording_channels(rec, ports, rig, rig_name)
+    mapping = sensor_channels(rec.path, ports, rig, rig_name, rec=rec)
     channels = open_replay(rec.path, mapping, protocol).channels
     offset_ns = min(rec.raw[ch.capture.port][0][0] for ch in channels.values())
     return pose_channels(channels, rig, params, offset_ns, mag_units(rec, channels))

@@ -3,8 +3,10 @@ magnetometer units it knows, and its channels posed in batch with the standard c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
+from imurig.drivers.ports import sensor_ports
 from imurig.drivers.recording import Recording
 from imurig.drivers.sources import ReplayChannel
 from imurig.errors import InputError
@@ -94,44 +96,34 @@ def rig_channels(rec: Recording, rig: Rig, given: dict[str, str], rig_path: str 
     return {s: out[s] for s in sensors}
 
 
-def sensor_ports(items: Sequence[str]) -> dict[str, str]:
-    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
-    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``). (The rule of the command line's ``parse_sensor_ports``.)"""
-    out: dict[str, str] = {}
-    for item in items:
-        sensor, sep, port = item.partition("=")
-        if not sep:
-            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
-        if not sensor or not port:
-            raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
-        if sensor in out:
-            raise InputError(f"--port: sensor {sensor!r} is given twice")
-        out[sensor] = port
-    if len(set(out.values())) != len(out):
-        raise InputError("--port: the same port is given twice")
-    return out
-
-
-def recording_channels(rec: Recording, ports: Sequence[str], rig: Rig | None,
-                       rig_path: str | None) -> dict[str, str | None] | None:
-    """Sensor id -> raw channel of ``rec`` to decode (one channel: ``{sensor: port or None}``), or None for every
-    port of the recording, each its own sensor: what ``imurig replay`` replays for the same ``--port`` values
-    (``ports``) and rig. A rig's sensors take the ``SENSOR=PORT`` given, else the port a live recording names for
-    them, else the port named like them (:func:`rig_channels`). Raises :class:`InputError` saying how to map what
-    is missing."""
+def sensor_channels(log: str | Path, ports: Sequence[str], rig: Rig | None, rig_path: str | None,
+                    rec: Recording | None = None) -> dict[str, str | None] | None:
+    """Sensor id -> raw channel to replay of the recording or capture ``log`` (one channel: ``{sensor: port or
+    None}``), or None for every port of the recording, each its own sensor: what ``imurig replay`` replays for the
+    ``--port`` values ``ports`` and the rig. Several channels replay together for several ports or a rig with
+    several sensors. A rig's sensors take the ``SENSOR=PORT`` given, else the port a live recording names for them
+    (its metadata), else the port named like them (:func:`rig_channels`). ``rec``: the recording already read (else
+    it is read when the answer needs it). Raises :class:`InputError` saying how to map what is missing."""
     from imurig.drivers.capture import find_channel
+    from imurig.drivers.recording import is_mcap, read_recording
 
     sensors = rig.sensors if rig is not None else ()
-    given = sensor_ports(ports)
+    given = sensor_ports(ports)                        # checked as everywhere
     if len(sensors) == 1 and len(given) > 1:
         raise InputError(f"{rig_path}: the rig has one sensor ({sensors[0]}); give one --port, or a rig with a "
                          f"sensor per port")
     if not sensors and len(given) <= 1:
         return dict(given) or None                     # None: the recording's ports, each its own sensor
+    if rec is None and not (Path(log).is_file() and is_mcap(log)):
+        if len(sensors) > 1 or len(given) > 1:
+            raise InputError(f"{log}: a raw byte capture holds one port; several sensors need an .mcap recording")
+        return {sensors[0]: next(iter(given.values()), None)}
     if len(sensors) == 1 and given:
         return {sensors[0]: next(iter(given.values()))}
+    if rec is None:
+        rec = read_recording(log, keep_decoded=False)
     if not sensors:
-        given = {sensor: find_channel(rec, port, str(rec.path)) for sensor, port in given.items()}
+        given = {sensor: find_channel(rec, port, str(log)) for sensor, port in given.items()}
         if len(set(given.values())) != len(given):
             raise InputError("--port: the same port drives two sensors")
         return given
