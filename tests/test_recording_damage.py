@@ -272,6 +272,23 @@ def test_a_bad_byte_anywhere_costs_at_most_the_chunk_it_is_in(draw):
     assert len(got) == len(reads) or rec.damaged                 # a read lost is never lost silently
 
 
+@pytest.mark.parametrize("opcode", [op for op in range(1, 16) if op != 0x06])
+def test_a_chunk_whose_opcode_is_damaged_is_a_hole_where_the_index_has_a_chunk(opcode):
+    """A damaged opcode byte can turn a chunk into another record that frames as well (0x06 -> 0x07, a
+    MessageIndex, by one flipped bit): where the summary's index has a chunk, that is a hole of data, said with the
+    times its messages had, not a record passed over in silence (hypothesis found byte 7730 ^ 1 of this file)."""
+    data, reads, spans = _forty()
+    lost = len(spans) // 2
+    at = spans[lost][0]
+    bad = bytearray(data)
+    bad[at] = opcode
+    rec = read_recording_bytes(bytes(bad))
+    assert rec.raw[PORT] == [r for i, r in enumerate(reads) if i != lost]
+    (hole,) = rec.holes
+    assert (hole.kind, hole.start_byte, hole.end_byte) == ("data", at, spans[lost][1])
+    assert hole.lost_first_ns == reads[lost][0] and rec.lost_messages
+
+
 @pytest.mark.parametrize("damage", ["flipped bit", "length field"])
 def test_without_a_summary_the_scan_finds_the_next_chunk(tmp_path, damage):
     """A file cut before its summary (a crash) has no chunk index: after the damaged chunk, the scan finds the next

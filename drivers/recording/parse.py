@@ -88,6 +88,7 @@ class _Parser:
         self.summary_channels: dict[int, tuple[int, str, str]] = {}     # id -> (schema id, topic, encoding)
         self.chunk_index: list[tuple[int, int, int, int]] = []          # (offset, length, start ns, end ns)
         self.chunk_offsets: list[int] = []
+        self.chunk_starts: frozenset[int] = frozenset()     # the same, to look up: a chunk must start there
         self.chunked = False
         self.disorder = False
         self.last_time: dict[int, int] = {}       # channel id -> log time of its last message (file order)
@@ -121,6 +122,10 @@ class _Parser:
                     if pos >= size:
                         raise _Damage("no footer")
                     op, start, end = self._frame(buf, pos, size)
+                    if op != _OP_CHUNK and pos in self.chunk_starts:
+                        # a damaged opcode can turn a chunk into another record that frames: the index says
+                        raise _Damage(f"the chunk index has a chunk at byte {pos}, the record there is "
+                                      f"{_OP_NAMES.get(op, f'opcode 0x{op:02x}')}")
                     if not seen_header:
                         if op != _OP_HEADER:
                             raise _Damage(f"first record at byte {pos} is not a Header")
@@ -278,7 +283,7 @@ class _Parser:
         """Record the skipped span ``[start, end)``; one that follows the last with no message read between (a run
         of damaged chunks) is the same hole."""
         out = self.out
-        kind = "metadata" if op == _OP_METADATA else "data"
+        kind = "metadata" if op == _OP_METADATA and start not in self.chunk_starts else "data"
         index = [(t0, t1) for off, _, t0, t1 in self.chunk_index if start <= off < end]
         holes = out.holes
         if holes and self.messages_at_hole == out.messages and holes[-1].kind == kind == "data":
@@ -362,6 +367,7 @@ class _Parser:
             pass
         self.chunk_index.sort()
         self.chunk_offsets = [c[0] for c in self.chunk_index]
+        self.chunk_starts = frozenset(self.chunk_offsets)
         self.chunked = bool(self.chunk_index)
 
     # --- records ----------------------------------------------------------------------------------------------
