@@ -176,9 +176,16 @@ def decode_channels(path: str | Path, captures: dict[str, Capture], protocol: st
         if len(block) < 2:
             raise InputError(f"{path}: port {cap.port}: fewer than 2 gyro samples decoded as {name} "
                              f"({decoder.stats.summary()})")
-        to_host = offline_clock_map(*np.array(pairs, dtype=np.float64).T)
+        # no pair: every sample came out at the flush, as a host clock gives a capture of a few reads; host-timed
+        # samples are on the receive clock already
+        to_host = offline_clock_map(*np.array(pairs, dtype=np.float64).T) if pairs else _receive_clock
         out[sensor] = ReplayChannel(sensor, cap, name, block, decoder.stats.summary(), to_host)
     return out
+
+
+def _receive_clock(t_s):
+    """The identity map of times already on the receive clock (s)."""
+    return np.asarray(t_s, dtype=np.float64)
 
 
 def _clamped(now_s: float, duration_s: float) -> float:

@@ -57,6 +57,20 @@ def test_raw_capture_to_recording_and_back(cli, tmp_path):
     np.testing.assert_array_equal(read_samples_csv(csv_path).gyro_rad_s, samples_to_block(direct).gyro_rad_s)
 
 
+def test_a_host_clocked_capture_of_a_few_reads_becomes_a_recording_with_its_channels(cli, tmp_path):
+    """A WitMotion BLE capture (no device clock) of three synthetic reads: every sample comes out of the decoder's
+    host clock at the flush, so no read pairs a device time with a receive time; its samples are on the receive
+    clock already, and convert writes the recording with its standard channels (it raised a TypeError)."""
+    capture = DATA / "witmotion" / "wt901blecl50_ble_0x61_frames.bin"
+    out = tmp_path / "ble.mcap"
+    proc = cli("convert", str(capture), "--protocol", "auto", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    rec = read_recording(out)
+    direct = decode_capture(open_capture(capture), make_decoder("witmotion-ble", sensor_id=capture.stem))
+    assert [sample_from_json(capture.stem, j) for _, j in rec.samples[capture.stem]] == direct
+    assert rec.channels[f"/imu/{capture.stem}"].messages == len(direct)
+
+
 def test_baud_paces_synthetic_times(cli, tmp_path):
     capture = tmp_path / "c.bin"
     capture.write_bytes((DATA / "xsens" / "all_packets_concatenated.bin").read_bytes())
