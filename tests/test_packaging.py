@@ -107,6 +107,14 @@ def test_commands_are_thin():
     assert not wrong, f"computation or another command inside a command: {wrong}"
 
 
+def test_sessions_run_below_the_commands():
+    """The sessions (sources -> rig stream -> view or recording) are what commands call: they import no command,
+    nor a command's helper module."""
+    wrong = {str(p.relative_to(ROOT)): sorted(m for m in _imports(p) if m.startswith("imurig.cli.commands"))
+             for p in sorted((ROOT / "cli" / "sessions").glob("*.py"))}
+    assert not {k: v for k, v in wrong.items() if v}
+
+
 def test_rotation_matrix_to_quaternion_is_written_once():
     hits = [f"{p.relative_to(ROOT)}:{n.name}" for d in LIBRARY_DIRS + ("cli",) for p in sorted((ROOT / d).rglob("*.py"))
             for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
