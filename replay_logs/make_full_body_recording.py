@@ -7,7 +7,7 @@ per segment named after it (``hip``, ``lower_back``, …, as udev names a device
 switched on at its own time (its own SampleTimeFine origin) and read every 16 ms at its own phase. The rig file
 ``replay_logs/full_body.toml`` names the same sensors, so a replay matches the ports by itself:
 
-    python replay_logs/make_full_body_recording.py ../shared/data/qmt_full_body/full_body_example_data.mat \\
+    python replay_logs/make_full_body_recording.py path/to/full_body_example_data.mat \\
         replay_logs/full_body_xsens.mcap --seconds 75
 
 The source is qmt's ``examples/full_body_example_data.mat`` (github dlaidig/qmt; SPDX-FileCopyrightText: 2021 Bo
