@@ -41,7 +41,7 @@ seen = {"tares": [], "follow_cameras": [], "help": [], "speed": [], "paused": []
 last = {"rotations": {}, "samples": 0, "await": None}
 
 def on_frame(v):
-    if v.frames == 15:
+    if v.frames_drawn == 15:
         print("ready", flush=True)
     rotations = {s: r.tolist() for s, r in stream.tare_rotations.items()}
     if rotations != last["rotations"]:
