@@ -2,8 +2,10 @@
 waiting on a condition (not a fixed sleep)."""
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
+from functools import lru_cache
 
 from conftest import BUNDLED_LOG
 from imurig.drivers.capture import open_capture
@@ -14,9 +16,24 @@ from imurig.drivers.xsens import XsensDecoder
 FAST_BACKOFF = dict(backoff_initial_s=0.02, backoff_max_s=0.2)
 
 
+_PARSING = threading.Lock()
+
+
+def _bundled_reads() -> tuple[tuple[float, bytes], ...]:
+    """Every raw read of the bundled log, parsed once per test process (parsing its 169,000 messages takes 1-4 s,
+    and dozens of tests, up to 26 in one and from 4 threads at once, feed a part of it to a fake device)."""
+    with _PARSING:
+        return _parsed_reads()
+
+
+@lru_cache(maxsize=1)
+def _parsed_reads() -> tuple[tuple[float, bytes], ...]:
+    return tuple(open_capture(BUNDLED_LOG).chunks)
+
+
 def broad_chunks(n: int, start: int = 0) -> list[tuple[float, bytes]]:
     """``n`` recorded reads of the bundled BROAD trial 07 recording (≈3 Xsens frames, 16 ms apart), times from 0."""
-    chunks = open_capture(BUNDLED_LOG).chunks[start:start + n]
+    chunks = _bundled_reads()[start:start + n]
     t0 = chunks[0][0]
     return [(t - t0, d) for t, d in chunks]
 
