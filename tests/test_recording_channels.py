@@ -15,6 +15,7 @@ from _ros2_helpers import imu_arrays, ros2_messages, world_poses
 from _serial_helpers import broad_chunks
 from conftest import BUNDLED_LOG, ROOT, run_cli
 from imurig import quat
+from imurig.cli import main as cli_main
 from imurig.drivers.pty_feeder import PtyFeeder
 from imurig.drivers.recording import RecordingWriter, read_recording
 from imurig.drivers.samples_csv import read_samples_csv
@@ -28,9 +29,10 @@ ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
 
 
 def _decoded(tmp_path, path, port) -> np.ndarray:
-    """``imurig decode``'s output for one port, as the CSV's block."""
+    """``imurig decode``'s output for one port, as the CSV's block (the command run in this process: the reference
+    here, not what is tested, and a second Python start-up per port saved)."""
     out = tmp_path / f"decoded_{port}.csv"
-    run_cli("decode", str(path), "--port", port, "-o", str(out))
+    assert cli_main(["decode", str(path), "--port", port, "-o", str(out)]) == 0
     return read_samples_csv(out)
 
 
@@ -121,16 +123,17 @@ def test_convert_adds_the_channels_to_a_recording_that_has_none_and_keeps_them_a
 def test_the_bundled_logs_are_indexed_and_hold_every_sample():
     """Both bundled logs as they ship: mcap's indexed reader, with time ranges; one Imu message per decoded
     sample; their raw reads as before (the regenerated logs keep the bytes)."""
+    recs = {}                    # each log parsed once (about 2 s each on a loaded machine)
     for path, sensors in ((BUNDLED_LOG, ["ttyUSB0"]), (ARM_PAIR, ["ttyUSB0", "ttyUSB1"])):
-        rec = read_recording(path)
+        rec = recs[path] = read_recording(path)
         check_indexed(path, rec.messages)
         for s in sensors:
             assert rec.channels[f"/imu/{s}"].messages == len(open_replay(path, {s: s}).channels[s].block)
             assert rec.channels[f"/imu/{s}"].schema.name == "sensor_msgs/msg/Imu"
             assert rec.channels[f"/mag/{s}"].schema.name == "sensor_msgs/msg/MagneticField"
         assert rec.channels["/tf"].messages == rec.channels[f"/imu/{sensors[0]}"].messages
-    assert len(read_recording(BUNDLED_LOG).raw[PORT]) == 11489
-    assert read_recording(ARM_PAIR).metadata["rig"] == ARM_RIG.read_text()
+    assert len(recs[BUNDLED_LOG].raw[PORT]) == 11489
+    assert recs[ARM_PAIR].metadata["rig"] == ARM_RIG.read_text()
 
 
 def test_record_writes_the_standard_channels_of_what_it_reads(tmp_path):
