@@ -60,8 +60,8 @@ def add_parser(sub) -> None:
                    help=f"orientation estimator of the standard channels (default {DEFAULT_ESTIMATOR}); giving it "
                         f"recomputes a recording's standard channels")
     p.add_argument("--bias", metavar="SPEC",
-                   help=f"gyro bias for the standard channels: auto (default: found from rest as live does), none, "
-                        f"or X,Y,Z in rad/s; giving it recomputes a recording's standard channels")
+                   help="gyro bias for the standard channels: auto (default: found from rest as live does), none, "
+                        "or X,Y,Z in rad/s; giving it recomputes a recording's standard channels")
     p.set_defaults(run=run)
 
 
