@@ -115,16 +115,43 @@ def as_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def from_matrix(r: np.ndarray, canonical_sign: bool = True) -> np.ndarray:
-    """Unit quaternions (..., 4) of rotation matrices (..., 3, 3) (via scipy: robust near π, and a matrix a little
-    off orthonormal, such as a float32 one off the wire, is taken as its nearest rotation). ``canonical_sign``: with
-    ``w ≥ 0`` (default); False keeps scipy's sign (what the Xsens decoder has always emitted). One call for many
-    matrices: the decoders convert a whole read's at once. Raises ``ValueError`` for a matrix whose determinant is
-    not positive (the caller sorts such rows out first)."""
-    from scipy.spatial.transform import Rotation
-
+    """Unit quaternions (..., 4) of rotation matrices (..., 3, 3), by Shepperd's method (the trace, else the
+    largest diagonal element, so no branch divides by a small number), normalised: a matrix a little off
+    orthonormal, such as a float32 one off the wire, gives the unit quaternion of its rotation part to the input's
+    precision. ``canonical_sign``: ``w ≥ 0`` (default); False gives scipy's sign (the component scipy's
+    ``Rotation.from_matrix`` builds from, the largest of the trace and the diagonal, positive: what the Xsens
+    decoder has always emitted). Vectorised: the decoders convert a whole read's matrices in one call (scipy's own
+    conversion costs ~15 µs a matrix here)."""
     r = np.asarray(r, dtype=np.float64)
-    q = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat(scalar_first=True).reshape(r.shape[:-2] + (4,))
-    return canonical(q) if canonical_sign else q
+    m00, m01, m02 = r[..., 0, 0], r[..., 0, 1], r[..., 0, 2]
+    m10, m11, m12 = r[..., 1, 0], r[..., 1, 1], r[..., 1, 2]
+    m20, m21, m22 = r[..., 2, 0], r[..., 2, 1], r[..., 2, 2]
+    trace = m00 + m11 + m22
+    on_trace = trace > 0.0
+    on_x = ~on_trace & (m00 > m11) & (m00 > m22)
+    on_y = ~on_trace & ~on_x & (m11 > m22)
+    on_z = ~(on_trace | on_x | on_y)
+    q = np.empty(r.shape[:-2] + (4,))
+    # (rows, the component built from the big term, the term, the other three components' numerators)
+    branches = ((on_trace, 0, trace + 1.0, lambda: (m21 - m12, m02 - m20, m10 - m01)),
+                (on_x, 1, 1.0 + m00 - m11 - m22, lambda: (m21 - m12, m01 + m10, m02 + m20)),
+                (on_y, 2, 1.0 + m11 - m00 - m22, lambda: (m02 - m20, m01 + m10, m12 + m21)),
+                (on_z, 3, 1.0 + m22 - m00 - m11, lambda: (m10 - m01, m02 + m20, m12 + m21)))
+    for rows, k, big, numerators in branches:
+        if not rows.any():
+            continue
+        s = 2.0 * np.sqrt(big[rows] if k == 0 else np.maximum(big[rows], 1e-12))
+        q[rows, k] = 0.25 * s
+        for i, num in zip((i for i in range(4) if i != k), numerators()):
+            q[rows, i] = num[rows] / s
+    q0, q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    q = q / np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)[..., None]
+    if canonical_sign:
+        return np.where(q[..., :1] < 0.0, -q, q)
+    # scipy's choice: the largest of m00, m11, m22 and the trace (in that order on ties) is built positive
+    choice = np.argmax(np.stack([m00, m11, m22, trace], axis=-1), axis=-1)
+    built = np.take_along_axis(q, ((choice + 1) % 4)[..., None], axis=-1)
+    return np.where(built < 0.0, -q, q)
 
 
 def to_scipy(q: np.ndarray):

@@ -14,13 +14,12 @@ from __future__ import annotations
 import math
 import struct
 from binascii import crc_hqx
-from dataclasses import replace
 
 import numpy as np
 
 from imurig import quat
 
-from imurig.drivers.decoder import Decoder, GapDetector, host_time, quat_from_ypr_deg
+from imurig.drivers.decoder import Decoder, GapDetector, _set, host_time, quat_from_ypr_deg
 from imurig.drivers.sample import FLAG_HOST_TIME, Sample
 
 BINARY_SYNC = 0xFA
@@ -440,7 +439,7 @@ def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[flo
     for i, good, qi in zip(rows, ok.tolist(), q.tolist()):
         s = samples[i]
         if good:
-            samples[i] = replace(s, quat_wxyz=tuple(qi))
+            _set(s, "quat_wxyz", tuple(qi))     # in place: the read's samples have not left the decoder yet
         elif s.gyro_rad_s is None and s.accel_m_s2 is None and s.mag is None:
             empty.add(i)
     return [s for i, s in enumerate(samples) if i not in empty] if empty else samples
