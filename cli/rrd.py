@@ -13,7 +13,8 @@ its traced points (static, a point drawn at each). Beside the tree, in the world
   one, ``plots/<body>/error_deg`` at every pose.
 
 Time is the ``time`` timeline: the recording's own time stamps (ns since the Unix epoch) of the standard channels
-(Rerun's own ``log_time`` says when the file was written). Rerun stores transforms in float32: read back, they agree with imurig's poses to about 1e-7.
+(Rerun's own ``log_time`` says when the file was written). Rerun stores transforms in float32: read back, they agree
+with imurig's poses to about 1e-7.
 """
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """The live web view: a Foxglove WebSocket server (foxglove-sdk) that streams the standard channels as they are
 made, so that Foxglove (the web app or the desktop app, ``Open connection`` -> ``Foxglove WebSocket`` ->
 ``ws://HOST:PORT``; Lichtblick and older Foxglove releases, which offer the protocol's older name
-``foxglove.websocket.v1``, connect too: see :mod:`imurig.cli.serve_front`) on another machine shows the rig's transforms in its 3D panel and the IMU messages in its plots.
+``foxglove.websocket.v1``, connect too: see :mod:`imurig.cli.serve_front`) on another machine shows the rig's transforms
+in its 3D panel and the IMU messages in its plots.
 
 A sink of :mod:`imurig.rig.channels.writer` (``write_message``): each topic becomes a channel of the server with its
 ROS 2 schema, each message is logged with its log time. ``/tf_static`` is sent when it is made, again to a client

@@ -6,9 +6,10 @@ MTi would send (PacketCounter, SampleTimeFine at 10 kHz ticks, Acceleration, Rat
 big-endian), sent at 460800 baud and received in chunks the way a USB-serial adapter delivers them (every 16 ms,
 the FTDI latency timer). So a replay runs the very decoder a live MTi would. The recording also holds the standard
 channels that ``imurig convert`` adds (ROS 2 Imu with imurig's orientation, MagneticField, tf2 transforms of a unit
-pointer per port; gyro estimator, online bias), so Foxglove, PlotJuggler and Rerun show it as it is. The recording also holds the standard
-channels that ``imurig convert`` adds (ROS 2 Imu with imurig's orientation, MagneticField, tf2 transforms of a unit
-pointer per port; gyro estimator, online bias), so Foxglove, PlotJuggler and Rerun show it as it is.
+pointer per port; gyro estimator, online bias), so Foxglove, PlotJuggler and Rerun show it as it is. The recording also
+holds the standard channels that ``imurig convert`` adds (ROS 2 Imu with imurig's orientation, MagneticField, tf2
+transforms of a unit pointer per port; gyro estimator, online bias), so Foxglove, PlotJuggler and Rerun show it
+as it is.
 
     python replay_logs/make_broad_recording.py replay_logs/broad/07_undisturbed_fast_rotation_B.hdf5 \
         replay_logs/broad07_xsens.mcap
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import struct
-import sys
 import tempfile
 from pathlib import Path
 

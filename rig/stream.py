@@ -20,8 +20,9 @@ Stages:
   every device's samples meet on one time line.
 - **Bias** (:class:`imurig.rig.estimate.bias.BiasSpec`): none, fixed, or ``auto`` (found from rest online,
   :class:`imurig.rig.estimate.bias.OnlineBias`); subtracted before the estimator.
-- **Estimator**: any of :data:`imurig.rig.estimate.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or the median
-  of its first :data:`imurig.rig.estimate.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until it is known).
+- **Estimator**: any of :data:`imurig.rig.estimate.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or
+  the median of its first :data:`imurig.rig.estimate.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until
+  it is known).
 - **Posing**: one sensor, every kept sample is posed. Several: the rig is posed at every sample of its first
   sensor (the *lead*), the others slerped to that time; a lead sample waits until every other sensor has a sample
   at or after it, but no longer than ``max_lag_s``: a sensor that lags more (stopped, unplugged) is held at its
@@ -73,8 +74,6 @@ class StreamParams:
         """The settings an ``--estimator`` and a ``--bias`` option give (``offline``: the whole input is at hand,
         so ``auto`` may look ahead). Raises :class:`InputError` naming a missing estimator package before any
         work, and a bias that does not parse."""
-        from imurig.rig.estimate.estimators import estimator_class
-
         estimator_class(estimator)
         return cls(estimator=estimator, bias=BiasSpec.parse(bias, offline=offline))
 
@@ -240,10 +239,10 @@ class SensorStream:
 
     :meth:`push` takes the samples of one read and returns the :class:`SensorRows` completed (none while the sample
     rate is still being learnt). Counters: ``samples`` kept, ``dropped`` (out-of-order or invalid), ``invalid``
-    (a rate not finite or beyond :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, or no time: each is a gap before the
-    next kept sample, never integrated across) with ``invalid_times_s`` the times of the first
-    :data:`imurig.rig.estimate.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report does).
-    A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimate.estimators.valid_rows`).
+    (a rate not finite or beyond :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, or no time: each is a gap before
+    the next kept sample, never integrated across) with ``invalid_times_s`` the times of the first
+    :data:`imurig.rig.estimate.integrate.REPORT_TIMES` of them (:meth:`invalid_summary` says it as the batch report
+    does). A sample at the newest kept one's time is kept (see :func:`imurig.rig.estimate.estimators.valid_rows`).
 
     With ``hand_over``, the samples pushed as lists are kept until their orientations are out: a push that returns
     rows sets :attr:`handed` (the samples up to the newest of those rows, with which of them were kept, in order);

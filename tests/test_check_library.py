@@ -1,5 +1,5 @@
-"""The accuracy check as a library (``rig.check.sensor_check``): typed parameters, a typed result, and steps that a check of
-several IMUs can run one sensor at a time. The end-to-end behaviour of ``imurig check`` is in test_check.py."""
+"""The accuracy check as a library (``rig.check.sensor_check``): typed parameters, a typed result, and steps that a
+check of several IMUs can run one sensor at a time. The end-to-end behaviour of ``imurig check`` is in test_check.py."""
 from __future__ import annotations
 
 import h5py

@@ -13,9 +13,9 @@ import pytest
 from conftest import ROOT
 
 # The rooms of the library, bottom to top, and what each may import of imurig besides itself. ``core`` is the shared
-# floor (``imurig.errors``, ``imurig.quat``, the version); posing is the flat ``rig/*.py`` (model, joints, paths, stream,
-# calibrate, export); the check and the standard channels sit beside each other above it; viz draws pose frames and
-# never sees a driver.
+# floor (``imurig.errors``, ``imurig.quat``, the version); posing is the flat ``rig/*.py`` (model, joints, paths,
+# stream, calibrate, export); the check and the standard channels sit beside each other above it; viz draws pose
+# frames and never sees a driver.
 ALLOWED = {
     "core": set(),
     "drivers": {"core"},

@@ -1,6 +1,6 @@
-"""The ROS 2 messages and frame tree of a rig (rig/channels/messages.py) and the recorder that writes them from a running rig
-stream (rig/channels/writer.py): bytes as ROS 2's own serialiser writes them, transforms that compose to the rig's poses,
-every sample with the orientation its estimator gave it."""
+"""The ROS 2 messages and frame tree of a rig (rig/channels/messages.py) and the recorder that writes them from a
+running rig stream (rig/channels/writer.py): bytes as ROS 2's own serialiser writes them, transforms that compose to the
+rig's poses, every sample with the orientation its estimator gave it."""
 from __future__ import annotations
 
 import math
@@ -179,7 +179,8 @@ class _Batches:
 def test_stream_recorder_writes_every_sample_with_its_own_orientation():
     """Two sensors of the arm (20 s of the bundled arm log), drained in 50 ms batches, one sample of the forearm's
     repeated (kept: a time equal to its neighbour's is a zero step, not a late sample): every sample becomes one Imu
-    message with the orientation the stream's estimator gave it at its own time (the repeat: its neighbour's), and each /tf message, composed, is the frame the stream returned,
+    message with the orientation the stream's estimator gave it at its own time (the repeat: its neighbour's), and each
+    /tf message, composed, is the frame the stream returned,
     to 1e-9 (the stamps are the poses' times on the host clock)."""
     channels = open_replay(ARM_PAIR, {"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}).channels
     arm = load_rig(ARM_RIG)

@@ -209,8 +209,8 @@ def test_a_rig_of_many_sensors_gets_a_line_each_and_keeps_the_window(plotters):
 
 def test_the_trails_of_a_rig_share_one_frozen_budget(plotters):
     """The bundled 16-IMU recording streamed to 60 s with its whole trail kept: each trail may hold its share of the
-    scene's frozen rings (ViewOptions.frozen_budget, 6000: 750 each for its 8 traced points) and is thinned to it, so the
-    scene draws no more old trail than two trails would; one pointer's trail keeps 3000 of its own."""
+    scene's frozen rings (ViewOptions.frozen_budget, 6000: 750 each for its 8 traced points) and is thinned to it, so
+    the scene draws no more old trail than two trails would; one pointer's trail keeps 3000 of its own."""
     from imurig.viz.rig_scene import frozen_share
     from imurig.viz.view import ViewOptions
 

@@ -3,8 +3,8 @@
 The coning oracle (``cli/bench/integrate.py``) measures an integration scheme on noise-free synthetic motion. Real
 gyros add bias and noise, and this table shows what is left of the scheme's lead there. Every estimate gets the
 same input: the trial's gyro (and, for vqf and fusion, accelerometer and magnetometer) from the first sample with a
-valid optical reference, less the gyro bias of the first rest phase (``rig.estimate.bias.estimate_bias``, as ``imurig check
---bias auto`` takes it). Gyro-only integration (``zoh``, ``causal4``, ``centred4``) starts at that sample's
+valid optical reference, less the gyro bias of the first rest phase (``rig.estimate.bias.estimate_bias``, as
+``imurig check --bias auto`` takes it). Gyro-only integration (``zoh``, ``causal4``, ``centred4``) starts at that sample's
 ``opt_quat``; vqf and fusion read the magnetometer, so their ENU frame is BROAD's and they are scored as they are.
 Scores: BROAD's total, heading and inclination RMSE (degrees) over the trial's ``movement`` samples.
 

@@ -6,8 +6,8 @@ the trial's optical orientation through a secret sensor-to-cluster mount ``q_clu
 from ENU, with 0.5 mm noise and 3 % dropouts. Both tools start from the same two files (an IMU samples CSV, a marker
 CSV) inside the timer:
 
-- imurig: :func:`imurig.rig.check.sensor_check.check_one` with :class:`~imurig.rig.check.sensor_check.CheckParams` (gyro estimator only), the
-  whole check: read, technical frames, time offset, mount, estimate, score.
+- imurig: :func:`imurig.rig.check.sensor_check.check_one` with :class:`~imurig.rig.check.sensor_check.CheckParams` (gyro
+  estimator only), the whole check: read, technical frames, time offset, mount, estimate, score.
 - qmt: ``qmt.syncOptImu`` (offset and clock rate from the gyro norms) and ``qmt.alignOptImu`` (sensor-to-segment
   and lab-to-earth rotations from gyro and accelerometer) on the IMU data mapped onto the marker samples, both with
   ``fast=True`` (one start each instead of 49 and 24: the same answer here at ~40× less time). qmt has no marker

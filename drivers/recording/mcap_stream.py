@@ -28,9 +28,9 @@ class _McapStream:
 
     Messages are appended to the open chunk in memory (one ``struct`` call each: the hot path, one per ``read()``
     of every port); :meth:`take_chunk` hands it over and :meth:`write_chunk` compresses and writes it with one
-    MessageIndex record per channel, so that what is on disk is always whole chunks. Schema, Channel and Metadata records go to the file at once, at
-    the top level, before any chunk that holds messages of theirs. ``mcap``'s own record classes serialise the
-    rare records.
+    MessageIndex record per channel, so that what is on disk is always whole chunks. Schema, Channel and Metadata
+    records go to the file at once, at the top level, before any chunk that holds messages of theirs. ``mcap``'s own
+    record classes serialise the rare records.
     """
 
     def __init__(self, file: BinaryIO, library: str, compression: str = DEFAULT_COMPRESSION,

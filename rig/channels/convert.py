@@ -40,7 +40,8 @@ def channel_params(estimator: str | None = None, bias: str | None = None) -> Str
 def pose_recording(rec: Recording, params: StreamParams, rig_path: str | None = None, ports: Sequence[str] = (),
                    protocol: str | None = None) -> Posed:
     """A recording's channels decoded and posed: the rig file given, else the one it carries, else a pointer per
-    port; its sensors matched to the ports as ``imurig replay`` matches them (:func:`~imurig.rig.channels.recording_rig.sensor_channels`;
+    port; its sensors matched to the ports as ``imurig replay`` matches them
+    (:func:`~imurig.rig.channels.recording_rig.sensor_channels`;
     ``ports``: ``SENSOR=PORT``; default the sensors a live recording names)."""
     from imurig.drivers.sources import open_replay
 

@@ -4,7 +4,8 @@ Per sensor ``/imu/<sensor>`` (``sensor_msgs/msg/Imu``: the decoded gyro and acce
 estimate) and, where the magnetometer has a unit in tesla, ``/mag/<sensor>`` (``sensor_msgs/msg/MagneticField``);
 ``/tf`` (``tf2_msgs/msg/TFMessage``: every sensor-driven body in its parent frame, one message per pose of the rig)
 and ``/tf_static`` (the sensor mounts, the traced points, bodies rigid to their parent). All CDR (``ros2msg``
-schemas, :mod:`imurig.rig.channels.messages`); frame ids and tree from the rig file (:func:`imurig.rig.channels.messages.rig_frames`).
+schemas, :mod:`imurig.rig.channels.messages`); frame ids and tree from the rig file
+(:func:`imurig.rig.channels.messages.rig_frames`).
 
 Times: a message's stamp is the time of its sample (or pose) on the host receive clock (the device clock mapped
 onto it, ``drivers.clockmap``), in ns since the Unix epoch; its ``log_time`` is the same, so a viewer's timeline and

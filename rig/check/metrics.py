@@ -1,7 +1,8 @@
 """Orientation error metrics as BROAD defines them (Laidig et al. 2021).
 
 ``q_err = q_est ⊗ q_ref⁻¹`` in the earth frame (z up): total angle ``2·acos|w|``, heading ``2·atan(|z/w|)``,
-inclination ``2·acos(√(w² + z²))`` (evaluated with atan2 for precision near zero). RMSE over the scored samples (NaN skipped), in degrees.
+inclination ``2·acos(√(w² + z²))`` (evaluated with atan2 for precision near zero). RMSE over the scored samples
+(NaN skipped), in degrees.
 """
 from __future__ import annotations
 

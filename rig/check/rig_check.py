@@ -153,8 +153,8 @@ def rig_clock(syncs: dict[str, ClockSync], imu_t: dict[str, np.ndarray], drift: 
     """Combine each sensor's clock search into the rig's offset and refine each sensor's within
     :data:`REFINE_WINDOW_S` of it (see the module docstring). ``imu_t``: each sensor's IMU times. Each search's
     :class:`~imurig.rig.check.align.TimeOffset` already holds any ``time_offset_s`` hint (offset and lags alike, see
-    :func:`imurig.rig.check.sensor_check.synchronise`). The rig's curve is the mean of the sensors' curves at the lags every
-    sensor's search covers; :class:`InputError` names the sensors when there is no such lag."""
+    :func:`imurig.rig.check.sensor_check.synchronise`). The rig's curve is the mean of the sensors' curves at the lags
+    every sensor's search covers; :class:`InputError` names the sensors when there is no such lag."""
     warnings: list[str] = []
     found = {s: c.found for s, c in syncs.items()}
     if drift:       # each sensor has its own line; the rig's offset is their median, for the report

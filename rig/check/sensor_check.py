@@ -291,8 +291,9 @@ def default_estimators(block: SampleBlock, label: str = "the IMU") -> tuple[list
 
 
 def gyro_bias(block: SampleBlock, spec: str = "auto"):
-    """``(rig.estimate.bias.BiasEstimate, warnings)`` for the ``bias`` parameter (see :class:`CheckParams`): ``auto`` with
-    no rest phase is a warning and no bias, any other spec that does not fit the data an error (``param="bias"``)."""
+    """``(rig.estimate.bias.BiasEstimate, warnings)`` for the ``bias`` parameter (see :class:`CheckParams`): ``auto``
+    with no rest phase is a warning and no bias, any other spec that does not fit the data an error
+    (``param="bias"``)."""
     from imurig.rig.estimate.bias import BiasEstimate, resolve_bias
 
     try:

@@ -21,8 +21,8 @@ the subclasses themselves (their ``name``); :data:`ESTIMATORS` lists the names u
     float64. ``q0`` is not used.
 
 Which samples are kept is decided once, by :func:`valid_rows`, for both forms: a finite time not earlier than any
-earlier kept one, a finite gyro within :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, and (for the filters) a finite
-accelerometer. A time equal to the previous one (a clock coarser than the rate, a resend) is kept: the gyro
+earlier kept one, a finite gyro within :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S`, and (for the filters) a
+finite accelerometer. A time equal to the previous one (a clock coarser than the rate, a resend) is kept: the gyro
 estimator integrates nothing over the zero step and gives the row its neighbour's orientation; the filters, which
 take no times, update on it as on any sample. Bias is subtracted by the caller's pipeline (``bias_rad_s`` here: one
 (3,) value or one row per sample).
