@@ -80,14 +80,30 @@ def existing_port_names() -> list[str]:
     return [p.device for p in list_ports()]
 
 
+def default_sensor_id(port: str) -> str:
+    """The sensor id of a port given without one: a device path's file name (``/dev/ttyUSB0`` -> ``ttyUSB0``), a
+    link URL's transport and port (``udp://:9000`` -> ``udp9000``) or BLE address or name."""
+    from imurig.drivers.links.address import is_link, parse_link
+
+    if is_link(port):
+        return parse_link(port).sensor_id
+    return port.strip("/").rsplit("/", 1)[-1]
+
+
 def sensor_ports(items: Sequence[str]) -> dict[str, str]:
-    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A bare port's sensor id is its
-    file name (``/dev/ttyUSB0`` -> ``ttyUSB0``)."""
+    """``--port`` values ``PORT`` or ``SENSOR=PORT`` -> {sensor id: port}, in order. A port is a device path or a
+    link URL (``tcp://HOST:PORT``, ``udp://[HOST]:PORT``, ``ble://ADDRESS|NAME``: :mod:`imurig.drivers.links`).
+    A bare port's sensor id is its file name (``/dev/ttyUSB0`` -> ``ttyUSB0``), a bare link's its transport and
+    port (``udp://:9000`` -> ``udp9000``) or BLE address or name. A link URL that does not parse raises here."""
+    from imurig.drivers.links.address import is_link, parse_link
+
     out: dict[str, str] = {}
     for item in items:
         sensor, sep, port = item.partition("=")
         if not sep:
-            sensor, port = item.strip("/").rsplit("/", 1)[-1], item
+            sensor, port = default_sensor_id(item), item
+        elif is_link(port):
+            parse_link(port)
         if not sensor or not port:
             raise InputError(f"--port {item!r}: give PORT or SENSOR=PORT")
         if sensor in out:

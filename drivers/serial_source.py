@@ -1,4 +1,9 @@
-"""The live serial source: a reader thread owns one port, taps the recorder and feeds a decoder.
+"""The live source: a reader thread owns one port, taps the recorder and feeds a decoder.
+
+The port is a serial device, or a link URL (``tcp://HOST:PORT``, ``udp://[HOST]:PORT``, ``ble://ADDRESS``:
+:mod:`imurig.drivers.links`). A link is read the same way: each of its chunks (a TCP read, a datagram, a BLE
+notification) is one read, recorded verbatim with its receive time and fed to the same decoder; it has no baud,
+and "reconnect" opens the same address again with the same back-off.
 
 Modelled on pyserial's ``serial.threaded.ReaderThread``: the thread reads ``read(max(1, in_waiting))`` (never
 ``readline``), stamps each read with ``time.monotonic()``, writes it verbatim to the recorder (one raw message per
@@ -37,7 +42,8 @@ from dataclasses import dataclass, field, replace
 
 from imurig.drivers.clockmap import HostClockMap
 from imurig.drivers.decoder import Decoder
-from imurig.drivers.ports import PortInfo, existing_port_names, find_port_by_serial, port_info
+from imurig.drivers.links.address import is_link, parse_link
+from imurig.drivers.ports import PortInfo, default_sensor_id, existing_port_names, find_port_by_serial, port_info
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
 from imurig.drivers.source_status import SourceStatus
@@ -133,7 +139,12 @@ def _serial_class():
     return KeepInputSerial
 
 
-def _open_serial(port: str, baud: int, exclusive: bool, timeout_s: float):
+def _open_serial(port: str, baud: int | None, exclusive: bool, timeout_s: float):
+    """The open port: pyserial's for a device path, a :class:`~imurig.drivers.links.base.Link` for a link URL."""
+    if is_link(port):
+        from imurig.drivers.links.open import open_link
+
+        return open_link(port)
     import serial
 
     try:
@@ -189,6 +200,11 @@ def _listen(ser, seconds: float) -> list[tuple[float, bytes]]:
     """The reads of an open port for ``seconds``: ``[(receive time s, bytes)]``, as the reader stamps them."""
     reads: list[tuple[float, bytes]] = []
     end = time.monotonic() + seconds
+    if hasattr(ser, "read_chunks"):          # a link: its chunks, with their own receive times
+        while (left := end - time.monotonic()) > 0:
+            if select.select([ser.fileno()], [], [], min(left, READ_TIMEOUT_S))[0]:
+                reads += ser.read_chunks()
+        return reads
     while time.monotonic() < end:
         data = ser.read(max(1, ser.in_waiting))
         if data:
@@ -301,9 +317,11 @@ class SerialSource:
                  backoff_initial_s: float = BACKOFF_INITIAL_S, backoff_max_s: float = BACKOFF_MAX_S,
                  tap=None, read_loop=None) -> None:
         self.port = str(port)
-        self.baud = None if baud in (None, "auto") else int(baud)
+        #: the port is a link URL (tcp://, udp://, ble://): no baud, and its chunks come with their receive times
+        self.link = parse_link(self.port) if is_link(self.port) else None
+        self.baud = None if baud in (None, "auto") or self.link is not None else int(baud)
         self.protocol = protocol
-        self.sensor_id = sensor_id or self.port.rstrip("/").rsplit("/", 1)[-1]
+        self.sensor_id = sensor_id or default_sensor_id(self.port)
         self.recorder = recorder      # RecordingWriter locks each write: several sources may share one
         self._recording = recorder is not None     # False once the recorder has failed: nothing more goes to it
         self._record_paused = False                 # reads and samples skip the recorder (events still go)
@@ -322,7 +340,8 @@ class SerialSource:
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.detection: BaudDetection | None = None
-        self.baud_auto = self.baud is None  # the baud is detected (again, after a port lost while detecting)
+        # the baud is detected (again, after a port lost while detecting); a link has none
+        self.baud_auto = self.baud is None and self.link is None
         self._detected = False
         self._kept: tuple = (None, [])      # (port left open by detection, its reads [(receive time, bytes)])
         self.port_identity: PortInfo | None = None
@@ -388,7 +407,7 @@ class SerialSource:
         the port cannot be opened at all. Nothing to do when baud and protocol are given, or after a first call."""
         import serial
 
-        if self._detected or (self.baud is not None and self.protocol not in (None, "auto")):
+        if self._detected or (not self.baud_auto and self.protocol not in (None, "auto")):
             return self
         opened: list = []
         delay = self.backoff_initial_s
@@ -398,7 +417,7 @@ class SerialSource:
                 break
             except (serial.SerialException, OSError, InputError) as exc:
                 vanished = self.reconnect and opened and not (isinstance(exc, InputError) and
-                                                              os.path.exists(self.port))
+                                                              self._port_present())
                 if not vanished:
                     if isinstance(exc, InputError):
                         raise
@@ -407,7 +426,7 @@ class SerialSource:
                 self._event("error", time.monotonic(), text, error=type(exc).__name__)
                 if report is not None:
                     report(text)
-                while not self._stop.wait(delay) and not os.path.exists(self.port):
+                while not self._stop.wait(delay) and not self._port_present():
                     delay = min(delay * 2, self.backoff_max_s)
                 if self._stop.is_set():
                     raise InputError(f"{self.port}: stopped while waiting for the port to come back") from exc
@@ -436,6 +455,10 @@ class SerialSource:
             found, _, _ = _count_frames(b"".join(d for _, d in reads), None)
             if not found:
                 ser.close()
+                if self.link is not None:
+                    what = "no bytes" if not reads else f"{sum(len(d) for _, d in reads)} bytes, but no valid frames"
+                    raise InputError(f"{self.port}: {what} of any known protocol in 0.5 s; is the device sending "
+                                     f"to this address? give the protocol if you know it", param="protocol")
                 raise InputError(f"{self.port}: no valid frames of any known protocol at {self.baud} baud; "
                                  f"try baud auto, or give the protocol", param="baud")
             self.protocol = found
@@ -456,6 +479,9 @@ class SerialSource:
         def keep() -> None:
             try:
                 while not done.is_set():
+                    if self.link is not None:
+                        reads.extend(_listen(ser, READ_TIMEOUT_S))
+                        continue
                     data = ser.read(max(1, ser.in_waiting))
                     if data:
                         reads.append((time.monotonic(), data))
@@ -601,7 +627,7 @@ class SerialSource:
             if flush_input:
                 ser.reset_input_buffer()
         now = time.monotonic() if t_open_s is None else t_open_s
-        identity = port_info(path)
+        identity = port_info(path) if self.link is None else None
         if identity is not None:
             self.port_identity = identity
         self._fd = _posix_fd(ser)     # None: no select (not POSIX), plain read(max(1, in_waiting))
@@ -613,11 +639,15 @@ class SerialSource:
         self._bytes_since_open = 0
         self._head_since_open = bytearray()      # the first bytes since the open, for the no-frames hint
         self._frames_at_open = self.decoder.stats.frames
-        fields = {"baud": self.baud, "protocol": self.protocol, "device": path, "parity": "N", "bytesize": 8,
-                  "stopbits": 1, "exclusive": self.exclusive}
-        if self.port_identity is not None:
-            fields.update(self.port_identity.as_event_fields())
-        self._event("open", now, f"opened {path} at {self.baud} baud ({self.protocol})", **fields)
+        if self.link is not None:
+            fields = {"protocol": self.protocol, **ser.describe()}
+            self._event("open", now, f"opened {path} ({fields['transport']}, {self.protocol})", **fields)
+        else:
+            fields = {"baud": self.baud, "protocol": self.protocol, "device": path, "parity": "N", "bytesize": 8,
+                      "stopbits": 1, "exclusive": self.exclusive, "transport": "serial"}
+            if self.port_identity is not None:
+                fields.update(self.port_identity.as_event_fields())
+            self._event("open", now, f"opened {path} at {self.baud} baud ({self.protocol})", **fields)
         if self.configure:
             command = self._configure_command()
             if command:
@@ -666,7 +696,10 @@ class SerialSource:
                         waiting = ser.in_waiting
                         data = ser.read(waiting if waiting > 0 else 1)
                     elif select.select([fd], [], [], self.read_timeout_s)[0]:
-                        data = self._read_fd(fd)
+                        if self.link is not None:
+                            data = self._read_link(ser)
+                        else:
+                            data = self._read_fd(fd)
                         if data is None:             # readable, yet nothing there after all: wait again
                             continue
                     else:
@@ -676,7 +709,11 @@ class SerialSource:
                     continue
                 now = time.monotonic()
                 if data:
-                    self._handle(data, now)
+                    if self.link is not None:
+                        for rx_time_s, chunk in data:
+                            self._handle(chunk, rx_time_s)
+                    else:
+                        self._handle(data, now)
                     pause = self.read_interval_s - (time.monotonic() - now)
                     if pause > 0:
                         time.sleep(pause)          # (an Event wait costs more than the wake-up it saves)
@@ -702,6 +739,12 @@ class SerialSource:
             self._loop_returned.wait()
         finally:
             self.read_loop.remove(self)
+
+    @staticmethod
+    def _read_link(link) -> list[tuple[float, bytes]] | None:
+        """A link's waiting chunks ``[(receive time s, bytes)]``, None when none was there after all (a select
+        that woke for nothing); a lost link raises :class:`~imurig.drivers.links.base.LinkLost`."""
+        return link.read_chunks() or None
 
     @staticmethod
     def _read_fd(fd: int) -> bytes | None:
@@ -732,13 +775,18 @@ class SerialSource:
         False hands the port back (lost: this source's thread reconnects; failed: it ends)."""
         try:
             try:
-                data = self._read_fd(self._fd)
-            except (OSError, ValueError) as exc:        # pyserial's SerialException is an OSError
+                if self.link is not None:
+                    chunks = self._read_link(self._serial)
+                else:
+                    data = self._read_fd(self._fd)
+                    chunks = None if data is None else ((now, data),)
+            except (OSError, ValueError) as exc:        # pyserial's SerialException and LinkLost are OSErrors
                 self._lost(exc)
                 return False
-            if data is not None:
+            if chunks is not None:
                 self._check_recorder()
-                self._handle(data, now)
+                for rx_time_s, data in chunks:
+                    self._handle(data, rx_time_s)
             return True
         except _Fault as fault:
             self._fail(fault)
@@ -786,7 +834,11 @@ class SerialSource:
             found = better_protocol(bytes(self._head_since_open), self.protocol)
             if found is not None:       # the advice first: the HUD shows the first 60 characters
                 text = (f"{self.port}: no {self.protocol} frames: give protocol {found.protocol} (the bytes look "
-                        f"like {found.note}; {self._bytes_since_open} bytes at {self.baud} baud)")
+                        f"like {found.note}; {self._bytes_since_open} bytes"
+                        f"{'' if self.link is not None else f' at {self.baud} baud'})")
+            elif self.link is not None:
+                text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame: another "
+                        f"protocol? try protocol auto")
             else:
                 text = (f"{self.port}: {self._bytes_since_open} bytes but no valid {self.protocol} frame at "
                         f"{self.baud} baud: wrong baud rate or protocol? try baud auto")
@@ -901,9 +953,16 @@ class SerialSource:
             self._last_error = text
         self._event("recording_stopped", time.monotonic(), text, file=str(getattr(self.recorder, "path", "")))
 
+    def _port_present(self) -> bool:
+        """The device path exists (a link's address always "exists": opening it says whether it answers)."""
+        return self.link is not None or os.path.exists(self.port)
+
     def _find_device(self) -> str | None:
         """Where the device is now: by its USB serial number when it has one (the path may now belong to another
-        device, or the adapter may come back as ttyUSB1), else the same path (a udev symlink, a fixed UART)."""
+        device, or the adapter may come back as ttyUSB1), else the same path (a udev symlink, a fixed UART); a
+        link: its address."""
+        if self.link is not None:
+            return self.port
         ident = self.port_identity
         if ident is not None and ident.serial_number:
             return find_port_by_serial(ident.serial_number, ident.vid, ident.pid)

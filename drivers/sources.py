@@ -21,6 +21,7 @@ from imurig.drivers.capture import Capture, decode_capture, open_capture, open_c
 from imurig.drivers.clockmap import offline_clock_map
 from imurig.drivers.decoder import Decoder
 from imurig.drivers.inputs import capture_protocol
+from imurig.drivers.ports import default_sensor_id
 from imurig.drivers.protocols import make_decoder
 from imurig.drivers.recording import is_mcap
 from imurig.drivers.replay import ReplayClock, Replayer
@@ -146,12 +147,12 @@ def open_replay(path: str | Path, channels: dict[str, str | None] | None = None,
         if channels is None and path.is_file() and is_mcap(path):
             caps = open_captures(path)
             if len(caps) > 1:
-                chosen = {c.port.rsplit("/", 1)[-1]: c for c in caps}
+                chosen = {default_sensor_id(c.port): c for c in caps}
                 return _replay(path, chosen, protocol, clock)
-            captures = {sensor or caps[0].port.rsplit("/", 1)[-1]: caps[0]}
+            captures = {sensor or default_sensor_id(caps[0].port): caps[0]}
         else:
             cap = open_capture(path)
-            captures = {sensor or cap.port.rsplit("/", 1)[-1]: cap}
+            captures = {sensor or default_sensor_id(cap.port): cap}
         return _replay(path, captures, protocol, clock)
     caps = open_captures(path, list(channels.values()))
     return _replay(path, dict(zip(channels, caps)), protocol, clock)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imurig.drivers.ports import default_sensor_id
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
 from imurig.rig.model import Rig
@@ -62,7 +63,7 @@ def load_rig_imus(rig: Rig, items: list[str] | tuple[str, ...], protocol: str | 
         if not is_mcap(recording):
             raise InputError(f"{recording}: a rig check needs an .mcap recording with a port per sensor, or "
                              f"SENSOR=PATH for each sensor", param="imu")
-        names = {c.port.rsplit("/", 1)[-1]: c.port for c in open_captures(recording)}
+        names = {default_sensor_id(c.port): c.port for c in open_captures(recording)}
         channels: dict[str, str] = {}
         for s in rig.sensors:
             if ports and s in ports:

@@ -6,6 +6,7 @@ import sys
 
 from imurig.cli.sessions.streams import stream_params
 from imurig.cli.sessions.view_options import ERROR_COLOURS, view_options
+from imurig.drivers.ports import default_sensor_id
 from imurig.errors import InputError
 from imurig.rig.channels.recording_rig import sensor_channels
 
@@ -59,7 +60,7 @@ def replay_stream(args, clock, say=lambda text: None):
     setups = {}
     kind = ERROR_COLOURS.get(getattr(args, "colour", None) or "error", "total")
     for sensor, ch in replay.channels.items():
-        name = ch.capture.port if sensor == ch.capture.port.rsplit("/", 1)[-1] else f"{sensor} = {ch.capture.port}"
+        name = ch.capture.port if sensor == default_sensor_id(ch.capture.port) else f"{sensor} = {ch.capture.port}"
         say(f"{args.log}: {name} ({ch.protocol}): {ch.summary}")
         for note in ch.capture.notes:
             say(note)

@@ -42,9 +42,9 @@ class TcpLink:
         except (BlockingIOError, InterruptedError):
             return []
         except OSError as exc:            # reset by the peer, or the socket was closed under us
-            raise LinkLost(exc.errno, f"connection to {self._peer} lost ({exc.strerror or exc})") from exc
+            raise LinkLost(f"connection to {self._peer} lost ({exc.strerror or exc})") from exc
         if not data:
-            raise LinkLost(errno.ECONNRESET, f"{self._peer} closed the connection")
+            raise LinkLost(f"{self._peer} closed the connection")
         return [(time.monotonic(), data)]
 
     def write(self, data: bytes) -> int:
@@ -87,7 +87,7 @@ class UdpLink:
             except ConnectionRefusedError:   # an ICMP reply to an earlier write(): not a loss of the listener
                 continue
             except OSError as exc:
-                raise LinkLost(exc.errno, f"udp listener on port {self.address.port} failed ({exc})") from exc
+                raise LinkLost(f"udp listener on port {self.address.port} failed ({exc})") from exc
             self.sender = sender
             out.append((time.monotonic(), data))
         self.datagrams += len(out)

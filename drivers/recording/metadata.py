@@ -58,13 +58,17 @@ def rig_metadata(rig_path: str | None) -> dict[str, str]:
 
 def recording_metadata(settings: list, host_info: bool = True, **extra: str) -> dict[str, str]:
     """The metadata a recording made by a command starts with: imurig version, host, command line, start time and
-    the ports with their baud and protocol (comma-separated, in order); ``host_info=False`` leaves out the host
-    name and the command line (``--no-host-info``)."""
+    the ports with their baud, protocol and transport (``serial``, ``tcp``, ``udp``, ``ble``; comma-separated, in
+    order; a link has no baud: empty); ``host_info=False`` leaves out the host name and the command line
+    (``--no-host-info``)."""
     from imurig import __version__
+    from imurig.drivers.links.address import is_link, parse_link
 
     host = {"host": socket.gethostname(), "command_line": shlex.join(["imurig", *sys.argv[1:]])} if host_info else {}
     return {"imurig_version": __version__, **host,
             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "ports": ",".join(p for p, _, _ in settings),
-            "baud": ",".join(str(b) for _, b, _ in settings),
-            "protocol": ",".join(p for _, _, p in settings), **extra}
+            "baud": ",".join("" if b is None else str(b) for _, b, _ in settings),
+            "protocol": ",".join(p for _, _, p in settings),
+            "transport": ",".join(parse_link(p).transport if is_link(p) else "serial" for p, _, _ in settings),
+            **extra}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from imurig.drivers.ports import sensor_ports
+from imurig.drivers.ports import default_sensor_id, sensor_ports
 from imurig.drivers.recording import Recording
 from imurig.drivers.sources import ReplayChannel
 from imurig.errors import InputError
@@ -78,7 +78,7 @@ def rig_channels(rec: Recording, rig: Rig, given: dict[str, str], rig_path: str 
         raise InputError("--port: the same port drives two sensors")
     names = list(rec.raw)
     recorded = recording_sensor_ports(rec)
-    by_name = {n.rsplit("/", 1)[-1]: n for n in names}
+    by_name = {default_sensor_id(n): n for n in names}
     for sensor in sensors:
         for port in (recorded.get(sensor), by_name.get(sensor)):
             if sensor not in out and port is not None and port not in out.values():
