@@ -135,6 +135,28 @@ class UdpDeviceSender:
         self.close()
 
 
+class UdpWriter:
+    """A UDP device that writes what it is given, one datagram per :meth:`write`, to a free loopback port
+    (:attr:`port_path` is its ``udp://127.0.0.1:PORT``: the reader listens there); the face of a
+    :class:`~imurig.drivers.pty_feeder.PtyFeeder` that the bench's feeder process uses. A send the kernel refuses
+    (nobody listens yet, a full buffer) counts its bytes in :attr:`overrun_bytes`."""
+
+    def __init__(self) -> None:
+        self.port = free_udp_port()
+        self.port_path = f"udp://127.0.0.1:{self.port}"
+        self.overrun_bytes = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._sock.sendto(data, ("127.0.0.1", self.port))
+        except OSError:
+            self.overrun_bytes += len(data)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
 def free_udp_port() -> int:
     """A UDP port on loopback nobody listens on now (for a test to hand to a listener)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -382,13 +382,19 @@ def _broad_motion(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def feed_sensors_process(conn, n_sensors: int, rate_hz: float, seconds: float, write_period_s: float,
-                         motion_log: str) -> None:
-    """Body of the feeder process: make ``n_sensors`` ptys, send their paths on ``conn``, wait for ``("go", t0)``
-    (``t0`` from ``time.monotonic``, one clock for every process: frame k is due at ``t0 + (k + 1) / rate_hz``),
-    write each sensor's frames every ``write_period_s`` for ``seconds``, send per-sensor counts (frames sent,
-    bytes overrun), and keep the ptys open until ``"close"`` so the reader can take the last bytes."""
+                         motion_log: str, transport: str = "pty") -> None:
+    """Body of the feeder process: make ``n_sensors`` ptys (``transport`` "udp": UDP senders to loopback ports,
+    one datagram per write), send their paths (URLs) on ``conn``, wait for ``("go", t0)`` (``t0`` from
+    ``time.monotonic``, one clock for every process: frame k is due at ``t0 + (k + 1) / rate_hz``), write each
+    sensor's frames every ``write_period_s`` for ``seconds``, send per-sensor counts (frames sent, bytes overrun),
+    and keep the ptys open until ``"close"`` so the reader can take the last bytes."""
     gyro, accel = _broad_motion(motion_log)
-    feeders = [PtyFeeder([], wait_for_reader=False, keep_written=False) for _ in range(n_sensors)]
+    if transport == "udp":
+        from imurig.drivers.link_feeder import UdpWriter
+
+        feeders = [UdpWriter() for _ in range(n_sensors)]
+    else:
+        feeders = [PtyFeeder([], wait_for_reader=False, keep_written=False) for _ in range(n_sensors)]
     sims = [SimulatedXsens(rate_hz, np.roll(gyro, 1000 * i, axis=0), accel) for i in range(n_sensors)]
     # Every frame is made before the start, so that the devices' side costs the shared CPUs only its writes (real
     # devices encode on their own processors): one bytes object per sensor, frames FRAME_BYTES apart.

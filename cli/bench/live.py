@@ -46,9 +46,11 @@ def peak_rss_mb() -> float:
 
 
 def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_period_s: float = 0.001,
-             progress=None, progress_every_s: float = 60.0, record_to: str | Path | None = None) -> dict:
+             progress=None, progress_every_s: float = 60.0, record_to: str | Path | None = None,
+             transport: str = "pty") -> dict:
     """Feed ``n_sensors`` ptys at ``rate_hz`` for ``seconds`` and read them live; return the counts and costs.
-    With ``record_to``, every source also records into that MCAP file (raw reads, events, sample copies).
+    With ``record_to``, every source also records into that MCAP file (raw reads, events, sample copies);
+    ``transport`` "udp": the sensors send datagrams (one per write, ``write_period_s`` apart) to loopback UDP ports.
 
     Figures: ``sent``/``received``/``lost`` (summed over sensors), ``gaps`` (samples flagged gap-before),
     ``queue_dropped``, ``checksum_errors``, ``reader_cpu_pct_per_sensor`` (reader thread CPU / wall time),
@@ -62,7 +64,8 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     proc = ctx.Process(target=feed_sensors_process,
-                       args=(child, n_sensors, rate_hz, seconds, write_period_s, MOTION_LOG), daemon=True)
+                       args=(child, n_sensors, rate_hz, seconds, write_period_s, MOTION_LOG, transport),
+                       daemon=True)
     proc.start()
     sources = []
     read_loop = ReadLoop()         # as live and record read their ports: one reader thread for all
@@ -215,6 +218,7 @@ def run(quick: bool = False) -> dict:
         if ok:
             best = max(best, n)
     loads = tuple(int(n) for n in per_load)
+    udp = _udp_loads((4,) if quick else (1, 4, 8, 16), seconds, repeats)
     # Peer: the same 4-sensor load with every source recording to one MCAP file.
     with tempfile.TemporaryDirectory() as tmp:
         rec_runs = [run_load(4, seconds, record_to=Path(tmp) / f"bench{i}.mcap") for i in range(repeats)]
@@ -249,7 +253,32 @@ def run(quick: bool = False) -> dict:
                                                   / per_load["4"]["process_cpu_pct_per_sensor"]["median"], 2)
         if "4" in per_load else None,
         "live_over_decode_only": round(one / statistics.median(peer), 2),
+        **udp,
     }
+
+
+def _udp_loads(loads: tuple[int, ...], seconds: float, repeats: int) -> dict:
+    """The same reader capacity over loopback UDP: each sensor a sender process's socket, one datagram per 1 ms
+    write (a frame, or the frames due), read by the same sources and read loop as the ptys."""
+    per_load = {}
+    best = 0
+    for n in loads:
+        if per_load and not all(f["no_loss"] for f in per_load.values()):
+            break
+        runs = [run_load(n, seconds, transport="udp") for _ in range(repeats)]
+        ok = all(no_loss(r) for r in runs)
+        per_load[str(n)] = {
+            "no_loss": ok, "lost": [r["lost"] for r in runs], "sent": [r["sent"] for r in runs],
+            "process_cpu_pct_per_sensor": _stat([r["process_cpu_pct_per_sensor"] for r in runs]),
+            "reads_per_s_per_sensor": _stat([r["reads_per_s_per_sensor"] for r in runs]),
+            "latency_ms_p99": _stat([r["latency_ms"]["p99"] for r in runs]),
+        }
+        if ok:
+            best = max(best, n)
+    return {"udp_sensors_1khz_no_loss": best, "udp_sensors_tried": [int(n) for n in per_load],
+            "udp_no_loss_at_every_load_tried": best == int(list(per_load)[-1]),
+            "udp_scope": "as the serial readers, over loopback UDP: one datagram per 1 ms write, each its own read",
+            "udp_loads": per_load}
 
 
 def _table(figures: dict) -> str:
@@ -263,6 +292,12 @@ def _table(figures: dict) -> str:
         lines.append(f"{n:>8} {str(f['no_loss']):>8} {f['reader_cpu_pct_per_sensor']['median']:>20} "
                      f"{f['process_cpu_pct_per_sensor']['median']:>21} {f['reads_per_s_per_sensor']['median']:>9}"
                      f" {f['latency_ms_median']['median']:>18} {f['latency_ms_p99']['median']:>7}")
+    if "udp_loads" in figures:
+        lines.append(f"over loopback UDP: {'at least ' if figures['udp_no_loss_at_every_load_tried'] else ''}"
+                     f"{figures['udp_sensors_1khz_no_loss']} with no loss; by load (sensors: no loss, process CPU "
+                     f"%/sensor, reads/s): " + "; ".join(
+                         f"{n}: {f['no_loss']}, {f['process_cpu_pct_per_sensor']['median']}, "
+                         f"{f['reads_per_s_per_sensor']['median']}" for n, f in figures["udp_loads"].items()))
     peer = figures["decode_only_cpu_us_per_sample"]
     lines.append(f"CPU per sample: readers {figures['live_cpu_us_per_sample']['reader_only_1_sensor']} µs, "
                  f"decode only "

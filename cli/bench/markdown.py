@@ -236,7 +236,12 @@ def pipeline_section(r: dict) -> list[str]:
         out += [f"The serial readers alone ({r.get('reader_scope', 'readers only')}) kept "
                 f"{'at least ' if r.get('no_loss_at_every_load_tried') else ''}{r['reader_sensors_1khz_no_loss']} "
                 f"sensors at 1 kHz (latency device → sample ready: median {lat.get('median')} ms, p99 "
-                f"{lat.get('p99')} ms).", ""]
+                f"{lat.get('p99')} ms)."]
+        if "udp_sensors_1khz_no_loss" in r:
+            out[-1] += (f" Over loopback UDP in the same run ({r.get('udp_scope', '')}): "
+                        f"{'at least ' if r.get('udp_no_loss_at_every_load_tried') else ''}"
+                        f"{r['udp_sensors_1khz_no_loss']} (tried {r.get('udp_sensors_tried')}).")
+        out.append("")
     return out
 
 

@@ -268,6 +268,13 @@ def match_rig_sensors(given: dict[str, str], rig, rig_path: str | None,
     return {s: out[s] for s in sensors}
 
 
+#: ``--port`` of the commands that read devices (live, record)
+PORT_HELP = ("serial device (/dev/ttyUSB0, a udev symlink) or link: tcp://HOST:PORT (connects, reconnects), "
+             "udp://[HOST]:PORT (listens), ble://ADDRESS or ble://NAME (Bluetooth LE); repeat for several sensors, "
+             "as SENSOR=PORT to say which rig sensor it is (default sensor id: the device's file name, or udpPORT, "
+             "tcpPORT, the BLE name); a link has no baud")
+
+
 def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[dict[str, str], object]:
     """``--port`` values and ``--rig`` of a command that reads serial ports into a rig: {sensor id: port} and the
     rig (None without a rig file). A rig with several sensors takes a port each (SENSOR=PORT, or ports named like

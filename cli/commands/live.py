@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from imurig.cli.commands._common import add_estimator_options, parse_baud
+from imurig.cli.commands._common import PORT_HELP, add_estimator_options, parse_baud
 from imurig.cli.sessions.view_options import add_view_options
 from imurig.cli.signals import StopSignals
 from imurig.drivers.protocols import PROTOCOLS
@@ -15,7 +15,7 @@ from imurig.viz.keys import help_sentence
 
 def add_parser(sub) -> None:
     p = sub.add_parser("live", help="show live IMUs in the ribbon view (and record them)",
-                       description="Read serial ports, decode them, integrate the gyro and show the ribbon swept by "
+                       description="Read serial ports or network and BLE links, decode them, integrate the gyro and show the ribbon swept by "
                                    "each body as the samples arrive, recording every byte to an .mcap file unless "
                                    "--no-record. With --screenshot it runs offscreen for --duration seconds and "
                                    "saves the last frame. " + help_sentence("live") + " "
@@ -28,8 +28,7 @@ def add_parser(sub) -> None:
                               "no --screenshot is taken); 1 on an error. A recording that fails (disk full) is "
                               "said in one line while the view goes on.")
     p.add_argument("--port", required=True, action="append", metavar="[SENSOR=]PORT",
-                   help="serial device (/dev/ttyUSB0, a udev symlink); repeat for several sensors, as SENSOR=PORT "
-                        "to say which rig sensor it is (default sensor id: the device's file name)")
+                   help=PORT_HELP)
     p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
     p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
                    help="wire protocol (default auto: detected from the bytes)")

@@ -2,7 +2,7 @@
 command checks its options; the session (``cli/sessions/record.py``) records."""
 from __future__ import annotations
 
-from imurig.cli.commands._common import check_output, parse_baud, sensor_ports_and_rig
+from imurig.cli.commands._common import PORT_HELP, check_output, parse_baud, sensor_ports_and_rig
 from imurig.cli.signals import StopSignals
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
@@ -12,7 +12,7 @@ from imurig.rig.estimate.estimators import ALL_ESTIMATORS
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "record", help="record a serial port to an .mcap file (raw bytes with receive times)",
-        description="Record serial ports to an .mcap file: the bytes of every read() verbatim with its receive "
+        description="Record serial ports (or TCP, UDP and BLE links) to an .mcap file: the bytes of every read() verbatim with its receive "
                     "time, events (open with port, baud, USB ids and protocol; close; error; reconnect; gap), the "
                     "decoded samples as a JSON convenience copy, the standard channels (per sensor a ROS 2 "
                     "sensor_msgs/Imu with imurig's orientation estimate and a MagneticField; tf2 transforms of every "
@@ -24,8 +24,7 @@ def add_parser(sub) -> None:
                "file is closed with its footer in each case); 1 on an error: a port lost with --no-reconnect, a "
                "decoder that failed, or a recording that failed (disk full, file removed), printed in one line.")
     p.add_argument("--port", action="append", required=True, metavar="[SENSOR=]PORT",
-                   help="serial device (/dev/ttyUSB0, a udev symlink); repeat for several sensors, as SENSOR=PORT "
-                        "to say which rig sensor it is (default sensor id: the device's file name)")
+                   help=PORT_HELP)
     p.add_argument("--baud", default="auto", help="line rate, or 'auto' to try the common rates (default auto)")
     p.add_argument("--protocol", default="auto", choices=["auto", *sorted(PROTOCOLS)],
                    help="wire protocol (default auto: detected from the bytes)")
