@@ -4,6 +4,8 @@ with the network's own faults: lost and reordered datagrams, a device that drops
 not answer, a port in use, a device that sends another protocol."""
 from __future__ import annotations
 
+import socket
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -197,3 +199,48 @@ def test_link_urls_name_their_sensors_and_mix_with_serial_ports():
     assert parse_link("ble://C1:D2:E3:F4:A5:B6").sensor_id == "ble_C1D2E3F4A5B6"
     with pytest.raises(InputError, match="give a port number"):
         sensor_ports(["imu=udp://:x"])
+
+
+def _listening(port: int) -> bool:
+    """Someone listens on UDP ``port`` of loopback (binding it ourselves fails)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
+
+
+def test_live_rig_of_a_tcp_and_a_udp_sensor_records_both_and_replays_them(cli, tmp_path):
+    """``imurig live`` as a user runs it, with one sensor behind a TCP server and one sending UDP datagrams: both
+    recorded read by read, the rig drawn, and the recording replays both sensors' samples."""
+    from imurig.drivers.capture import open_captures
+
+    chunks = broad_chunks(120, start=3000)                    # 1.9 s of BROAD trial 07 in motion
+    port = free_udp_port()
+    out, png = tmp_path / "links.mcap", tmp_path / "links.png"
+
+    with TcpDeviceServer(chunks) as server:
+        sender = UdpDeviceSender(chunks, port)
+        starter = threading.Thread(target=lambda: wait_until(lambda: _listening(port), 60.0) and sender.start(),
+                                   daemon=True)
+        starter.start()
+        try:
+            proc = cli("live", "--port", f"imu0={server.url}", "--port", f"imu1=udp://127.0.0.1:{port}",
+                       "--protocol", "xsens", "--rig", "tests/data/rigs/two_imus.toml", "-o", str(out),
+                       "--screenshot", str(png), "--duration", "3.5", "--size", "480x360", timeout=120)
+            sender.wait()
+        finally:
+            sender.close()
+        sent_tcp = b"".join(server.sent[0])
+    assert f"imurig live: {server.url} " in proc.stderr and f"imurig live: udp://127.0.0.1:{port} " in proc.stderr
+    rec = read_recording(out)
+    assert rec.metadata["transport"] == "tcp,udp" and rec.metadata["sensors"] == "imu0,imu1"
+    assert b"".join(d for _, d in rec.raw[server.url]) == sent_tcp
+    assert [d for _, d in rec.raw[f"udp://127.0.0.1:{port}"]] == sender.sent     # each datagram one read
+    assert png.stat().st_size > 10_000
+    caps = {c.port: c for c in open_captures(out)}
+    for url, sent in ((server.url, server.sent[0]), (f"udp://127.0.0.1:{port}", sender.sent)):
+        expected = _offline("xsens", [(0, d) for d in sent], "x")
+        replayed = _offline("xsens", caps[url].chunks, "x")
+        assert [s.counter for s in replayed] == [s.counter for s in expected] and len(expected) > 300
