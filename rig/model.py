@@ -57,11 +57,12 @@ import numpy as np
 
 from imurig import quat
 from imurig.errors import InputError
+from imurig.rig.estimate.sensor_calibration import SensorCalibration, calibration_from_table
 from imurig.rig.paths import pose_matrices, transform_point, translation
 
 BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points", "markers", "reference",
              "angles", "hinge", "hinge_axis", "pose")
-TOP_KEYS = ("name", "description", "body")
+TOP_KEYS = ("name", "description", "body", "sensor")
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 # Limits no real rig reaches (a full-body suit has 16-23 bodies, a rig file a few kB): beyond them a file is a
@@ -113,6 +114,9 @@ class Rig:
 
     bodies: tuple[Body, ...]
     name: str = ""
+    #: sensor id -> its intrinsic calibration (``[sensor.ID]`` tables of the rig file; a sensor without one is
+    #: not in it): :mod:`imurig.rig.estimate.sensor_calibration`
+    calibrations: dict[str, SensorCalibration] = field(default_factory=dict)
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -236,6 +240,13 @@ class _Lines:
                 if re.match(rf"^\s*{re.escape(key)}\s*=", self.lines[i]):
                     return i + 1
         return start + 1
+
+    def sensor_table(self, sensor_id: str) -> int:
+        """The line of the ``[sensor.ID]`` header (1 when not found, e.g. an inline table)."""
+        for i, line in enumerate(self.lines):
+            if re.match(rf"^\s*\[\s*sensor\s*\.\s*\"?{re.escape(sensor_id)}\"?\s*\]", line):
+                return i + 1
+        return 1
 
     def top(self, key: str) -> int:
         for i, line in enumerate(self.lines):
@@ -456,7 +467,19 @@ def rig_from_dict(data: dict, text: str = "", source: str = "<rig>") -> Rig:
         for level, child in enumerate(reversed(path), start=depth[name] + 1):
             depth[child] = level
     ordered = sorted(bodies, key=lambda b: depth[b.name])
-    return Rig(tuple(ordered), name=data.get("name", ""))
+    calibrations = {}
+    tables = data.get("sensor", {})
+    if not isinstance(tables, dict):
+        fail(lines.top("sensor"), "'sensor' must hold one [sensor.ID] table per calibrated sensor")
+    for sensor_id, table in tables.items():
+        if sensor_id not in sensors:
+            fail(lines.sensor_table(sensor_id), f"[sensor.{sensor_id}]: no body has sensor {sensor_id!r} (the rig's sensors: "
+                                      f"{', '.join(sensors) or 'none'})")
+        try:
+            calibrations[sensor_id] = calibration_from_table(table, f"[sensor.{sensor_id}]")
+        except InputError as exc:
+            fail(lines.sensor_table(sensor_id), str(exc))
+    return Rig(tuple(ordered), name=data.get("name", ""), calibrations=calibrations)
 
 
 def _shown(value) -> str:
@@ -504,4 +527,9 @@ def dump_rig(rig: Rig, header: str = "") -> str:
             out.append(f"hinge_axis = {_toml_value(b.hinge_axis)}")
         if b.pose_given or not np.allclose(b.q_ref_body_pose, quat.IDENTITY):
             out.append(f"pose = {_toml_value(b.q_ref_body_pose)}")
+    for sensor_id, calibration in rig.calibrations.items():
+        table = calibration.to_table()
+        if table:
+            key = sensor_id if re.fullmatch(r"[A-Za-z0-9_-]+", sensor_id) else _toml_value(sensor_id)
+            out += ["", f"[sensor.{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
     return "\n".join(out) + "\n"
