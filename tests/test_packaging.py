@@ -23,10 +23,12 @@ ALLOWED = {
     "rig": {"core", "drivers", "rig.estimate"},
     "rig.check": {"core", "drivers", "rig.estimate", "rig"},
     "rig.channels": {"core", "drivers", "rig.estimate", "rig"},
+    "rig.calibration": {"core", "drivers", "rig.estimate", "rig"},
     "viz": {"core", "rig.estimate", "rig"},
 }
 ROOM_DIRS = {"core": "core", "drivers": "drivers", "rig.estimate": "rig/estimate", "rig": "rig",
-             "rig.check": "rig/check", "rig.channels": "rig/channels", "viz": "viz"}
+             "rig.check": "rig/check", "rig.channels": "rig/channels",
+             "rig.calibration": "rig/calibration", "viz": "viz"}
 CORE_MODULES = {"errors", "quat", "__version__"}
 LIBRARY_DIRS = ("drivers", "rig", "viz", "core")
 
@@ -134,6 +136,12 @@ def test_wheel_puts_only_imurig_at_the_top_of_site_packages(tmp_path):
     for module in ("imurig/drivers/xsens.py", "imurig/quat.py", "imurig/viz/view.py", "imurig/cli/__init__.py",
                    "imurig/errors.py"):
         assert module in names
+    # every package of the checkout is in the wheel (a sub-package left out of pyproject's list installs nowhere)
+    dirs = {"core": "imurig", "drivers": "imurig/drivers", "rig": "imurig/rig", "viz": "imurig/viz", "cli": "imurig/cli"}
+    for src, dest in dirs.items():
+        for init in (ROOT / src).rglob("__init__.py"):
+            inside = init.relative_to(ROOT / src).as_posix()
+            assert f"{dest}/{inside}" in names, f"{init.parent} is not installed: add it to pyproject's packages"
 
 
 def test_no_checkout_folder_shadows_the_installed_package():

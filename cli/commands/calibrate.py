@@ -22,9 +22,9 @@ def add_parser(sub) -> None:
                     "segment orientations the rig file states (pose = [w, x, y, z] per body; default identity) "
                     "and from every hinge joint (hinge = true), whose axis the two gyros find (Seel et al. 2014; "
                     "with Olsson et al.'s 2020 accelerometer term). Writes a rig file with the new mounts.")
-    p.add_argument("imu", nargs="+", metavar="IMU",
+    p.add_argument("imu", nargs="*", metavar="IMU",
                    help="one recording with a port per sensor, or SENSOR=PATH for each sensor")
-    p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig (bodies, poses, hinges)")
+    p.add_argument("--rig", metavar="RIG.toml", help="the rig (bodies, poses, hinges); required for the mounts")
     p.add_argument("-o", "--output", required=True, metavar="RIG_OUT.toml", help="the calibrated rig file")
     p.add_argument("--overwrite", action="store_true", help="replace RIG_OUT.toml if it exists (default: refuse)")
     p.add_argument("--static", dest="static_s", metavar="T0,T1",
@@ -37,11 +37,37 @@ def add_parser(sub) -> None:
     p.add_argument("--protocol", choices=[*sorted(PROTOCOLS), AUTO],
                    help="wire protocol of raw captures or a recording that does not name one")
     p.add_argument("--json", action="store_true", help="print what was done as JSON on stdout")
+    what = p.add_argument_group("sensor calibration (instead of the mounts; written as [sensor.ID] tables)")
+    what.add_argument("--mag", action="store_true",
+                      help="magnetometer hard and soft iron, m = S (m_raw - h), from the recording(s) or live from "
+                           "--port")
+    what.add_argument("--accel", action="store_true",
+                      help="accelerometer bias, scale and misalignment, a = M (a_raw - b), from static poses")
+    what.add_argument("--gyro", action="store_true", help="gyroscope bias (and scale), w = G (w_raw - b)")
+    # -- magnetometer options (cli/sessions/mag_calibration.py) --
+
+    # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
+
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
+    if args.mag:
+        from imurig.cli.sessions.mag_calibration import run_mag_calibration
+
+        return run_mag_calibration(args)
+    if args.accel or args.gyro:
+        from imurig.cli.sessions.imu_calibration import run_imu_calibration
+
+        return run_imu_calibration(args)
     from imurig.cli.commands._common import check_output
+
+    if not args.imu:
+        raise InputError("give the IMU recording(s) to calibrate the mounts from (one recording with a port per "
+                         "sensor, or SENSOR=PATH each)")
+    if not args.rig:
+        raise InputError("--rig RIG.toml is required to calibrate the mounts (its bodies, poses and hinges)",
+                         param="rig")
 
     out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml", overwrite=args.overwrite,
                        inputs=[*args.imu, args.rig])
