@@ -35,11 +35,15 @@ class TcpDeviceServer:
         self._thread.start()
 
     def _serve(self) -> None:
+        self._server.settimeout(0.05)           # (a close() from another thread does not wake accept())
         while not self._closed.is_set():
             try:
                 client, _ = self._server.accept()
+            except TimeoutError:
+                continue
             except OSError:
                 return
+            client.settimeout(None)
             self._client = client
             self.connections += 1
             sent: list[bytes] = []

@@ -379,7 +379,8 @@ class SerialSource:
     # -- lifecycle -----------------------------------------------------------------------------------------------
     def start(self) -> "SerialSource":
         """Open the port (in the caller's thread, so a wrong path, permission or busy port raises
-        :class:`InputError` here) and start the reader thread. A baud or protocol still "auto" is detected first
+        :class:`InputError` here; a link that cannot be opened yet is said in one ``error`` event and tried again
+        by the reader thread, unless ``reconnect`` is off) and start the reader thread. A baud or protocol still "auto" is detected first
         (:meth:`detect`); the port detection left open is read on without a reopen, and the bytes detection read
         are recorded and decoded first, with their receive times."""
         self.detect()
@@ -388,8 +389,17 @@ class SerialSource:
         ser, reads = self._kept
         self._kept = (None, [])
         # reopened after other rates were tried: what the port holds now came in at another rate (garbage)
-        self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None,
-                   flush_input=bool(reads) and ser is None)
+        try:
+            self._open(self.port, ser=ser, t_open_s=reads[0][0] if reads else None,
+                       flush_input=bool(reads) and ser is None)
+        except InputError as exc:
+            if self.link is None or not self.reconnect:
+                raise
+            # A link that does not answer yet (a device still booting, a Wi-Fi not joined): said once, then tried
+            # again with the back-off in the reader thread, while the other sensors of the rig run.
+            with self._lock:
+                self._last_error = str(exc)
+            self._event("error", time.monotonic(), f"{exc}; trying again", error="unreachable")
         for rx_time_s, data in reads:
             self._handle(data, rx_time_s)
         if reads and ser is None:      # read at the rate found, then other rates were tried: a hole follows

@@ -145,11 +145,12 @@ def test_a_tcp_device_that_drops_the_connection_is_reconnected_and_the_gap_flagg
 
 
 def test_a_host_that_does_not_answer_names_the_address():
+    """Without reconnect (``record --no-reconnect``) the start fails with the line; with it, see below."""
     port = free_udp_port()             # a port nobody listens on, over TCP too (refused at once)
     with pytest.raises(InputError, match=rf"tcp://127.0.0.1:{port}: connection refused.*is the device on"):
-        SerialSource(f"tcp://127.0.0.1:{port}", None, "xsens").start()
+        SerialSource(f"tcp://127.0.0.1:{port}", None, "xsens", reconnect=False).start()
     with pytest.raises(InputError, match="unknown host 'no-such-imu.invalid'"):
-        SerialSource("tcp://no-such-imu.invalid:9000", None, "xsens").start()
+        SerialSource("tcp://no-such-imu.invalid:9000", None, "xsens", reconnect=False).start()
 
 
 def test_a_udp_port_in_use_says_so():
@@ -157,9 +158,11 @@ def test_a_udp_port_in_use_says_so():
     first = SerialSource(f"udp://:{port}", None, "xsens").start()
     try:
         with pytest.raises(InputError, match=rf"udp://:{port}: UDP port {port} is in use"):
-            SerialSource(f"udp://:{port}", None, "xsens").start()
+            SerialSource(f"udp://:{port}", None, "xsens", reconnect=False).start()
     finally:
         first.stop()
+    with pytest.raises(InputError, match=r"10.9.9.9 is not an address of this machine.*udp://:9000 for all"):
+        SerialSource("udp://10.9.9.9:9000", None, "xsens", reconnect=False).start()
 
 
 def test_a_device_that_sends_another_protocol_is_named():
@@ -244,3 +247,20 @@ def test_live_rig_of_a_tcp_and_a_udp_sensor_records_both_and_replays_them(cli, t
         expected = _offline("xsens", [(0, d) for d in sent], "x")
         replayed = _offline("xsens", caps[url].chunks, "x")
         assert [s.counter for s in replayed] == [s.counter for s in expected] and len(expected) > 300
+
+
+def test_a_tcp_device_not_there_at_the_start_is_said_once_and_joined_when_it_comes():
+    port = free_udp_port()
+    src = SerialSource(f"tcp://127.0.0.1:{port}", None, "xsens", sensor_id="imu", **FAST_BACKOFF).start()
+    try:
+        first = src.wait_for_event("error", 1.0)
+        assert first is not None and "connection refused" in first.text and "trying again" in first.text
+        assert not src.status.connected and src.running
+        chunks = broad_chunks(30)
+        with TcpDeviceServer(chunks, port=port):
+            assert src.wait_for_event("reconnect", 5.0) is not None
+            assert wait_until(lambda: src.status.bytes_in >= sum(len(d) for _, d in chunks), 5.0)
+    finally:
+        src.stop()
+    assert [e.kind for e in src.events].count("error") == 1       # one line, not one per attempt
+    assert src.status.samples == len(_offline("xsens", chunks, "imu"))
