@@ -260,7 +260,7 @@ def test_a_tcp_device_not_there_at_the_start_is_said_once_and_joined_when_it_com
         with TcpDeviceServer(chunks, port=port):
             assert src.wait_for_event("reconnect", 5.0) is not None
             assert wait_until(lambda: src.status.bytes_in >= sum(len(d) for _, d in chunks), 5.0)
+            assert [e.kind for e in src.events].count("error") == 1       # one line, not one per attempt
     finally:
         src.stop()
-    assert [e.kind for e in src.events].count("error") == 1       # one line, not one per attempt
     assert src.status.samples == len(_offline("xsens", chunks, "imu"))
