@@ -245,3 +245,20 @@ def test_bluez_not_running(monkeypatch):
     with pytest.raises(InputError, match=r"^ble://WT901BLE68: BlueZ is not running \(no org.bluez on D-Bus\): start "
                                          r"it \('sudo systemctl start bluetooth'\)$"):
         open_ble("ble://WT901BLE68", timeout_s=1.0)
+
+
+def test_a_scan_that_fails_for_another_reason(monkeypatch):
+    """A BlueZ error that is not about this machine's Bluetooth (another program scanning): one line, no
+    traceback, for open_ble and for 'imurig devices --ble' alike."""
+    bleak = pytest.importorskip("bleak")
+    from bleak.exc import BleakDBusError
+
+    from imurig.drivers.links.discovery import scan_ble
+
+    exc = BleakDBusError("org.bluez.Error.InProgress", ["Operation already in progress"])
+    monkeypatch.setattr(bleak, "BleakScanner", _failing_scanner(exc))
+    with pytest.raises(InputError, match=r"^ble://WT901BLE68: the scan for BLE devices failed \(.*InProgress.*\); "
+                                         r"try again$"):
+        open_ble("ble://WT901BLE68", timeout_s=1.0)
+    with pytest.raises(InputError, match=r"^Bluetooth LE: the scan failed \(.*InProgress.*\); try again$"):
+        scan_ble(0.5)

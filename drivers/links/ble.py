@@ -352,6 +352,9 @@ def open_ble(address: LinkAddress | str, timeout_s: float = 10.0, backend: BleBa
         seen = backend.scan(timeout_s, until=matches, settle_s=0.0 if by_address else NAME_SETTLE_S)
     except BleUnavailable as exc:
         raise InputError(f"{url}: {exc}", param="port") from exc
+    except Exception as exc:                 # bleak's errors (another scan in progress), a timeout
+        raise InputError(f"{url}: the scan for BLE devices failed ({exc or type(exc).__name__}); try again",
+                         param="port") from exc
     found = [d for d in seen if matches(d)]
     if not found:
         what = "with address" if by_address else "named"

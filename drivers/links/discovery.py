@@ -66,6 +66,8 @@ def scan_ble(timeout_s: float = 4.0, backend: BleBackend | None = None) -> list[
         seen = backend.scan(timeout_s)
     except BleUnavailable as exc:
         raise InputError(f"Bluetooth LE: {exc}") from exc
+    except Exception as exc:                 # bleak's errors (another scan in progress), a timeout
+        raise InputError(f"Bluetooth LE: the scan failed ({exc or type(exc).__name__}); try again") from exc
     finally:
         if backend is not None:
             backend.disconnect()
