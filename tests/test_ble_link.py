@@ -262,3 +262,23 @@ def test_a_scan_that_fails_for_another_reason(monkeypatch):
         open_ble("ble://WT901BLE68", timeout_s=1.0)
     with pytest.raises(InputError, match=r"^Bluetooth LE: the scan failed \(.*InProgress.*\); try again$"):
         scan_ble(0.5)
+
+
+def test_reopening_after_a_loss_through_open_link(monkeypatch):
+    """What the live source does after LinkLost: open the same URL again (open_link -> open_ble with its default
+    backend, here the in-memory stack in bleak's place); notifications reach the new link only."""
+    backend = MemoryBackend([witmotion_memory_device()])
+    monkeypatch.setattr(ble, "BleakBackend", lambda: backend)
+    payloads = notifications()
+    first = open_link("ble://WT901BLE68")
+    backend.notify(payloads[0])
+    backend.drop()
+    assert [c for _, c in first.read_chunks()] == payloads[:1]
+    with pytest.raises(LinkLost):
+        first.read_chunks()
+    first.close()
+    second = open_link("ble://WT901BLE68")
+    backend.notify(payloads[1])
+    assert readable(second, 1.0) and [c for _, c in second.read_chunks()] == payloads[1:2]
+    assert first.notifications == 1 and second.notifications == 1
+    second.close()

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -100,8 +101,6 @@ def test_the_fields_read_as_x_ios_own_parser_reads_them():
         listener = ximu3.NetworkAnnouncement()
     except Exception as exc:                                       # port 10000 taken on this machine
         pytest.skip(f"x-io's listener cannot start: {exc}")
-    import time
-
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         theirs = []
         for _ in range(20):
@@ -110,6 +109,7 @@ def test_the_fields_read_as_x_ios_own_parser_reads_them():
             theirs = [m for m in listener.get_messages() if m.serial_number == message["sn"]]
             if theirs:
                 break
+    del listener                                                   # x-io's thread lets the port go
     if not theirs:
         pytest.skip("x-io's listener heard nothing on 127.0.0.1:10000 (another program holds the port)")
     t = theirs[0]
@@ -151,6 +151,28 @@ def test_ble_sightings_say_what_each_looks_like_and_how_to_open_it():
     link.close()
     found = discover(ble=True, network=False, ble_backend=MemoryBackend(unavailable="Bluetooth is off"))
     assert found.ble is None and found.ble_error == "Bluetooth LE: Bluetooth is off" and found.network is None
+
+
+def test_devices_ble_table_lists_the_imus_and_all_lists_the_rest(monkeypatch):
+    from imurig.drivers.links import discovery
+
+    dot = MemoryDevice("D4:22:CD:00:A6:83", "Movella DOT", -70, (ble.MOVELLA_DOT.services[0],))
+    keyboard = MemoryDevice("11:22:33:44:55:66", "Keyboard K380", -40)
+    monkeypatch.setattr(discovery, "BleakBackend", lambda: MemoryBackend([keyboard, dot, witmotion_memory_device()]))
+    table = run_cli("devices", "--ble", "--seconds", "0.1")
+    assert table.stdout.splitlines() == [
+        "name         address            rssi     looks like         open with",
+        "WT901BLE68   C1:D2:E3:F4:A5:B6  -58 dBm  WitMotion BLE 5.0  --port ble://C1:D2:E3:F4:A5:B6",
+        "Movella DOT  D4:22:CD:00:A6:83  -70 dBm  Movella DOT        no decoder in imurig"]
+    assert table.stderr == ""
+    every = run_cli("devices", "--ble", "--all", "--json", "--seconds", "0.1")
+    assert [json.loads(line)["address"] for line in every.stdout.splitlines()] == [
+        "C1:D2:E3:F4:A5:B6", "D4:22:CD:00:A6:83", "11:22:33:44:55:66"]
+    monkeypatch.setattr(discovery, "BleakBackend", lambda: MemoryBackend([keyboard]))
+    none = run_cli("devices", "--ble", "--seconds", "0.1")
+    assert none.returncode == 0 and none.stdout == ""
+    assert none.stderr.startswith("imurig devices: no BLE device imurig can read seen in 0.1 s (1 other device "
+                                  "seen; --all lists them)")
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="bleak reaches BlueZ over D-Bus only on Linux")
