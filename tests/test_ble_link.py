@@ -188,9 +188,14 @@ def test_bad_options_connection_failure_and_no_bluetooth():
 
 def test_bleak_not_installed(monkeypatch):
     monkeypatch.setitem(sys.modules, "bleak", None)          # import bleak -> ImportError
-    with pytest.raises(InputError, match=r"^ble://WT901BLE68: Bluetooth LE needs the bleak package: pip install "
-                                         r"bleak \(or pip install \"imurig\[ble\]\"\)$"):
+    from imurig.drivers.links.discovery import scan_ble
+
+    missing = (r"the bleak package \(Bluetooth LE\) is not installed: pip install bleak "
+               r"\(or pip install \"imurig\[ble\]\"\)$")
+    with pytest.raises(InputError, match=r"^ble://WT901BLE68: " + missing):
         open_ble("ble://WT901BLE68", timeout_s=1.0)
+    with pytest.raises(InputError, match=r"^Bluetooth LE: " + missing):      # imurig devices --ble
+        scan_ble(0.5)
 
 
 def test_no_dbus_system_bus(monkeypatch):

@@ -550,7 +550,7 @@ class BleakBackend:
         try:
             import bleak
         except ImportError as exc:
-            raise BleUnavailable("Bluetooth LE needs the bleak package: pip install bleak "
+            raise BleUnavailable("the bleak package (Bluetooth LE) is not installed: pip install bleak "
                                  "(or pip install \"imurig[ble]\")") from exc
         self._bleak = bleak
         self._loop = _LoopThread.get()
