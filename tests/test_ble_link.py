@@ -287,3 +287,25 @@ def test_reopening_after_a_loss_through_open_link(monkeypatch):
     assert readable(second, 1.0) and [c for _, c in second.read_chunks()] == payloads[1:2]
     assert first.notifications == 1 and second.notifications == 1
     second.close()
+
+
+def test_a_flood_is_handed_over_in_bounded_reads_without_losing_a_notification():
+    """More notifications than one read takes (a reader that fell behind): the rest wait for the next pass, and the
+    descriptor stays readable until they are taken, the loss after them included."""
+    backend = MemoryBackend([witmotion_memory_device()])
+    link = open_ble("ble://WT901BLE68", backend=backend)
+    n = ble.MAX_NOTIFICATIONS_PER_READ + 100
+    payloads = [p for _ in range(n // 29 + 1) for p in notifications()][:n]
+    for p in payloads:
+        backend.notify(p)
+    backend.drop()
+    reads = []
+    while True:
+        assert readable(link)
+        try:
+            reads.append(link.read_chunks())
+        except LinkLost:
+            break
+    assert [len(r) for r in reads] == [ble.MAX_NOTIFICATIONS_PER_READ, 100]
+    assert [c for r in reads for _, c in r] == payloads
+    link.close()

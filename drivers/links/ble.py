@@ -219,8 +219,11 @@ class BleLink:
     def read_chunks(self) -> list[tuple[float, bytes]]:
         if self._closed:                      # its descriptors may belong to another file by now
             raise LinkLost(errno.EBADF, f"{self.url}: the link is closed")
-        # Drain the wake-ups first, then take the queue: a notification that lands in between is taken now and
-        # leaves a wake-up behind (one empty read later), never a payload without a wake-up.
+        # The loss is read first: once it is set, every notification from before it is queued (the backend calls
+        # back in order), so an empty queue after it means nothing is left to hand over.
+        lost = self._lost
+        # Drain the wake-ups, then take the queue: a notification that lands in between is taken now and leaves a
+        # wake-up behind (one empty read later), never a payload without a wake-up.
         try:
             while os.read(self._wake_r, 4096):
                 pass
@@ -230,13 +233,10 @@ class BleLink:
             raise LinkLost(exc.errno, f"{self.url}: the link is closed") from exc
         chunks = self._chunks
         out = [chunks.popleft() for _ in range(min(len(chunks), MAX_NOTIFICATIONS_PER_READ))]
-        if chunks:
+        if lost is not None and not out:
+            raise LinkLost(errno.ENOTCONN, f"{self.url}: {lost}")
+        if chunks or self._lost is not None:  # more to take, or the loss to raise: the reader comes back
             self._wake()
-        if self._lost is not None:
-            if out:                           # hand over what arrived before the loss; LinkLost on the next call
-                self._wake()
-                return out
-            raise LinkLost(errno.ENOTCONN, f"{self.url}: {self._lost}")
         return out
 
     def write(self, data: bytes) -> int:
