@@ -309,3 +309,41 @@ def test_a_flood_is_handed_over_in_bounded_reads_without_losing_a_notification()
     assert [len(r) for r in reads] == [ble.MAX_NOTIFICATIONS_PER_READ, 100]
     assert [c for r in reads for _, c in r] == payloads
     link.close()
+
+
+def test_a_live_source_on_a_ble_port_records_each_notification_and_reconnects(monkeypatch, tmp_path):
+    """``SerialSource("ble://NAME")`` as ``imurig live`` and ``record`` open it (bleak's place taken by the in-memory
+    stack): every notification one raw read of the recording, the samples those of the capture decoded as one
+    serial stream, and a disconnect reconnected with the gap flagged."""
+    from _serial_helpers import FAST_BACKOFF, wait_until
+    from imurig.drivers.recording import RecordingWriter, read_recording
+    from imurig.drivers.sample import FLAG_GAP_BEFORE
+    from imurig.drivers.serial_source import SerialSource
+
+    backend = MemoryBackend([witmotion_memory_device()])
+    monkeypatch.setattr(ble, "BleakBackend", lambda: backend)
+    payloads = notifications()
+    out = tmp_path / "ble.mcap"
+    with RecordingWriter(out) as writer:
+        src = SerialSource("ble://WT901BLE68", None, "witmotion-ble", recorder=writer, **FAST_BACKOFF).start()
+        assert src.sensor_id == "WT901BLE68"
+        for p in payloads[:20]:
+            backend.notify(p)
+        assert wait_until(lambda: src.status.reads == 20, 5.0)
+        backend.drop()
+        assert src.wait_for_event("reconnect", 5.0) is not None
+        for p in payloads[20:]:
+            backend.notify(p)
+        assert wait_until(lambda: src.status.reads == len(payloads), 5.0)
+        got = src.drain()
+        src.stop()
+        got += src.drain()
+    decoder = make_decoder("witmotion-ble", sensor_id="WT901BLE68")
+    serial = decoder.feed(CAPTURE.read_bytes(), 0.0) + decoder.flush()
+    unflagged = [dataclasses.replace(s, flags=s.flags & ~FLAG_GAP_BEFORE) for s in got]
+    assert values(unflagged) == values(serial) and len(got) == len(payloads)
+    assert [i for i, s in enumerate(got) if s.flags & FLAG_GAP_BEFORE] == [20]
+    rec = read_recording(out)
+    assert [d for _, d in rec.raw["ble://WT901BLE68"]] == payloads
+    opened = [e for _, e in rec.events if e.get("event") == "open"]
+    assert len(opened) == 2 and opened[0]["transport"] == "ble" and opened[0]["device"] == "C1:D2:E3:F4:A5:B6"

@@ -200,6 +200,7 @@ def test_link_urls_name_their_sensors_and_mix_with_serial_ports():
         == {"udp9000": "udp://:9000", "tcp7000": "tcp://10.0.0.5:7000", "ttyUSB0": "/dev/ttyUSB0",
             "arm": "ble://C1:D2:E3:F4:A5:B6"}
     assert parse_link("ble://C1:D2:E3:F4:A5:B6").sensor_id == "ble_C1D2E3F4A5B6"
+    assert parse_link("ble://WT901BLE68?notify=0000ffe4-0000-1000-8000-00805f9a34fb").sensor_id == "WT901BLE68"
     with pytest.raises(InputError, match="give a port number"):
         sensor_ports(["imu=udp://:x"])
 

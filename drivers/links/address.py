@@ -30,9 +30,10 @@ class LinkAddress:
         BLE name with anything but letters, digits, ``-`` and ``_`` dropped."""
         if self.transport in ("tcp", "udp"):
             return f"{self.transport}{self.port}"
-        if _BLE_MAC.match(self.device):
-            return "ble_" + self.device.replace(":", "").upper()
-        return re.sub(r"[^A-Za-z0-9_-]", "", self.device) or "ble"
+        device = self.device.partition("?")[0]             # ble://NAME?notify=UUID: the options name nothing
+        if _BLE_MAC.match(device):
+            return "ble_" + device.replace(":", "").upper()
+        return re.sub(r"[^A-Za-z0-9_-]", "", device) or "ble"
 
 
 def is_link(port: str) -> bool:
