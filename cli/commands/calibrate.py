@@ -47,6 +47,15 @@ def add_parser(sub) -> None:
     # -- magnetometer options (cli/sessions/mag_calibration.py) --
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
+    p.add_argument("--gravity", dest="gravity_m_s2", type=float, default=9.80665, metavar="M_S2",
+                   help="--accel: the local gravity the poses are fitted to, m/s² (default standard 9.80665)")
+    p.add_argument("--accel-method", choices=("auto", "symmetric", "diagonal", "six-position"), default="auto",
+                   help="--accel: gravity-norm fit of any poses (auto: symmetric M with >= 9 poses, diagonal with "
+                        "6-8 covering each axis up and down) or six-position (each axis up and down, square to a "
+                        "jig; full M)")
+    p.add_argument("--gyro-scale", choices=("none", "poses", "reference"), default="none",
+                   help="--gyro: also fit scale and misalignment G, from the moves between the accelerometer poses "
+                        "(poses) or from a BROAD trial's optical orientation (reference); default bias only")
 
     p.set_defaults(run=run)
 

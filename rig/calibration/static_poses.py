@@ -107,10 +107,12 @@ def _window_std(x: np.ndarray, n: int) -> np.ndarray:
 
 def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
                      max_gyro_std_rad_s: float = MAX_GYRO_STD_RAD_S, max_rate_rad_s: float = MAX_RATE_RAD_S,
-                     max_accel_std_m_s2: float = MAX_ACCEL_STD_M_S2, trim_s: float = TRIM_S) -> list[RestPhase]:
+                     max_accel_std_m_s2: float = MAX_ACCEL_STD_M_S2, trim_s: float = TRIM_S,
+                     require_accel: bool = True) -> list[RestPhase]:
     """Every rest phase of ``block`` (module docstring), in time order. Raises :class:`InputError` when the block
-    has no accelerometer."""
-    if block.accel_m_s2 is None:
+    has no accelerometer and ``require_accel`` (without one, rest is found from the gyro alone and the phases'
+    accelerometer means are NaN)."""
+    if block.accel_m_s2 is None and require_accel:
         raise InputError(f"sensor {block.sensor_id or '?'}: no accelerometer in its samples; static poses need one",
                          param="imu")
     t = np.asarray(block.t_s, dtype=np.float64)
@@ -121,7 +123,8 @@ def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
     if len(t) < n:
         return []
     g = np.asarray(block.gyro_rad_s, dtype=np.float64)
-    a = np.asarray(block.accel_m_s2, dtype=np.float64)
+    a = (np.asarray(block.accel_m_s2, dtype=np.float64) if block.accel_m_s2 is not None
+         else np.zeros_like(g))
     finite = np.isfinite(g).all(axis=1) & np.isfinite(a).all(axis=1)
     g = np.where(finite[:, None], g, 1e6)            # a non-finite row is never rest
     a = np.where(finite[:, None], a, 0.0)           # (its gyro row already fails the rate test)
@@ -144,7 +147,8 @@ def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
         if e - s < 3:
             continue
         ga, aa = g[s:e], a[s:e]
-        phases.append(RestPhase(s, e, float(t[s]), float(t[e - 1]), aa.mean(axis=0), aa.std(axis=0),
+        acc_mean = aa.mean(axis=0) if block.accel_m_s2 is not None else np.full(3, np.nan)
+        phases.append(RestPhase(s, e, float(t[s]), float(t[e - 1]), acc_mean, aa.std(axis=0),
                                 ga.mean(axis=0), ga.std(axis=0)))
     return phases
 
