@@ -66,9 +66,13 @@ def run(args) -> int:
 
         return run_mag_calibration(args)
     if args.accel or args.gyro:
+        from imurig.cli.commands._common import check_output
         from imurig.cli.sessions.imu_calibration import run_imu_calibration
 
-        return run_imu_calibration(args)
+        # the output is refused before any work (sessions import no command helper)
+        return run_imu_calibration(args, check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml",
+                                                      overwrite=args.overwrite,
+                                                      inputs=[*args.imu, *([args.rig] if args.rig else [])]))
     from imurig.cli.commands._common import check_output
 
     if not args.imu:

@@ -45,16 +45,14 @@ def _inputs(args):
     return pointers_rig(list(blocks)), blocks, ", ".join(args.imu)
 
 
-def run_imu_calibration(args) -> int:
-    from imurig.cli.commands._common import check_output
+def run_imu_calibration(args, out) -> int:
+    """Fit and write (module docstring) to ``out``, the output path the command has checked."""
     from imurig.errors import InputError
     from imurig.rig.calibration.accelerometer import fit_accelerometer
     from imurig.rig.calibration.gyroscope import fit_gyroscope
     from imurig.rig.calibration.static_poses import find_rest_phases, group_poses
     from imurig.rig.model import dump_rig
 
-    out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml", overwrite=args.overwrite,
-                       inputs=[*args.imu, *([args.rig] if args.rig else [])])
     if args.gyro_scale != "none" and not args.gyro:
         raise InputError(f"--gyro-scale {args.gyro_scale} fits the gyroscope: give --gyro too", param="gyro_scale")
     rig, blocks, label = _inputs(args)
