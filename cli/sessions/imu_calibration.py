@@ -86,7 +86,7 @@ def run_imu_calibration(args, out) -> int:
             if args.gyro_scale == "reference":
                 q_ref = _broad_reference(args, sensor, block)
             gfit = fit_gyroscope(block, phases, poses_scale=args.gyro_scale == "poses", q_reference=q_ref,
-                                 source=where)
+                                 accel=cal, source=where)
             cal = gfit.calibration(cal)
             lines.append(f"{sensor}: {gfit.summary()}")
             report[sensor]["gyro"] = gfit.as_dict()

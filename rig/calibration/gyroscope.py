@@ -135,21 +135,27 @@ def fit_gyro_matrix(block: SampleBlock, bias_rad_s: np.ndarray, rows: list[tuple
         up1_in_b0 = quat.rotate(q, up_pairs[:, 1])
         return np.cross(up_pairs[:, 0], up1_in_b0).ravel()
 
+    refused = InputError(f"{source or 'the recording'}: its {len(rows)} known rotation(s) do not determine the "
+                         f"gyroscope's scale and misalignment (they turn about too few axes); turn it about every "
+                         f"axis between rest poses, e.g. the 6-position procedure", param="imu")
+    if (3 if q_known is not None else 2) * len(rows) < 9:
+        raise refused
     fit = least_squares(residual, np.eye(3).ravel(), method="lm", xtol=1e-12, ftol=1e-12)
     sv = np.linalg.svd(fit.jac, compute_uv=False)
     if sv[-1] < 1e-3 * sv[0]:
-        raise InputError(f"{source or 'the recording'}: its {len(rows)} known rotation(s) do not determine the "
-                         f"gyroscope's scale and misalignment (they turn about too few axes); turn it about every "
-                         f"axis between rest poses, e.g. the 6-position procedure", param="imu")
+        raise refused
     r = residual(fit.x).reshape(len(rows), -1)
     return fit.x.reshape(3, 3), float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
 
 
 def fit_gyroscope(block: SampleBlock, phases: list[RestPhase], *, poses_scale: bool = False,
-                  q_reference: np.ndarray | None = None, interval_s: float = 2.0, source: str = "") -> GyroFit:
+                  q_reference: np.ndarray | None = None, interval_s: float = 2.0,
+                  accel: SensorCalibration | None = None, source: str = "") -> GyroFit:
     """Bias from the rest phases; with ``q_reference`` ((N, 4) ``q_ref_body`` on the block's rows, NaN where
     unknown) also ``G`` from the reference's rotations over consecutive intervals of ``interval_s``; with
-    ``poses_scale`` ``G`` from the moves between consecutive rest phases (their accelerometer up directions)."""
+    ``poses_scale`` ``G`` from the moves between consecutive rest phases (their accelerometer up directions,
+    corrected by ``accel``'s accelerometer part when given: an uncalibrated accelerometer's up is off by its
+    misalignment and bias, and the gyro's ``G`` then maps into the calibrated accelerometer's frame)."""
     fit = gyro_bias(phases, source=source)
     if q_reference is not None:
         t = np.asarray(block.t_s, dtype=np.float64)
@@ -173,7 +179,12 @@ def fit_gyroscope(block: SampleBlock, phases: list[RestPhase], *, poses_scale: b
             raise InputError(f"{source or 'the recording'}: the gyroscope's scale from the poses needs moves "
                              f"between at least 2 rest phases; found {len(phases)}", param="imu")
         rows = [(a.stop - 1, b.start + 1) for a, b in zip(phases, phases[1:])]
-        ups = np.array([[a.up, b.up] for a, b in zip(phases, phases[1:])])
+        means = np.array([[a.accel_mean_m_s2, b.accel_mean_m_s2] for a, b in zip(phases, phases[1:])])
+        if accel is not None and accel.accel_bias_m_s2 is not None:
+            means = means - accel.accel_bias_m_s2
+        if accel is not None and accel.accel_matrix is not None:
+            means = means @ accel.accel_matrix.T
+        ups = means / np.linalg.norm(means, axis=2, keepdims=True)
         g, res = fit_gyro_matrix(block, fit.bias_rad_s, rows, up_pairs=ups, source=source)
         from dataclasses import replace
 
