@@ -16,7 +16,8 @@ from dataclasses import replace
 
 
 def _inputs(args):
-    """``(rig, {sensor: block}, label)`` for the positional IMU inputs."""
+    """``(rig, {sensor: block}, label, {sensor: path})`` for the positional IMU inputs (a sensor of a recording
+    with several ports has no path of its own)."""
     from imurig.drivers.inputs import open_samples
     from imurig.errors import InputError
     from imurig.rig.model import default_rig, load_rig, pointers_rig
@@ -33,16 +34,17 @@ def _inputs(args):
                                              sensor_ports(args.port) if args.port else None)
         for note in notes:
             print(f"imurig calibrate: {note}", file=sys.stderr)
-        return rig, blocks, label
+        files = {s: p for s, _, p in (i.partition("=") for i in args.imu) if p}
+        return rig, blocks, label, files or {s: args.imu[0] for s in blocks if len(blocks) == 1}
     pairs = [i.partition("=") for i in args.imu]
     if len(args.imu) == 1 and not pairs[0][1]:
         block = open_samples(args.imu[0], args.protocol)
         sensor = block.sensor_id or "imu"
-        return default_rig(sensor), {sensor: block}, args.imu[0]
+        return default_rig(sensor), {sensor: block}, args.imu[0], {sensor: args.imu[0]}
     if any(not sep or not s or not p for s, sep, p in pairs):
         raise InputError(f"give one file, or SENSOR=PATH for each sensor; got {', '.join(args.imu)}", param="imu")
     blocks = {s: open_samples(p, args.protocol) for s, _, p in pairs}
-    return pointers_rig(list(blocks)), blocks, ", ".join(args.imu)
+    return pointers_rig(list(blocks)), blocks, ", ".join(args.imu), {s: p for s, _, p in pairs}
 
 
 def run_imu_calibration(args, out) -> int:
@@ -50,12 +52,12 @@ def run_imu_calibration(args, out) -> int:
     from imurig.errors import InputError
     from imurig.rig.calibration.accelerometer import fit_accelerometer
     from imurig.rig.calibration.gyroscope import fit_gyroscope
-    from imurig.rig.calibration.static_poses import find_rest_phases, group_poses
+    from imurig.rig.calibration.static_poses import find_rest_phases, group_poses, no_rest_error
     from imurig.rig.model import dump_rig
 
     if args.gyro_scale != "none" and not args.gyro:
         raise InputError(f"--gyro-scale {args.gyro_scale} fits the gyroscope: give --gyro too", param="gyro_scale")
-    rig, blocks, label = _inputs(args)
+    rig, blocks, label, files = _inputs(args)
     calibrations = dict(rig.calibrations)
     report: dict = {}
     lines: list[str] = []
@@ -67,9 +69,7 @@ def run_imu_calibration(args, out) -> int:
             raise InputError(f"{where}: no accelerometer in its samples; {what} needs one", param="imu")
         phases = find_rest_phases(block, require_accel=need_accel)
         if not phases:
-            raise InputError(f"{where}: the sensor moves throughout, no rest phase (see "
-                             f"imurig.rig.calibration.static_poses for the thresholds); record it lying still in "
-                             f"each pose", param="imu")
+            raise no_rest_error(where)
         cal = calibrations.get(sensor)
         report[sensor] = {"rest_phases": len(phases)}
         if args.accel:
@@ -84,7 +84,7 @@ def run_imu_calibration(args, out) -> int:
         if args.gyro:
             q_ref = None
             if args.gyro_scale == "reference":
-                q_ref = _broad_reference(args, sensor, block)
+                q_ref = _broad_reference(sensor, files.get(sensor), block)
             gfit = fit_gyroscope(block, phases, poses_scale=args.gyro_scale == "poses", q_reference=q_ref,
                                  accel=cal, source=where)
             cal = gfit.calibration(cal)
@@ -104,18 +104,17 @@ def run_imu_calibration(args, out) -> int:
     return 0
 
 
-def _broad_reference(args, sensor: str, block):
-    """The optical orientation of a BROAD trial given as the sensor's file (``--gyro-scale reference``)."""
+def _broad_reference(sensor: str, path: str | None, block):
+    """The optical orientation of the BROAD trial that is the sensor's file (``--gyro-scale reference``)."""
     from pathlib import Path
 
     from imurig.drivers.broad import is_broad, read_broad
     from imurig.errors import InputError
 
-    paths = [i.partition("=")[2] or i for i in args.imu]
-    path = Path(paths[0] if len(paths) == 1 else dict(i.partition("=")[::2] for i in args.imu).get(sensor, ""))
-    if not path.is_file() or not is_broad(path):
-        raise InputError(f"sensor {sensor}: --gyro-scale reference needs a BROAD trial (.hdf5, its optical "
-                         f"orientation is the reference); got {path}", param="gyro_scale")
+    if path is None or not Path(path).is_file() or not is_broad(path):
+        raise InputError(f"sensor {sensor}: --gyro-scale reference needs a BROAD trial (.hdf5: its optical "
+                         f"orientation is the reference); got {path or 'a recording of several ports'}",
+                         param="gyro_scale")
     trial = read_broad(path)
     if len(trial.opt_quat) != len(block.t_s):
         raise InputError(f"{path}: its reference and IMU rows differ in number", param="gyro_scale")

@@ -180,13 +180,18 @@ def static_poses(block: SampleBlock, *, source: str = "", pose_tolerance_deg: fl
     :class:`InputError` naming ``source`` when the sensor never rests (a "static" recording that moves)."""
     phases = find_rest_phases(block, **rest)
     if not phases:
-        limits = {"min_rest_s": MIN_REST_S, "max_gyro_std_rad_s": MAX_GYRO_STD_RAD_S,
-                  "max_accel_std_m_s2": MAX_ACCEL_STD_M_S2, **rest}
-        raise InputError(f"{source or block.sensor_id}: the sensor moves throughout, no rest of "
-                         f"{limits['min_rest_s']:g} s (gyro spread < {limits['max_gyro_std_rad_s']:g} rad/s, "
-                         f"accelerometer spread < {limits['max_accel_std_m_s2']:g} m/s²); record it lying still",
-                         param="imu")
+        raise no_rest_error(source or block.sensor_id, **rest)
     return group_poses(phases, pose_tolerance_deg)
+
+
+def no_rest_error(source: str, **rest) -> InputError:
+    """The one error for a recording without a rest phase (a "static" recording that moves), with the thresholds
+    (``rest``: those given to :func:`find_rest_phases`)."""
+    limits = {"min_rest_s": MIN_REST_S, "max_gyro_std_rad_s": MAX_GYRO_STD_RAD_S,
+              "max_accel_std_m_s2": MAX_ACCEL_STD_M_S2, **rest}
+    return InputError(f"{source}: the sensor moves throughout, no rest of {limits['min_rest_s']:g} s (gyro spread "
+                      f"< {limits['max_gyro_std_rad_s']:g} rad/s, accelerometer spread < "
+                      f"{limits['max_accel_std_m_s2']:g} m/s²); record it lying still in each pose", param="imu")
 
 
 def missing_faces(poses: list[Pose], face_tolerance_deg: float = FACE_TOLERANCE_DEG) -> list[str]:
