@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -160,9 +161,9 @@ def fit_gyroscope(block: SampleBlock, phases: list[RestPhase], *, poses_scale: b
     if q_reference is not None:
         t = np.asarray(block.t_s, dtype=np.float64)
         dt = float(np.median(np.diff(t)))
-        step = max(2, int(round(interval_s / dt)))
+        step = max(2, round(interval_s / dt))
         starts = np.arange(0, len(t) - step, step)
-        ok = np.isfinite(q_reference[starts]).all(axis=1) & np.isfinite(q_reference[starts + step]).all(axis=1)
+        ok = np.isfinite(q_reference[starts]).all(axis=1) & np.isfinite(q_reference[starts + step - 1]).all(axis=1)
         rows = [(int(s), int(s) + step) for s in starts[ok]]
         if len(rows) < 3:
             raise InputError(f"{source or 'the recording'}: fewer than 3 intervals of {interval_s:g} s with the "
@@ -178,8 +179,8 @@ def fit_gyroscope(block: SampleBlock, phases: list[RestPhase], *, poses_scale: b
         if len(phases) < 2:
             raise InputError(f"{source or 'the recording'}: the gyroscope's scale from the poses needs moves "
                              f"between at least 2 rest phases; found {len(phases)}", param="imu")
-        rows = [(a.stop - 1, b.start + 1) for a, b in zip(phases, phases[1:])]
-        means = np.array([[a.accel_mean_m_s2, b.accel_mean_m_s2] for a, b in zip(phases, phases[1:])])
+        rows = [(a.stop - 1, b.start + 1) for a, b in pairwise(phases)]
+        means = np.array([[a.accel_mean_m_s2, b.accel_mean_m_s2] for a, b in pairwise(phases)])
         if accel is not None and accel.accel_bias_m_s2 is not None:
             means = means - accel.accel_bias_m_s2
         if accel is not None and accel.accel_matrix is not None:

@@ -140,7 +140,7 @@ def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
     np.add.at(cover, starts + n, -1)
     rest = np.cumsum(cover[:-1]) > 0
     edges = np.flatnonzero(np.diff(np.concatenate([[0], rest.astype(np.int8), [0]])))
-    trim = int(round(trim_s / dt))
+    trim = round(trim_s / dt)
     phases = []
     for s, e in zip(edges[::2], edges[1::2]):
         s, e = int(s) + trim, int(e) - trim
