@@ -10,6 +10,7 @@ the turned frame. A secret bias and scale/misalignment is then applied to both s
 """
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import replace
 
@@ -208,8 +209,11 @@ def test_cli_accel_gyro_writes_the_sensor_table_merged_into_the_rig(trial, tmp_p
                       'mag_hard_iron = [1.0, 2.0, 3.0]\n')
     out = tmp_path / "out.toml"
     proc = run_cli("calibrate", "--accel", "--gyro", "--gyro-scale", "poses", "--gravity", f"{g:.6f}",
-                   "--rig", str(rig_in), f"imu0={rec}", "-o", str(out))
+                   "--rig", str(rig_in), f"imu0={rec}", "-o", str(out), "--json")
     assert "14 distinct pose(s)" in proc.stderr and "wrote" in proc.stderr
+    report = json.loads(proc.stdout)["imu0"]
+    assert report["accel"]["method"] == "gravity-norm symmetric" and len(report["accel"]["poses"]) == 14
+    assert report["gyro"]["method"] == "moves between poses" and report["gyro"]["intervals"] == 13
     table = tomllib.loads(out.read_text())["sensor"]["imu0"]
     assert table["mag_hard_iron"] == [1.0, 2.0, 3.0]                 # what the rig had is kept
     assert np.abs(np.array(table["accel_bias_m_s2"]) - ACC_BIAS).max() < 0.01
@@ -238,7 +242,10 @@ def test_cli_bad_input_one_line_nothing_written(trial, tmp_path):
              (["--gyro", str(rec)], "moves throughout"),
              (["--accel", str(gyro_only)], "no accelerometer in its samples; --accel needs one"),
              (["--gyro", "--gyro-scale", "poses", str(gyro_only)], "--gyro-scale poses needs one"),
-             (["--accel", str(TRIAL)], "missing +x up, -x up, +y up, -y up, -z up")]
+             (["--accel", str(TRIAL)], "missing +x up, -x up, +y up, -y up, -z up"),
+             (["--gyro", "--gravity", "9.81", str(TRIAL)], "give --accel too"),
+             (["--accel", "--gravity", "1", str(TRIAL)], "--gravity 1: the local gravity"),
+             (["--gyro", "--no-hinges", str(TRIAL)], "--no-hinges: for the mounts")]
     for args, message in cases:
         proc = run_cli("calibrate", *args, "-o", str(out), check=False)
         lines = proc.stderr.strip().splitlines()

@@ -47,9 +47,9 @@ def add_parser(sub) -> None:
     # -- magnetometer options (cli/sessions/mag_calibration.py) --
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
-    p.add_argument("--gravity", dest="gravity_m_s2", type=float, default=9.80665, metavar="M_S2",
+    p.add_argument("--gravity", dest="gravity_m_s2", type=float, metavar="M_S2",
                    help="--accel: the local gravity the poses are fitted to, m/s² (default standard 9.80665)")
-    p.add_argument("--accel-method", choices=("auto", "symmetric", "diagonal", "six-position"), default="auto",
+    p.add_argument("--accel-method", choices=("auto", "symmetric", "diagonal", "six-position"),
                    help="--accel: gravity-norm fit of any poses (auto: symmetric M with >= 9 poses, diagonal with "
                         "6-8 covering each axis up and down) or six-position (each axis up and down, square to a "
                         "jig; full M)")

@@ -50,13 +50,24 @@ def _inputs(args):
 def run_imu_calibration(args, out) -> int:
     """Fit and write (module docstring) to ``out``, the output path the command has checked."""
     from imurig.errors import InputError
-    from imurig.rig.calibration.accelerometer import fit_accelerometer
+    from imurig.rig.calibration.accelerometer import STANDARD_GRAVITY_M_S2, fit_accelerometer
     from imurig.rig.calibration.gyroscope import fit_gyroscope
     from imurig.rig.calibration.static_poses import find_rest_phases, group_poses, no_rest_error
     from imurig.rig.model import dump_rig
 
     if args.gyro_scale != "none" and not args.gyro:
         raise InputError(f"--gyro-scale {args.gyro_scale} fits the gyroscope: give --gyro too", param="gyro_scale")
+    if not args.accel and (args.gravity_m_s2 is not None or args.accel_method is not None):
+        raise InputError("--gravity and --accel-method are for the accelerometer: give --accel too")
+    mounts = [f for f, on in (("--static", args.static_s), ("--no-static", args.no_static),
+                              ("--no-hinges", args.no_hinges)) if on]
+    if mounts:
+        raise InputError(f"{', '.join(mounts)}: for the mounts, not for --accel/--gyro (the sensor calibration "
+                         f"finds its own rest phases)")
+    gravity = STANDARD_GRAVITY_M_S2 if args.gravity_m_s2 is None else args.gravity_m_s2
+    if not 9.7 < gravity < 9.9:
+        raise InputError(f"--gravity {gravity:g}: the local gravity is 9.78 to 9.84 m/s² on the Earth's surface; "
+                         f"give it in m/s²")
     rig, blocks, label, files = _inputs(args)
     calibrations = dict(rig.calibrations)
     report: dict = {}
@@ -74,7 +85,7 @@ def run_imu_calibration(args, out) -> int:
         report[sensor] = {"rest_phases": len(phases)}
         if args.accel:
             poses = group_poses(phases)
-            fit = fit_accelerometer(poses, args.gravity_m_s2, method=args.accel_method, source=where)
+            fit = fit_accelerometer(poses, gravity, method=args.accel_method or "auto", source=where)
             cal = fit.calibration(cal)
             lines.append(f"{sensor}: {len(phases)} rest phase(s), {len(poses)} distinct pose(s): "
                          + "; ".join(p.label() for p in poses))
