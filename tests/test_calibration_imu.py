@@ -125,6 +125,8 @@ def test_accel_gravity_norm_recovers_the_secret_from_14_poses(trial):
     assert np.abs(fit.scale / np.diag(ACC_SYM) - 1).max() < 1e-3
     assert np.abs(fit.matrix - ACC_SYM).max() < 1e-3
     assert fit.residual_rms_m_s2 < 0.01 and not fit.warnings
+    # the standard error the fit reports covers the error it makes (5 poses of redundancy)
+    assert (np.abs(fit.bias_m_s2 - ACC_BIAS) < 3 * fit.bias_std_m_s2).all() and fit.bias_std_m_s2.max() < 0.005
     # the calibration applied gives the truth's readings back (to the noise averaged away)
     corrected = fit.calibration().apply_block(distort(truth)).accel_m_s2
     assert np.abs(corrected - truth.accel_m_s2).mean() < 0.01
@@ -169,7 +171,7 @@ def test_six_positions_needs_every_face_and_six_poses_fit_bias_and_scale(trial):
     truth, g = turned_recording(trial, SIX)                         # six faces: bias and per-axis scale
     diag = np.diag(np.diag(ACC_SYM))
     fit = fit_accelerometer(static_poses(distort(truth, acc_matrix=diag)), g)
-    assert fit.method == "gravity-norm diagonal"
+    assert fit.method == "gravity-norm diagonal" and np.isnan(fit.bias_std_m_s2).all()   # no redundant pose
     assert np.abs(fit.bias_m_s2 - ACC_BIAS).max() < 0.01 and np.abs(fit.scale / np.diag(diag) - 1).max() < 1e-3
 
 

@@ -33,6 +33,8 @@ MIN_POSES_FULL = 9           # symmetric M + b: 9 parameters
 MIN_POSES_SCALE = 6          # diagonal M + b: 6 parameters, each axis up and down
 #: a pose whose norm residual exceeds this after the fit is reported (it was probably not at rest)
 RESIDUAL_WARN_M_S2 = 0.05
+#: a bias standard error beyond this is reported (the poses cover too little of the sphere)
+BIAS_STD_WARN_M_S2 = 0.01
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,8 @@ class AccelFit:
     """A fitted accelerometer calibration: ``a = matrix (a_raw - bias_m_s2)``.
 
     ``method``: ``"gravity-norm symmetric"``, ``"gravity-norm diagonal"`` or ``"six-position"``;
-    ``residuals_m_s2`` (K,): ``|M (a_k - b)| - g`` per pose; ``poses``: the poses used."""
+    ``residuals_m_s2`` (K,): ``|M (a_k - b)| - g`` per pose; ``poses``: the poses used; ``bias_std_m_s2`` (3,):
+    the bias' standard error from the fit's residuals and Jacobian (NaN with no redundant pose)."""
 
     bias_m_s2: np.ndarray
     matrix: np.ndarray
@@ -49,6 +52,7 @@ class AccelFit:
     residuals_m_s2: np.ndarray
     poses: tuple[Pose, ...] = ()
     warnings: tuple[str, ...] = field(default=())
+    bias_std_m_s2: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
     @property
     def scale(self) -> np.ndarray:
@@ -72,11 +76,14 @@ class AccelFit:
         off = self.matrix - np.diag(self.scale)
         return (f"accelerometer ({self.method}, {len(self.residuals_m_s2)} poses, g = {self.gravity_m_s2:.5f} m/s²): "
                 f"bias [{b}] m/s², scale [{s}], misalignment up to {np.abs(off).max():.2e}, "
-                f"residual rms {self.residual_rms_m_s2:.4f} m/s²")
+                f"residual rms {self.residual_rms_m_s2:.4f} m/s², " + (
+                    f"bias ± {np.max(self.bias_std_m_s2):.4f} m/s²" if np.isfinite(self.bias_std_m_s2).all()
+                    else "no redundant pose: the bias' error is not known"))
 
     def as_dict(self) -> dict:
         return {"method": self.method, "gravity_m_s2": self.gravity_m_s2, "bias_m_s2": self.bias_m_s2.tolist(),
                 "matrix": self.matrix.tolist(), "residuals_m_s2": self.residuals_m_s2.tolist(),
+                "bias_std_m_s2": self.bias_std_m_s2.tolist(),
                 "poses": [p.label() for p in self.poses], "warnings": list(self.warnings)}
 
 
@@ -85,8 +92,8 @@ def _symmetric(p: np.ndarray) -> np.ndarray:
 
 
 def fit_gravity_norm(accel_means_m_s2: np.ndarray, gravity_m_s2: float = STANDARD_GRAVITY_M_S2, *,
-                     model: str = "symmetric") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(M, b, residuals)`` with ``|M (a_k - b)| = g`` in the least-squares sense over the pose means
+                     model: str = "symmetric") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(M, b, residuals, bias standard error)`` with ``|M (a_k - b)| = g`` in the least-squares sense over the pose means
     ``accel_means_m_s2`` (K, 3) m/s². ``model``: ``"symmetric"`` (9 parameters) or ``"diagonal"`` (6).
     Raises :class:`InputError` when the poses do not determine the parameters (too few, or all alike)."""
     from scipy.optimize import least_squares
@@ -110,12 +117,15 @@ def fit_gravity_norm(accel_means_m_s2: np.ndarray, gravity_m_s2: float = STANDAR
         raise InputError(f"the {len(a)} poses do not determine the accelerometer's {len(x0)} parameters "
                          f"({model} model): rest it in more, different orientations", param="imu")
     m, b = unpack(fit.x)
-    return m, b, residual(fit.x)
+    res = residual(fit.x)
+    dof = len(a) - len(x0)
+    cov = np.linalg.inv(fit.jac.T @ fit.jac) * (res @ res / dof if dof > 0 else np.nan)
+    return m, b, res, np.sqrt(np.diag(cov)[n_m:])
 
 
 def fit_six_position(faces: dict[str, Pose], gravity_m_s2: float = STANDARD_GRAVITY_M_S2
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(M, b, residuals)`` from the six poses by face (``+x`` … ``-z``, their up directions taken as exact):
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(M, b, residuals, bias standard error)`` from the six poses by face (``+x`` … ``-z``, their up directions taken as exact):
     linear least squares of ``a_raw_f = M⁻¹ g u_f + b`` (Ferraris et al. 1995)."""
     names = [f for f in FACES if f in faces]
     x = np.array([[*(gravity_m_s2 * FACES[f]), 1.0] for f in names])          # (6, 4)
@@ -124,7 +134,9 @@ def fit_six_position(faces: dict[str, Pose], gravity_m_s2: float = STANDARD_GRAV
     c, b = w[:3].T, w[3]
     m = np.linalg.inv(c)
     res = np.linalg.norm((y - b) @ m.T, axis=1) - gravity_m_s2
-    return m, b, res
+    fit_res = y - x @ w                                                        # per axis, 6 - 4 = 2 redundant
+    bias_std = np.sqrt(np.linalg.inv(x.T @ x)[3, 3] * np.sum(fit_res ** 2, axis=0) / (len(x) - 4))
+    return m, b, res, bias_std
 
 
 def fit_accelerometer(poses: list[Pose], gravity_m_s2: float = STANDARD_GRAVITY_M_S2, *, method: str = "auto",
@@ -141,7 +153,7 @@ def fit_accelerometer(poses: list[Pose], gravity_m_s2: float = STANDARD_GRAVITY_
     found = ", ".join(p.label() for p in poses) or "none"
     if method == "six-position":
         faces = six_positions(poses, source=source)
-        m, b, res = fit_six_position(faces, gravity_m_s2)
+        m, b, res, bias_std = fit_six_position(faces, gravity_m_s2)
         used = tuple(faces.values())
         name = "six-position"
     else:
@@ -160,9 +172,12 @@ def fit_accelerometer(poses: list[Pose], gravity_m_s2: float = STANDARD_GRAVITY_
         if len(poses) < need:
             raise InputError(f"{where}too few distinct static poses for the {method} model: {len(poses)} of at "
                              f"least {need} ({found})", param="imu")
-        m, b, res = fit_gravity_norm(np.array([p.accel_mean_m_s2 for p in poses]), gravity_m_s2, model=method)
+        m, b, res, bias_std = fit_gravity_norm(np.array([p.accel_mean_m_s2 for p in poses]), gravity_m_s2, model=method)
         used = tuple(poses)
         name = f"gravity-norm {method}"
     warnings = tuple(f"pose {p.label()}: |a| off g by {r:+.3f} m/s² after the fit (not at rest?)"
                      for p, r in zip(used, res) if abs(r) > RESIDUAL_WARN_M_S2)
-    return AccelFit(b, m, float(gravity_m_s2), name, res, used, warnings)
+    if np.nanmax(bias_std, initial=0.0) > BIAS_STD_WARN_M_S2:
+        warnings += (f"the poses determine the bias only to ± {np.nanmax(bias_std):.3f} m/s²: rest it in more, "
+                     f"different orientations (faces missing: {', '.join(missing_faces(list(used))) or 'none'})",)
+    return AccelFit(b, m, float(gravity_m_s2), name, res, used, warnings, bias_std)
