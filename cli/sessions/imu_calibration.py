@@ -104,10 +104,11 @@ def run_imu_calibration(args, out) -> int:
         calibrations[sensor] = cal
     for line in lines:                            # every sensor fitted: only now say it and write
         print(f"imurig calibrate: {line}", file=sys.stderr)
-    parts = "+".join(p for p, on in (("accel", args.accel), ("gyro", args.gyro)) if on)
-    header = f"Calibrated by imurig calibrate --{' --'.join(parts.split('+'))} from {label}"
+    parts = [p for p, on in (("accel", args.accel), ("gyro", args.gyro)) if on]
+    header = f"Calibrated by imurig calibrate {' '.join('--' + p for p in parts)} from {label}"
     out.write_text(dump_rig(replace(rig, calibrations=calibrations), header))
-    print(f"imurig calibrate: wrote {out} ([sensor.{'], [sensor.'.join(blocks)}] {parts})", file=sys.stderr)
+    tables = ", ".join(f"[sensor.{s}]" for s in blocks)
+    print(f"imurig calibrate: wrote {out} ({tables}: {' and '.join(parts)})", file=sys.stderr)
     if args.json:
         from imurig.cli.report import jsonable
 
