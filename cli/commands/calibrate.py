@@ -47,6 +47,15 @@ def add_parser(sub) -> None:
     # -- magnetometer options (cli/sessions/mag_calibration.py) --
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
+    p.add_argument("--gravity", dest="gravity_m_s2", type=float, metavar="M_S2",
+                   help="--accel: the local gravity the poses are fitted to, m/s² (default standard 9.80665)")
+    p.add_argument("--accel-method", choices=("auto", "symmetric", "diagonal", "six-position"),
+                   help="--accel: gravity-norm fit of any poses (auto: symmetric M with >= 9 poses, diagonal with "
+                        "6-8 covering each axis up and down) or six-position (each axis up and down, square to a "
+                        "jig; full M)")
+    p.add_argument("--gyro-scale", choices=("none", "poses", "reference"), default="none",
+                   help="--gyro: also fit scale and misalignment G, from the moves between the accelerometer poses "
+                        "(poses) or from a BROAD trial's optical orientation (reference); default bias only")
 
     p.set_defaults(run=run)
 
@@ -57,9 +66,13 @@ def run(args) -> int:
 
         return run_mag_calibration(args)
     if args.accel or args.gyro:
+        from imurig.cli.commands._common import check_output
         from imurig.cli.sessions.imu_calibration import run_imu_calibration
 
-        return run_imu_calibration(args)
+        # the output is refused before any work (sessions import no command helper)
+        return run_imu_calibration(args, check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml",
+                                                      overwrite=args.overwrite,
+                                                      inputs=[*args.imu, *([args.rig] if args.rig else [])]))
     from imurig.cli.commands._common import check_output
 
     if not args.imu:
