@@ -9,7 +9,7 @@ import sys
 # give a traceback; every other import happens in main(), where a Ctrl-C ends with one line.
 
 # Order is the order of `imurig --help`.
-COMMANDS = ("decode", "integrate", "replay", "live", "record", "check", "calibrate", "export", "convert", "devices",
+COMMANDS = ("decode", "integrate", "replay", "live", "record", "check", "calibrate", "noise", "export", "convert", "devices",
             "bench")
 
 

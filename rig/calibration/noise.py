@@ -32,6 +32,15 @@ SENSORS = {"gyro": ("gyro_rad_s", "rad/s", "rad/√s", "rad/s", "rad/s/√s"),
            "accel": ("accel_m_s2", "m/s²", "m/s/√s", "m/s²", "m/s²/√s")}
 
 
+class MovingRecording(InputError):
+    """A "static" recording whose sensor moves; ``still`` holds its still stretches ``(t0_s, t1_s)``, longest
+    first (may be empty)."""
+
+    def __init__(self, message: str, still: list[tuple[float, float]]):
+        super().__init__(message, param="window_s")
+        self.still = still
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """One sensor's (``"gyro"`` or ``"accel"``) Allan curves and figures, one :class:`AllanAxis` per axis x, y, z."""
@@ -167,7 +176,7 @@ def noise_report(block: SampleBlock, *, window_s: tuple[float, float] | None = N
         rows = np.flatnonzero((t >= t0) & (t <= t1))
         if len(rows) < 2:
             raise InputError(f"{where}window {t0:g}-{t1:g} s holds {len(rows)} samples; the recording spans "
-                             f"{t[0]:.1f}-{t[-1]:.1f} s", param="window")
+                             f"{t[0]:.1f}-{t[-1]:.1f} s", param="window_s")
         block = block.rows(int(rows[0]), int(rows[-1]) + 1)
         t = block.t_s
     if len(t) < 2:
@@ -178,7 +187,7 @@ def noise_report(block: SampleBlock, *, window_s: tuple[float, float] | None = N
     if len(gap):
         i = int(gap[0])
         raise InputError(f"{where}a gap of {dt[i]:.3g} s at {t[i]:.3f} s: the Allan deviation needs evenly spaced "
-                         f"samples; give a window without gaps", param="window")
+                         f"samples; give a window without gaps", param="window_s")
     present = [s for s in sensors if getattr(block, SENSORS[s][0]) is not None]
     if not present:
         raise InputError(f"{where}no {' or '.join(sensors)} samples to measure", param="sensors")
@@ -186,13 +195,13 @@ def noise_report(block: SampleBlock, *, window_s: tuple[float, float] | None = N
         bad = ~np.isfinite(getattr(block, SENSORS[s][0])).all(axis=1)
         if bad.any():
             raise InputError(f"{where}{bad.sum()} {s} samples are missing (first at {t[np.argmax(bad)]:.3f} s); "
-                             f"give a window without them", param="window")
+                             f"give a window without them", param="window_s")
     motion = find_motion(block, rate)
     if motion.moving.any():
         still = still_stretches(block)
-        hint = (f"; the longest still stretch is {still[0][0]:.1f}-{still[0][1]:.1f} s: give window "
-                f"{_window_text(still[0])}" if still else "; no still stretch of 1 s found")
-        raise InputError(f"{where}the sensor moves in this static recording: {motion.first}{hint}", param="window")
+        hint = (f"; the longest still stretch is {still[0][0]:.1f}-{still[0][1]:.1f} s: measure that (window_s "
+                f"{_window_text(still[0])})" if still else "; it rests nowhere for 1 s")
+        raise MovingRecording(f"{where}the sensor moves in this static recording: {motion.first}{hint}", still)
     n = len(t)
     span = n / rate
     longest = n // MIN_CLUSTERS
