@@ -36,6 +36,19 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Check the options and the output before any reading, then the session measures, prints and plots."""
+    from imurig.cli.commands._common import check_output, parse_floats
     from imurig.cli.sessions.noise import run_noise
+    from imurig.errors import InputError
 
-    return run_noise(args)
+    window = args.window_s
+    if window is not None and window.strip() != "longest":
+        t0, t1 = parse_floats(window, 2, "--window")
+        if not t1 > t0:
+            raise InputError(f"--window {window}: give T0,T1 with T1 after T0 (s), or longest")
+        window = (t0, t1)
+    if args.max_tau_s is not None and not args.max_tau_s > 0:
+        raise InputError(f"--max-tau takes a positive number of seconds, got {args.max_tau_s:g}")
+    out = check_output(args.output, "-o", suffixes=(".png",), overwrite=args.overwrite, inputs=[args.imu],
+                       example="allan.png")
+    return run_noise(args, window, out)

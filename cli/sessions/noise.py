@@ -14,23 +14,16 @@ TERMS = {"gyro": ("angle random walk", "bias instability", "rate random walk"),
          "accel": ("velocity random walk", "bias instability", "acceleration random walk")}
 
 
-def _window(text: str | None, block):
-    """``--window``: None, ``longest`` (the longest still stretch) or ``T0,T1`` in s."""
-    if text is None:
-        return None
-    if text.strip() == "longest":
-        from imurig.rig.calibration.noise import still_stretches
+def _window(window, block):
+    """The stretch to measure: None (the whole block), ``"longest"`` (its longest still stretch) or ``(t0, t1)``."""
+    if window != "longest":
+        return window
+    from imurig.rig.calibration.noise import still_stretches
 
-        found = still_stretches(block)
-        if not found:
-            raise InputError("no still stretch of 1 s found: the sensor never rests", param="window")
-        return found[0]
-    from imurig.cli.commands._common import parse_floats
-
-    t0, t1 = parse_floats(text, 2, "--window")
-    if not t1 > t0:
-        raise InputError(f"--window {text}: give T0,T1 with T1 after T0 (s), or longest")
-    return t0, t1
+    found = still_stretches(block)
+    if not found:
+        raise InputError("no still stretch of 1 s found: the sensor never rests", param="window_s")
+    return found[0]
 
 
 def figures(report) -> dict:
@@ -123,21 +116,18 @@ def plot(path, report, title: str = "") -> None:
     plt.close(fig)
 
 
-def run_noise(args) -> int:
-    """``imurig noise``: check the output first, read, measure, print; the plot is written last (nothing is
-    written when the recording moves or is too short)."""
-    from imurig.cli.commands._common import check_output
+def run_noise(args, window, out) -> int:
+    """``imurig noise`` once the command has checked its options and the output ``out`` (a Path or None): read,
+    measure, print; the plot is written last (nothing is written when the recording moves or is too short)."""
     from imurig.drivers.inputs import open_samples
     from imurig.rig.calibration.noise import MovingRecording, noise_report
 
-    out = check_output(args.output, "-o", suffixes=(".png",), overwrite=args.overwrite, inputs=[args.imu],
-                       example="allan.png")
     if out is not None:
         require_module("matplotlib", "report", "the Allan plot (-o)")
     block = open_samples(args.imu, protocol=args.protocol, port=args.port)
     for note in block.notes:
         print(f"imurig noise: {note}", file=sys.stderr)
-    window = _window(args.window_s, block)
+    window = _window(window, block)
     try:
         report = noise_report(block, window_s=window, max_tau_s=args.max_tau_s,
                               sensors=tuple(args.sensors or ("gyro", "accel")), source=str(args.imu))

@@ -69,6 +69,8 @@ class NoiseReport:
 def _windows(values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Means and standard deviations (k, 3) of the ``k = len // n`` whole windows of ``n`` rows."""
     k = len(values) // n
+    if not k:
+        return np.zeros((0, values.shape[1])), np.zeros((0, values.shape[1]))
     w = values[:k * n].reshape(k, n, -1)
     return w.mean(axis=1), w.std(axis=1)
 
@@ -219,7 +221,8 @@ def noise_report(block: SampleBlock, *, window_s: tuple[float, float] | None = N
         need = MIN_CLUSTERS * 2 ** (MIN_TAUS - 1) / rate
         raise InputError(f"{where}{span:.2f} s ({n} samples) at rest is too short for an Allan curve: it needs at "
                          f"least {MIN_TAUS} octave τ values, so at least {need:.2g} s"
-                         f"{' and a longer max_tau' if max_tau_s is not None else ''}", param="max_tau_s")
+                         f"{' and a longer max_tau' if max_tau_s is not None else ''}",
+                         param="max_tau_s" if max_tau_s is not None else None)
     out = []
     for s in present:
         field, unit = SENSORS[s][:2]
