@@ -32,7 +32,7 @@ if not os.environ.get("DISPLAY"):
 # Commands run inside the test process (a Python start-up saved each: ~1 s, a hundred calls): the ones that start
 # no thread, window, signal handler or process pool of their own. Every other command, and any call with
 # IMURIG_TEST_SUBPROCESS=1, runs in a subprocess as a user's would.
-IN_PROCESS_COMMANDS = {"decode", "integrate", "convert", "export", "calibrate", "devices"}
+IN_PROCESS_COMMANDS = {"decode", "integrate", "convert", "export", "calibrate", "devices", "noise"}
 
 
 def run_cli(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
