@@ -19,9 +19,10 @@ import time
 import numpy as np
 import pytest
 
-from conftest import BROAD, BUNDLED_LOG, run_cli
+from conftest import BROAD, BUNDLED_LOG, ROOT, run_cli
 from imurig.drivers.broad import read_broad
-from imurig.drivers.sample import SampleBlock
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, SampleBlock
+from imurig.errors import InputError
 from imurig.rig.calibration.allan import FLICKER_FACTOR, equivalent_dof, fit_noise, octave_m, overlapping_adev
 from imurig.rig.calibration.noise import datasheet_figures, noise_report, still_stretches
 
@@ -30,7 +31,7 @@ allantools = pytest.importorskip("allantools")
 TRIAL02 = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
 TRIAL07 = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
 FS = 100.0
-# a consumer MEMS gyro: 0.1 °/√h, 9 °/h, 1.9 °/h/√h (white and flicker cross near τ = 1 s, flicker and rate random
+# a gyro of 0.1 °/√h, 8.9 °/h, 198 °/h/√h (white and flicker cross near τ = 1 s, flicker and rate random
 # walk near τ = 10 s, so that two hours show all three)
 N_TRUE = 0.1 / 60 * math.pi / 180
 B_TRUE = N_TRUE / math.sqrt(0.441)
@@ -202,3 +203,41 @@ def test_too_short_for_the_tau_asked_is_refused(tmp_path):
     assert "160 s" in lines[0] and not png.exists()
     proc = run_cli("noise", str(TRIAL02), "--window", "0,0.1", check=False)
     assert proc.returncode == 1 and "too short" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+VN100 = ROOT / "tests" / "data" / "vectornav" / "vn100_binary_packets_F00294.bin"
+WITMOTION = ROOT / "tests" / "data" / "witmotion" / "wt901blecl50_ble_0x61_frames.bin"
+
+
+def test_a_raw_capture_is_measured_and_a_too_short_one_refused():
+    """A raw byte capture (VectorNav VN-100, 99 samples; a bare capture has no receive times, so they are paced by
+    its bytes, flagged as host times): a curve of 4 octaves from one sample's τ; WitMotion's 29 BLE frames are too
+    short for one, said in one line."""
+    data = json.loads(run_cli("noise", str(VN100), "--protocol", "vectornav", "--json").stdout)
+    assert data["samples"] == 99
+    tau = data["sensors"]["gyro"]["axes"]["x"]["tau_s"]
+    assert tau[0] == pytest.approx(1 / data["rate_hz"]) and len(tau) == 4
+    proc = run_cli("noise", str(WITMOTION), "--protocol", "witmotion-ble", check=False)
+    assert proc.returncode == 1 and "too short for an Allan curve" in proc.stderr
+    assert len([line for line in proc.stderr.splitlines() if line.startswith("imurig noise: error:")]) == 1
+
+
+def test_host_receive_times_in_bursts_give_the_mean_rate_and_a_flagged_gap_is_refused():
+    """Host times come one per read (here 16 samples share each): the rate is the mean pace, and white noise of
+    N gives N back; a sample the decoder flags as after a gap is refused, naming its time."""
+    rng = np.random.default_rng(11)
+    n, fs, white = 64_000, 200.0, 1e-3
+    t = np.repeat(np.arange(n // 16) * 16 / fs, 16)
+    block = SampleBlock(t_s=t, gyro_rad_s=rng.standard_normal((n, 3)) * white * math.sqrt(fs),
+                        flags=np.full(n, FLAG_HOST_TIME))
+    report = noise_report(block)
+    assert report.rate_hz == pytest.approx(fs, rel=1e-3)
+    assert all(abs(a.white / white - 1) < 0.05 for a in report.sensors[0].axes)
+    flags = block.flags.copy()
+    flags[30_000] |= FLAG_GAP_BEFORE
+    with pytest.raises(InputError, match="missing before"):
+        noise_report(SampleBlock(t_s=t, gyro_rad_s=block.gyro_rad_s, flags=flags))
+    even = np.arange(n) / fs
+    even[40_000:] += 0.5                                  # a device clock with a half-second hole
+    with pytest.raises(InputError, match="a gap of 0.505 s"):
+        noise_report(SampleBlock(t_s=even, gyro_rad_s=block.gyro_rad_s))

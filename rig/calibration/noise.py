@@ -1,5 +1,8 @@
 """The noise of a static recording: its still stretch checked, then the Allan curve and figures per sensor and axis.
 
+The samples must be evenly spaced and complete: a gap in the device clock, or one the decoder flags, is refused;
+host receive times (a protocol without a clock of its own) arrive in bursts, so their mean pace is the rate.
+
 A recording is *still* where every 1 s window (non-overlapping) of it is: each gyro axis' window mean within
 :data:`GYRO_MOTION_RAD_S` of the median window mean (the gyro's rest value is its bias, whatever the orientation),
 each accelerometer axis' window mean within :data:`ACCEL_MOTION_M_S2` of the median (≈ 0.6° of tilt), and no
@@ -17,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imurig.drivers.sample import SampleBlock
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, SampleBlock
 from imurig.errors import InputError
 from imurig.rig.calibration.allan import MIN_CLUSTERS, MIN_TAUS, AllanAxis, allan_axes, octave_m
 
@@ -84,9 +87,13 @@ class Motion:
     first: str                  # "" when still
 
 
-def nominal_rate_hz(t_s: np.ndarray) -> float:
-    """The sampling rate (Hz): one over the median step."""
-    return 1.0 / float(np.median(np.diff(t_s)))
+def sample_rate_hz(block: SampleBlock) -> float:
+    """The sampling rate (Hz): one over the median step of the device clock; for host receive times, which come
+    in bursts (one time per read), the mean pace."""
+    t = np.asarray(block.t_s, dtype=np.float64)
+    if (np.asarray(block.flags) & FLAG_HOST_TIME).any():
+        return (len(t) - 1) / float(t[-1] - t[0])
+    return 1.0 / float(np.median(np.diff(t)))
 
 
 def find_motion(block: SampleBlock, rate_hz: float) -> Motion:
@@ -139,7 +146,7 @@ def still_stretches(block: SampleBlock) -> list[tuple[float, float]]:
     """The still stretches of ``block`` as ``(t0_s, t1_s)``, longest first: the runs of windows that
     :func:`find_motion` finds still, each checked again on its own (its own rest value: a stretch may rest in
     another orientation than the others) and cut to its longest still run."""
-    rate = nominal_rate_hz(block.t_s)
+    rate = sample_rate_hz(block)
     found = []
     todo = [(0, len(block))]
     while todo:
@@ -183,13 +190,22 @@ def noise_report(block: SampleBlock, *, window_s: tuple[float, float] | None = N
         t = block.t_s
     if len(t) < 2:
         raise InputError(f"{where}{len(t)} samples: no noise to measure")
-    rate = nominal_rate_hz(t)
-    dt = np.diff(t)
-    gap = np.flatnonzero(dt > 1.5 / rate)
-    if len(gap):
-        i = int(gap[0])
-        raise InputError(f"{where}a gap of {dt[i]:.3g} s at {t[i]:.3f} s: the Allan deviation needs evenly spaced "
-                         f"samples; give a window without gaps", param="window_s")
+    flags = np.asarray(block.flags)
+    dropped = np.flatnonzero(flags[1:] & FLAG_GAP_BEFORE) + 1
+    if len(dropped):
+        i = int(dropped[0])
+        raise InputError(f"{where}samples are missing before {t[i]:.3f} s (the decoder saw a gap): the Allan "
+                         f"deviation needs every sample; give a window without gaps", param="window_s")
+    rate = sample_rate_hz(block)
+    if not (math.isfinite(rate) and rate > 0):
+        raise InputError(f"{where}the samples' times do not advance ({t[0]:.3f}-{t[-1]:.3f} s)")
+    if not (flags & FLAG_HOST_TIME).any():
+        dt = np.diff(t)
+        gap = np.flatnonzero(dt > 1.5 / rate)
+        if len(gap):
+            i = int(gap[0])
+            raise InputError(f"{where}a gap of {dt[i]:.3g} s at {t[i]:.3f} s: the Allan deviation needs evenly "
+                             f"spaced samples; give a window without gaps", param="window_s")
     present = [s for s in sensors if getattr(block, SENSORS[s][0]) is not None]
     if not present:
         raise InputError(f"{where}no {' or '.join(sensors)} samples to measure", param="sensors")
