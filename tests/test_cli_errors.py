@@ -34,6 +34,7 @@ OUTPUTS = [
     ("convert", "-o", (str(BUNDLED_LOG), "-o", "{}"), ".csv", "suffix"),
     ("calibrate", "-o", ("--rig", str(FULL_BODY_RIG), str(FULL_BODY), "-o", "{}"), ".toml", "suffix"),
     ("export", "-o", (str(FULL_BODY), "--rig", str(FULL_BODY_RIG), "-o", "{}"), ".sto", "suffix"),
+    ("noise", "-o", (str(TRIAL07), "--window", "longest", "-o", "{}"), ".png", "suffix"),
     ("export", "--screenshot", (str(FULL_BODY), "--rig", str(FULL_BODY_RIG), "-o", "{tmp}/ok.csv",
                                 "--screenshot", "{}"), ".png", "suffix"),
 ]
