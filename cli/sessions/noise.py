@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 
 import numpy as np
 
@@ -49,7 +50,8 @@ def figures(report) -> dict:
 
 def table(report) -> str:
     """The figures, one line per sensor axis: each term in datasheet units and SI, ``—`` where the curve does
-    not show it (then the graphical bound: the curve's minimum / 0.664 for the bias instability)."""
+    not show it; beside the fitted bias instability its graphical reading (the curve's minimum / 0.664), which
+    bounds it from above when the curve shows no flat part."""
     from imurig.rig.calibration.noise import AXES, datasheet_figures
 
     lines = [f"{report.sensor_id or 'imu'}: {report.samples} samples at {report.rate_hz:.4g} Hz, "
@@ -61,12 +63,15 @@ def table(report) -> str:
             for term, shown in zip(TERMS[s.sensor], a.resolved):
                 value, unit = d[term]
                 si, si_unit = d[f"{term} SI"]
+                graphical = ""
+                if term == "bias instability":
+                    bound = datasheet_figures(s.sensor, replace(a, bias_instability=a.bias_instability_min))[term]
+                    graphical = f"curve minimum/0.664 {bound[0]:.4g} {unit} at τ {a.tau_min_s:.3g} s"
                 if shown:
-                    parts.append(f"{term} {value:.4g} {unit} ({si:.3g} {si_unit})")
-                elif term == "bias instability":
-                    bound = datasheet_figures(s.sensor, type(a)(a.tau_s, a.adev, 0.0, a.bias_instability_min,
-                                                                0.0, a.adev_min, a.tau_min_s))[term]
-                    parts.append(f"{term} — (≤ {bound[0]:.4g} {unit}: curve minimum/0.664 at τ {a.tau_min_s:.3g} s)")
+                    parts.append(f"{term} {value:.4g} {unit} ({si:.3g} {si_unit}"
+                                 f"{'; ' + graphical if graphical else ''})")
+                elif graphical:
+                    parts.append(f"{term} — (≤ {graphical})")
                 else:
                     parts.append(f"{term} — (not shown up to τ {a.tau_s[-1]:.3g} s)")
             lines.append(f"  {s.sensor} {name}: " + "; ".join(parts))
