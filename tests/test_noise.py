@@ -150,6 +150,16 @@ def test_at_least_as_fast_as_allantools_on_the_same_array():
     assert worst["imurig"] <= worst["allantools"]
 
 
+def test_the_allan_bench_times_both_tools_on_the_same_rest():
+    """cli/bench/allan.py (``python -m imurig.cli.bench.allan``) on one bundled rest: both tools timed, same curve."""
+    from imurig.cli.bench import allan as bench
+
+    trial, still = _broad_rest()
+    row = bench.measure(still, trial.rate_hz)
+    assert row["samples"] == len(still) and row["columns"] == 6 and row["taus"] == len(octave_m(len(still)))
+    assert row["max_rel_diff"] < 1e-9 and row["imurig_s"] > 0 and row["allantools_s"] > 0
+
+
 def test_noise_command_on_the_bundled_recording(tmp_path):
     """``imurig noise`` on the bundled Xsens recording's longest still stretch (the bytes of BROAD trial 07, float32,
     its clock from 100 s): the JSON and the plot; the stretch and figures are those of the library on the trial's

@@ -65,22 +65,23 @@ def overlapping_adev(rate: np.ndarray, rate_hz: float, m: np.ndarray) -> tuple[n
     if len(m) and (m.min() < 1 or 2 * m.max() > n):
         raise ValueError(f"cluster sizes must lie in 1..{n // 2} for {n} samples, got {m.min()}..{m.max()}")
     dt = 1.0 / float(rate_hz)
-    out = np.empty((len(m), cols.shape[1]))
+    k_cols = cols.shape[1]
+    out = np.empty((len(m), k_cols))
     terms = n + 1 - 2 * m
-    buf = np.empty(n)
-    x = np.empty(n + 1)
-    for j in range(cols.shape[1]):
-        x[0] = 0.0
-        # the mean removed first: the integral of a large bias would cost the sum its precision
-        np.cumsum(cols[:, j] - cols[:, j].mean(), out=x[1:])
-        for i, mj in enumerate(m):
-            k = int(terms[i])
-            d = buf[:k]
-            np.multiply(x[mj:mj + k], -2.0, out=d)       # x_{n+2m} − 2 x_{n+m} + x_n, no temporaries
-            d += x[2 * mj:2 * mj + k]
-            d += x[:k]
-            # einsum, not dot: BLAS' threads cost milliseconds per call on a busy machine
-            out[i, j] = float(np.einsum("i,i->", d, d))
+    # one row per column, all columns at once (a few numpy calls per τ, whatever the number of axes)
+    x = np.zeros((k_cols, n + 1))
+    rows = np.ascontiguousarray(cols.T)
+    rows -= rows.mean(axis=1, keepdims=True)            # mean removed: the integral keeps its precision
+    np.cumsum(rows, axis=1, out=x[:, 1:])
+    buf = np.empty((k_cols, n))
+    for i, mj in enumerate(m):
+        k = int(terms[i])
+        d = buf[:, :k]
+        np.multiply(x[:, mj:mj + k], -2.0, out=d)       # x_{n+2m} − 2 x_{n+m} + x_n, no temporaries
+        d += x[:, 2 * mj:2 * mj + k]
+        d += x[:, :k]
+        # einsum, not dot: BLAS' threads cost milliseconds per call on a busy machine
+        out[i] = np.einsum("ij,ij->i", d, d)
     tau = m * dt
     out = np.sqrt(out / (2.0 * terms[:, None])) * (dt / tau[:, None])
     return (out[:, 0] if one else out), terms
