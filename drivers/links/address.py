@@ -9,7 +9,8 @@ from imurig.errors import InputError
 
 #: the URL schemes a port may be given as (anything else is a device path)
 LINK_SCHEMES = ("tcp", "udp", "ble")
-_BLE_MAC = re.compile(r"^[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}$")
+#: a BLE device address (a MAC): six hex pairs
+BLE_MAC = re.compile(r"^[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}$")
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class LinkAddress:
         if self.transport in ("tcp", "udp"):
             return f"{self.transport}{self.port}"
         device = self.device.partition("?")[0]             # ble://NAME?notify=UUID: the options name nothing
-        if _BLE_MAC.match(device):
+        if BLE_MAC.match(device):
             return "ble_" + device.replace(":", "").upper()
         return re.sub(r"[^A-Za-z0-9_-]", "", device) or "ble"
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol
 from urllib.parse import parse_qsl
 
-from imurig.drivers.links.address import LinkAddress, parse_link
+from imurig.drivers.links.address import BLE_MAC, LinkAddress, parse_link
 from imurig.drivers.links.base import LinkLost
 from imurig.errors import InputError
 
@@ -47,7 +47,6 @@ MAX_NOTIFICATIONS_PER_READ = 512
 #: time the real backend allows a connected device to answer a start-notify, write or disconnect (s)
 GATT_TIMEOUT_S = 10.0
 
-_BLE_MAC = re.compile(r"^[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}$")
 _UUID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$")
 
 
@@ -341,7 +340,7 @@ def open_ble(address: LinkAddress | str, timeout_s: float = 10.0, backend: BleBa
         address = parse_link(address)
     url = address.url
     target, notify, write = _target_and_options(address)
-    by_address = bool(_BLE_MAC.match(target)) or bool(_UUID.match(target.lower()))
+    by_address = bool(BLE_MAC.match(target)) or bool(_UUID.match(target.lower()))
 
     def matches(info: BleDeviceInfo) -> bool:
         return info.address.upper() == target.upper() if by_address else info.name == target

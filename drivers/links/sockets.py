@@ -22,19 +22,32 @@ MAX_DATAGRAMS_PER_READ = 512
 RECEIVE_BUFFER_BYTES = 1 << 20
 
 
-class TcpLink:
-    """A TCP client connected to ``address`` (:func:`open_tcp`)."""
-
-    transport = "tcp"
+class _SocketLink:
+    """What the two socket links share: the address, the socket, its descriptor and closing it."""
 
     def __init__(self, address: LinkAddress, sock: socket.socket) -> None:
         self.url = address.url
         self.address = address
         self._sock = sock
-        self._peer = f"{address.host}:{address.port}"
 
     def fileno(self) -> int:
         return self._sock.fileno()
+
+    def close(self) -> None:
+        try:
+            self._sock.close()
+        except OSError:
+            pass
+
+
+class TcpLink(_SocketLink):
+    """A TCP client connected to ``address`` (:func:`open_tcp`)."""
+
+    transport = "tcp"
+
+    def __init__(self, address: LinkAddress, sock: socket.socket) -> None:
+        super().__init__(address, sock)
+        self._peer = f"{address.host}:{address.port}"
 
     def read_chunks(self) -> list[tuple[float, bytes]]:
         try:
@@ -51,30 +64,19 @@ class TcpLink:
         self._sock.sendall(data)
         return len(data)
 
-    def close(self) -> None:
-        try:
-            self._sock.close()
-        except OSError:
-            pass
-
     def describe(self) -> dict:
         return {"transport": "tcp", "device": self._peer}
 
 
-class UdpLink:
+class UdpLink(_SocketLink):
     """A UDP socket listening on ``address`` (:func:`open_udp`); every datagram is one chunk."""
 
     transport = "udp"
 
     def __init__(self, address: LinkAddress, sock: socket.socket) -> None:
-        self.url = address.url
-        self.address = address
-        self._sock = sock
+        super().__init__(address, sock)
         self.sender: tuple | None = None     # the address of the newest datagram (where write() answers)
         self.datagrams = 0
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
 
     def read_chunks(self) -> list[tuple[float, bytes]]:
         out = []
@@ -98,12 +100,6 @@ class UdpLink:
         if self.sender is None:
             return 0
         return self._sock.sendto(data, self.sender)
-
-    def close(self) -> None:
-        try:
-            self._sock.close()
-        except OSError:
-            pass
 
     def describe(self) -> dict:
         return {"transport": "udp", "device": f"{self.address.host or '*'}:{self.address.port}"}
