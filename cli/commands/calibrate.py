@@ -45,6 +45,20 @@ def add_parser(sub) -> None:
                       help="accelerometer bias, scale and misalignment, a = M (a_raw - b), from static poses")
     what.add_argument("--gyro", action="store_true", help="gyroscope bias (and scale), w = G (w_raw - b)")
     # -- magnetometer options (cli/sessions/mag_calibration.py) --
+    mag = p.add_argument_group("magnetometer (--mag)")
+    mag.add_argument("--duration", dest="duration_s", type=float, metavar="S",
+                     help="live (--port): stop reading after S s and write (default: until q, the window closes or "
+                          "Ctrl-C)")
+    mag.add_argument("--baud", help="live (--port): the line rate (default: detected)")
+    mag.add_argument("--soft-iron", choices=("symmetric", "full"), default="symmetric",
+                     help="S symmetric (default: rotates nothing) or full (its rotation from the field's constant "
+                          "dip to the accelerometer's gravity)")
+    mag.add_argument("--field-norm", type=float, metavar="B",
+                     help="the local field's norm in the samples' unit to scale S to (default: det S = 1)")
+    mag.add_argument("--fusion", metavar="FILE.json|FILE.h",
+                     help="also write x-io Fusion's softIronMatrix and hardIronOffset (JSON, or C for .h/.c)")
+    mag.add_argument("--screenshot", metavar="PNG",
+                     help="save a picture of the coverage view (live: rendered offscreen, needs --duration)")
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
 

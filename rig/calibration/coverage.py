@@ -34,7 +34,7 @@ SECTOR_NAMES = tuple(name for name, _ in SECTORS)
 _SECTOR_DIRS = np.stack([d for _, d in SECTORS])
 #: cells of the coverage score
 CELLS = 100
-_CELL_DIRS = fibonacci_sphere(CELLS)
+CELL_DIRECTIONS = fibonacci_sphere(CELLS)
 #: samples that make a sector or a cell count as seen
 MIN_SECTOR_SAMPLES = 5
 MIN_CELL_SAMPLES = 3
@@ -106,11 +106,11 @@ def coverage_of(mag: np.ndarray, fit: MagFit | None = None, mag_unit: str = "") 
     u = field_directions(mag, fit)
     sectors = np.bincount(np.argmax(u @ _SECTOR_DIRS.T, axis=1), minlength=len(SECTORS)) if len(u) else \
         np.zeros(len(SECTORS), np.int64)
-    cells = np.bincount(np.argmax(u @ _CELL_DIRS.T, axis=1), minlength=CELLS) if len(u) else \
+    cells = np.bincount(np.argmax(u @ CELL_DIRECTIONS.T, axis=1), minlength=CELLS) if len(u) else \
         np.zeros(CELLS, np.int64)
     missing = tuple(name for name, c in zip(SECTOR_NAMES, sectors) if c < MIN_SECTOR_SAMPLES)
     seen = cells >= MIN_CELL_SAMPLES
-    one_sided = float(np.linalg.norm(_CELL_DIRS[seen].mean(axis=0))) if seen.any() else 1.0
+    one_sided = float(np.linalg.norm(CELL_DIRECTIONS[seen].mean(axis=0))) if seen.any() else 1.0
     if fit is not None:
         residual, spread = fit.residual, fit.norm_spread
     else:                                   # no fit: how much the raw norm spreads (NaN with no samples)
