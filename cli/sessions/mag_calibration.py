@@ -190,11 +190,12 @@ def _live(args, rig, options: dict, shot) -> dict:
         if src.detection is not None:
             _say(src.detection.note)
         try:
-            view = new_view(CELL_DIRECTIONS, off_screen=shot is not None)
-            view.plotter.show(interactive_update=True, auto_close=False)
+            # reading starts first (the window takes a second or more to set up; the queue keeps what comes)
             src.start()
             stops.defer()              # from here Ctrl-C stops reading and the calibration is judged and written
             t_end = None if args.duration_s is None else time.monotonic() + args.duration_s
+            view = new_view(CELL_DIRECTIONS, off_screen=shot is not None)
+            view.plotter.show(interactive_update=True, auto_close=False)
             last_fit = -np.inf
             fit = cov = None
             while True:

@@ -11,13 +11,19 @@ What a fit can and cannot know, and how this one decides:
 - the ellipsoid fixes ``S^T S`` only: ``R S`` fits as well for any rotation ``R``. The symmetric ``S`` (the
   positive-definite square root, ``shape="symmetric"``, the default) is the one that rotates nothing;
   ``shape="full"`` adds the rotation that keeps the angle between the field and gravity constant (the field's dip
-  is the same wherever the sensor points), from the accelerometer samples of the same rest-free recording;
+  is the same wherever the sensor points), from the accelerometer samples of the same recording. Measured on
+  BROAD (tests/test_calibration_mag.py) it finds a secret rotation exactly, but on BROAD's own sensor it finds
+  4-9° that make vqf's heading worse (indoors the dip varies over the room and with the motion's accelerations),
+  so it is an option for open-air calibrations, not the default;
 - the overall scale is free too: ``S`` is scaled to ``det S = 1`` (the corrected field keeps the geometric mean of
   the ellipsoid's radii, in the samples' unit), or to ``field_norm`` when the local field is given.
 
 The fit: an algebraic least-squares quadric (linear, one solve) as the start, then a geometric refinement of
 ``|S (m_raw - h)| - 1`` over ``h`` and the six entries of a symmetric ``S`` (scipy ``least_squares``), on samples
-thinned to at most :data:`MAX_FIT_SAMPLES` spread evenly over the recording.
+thinned to at most :data:`MAX_FIT_SAMPLES` spread evenly over the recording; then the same again on one mean point
+per direction cell (:data:`FIT_CELLS`), so that every direction weighs the same. Without that second step the
+directions a sensor dwelt in pull the ellipsoid: on BROAD 07 (fast rotations, one-sided) the hard iron came out
+4 µT off that of trial 02 (the same sensor) and vqf's heading 7.5° worse; with it the two agree within 0.2 µT.
 """
 from __future__ import annotations
 
@@ -37,6 +43,8 @@ MIN_FIT_SAMPLES = 50
 FIT_CELLS = 300
 MIN_FIT_CELLS = 30
 SHAPES = ("symmetric", "full")
+#: function evaluations the geometric refinement may take (a real ellipsoid needs under 10)
+MAX_NFEV = 100
 
 
 @dataclass(frozen=True)
@@ -134,7 +142,12 @@ def _fit_ellipsoid(m: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
         h, s = _unpack(p)
         return np.linalg.norm((mn - h) @ s, axis=1) - 1.0    # s symmetric: (mn - h) @ s == ((mn - h) @ s.T)
 
-    sol = least_squares(resid, p0, method="lm", x_scale="jac")
+    # A real ellipsoid converges in a few steps from the algebraic start; a thin sheet of samples (a sensor hardly
+    # turned) walks off towards a huge far-away one for seconds: stop it and say so.
+    sol = least_squares(resid, p0, method="lm", x_scale="jac", max_nfev=MAX_NFEV)
+    if sol.status <= 0:
+        raise InputError(f"{where}: no ellipsoid fits the magnetometer samples (the fit does not converge); turn "
+                         f"the sensor in every direction")
     h_n, s_n = _unpack(sol.x)
     hard = m.mean(axis=0) + scale * h_n
     soft = s_n / scale
