@@ -6,12 +6,13 @@ better than ~2 %), so the "undistorted" trial here is BROAD's magnetometer corre
 (:data:`H_SECRET`, :data:`A_SECRET`) is then the whole distortion: ``m_dist = A m + h``, truth ``h`` and
 ``S = A⁻¹``. On the raw base (BROAD as it is) the recovered h is still within 0.5 µT of the secret.
 
-Measured (this checkout, trial 02): h error 0.00 µT and S error 0.00 % on the round base; on the raw base h error
-0.35 µT, S 1.2 % (its own residual). vqf 9D heading RMSE (BROAD's movement samples against ``opt_quat``, as
-tests/test_broad_integration.py scores): round undistorted 0.95°, distorted 53.6°, after ``calibrate --mag``
-0.95°; raw undistorted 1.31°, raw distorted 55.1°, calibrated 0.95° (the fit also removes BROAD's own residual).
-qmt's calibrateMagnetometerSimple (diagonal gain and bias only) on a diagonal distortion of the raw base: h within
-0.4 µT of the secret, as imurig's fit.
+Measured (this checkout, trial 02): on the round base h error 0.003 µT and S error 0.004 %; on the raw base h
+error 0.35 µT, S 1.2 % (BROAD's own residual). vqf 9D heading RMSE (BROAD's movement samples against ``opt_quat``,
+scored as tests/test_broad_integration.py does): round base undistorted 1.03°, distorted 55.5°, after
+``calibrate --mag`` 1.04°; raw base undistorted 1.31°, distorted 55.1°, calibrated 0.95° (the fit also removes
+BROAD's own residual, so it beats the raw trial by 0.36°). qmt's calibrateMagnetometerSimple (diagonal gain and
+bias only, ``gain * m - bias``) on a diagonal distortion of the raw base: h error 0.36 µT (imurig 0.35 µT), heading
+1.27° (imurig 0.96°); qmt takes 1.1 s on the full-rate trial, imurig's fit 0.08 s.
 """
 from __future__ import annotations
 

@@ -59,6 +59,11 @@ def add_parser(sub) -> None:
                      help="also write x-io Fusion's softIronMatrix and hardIronOffset (JSON, or C for .h/.c)")
     mag.add_argument("--screenshot", metavar="PNG",
                      help="save a picture of the coverage view (live: rendered offscreen, needs --duration)")
+    from imurig.cli.commands import _common
+
+    # the session checks its outputs and display with the commands' own helpers, handed over here (a session
+    # imports no command module: tests/test_packaging.py)
+    p.set_defaults(mag_helpers=_common)
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
 

@@ -39,8 +39,9 @@ def _say(text: str) -> None:
 
 
 def run_mag_calibration(args) -> int:
-    """Run ``imurig calibrate --mag`` (options: ``cli/commands/calibrate.py``); returns the exit status."""
-    from imurig.cli.commands._common import check_output
+    """Run ``imurig calibrate --mag`` (options: ``cli/commands/calibrate.py``, which also hands over its output
+    checks as ``args.mag_helpers``); returns the exit status."""
+    check_output = args.mag_helpers.check_output
 
     if args.accel or args.gyro:
         raise InputError("--mag runs on its own; calibrate --accel/--gyro in a second call on the rig it writes")
@@ -168,7 +169,6 @@ def _hud(cov, extra: str = "") -> str:
 def _live(args, rig, options: dict, shot) -> dict:
     import numpy as np
 
-    from imurig.cli.commands._common import parse_baud, require_display
     from imurig.cli.signals import StopSignals
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.calibration.coverage import CELL_DIRECTIONS, MIN_CELL_SAMPLES, assess, field_directions
@@ -176,8 +176,8 @@ def _live(args, rig, options: dict, shot) -> dict:
 
     given, _, port = args.port[0].rpartition("=") if "=" in args.port[0] else ("", "", args.port[0])
     if shot is None:
-        require_display("calibrate", "--screenshot PNG with --duration S")
-    baud = parse_baud(args.baud) if args.baud else None
+        args.mag_helpers.require_display("calibrate", "--screenshot PNG with --duration S")
+    baud = args.mag_helpers.parse_baud(args.baud) if args.baud else None
     src = SerialSource(port, baud, args.protocol or "auto", sensor_id=given or None)
     sensor = _sensor_for(given, rig, src.sensor_id, port)
     view = None
