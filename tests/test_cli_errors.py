@@ -33,6 +33,8 @@ OUTPUTS = [
     ("check", "-o", (str(BUNDLED_LOG), "-r", str(TRIAL07), "-o", "{}"), "", "folder"),
     ("convert", "-o", (str(BUNDLED_LOG), "-o", "{}"), ".csv", "suffix"),
     ("calibrate", "-o", ("--rig", str(FULL_BODY_RIG), str(FULL_BODY), "-o", "{}"), ".toml", "suffix"),
+    ("calibrate", "--screenshot", ("--mag", str(TRIAL07), "-o", "{tmp}/ok.toml", "--screenshot", "{}"), ".png",
+     "suffix"),
     ("export", "-o", (str(FULL_BODY), "--rig", str(FULL_BODY_RIG), "-o", "{}"), ".sto", "suffix"),
     ("export", "--screenshot", (str(FULL_BODY), "--rig", str(FULL_BODY_RIG), "-o", "{tmp}/ok.csv",
                                 "--screenshot", "{}"), ".png", "suffix"),
