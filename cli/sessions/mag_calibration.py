@@ -99,8 +99,9 @@ def _sensor_for(given: str | None, rig, fallback: str, where: str) -> str:
     return fallback or "imu"
 
 
-def _judge(mag, unit: str, accel, options: dict, where: str):
-    """``(fit, coverage)`` of the samples, or :class:`InputError` (one line, nothing written)."""
+def _judge(mag, unit: str, accel, options: dict, where: str, shown=None):
+    """``(fit, coverage)`` of the samples, or :class:`InputError` (one line, nothing written); ``shown(fit,
+    coverage)`` is called first (the live view's last picture), refused or not."""
     import numpy as np
 
     from imurig.rig.calibration.coverage import assess, check_coverage
@@ -112,6 +113,8 @@ def _judge(mag, unit: str, accel, options: dict, where: str):
         raise InputError(f"{where}: --soft-iron full needs the accelerometer samples (the field's dip fixes the "
                          f"rotation), which this input lacks; give --soft-iron symmetric", param="soft_iron")
     fit, cov = assess(mag, unit, where=where, accel_m_s2=accel, **options)
+    if shown is not None:
+        shown(fit, cov)
     check_coverage(cov, where)
     return fit, cov
 
@@ -197,9 +200,8 @@ def _live(args, rig, options: dict, shot) -> dict:
             view = new_view(CELL_DIRECTIONS, off_screen=shot is not None)
             view.plotter.show(interactive_update=True, auto_close=False)
             last_fit = -np.inf
-            fit = cov = None
-            while True:
-                got = src.drain()
+            def take(got) -> None:
+                nonlocal samples_seen, unit
                 samples_seen += len(got)
                 rows = [s for s in got if s.mag is not None]
                 if rows:
@@ -207,15 +209,19 @@ def _live(args, rig, options: dict, shot) -> dict:
                     chunks.append(np.array([s.mag for s in rows], dtype=np.float64))
                     accel_chunks.append(np.array([s.accel_m_s2 if s.accel_m_s2 is not None else (np.nan,) * 3
                                                   for s in rows], dtype=np.float64))
+
+            while True:
+                take(src.drain())
                 now = time.monotonic()
                 if chunks and now - last_fit >= REFIT_S:
                     mag = np.concatenate(chunks)
                     chunks = [mag]
                     fit, cov = assess(mag, unit, where=port, **options)
+                    took = time.monotonic() - now
                     view.update(field_directions(mag, fit), cov.cell_counts >= MIN_CELL_SAMPLES,
-                                _hud(cov, f"{sensor} on {port}: {len(mag)} samples with field, "
-                                          f"{time.monotonic() - now:.2f} s a fit"))
-                    last_fit = now
+                                _hud(cov, f"{sensor} on {port}: {len(mag)} samples with field, {took:.2f} s a fit"))
+                    # a long session's fit takes longer: refit at most a third of the time, the view stays live
+                    last_fit = now + max(0.0, 3.0 * took - REFIT_S)
                 view.plotter.update(1, force_redraw=True)
                 if (stops.stopped or view.quit_requested or _closed(view.plotter)
                         or (t_end is not None and now >= t_end) or not src.running):
@@ -223,6 +229,7 @@ def _live(args, rig, options: dict, shot) -> dict:
                 time.sleep(FRAME_S)
         finally:
             src.stop()
+        take(src.drain())                  # what was queued when it stopped
         if src.status.failure:
             _say(f"{port}: {src.status.failure}")
         if samples_seen == 0:
@@ -230,16 +237,19 @@ def _live(args, rig, options: dict, shot) -> dict:
                              param="port")
         mag = np.concatenate(chunks) if chunks else None
         accel = np.concatenate(accel_chunks) if accel_chunks and options.get("shape") == "full" else None
+
+        def shown(last_fit, last_cov) -> None:
+            if shot is None:
+                return
+            view.update(field_directions(mag, last_fit), last_cov.cell_counts >= MIN_CELL_SAMPLES,
+                        _hud(last_cov, f"{sensor} on {port}: stopped"))
+            view.plotter.render()
+            view.plotter.screenshot(str(shot))
+            _say(f"wrote {shot}")
+
         try:
-            fit, cov = _judge(mag, unit, accel, options, f"{port} (sensor {sensor})")
+            fit, cov = _judge(mag, unit, accel, options, f"{port} (sensor {sensor})", shown)
         finally:
-            if shot is not None and view is not None and mag is not None:
-                _, last = assess(mag, unit, where=port, **options)
-                view.update(field_directions(mag, fit if fit is not None else None),
-                            last.cell_counts >= MIN_CELL_SAMPLES, _hud(last, f"{sensor} on {port}: stopped"))
-                view.plotter.render()
-                view.plotter.screenshot(str(shot))
-                _say(f"wrote {shot}")
             if view is not None and not _closed(view.plotter):
                 view.plotter.close()
         _report(sensor, fit, cov)
