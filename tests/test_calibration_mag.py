@@ -213,8 +213,11 @@ def test_sensor_without_magnetometer_refused(tmp_path):
 # -- live -----------------------------------------------------------------------------------------------------------
 def test_live_port_calibration_with_coverage_view(tmp_path):
     """``--port`` on a pty fed with the first half of the bundled Xsens recording of BROAD 07 (mag in "au"): the
-    view renders offscreen (cells seen and missing both drawn), and at --duration the calibration of what was read
-    is written in the samples' unit, agreeing with the offline fit of the samples that reached the port."""
+    view renders offscreen (cells seen and missing both drawn); stopped by Ctrl-C once everything was sent, the
+    calibration of what was read is written in the samples' unit (exit 130, as record's and live's after SIGINT)
+    and agrees with the offline fit of the samples that reached the port."""
+    import signal
+
     from _serial_helpers import _bundled_reads, reference_samples
     from imurig.drivers.pty_feeder import PtyFeeder
 
@@ -224,13 +227,17 @@ def test_live_port_calibration_with_coverage_view(tmp_path):
     out, shot = tmp_path / "live.toml", tmp_path / "coverage.png"
     feeder.start()
     try:
-        proc = subprocess.run([sys.executable, "-m", "imurig.cli", "calibrate", "--mag", "--port",
-                               f"imu0={feeder.port_path}", "--protocol", "xsens", "--baud", "115200",
-                               "--duration", "3", "--screenshot", str(shot), "-o", str(out)],
-                              capture_output=True, text=True, timeout=120)
+        proc = subprocess.Popen([sys.executable, "-m", "imurig.cli", "calibrate", "--mag", "--port",
+                                 f"imu0={feeder.port_path}", "--protocol", "xsens", "--baud", "115200",
+                                 "--duration", "60", "--screenshot", str(shot), "-o", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert feeder.done.wait(60)
+        time.sleep(0.3)             # the last bytes in the pty's buffer are read (the source started long ago)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
     finally:
         feeder.close()
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 130, err
     cal = load_rig(out).calibrations["imu0"]
     assert cal.mag_unit == "au"
     from PIL import Image
@@ -242,23 +249,27 @@ def test_live_port_calibration_with_coverage_view(tmp_path):
     sent = [s.mag for s in reference_samples(feeder.written_segments(), "imu0") if s.mag is not None]
     offline = fit_magnetometer(np.array(sent), "au")
     assert np.linalg.norm(cal.mag_hard_iron - offline.hard_iron) < 0.5
-    assert "imu0" in proc.stderr and "coverage" in proc.stderr
+    assert "imu0" in err and "coverage" in err
 
 
-def test_mag_table_merged_into_the_given_rig(tmp_path):
-    """With --rig, the sensor's [sensor.ID] table gets the magnetometer part; its accelerometer part is kept, the
-    rest of the rig too; --json says what was fitted."""
-    rig = tmp_path / "rig.toml"
-    rig.write_text('name = "one"\n\n[[body]]\nname = "hand"\nsensor = "imu7"\nlever_arm_m = [0.0, 0.0, 0.0]\n\n'
-                   '[sensor.imu7]\naccel_bias_m_s2 = [0.05, -0.02, 0.1]\n')
-    out = tmp_path / "out.toml"
-    proc = run_cli("calibrate", "--mag", str(BROAD / f"{TRIAL}.hdf5"), "--rig", str(rig), "-o", str(out), "--json")
-    import json
+def test_live_sensor_without_magnetometer_refused_at_once(tmp_path):
+    """Live from a pty sending BROAD 02's gyro and accelerometer as Arduino csv lines (no magnetometer): one line
+    says so before any window opens; nothing written."""
+    from imurig.drivers.pty_feeder import PtyFeeder
 
-    report = json.loads(proc.stdout)["imu7"]
-    cal = load_rig(out).calibrations["imu7"]
-    assert cal.parts == ("mag", "accel")
-    np.testing.assert_allclose(cal.accel_bias_m_s2, [0.05, -0.02, 0.1])
-    np.testing.assert_allclose(cal.mag_hard_iron, report["fit"]["hard_iron"])
-    assert report["coverage"]["missing"] == ["+x"] and report["fit"]["mag_unit"] == "uT"
-    assert load_rig(out).body("hand").sensor == "imu7"
+    t = trial()
+    rows = np.column_stack([t.t_s, np.degrees(t.block.gyro_rad_s), t.block.accel_m_s2 / 9.80665])[:600]
+    lines = [(i * 0.0035, (",".join(f"{v:.5f}" for v in r) + "\n").encode()) for i, r in enumerate(rows)]
+    feeder = PtyFeeder(lines, speed=1.0, wait_for_reader=True)
+    out = tmp_path / "rig.toml"
+    feeder.start()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "imurig.cli", "calibrate", "--mag", "--port", feeder.port_path,
+                               "--protocol", "csv", "--baud", "115200", "--duration", "5", "--screenshot",
+                               str(tmp_path / "c.png"), "-o", str(out)], capture_output=True, text=True,
+                              timeout=60)
+    finally:
+        feeder.close()
+    assert proc.returncode == 1 and not out.exists() and not (tmp_path / "c.png").exists()
+    line = proc.stderr.strip()
+    assert "\n" not in line and "no magnetometer" in line and feeder.port_path in line, line

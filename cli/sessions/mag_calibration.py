@@ -30,6 +30,9 @@ from imurig.errors import InputError
 REFIT_S = 1.0
 #: the live loop's pause between frames, s
 FRAME_S = 1.0 / 30.0
+#: live: the first samples looked at (for at most this long, s) before the window opens: without a field, stop
+FIRST_SAMPLES = 20
+FIRST_SAMPLES_S = 2.0
 FUSION_SUFFIXES = (".json", ".h", ".c")
 SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -71,15 +74,18 @@ def run_mag_calibration(args) -> int:
 
     rig = load_rig(args.rig) if args.rig else None
     options = {"shape": args.soft_iron, "field_norm": args.field_norm}
-    if args.port:
-        results, label = _live(args, rig, options, shot), f"port {args.port[0]}"
-    else:
-        results, label = _offline(args, rig, options, shot), ", ".join(args.imu)
-    if fusion is not None and len(results) != 1:
-        raise InputError(f"--fusion writes one sensor's constants; {len(results)} sensors were calibrated "
-                         f"({', '.join(results)}): calibrate them one at a time", param="fusion")
-    _write(results, rig, out, fusion, label, args)
-    return 0
+    if not args.port:
+        results = _offline(args, rig, options, shot)
+        _write(results, rig, out, fusion, ", ".join(args.imu), args)
+        return 0
+    from imurig.cli.signals import StopSignals
+
+    with StopSignals() as stops:
+        results = _live(args, rig, options, shot, stops)
+        _write(results, rig, out, fusion, f"port {args.port[0]}", args)
+    # stopped by Ctrl-C (or SIGTERM) the calibration is written all the same; the exit status says how it ended
+    # (130, 143), as imurig record's and live's do
+    return stops.end(0)
 
 
 # -- inputs ---------------------------------------------------------------------------------------------------------
@@ -169,10 +175,9 @@ def _hud(cov, extra: str = "") -> str:
 
 
 # -- live -----------------------------------------------------------------------------------------------------------
-def _live(args, rig, options: dict, shot) -> dict:
+def _live(args, rig, options: dict, shot, stops) -> dict:
     import numpy as np
 
-    from imurig.cli.signals import StopSignals
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.calibration.coverage import CELL_DIRECTIONS, MIN_CELL_SAMPLES, assess, field_directions
     from imurig.viz.mag_sphere import new_view
@@ -188,72 +193,81 @@ def _live(args, rig, options: dict, shot) -> dict:
     accel_chunks: list = []
     unit = ""
     samples_seen = 0
-    with StopSignals() as stops:
-        src.detect(report=_say)
-        if src.detection is not None:
-            _say(src.detection.note)
-        try:
-            # reading starts first (the window takes a second or more to set up; the queue keeps what comes)
-            src.start()
-            stops.defer()              # from here Ctrl-C stops reading and the calibration is judged and written
-            t_end = None if args.duration_s is None else time.monotonic() + args.duration_s
-            view = new_view(CELL_DIRECTIONS, off_screen=shot is not None)
-            view.plotter.show(interactive_update=True, auto_close=False)
-            last_fit = -np.inf
-            def take(got) -> None:
-                nonlocal samples_seen, unit
-                samples_seen += len(got)
-                rows = [s for s in got if s.mag is not None]
-                if rows:
-                    unit = unit or rows[0].mag_unit
-                    chunks.append(np.array([s.mag for s in rows], dtype=np.float64))
-                    accel_chunks.append(np.array([s.accel_m_s2 if s.accel_m_s2 is not None else (np.nan,) * 3
-                                                  for s in rows], dtype=np.float64))
+    src.detect(report=_say)
+    if src.detection is not None:
+        _say(src.detection.note)
+    try:
+        # reading starts first (the window takes a second or more to set up; the queue keeps what comes)
+        src.start()
+        stops.defer()              # from here Ctrl-C stops reading and the calibration is judged and written
+        t_end = None if args.duration_s is None else time.monotonic() + args.duration_s
 
-            while True:
-                take(src.drain())
-                now = time.monotonic()
-                if chunks and now - last_fit >= REFIT_S:
-                    mag = np.concatenate(chunks)
-                    chunks = [mag]
-                    fit, cov = assess(mag, unit, where=port, **options)
-                    took = time.monotonic() - now
-                    view.update(field_directions(mag, fit), cov.cell_counts >= MIN_CELL_SAMPLES,
-                                _hud(cov, f"{sensor} on {port}: {len(mag)} samples with field, {took:.2f} s a fit"))
-                    # a long session's fit takes longer: refit at most a third of the time, the view stays live
-                    last_fit = now + max(0.0, 3.0 * took - REFIT_S)
-                view.plotter.update(1, force_redraw=True)
-                if (stops.stopped or view.quit_requested or _closed(view.plotter)
-                        or (t_end is not None and now >= t_end) or not src.running):
-                    break
-                time.sleep(FRAME_S)
-        finally:
-            src.stop()
-        take(src.drain())                  # what was queued when it stopped
-        if src.status.failure:
-            _say(f"{port}: {src.status.failure}")
-        if samples_seen == 0:
-            raise InputError(f"{port}: no samples arrived; check the port, --baud and --protocol; nothing written",
-                             param="port")
-        mag = np.concatenate(chunks) if chunks else None
-        accel = np.concatenate(accel_chunks) if accel_chunks and options.get("shape") == "full" else None
+        def take(got) -> None:
+            nonlocal samples_seen, unit
+            samples_seen += len(got)
+            rows = [s for s in got if s.mag is not None]
+            if rows:
+                unit = unit or rows[0].mag_unit
+                chunks.append(np.array([s.mag for s in rows], dtype=np.float64))
+                accel_chunks.append(np.array([s.accel_m_s2 if s.accel_m_s2 is not None else (np.nan,) * 3
+                                              for s in rows], dtype=np.float64))
 
-        def shown(last_fit, last_cov) -> None:
-            if shot is None:
-                return
-            view.update(field_directions(mag, last_fit), last_cov.cell_counts >= MIN_CELL_SAMPLES,
-                        _hud(last_cov, f"{sensor} on {port}: stopped"))
-            view.plotter.render()
-            view.plotter.screenshot(str(shot))
-            _say(f"wrote {shot}")
+        # A sensor without a magnetometer is told at once, before the window opens: its first samples say so.
+        t_first = time.monotonic() + FIRST_SAMPLES_S
+        while samples_seen < FIRST_SAMPLES and time.monotonic() < t_first and src.running:
+            take(src.drain())
+            time.sleep(0.02)
+        if samples_seen and not chunks:
+            raise InputError(f"{port} (sensor {sensor}): the sensor has no magnetometer samples (its "
+                             f"{samples_seen} first samples carry none); enable its magnetometer output or give "
+                             f"a sensor with one; nothing written")
+        view = new_view(CELL_DIRECTIONS, off_screen=shot is not None)
+        view.plotter.show(interactive_update=True, auto_close=False)
+        last_fit = -np.inf
+        while True:
+            take(src.drain())
+            now = time.monotonic()
+            if chunks and now - last_fit >= REFIT_S:
+                mag = np.concatenate(chunks)
+                chunks = [mag]
+                fit, cov = assess(mag, unit, where=port, **options)
+                took = time.monotonic() - now
+                view.update(field_directions(mag, fit), cov.cell_counts >= MIN_CELL_SAMPLES,
+                            _hud(cov, f"{sensor} on {port}: {len(mag)} samples with field, {took:.2f} s a fit"))
+                # a long session's fit takes longer: refit at most a third of the time, the view stays live
+                last_fit = now + max(0.0, 3.0 * took - REFIT_S)
+            view.plotter.update(1, force_redraw=True)
+            if (stops.stopped or view.quit_requested or _closed(view.plotter)
+                    or (t_end is not None and now >= t_end) or not src.running):
+                break
+            time.sleep(FRAME_S)
+    finally:
+        src.stop()
+    take(src.drain())                  # what was queued when it stopped
+    if src.status.failure:
+        _say(f"{port}: {src.status.failure}")
+    if samples_seen == 0:
+        raise InputError(f"{port}: no samples arrived; check the port, --baud and --protocol; nothing written",
+                         param="port")
+    mag = np.concatenate(chunks) if chunks else None
+    accel = np.concatenate(accel_chunks) if accel_chunks and options.get("shape") == "full" else None
 
-        try:
-            fit, cov = _judge(mag, unit, accel, options, f"{port} (sensor {sensor})", shown)
-        finally:
-            if view is not None and not _closed(view.plotter):
-                view.plotter.close()
-        _report(sensor, fit, cov)
-        return {sensor: (fit, cov)}
+    def shown(last_fit, last_cov) -> None:
+        if shot is None:
+            return
+        view.update(field_directions(mag, last_fit), last_cov.cell_counts >= MIN_CELL_SAMPLES,
+                    _hud(last_cov, f"{sensor} on {port}: stopped"))
+        view.plotter.render()
+        view.plotter.screenshot(str(shot))
+        _say(f"wrote {shot}")
+
+    try:
+        fit, cov = _judge(mag, unit, accel, options, f"{port} (sensor {sensor})", shown)
+    finally:
+        if view is not None and not _closed(view.plotter):
+            view.plotter.close()
+    _report(sensor, fit, cov)
+    return {sensor: (fit, cov)}
 
 
 def _closed(pl) -> bool:
@@ -276,6 +290,10 @@ def _write(results: dict, rig, out, fusion, label: str, args) -> None:
     from imurig.rig.calibration.magnetometer import fusion_c, fusion_json
     from imurig.rig.model import default_rig, dump_rig, pointers_rig
     from imurig.rig.estimate.sensor_calibration import SensorCalibration
+
+    if fusion is not None and len(results) != 1:
+        raise InputError(f"--fusion writes one sensor's constants; {len(results)} sensors were calibrated "
+                         f"({', '.join(results)}): calibrate them one at a time", param="fusion")
 
     if rig is None:
         rig = default_rig(next(iter(results))) if len(results) == 1 else pointers_rig(list(results))
