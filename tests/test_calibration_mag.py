@@ -273,3 +273,22 @@ def test_live_sensor_without_magnetometer_refused_at_once(tmp_path):
     assert proc.returncode == 1 and not out.exists() and not (tmp_path / "c.png").exists()
     line = proc.stderr.strip()
     assert "\n" not in line and "no magnetometer" in line and feeder.port_path in line, line
+
+
+def test_mag_table_merged_into_the_given_rig(tmp_path):
+    """With --rig, the sensor's [sensor.ID] table gets the magnetometer part; its accelerometer part is kept, the
+    rest of the rig too; --json says what was fitted."""
+    rig = tmp_path / "rig.toml"
+    rig.write_text('name = "one"\n\n[[body]]\nname = "hand"\nsensor = "imu7"\nlever_arm_m = [0.0, 0.0, 0.0]\n\n'
+                   '[sensor.imu7]\naccel_bias_m_s2 = [0.05, -0.02, 0.1]\n')
+    out = tmp_path / "out.toml"
+    proc = run_cli("calibrate", "--mag", str(BROAD / f"{TRIAL}.hdf5"), "--rig", str(rig), "-o", str(out), "--json")
+    import json
+
+    report = json.loads(proc.stdout)["imu7"]
+    cal = load_rig(out).calibrations["imu7"]
+    assert cal.parts == ("mag", "accel")
+    np.testing.assert_allclose(cal.accel_bias_m_s2, [0.05, -0.02, 0.1])
+    np.testing.assert_allclose(cal.mag_hard_iron, report["fit"]["hard_iron"])
+    assert report["coverage"]["missing"] == ["+x"] and report["fit"]["mag_unit"] == "uT"
+    assert load_rig(out).body("hand").sensor == "imu7"
