@@ -129,6 +129,7 @@ def _offline(args, rig, options: dict, shot) -> dict:
     from imurig.drivers.inputs import open_samples
 
     results: dict = {}
+    first = None
     for item in args.imu:
         given, _, path = item.rpartition("=") if "=" in item else ("", "", item)
         block = open_samples(path, args.protocol)
@@ -140,11 +141,11 @@ def _offline(args, rig, options: dict, shot) -> dict:
         accel = block.accel_m_s2 if options.get("shape") == "full" else None
         fit, cov = _judge(block.mag, block.mag_unit, accel, options, f"{path} (sensor {sensor})")
         results[sensor] = (fit, cov)
+        first = first or block
         _report(sensor, fit, cov)
-    if shot is not None:
+    if shot is not None:                     # the first input's coverage
         fit, cov = next(iter(results.values()))
-        block = open_samples(args.imu[0].rpartition("=")[2], args.protocol)
-        _picture(block.mag, fit, cov, shot)
+        _picture(first.mag, fit, cov, shot)
     return results
 
 
