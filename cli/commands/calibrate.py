@@ -59,11 +59,6 @@ def add_parser(sub) -> None:
                      help="also write x-io Fusion's softIronMatrix and hardIronOffset (JSON, or C for .h/.c)")
     mag.add_argument("--screenshot", metavar="PNG",
                      help="save a picture of the coverage view (live: rendered offscreen, needs --duration)")
-    from imurig.cli.commands import _common
-
-    # the session checks its outputs and display with the commands' own helpers, handed over here (a session
-    # imports no command module: tests/test_packaging.py)
-    p.set_defaults(mag_helpers=_common)
 
     # -- accelerometer and gyroscope options (cli/sessions/imu_calibration.py) --
     p.add_argument("--gravity", dest="gravity_m_s2", type=float, metavar="M_S2",
@@ -80,20 +75,33 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    if args.mag:
-        from imurig.cli.sessions.mag_calibration import run_mag_calibration
+    from imurig.cli.commands._common import check_output
 
-        return run_mag_calibration(args)
+    if args.mag:
+        from imurig.cli.commands._common import parse_baud, require_display
+        from imurig.cli.sessions.mag_calibration import (FUSION_SUFFIXES, SCREENSHOT_SUFFIXES, check_mag_arguments,
+                                                         run_mag_calibration)
+
+        inputs = check_mag_arguments(args)
+
+        def output(path, option, suffixes, example):
+            return check_output(path, option, suffixes=suffixes, example=example, overwrite=args.overwrite,
+                                inputs=inputs) if path else None
+
+        out = output(args.output, "-o", (".toml",), "rig.toml")
+        fusion = output(args.fusion, "--fusion", FUSION_SUFFIXES, "mag_fusion.json")
+        shot = output(args.screenshot, "--screenshot", SCREENSHOT_SUFFIXES, "coverage.png")
+        if args.port and shot is None:
+            require_display("calibrate", "--screenshot PNG with --duration S")
+        return run_mag_calibration(args, out=out, fusion=fusion, shot=shot,
+                                   baud=parse_baud(args.baud) if args.baud else None)
     if args.accel or args.gyro:
-        from imurig.cli.commands._common import check_output
         from imurig.cli.sessions.imu_calibration import run_imu_calibration
 
         # the output is refused before any work (sessions import no command helper)
         return run_imu_calibration(args, check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml",
                                                       overwrite=args.overwrite,
                                                       inputs=[*args.imu, *([args.rig] if args.rig else [])]))
-    from imurig.cli.commands._common import check_output
-
     if not args.imu:
         raise InputError("give the IMU recording(s) to calibrate the mounts from (one recording with a port per "
                          "sensor, or SENSOR=PATH each)")

@@ -41,11 +41,9 @@ def _say(text: str) -> None:
     print(f"imurig calibrate: {text}", file=sys.stderr)
 
 
-def run_mag_calibration(args) -> int:
-    """Run ``imurig calibrate --mag`` (options: ``cli/commands/calibrate.py``, which also hands over its output
-    checks as ``args.mag_helpers``); returns the exit status."""
-    check_output = args.mag_helpers.check_output
-
+def check_mag_arguments(args) -> list[str]:
+    """The checks of ``imurig calibrate --mag``'s options that need no file (one line each, before any work);
+    returns the input files the outputs must not overwrite."""
     if args.accel or args.gyro:
         raise InputError("--mag runs on its own; calibrate --accel/--gyro in a second call on the rig it writes")
     if args.port and args.imu:
@@ -63,13 +61,13 @@ def run_mag_calibration(args) -> int:
         raise InputError("--screenshot needs --duration S (how long to read before the picture)",
                          param="duration_s")
     inputs = [*args.imu, *([args.rig] if args.rig else [])]
-    inputs = [i.partition("=")[2] if "=" in i else i for i in inputs]
-    out = check_output(args.output, "-o", suffixes=(".toml",), example="rig.toml", overwrite=args.overwrite,
-                       inputs=inputs)
-    fusion = (check_output(args.fusion, "--fusion", suffixes=FUSION_SUFFIXES, example="mag_fusion.json",
-                           overwrite=args.overwrite, inputs=inputs) if args.fusion else None)
-    shot = (check_output(args.screenshot, "--screenshot", suffixes=SCREENSHOT_SUFFIXES, example="coverage.png",
-                         overwrite=args.overwrite, inputs=inputs) if args.screenshot else None)
+    return [i.partition("=")[2] if "=" in i else i for i in inputs]
+
+
+def run_mag_calibration(args, *, out: Path, fusion: Path | None, shot: Path | None, baud: int | None) -> int:
+    """Run ``imurig calibrate --mag`` once the command has checked its options (:func:`check_mag_arguments`) and
+    outputs (``out`` the rig file, ``fusion`` Fusion's constants, ``shot`` the picture, each None when not asked;
+    ``baud`` live: None to detect); returns the exit status."""
     from imurig.rig.model import load_rig
 
     rig = load_rig(args.rig) if args.rig else None
@@ -81,7 +79,7 @@ def run_mag_calibration(args) -> int:
     from imurig.cli.signals import StopSignals
 
     with StopSignals() as stops:
-        results = _live(args, rig, options, shot, stops)
+        results = _live(args, rig, options, shot, stops, baud)
         _write(results, rig, out, fusion, f"port {args.port[0]}", args)
     # stopped by Ctrl-C (or SIGTERM) the calibration is written all the same; the exit status says how it ended
     # (130, 143), as imurig record's and live's do
@@ -176,7 +174,7 @@ def _hud(cov, extra: str = "") -> str:
 
 
 # -- live -----------------------------------------------------------------------------------------------------------
-def _live(args, rig, options: dict, shot, stops) -> dict:
+def _live(args, rig, options: dict, shot, stops, baud: int | None) -> dict:
     import numpy as np
 
     from imurig.drivers.serial_source import SerialSource
@@ -184,9 +182,6 @@ def _live(args, rig, options: dict, shot, stops) -> dict:
     from imurig.viz.mag_sphere import new_view
 
     given, _, port = args.port[0].rpartition("=") if "=" in args.port[0] else ("", "", args.port[0])
-    if shot is None:
-        args.mag_helpers.require_display("calibrate", "--screenshot PNG with --duration S")
-    baud = args.mag_helpers.parse_baud(args.baud) if args.baud else None
     src = SerialSource(port, baud, args.protocol or "auto", sensor_id=given or None)
     sensor = _sensor_for(given, rig, src.sensor_id, port)
     view = None
