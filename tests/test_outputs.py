@@ -21,8 +21,8 @@ from conftest import BUNDLED_LOG, run_cli
 from imurig.cli import main
 from test_cli_errors import FULL_BODY, FULL_BODY_RIG, OUTPUTS, PORT, TRIAL07, _one_line_error
 
-#: the command's first input file in each row of the output matrix (what a link posing as its output points at)
-FIRST_INPUT = {"calibrate": FULL_BODY_RIG}
+#: the input file a link posing as the output points at, where it is not the row's first argument
+FIRST_INPUT = {("calibrate", "-o"): FULL_BODY_RIG}
 
 
 def _argv(tmp_path: Path, command: str, base, path: str) -> list[str]:
@@ -45,7 +45,7 @@ def test_an_input_is_never_an_output_even_with_overwrite(capsys, tmp_path, comma
     """The output named by a link to the command's input (another name, the same file) is refused, --overwrite or
     not, and the input is untouched. Before, ``decode copy.mcap -o copy.mcap`` replaced the recording with CSV."""
     base = list(base)
-    source = Path(FIRST_INPUT.get(command, base[0]))
+    source = Path(FIRST_INPUT.get((command, option), base[0] if not base[0].startswith("-") else base[1]))
     copy = tmp_path / f"input{source.suffix}"
     shutil.copyfile(source, copy)
     base[base.index(str(source))] = str(copy)
