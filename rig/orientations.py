@@ -12,6 +12,7 @@ from imurig.drivers.sample import FLAG_GAP_BEFORE, SampleBlock
 from imurig.errors import InputError
 from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.estimate.integrate import MAX_RATE_RAD_S, RATE_METHODS, IntegrationReport, integrate
+from imurig.rig.estimate.sensor_calibration import SensorCalibration
 from imurig.rig.stream import SensorSetup, StreamParams, pose_batch
 
 
@@ -79,12 +80,14 @@ def orient_samples(removed: BiasRemoved, rig, *, estimator: str, method: str | N
                    start: int = 0, points: bool = False) -> SampleOrientations:
     """Pose the one-sensor ``rig`` over the bias-free input from row ``start`` (``estimator``; ``method`` the gyro
     integration method or None for the default; ``q0`` the gyro's start orientation there) and put every pose on
-    its input row; ``points`` also the traced points (m, in the reference frame)."""
+    its input row; ``points`` also the traced points (m, in the reference frame). The input is taken as corrected
+    already (``integrate`` applies the sensor calibration before the bias): the rig's ``[sensor.ID]`` table is
+    not applied again."""
     block = removed.block
     params = StreamParams(estimator=estimator, method=method, bias=BiasSpec("none"))
     sub = block if start == 0 else block.rows(slice(start, None))
     sensor = rig.sensors[0]
-    frame = pose_batch(rig, {sensor: sub}, params, {sensor: SensorSetup(q0=q0)})
+    frame = pose_batch(rig, {sensor: sub}, params, {sensor: SensorSetup(q0=q0, calibration=SensorCalibration())})
     rows = start + frame.lead_rows
     driven = next(b.name for b in rig.bodies if b.sensor == sensor)
     q = np.full((len(block), 4), np.nan)

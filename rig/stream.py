@@ -2,8 +2,9 @@
 
 One pipeline for live, replay and offline work::
 
-    sources (one per sensor) -> device clock on the host clock -> gyro bias -> estimator -> mounts -> rig posing
-        -> PoseFrame (time, each body's orientation and pose, each traced point, what the HUD shows)
+    sources (one per sensor) -> sensor calibration -> device clock on the host clock -> gyro bias -> estimator
+        -> mounts -> rig posing -> PoseFrame (time, each body's orientation and pose, each traced point, what the
+        HUD shows)
 
 :class:`RigStream` runs it incrementally: :meth:`RigStream.step` drains every source once (a live view calls it once
 per frame) and returns the poses completed since the last call. :func:`pose_batch` runs the same stages on whole
@@ -15,6 +16,11 @@ Stages:
 - **Samples**: each source yields the samples of one sensor (``drain() -> list[Sample]``, and ``status``, its
   :class:`~imurig.drivers.source_status.SourceStatus`: a ``drivers`` serial source or replay source); the rig's
   sensor id is the key it is given under.
+- **Calibration** (:class:`imurig.rig.estimate.sensor_calibration.SensorCalibration`, the rig file's
+  ``[sensor.ID]`` table, or :attr:`SensorSetup.calibration`): each read's block corrected at once
+  (:meth:`~imurig.rig.estimate.sensor_calibration.SensorCalibration.apply_block`, vectorised), before the bias and
+  the estimator, which thus only ever see corrected samples (VQF and imufusion take calibrated inputs: this is
+  where they get them); with ``hand_over`` the samples handed on (the standard channels) are the corrected ones.
 - **Clock**: with one sensor the time line is its device clock. With several, each sensor's device times are put on
   the host receive clock (``to_host``: a serial source's ``clock_map``, or a recording's offline map), so that
   every device's samples meet on one time line.
@@ -49,9 +55,11 @@ from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
 from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
+from imurig.rig.calibrations import calibrated_block
 from imurig.rig.estimate.bias import BiasSpec, OnlineBias
 from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
 from imurig.rig.estimate.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
+from imurig.rig.estimate.sensor_calibration import SensorCalibration
 from imurig.rig.model import Rig
 
 #: longest wait (s, on the time line) for a sensor's samples before the lead's are posed with its newest orientation
@@ -84,12 +92,16 @@ class SensorSetup:
     learnt from the first steps), a ``bias`` overriding the stream's, and a ``reference``: a function from the
     sensor's device time since its first sample (s, (N,)) to a reference ``q_ref_sensor`` (N, 4), NaN where there is
     none, against which each orientation's error is computed (the view can colour by it); a reference with an
-    ``error_rad(t_rel_s, q)`` method measures the error itself (e.g. heading or inclination only)."""
+    ``error_rad(t_rel_s, q)`` method measures the error itself (e.g. heading or inclination only).
+    ``calibration``: the sensor's intrinsic calibration, applied to its samples before everything else (None: the
+    rig file's ``[sensor.ID]`` table when the stream is given a rig, else none; ``SensorCalibration()`` for none
+    whatever the rig says)."""
 
     q0: np.ndarray | None = None
     rate_hz: float | None = None
     bias: BiasSpec | None = None
     reference: Callable[[np.ndarray], np.ndarray] | None = None
+    calibration: SensorCalibration | None = None
 
 
 @dataclass(frozen=True)
@@ -137,6 +149,9 @@ class SensorStatus:
     error_deg: float = math.nan
     invalid: int = 0
     source: SourceStatus = NO_SOURCE_STATUS
+    #: what the sensor's calibration corrects (``SensorCalibration.describe()``: ``calibrated mag, gyro`` or
+    #: ``uncalibrated``)
+    calibration: str = "uncalibrated"
 
 
 @dataclass(frozen=True)
@@ -260,6 +275,9 @@ class SensorStream:
             raise InputError(f"sensor {sensor_id}: bias {self.bias_spec.kind!r} looks ahead in the data; a stream "
                              f"takes none, a fixed X,Y,Z or auto (online)", param="bias")
         self.bias_tracker = OnlineBias() if self.bias_spec.kind == "auto" else None
+        cal = setup.calibration
+        #: the calibration applied to every read (None: none, or one that corrects nothing)
+        self.calibration = cal if cal is not None and cal.parts else None
         self.estimator: Estimator | None = None
         self.rate_hz = setup.rate_hz
         self._waiting: SampleBlock | None = None
@@ -281,6 +299,7 @@ class SensorStream:
             self._start()
 
     def _start(self) -> None:
+        # the estimator (VQF, imufusion, gyro) is fed the calibrated samples (push corrects each read first)
         q0 = quat.IDENTITY if self.setup.q0 is None else self.setup.q0
         self.estimator = self.cls(self.rate_hz, q0=q0, method=self.params.method, fusion=self.params.fusion)
 
@@ -288,6 +307,10 @@ class SensorStream:
         block = samples if isinstance(samples, SampleBlock) else samples_to_block(samples)
         if not len(block):
             return SensorRows.empty()
+        if self.calibration is not None:     # the whole read at once, before bias and estimator
+            block = calibrated_block(block, self.calibration)
+            if self.hand_over and not isinstance(samples, SampleBlock):
+                samples = self.calibration.apply_samples(samples)       # what the standard channels write
         if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
             self._new_segment()
         if self.cls.needs_accel and block.accel_m_s2 is None:
@@ -393,7 +416,8 @@ class SensorStream:
             sensor_id=self.sensor_id, estimator=desc, bias=self.describe_bias(), rate_hz=float(rate),
             samples=self.samples, gaps=self.gaps, dropped=self.dropped, invalid=self.invalid,
             error_deg=math.degrees(self.last_error_rad),
-            source=NO_SOURCE_STATUS if source_status is None else source_status)
+            source=NO_SOURCE_STATUS if source_status is None else source_status,
+            calibration=self.calibration.describe() if self.calibration is not None else "uncalibrated")
 
 
 def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -412,7 +436,9 @@ def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setu
                  sensor_id: str = "") -> tuple[SensorRows, np.ndarray]:
     """The batch twin of :class:`SensorStream` over a whole block: its :class:`SensorRows` at the kept rows, and the
     kept row indices. The bias may also be ``rest``/``window`` here (they look ahead); the rate defaults to the
-    block's median step (a stream without ``rate_hz`` learns it from the first steps instead)."""
+    block's median step (a stream without ``rate_hz`` learns it from the first steps instead). ``setup.calibration``
+    corrects the block first, as the stream corrects each read."""
+    block = calibrated_block(block, setup.calibration)
     cls = estimator_class(params.estimator)
     usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)
     keep = valid_rows(block.t_s, block.gyro_rad_s, usable=usable)
@@ -492,6 +518,15 @@ def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetu
     if body is None or not body.pose_given:
         return setup
     return replace(setup, q0=quat.normalize(quat.multiply(body.q_ref_body_pose, body.q_body_sensor)))
+
+
+def rig_setup(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup) -> SensorSetup:
+    """A sensor's setup as a rig's stream runs it: started in its pose (:func:`start_in_pose`) and calibrated by
+    the rig file's ``[sensor.ID]`` table (``Rig.calibrations``) unless ``setup`` gives a calibration."""
+    setup = start_in_pose(rig, sensor, params, setup)
+    if setup.calibration is None and sensor in rig.calibrations:
+        setup = replace(setup, calibration=rig.calibrations[sensor])
+    return setup
 
 
 def rig_pose(body) -> np.ndarray:
@@ -576,8 +611,8 @@ class RigStream:
         self._reset()
 
     def _reset(self) -> None:
-        self.sensors = {s: SensorStream(s, self.params, start_in_pose(self.rig, s, self.params,
-                                                                      self.setups.get(s, SensorSetup())),
+        self.sensors = {s: SensorStream(s, self.params, rig_setup(self.rig, s, self.params,
+                                                                  self.setups.get(s, SensorSetup())),
                                         hand_over=self.hand_over)
                         for s in self.rig.sensors}
         self.lead = self.rig.sensors[0]
@@ -753,9 +788,9 @@ class RigStream:
 def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
                        setups: Mapping[str, SensorSetup] | None = None) -> dict[str, tuple[SensorRows, np.ndarray]]:
     """Every rig sensor's :func:`sensor_batch` (rows, kept row indices), each started as :class:`RigStream` starts
-    it (:func:`start_in_pose`)."""
+    it (:func:`rig_setup`: in its pose, calibrated by the rig file's tables)."""
     setups = dict(setups or {})
-    return {s: sensor_batch(blocks[s], params, start_in_pose(rig, s, params, setups.get(s, SensorSetup())), s)
+    return {s: sensor_batch(blocks[s], params, rig_setup(rig, s, params, setups.get(s, SensorSetup())), s)
             for s in rig.sensors}
 
 
@@ -790,6 +825,6 @@ def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams
 
 __all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSamples", "SensorSetup", "SensorStatus",
            "SensorStream",
-           "StreamParams", "block_rate_hz", "pose_batch", "rig_pose", "rig_sensor_batches", "sensor_batch",
-           "start_in_pose", "tare_rotation",
+           "StreamParams", "block_rate_hz", "pose_batch", "rig_pose", "rig_sensor_batches", "rig_setup",
+           "sensor_batch", "start_in_pose", "tare_rotation",
            "warmup_rate_hz"]

@@ -23,6 +23,35 @@ def open_output(path: str | None):
         yield f
 
 
+def add_calibration_options(p, single: bool = True) -> None:
+    """``--calibration [SENSOR=]RIG.toml`` (one sensor, ``single``) and ``--no-calibration``: which sensor
+    calibration runs (``rig.calibrations``)."""
+    if single:
+        p.add_argument("--calibration", metavar="[SENSOR=]RIG.toml",
+                       help="apply the sensor calibration of this rig file's [sensor.ID] table (SENSOR= picks one "
+                            "of several); with --rig, the rig's own table applies without this")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say")
+
+
+def chosen_calibration(args, rig, command: str):
+    """(the calibration of a one-sensor command, or None; where it comes from): ``--no-calibration`` none,
+    ``--calibration [SENSOR=]RIG.toml`` that table, else the ``--rig`` file's table of its sensor."""
+    from imurig.rig.calibrations import calibration_from_file
+
+    given = getattr(args, "calibration", None)
+    if args.no_calibration:
+        if given:
+            raise InputError(f"imurig {command}: give --calibration or --no-calibration, not both")
+        return None, "--no-calibration"
+    if given:
+        return calibration_from_file(given)
+    sensor = rig.sensors[0] if rig is not None and len(rig.sensors) == 1 else None
+    if sensor is not None and sensor in rig.calibrations:
+        return rig.calibrations[sensor], f"{sensor} of {args.rig}"
+    return None, ""
+
+
 def add_overwrite_option(p, what: str = "the output") -> None:
     """``--overwrite``: the one switch that lets a command replace an existing output (see :func:`check_output`)."""
     p.add_argument("--overwrite", action="store_true", help=f"replace {what} if it exists (default: refuse)")

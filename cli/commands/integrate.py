@@ -1,15 +1,25 @@
 """``imurig integrate INPUT [--protocol P] [--port PORT] [-o ORIENT.csv] [--method M] [--bias B] [--q0 Q]
-[--estimator E] [--rig RIG.toml]``: samples to orientations (and traced points), one row per input sample. INPUT is
-any IMU file ``drivers.inputs.open_samples`` reads: a recording, a raw byte capture, a samples CSV, a BROAD trial."""
+[--estimator E] [--rig RIG.toml] [--calibration [SENSOR=]RIG.toml | --no-calibration]``: samples to orientations
+(and traced points), one row per input sample. INPUT is any IMU file ``drivers.inputs.open_samples`` reads: a
+recording, a raw byte capture, a samples CSV, a BROAD trial. The sensor calibration (the ``--rig`` file's
+``[sensor.ID]`` table, or ``--calibration``'s; ``rig.calibrations``) corrects the samples before the bias and the
+estimator; the summary line says which ran."""
 from __future__ import annotations
 
 import sys
 
-from imurig.cli.commands._common import add_overwrite_option, check_output, open_output
+from imurig.cli.commands._common import (
+    add_calibration_options,
+    add_overwrite_option,
+    check_output,
+    chosen_calibration,
+    open_output,
+)
 from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.drivers.samples_csv import check_csv_seconds
 from imurig.errors import InputError
+from imurig.rig.calibrations import calibrated_block, describe
 from imurig.rig.check.orientation_csv import write_orientation_csv
 from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.estimate.estimators import ALL_ESTIMATORS
@@ -44,7 +54,9 @@ def add_parser(sub) -> None:
     p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
                    help="gyro (integration), vqf or fusion (need accel; give q_ENU_sensor, q0 unused)")
     p.add_argument("--rig", metavar="RIG.toml",
-                   help="rig file with one sensor: write body orientations and NAME_x,NAME_y,NAME_z of its points")
+                   help="rig file with one sensor: write body orientations and NAME_x,NAME_y,NAME_z of its points "
+                        "(its [sensor.ID] table, if any, calibrates the samples)")
+    add_calibration_options(p)
     p.set_defaults(run=run)
 
 
@@ -62,23 +74,30 @@ def _read_input(args):
 
 def run(args) -> int:
     check_output(args.output, "-o", example="orientation.csv", overwrite=args.overwrite,
-                 inputs=[args.samples, args.rig])
+                 inputs=[args.samples, args.rig, (args.calibration or "").rpartition("=")[2] or None])
     block, trial = _read_input(args)
     if len(block) == 0:
         raise InputError(f"{args.samples}: no samples")
     q0, start = start_orientation(args.q0, trial)
+    rig = load_rig(args.rig) if args.rig else default_rig("imu")
+    if len(rig.sensors) != 1:
+        raise InputError(f"{args.rig}: rig has {len(rig.sensors)} sensors ({', '.join(rig.sensors)}); "
+                         f"{args.samples} holds one sensor")
+    # The sensor calibration first (the estimators take corrected samples), then the bias from the whole input
+    # (a rest before the first reference row counts), then the pipeline runs from the start row on the corrected
+    # rates; a corrupt rate is dropped, the step over it a gap (remove_bias).
+    calibration, source = chosen_calibration(args, rig, "integrate")
+    if args.method is not None and args.method not in RATE_METHODS and args.estimator == "gyro":
+        if calibration is not None and "gyro" in calibration.parts:
+            raise InputError(f"--method {args.method}: the gyro calibration ({source}) corrects the rates, not the "
+                             f"device's increments; use one of {', '.join(RATE_METHODS)} (or --no-calibration)")
     if args.method is not None and args.method not in RATE_METHODS and args.estimator == "gyro":
         if (args.method == "deltaq" and block.delta_q_wxyz is None
                 or args.method == "deltatheta" and block.delta_theta_rad is None):
             raise InputError(f"--method {args.method} needs device increments, which {args.samples} does not "
                              f"have; use one of {', '.join(RATE_METHODS)}")
-    # The bias comes from the whole input (a rest before the first reference row counts), then the pipeline runs
-    # from the start row on the corrected rates; a corrupt rate is dropped, the step over it a gap (remove_bias).
+    block = calibrated_block(block, calibration)
     removed = remove_bias(block, BiasSpec.parse(args.bias, offline=True))
-    rig = load_rig(args.rig) if args.rig else default_rig("imu")
-    if len(rig.sensors) != 1:
-        raise InputError(f"{args.rig}: rig has {len(rig.sensors)} sensors ({', '.join(rig.sensors)}); "
-                         f"{args.samples} holds one sensor")
     result = orient_samples(removed, rig, estimator=args.estimator, method=args.method, q0=q0, start=start,
                             points=bool(args.rig))
     report = result.report
@@ -91,7 +110,8 @@ def run(args) -> int:
                                   f"; {len(report.gap_indices)} gaps, "
                                   f"{report.dropped_out_of_order + report.dropped_invalid} samples dropped")
     print(f"imurig integrate: {name}: {result.count} orientations by {what}; "
-          f"{removed.summary}", file=sys.stderr)
+          f"{removed.summary}; {describe(calibration)}" + (f" ({source})" if calibration is not None else ""),
+          file=sys.stderr)
     if trial is not None and (args.estimator != "gyro" or args.q0.strip() == "ref"):
         from imurig.rig.check.metrics import broad_rmse_deg
 

@@ -26,6 +26,12 @@ finite accelerometer. A time equal to the previous one (a clock coarser than the
 estimator integrates nothing over the zero step and gives the row its neighbour's orientation; the filters, which
 take no times, update on it as on any sample. Bias is subtracted by the caller's pipeline (``bias_rad_s`` here: one
 (3,) value or one row per sample).
+
+Calibrated inputs: every estimator takes samples already corrected by the sensor's intrinsic calibration
+(:class:`imurig.rig.estimate.sensor_calibration.SensorCalibration`, the rig file's ``[sensor.ID]`` table: hard and
+soft iron, accelerometer and gyro bias and matrix), applied by the caller's pipeline (``rig.stream``, the check,
+``integrate``) before the bias; VQF's own bias estimation then only tracks what is left. None corrects a
+magnetometer here: a 9D estimate is only as good as the calibration it is fed.
 """
 from __future__ import annotations
 
@@ -297,6 +303,8 @@ class VqfEstimator(Estimator):
         super().__init__(rate_hz, q0=q0)
         from vqf import VQF
 
+        # VQF gets calibrated inputs: the samples it is fed are corrected by the sensor's calibration already
+        # (hard/soft iron, accel and gyro bias and matrix; module docstring), so it runs with its defaults.
         self._vqf = VQF(1.0 / self.rate_hz)
         self._nine_d: bool | None = None     # decided by the first row
 

@@ -1,0 +1,111 @@
+"""Sensor calibration applied everywhere (``rig/calibrations.py``, ``rig/stream.py``, the check, integrate, export,
+convert): a known distortion put on a real BROAD trial's raw samples (gyro scale and misalignment with a bias,
+accelerometer bias and matrix, magnetometer hard and soft iron), its inverse written as a ``[sensor.ID]`` table of
+a rig file, and every path given that table gives the undistorted trial's result, without it the distorted one."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import BROAD
+from imurig import quat
+from imurig.drivers.broad import read_broad
+from imurig.errors import InputError
+from imurig.rig.estimate.estimators import ESTIMATORS
+from imurig.rig.estimate.sensor_calibration import SensorCalibration
+from imurig.rig.model import dump_rig, rig_from_text
+
+TRIAL = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+#: samples of the trial kept (at 285.7 Hz: 35 s of its fast rotations, with the rest at its start)
+N = 10_000
+
+# The distortion (raw = D · true + offset), the kind a real sensor has: a few % scale, a degree or so of
+# misalignment, offsets well beyond any real bias so that an uncorrected run is far off.
+GYRO_D = np.array([[1.03, 0.01, -0.015], [-0.008, 0.97, 0.012], [0.02, -0.01, 1.02]])
+GYRO_B = np.array([0.02, -0.015, 0.01])                      # rad/s
+ACCEL_D = np.array([[1.02, 0.005, 0.0], [0.0, 0.985, -0.01], [0.012, 0.0, 1.01]])
+ACCEL_B = np.array([0.3, -0.2, 0.25])                         # m/s²
+MAG_D = np.array([[1.2, 0.1, 0.05], [0.1, 0.85, -0.08], [0.05, -0.08, 1.05]])   # soft iron
+MAG_H = np.array([25.0, -40.0, 15.0])                         # hard iron, µT
+
+ONE_SENSOR_RIG = 'name = "one"\n\n[[body]]\nname = "segment"\nsensor = "imu"\n'
+
+
+def inverse_calibration() -> SensorCalibration:
+    """The calibration that undoes the distortion: x = D⁻¹ (raw − offset), the models' ``M (raw − b)``."""
+    return SensorCalibration(mag_unit="uT", mag_hard_iron=MAG_H, mag_soft_iron=np.linalg.inv(MAG_D),
+                             accel_bias_m_s2=ACCEL_B, accel_matrix=np.linalg.inv(ACCEL_D),
+                             gyro_bias_rad_s=GYRO_B, gyro_matrix=np.linalg.inv(GYRO_D))
+
+
+def write_trial(path, distort: bool) -> None:
+    """The first :data:`N` samples of the BROAD trial as a BROAD file, distorted or not."""
+    import h5py
+
+    shutil.copy(TRIAL, path)
+    with h5py.File(path, "r+") as f:
+        for key in list(f):
+            data = np.asarray(f[key])[:N]
+            if distort and key in ("imu_gyr", "imu_acc", "imu_mag"):
+                d, b = {"imu_gyr": (GYRO_D, GYRO_B), "imu_acc": (ACCEL_D, ACCEL_B), "imu_mag": (MAG_D, MAG_H)}[key]
+                data = data @ d.T + b
+            del f[key]
+            f[key] = data
+
+
+@pytest.fixture(scope="module")
+def trials(tmp_path_factory):
+    """(undistorted trial, distorted trial, rig file with the inverse as [sensor.imu], the same for sensor
+    ``trialname`` (a check's one sensor is named after its file), folder)."""
+    d = tmp_path_factory.mktemp("calibration_apply")
+    clean, bent = d / "clean.hdf5", d / "bent.hdf5"
+    write_trial(clean, False)
+    write_trial(bent, True)
+    rig = rig_from_text(ONE_SENSOR_RIG)
+    rig_file = d / "cal.toml"
+    from dataclasses import replace
+
+    rig_file.write_text(dump_rig(replace(rig, calibrations={"imu": inverse_calibration()})))
+    return clean, bent, rig_file, d
+
+
+def _q(csv) -> np.ndarray:
+    return np.loadtxt(csv, delimiter=",", skiprows=1)[:, 1:5]
+
+
+def _rmse(stderr: str) -> float:
+    line = next(ln for ln in stderr.splitlines() if "BROAD RMSE" in ln)
+    return float(line.split("total ")[1].split("°")[0])
+
+
+@pytest.mark.parametrize("estimator", ["vqf", "gyro"])
+def test_integrate_with_the_table_gives_the_undistorted_trial(cli, trials, estimator):
+    """``integrate --calibration RIG.toml`` on the distorted trial writes the undistorted trial's orientations
+    (float tolerance: the pipeline is deterministic) and says what ran; without it, the distorted result, far off
+    the reference."""
+    if estimator not in ESTIMATORS:
+        pytest.skip(f"{estimator} is not installed")
+    clean, bent, rig_file, d = trials
+    extra = ["--q0", "ref", "--bias", "auto"] if estimator == "gyro" else []
+    out = {k: d / f"{estimator}_{k}.csv" for k in ("clean", "bent", "fixed", "rig")}
+    runs = {"clean": cli("integrate", str(clean), "--estimator", estimator, *extra, "-o", str(out["clean"])),
+            "bent": cli("integrate", str(bent), "--estimator", estimator, *extra, "-o", str(out["bent"])),
+            "fixed": cli("integrate", str(bent), "--estimator", estimator, *extra, "--calibration", str(rig_file),
+                         "-o", str(out["fixed"])),
+            "rig": cli("integrate", str(bent), "--estimator", estimator, *extra, "--rig", str(rig_file),
+                       "-o", str(out["rig"]))}
+    q = {k: _q(v) for k, v in out.items()}
+    ok = np.isfinite(q["clean"][:, 0])
+    assert ok.sum() > N // 2
+    np.testing.assert_allclose(quat.canonical(q["fixed"][ok]), quat.canonical(q["clean"][ok]), atol=1e-7)
+    np.testing.assert_allclose(quat.canonical(q["rig"][ok]), quat.canonical(q["clean"][ok]), atol=1e-7)
+    assert _rmse(runs["fixed"].stderr) == _rmse(runs["clean"].stderr)
+    assert _rmse(runs["bent"].stderr) > _rmse(runs["clean"].stderr) + 2.0
+    assert "calibrated mag, accel, gyro (imu of " in runs["fixed"].stderr
+    assert "; uncalibrated" in runs["bent"].stderr
+    off = cli("integrate", str(bent), "--estimator", estimator, *extra, "--rig", str(rig_file), "--no-calibration",
+              "-o", str(d / "off.csv"), "--overwrite")
+    assert _rmse(off.stderr) == _rmse(runs["bent"].stderr) and "uncalibrated" in off.stderr
