@@ -157,6 +157,7 @@ td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{max-width:10
 <h2>Errors (degrees, over the scored movement samples)</h2>
 <table><tr><th>estimator</th>{''.join(f'<th>{k}</th>' for k in keys)}<th>reference alignment</th></tr>{rows}
 </table>
+{calibration_html(m)}
 <h2>Alignment</h2><table>{align_rows}</table>
 <h2>Warnings</h2><ul>{warnings}</ul>
 <h2>Figures</h2>{''.join(_img(Path(p)) for p in images)}
@@ -245,6 +246,29 @@ def _table(header: list[str], rows: list[list]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
+def calibration_html(metrics: dict) -> str:
+    """The check's sensor-calibration section: what corrected each sensor, and the same trial's RMSEs
+    uncalibrated and calibrated side by side (``metrics["calibration"]``, ``rig.check.calibration_effect``)."""
+    cal = metrics.get("calibration")
+    if not cal:
+        return ""
+    applied = ", ".join(f"{html.escape(str(s))}: {html.escape(str(v))}" for s, v in cal.get("applied", {}).items())
+    source = f" (from <code>{html.escape(str(cal['source']))}</code>)" if cal.get("source") else ""
+    out = f"<h2>Sensor calibration</h2><p>{applied or 'uncalibrated'}{source}.</p>"
+    rows = cal.get("before_after")
+    if rows:
+        keys = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "samples_scored")
+        body = [[r["body"] or "–", r["sensor"], r["estimator"], *[v for k in keys for v in r[k]]] for r in rows]
+        out += ("<p>The same trial scored on the raw samples and on the calibrated ones (RMSE, degrees, over the "
+                "scored movement samples):</p>"
+                + _table(["body", "sensor", "estimator", "total raw", "total calibrated", "heading raw",
+                          "heading calibrated", "inclination raw", "inclination calibrated", "samples raw",
+                          "samples calibrated"], body))
+    if cal.get("uncalibrated_error"):
+        out += f"<p>The uncalibrated check failed: {html.escape(str(cal['uncalibrated_error']))}</p>"
+    return out
+
+
 _STYLE = ("<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse;"
           "margin-bottom:1em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}img{max-width:100%}"
           "td:first-child,th:first-child{text-align:left}</style>")
@@ -275,6 +299,7 @@ Rig clock offset {_fmt(m['time_offset_s'])} s (correlation {_fmt(m.get('time_syn
          'sync corr.'], bodies)}
 <h2>Joints ({html.escape(str(m['estimator']))}): rotation error parent → child and angle RMSEs (degrees)</h2>
 {_table(['joint (child)', 'parent', 'rotation RMSE °', 'angle RMSE °', 'samples'], joints)}
+{calibration_html(m)}
 <h2>Warnings</h2><ul>{warnings}</ul>
 <h2>Figures</h2>{''.join(_img(Path(p)) for p in images)}
 </body></html>

@@ -83,6 +83,13 @@ def add_parser(sub) -> None:
     p.add_argument("--gyro-bias-term", action="store_true",
                    help="fit a constant gyro bias with the sensor-to-cluster rotation")
     p.add_argument("--no-ribbon", action="store_true", help="skip the ribbon picture (faster)")
+    p.add_argument("--calibration", metavar="[SENSOR=]RIG.toml",
+                   help="one sensor: apply the sensor calibration of this rig file's [sensor.ID] table (SENSOR= "
+                        "picks one of several); with --rig, the rig file's own tables apply. A calibrated check "
+                        "also scores the raw samples: the report shows both side by side")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration (not even the --rig file's tables), and score only the raw "
+                        "samples")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for metrics.json, plots, report")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier check in OUTDIR (default: refuse; other files are kept)")
@@ -125,10 +132,20 @@ def params_from(args) -> CheckParams:
     estimate = args.estimate_path[0] if args.estimate_path and not rig else None
     if args.estimate_path and len(args.estimate_path) > 1 and not rig:
         raise InputError("--estimate takes one orientation file (several, SENSOR=PATH, with --rig)")
+    calibration, source = None, ""
+    if rig and getattr(args, "calibration", None):
+        raise InputError("--calibration is for one sensor; with --rig, the rig file's own [sensor.ID] tables apply "
+                         "(--no-calibration: none)")
+    if not rig:
+        from imurig.cli.commands._common import chosen_calibration
+
+        calibration, source = chosen_calibration(args, None, "check")
     return CheckParams(protocol=args.protocol, port=port, markers=args.markers, marker_unit=args.marker_unit,
                        static_s=static, lab_up=args.lab_up, estimators=args.estimators,
                        estimate_path=estimate, bias=args.bias, max_lag_s=args.max_lag_s,
-                       time_offset_s=args.time_offset_s, drift=args.drift, gyro_bias_term=args.gyro_bias_term)
+                       time_offset_s=args.time_offset_s, drift=args.drift, gyro_bias_term=args.gyro_bias_term,
+                       calibration=calibration, calibration_source=source,
+                       rig_calibration=not getattr(args, "no_calibration", False))
 
 
 def write_report(outdir: Path, result: CheckResult, ribbon: bool) -> None:
@@ -243,7 +260,8 @@ def run(args) -> int:
         raise InputError(f"--jobs takes a positive number of processes, got {args.jobs}")
     params = params_from(args)
     outdir = check_output(args.output, "-o", folder=True, overwrite=args.overwrite,
-                          inputs=[*args.imu, args.reference, args.rig, args.pairs, *(args.estimate_path or ())],
+                          inputs=[*args.imu, args.reference, args.rig, args.pairs, *(args.estimate_path or ()),
+                                  (args.calibration or "").rpartition("=")[2] or None],
                           writes=_writes(args))
     from imurig.errors import require_module
 
@@ -288,12 +306,32 @@ def _writes(args) -> tuple[str, ...]:
     return SUMMARY_FILES + tuple(f"{p.stem}/{name}" for p in logs for name in REPORT_FILES)
 
 
+def _calibration_said(m: dict) -> str:
+    """What corrected the samples, for the summary line: ``calibrated mag, gyro (imu of cal.toml)``, per sensor
+    for a rig, ``uncalibrated``."""
+    cal = m.get("calibration", {})
+    applied = cal.get("applied", {})
+    said = {v for v in applied.values()}
+    if said <= {"uncalibrated"}:
+        return "uncalibrated"
+    text = next(iter(said)) if len(applied) == 1 else "; ".join(f"{s} {v}" for s, v in applied.items())
+    return f"{text} ({cal['source']})" if cal.get("source") else text
+
+
 def _finish(result, summary: str, as_json: bool) -> int:
-    """One check's notes, warnings and summary line on stderr, its metrics on stdout with ``--json``."""
+    """One check's notes, warnings and summary line on stderr (with the calibration's before/after table when
+    there is one), its metrics on stdout with ``--json``."""
+    from imurig.rig.check.calibration_effect import before_after_text
+
     for note in result.notes:
         _say(note)
     for w in result.metrics["warnings"]:
         print(f"imurig check: warning: {w}", file=sys.stderr)
+    rows = result.metrics.get("calibration", {}).get("before_after")
+    if rows:
+        _say("RMSE uncalibrated (raw) vs calibrated (cal), degrees:")
+        print(before_after_text(rows), file=sys.stderr)
+    _say(f"sensor calibration: {_calibration_said(result.metrics)}")
     _say(summary)
     if as_json:
         from imurig.cli.report import jsonable

@@ -34,6 +34,7 @@ import numpy as np
 
 from imurig import quat
 from imurig.errors import InputError
+from imurig.rig.calibrations import calibrate_blocks, uncalibrated_rig
 from imurig.rig.check import align, metrics
 from imurig.rig.check.reference import Reference
 from imurig.rig.check.sensor_check import (
@@ -43,6 +44,7 @@ from imurig.rig.check.sensor_check import (
     ClockSync,
     Motion,
     Target,
+    calibration_metrics,
     coverage_line,
     default_estimators,
     given_estimate,
@@ -266,13 +268,20 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
     estimates : sensor id -> orientation CSV (``t,qw,qx,qy,qz`` on that sensor's IMU time line) to score instead
         of estimating (every scored sensor needs one).
     progress : called with each step's name.
+
+    The rig file's ``[sensor.ID]`` tables (``rig.calibrations``) correct each sensor's samples first; with any,
+    the same check runs on the raw samples too and the metrics hold both side by side (``calibration``,
+    ``rig.check.calibration_effect``; ``params.compare_uncalibrated``).
     """
     def step(what: str) -> None:
         if progress is not None:
             progress(what)
 
     params = CheckParams() if params is None else params
+    if not params.rig_calibration:
+        rig = uncalibrated_rig(rig)
     blocks, notes, imu_label = load_rig_imus(rig, imu_items, params.protocol, ports)
+    blocks = calibrate_blocks(rig.calibrations, blocks)       # the rig file's [sensor.ID] tables, before all
     refs, warnings = rig_references(rig, ref_path, params.marker_unit, params.static_s)
     pairs = [(b.name, b.sensor) for b in rig.bodies if b.sensor is not None and b.name in refs and b.sensor in blocks]
     if not pairs:
@@ -400,6 +409,10 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
     if m["samples_scored"] == 0:
         raise InputError(f"{imu_label} against {ref_path}: no sample to score (the IMUs and the reference do not "
                          f"overlap in movement)")
+    m["calibration"] = calibration_metrics(
+        {s: rig.calibrations.get(s) for s in rig.sensors}, str(rig_path or rig.name), m,
+        (lambda: check_rig(uncalibrated_rig(rig), imu_items, ref_path, params, ports=ports, estimates=estimates,
+                           rig_path=rig_path).metrics) if params.compare_uncalibrated else None)
     return RigCheckResult(m, t_ref, arrays, joint_arrays, tuple(notes))
 
 

@@ -14,7 +14,7 @@ steps, each a function of its own so that a check of a rig of several IMUs can r
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -23,8 +23,10 @@ import numpy as np
 from imurig import quat
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
+from imurig.rig.calibrations import calibrated_block, describe
 from imurig.rig.check import align, metrics
 from imurig.rig.check.reference import Reference, load_reference, read_estimate
+from imurig.rig.estimate.sensor_calibration import SensorCalibration
 
 #: what :func:`check_one` tells its ``progress`` callback, in order
 CHECK_STEPS = ("inputs read", "time offset", "sensor-to-cluster rotation", "estimators", "metrics")
@@ -81,6 +83,11 @@ class CheckParams:
         finds offsets of any size; the offset reported includes it.
     drift : also fit a linear clock drift.
     gyro_bias_term : fit a constant gyro bias together with the sensor-to-cluster rotation.
+    calibration : the IMU's sensor calibration (``rig.estimate.sensor_calibration.SensorCalibration``), applied to
+        its samples before everything else (None: none); ``calibration_source`` says where it came from.
+    compare_uncalibrated : with a calibration, also score the raw samples and put both side by side in the
+        metrics (``calibration.before_after``, ``rig.check.calibration_effect``).
+    rig_calibration : a rig check applies the rig file's ``[sensor.ID]`` tables (False: none, ``--no-calibration``).
     """
 
     protocol: str | None = None
@@ -96,6 +103,10 @@ class CheckParams:
     time_offset_s: float = 0.0
     drift: bool = False
     gyro_bias_term: bool = False
+    calibration: SensorCalibration | None = None
+    calibration_source: str = ""
+    compare_uncalibrated: bool = True
+    rig_calibration: bool = True
 
     def __post_init__(self) -> None:
         from imurig.rig.check.markers import UNIT_SCALE_TO_M
@@ -390,6 +401,27 @@ def score(t_s: np.ndarray, series: dict[str, np.ndarray], alignments: dict[str, 
     return Scores(per, errors_deg, scored)
 
 
+# --- the calibration, scored before and after ---------------------------------------------------------------------
+
+def calibration_metrics(calibrations: dict, source: str, after: dict, before: Callable[[], dict] | None) -> dict:
+    """``metrics["calibration"]``: what corrected each sensor (``applied``: sensor -> ``describe()``), where it
+    came from, and when any sensor is calibrated and ``before`` is given (it runs the same check uncalibrated), the
+    side-by-side table (``before_after``, :func:`imurig.rig.check.calibration_effect.before_after`). An uncalibrated
+    run that fails (its raw samples too far off to align, say) is said in ``uncalibrated_error`` and a warning."""
+    from imurig.rig.check.calibration_effect import before_after
+
+    applied = {s: describe(c) for s, c in calibrations.items()}
+    out: dict = {"applied": applied, "source": source}
+    if before is None or not any(c is not None and c.parts for c in calibrations.values()):
+        return out
+    try:
+        out["before_after"] = before_after(before(), after, applied)
+    except InputError as exc:
+        out["uncalibrated_error"] = str(exc)
+        after["warnings"].append(f"the uncalibrated check (for the before/after table) failed: {exc}")
+    return out
+
+
 # --- the whole check --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -435,6 +467,7 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     imu_path, ref_path = Path(imu_path), Path(ref_path)
     block = open_samples(imu_path, params.protocol, params.port)
     check_csv_seconds(imu_path, block.t_s)
+    block = calibrated_block(block, params.calibration)     # before everything: every step sees corrected samples
     ref = load_reference(ref_path, params.markers, params.marker_unit, params.static_s)
     step(CHECK_STEPS[0])
     warnings: list[str] = list(ref.notes)
@@ -504,6 +537,10 @@ def check_one(imu_path: str | Path, ref_path: str | Path, params: CheckParams | 
     if out["samples_scored"] == 0:
         raise InputError(f"{imu_path} against {ref_path}: no sample to score (the IMU and the reference do not "
                          f"overlap in movement)")
+    out["calibration"] = calibration_metrics(
+        {block.sensor_id or imu_path.stem: params.calibration}, params.calibration_source, out,
+        lambda: check_one(imu_path, ref_path, replace(params, calibration=None, calibration_source="")).metrics
+        if params.compare_uncalibrated else None)
     step(CHECK_STEPS[4])
     return CheckResult(out, ref.t_s, scores.errors_deg, scores.scored, series, clock.found, ref_motion.speed_rad_s,
                        imu_motion.speed_rad_s, clock.t_imu_on_ref_s, notes)
