@@ -109,3 +109,74 @@ def test_integrate_with_the_table_gives_the_undistorted_trial(cli, trials, estim
     off = cli("integrate", str(bent), "--estimator", estimator, *extra, "--rig", str(rig_file), "--no-calibration",
               "-o", str(d / "off.csv"), "--overwrite")
     assert _rmse(off.stderr) == _rmse(runs["bent"].stderr) and "uncalibrated" in off.stderr
+
+
+def _estimator_rmse(m: dict) -> dict:
+    return {n: [e[k] for k in ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg")]
+            for n, e in m["estimators"].items()}
+
+
+def test_check_scores_the_trial_before_and_after_calibration_side_by_side(cli, trials):
+    """``check`` of the distorted trial with ``--calibration``: its scores are the undistorted trial's (float
+    tolerance), the uncalibrated ones beside them the distorted trial's; metrics.json, report.html and stderr hold
+    the table side by side, and the line saying what ran."""
+    from imurig.rig.check.sensor_check import CheckParams, check_one
+
+    clean, bent, rig_file, d = trials
+    names = ("gyro", *(("vqf",) if "vqf" in ESTIMATORS else ()))
+    proc = cli("check", str(bent), "--estimator", *names, "--no-ribbon", "-o", str(d / "check"),
+               "--calibration", str(rig_file))
+    fixed_m = json.loads((d / "check" / "metrics.json").read_text())
+    clean_m = check_one(clean, clean, CheckParams(estimators=names)).metrics
+    bent_m = check_one(bent, bent, CheckParams(estimators=names)).metrics
+    for n in names:
+        np.testing.assert_allclose(_estimator_rmse(fixed_m)[n], _estimator_rmse(clean_m)[n], rtol=1e-6)
+        assert _estimator_rmse(bent_m)[n][0] > _estimator_rmse(clean_m)[n][0] + 1.0, n
+    rows = {r["estimator"]: r for r in fixed_m["calibration"]["before_after"]}
+    assert set(rows) == set(names)
+    for n in names:
+        assert rows[n]["sensor"] == "bent" and rows[n]["calibration"] == "calibrated mag, accel, gyro"
+        for i, k in enumerate(("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg")):
+            assert rows[n][k][0] == pytest.approx(_estimator_rmse(bent_m)[n][i], rel=1e-9)     # uncalibrated
+            assert rows[n][k][1] == pytest.approx(_estimator_rmse(clean_m)[n][i], rel=1e-6)    # calibrated
+    assert fixed_m["calibration"]["applied"] == {"bent": "calibrated mag, accel, gyro"}
+    assert "before_after" not in bent_m["calibration"] and bent_m["calibration"]["applied"] == {"bent": "uncalibrated"}
+    html = (d / "check" / "report.html").read_text()
+    assert "Sensor calibration" in html and "total calibrated" in html
+    assert f"<td>{rows['gyro']['rmse_total_deg'][0]:.4g}</td><td>{rows['gyro']['rmse_total_deg'][1]:.4g}</td>" in html
+    assert "RMSE uncalibrated (raw) vs calibrated (cal)" in proc.stderr
+    assert f"sensor calibration: calibrated mag, accel, gyro (imu of {rig_file})" in proc.stderr
+    both = cli("check", str(bent), "-o", str(d / "no"), "--calibration", str(rig_file), "--no-calibration",
+               check=False)
+    assert both.returncode == 1 and "give --calibration or --no-calibration, not both" in both.stderr
+
+
+def test_rig_check_applies_the_rig_files_tables_and_compares(trials):
+    """A rig check (one body, a reference CSV from the trial's optical orientations) with the rig file's
+    [sensor.imu] table scores the distorted IMU as the undistorted one; its before/after rows are the rig check
+    without the table (the distorted scores) and with it, per body."""
+    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.check.rig_check import check_rig
+    from imurig.rig.check.sensor_check import CheckParams
+
+    clean, bent, rig_file, d = trials
+    trial = read_broad(clean)
+    ref = d / "ref.csv"
+    np.savetxt(ref, np.column_stack([trial.t_s, trial.opt_quat]), delimiter=",", fmt="%.17g",
+               header="t,segment_qw,segment_qx,segment_qy,segment_qz", comments="")
+    rig = rig_from_text(rig_file.read_text().replace('sensor = "imu"', 'sensor = "imu"\nreference = "segment"'))
+    params = CheckParams(estimators=("gyro",))
+    fixed = check_rig(rig, [f"imu={bent}"], ref, params).metrics
+    raw = check_rig(uncalibrated_rig(rig), [f"imu={bent}"], ref, params).metrics
+    truth = check_rig(uncalibrated_rig(rig), [f"imu={clean}"], ref, params).metrics
+    off = check_rig(rig, [f"imu={bent}"], ref, CheckParams(estimators=("gyro",), rig_calibration=False)).metrics
+    assert fixed["bodies"]["segment"]["rmse_total_deg"] == pytest.approx(truth["bodies"]["segment"]["rmse_total_deg"],
+                                                                         rel=1e-6)
+    assert raw["bodies"]["segment"]["rmse_total_deg"] > truth["bodies"]["segment"]["rmse_total_deg"] + 1.0
+    assert off["bodies"]["segment"]["rmse_total_deg"] == raw["bodies"]["segment"]["rmse_total_deg"]
+    (row,) = fixed["calibration"]["before_after"]
+    assert (row["body"], row["sensor"], row["estimator"]) == ("segment", "imu", "gyro")
+    assert row["rmse_total_deg"] == [pytest.approx(raw["bodies"]["segment"]["rmse_total_deg"], rel=1e-9),
+                                     pytest.approx(truth["bodies"]["segment"]["rmse_total_deg"], rel=1e-6)]
+    assert row["rmse_heading_deg"][1] == pytest.approx(truth["bodies"]["segment"]["rmse_heading_deg"], rel=1e-6)
+    assert "before_after" not in raw["calibration"] and off["calibration"]["applied"] == {"imu": "uncalibrated"}
