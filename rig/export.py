@@ -61,7 +61,10 @@ def tare(rig: Rig, q_ref_sensor: dict[str, np.ndarray], k: int, heading: bool) -
 def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None = None, protocol: str | None = None,
                estimator: str = "gyro", bias: str = "auto", tare_at: str | float | None = "auto") -> RigExport:
     """Pose the rig over a recording with a port per sensor (or one sensor's file) and tare it (see the module
-    docstring). ``tare_at``: ``"auto"``, a time in s from the first pose, or None for no tare."""
+    docstring). ``tare_at``: ``"auto"``, a time in s from the first pose, or None for no tare. The rig file's
+    ``[sensor.ID]`` tables correct each sensor's samples first (before the bias, the estimator and the tare's
+    rest); the notes say which."""
+    from imurig.rig.calibrations import calibrate_blocks, describe_rig, uncalibrated_rig
     from imurig.rig.estimate.bias import BiasSpec
     from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.stream import StreamParams, block_rate_hz, pose_batch
@@ -71,10 +74,13 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
     missing = [s for s in rig.sensors if s not in blocks]
     if missing:
         raise InputError(f"{recording}: no port for sensor(s) {', '.join(missing)} of the rig", param="port")
+    blocks = calibrate_blocks(rig.calibrations, blocks)
     params = StreamParams(estimator=estimator, bias=BiasSpec.parse(bias, offline=True))
     setups, notes = _bias_setups(blocks, bias)
+    notes.append(f"sensor calibration: {describe_rig(rig.calibrations, rig.sensors)}")
     identity = (lambda t: t)
-    frame = pose_batch(rig, blocks, params, setups, to_host={s: identity for s in blocks})
+    # (the blocks are corrected already: the rig's tables are not applied again)
+    frame = pose_batch(uncalibrated_rig(rig), blocks, params, setups, to_host={s: identity for s in blocks})
     t = frame.t_s
     q_sensor = dict(frame.q_ref_sensor)
     tare_s = None

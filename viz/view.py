@@ -602,6 +602,12 @@ class RibbonView:
         port = st.source.port.strip("/")
         return st.sensor_id if not port or port.rsplit("/", 1)[-1] == st.sensor_id else f"{st.sensor_id} ({port})"
 
+    @property
+    def _calibrated(self) -> bool:
+        """Whether any sensor shown is calibrated (the HUD then says per sensor what corrects it, ``uncalibrated``
+        included; a rig without ``[sensor.ID]`` tables shows what it always did)."""
+        return any(st.calibration != "uncalibrated" for st in self.status)
+
     def _sensor_lines(self, compact: bool) -> list[str]:
         """A rig of many sensors: the estimator once, then one line per sensor with its rate and samples and only
         what is wrong (gaps, late samples, invalid samples, checksum errors, skipped bytes, queue drops,
@@ -627,7 +633,8 @@ class RibbonView:
                 notes.append(f"{self.options.error_label} {st.error_deg:.2f} deg")
             if st.source.last_error:
                 notes.append(st.source.last_error[:40 if compact else 60])
-            lines.append(f"{name:<{width}} {st.rate_hz:6.1f} Hz {st.samples:>7}" +
+            cal = f"  {st.calibration}" if self._calibrated else ""     # once any sensor of the rig is calibrated
+            lines.append(f"{name:<{width}} {st.rate_hz:6.1f} Hz {st.samples:>7}{cal}" +
                          (f"  {', '.join(notes)}" if notes else "  ok"))
         return lines
 
@@ -637,6 +644,8 @@ class RibbonView:
         for st in self.status:
             name = self._sensor_name(st)
             lines.append(f"{name}: {st.rate_hz:7.1f} Hz  {st.samples} samples")
+            if self._calibrated:       # what corrects it, once any sensor of the rig is calibrated
+                lines.append(f"  {st.calibration}")
             if compact:
                 lines.append(f"  {st.estimator.split(',')[0]}, bias {st.bias.split(' [')[0]}")
                 lines.append(f"  gaps {st.gaps}  late {st.dropped - st.invalid}  "

@@ -112,8 +112,8 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     for src in started:
         print(f"imurig live: {src.status.summary()}", file=sys.stderr)
     for st in stream.statuses():
-        print(f"imurig live: {st.sensor_id}: {st.samples} samples posed by {st.estimator}, bias {st.bias}",
-              file=sys.stderr)
+        print(f"imurig live: {st.sensor_id}: {st.samples} samples posed by {st.estimator}, bias {st.bias}, "
+              f"{st.calibration}", file=sys.stderr)
         if st.invalid:
             print(f"imurig live: warning: {st.sensor_id}: {stream.sensors[st.sensor_id].invalid_summary()}",
                   file=sys.stderr)

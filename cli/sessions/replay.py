@@ -40,6 +40,7 @@ def replay_stream(args, clock, say=lambda text: None):
     options): every channel decoded once for its rate and clock map, then replayed on ``clock`` through
     :class:`RigStream`. ``say`` gets a line per channel."""
     from imurig.drivers.sources import open_replay
+    from imurig.rig.calibrations import calibrated_block, describe_rig
     from imurig.rig.check.replay_reference import replay_reference
     from imurig.rig.model import default_rig, load_rig, pointers_rig
     from imurig.rig.stream import RigStream, SensorSetup, block_rate_hz
@@ -67,7 +68,9 @@ def replay_stream(args, clock, say=lambda text: None):
         rate = block_rate_hz(ch.block, params.estimator)
         reference = q0 = None
         if reference_path:
-            q0, reference = replay_reference(reference_path, ch.block, params, rate, kind=kind,
+            # aligned on the samples the stream poses: corrected by the rig file's table, as the stream does
+            block = calibrated_block(ch.block, rig.calibrations.get(sensor))
+            q0, reference = replay_reference(reference_path, block, params, rate, kind=kind,
                                              markers=getattr(args, "markers", None),
                                              marker_unit=getattr(args, "marker_unit", None),
                                              lab_up=getattr(args, "lab_up", "z"),
@@ -75,7 +78,7 @@ def replay_stream(args, clock, say=lambda text: None):
         setups[sensor] = SensorSetup(q0=q0, rate_hz=rate, reference=reference)
     stream = RigStream(rig, replay.sources, params, setups, to_host=replay.to_host, replay=replay)
     say(f"{len(sensors)} port{'s' if len(sensors) > 1 else ''}, {replay.duration_s:.2f} s of log; estimator "
-        f"{params.estimator}, bias {args.bias}")
+        f"{params.estimator}, bias {args.bias}; {describe_rig(rig.calibrations, rig.sensors)}")
     return stream
 
 

@@ -17,6 +17,7 @@ from imurig.drivers.recording.rewrite import capture_entries, write_entries
 from imurig.drivers.recording.rewrite import write_recording as write_copy
 from imurig.drivers.samples_csv import write_samples_csv
 from imurig.errors import InputError
+from imurig.rig.calibrations import describe_rig
 from imurig.rig.channels.recording_rig import (
     Posed,
     choose_rig,
@@ -105,7 +106,9 @@ class _Convert:
 
     def channels_meta(self, posed: Posed, meta: dict) -> None:
         meta["standard_channels"] = (f"estimator {posed.params.estimator}, bias {self.bias or DEFAULT_BIAS}, rig "
-                                     f"{self.rig_path or posed.rig.name or 'default'}")
+                                     f"{self.rig_path or posed.rig.name or 'default'}, "
+                                     f"{describe_rig(posed.rig.calibrations, posed.rig.sensors)}")
+        self.say(f"{self.input}: standard channels by {meta['standard_channels']}")
         meta.update(rig_metadata(self.rig_path))
 
     def to_csv(self, capture: Capture) -> None:

@@ -17,6 +17,9 @@ Written two ways, with the same messages:
   messages of what each :meth:`~StreamRecorder.step` completed;
 - :func:`write_batch` poses whole sample blocks (``pose_batch``, ``imurig convert``, the bundled logs).
 
+Both write the samples as the estimator took them: corrected by the sensor's calibration (the rig file's
+``[sensor.ID]`` table, ``rig.calibrations``); the raw reads stay in the recording's raw channels.
+
 They go to any number of *sinks* (:class:`MessageSink`: a :class:`imurig.drivers.recording.RecordingWriter`, the
 live web view's server, a :class:`MessageList`).
 """
@@ -42,6 +45,7 @@ from imurig.rig.channels.messages import (
     moving_transforms,
     rig_frames,
 )
+from imurig.rig.calibrations import calibrated_block
 from imurig.rig.model import Rig
 from imurig.rig.stream import (
     PoseFrame,
@@ -51,6 +55,7 @@ from imurig.rig.stream import (
     block_rate_hz,
     pose_batch,
     rig_sensor_batches,
+    rig_setup,
 )
 
 IMU_TOPIC_PREFIX = "/imu/"
@@ -364,7 +369,9 @@ def write_batch(channels: RigChannels, blocks: Mapping[str, SampleBlock], params
         s: SensorSetup(rate_hz=block_rate_hz(blocks[s], params.estimator)) for s in rig.sensors}
     batches = rig_sensor_batches(rig, blocks, params, setups)      # once, for the Imu messages and the poses
     for s in rig.sensors:
-        block = blocks[s]
+        # the Imu and MagneticField messages carry the samples the estimator took: corrected as rig_sensor_batches
+        # corrects them (the rig file's [sensor.ID] table, or the setup's calibration)
+        block = calibrated_block(blocks[s], rig_setup(rig, s, params, setups.get(s, SensorSetup())).calibration)
         rows, kept = batches[s]
         q = np.full((len(block), 4), np.nan)
         q[kept] = rows.q_ref_sensor
