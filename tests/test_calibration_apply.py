@@ -14,6 +14,7 @@ from conftest import BROAD
 from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.errors import InputError
+from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.estimate.estimators import ESTIMATORS
 from imurig.rig.estimate.sensor_calibration import SensorCalibration
 from imurig.rig.model import dump_rig, rig_from_text
@@ -180,3 +181,119 @@ def test_rig_check_applies_the_rig_files_tables_and_compares(trials):
                                      pytest.approx(truth["bodies"]["segment"]["rmse_total_deg"], rel=1e-6)]
     assert row["rmse_heading_deg"][1] == pytest.approx(truth["bodies"]["segment"]["rmse_heading_deg"], rel=1e-6)
     assert "before_after" not in raw["calibration"] and off["calibration"]["applied"] == {"imu": "uncalibrated"}
+
+
+class _Reads:
+    """A live source stand-in: the samples of a block, a read of a few to a few hundred samples per drain."""
+
+    status = None
+
+    def __init__(self, block, seed: int = 0) -> None:
+        from imurig.drivers.sample import Sample
+
+        rng = np.random.default_rng(seed)
+        self.samples = [Sample("imu", float(t), gyro_rad_s=tuple(g), accel_m_s2=tuple(a), mag=tuple(m),
+                               mag_unit=block.mag_unit)
+                        for t, g, a, m in zip(block.t_s, block.gyro_rad_s, block.accel_m_s2, block.mag)]
+        self.edges = np.unique(np.r_[0, 1, 5, np.sort(rng.integers(6, len(self.samples), 60)), len(self.samples)])
+        self.k = 0
+
+    def drain(self):
+        if self.k + 1 >= len(self.edges):
+            return []
+        a, b = self.edges[self.k], self.edges[self.k + 1]
+        self.k += 1
+        return self.samples[a:b]
+
+
+def _run_stream(stream, steps: int = 80):
+    frames = [stream.step() for _ in range(steps)]
+    return np.vstack([f.q_ref_sensor["imu"] for f in frames if len(f)]), frames
+
+
+@pytest.fixture(scope="module")
+def blocks(trials):
+    clean, bent, rig_file, _ = trials
+    n = 4000          # the stream's tests: 14 s, reads of any size
+    return (read_broad(clean).block.rows(slice(0, n)), read_broad(bent).block.rows(slice(0, n)),
+            rig_from_text(rig_file.read_text()))
+
+
+@pytest.mark.parametrize("estimator", ["vqf", "gyro"])
+def test_the_live_stream_with_the_rig_table_poses_the_undistorted_samples(blocks, estimator):
+    """The rig stream (what live runs), fed the distorted samples read by read, with the rig file's table: the
+    undistorted trial's orientations (float tolerance) and the batch pipeline's on the same input (live ≡ batch);
+    without the table, the distorted ones. Its status, and the HUD, name the calibration."""
+    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.stream import RigStream, SensorSetup, StreamParams, pose_batch
+
+    if estimator not in ESTIMATORS:
+        pytest.skip(f"{estimator} is not installed")
+    clean, bent, rig = blocks
+    params = StreamParams(estimator=estimator, method="causal4" if estimator == "gyro" else None)
+    setup = {"imu": SensorSetup(rate_hz=285.7142857142857)}
+    fixed, frames = _run_stream(RigStream(rig, {"imu": _Reads(bent)}, params, setup))
+    truth, _ = _run_stream(RigStream(uncalibrated_rig(rig), {"imu": _Reads(clean, seed=3)}, params, setup))
+    raw, raw_frames = _run_stream(RigStream(uncalibrated_rig(rig), {"imu": _Reads(bent)}, params, setup))
+    batch = pose_batch(rig, {"imu": bent}, params, setup).q_ref_sensor["imu"]
+    assert len(fixed) == len(truth) == len(batch) == len(bent)
+    np.testing.assert_allclose(quat.canonical(fixed), quat.canonical(truth), atol=1e-8)
+    np.testing.assert_allclose(quat.canonical(fixed), quat.canonical(batch), atol=1e-9)
+    assert np.degrees(quat.angle_between_rad(raw, truth)).max() > 1.0
+    assert frames[-1].status[0].calibration == "calibrated mag, accel, gyro"
+    assert raw_frames[-1].status[0].calibration == "uncalibrated"
+
+
+def test_the_hud_names_each_sensors_calibration(blocks):
+    """The HUD's line per sensor says what corrects it (describe()) once a sensor is calibrated; a rig without
+    tables shows what it always did."""
+    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.stream import RigStream, StreamParams
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView, ViewOptions
+
+    _, bent, rig = blocks
+    plotter = new_plotter(True, (320, 240))
+    try:
+        texts = {}
+        for key, r in (("cal", rig), ("raw", uncalibrated_rig(rig))):
+            stream = RigStream(r, {"imu": _Reads(bent)}, StreamParams(bias=BiasSpec("none")))
+            view = RibbonView(plotter, r, ViewOptions(lean=True), frames=stream.step)
+            for _ in range(5):
+                view.step()
+            texts[key] = view.hud_text()
+    finally:
+        plotter.close()
+    assert "\n  calibrated mag, accel, gyro\n" in texts["cal"], texts["cal"]
+    assert "calibrated" not in texts["raw"], texts["raw"]
+
+
+def test_the_standard_channels_carry_the_corrected_samples(blocks):
+    """convert's batch and live's recorder write the samples the estimator took: the Imu messages of the distorted
+    samples with the rig table hold the undistorted gyro and accelerometer."""
+    from _ros2_helpers import decode
+    from imurig.rig.channels.writer import MessageList, RigChannels, StreamRecorder, write_batch
+    from imurig.rig.stream import SensorSetup, StreamParams
+
+    clean, bent, rig = blocks
+    params = StreamParams(bias=BiasSpec("none"))
+    got = {}
+    for key in ("batch", "live"):
+        sink = MessageList()
+        channels = RigChannels(rig, [sink])
+        if key == "batch":
+            write_batch(channels, {"imu": bent}, params, {"imu": lambda t: t}, 0)
+        else:
+            rec = StreamRecorder(rig, {"imu": _Reads(bent)}, params, channels, 0,
+                                 {"imu": SensorSetup(rate_hz=285.7142857142857)}, {"imu": lambda t: t})
+            for _ in range(80):
+                rec.step()
+            rec.close()
+        imu = [decode(schema, data) for _, topic, data, _, schema in sink.messages if topic == "/imu/imu"]
+        got[key] = (np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in imu]),
+                    np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+                              for m in imu]))
+    for key, (gyro, accel) in got.items():
+        assert len(gyro) == len(clean), key
+        np.testing.assert_allclose(gyro, clean.gyro_rad_s, atol=1e-12, err_msg=key)
+        np.testing.assert_allclose(accel, clean.accel_m_s2, atol=1e-11, err_msg=key)
