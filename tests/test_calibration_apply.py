@@ -121,12 +121,14 @@ def test_check_scores_the_trial_before_and_after_calibration_side_by_side(cli, t
     """``check`` of the distorted trial with ``--calibration``: its scores are the undistorted trial's (float
     tolerance), the uncalibrated ones beside them the distorted trial's; metrics.json, report.html and stderr hold
     the table side by side, and the line saying what ran."""
+    from conftest import _run_in_process         # (check runs as a subprocess in run_cli: 4 s of imports)
     from imurig.rig.check.sensor_check import CheckParams, check_one
 
     clean, bent, rig_file, d = trials
     names = ("gyro", *(("vqf",) if "vqf" in ESTIMATORS else ()))
-    proc = cli("check", str(bent), "--estimator", *names, "--no-ribbon", "-o", str(d / "check"),
-               "--calibration", str(rig_file))
+    proc = _run_in_process(["check", str(bent), "--estimator", *names, "--no-ribbon", "-o", str(d / "check"),
+                            "--calibration", str(rig_file)])
+    assert proc.returncode == 0, proc.stderr
     fixed_m = json.loads((d / "check" / "metrics.json").read_text())
     clean_m = check_one(clean, clean, CheckParams(estimators=names)).metrics
     bent_m = check_one(bent, bent, CheckParams(estimators=names)).metrics
@@ -147,8 +149,8 @@ def test_check_scores_the_trial_before_and_after_calibration_side_by_side(cli, t
     assert f"<td>{rows['gyro']['rmse_total_deg'][0]:.4g}</td><td>{rows['gyro']['rmse_total_deg'][1]:.4g}</td>" in html
     assert "RMSE uncalibrated (raw) vs calibrated (cal)" in proc.stderr
     assert f"sensor calibration: calibrated mag, accel, gyro (imu of {rig_file})" in proc.stderr
-    both = cli("check", str(bent), "-o", str(d / "no"), "--calibration", str(rig_file), "--no-calibration",
-               check=False)
+    both = _run_in_process(["check", str(bent), "-o", str(d / "no"), "--calibration", str(rig_file),
+                            "--no-calibration"])
     assert both.returncode == 1 and "give --calibration or --no-calibration, not both" in both.stderr
 
 
@@ -255,17 +257,20 @@ def test_the_hud_names_each_sensors_calibration(blocks):
     _, bent, rig = blocks
     plotter = new_plotter(True, (320, 240))
     try:
-        texts = {}
-        for key, r in (("cal", rig), ("raw", uncalibrated_rig(rig))):
-            stream = RigStream(r, {"imu": _Reads(bent)}, StreamParams(bias=BiasSpec("none")))
-            view = RibbonView(plotter, r, ViewOptions(lean=True), frames=stream.step)
-            for _ in range(5):
-                view.step()
-            texts[key] = view.hud_text()
+        stream = RigStream(rig, {"imu": _Reads(bent)}, StreamParams(bias=BiasSpec("none")))
+        view = RibbonView(plotter, rig, ViewOptions(lean=True), frames=stream.step)
+        for _ in range(5):
+            view.step()
+        calibrated = view.hud_text()
+        raw = RigStream(uncalibrated_rig(rig), {"imu": _Reads(bent)}, StreamParams(bias=BiasSpec("none")))
+        for _ in range(5):
+            raw.step()
+        view.status = raw.statuses()          # what the view shows of a stream of a rig without tables
+        uncalibrated = view.hud_text()
     finally:
         plotter.close()
-    assert "\n  calibrated mag, accel, gyro\n" in texts["cal"], texts["cal"]
-    assert "calibrated" not in texts["raw"], texts["raw"]
+    assert "\n  calibrated mag, accel, gyro\n" in calibrated, calibrated
+    assert "calibrated" not in uncalibrated, uncalibrated
 
 
 def test_the_standard_channels_carry_the_corrected_samples(blocks):
@@ -297,3 +302,99 @@ def test_the_standard_channels_carry_the_corrected_samples(blocks):
         assert len(gyro) == len(clean), key
         np.testing.assert_allclose(gyro, clean.gyro_rad_s, atol=1e-12, err_msg=key)
         np.testing.assert_allclose(accel, clean.accel_m_s2, atol=1e-11, err_msg=key)
+
+
+def _bundled_rig(tmp_path, mag_unit: str):
+    """A one-sensor rig for the bundled log with a calibration table (its magnetometer in ``mag_unit``)."""
+    from dataclasses import replace
+
+    cal = replace(inverse_calibration(), mag_unit=mag_unit)
+    path = tmp_path / f"bundled_{mag_unit}.toml"
+    path.write_text(dump_rig(replace(rig_from_text(ONE_SENSOR_RIG), calibrations={"imu": cal})))
+    return path
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    """The first 1,500 reads (≈ 4,500 samples, 16 s) of the bundled Xsens recording of BROAD trial 07, recorded
+    anew: what a replay and integrate decode in a fraction of the whole log's time."""
+    from _recording_helpers import PORT, write_with_sizes
+    from _serial_helpers import broad_chunks
+
+    path = tmp_path_factory.mktemp("short_log") / "short.mcap"
+    write_with_sizes(path, broad_chunks(1500), {"protocol": "xsens", "port": PORT})
+    return path
+
+
+def test_replay_stream_with_the_table_equals_integrate_with_it(cli, tmp_path, short_log):
+    """``imurig replay LOG --rig RIG`` runs the stream that ``imurig integrate LOG --rig RIG`` runs in one batch,
+    the rig's table applied in both (as tests/test_stream.py proves without one): the same orientations sample for
+    sample (1e-9), not those of the uncalibrated run; the replay says the calibration."""
+    import argparse
+
+    from imurig.cli.sessions.replay import replay_stream
+    from imurig.drivers.replay import ReplayClock
+    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch
+
+    if "vqf" not in ESTIMATORS:
+        pytest.skip("vqf is not installed")
+    rig_file = _bundled_rig(tmp_path, "au")          # the Xsens decoder's magnetometer unit
+    out = tmp_path / "q.csv"
+    cli("integrate", str(short_log), "--estimator", "vqf", "--bias", "online", "--rig", str(rig_file), "-o", str(out))
+    table = _q(out)
+    said = []
+    args = argparse.Namespace(log=str(short_log), port=None, rig=str(rig_file), protocol=None, estimator="vqf",
+                              bias="auto", reference=None)
+    stream = replay_stream(args, ReplayClock(1.0, paused=True), say=said.append)
+    q = []
+    for k in range(1, 9):
+        stream.clock.seek(k * 2.0)
+        q.append(stream.step().q_ref_sensor["imu"])
+    q = np.vstack(q)
+    assert len(q) > 15 * 280
+    assert np.abs(quat.canonical(q) - quat.canonical(table[:len(q)])).max() < 1e-9
+    block = next(iter(stream.replay.channels.values())).block
+    params = StreamParams(estimator="vqf", bias=BiasSpec("none"))
+    uncal = pose_batch(uncalibrated_rig(stream.rig), {"imu": block}, params,
+                       {"imu": SensorSetup(rate_hz=block_rate_hz(block, "vqf"))}).q_ref_sensor["imu"]
+    assert np.degrees(quat.angle_between_rad(q, uncal[:len(q)])).max() > 5.0
+    assert said[-1].endswith("estimator vqf, bias auto; imu calibrated mag, accel, gyro"), said[-1]
+
+
+def test_a_table_in_another_magnetometer_unit_says_so_in_one_line(cli, tmp_path, short_log):
+    """A rig table whose mag_unit (µT) is not the samples' (the Xsens log's au): integrate and the rig stream stop
+    with one line naming the sensor and both units; nothing is written."""
+    from imurig.drivers.inputs import open_samples
+    from imurig.rig.stream import RigStream, StreamParams
+
+    rig_file = _bundled_rig(tmp_path, "uT")
+    out = tmp_path / "q.csv"
+    proc = cli("integrate", str(short_log), "--rig", str(rig_file), "-o", str(out), check=False)
+    errors = [line for line in proc.stderr.splitlines() if ": error" in line]
+    assert proc.returncode == 1 and len(errors) == 1, proc.stderr
+    assert errors[0].startswith("imurig integrate: error: sensor ")
+    assert "its magnetometer calibration is in uT but the samples are in au" in errors[0] and not out.exists()
+    block = open_samples(short_log, None, None).rows(slice(0, 200))
+    stream = RigStream(rig_from_text(rig_file.read_text()), {"imu": _Reads(block)}, StreamParams())
+    with pytest.raises(InputError, match="sensor .*: its magnetometer calibration is in uT but the samples are in au"):
+        for _ in range(10):
+            stream.step()
+
+
+def test_calibration_file_errors_name_the_file_and_what_to_give(cli, trials, tmp_path):
+    clean, _, rig_file, _ = trials
+    two = tmp_path / "two.toml"
+    from dataclasses import replace
+
+    two_rig = rig_from_text((BROAD.parent.parent / "tests/data/rigs/two_imus.toml").read_text())
+    two.write_text(dump_rig(replace(two_rig, calibrations={"imu0": inverse_calibration(),
+                                                           "imu1": inverse_calibration()})))
+    for spec, message in ((str(two), f"--calibration {two}: 2 [sensor.ID] tables (imu0, imu1); say which with "
+                                     f"--calibration SENSOR={two}"),
+                          (f"imu7={two}", f"--calibration {two}: no [sensor.imu7] table (it has: imu0, imu1)"),
+                          (str(tmp_path / "none.toml"), f"--calibration {tmp_path / 'none.toml'}: no such rig file")):
+        proc = cli("integrate", str(clean), "--calibration", spec, "-o", str(tmp_path / "q.csv"), check=False)
+        assert proc.returncode == 1 and message in proc.stderr, proc.stderr
+    ok = cli("integrate", str(clean), "--calibration", f"imu1={two}", "-o", str(tmp_path / "q.csv"))
+    assert f"calibrated mag, accel, gyro (imu1 of {two})" in ok.stderr
