@@ -55,7 +55,7 @@ from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
 from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
-from imurig.rig.calibrations import calibrated_block
+from imurig.rig.calibrations import calibrated_block, corrected_samples
 from imurig.rig.estimate.bias import BiasSpec, OnlineBias
 from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
 from imurig.rig.estimate.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
@@ -309,8 +309,8 @@ class SensorStream:
             return SensorRows.empty()
         if self.calibration is not None:     # the whole read at once, before bias and estimator
             block = calibrated_block(block, self.calibration)
-            if self.hand_over and not isinstance(samples, SampleBlock):
-                samples = self.calibration.apply_samples(samples)       # what the standard channels write
+            if self.hand_over and not isinstance(samples, SampleBlock):     # what the standard channels write
+                samples = corrected_samples(samples, block, self.calibration)
         if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
             self._new_segment()
         if self.cls.needs_accel and block.accel_m_s2 is None:
