@@ -398,3 +398,21 @@ def test_calibration_file_errors_name_the_file_and_what_to_give(cli, trials, tmp
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr
     ok = cli("integrate", str(clean), "--calibration", f"imu1={two}", "-o", str(tmp_path / "q.csv"))
     assert f"calibrated mag, accel, gyro (imu1 of {two})" in ok.stderr
+
+
+def test_export_with_the_rig_table_exports_the_undistorted_poses(cli, trials):
+    """``export`` of the distorted trial with the rig's table writes the undistorted trial's poses (bias, tare
+    rest and estimator on the corrected samples); ``--no-calibration`` the distorted ones; a note says which."""
+    clean, bent, rig_file, d = trials
+    plain = d / "plain.toml"
+    plain.write_text(ONE_SENSOR_RIG)
+    runs = {}
+    for key, path, rig, extra in (("fixed", bent, rig_file, []), ("clean", clean, plain, []),
+                                  ("raw", bent, rig_file, ["--no-calibration"])):
+        runs[key] = cli("export", str(path), "--rig", str(rig), "--estimator", "gyro", "-o", str(d / f"e_{key}.csv"),
+                        *extra)
+    table = {k: np.loadtxt(d / f"e_{k}.csv", delimiter=",", skiprows=1) for k in runs}
+    np.testing.assert_allclose(table["fixed"], table["clean"], atol=1e-9)
+    assert np.abs(table["raw"] - table["clean"]).max() > 0.01
+    assert "sensor calibration: imu calibrated mag, accel, gyro" in runs["fixed"].stderr
+    assert "sensor calibration: uncalibrated" in runs["raw"].stderr

@@ -22,7 +22,10 @@ def add_parser(sub) -> None:
                     "(.sto, for OpenSense). Each sensor's earth frame is tared so that its body is in the rig "
                     "file's calibration pose (pose = [w, x, y, z]) at the first common rest.")
     p.add_argument("log", metavar="REC", help="a recording with a port per sensor (or one sensor's file)")
-    p.add_argument("--rig", required=True, metavar="RIG.toml", help="the rig")
+    p.add_argument("--rig", required=True, metavar="RIG.toml",
+                   help="the rig (its [sensor.ID] tables calibrate the samples)")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv|OUT.sto", help="the table to write")
     p.add_argument("--overwrite", action="store_true", help="replace OUT and PNG if they exist (default: refuse)")
     p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
@@ -74,6 +77,10 @@ def run(args) -> int:
 
     estimator_class(args.estimator)          # a missing package is named before any work
     rig = load_rig(args.rig)
+    if args.no_calibration:
+        from imurig.rig.calibrations import uncalibrated_rig
+
+        rig = uncalibrated_rig(rig)
     ports = _sensor_ports(args.log, rig, sensor_ports(args.port or []), args.rig)
     data = export_rig(rig, args.log, ports=ports, protocol=args.protocol, estimator=args.estimator, bias=args.bias,
                       tare_at=tare_at)

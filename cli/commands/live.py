@@ -35,6 +35,9 @@ def add_parser(sub) -> None:
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file: every point of interest sweeps a ribbon, every body shows its frame (default: a "
                         "unit pointer along the sensor's x axis); a rig with several sensors needs a --port each")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say (the "
+                        "standard channels and the poses then come from the raw samples)")
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("-o", "--output", metavar="REC.mcap",
                      help="recording to write (default imurig-live-YYYYmmdd-HHMMSS.mcap here)")
@@ -89,6 +92,10 @@ def _run(args, stops: StopSignals) -> int:
     if not args.screenshot:
         require_display("live", "--screenshot PNG with --duration S")
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
+    if args.no_calibration and rig is not None:
+        from imurig.rig.calibrations import uncalibrated_rig
+
+        rig = uncalibrated_rig(rig)
     baud, protocol = parse_baud(args.baud), args.protocol
     if baud is not None and protocol == "auto":
         raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")

@@ -42,6 +42,9 @@ def add_parser(sub) -> None:
                    help="rig file of the standard channels: frame ids and transform tree (default: a unit pointer "
                         "per sensor); a rig with several sensors needs a --port each; its text is kept in the "
                         "recording")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say (the "
+                        "standard channels and the poses then come from the raw samples)")
     p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
                    help="orientation estimator of the standard channels, as imurig live runs it (default gyro)")
     p.add_argument("--bias", default="auto", metavar="SPEC",
@@ -66,6 +69,10 @@ def _record(args, stops: StopSignals) -> int:
         raise InputError(f"--duration takes a positive number of seconds, got {args.duration}")
     baud = parse_baud(args.baud)
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
+    if args.no_calibration and rig is not None:
+        from imurig.rig.calibrations import uncalibrated_rig
+
+        rig = uncalibrated_rig(rig)
     params = stream_params(args, offline=False)
 
     return run_record(args, stops, out=out, baud=baud, ports=ports, rig=rig, params=params)

@@ -64,7 +64,10 @@ def add_parser(sub) -> None:
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file: every point of interest sweeps a ribbon, every body shows its frame "
                         "(default: a unit pointer along the sensor's x axis); a rig with several sensors replays "
-                        "one port per sensor, its device clocks put on the recording's receive clock")
+                        "one port per sensor, its device clocks put on the recording's receive clock; its "
+                        "[sensor.ID] tables calibrate the samples")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say")
     add_view_options(p, live=False)
     p.set_defaults(run=run)
 

@@ -47,6 +47,10 @@ def replay_stream(args, clock, say=lambda text: None):
 
     params = stream_params(args, offline=False)
     rig = load_rig(args.rig) if args.rig else None
+    if rig is not None and getattr(args, "no_calibration", False):
+        from imurig.rig.calibrations import uncalibrated_rig
+
+        rig = uncalibrated_rig(rig)
     reference_path = getattr(args, "reference", None)
     channels = sensor_channels(args.log, args.port or [], rig, args.rig)
     if channels is not None and len(channels) > 1 and reference_path:
