@@ -6,6 +6,8 @@ estimators, BROAD error metrics; ``rig.check.rig_check`` for a rig: the same per
 joints); this command turns its arguments into a ``CheckParams``, shows progress, runs a folder of logs in a
 process pool (``--jobs``), each paired with its own reference, and writes ``metrics.json``, plots, a ribbon coloured
 by error and ``report.html`` (``cli.report``), and for several logs ``summary.csv`` and ``summary.html``.
+A sensor calibration (``--calibration`` for one sensor, the ``--rig`` file's ``[sensor.ID]`` tables) corrects the
+samples first, and the same trial is scored uncalibrated too, side by side (``rig.check.calibration_effect``).
 """
 from __future__ import annotations
 
