@@ -183,6 +183,12 @@ def test_rig_check_applies_the_rig_files_tables_and_compares(trials):
                                      pytest.approx(truth["bodies"]["segment"]["rmse_total_deg"], rel=1e-6)]
     assert row["rmse_heading_deg"][1] == pytest.approx(truth["bodies"]["segment"]["rmse_heading_deg"], rel=1e-6)
     assert "before_after" not in raw["calibration"] and off["calibration"]["applied"] == {"imu": "uncalibrated"}
+    from imurig.cli.report import write_rig_html
+
+    write_rig_html(d / "rig.html", fixed, [], "rig")          # the rig check's report shows the table too
+    html = (d / "rig.html").read_text()
+    assert "<h2>Sensor calibration</h2><p>imu: calibrated mag, accel, gyro" in html
+    assert f"<td>segment</td><td>imu</td><td>gyro</td><td>{row['rmse_total_deg'][0]:.4g}</td>" in html
 
 
 class _Reads:
