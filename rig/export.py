@@ -64,7 +64,7 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
     docstring). ``tare_at``: ``"auto"``, a time in s from the first pose, or None for no tare. The rig file's
     ``[sensor.ID]`` tables correct each sensor's samples first (before the bias, the estimator and the tare's
     rest); the notes say which."""
-    from imurig.rig.calibrations import calibrate_blocks, describe_rig, uncalibrated_rig
+    from imurig.rig.applied_calibration import calibrate_blocks, describe_rig, uncalibrated_rig
     from imurig.rig.estimate.bias import BiasSpec
     from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.stream import StreamParams, block_rate_hz, pose_batch
@@ -86,7 +86,7 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
     tare_s = None
     if tare_at is not None:
         if tare_at == "auto":
-            from imurig.rig.calibrate import static_window
+            from imurig.rig.mount_calibration import static_window
 
             try:
                 t0 = static_window(blocks)[0] + 0.5
@@ -110,7 +110,7 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
 def _bias_setups(blocks: dict, bias: str) -> tuple[dict, list[str]]:
     """With ``auto``, each sensor's first rest phase; a sensor that has none takes its mean rate over the first
     window where every sensor rests, or no bias (a note says which)."""
-    from imurig.rig.calibrate import static_window
+    from imurig.rig.mount_calibration import static_window
     from imurig.rig.estimate.bias import BiasSpec, estimate_bias
     from imurig.rig.stream import SensorSetup
 

@@ -55,7 +55,7 @@ from imurig import quat
 from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
 from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
-from imurig.rig.calibrations import calibrated_block, corrected_samples
+from imurig.rig.applied_calibration import calibrated_block, corrected_samples
 from imurig.rig.estimate.bias import BiasSpec, OnlineBias
 from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
 from imurig.rig.estimate.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up

@@ -15,7 +15,7 @@ from _check_helpers import rot  # noqa: E402
 from _hinge_truth import make_hinge_truth, rig_text  # noqa: E402
 from _rig_truth import make_rig_truth  # noqa: E402
 from imurig import quat  # noqa: E402
-from imurig.rig.calibrate import axis_angle_deg, calibrate, hinge_axes  # noqa: E402
+from imurig.rig.mount_calibration import axis_angle_deg, calibrate, hinge_axes  # noqa: E402
 from imurig.rig.check.rig_check import check_rig  # noqa: E402
 from imurig.rig.check.sensor_check import CheckParams  # noqa: E402
 from imurig.rig.imu_inputs import load_rig_imus  # noqa: E402

@@ -11,7 +11,7 @@ from _check_helpers import rot
 from _hinge_truth import make_hinge_truth, rig_text
 from conftest import REPLAY_LOGS
 from imurig import quat
-from imurig.rig.calibrate import axis_angle_deg, calibrate, hinge_axes
+from imurig.rig.mount_calibration import axis_angle_deg, calibrate, hinge_axes
 from imurig.rig.model import dump_rig, load_rig, rig_from_dict
 
 FULL_BODY = REPLAY_LOGS / "full_body_xsens.mcap"

@@ -1,4 +1,4 @@
-"""Sensor calibration applied everywhere (``rig/calibrations.py``, ``rig/stream.py``, the check, integrate, export,
+"""Sensor calibration applied everywhere (``rig/applied_calibration.py``, ``rig/stream.py``, the check, integrate, export,
 convert): a known distortion put on a real BROAD trial's raw samples (gyro scale and misalignment with a bias,
 accelerometer bias and matrix, magnetometer hard and soft iron), its inverse written as a ``[sensor.ID]`` table of
 a rig file, and every path given that table gives the undistorted trial's result, without it the distorted one."""
@@ -158,7 +158,7 @@ def test_rig_check_applies_the_rig_files_tables_and_compares(trials):
     """A rig check (one body, a reference CSV from the trial's optical orientations) with the rig file's
     [sensor.imu] table scores the distorted IMU as the undistorted one; its before/after rows are the rig check
     without the table (the distorted scores) and with it, per body."""
-    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.applied_calibration import uncalibrated_rig
     from imurig.rig.check.rig_check import check_rig
     from imurig.rig.check.sensor_check import CheckParams
 
@@ -232,7 +232,7 @@ def test_the_live_stream_with_the_rig_table_poses_the_undistorted_samples(blocks
     """The rig stream (what live runs), fed the distorted samples read by read, with the rig file's table: the
     undistorted trial's orientations (float tolerance) and the batch pipeline's on the same input (live ≡ batch);
     without the table, the distorted ones. Its status, and the HUD, name the calibration."""
-    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.applied_calibration import uncalibrated_rig
     from imurig.rig.stream import RigStream, SensorSetup, StreamParams, pose_batch
 
     if estimator not in ESTIMATORS:
@@ -255,7 +255,7 @@ def test_the_live_stream_with_the_rig_table_poses_the_undistorted_samples(blocks
 def test_the_hud_names_each_sensors_calibration(blocks):
     """The HUD's line per sensor says what corrects it (describe()) once a sensor is calibrated; a rig without
     tables shows what it always did."""
-    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.applied_calibration import uncalibrated_rig
     from imurig.rig.stream import RigStream, StreamParams
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView, ViewOptions
@@ -340,7 +340,7 @@ def test_replay_stream_with_the_table_equals_integrate_with_it(cli, tmp_path, sh
 
     from imurig.cli.sessions.replay import replay_stream
     from imurig.drivers.replay import ReplayClock
-    from imurig.rig.calibrations import uncalibrated_rig
+    from imurig.rig.applied_calibration import uncalibrated_rig
     from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch
 
     if "vqf" not in ESTIMATORS:

@@ -11,7 +11,7 @@ from conftest import BROAD, run_cli
 from imurig import quat
 from imurig.drivers.broad import read_broad
 from imurig.errors import InputError
-from imurig.rig.calibrate import calibrate
+from imurig.rig.mount_calibration import calibrate
 from imurig.rig.estimate.bias import bias_from_window
 from imurig.rig.model import load_rig
 

@@ -181,7 +181,7 @@ def test_calibrate_writes_a_rig_file_replay_and_check_take(cli, tmp_path):
 def test_export_common_rest_bias_skips_a_non_finite_gyro_row(monkeypatch):
     """A sensor without a rest phase of its own takes its mean rate over the common rest window: one dropped
     (non-finite) gyro row in it is skipped, as calibrate does, not a NaN bias."""
-    import imurig.rig.calibrate as calibrate_mod
+    import imurig.rig.mount_calibration as calibrate_mod
     import imurig.rig.estimate.bias as bias_mod
     from imurig.drivers.sample import SampleBlock
     from imurig.errors import InputError

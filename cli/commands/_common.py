@@ -37,7 +37,7 @@ def add_calibration_options(p, single: bool = True) -> None:
 def chosen_calibration(args, rig, command: str):
     """(the calibration of a one-sensor command, or None; where it comes from): ``--no-calibration`` none,
     ``--calibration [SENSOR=]RIG.toml`` that table, else the ``--rig`` file's table of its sensor."""
-    from imurig.rig.calibrations import calibration_from_file
+    from imurig.rig.applied_calibration import calibration_from_file
 
     given = getattr(args, "calibration", None)
     if args.no_calibration:

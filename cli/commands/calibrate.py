@@ -115,7 +115,7 @@ def run(args) -> int:
         raise InputError("--no-static and --no-hinges leave nothing to calibrate from")
     from imurig.cli.commands._common import parse_floats
     from imurig.drivers.ports import sensor_ports
-    from imurig.rig.calibrate import calibrate
+    from imurig.rig.mount_calibration import calibrate
     from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.model import dump_rig, load_rig
 

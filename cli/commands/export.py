@@ -78,7 +78,7 @@ def run(args) -> int:
     estimator_class(args.estimator)          # a missing package is named before any work
     rig = load_rig(args.rig)
     if args.no_calibration:
-        from imurig.rig.calibrations import uncalibrated_rig
+        from imurig.rig.applied_calibration import uncalibrated_rig
 
         rig = uncalibrated_rig(rig)
     ports = _sensor_ports(args.log, rig, sensor_ports(args.port or []), args.rig)

@@ -19,7 +19,7 @@ from imurig.drivers.inputs import AUTO, open_samples
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.drivers.samples_csv import check_csv_seconds
 from imurig.errors import InputError
-from imurig.rig.calibrations import calibrated_block, describe
+from imurig.rig.applied_calibration import calibrated_block, describe
 from imurig.rig.check.orientation_csv import write_orientation_csv
 from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.estimate.estimators import ALL_ESTIMATORS

@@ -93,7 +93,7 @@ def _run(args, stops: StopSignals) -> int:
         require_display("live", "--screenshot PNG with --duration S")
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
     if args.no_calibration and rig is not None:
-        from imurig.rig.calibrations import uncalibrated_rig
+        from imurig.rig.applied_calibration import uncalibrated_rig
 
         rig = uncalibrated_rig(rig)
     baud, protocol = parse_baud(args.baud), args.protocol

@@ -70,7 +70,7 @@ def _record(args, stops: StopSignals) -> int:
     baud = parse_baud(args.baud)
     ports, rig = sensor_ports_and_rig(args.port, args.rig)     # sensor id -> port
     if args.no_calibration and rig is not None:
-        from imurig.rig.calibrations import uncalibrated_rig
+        from imurig.rig.applied_calibration import uncalibrated_rig
 
         rig = uncalibrated_rig(rig)
     params = stream_params(args, offline=False)

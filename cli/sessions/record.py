@@ -115,7 +115,7 @@ def run_record(args, stops: StopSignals, *, out, baud: int | None, ports: dict[s
     if writer.error is not None or failed:
         raise InputError(f"recording stopped: {writer.error_text}" if writer.error is not None else failed[0])
     if rig is not None:
-        from imurig.rig.calibrations import describe_rig
+        from imurig.rig.applied_calibration import describe_rig
 
         print(f"imurig record: standard channels: {describe_rig(rig.calibrations, rig.sensors)}", file=sys.stderr)
     print(f"imurig record: {out}: recording closed ({stopped_by})", file=sys.stderr)

@@ -40,7 +40,7 @@ def replay_stream(args, clock, say=lambda text: None):
     options): every channel decoded once for its rate and clock map, then replayed on ``clock`` through
     :class:`RigStream`. ``say`` gets a line per channel."""
     from imurig.drivers.sources import open_replay
-    from imurig.rig.calibrations import calibrated_block, describe_rig
+    from imurig.rig.applied_calibration import calibrated_block, describe_rig
     from imurig.rig.check.replay_reference import replay_reference
     from imurig.rig.model import default_rig, load_rig, pointers_rig
     from imurig.rig.stream import RigStream, SensorSetup, block_rate_hz
@@ -48,7 +48,7 @@ def replay_stream(args, clock, say=lambda text: None):
     params = stream_params(args, offline=False)
     rig = load_rig(args.rig) if args.rig else None
     if rig is not None and getattr(args, "no_calibration", False):
-        from imurig.rig.calibrations import uncalibrated_rig
+        from imurig.rig.applied_calibration import uncalibrated_rig
 
         rig = uncalibrated_rig(rig)
     reference_path = getattr(args, "reference", None)

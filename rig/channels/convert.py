@@ -17,7 +17,7 @@ from imurig.drivers.recording.rewrite import capture_entries, write_entries
 from imurig.drivers.recording.rewrite import write_recording as write_copy
 from imurig.drivers.samples_csv import write_samples_csv
 from imurig.errors import InputError
-from imurig.rig.calibrations import describe_rig
+from imurig.rig.applied_calibration import describe_rig
 from imurig.rig.channels.recording_rig import (
     Posed,
     choose_rig,

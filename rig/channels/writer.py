@@ -45,7 +45,7 @@ from imurig.rig.channels.messages import (
     moving_transforms,
     rig_frames,
 )
-from imurig.rig.calibrations import calibrated_block
+from imurig.rig.applied_calibration import calibrated_block
 from imurig.rig.model import Rig
 from imurig.rig.stream import (
     PoseFrame,

@@ -34,7 +34,7 @@ import numpy as np
 
 from imurig import quat
 from imurig.errors import InputError
-from imurig.rig.calibrations import calibrate_blocks, uncalibrated_rig
+from imurig.rig.applied_calibration import calibrate_blocks, uncalibrated_rig
 from imurig.rig.check import align, metrics
 from imurig.rig.check.reference import Reference
 from imurig.rig.check.sensor_check import (

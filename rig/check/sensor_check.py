@@ -23,7 +23,7 @@ import numpy as np
 from imurig import quat
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
-from imurig.rig.calibrations import calibrated_block, describe
+from imurig.rig.applied_calibration import calibrated_block, describe
 from imurig.rig.check import align, metrics
 from imurig.rig.check.reference import Reference, load_reference, read_estimate
 from imurig.rig.estimate.sensor_calibration import SensorCalibration
