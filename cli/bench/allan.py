@@ -60,8 +60,9 @@ def measure(array: np.ndarray, rate_hz: float) -> dict:
         return overlapping_adev(array, rate_hz, m)[0]
 
     times = {"allantools": [], "imurig": []}
-    for _ in range(RUNS):
-        for name, fn in (("allantools", theirs), ("imurig", ours)):
+    for k in range(RUNS):
+        order = (("allantools", theirs), ("imurig", ours))
+        for name, fn in (order if k % 2 == 0 else order[::-1]):      # the order alternates run by run
             start = time.perf_counter()
             for _ in range(CALLS):
                 fn()
@@ -73,15 +74,29 @@ def measure(array: np.ndarray, rate_hz: float) -> dict:
             "speedup": worst["allantools"] / worst["imurig"], "max_rel_diff": diff}
 
 
-def run() -> list[dict]:
-    return [{"array": name, **measure(a, rate)} for name, a, rate in arrays()]
+def rows(quick: bool = False) -> list[dict]:
+    """One row per array (:func:`arrays`; ``quick``: the first trial's rest only)."""
+    chosen = arrays()[:1] if quick else arrays()
+    return [{"array": name, **measure(a, rate)} for name, a, rate in chosen]
+
+
+def run(quick: bool = False) -> dict:
+    """The ``allan`` part of ``imurig bench``: the rows, and the worst speed-up over them (offline, real rests)."""
+    measured = rows(quick)
+    return {"allan_vs_allantools": {
+        "scope": "offline Allan deviation curve only (overlapping, octave τ), same array, same τ; "
+                 + ("one real BROAD rest" if quick else "real BROAD rests and one long repeated column")
+                 + f", worst of {RUNS} runs alternating",
+        "worst_speedup": round(min(r["speedup"] for r in measured), 2),
+        "max_rel_diff": max(r["max_rel_diff"] for r in measured),
+        "rows": measured}}
 
 
 def main() -> int:
-    rows = run()
+    measured = rows()
     print("| array | samples × columns | τ | allantools ms | imurig ms | speed-up | max rel. diff |")
     print("|---|---|---|---|---|---|---|")
-    for r in rows:
+    for r in measured:
         print(f"| {r['array']} | {r['samples']} × {r['columns']} | {r['taus']} | {r['allantools_s'] * 1e3:.2f} | "
               f"{r['imurig_s'] * 1e3:.2f} | {r['speedup']:.1f}× | {r['max_rel_diff']:.1e} |")
     return 0

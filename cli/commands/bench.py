@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt")
+PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan")
 PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
 PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg", "check_time_offset_ms", "check_error_angles_ms")
 
@@ -104,11 +104,15 @@ def table(result: dict) -> str:
             lines.append(f"  {name:22s} {_fmt(value):>12s} {ratio:>17.3g}x")
     for key in ("decode_mb_per_s", "decode_samples_per_s", "view_fps", "latency_ms", "latency_ms_window",
                 "sensors_1khz_no_loss", "reader_sensors_1khz_no_loss", "live_cpu_us_per_sample", "broad_rmse_deg",
-                "check_vs_qmt", "streaming_us_per_sample"):
+                "check_vs_qmt", "streaming_us_per_sample", "udp_sensors_1khz_no_loss"):
         if key in result:
             value = result[key]
             text = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) if isinstance(value, dict) else _fmt(value)
             lines.append(f"\n{key}: {text}")
+    allan = result.get("allan_vs_allantools")
+    if allan:
+        lines.append(f"\nallan_vs_allantools: imurig {allan['worst_speedup']}x allantools' speed at worst "
+                     f"(largest relative difference {allan['max_rel_diff']:.1e}; {allan['scope']})")
     lines.append(f"\nintegrator kernels: {result.get('kernels')}")
     for part, err in result["errors"].items():
         lines.append(f"\n{part}: FAILED {err}")
