@@ -205,12 +205,13 @@ def _per_sample_contenders(t: np.ndarray, w: np.ndarray) -> dict:
 
         acc = np.zeros((n, 3))
 
-        def vqf_update():
-            v = VQF(1e-3)
+        def vqf_update(params=None):
+            v = VQF(1e-3, **(params or {}))
             for i in range(n):
                 v.update(w[i], acc[i])
                 v.getQuat6D()
         fns["vqf"] = vqf_update
+        fns["vqf_no_bias"] = lambda: vqf_update(VQF_NO_BIAS)
     except ImportError:
         pass
     return fns
@@ -225,10 +226,22 @@ def _streaming_us(n: int, repeats: int) -> dict:
     out = {name: _per_sample(timing, n) for name, timing in timings.items()}
     out["imurig_speedup_per_round"] = {k: round(v, 3) for k, v in _round_ratios(timings, "imurig_causal4").items()}
     out["input"] = "numpy rows indexed inside the timer, for every contender"
+    out["work"] = {k: v for k, v in CONTENDER_WORK.items() if k in timings}
     return out
 
 
 BLOCK_SIZES = (1, 4, 16, 64)
+#: vqf with its rest and motion bias estimation off: the same work as imurig's bare causal4 (vqf's defaults also
+#: estimate a gyro bias, which imurig's integrator alone does not)
+VQF_NO_BIAS = {"restBiasEstEnabled": False, "motionBiasEstEnabled": False}
+#: what each per-sample and per-block contender does, for the JSON beside its figures
+CONTENDER_WORK = {
+    "imurig_causal4": "imurig StreamingIntegrator causal4, no bias estimation",
+    "imurig_zoh": "imurig StreamingIntegrator zoh, no bias estimation",
+    "vqf": "vqf.VQF defaults: 6D with rest and motion gyro bias estimation (accelerometer zero: its update skipped)",
+    "vqf_no_bias": "vqf.VQF with restBiasEstEnabled and motionBiasEstEnabled off: the same work as imurig causal4",
+    "imufusion": "imufusion.Ahrs gain 0 after skip_startup (gyro integration only)",
+}
 
 
 def _block_us(n: int, repeats: int) -> dict:
@@ -252,15 +265,18 @@ def _block_us(n: int, repeats: int) -> dict:
                 s.update_block(t[a:a + size], w[a:a + size])
         fns = {"imurig_causal4": ours}
         if VQF is not None:
-            def vqf_batch(size=size, starts=starts):
-                v = VQF(1e-3)
+            def vqf_batch(size=size, starts=starts, params=None):
+                v = VQF(1e-3, **(params or {}))
                 for a in starts:
                     v.updateBatch(w[a:a + size], acc[a:a + size])["quat6D"]
             fns["vqf"] = vqf_batch
+            fns["vqf_no_bias"] = lambda vqf_batch=vqf_batch: vqf_batch(params=VQF_NO_BIAS)
         timings = _timed_interleaved(fns, repeats)
         row = {name: round(timing["median_s"] / n * 1e6, 4) for name, timing in timings.items()}
         if "vqf" in timings:
-            row["imurig_speedup_per_round"] = round(_round_ratios(timings, "imurig_causal4")["vqf"], 3)
+            ratios = _round_ratios(timings, "imurig_causal4")
+            row["imurig_speedup_per_round"] = round(ratios["vqf"], 3)
+            row["imurig_speedup_per_round_vs_vqf_no_bias"] = round(ratios["vqf_no_bias"], 3)
         out[str(size)] = row
     return out
 

@@ -92,18 +92,22 @@ def streaming_section(r: dict) -> list[str]:
            "orientation after each sample (synthetic motion, the integrator or filter alone, no decoding):", "",
            "| per-sample update | µs per sample | imurig `causal4` faster by (per round) |", "|---|---|---|"]
     ratios = s.get("imurig_speedup_per_round", {})
+    work = s.get("work", {})
     for name, d in s.items():
         if isinstance(d, dict) and "median_us" in d:
-            out.append(f"| {name} | {d['median_us']:.3f} | {f'{ratios[name]:.2f}×' if name in ratios else '1×'} |")
+            label = f"{name} ({work[name]})" if name in work else name
+            out.append(f"| {label} | {d['median_us']:.3f} | {f'{ratios[name]:.2f}×' if name in ratios else '1×'} |")
     blocks = r.get("streaming_block_us_per_sample")
     if blocks:
         out += ["", "Blocks of 1–64 samples per call (what one serial read holds; the live stream calls the "
                 "estimator once per read), µs per sample:", "",
-                "| samples per call | imurig `update_block` | vqf `updateBatch` | imurig faster by (per round) |",
-                "|---|---|---|---|"]
+                "| samples per call | imurig `update_block` | vqf `updateBatch` | imurig faster by (per round) | "
+                "vqf, bias estimation off | imurig faster by (per round) |",
+                "|---|---|---|---|---|---|"]
         for size, row in blocks.items():
             out.append(f"| {size} | {row['imurig_causal4']:.3f} | {_g(row.get('vqf'))} | "
-                       f"{_g(row.get('imurig_speedup_per_round'))}× |")
+                       f"{_g(row.get('imurig_speedup_per_round'))}× | {_g(row.get('vqf_no_bias'))} | "
+                       f"{_g(row.get('imurig_speedup_per_round_vs_vqf_no_bias'))}× |")
     return out + [""]
 
 
