@@ -41,7 +41,11 @@ DROPOUT = 0.03
 #: vector, degrees), lab heading from ENU (degrees), seed
 CASES = (("07_undisturbed_fast_rotation_B", 50.0, 0.8373, (20.0, -35.0, 50.0), 70.0, 6),
          ("02_undisturbed_slow_rotation_B", 50.0, -1.2191, (-60.0, 10.0, 25.0), -30.0, 7),
-         ("24_disturbed_tapping_A", 50.0, 0.3109, (5.0, 80.0, -15.0), 160.0, 8))
+         ("24_disturbed_tapping_A", 50.0, 0.3109, (5.0, 80.0, -15.0), 160.0, 8),
+         ("10_undisturbed_slow_translation_A", 50.0, -0.4517, (35.0, 15.0, -70.0), 100.0, 9),
+         ("33_disturbed_attached_magnet_2cm", 50.0, 1.0821, (-10.0, -45.0, 30.0), -120.0, 10))
+#: timed rounds per case (the figures found are the same every round; the times are each tool's worst)
+ROUNDS = 3
 MARKER_S = 50.0          # marker capture length; the IMU records 5 s more on each side
 
 
@@ -125,9 +129,10 @@ def _score(case: Case, found: tuple[float, np.ndarray], wall_s: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    """``check_vs_qmt``: per tool the median over the cases of ``clock_error_ms`` (absolute), ``rotation_error_deg``
-    and ``wall_s``; the cases one by one under ``check_vs_qmt_cases``. Without qmt installed, imurig's figures only
-    and a note."""
+    """``check_vs_qmt``: per tool the median over the cases (every bundled BROAD trial; ``quick``: the first) of
+    ``clock_error_ms`` (absolute), ``rotation_error_deg`` and ``wall_s`` (each case's worst of :data:`ROUNDS` rounds,
+    the tools' order alternating round by round); the cases one by one under ``check_vs_qmt_cases``. Without qmt
+    installed, imurig's figures only and a note."""
     try:
         import qmt  # noqa: F401
         have_qmt = True
@@ -140,10 +145,15 @@ def run(quick: bool = False) -> dict:
             case = make_case(Path(tmp), *spec)
             row = {"shift_s": case.shift_s, "mount_deg": float(np.degrees(quat.angle_between_rad(
                 quat.IDENTITY, case.q_cluster_sensor)))}
-            for name, fn in tools.items():       # in turn, case by case: load falls on both alike
-                t0 = time.perf_counter()
-                found = fn(case)
-                row[name] = _score(case, found, time.perf_counter() - t0)
+            order = list(tools)
+            walls: dict[str, list[float]] = {name: [] for name in tools}
+            for k in range(1 if quick else ROUNDS):   # in turn, case by case, first tool alternating: load falls on
+                for name in (order if k % 2 == 0 else order[::-1]):                       # both alike
+                    t0 = time.perf_counter()
+                    found = tools[name](case)
+                    walls[name].append(time.perf_counter() - t0)
+                    row[name] = _score(case, found, max(walls[name]))
+                    row[name]["wall_s_runs"] = [round(w, 3) for w in walls[name]]
             cases_out[case.name] = row
 
     def median(tool: str, key: str) -> float:
@@ -154,7 +164,10 @@ def run(quick: bool = False) -> dict:
     out = {"check_vs_qmt": summary, "check_vs_qmt_cases": cases_out,
            "check_vs_qmt_scope": "real BROAD gyro/acc/mag on a shifted IMU clock, 5 noisy markers (0.5 mm, 3 % "
                                  "dropouts) through a secret mount; both from the same two CSV files inside the "
-                                 "timer; qmt with fast=True; median over the cases of |error|"}
+                                 "timer; qmt with fast=True; median over the cases of |error|; "
+                                 + (f"the first of {len(CASES)} trials, one round" if quick else
+                                    f"every bundled BROAD trial ({len(CASES)}), wall time the worst of {ROUNDS} "
+                                    f"rounds with the order alternating")}
     if not have_qmt:
         out["check_vs_qmt_note"] = "qmt not installed (pip install qmt): imurig only"
     return out
