@@ -24,6 +24,7 @@ import numpy as np
 
 from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
+from imurig.rig.estimate.bias import window_mean_norm, window_spread
 
 MIN_REST_S = 2.0
 MAX_GYRO_STD_RAD_S = 0.02      # per-axis spread at rest (≈ 1.1 °/s; BROAD's sensor: 0.002)
@@ -96,15 +97,6 @@ def nearest_face(up: np.ndarray) -> tuple[str, float]:
     return names[k], float(np.degrees(np.arccos(np.clip(cos[k], -1.0, 1.0))))
 
 
-def _window_std(x: np.ndarray, n: int) -> np.ndarray:
-    """Max per-axis standard deviation over every window of ``n`` consecutive rows (prefix sums), (N - n + 1,)."""
-    c1 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
-    c2 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x * x, axis=0)])
-    mean = (c1[n:] - c1[:-n]) / n
-    var = (c2[n:] - c2[:-n]) / n - mean * mean
-    return np.sqrt(np.maximum(var, 0.0)).max(axis=1)
-
-
 def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
                      max_gyro_std_rad_s: float = MAX_GYRO_STD_RAD_S, max_rate_rad_s: float = MAX_RATE_RAD_S,
                      max_accel_std_m_s2: float = MAX_ACCEL_STD_M_S2, trim_s: float = TRIM_S,
@@ -128,10 +120,8 @@ def find_rest_phases(block: SampleBlock, *, min_rest_s: float = MIN_REST_S,
     finite = np.isfinite(g).all(axis=1) & np.isfinite(a).all(axis=1)
     g = np.where(finite[:, None], g, 1e6)            # a non-finite row is never rest
     a = np.where(finite[:, None], a, 0.0)           # (its gyro row already fails the rate test)
-    norm = np.linalg.norm(g, axis=1)
-    cn = np.concatenate([[0.0], np.cumsum(norm)])
-    still = ((cn[n:] - cn[:-n]) / n < max_rate_rad_s) & (_window_std(g, n) < max_gyro_std_rad_s) \
-        & (_window_std(a, n) < max_accel_std_m_s2)
+    still = (window_mean_norm(g, n) < max_rate_rad_s) & (window_spread(g, n) < max_gyro_std_rad_s) \
+        & (window_spread(a, n) < max_accel_std_m_s2)
     still &= (t[n - 1:] - t[:len(t) - n + 1]) <= (n - 1) * dt * 1.5     # no clock gap inside a window
     # rows covered by a still window
     cover = np.zeros(len(t) + 1, dtype=np.int64)

@@ -41,16 +41,25 @@ class BiasEstimate:
         return f"bias [{b}] rad/s ({self.source})"
 
 
-def _window_stats(gyro: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean |ω| and max per-axis std over every window of ``n`` consecutive rows (prefix sums)."""
-    norm = np.linalg.norm(gyro, axis=1)
-    c_norm = np.concatenate([[0.0], np.cumsum(norm)])
-    c1 = np.concatenate([np.zeros((1, 3)), np.cumsum(gyro, axis=0)])
-    c2 = np.concatenate([np.zeros((1, 3)), np.cumsum(gyro * gyro, axis=0)])
-    mean_norm = (c_norm[n:] - c_norm[:-n]) / n
+def window_spread(x: np.ndarray, n: int) -> np.ndarray:
+    """Max per-axis standard deviation over every window of ``n`` consecutive rows of ``x`` (N, k), by prefix
+    sums: (N - n + 1,)."""
+    c1 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    c2 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x * x, axis=0)])
     mean = (c1[n:] - c1[:-n]) / n
     var = (c2[n:] - c2[:-n]) / n - mean * mean
-    return mean_norm, np.sqrt(np.maximum(var, 0.0)).max(axis=1)
+    return np.sqrt(np.maximum(var, 0.0)).max(axis=1)
+
+
+def window_mean_norm(x: np.ndarray, n: int) -> np.ndarray:
+    """Mean row norm over every window of ``n`` consecutive rows of ``x`` (N, k), by prefix sums: (N - n + 1,)."""
+    c_norm = np.concatenate([[0.0], np.cumsum(np.linalg.norm(x, axis=1))])
+    return (c_norm[n:] - c_norm[:-n]) / n
+
+
+def _window_stats(gyro: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean |ω| and max per-axis std over every window of ``n`` consecutive rows."""
+    return window_mean_norm(gyro, n), window_spread(gyro, n)
 
 
 def find_rest(t_s: np.ndarray, gyro_rad_s: np.ndarray, *, min_rest_s: float = MIN_REST_S,
