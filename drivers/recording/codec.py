@@ -19,6 +19,12 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: No record of an imurig recording comes near this; a longer one is treated as damage, never allocated.
 RECORD_SIZE_LIMIT = 1 << 28   # 256 MiB
 
+def _vector(n: int, description: str) -> dict:
+    """The JSON Schema of an ``n``-number array field (null where a value is not finite)."""
+    return {"type": "array", "items": {"type": ["number", "null"]}, "minItems": n, "maxItems": n,
+            "description": description}
+
+
 #: JSON Schema of a decoded sample (``/samples/<sensor>``). Fields that a sample does not have are left out.
 SAMPLE_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -27,19 +33,13 @@ SAMPLE_SCHEMA = {
     "type": "object",
     "properties": {
         "t_s": {"type": "number", "description": "device time in s (host receive time when flags has bit 2)"},
-        "gyro_rad_s": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
-                       "description": "angular rate, sensor frame, rad/s"},
-        "accel_m_s2": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
-                       "description": "specific force, sensor frame, m/s²"},
-        "mag": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
-                "description": "magnetic field, sensor frame, in mag_unit"},
+        "gyro_rad_s": _vector(3, "angular rate, sensor frame, rad/s"),
+        "accel_m_s2": _vector(3, "specific force, sensor frame, m/s²"),
+        "mag": _vector(3, "magnetic field, sensor frame, in mag_unit"),
         "mag_unit": {"type": "string", "description": "uT, gauss or au"},
-        "quat_wxyz": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 4, "maxItems": 4,
-                      "description": "device orientation q_ref_sensor, scalar first"},
-        "delta_q_wxyz": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 4, "maxItems": 4,
-                         "description": "device rotation increment over the sample interval, scalar first"},
-        "delta_theta_rad": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3,
-                            "description": "device angle increment, rad, over delta_t_s"},
+        "quat_wxyz": _vector(4, "device orientation q_ref_sensor, scalar first"),
+        "delta_q_wxyz": _vector(4, "device rotation increment over the sample interval, scalar first"),
+        "delta_theta_rad": _vector(3, "device angle increment, rad, over delta_t_s"),
         "delta_t_s": {"type": "number", "description": "integration interval of delta_theta_rad, s"},
         "counter": {"type": "integer", "description": "device packet/sample counter, unwrapped"},
         "flags": {"type": "integer", "description": "bit 0 gap before, bit 1 saturated, bit 2 host time"},

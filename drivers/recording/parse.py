@@ -538,34 +538,30 @@ def _zstd_checksummed(frame: bytes) -> bool:
         return False
 
 
-def _string(buf, pos: int, end: int) -> tuple[str, int]:
+def _prefixed(buf, pos: int, end: int, what: str) -> tuple[int, int]:
+    """The ``[start, stop)`` of a field that a u32 byte length prefixes at ``pos`` (``what`` names it in the damage
+    text when the length or the field runs past its record's ``end``)."""
     if end - pos < 4:
-        raise _Damage(f"string length at byte {pos} runs past its record")
+        raise _Damage(f"{what} length at byte {pos} runs past its record")
     (n,) = _U32.unpack_from(buf, pos)
     pos += 4
     if n > end - pos:
-        raise _Damage(f"string at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    return bytes(buf[pos:pos + n]).decode("utf-8"), pos + n
+        raise _Damage(f"{what} at byte {pos} declares {n} bytes, only {end - pos} left in its record")
+    return pos, pos + n
+
+
+def _string(buf, pos: int, end: int) -> tuple[str, int]:
+    start, stop = _prefixed(buf, pos, end, "string")
+    return bytes(buf[start:stop]).decode("utf-8"), stop
 
 
 def _bytes(buf, pos: int, end: int) -> tuple[bytes, int]:
-    if end - pos < 4:
-        raise _Damage(f"byte-array length at byte {pos} runs past its record")
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    if n > end - pos:
-        raise _Damage(f"byte array at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    return bytes(buf[pos:pos + n]), pos + n
+    start, stop = _prefixed(buf, pos, end, "byte array")
+    return bytes(buf[start:stop]), stop
 
 
 def _string_map(buf, pos: int, end: int) -> tuple[dict[str, str], int]:
-    if end - pos < 4:
-        raise _Damage(f"map length at byte {pos} runs past its record")
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    if n > end - pos:
-        raise _Damage(f"map at byte {pos} declares {n} bytes, only {end - pos} left in its record")
-    stop = pos + n
+    pos, stop = _prefixed(buf, pos, end, "map")
     out = {}
     while pos < stop:
         key, pos = _string(buf, pos, stop)
