@@ -42,10 +42,9 @@ def calibrated_block(block: SampleBlock, calibration: SensorCalibration | None) 
 
 def corrected_samples(samples: list[Sample], corrected: SampleBlock, calibration: SensorCalibration) -> list[Sample]:
     """The gyro-bearing ``samples`` of one read (the rows of ``samples_to_block(samples)``) as ``corrected`` (that
-    block after ``calibration``) has them: the same values as ``calibration.apply_samples``, taken from the block
-    the stream corrected anyway instead of small matrix products per sample (on BROAD trial 07 in reads of 17:
-    7 µs a sample against 17 µs for ``apply_samples``; the block itself takes 1 µs). A field a sample lacks stays
-    None."""
+    block after ``calibration``) has them, taken from the block the stream corrected anyway instead of small matrix
+    products per sample (on BROAD trial 07 in reads of 17: 7 µs a sample against 17 µs per sample; the block itself
+    takes 1 µs). A field a sample lacks stays None."""
     rows = [s for s in samples if s.gyro_rad_s is not None]
     parts = calibration.parts
     cols = {k: v.tolist() for k, part, v in (("gyro_rad_s", "gyro", corrected.gyro_rad_s),

@@ -8,6 +8,7 @@ import pytest
 from conftest import ROOT
 from imurig.drivers.sample import samples_to_block
 from imurig.errors import InputError
+from imurig.rig.applied_calibration import corrected_samples
 from imurig.rig.estimate.sensor_calibration import SensorCalibration, calibration_from_table
 from imurig.rig.model import dump_rig, rig_from_text
 from _serial_helpers import broad_chunks, reference_samples
@@ -44,9 +45,12 @@ def test_a_block_and_its_samples_are_corrected_alike_by_the_written_models():
     assert np.allclose(out.accel_m_s2, block.accel_m_s2 - cal.accel_bias_m_s2)
     assert np.allclose(out.gyro_rad_s, block.gyro_rad_s @ cal.gyro_matrix.T)
     assert not np.shares_memory(out.gyro_rad_s, block.gyro_rad_s)
-    by_sample = samples_to_block(cal.apply_samples(samples))
-    for key in ("gyro_rad_s", "accel_m_s2", "mag"):
-        assert np.allclose(getattr(by_sample, key), getattr(out, key)), key
+    by_sample = corrected_samples(samples, out, cal)                 # what the stream hands on, sample by sample
+    for s, raw in zip(by_sample, samples):
+        assert np.allclose(s.mag, S @ (np.array(raw.mag) - h))
+        assert np.allclose(s.accel_m_s2, np.array(raw.accel_m_s2) - cal.accel_bias_m_s2)
+        assert np.allclose(s.gyro_rad_s, cal.gyro_matrix @ np.array(raw.gyro_rad_s))
+        assert s.t_s == raw.t_s and s.counter == raw.counter
     assert SensorCalibration().apply_block(block).gyro_rad_s is block.gyro_rad_s    # uncalibrated: untouched
 
 

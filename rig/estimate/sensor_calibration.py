@@ -21,7 +21,8 @@ A missing part is the identity (no offset, unit matrix). In a rig file, one ``[s
 
 :func:`calibration_from_table` reads such a table (errors name the key and say the form), :meth:`to_table` writes
 it back; :meth:`SensorCalibration.apply_block` corrects a :class:`~imurig.drivers.sample.SampleBlock` (batch, and
-the live stream's per-read block), :meth:`SensorCalibration.apply_samples` a list of samples.
+the live stream's per-read block; the samples of a read are then taken from that block:
+:func:`imurig.rig.applied_calibration.corrected_samples`).
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from imurig.drivers.sample import Sample, SampleBlock
+from imurig.drivers.sample import SampleBlock
 from imurig.errors import InputError
 
 #: the keys of a ``[sensor.ID]`` table
@@ -71,23 +72,6 @@ class SensorCalibration:
             self._check_unit(block.mag_unit, block.sensor_id)
             mag = _corrected(mag, self.mag_hard_iron, self.mag_soft_iron)
         return replace(block, gyro_rad_s=gyro, accel_m_s2=accel, mag=mag)
-
-    def apply_samples(self, samples: list[Sample]) -> list[Sample]:
-        """``samples`` corrected, one new sample each (fields a sample lacks stay None)."""
-        out = []
-        for s in samples:
-            fields = {}
-            if s.gyro_rad_s is not None and (self.gyro_bias_rad_s is not None or self.gyro_matrix is not None):
-                fields["gyro_rad_s"] = tuple(_corrected(np.asarray(s.gyro_rad_s, float), self.gyro_bias_rad_s,
-                                                        self.gyro_matrix))
-            if s.accel_m_s2 is not None and (self.accel_bias_m_s2 is not None or self.accel_matrix is not None):
-                fields["accel_m_s2"] = tuple(_corrected(np.asarray(s.accel_m_s2, float), self.accel_bias_m_s2,
-                                                        self.accel_matrix))
-            if s.mag is not None and (self.mag_hard_iron is not None or self.mag_soft_iron is not None):
-                self._check_unit(s.mag_unit, s.sensor_id)
-                fields["mag"] = tuple(_corrected(np.asarray(s.mag, float), self.mag_hard_iron, self.mag_soft_iron))
-            out.append(replace(s, **fields) if fields else s)
-        return out
 
     def _check_unit(self, unit: str, sensor_id: str) -> None:
         if self.mag_unit and unit and unit != self.mag_unit:
