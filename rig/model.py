@@ -12,6 +12,7 @@ A rig file is TOML (read with ``tomllib``)::
     points = { elbow = [0.3, 0.0, 0.0] }   # m, in this body's frame; names unique over the rig
     markers = ["UA1", "UA2", "UA3"]     # optional: its marker cluster in a C3D/TRC/CSV reference (3 or more)
     pose = [1.0, 0.0, 0.0, 0.0]         # optional: q_ref_body in the static calibration pose (N-/T-pose)
+    sensor_position_m = [0.1, 0.0, 0.02]   # optional: where the sensor sits in this body's frame, m
 
     [[body]]
     name = "forearm"
@@ -22,6 +23,7 @@ A rig file is TOML (read with ``tomllib``)::
     reference = "FA"                    # or: quaternion columns FA_qw, FA_qx, FA_qy, FA_qz of a reference CSV
     angles = "zxy"                      # joint angles of this body relative to its parent: intrinsic Cardan
     # hinge = true                      # ... or one flexion angle about hinge_axis (default [0, 0, 1])
+    heading = "joint"                   # optional: what holds its heading: "joint", "mag" or "free"
 
 Mount remap syntax: comma-separated terms ``S->B`` where ``S`` is a sensor axis ``x``, ``y`` or ``z`` and ``B`` a
 body axis with an optional sign (``x``, ``-x``, ``+y`` …): "the sensor's S axis points along the body's B axis",
@@ -42,6 +44,12 @@ or ``hinge = true``: one angle about ``hinge_axis`` (a unit vector, the same in 
 ``pose`` is the body's orientation in the rig's static calibration pose (``Body.q_ref_body_pose``), which
 ``imurig calibrate`` and a tare read.
 
+Heading (``heading``, :mod:`imurig.rig.estimate.joint_heading`): with a 6D estimator (no magnetometer) each
+sensor's heading drifts on its own; ``"joint"`` holds a child's heading to its parent's by the joint (a hinge whose
+``hinge_axis`` the file gives, or a ball joint when both bodies give ``sensor_position_m``), ``"mag"`` takes it from
+the sensor's magnetometer (9D), ``"free"`` leaves the sensor's own. Without the key: ``"joint"`` where the joint
+can hold it, else the sensor's magnetometer when it streams one, else its own.
+
 Limits (:data:`LIMITS`, docs/rig.md): a rig is at most 1 MB of UTF-8 TOML, :data:`MAX_BODIES` bodies,
 :data:`MAX_POINTS` points, :data:`MAX_MARKERS` markers a body, lengths within ±:data:`MAX_LENGTH_M` m; beyond
 them a file is refused in one line (no real rig comes near; the poses it would ask for take gigabytes).
@@ -57,11 +65,12 @@ import numpy as np
 
 from imurig import quat
 from imurig.errors import InputError
+from imurig.rig.estimate.joint_heading import HEADING_MODES
 from imurig.rig.estimate.sensor_calibration import SensorCalibration, calibration_from_table
 from imurig.rig.paths import pose_matrices, transform_point, translation
 
 BODY_KEYS = ("name", "parent", "sensor", "lever_arm_m", "mount", "q_body_sensor", "points", "markers", "reference",
-             "angles", "hinge", "hinge_axis", "pose")
+             "angles", "hinge", "hinge_axis", "pose", "heading", "sensor_position_m")
 TOP_KEYS = ("name", "description", "body", "sensor")
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -86,7 +95,8 @@ class Body:
     ``reference`` (the name of its quaternion columns in a reference CSV); ``angles`` (an intrinsic Cardan sequence
     like ``"zxy"``) or ``hinge`` with ``hinge_axis`` (3,) unit, for the joint to its parent; ``q_ref_body_pose``
     (4,) the body's orientation in the static calibration pose (identity by default; ``pose_given`` when the rig
-    file states it: the gyro estimator of its sensor then starts with the body in that pose)."""
+    file states it: the gyro estimator of its sensor then starts with the body in that pose); ``heading`` and
+    ``sensor_position_m`` for the joint heading (module docstring)."""
 
     name: str
     parent: str | None
@@ -101,6 +111,12 @@ class Body:
     hinge_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     q_ref_body_pose: np.ndarray = field(default_factory=lambda: quat.IDENTITY.copy())
     pose_given: bool = False
+    #: whether the rig file gives ``hinge_axis`` (a joint heading needs a known axis, not the default)
+    hinge_axis_given: bool = False
+    #: the rig file's ``heading`` (one of :data:`imurig.rig.estimate.joint_heading.HEADING_MODES`), None: not given
+    heading: str | None = None
+    #: where the sensor sits in the body frame (3,) m, None: not given (a ball joint's heading needs it)
+    sensor_position_m: np.ndarray | None = None
 
     @property
     def has_angles(self) -> bool:
@@ -304,6 +320,25 @@ def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
             fail(lines.body(i, "hinge_axis"), f"{where}: key 'hinge_axis' must be 3 numbers (a direction in the "
                                               f"body frame), e.g. [0, 0, 1], got {b['hinge_axis']!r}")
         out["hinge_axis"] = axis / np.linalg.norm(axis)
+        out["hinge_axis_given"] = True
+    if "heading" in b:
+        if b["heading"] not in HEADING_MODES:
+            fail(lines.body(i, "heading"), f"{where}: key 'heading' must be one of "
+                                           f"{', '.join(repr(m) for m in HEADING_MODES)}, got {_shown(b['heading'])}")
+        if b["heading"] == "joint" and b.get("parent") is None:
+            fail(lines.body(i, "heading"), f"{where}: heading = \"joint\" holds a body to its parent; a root body "
+                                           f"has none (give \"mag\" or \"free\")")
+        out["heading"] = b["heading"]
+    if "sensor_position_m" in b:
+        pos = _vector(b["sensor_position_m"], 3, MAX_LENGTH_M)
+        if pos is None:
+            fail(lines.body(i, "sensor_position_m"), f"{where}: key 'sensor_position_m' must be 3 numbers in m "
+                                                     f"within ±{MAX_LENGTH_M:g} m (where the sensor sits in the "
+                                                     f"body frame), got {_shown(b['sensor_position_m'])}")
+        if b.get("sensor") is None:
+            fail(lines.body(i, "sensor_position_m"), f"{where}: key 'sensor_position_m' places the body's sensor; "
+                                                     f"this body has no 'sensor'")
+        out["sensor_position_m"] = pos
     if "pose" in b:
         q = _vector(b["pose"], 4)
         if q is None or not np.isclose(np.linalg.norm(q), 1.0, atol=1e-3):
@@ -527,6 +562,10 @@ def dump_rig(rig: Rig, header: str = "") -> str:
             out.append(f"hinge_axis = {_toml_value(b.hinge_axis)}")
         if b.pose_given or not np.allclose(b.q_ref_body_pose, quat.IDENTITY):
             out.append(f"pose = {_toml_value(b.q_ref_body_pose)}")
+        if b.heading is not None:
+            out.append(f"heading = {_toml_value(b.heading)}")
+        if b.sensor_position_m is not None:
+            out.append(f"sensor_position_m = {_toml_value(b.sensor_position_m)}")
     for sensor_id, calibration in rig.calibrations.items():
         table = calibration.to_table()
         if table:
