@@ -59,13 +59,14 @@ def tare(rig: Rig, q_ref_sensor: dict[str, np.ndarray], k: int, heading: bool) -
 
 
 def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None = None, protocol: str | None = None,
-               estimator: str = "gyro", bias: str = "auto", tare_at: str | float | None = "auto") -> RigExport:
+               estimator: str = "auto", bias: str = "auto", tare_at: str | float | None = "auto") -> RigExport:
     """Pose the rig over a recording with a port per sensor (or one sensor's file) and tare it (see the module
     docstring). ``tare_at``: ``"auto"``, a time in s from the first pose, or None for no tare. The rig file's
     ``[sensor.ID]`` tables correct each sensor's samples first (before the bias, the estimator and the tare's
     rest); the notes say which."""
     from imurig.rig.applied_calibration import calibrate_blocks, describe_rig, uncalibrated_rig
     from imurig.rig.estimate.bias import BiasSpec
+    from imurig.rig.estimate.estimators import resolve_estimator
     from imurig.rig.imu_inputs import load_rig_imus
     from imurig.rig.stream import StreamParams, block_rate_hz, pose_batch
 
@@ -75,7 +76,7 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
     if missing:
         raise InputError(f"{recording}: no port for sensor(s) {', '.join(missing)} of the rig", param="port")
     blocks = calibrate_blocks(rig.calibrations, blocks)
-    params = StreamParams(estimator=estimator, bias=BiasSpec.parse(bias, offline=True))
+    params = StreamParams(estimator=estimator, bias=BiasSpec.parse(bias, offline=True), joint_heading="offline")
     setups, notes = _bias_setups(blocks, bias)
     notes.append(f"sensor calibration: {describe_rig(rig.calibrations, rig.sensors)}")
     identity = (lambda t: t)
@@ -98,7 +99,9 @@ def export_rig(rig: Rig, recording: str | Path, *, ports: dict[str, str] | None 
             raise InputError(f"tare at {t0 - t[0]:g} s is outside the recording (0–{t[-1] - t[0]:.3f} s)",
                              param="tare")
         k = int(np.searchsorted(t, t0))
-        q_sensor = tare(rig, q_sensor, k, heading=estimator != "gyro")
+        # a filter's inclination is gravity's: only its heading is tared (the gyro's is tared fully)
+        lead = blocks[rig.sensors[0]]
+        q_sensor = tare(rig, q_sensor, k, heading=resolve_estimator(estimator, lead.accel_m_s2 is not None) != "gyro")
         tare_s = float(t[k] - t[0])
     q_body, poses = rig.pose(q_sensor)
     points = rig.traced_paths(poses=poses)

@@ -28,7 +28,11 @@ Stages:
   :class:`imurig.rig.estimate.bias.OnlineBias`); subtracted before the estimator.
 - **Estimator**: any of :data:`imurig.rig.estimate.estimators.ESTIMATORS`, at the sensor's nominal rate (given, or
   the median of its first :data:`imurig.rig.estimate.integrate.NOMINAL_WARMUP_STEPS` steps: those samples wait until
-  it is known).
+  it is known); ``auto`` lets each sensor take the best it can run
+  (:func:`imurig.rig.estimate.estimators.resolve_estimator`: VQF with an accelerometer, else the gyro).
+- **Heading** (:mod:`imurig.rig.heading_stage`): a 6D estimate starts in the heading of its body's rig-file pose,
+  and a joint-held body's heading follows its parent's (causally per pose frame in the stream and in
+  :func:`pose_batch` by default, smoothed over the whole run with ``StreamParams.joint_heading = "offline"``).
 - **Posing**: one sensor, every kept sample is posed. Several: the rig is posed at every sample of its first
   sensor (the *lead*), the others slerped to that time; a lead sample waits until every other sensor has a sample
   at or after it, but no longer than ``max_lag_s``: a sensor that lags more (stopped, unplugged) is held at its
@@ -57,7 +61,17 @@ from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
 from imurig.rig.applied_calibration import calibrated_block, corrected_samples
 from imurig.rig.estimate.bias import BiasSpec, OnlineBias
-from imurig.rig.estimate.estimators import Estimator, FusionParams, estimator_class, usable_rows, valid_rows
+from imurig.rig.estimate.estimators import (
+    AUTO_ESTIMATOR,
+    Estimator,
+    FusionParams,
+    estimator_class,
+    usable_rows,
+    valid_rows,
+)
+from imurig.rig.estimate.joint_heading import turned
+from imurig.rig.estimate.joint_heading import warm_up as heading_warm_up
+from imurig.rig.heading_stage import HeadingStage
 from imurig.rig.estimate.integrate import NOMINAL_WARMUP_STEPS, REPORT_TIMES, invalid_summary, nominal_step_s, warm_up
 from imurig.rig.estimate.sensor_calibration import SensorCalibration
 from imurig.rig.model import Rig
@@ -76,14 +90,17 @@ class StreamParams:
     bias: BiasSpec = BiasSpec("auto")
     fusion: FusionParams = FusionParams()
     max_lag_s: float = MAX_LAG_S
+    #: the joint heading (:mod:`imurig.rig.heading_stage`): "causal", "offline" (smoothed, batch only) or "off"
+    joint_heading: str = "causal"
 
     @classmethod
     def from_options(cls, estimator: str, bias: str, offline: bool = False) -> "StreamParams":
         """The settings an ``--estimator`` and a ``--bias`` option give (``offline``: the whole input is at hand,
-        so ``auto`` may look ahead). Raises :class:`InputError` naming a missing estimator package before any
-        work, and a bias that does not parse."""
+        so the bias ``auto`` may look ahead and the joint heading is smoothed). Raises :class:`InputError` naming
+        a missing estimator package before any work, and a bias that does not parse."""
         estimator_class(estimator)
-        return cls(estimator=estimator, bias=BiasSpec.parse(bias, offline=offline))
+        return cls(estimator=estimator, bias=BiasSpec.parse(bias, offline=offline),
+                   joint_heading="offline" if offline else "causal")
 
 
 @dataclass(frozen=True)
@@ -102,6 +119,8 @@ class SensorSetup:
     bias: BiasSpec | None = None
     reference: Callable[[np.ndarray], np.ndarray] | None = None
     calibration: SensorCalibration | None = None
+    #: feed the estimator the magnetometer (False: a 6D estimate, for a body whose heading its joint holds)
+    use_mag: bool = True
 
 
 @dataclass(frozen=True)
@@ -152,6 +171,9 @@ class SensorStatus:
     #: what the sensor's calibration corrects (``SensorCalibration.describe()``: ``calibrated mag, gyro`` or
     #: ``uncalibrated``)
     calibration: str = "uncalibrated"
+    #: the joint that holds its body's heading (``HeadingStage.body_status``: ``hinge to thigh 0.82 ±1.2°``, its
+    #: rating now and its heading's 1σ); empty where the heading is the sensor's own
+    heading: str = ""
 
 
 @dataclass(frozen=True)
@@ -228,7 +250,7 @@ def _concat(a: SampleBlock, b: SampleBlock) -> SampleBlock:
 def block_rate_hz(block: SampleBlock, estimator: str = "gyro") -> float:
     """The nominal rate (Hz) :func:`sensor_batch` uses for a whole block: 1 / the median step of its kept rows. A
     replay gives it to its stream (:class:`SensorSetup`) so that replay and batch agree exactly."""
-    cls = estimator_class(estimator)
+    cls = estimator_class(estimator, block.accel_m_s2 is not None)
     t = block.t_s[valid_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)]
     if len(t) < 2:
         raise InputError(f"{block.sensor_id or 'sensor'}: fewer than 2 valid samples")
@@ -269,7 +291,10 @@ class SensorStream:
         self.sensor_id = sensor_id
         self.params = params
         self.setup = setup
-        self.cls = estimator_class(params.estimator)
+        # auto: decided by the first read (whether the sensor streams an accelerometer)
+        self.cls = None if params.estimator == AUTO_ESTIMATOR else estimator_class(params.estimator)
+        #: whether the estimator was fed a magnetometer (decided by the first kept row; None before)
+        self.fed_mag: bool | None = None
         self.bias_spec = setup.bias if setup.bias is not None else params.bias
         if self.bias_spec.kind not in ("none", "fixed", "auto"):
             raise InputError(f"sensor {sensor_id}: bias {self.bias_spec.kind!r} looks ahead in the data; a stream "
@@ -295,7 +320,7 @@ class SensorStream:
         self._taken: list[Sample] = []          # hand_over: samples whose orientation is not out yet
         self._taken_kept: list[bool] = []       # ... and whether each was kept
         self.handed: tuple[list[Sample], np.ndarray] = ([], np.zeros(0, dtype=bool))
-        if self.rate_hz is not None:
+        if self.rate_hz is not None and self.cls is not None:
             self._start()
 
     def _start(self) -> None:
@@ -313,6 +338,10 @@ class SensorStream:
                 samples = corrected_samples(samples, block, self.calibration)
         if len(block.flags) and block.flags[0] & FLAG_GAP_BEFORE and block.t_s[0] < self._last_t:
             self._new_segment()
+        if self.cls is None:
+            self.cls = estimator_class(self.params.estimator, block.accel_m_s2 is not None)
+            if self.rate_hz is not None:
+                self._start()
         if self.cls.needs_accel and block.accel_m_s2 is None:
             raise InputError(f"sensor {self.sensor_id}: estimator {self.cls.name!r} needs the accelerometer, which "
                              f"these samples do not have; use the gyro estimator", param="estimator")
@@ -383,7 +412,10 @@ class SensorStream:
             bias = np.array(self.bias_spec.value_rad_s) if self.bias_spec.kind == "fixed" else np.zeros(3)
         gyro = kept.gyro_rad_s - bias
         gap = (kept.flags & FLAG_GAP_BEFORE) != 0
-        q = self.estimator.update(kept.t_s, gyro, kept.accel_m_s2, kept.mag, gap, kept.delta_q_wxyz)
+        mag = kept.mag if self.setup.use_mag else None
+        if self.fed_mag is None:
+            self.fed_mag = bool(mag is not None and np.isfinite(mag[0]).all())
+        q = self.estimator.update(kept.t_s, gyro, kept.accel_m_s2, mag, gap, kept.delta_q_wxyz)
         if self.t_first_s is None:
             self.t_first_s = float(kept.t_s[0])
         self.t_last_s = float(kept.t_s[-1])
@@ -409,7 +441,8 @@ class SensorStream:
     def status(self, source_status: SourceStatus | None = None) -> SensorStatus:
         """This sensor's :class:`SensorStatus`, holding its source's ``source_status`` as it is (None: a source
         that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`)."""
-        desc = self.estimator.describe() if self.estimator is not None else self.cls.name
+        desc = (self.estimator.describe() if self.estimator is not None
+                else self.cls.name if self.cls is not None else self.params.estimator)
         span = (self.t_last_s - self.t_first_s) if self.t_first_s is not None else 0.0
         rate = (self.samples - 1) / span if span > 0 else (self.rate_hz or math.nan)
         return SensorStatus(
@@ -439,7 +472,9 @@ def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setu
     block's median step (a stream without ``rate_hz`` learns it from the first steps instead). ``setup.calibration``
     corrects the block first, as the stream corrects each read."""
     block = calibrated_block(block, setup.calibration)
-    cls = estimator_class(params.estimator)
+    if not setup.use_mag and block.mag is not None:
+        block = replace(block, mag=None)
+    cls = estimator_class(params.estimator, block.accel_m_s2 is not None)
     usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if cls.needs_accel else None)
     keep = valid_rows(block.t_s, block.gyro_rad_s, usable=usable)
     rows = np.flatnonzero(keep)
@@ -512,7 +547,7 @@ def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetu
     """The gyro estimator of a sensor whose body's calibration pose the rig file states (``pose``) starts with the
     body in it (``q0 = q_ref_body_pose ⊗ q_body_sensor``) unless ``setup`` gives a ``q0``: a rig recorded from
     its calibration pose is drawn as it stood, not with every sensor at the identity."""
-    if setup.q0 is not None or params.estimator != "gyro":
+    if setup.q0 is not None or params.estimator not in ("gyro", AUTO_ESTIMATOR):
         return setup
     body = next((b for b in rig.bodies if b.sensor == sensor), None)
     if body is None or not body.pose_given:
@@ -520,12 +555,16 @@ def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetu
     return replace(setup, q0=quat.normalize(quat.multiply(body.q_ref_body_pose, body.q_body_sensor)))
 
 
-def rig_setup(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup) -> SensorSetup:
-    """A sensor's setup as a rig's stream runs it: started in its pose (:func:`start_in_pose`) and calibrated by
-    the rig file's ``[sensor.ID]`` table (``Rig.calibrations``) unless ``setup`` gives a calibration."""
+def rig_setup(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup,
+              heading: HeadingStage | None = None) -> SensorSetup:
+    """A sensor's setup as a rig's stream runs it: started in its pose (:func:`start_in_pose`), calibrated by
+    the rig file's ``[sensor.ID]`` table (``Rig.calibrations``) unless ``setup`` gives a calibration, and fed the
+    magnetometer only where the ``heading`` stage's plan takes the heading from it."""
     setup = start_in_pose(rig, sensor, params, setup)
     if setup.calibration is None and sensor in rig.calibrations:
         setup = replace(setup, calibration=rig.calibrations[sensor])
+    if heading is not None and not heading.use_mag.get(sensor, True):
+        setup = replace(setup, use_mag=False)
     return setup
 
 
@@ -542,6 +581,12 @@ def tare_rotation(body, q_ref_sensor: np.ndarray, heading_only: bool = False) ->
     about the world z axis alone (``quat.twist_z``: the body keeps its inclination, takes the pose's heading)."""
     turn = quat.multiply(quat.multiply(rig_pose(body), body.q_body_sensor), quat.conjugate(q_ref_sensor))
     return quat.twist_z(turn) if heading_only else quat.normalize(turn)
+
+
+def _turn_of(q_turned: np.ndarray, q: np.ndarray) -> float:
+    """The turn about z (rad) that took ``q`` (4,) to ``q_turned`` (4,)."""
+    d = quat.multiply(q_turned, quat.conjugate(q))
+    return float(2.0 * np.arctan2(d[3], d[0]))
 
 
 def _body_sensors(rig: Rig) -> dict[str, str]:
@@ -602,6 +647,9 @@ class RigStream:
                 raise InputError("a rig of several sensors needs each device clock put on the host clock (to_host)",
                                  param="to_host") from None
         warm_up()
+        heading_warm_up()
+        #: the heading stage (start headings, joint-held headings): its ``notes`` say once what a user should know
+        self.heading = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else "causal")
         self._restart = False
         #: sensor id -> the rotation of its reference frame a tare set (q_tared_ref): kept across seeks, because a
         #: replay started over reproduces the same estimates
@@ -612,9 +660,12 @@ class RigStream:
 
     def _reset(self) -> None:
         self.sensors = {s: SensorStream(s, self.params, rig_setup(self.rig, s, self.params,
-                                                                  self.setups.get(s, SensorSetup())),
+                                                                  self.setups.get(s, SensorSetup()), self.heading),
                                         hand_over=self.hand_over)
                         for s in self.rig.sensors}
+        self._start_turns: dict[str, np.ndarray | None] = {}     # per sensor, decided by its first rows
+        self._joint_turns: dict[str, float] = {}                 # per sensor, its body's newest joint turn (rad)
+        self.heading.reset()
         self.lead = self.rig.sensors[0]
         #: every hand-over of the lead (module docstring): (the newest pose's time on the line then, s, or the new
         #: lead's newest sample's before any pose; the new lead's sensor id)
@@ -680,6 +731,7 @@ class RigStream:
         self.tare_rotations.update(done)
         if done:
             self.tared = "heading" if heading_only else "full"
+            self.heading.reset()          # the relative headings just changed: the joint filters start over
         return done
 
     def _tared(self, q: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -693,32 +745,51 @@ class RigStream:
                 for s, qs in q.items()}
 
     # -- the pipeline --------------------------------------------------------------------------------------------
+    def _started_in_heading(self, sensor: str, rows: SensorRows) -> SensorRows:
+        """``rows`` with the sensor's start-heading turn (:mod:`imurig.rig.heading_stage`), decided by its first."""
+        if sensor not in self._start_turns:
+            ss = self.sensors[sensor]
+            self._start_turns[sensor] = self.heading.start_turn(sensor, ss.cls.name, rows.q_ref_sensor[0],
+                                                                bool(ss.fed_mag))
+        turn = self._start_turns[sensor]
+        return rows if turn is None else replace(rows, q_ref_sensor=quat.multiply(turn, rows.q_ref_sensor))
+
     def step(self) -> PoseFrame:
         """Drain every source once and return the poses completed since the last call."""
         new: dict[str, SensorRows] = {}
         for s, src in self.sources.items():
             rows = self.sensors[s].push(src.drain())
             if len(rows):
+                rows = self._started_in_heading(s, rows)
                 new[s] = rows
                 self._newest[s] = rows.q_ref_sensor[-1]
-        # (tared as the poses are, so that the standard channels' orientations match their transforms)
-        self.new_rows = {s: replace(r, q_ref_sensor=quat.multiply(self.tare_rotations[s], r.q_ref_sensor))
-                         if s in self.tare_rotations else r for s, r in new.items()}
-        if self.hand_over:
-            self.new_samples = {s: self._handed(s) for s in self.new_rows}
         restart, self._restart = self._restart, False
-        extra = dict(restart=restart, status=self.statuses(), held_poses=self.held_poses)
+        extra = dict(restart=restart, status=(), held_poses=self.held_poses)
         if self.single:
             rows = new.get(self.lead, SensorRows.empty())
-            return _frame(self.rig, rows.t_s, self._tared({self.lead: rows.q_ref_sensor}),
-                          {self.lead: rows.speed_rad_s}, {self.lead: rows.error_rad}, **extra)
-        for s, rows in new.items():
-            t_host = np.asarray(self.to_host[s](rows.t_s), dtype=np.float64)
-            self._pending[s].add(t_host, rows)
-            self._t_first = min(self._t_first, float(t_host[0]))
-        self._hand_over_lead()
-        extra["lead"] = self.lead
-        return self._pose(extra)
+            frame = _frame(self.rig, rows.t_s, self._tared({self.lead: rows.q_ref_sensor}),
+                           {self.lead: rows.speed_rad_s}, {self.lead: rows.error_rad}, **extra)
+        else:
+            for s, rows in new.items():
+                t_host = np.asarray(self.to_host[s](rows.t_s), dtype=np.float64)
+                self._pending[s].add(t_host, rows)
+                self._t_first = min(self._t_first, float(t_host[0]))
+            self._hand_over_lead()
+            extra["lead"] = self.lead
+            frame = self._pose(extra)
+        # tared (and joint-turned, by each body's newest turn) as the poses are, so that the standard channels'
+        # orientations match their transforms
+        self.new_rows = {s: replace(r, q_ref_sensor=self._shown(s, r.q_ref_sensor)) for s, r in new.items()}
+        if self.hand_over:
+            self.new_samples = {s: self._handed(s) for s in self.new_rows}
+        return replace(frame, status=self.statuses())
+
+    def _shown(self, sensor: str, q: np.ndarray) -> np.ndarray:
+        """A sensor's orientations (K, 4) as the poses show them: the tare, then its body's newest joint turn."""
+        if sensor in self.tare_rotations:
+            q = quat.multiply(self.tare_rotations[sensor], q)
+        turn = self._joint_turns.get(sensor)
+        return q if turn is None else turned(q, np.full(len(q), turn))
 
     def _handed(self, sensor: str) -> SensorSamples:
         """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
@@ -768,6 +839,14 @@ class RigStream:
                 q[s], speed[s], err[s] = np.repeat(q_hold[None], n, axis=0), np.zeros(n), np.full(n, np.nan)
                 self.held_poses += n
         extra["held_poses"] = self.held_poses
+        shown = self._tared(q)
+        if n and all(ss.estimator is not None for ss in self.sensors.values()):
+            # every sensor has started: the joint heading on what is shown (after the tare)
+            self.heading.settle({s: ss.cls.name for s, ss in self.sensors.items()})
+            turned_q = self.heading.apply_causal(t, shown)
+            self._joint_turns = {s: _turn_of(turned_q[s][-1], shown[s][-1]) for s in turned_q
+                                 if turned_q[s] is not shown[s]}
+            shown = turned_q
         if n:
             self._t_posed = float(t[-1])
             lead.keep_from(n)
@@ -775,10 +854,14 @@ class RigStream:
                 p = self._pending[s]
                 if len(p.t):
                     p.keep_from(max(0, int(np.searchsorted(p.t, t[-1], side="right")) - 1))
-        return _frame(self.rig, t, self._tared(q), speed, err, **extra)
+        return _frame(self.rig, t, shown, speed, err, **extra)
 
     def statuses(self) -> tuple[SensorStatus, ...]:
-        return tuple(self.sensors[s].status(getattr(self.sources[s], "status", None)) for s in self.rig.sensors)
+        words = self.heading.body_status() if not self.single else {}
+        body_of = {b.sensor: b.name for b in self.rig.bodies if b.sensor is not None}
+        return tuple(replace(self.sensors[s].status(getattr(self.sources[s], "status", None)),
+                             heading=words.get(body_of[s], ""))
+                     for s in self.rig.sensors)
 
     def bias_changes(self) -> dict[str, list]:
         """Per sensor, the online bias changes so far (:class:`imurig.rig.estimate.bias.BiasChange`)."""
@@ -788,10 +871,41 @@ class RigStream:
 def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
                        setups: Mapping[str, SensorSetup] | None = None) -> dict[str, tuple[SensorRows, np.ndarray]]:
     """Every rig sensor's :func:`sensor_batch` (rows, kept row indices), each started as :class:`RigStream` starts
-    it (:func:`rig_setup`: in its pose, calibrated by the rig file's tables)."""
+    it (:func:`rig_setup`: in its pose, calibrated by the rig file's tables, fed the magnetometer where the heading
+    plan takes it; a 6D estimate turned to its pose's start heading)."""
     setups = dict(setups or {})
-    return {s: sensor_batch(blocks[s], params, rig_setup(rig, s, params, setups.get(s, SensorSetup())), s)
-            for s in rig.sensors}
+    stage = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else params.joint_heading)
+    out = {}
+    for s in rig.sensors:
+        setup = rig_setup(rig, s, params, setups.get(s, SensorSetup()), stage)
+        rows, kept = sensor_batch(blocks[s], params, setup, s)
+        block = blocks[s]
+        name = estimator_class(params.estimator, block.accel_m_s2 is not None).name
+        fed_mag = bool(setup.use_mag and block.mag is not None and len(kept) and np.isfinite(block.mag[kept[0]]).all())
+        turn = stage.start_turn(s, name, rows.q_ref_sensor[0], fed_mag) if len(rows) else None
+        if turn is not None:
+            rows = replace(rows, q_ref_sensor=quat.multiply(turn, rows.q_ref_sensor))
+        out[s] = (rows, kept)
+    return out
+
+
+def _motion_on(rig: Rig, blocks: Mapping[str, SampleBlock], out: Mapping[str, tuple[SensorRows, np.ndarray]],
+               to_host: Mapping[str, Callable], t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per body with a sensor and an accelerometer: its gyro (rad/s) and accelerometer (m/s²) (N, 3) in its body
+    frame at the pose times ``t`` (linear interpolation of the kept rows; a ball joint's heading reads them)."""
+    motion = {}
+    for b in rig.bodies:
+        if b.sensor is None or blocks[b.sensor].accel_m_s2 is None:
+            continue
+        rows, kept = out[b.sensor]
+        th = np.asarray(to_host[b.sensor](rows.t_s), dtype=np.float64)
+        block = blocks[b.sensor]
+
+        def on(a):
+            return np.column_stack([np.interp(t, th, a[kept, k]) for k in range(3)])
+        motion[b.name] = (quat.rotate(b.q_body_sensor, on(block.gyro_rad_s)),
+                          quat.rotate(b.q_body_sensor, on(block.accel_m_s2)))
+    return motion
 
 
 def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
@@ -820,7 +934,25 @@ def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams
         p = _Pending(params.max_lag_s)
         p.add(np.asarray(to_host[s](rows[s].t_s), dtype=np.float64), rows[s])
         q[s], speed[s], err[s], _ = p.at(t)
+    q = joint_headed(rig, params, blocks, out, to_host, t, q)
     return _frame(rig, t, q, speed, err, lead_rows=lead_rows)
+
+
+def joint_headed(rig: Rig, params: StreamParams, blocks: Mapping[str, SampleBlock],
+                 out: Mapping[str, tuple[SensorRows, np.ndarray]], to_host: Mapping[str, Callable], t: np.ndarray,
+                 q: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each sensor's orientations at the pose times ``t`` with the joint heading of ``params.joint_heading``
+    (causal: the stream's filter over the whole run at once, the same per sample; offline: smoothed)."""
+    if params.joint_heading == "off":
+        return q
+    stage = HeadingStage(rig, params.estimator, params.joint_heading)
+    if not stage.plan.joints:
+        return q
+    stage.settle({s: estimator_class(params.estimator, blocks[s].accel_m_s2 is not None).name for s in rig.sensors})
+    if params.joint_heading == "offline":
+        motion = _motion_on(rig, blocks, out, to_host, t) if stage.plan.needs_motion() else None
+        return stage.apply_offline(t, q, motion)
+    return stage.apply_causal(t, q)
 
 
 __all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSamples", "SensorSetup", "SensorStatus",

@@ -633,6 +633,8 @@ class RibbonView:
                 notes.append(f"{self.options.error_label} {st.error_deg:.2f} deg")
             if st.source.last_error:
                 notes.append(st.source.last_error[:40 if compact else 60])
+            if st.heading:          # the joint that holds its heading, how well the motion rates it, its 1σ
+                notes.append("heading: " + st.heading)
             cal = f"  {st.calibration}" if self._calibrated else ""     # once any sensor of the rig is calibrated
             lines.append(f"{name:<{width}} {st.rate_hz:6.1f} Hz {st.samples:>7}{cal}" +
                          (f"  {', '.join(notes)}" if notes else "  ok"))
@@ -656,6 +658,8 @@ class RibbonView:
                 lines.append(f"  gaps {st.gaps}  late/dropped {st.dropped - st.invalid}  checksum errors "
                              f"{st.source.checksum_errors}  skipped {st.source.bytes_skipped} B"
                              + (f"  invalid {st.invalid}" if st.invalid else ""))
+            if st.heading:
+                lines.append(f"  heading held by its {st.heading}")
             if st.source.queue_dropped or st.source.reconnects:
                 lines.append(f"  queue dropped {st.source.queue_dropped}  reconnects {st.source.reconnects}")
             if not st.source.connected:

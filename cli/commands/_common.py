@@ -326,11 +326,13 @@ def sensor_ports_and_rig(port_args: list[str], rig_path: str | None) -> tuple[di
 
 def add_estimator_options(p, bias_auto: str) -> None:
     """``--estimator`` and ``--bias`` of the view commands (live, replay); ``bias_auto`` says when auto finds it."""
-    from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+    from imurig.rig.estimate.estimators import ALL_ESTIMATORS, AUTO_ESTIMATOR
 
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
-                   help="orientation estimator: gyro (integration, causal4 or the device's increments), vqf or "
-                        "fusion (need the accelerometer; default gyro)")
+    p.add_argument("--estimator", choices=(AUTO_ESTIMATOR, *ALL_ESTIMATORS), default=AUTO_ESTIMATOR,
+                   help="orientation estimator: auto (default: vqf for a sensor with an accelerometer, which keeps "
+                        "the inclination, and the joint heading in a rig with known joints; gyro for one without), "
+                        "gyro (integration only, causal4 or the device's increments: drifts in all three axes), "
+                        "vqf or fusion (need the accelerometer)")
     p.add_argument("--bias", default="auto", metavar="SPEC",
                    help=f"gyro bias subtracted before the estimator: auto (default: found from rest {bias_auto}), "
                         f"none, or X,Y,Z in rad/s")

@@ -23,7 +23,7 @@ from imurig.drivers.inputs import AUTO
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
 from imurig.rig.channels.convert import DEFAULT_ESTIMATOR, convert_file
-from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS, AUTO_ESTIMATOR
 
 OUTPUT_KINDS = (".csv", ".mcap", ".rrd")
 
@@ -56,7 +56,7 @@ def add_parser(sub) -> None:
     p.add_argument("--rig", metavar="RIG.toml",
                    help="rig file for the standard channels and .rrd (default: the rig the recording carries, "
                         "else a unit pointer per sensor); frame ids and the transform tree follow it")
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS,
+    p.add_argument("--estimator", choices=(AUTO_ESTIMATOR, *ALL_ESTIMATORS),
                    help=f"orientation estimator of the standard channels (default {DEFAULT_ESTIMATOR}); giving it "
                         f"recomputes a recording's standard channels")
     p.add_argument("--bias", metavar="SPEC",

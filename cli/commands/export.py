@@ -11,7 +11,7 @@ import sys
 from imurig.drivers.inputs import AUTO
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
-from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS, AUTO_ESTIMATOR
 
 
 def add_parser(sub) -> None:
@@ -28,8 +28,9 @@ def add_parser(sub) -> None:
                    help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv|OUT.sto", help="the table to write")
     p.add_argument("--overwrite", action="store_true", help="replace OUT and PNG if they exist (default: refuse)")
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
-                   help="orientation estimator per sensor (default gyro)")
+    p.add_argument("--estimator", choices=(AUTO_ESTIMATOR, *ALL_ESTIMATORS), default=AUTO_ESTIMATOR,
+                   help="orientation estimator per sensor (default auto: vqf where a sensor has an accelerometer, "
+                        "with the joint heading smoothed over the recording in a rig with known joints; else gyro)")
     p.add_argument("--bias", default="auto", metavar="SPEC",
                    help="gyro bias: auto (each sensor's first rest, else the common rest), none, X,Y,Z rad/s")
     p.add_argument("--tare", default="auto", metavar="auto|none|T",

@@ -6,7 +6,7 @@ from imurig.cli.commands._common import PORT_HELP, check_output, parse_baud, sen
 from imurig.cli.signals import StopSignals
 from imurig.drivers.protocols import PROTOCOLS
 from imurig.errors import InputError
-from imurig.rig.estimate.estimators import ALL_ESTIMATORS
+from imurig.rig.estimate.estimators import ALL_ESTIMATORS, AUTO_ESTIMATOR
 
 
 def add_parser(sub) -> None:
@@ -45,8 +45,9 @@ def add_parser(sub) -> None:
     p.add_argument("--no-calibration", action="store_true",
                    help="apply no sensor calibration, whatever the rig file's [sensor.ID] tables say (the "
                         "standard channels and the poses then come from the raw samples)")
-    p.add_argument("--estimator", choices=ALL_ESTIMATORS, default="gyro",
-                   help="orientation estimator of the standard channels, as imurig live runs it (default gyro)")
+    p.add_argument("--estimator", choices=(AUTO_ESTIMATOR, *ALL_ESTIMATORS), default=AUTO_ESTIMATOR,
+                   help="orientation estimator of the standard channels, as imurig live runs it (default auto: "
+                        "vqf for a sensor with an accelerometer, else gyro)")
     p.add_argument("--bias", default="auto", metavar="SPEC",
                    help="gyro bias before the estimator: auto (default: found from rest online), none, or X,Y,Z "
                         "in rad/s")

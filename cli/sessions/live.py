@@ -56,6 +56,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.viz.run import bind_live_keys, run_window
     from imurig.viz.scene import new_plotter
+    from imurig.cli.sessions.streams import say_heading
     from imurig.viz.view import RibbonView
 
     offscreen = bool(args.screenshot)
@@ -66,6 +67,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     elif len(rig.sensors) == 1:
         sources = {rig.sensors[0]: next(iter(sources.values()))}
     stream, frames, recorder = live_stream(rig, sources, params, writer, server)
+    say_heading(stream, lambda text: print(f"imurig live: {text}", file=sys.stderr))
     if server is not None:
         _announce(server)
     stopped_by = "closed"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from imurig.cli.sessions.streams import stream_params
+from imurig.cli.sessions.streams import estimator_words, say_heading, stream_params
 from imurig.cli.sessions.view_options import ERROR_COLOURS, view_options
 from imurig.drivers.ports import default_sensor_id
 from imurig.errors import InputError
@@ -82,7 +82,9 @@ def replay_stream(args, clock, say=lambda text: None):
         setups[sensor] = SensorSetup(q0=q0, rate_hz=rate, reference=reference)
     stream = RigStream(rig, replay.sources, params, setups, to_host=replay.to_host, replay=replay)
     say(f"{len(sensors)} port{'s' if len(sensors) > 1 else ''}, {replay.duration_s:.2f} s of log; estimator "
-        f"{params.estimator}, bias {args.bias}; {describe_rig(rig.calibrations, rig.sensors)}")
+        f"{estimator_words(params.estimator, replay)}, bias {args.bias}; "
+        f"{describe_rig(rig.calibrations, rig.sensors)}")
+    say_heading(stream, say)
     return stream
 
 

@@ -29,7 +29,7 @@ from imurig.rig.channels.recording_rig import (
 from imurig.rig.channels.writer import is_standard_topic
 from imurig.rig.stream import StreamParams
 
-DEFAULT_ESTIMATOR = "gyro"
+DEFAULT_ESTIMATOR = "auto"          # as imurig live runs it
 DEFAULT_BIAS = "auto"
 
 def channel_params(estimator: str | None = None, bias: str | None = None) -> StreamParams:

@@ -98,7 +98,13 @@ def replay_reference(path: str, block, params, rate_hz: float, *, kind: str = "t
                      marker_unit: str | None = None, lab_up: str = "z", check_folder: str | None = None,
                      say: Callable[[str], None] = lambda text: None):
     """``(q0, StreamReference)`` for the replayed sensor of ``block`` (module docstring): ``q0`` the gyro
-    estimate's start (None for the other estimators). ``say`` gets a line on where the alignment came from."""
+    estimate's start (None for the other estimators). ``say`` gets a line on where the alignment came from.
+    ``params.estimator`` ``auto`` is the one the sensor resolves to (its accelerometer decides)."""
+    from dataclasses import replace
+
+    from imurig.rig.estimate.estimators import resolve_estimator
+
+    params = replace(params, estimator=resolve_estimator(params.estimator, block.accel_m_s2 is not None))
     from imurig.drivers.broad import is_broad
     from imurig.rig.check import align
     from imurig.rig.check.reference import load_reference

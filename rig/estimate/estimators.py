@@ -380,12 +380,32 @@ def _fusion_ahrs(rate_hz: float, p: FusionParams):
 ALL_ESTIMATORS = tuple(ESTIMATOR_CLASSES)
 ESTIMATORS = tuple(n for n, c in ESTIMATOR_CLASSES.items() if c.available())
 
+#: the estimator name that lets each sensor take the best it can run (:func:`resolve_estimator`)
+AUTO_ESTIMATOR = "auto"
+#: what ``auto`` prefers for a sensor with an accelerometer, best first: VQF keeps the inclination and estimates
+#: the gyro bias at rest and in motion (the most accurate on the bundled BROAD trials), Fusion keeps the inclination
+AUTO_ORDER = ("vqf", "fusion")
 
-def estimator_class(name: str) -> type[Estimator]:
-    """The registered class of ``name``; :class:`InputError` names the choices or the package to install."""
-    cls = ESTIMATOR_CLASSES.get(name)
+
+def resolve_estimator(name: str, has_accel: bool) -> str:
+    """The estimator a sensor runs for ``name``: ``name`` itself, or for :data:`AUTO_ESTIMATOR` the first of
+    :data:`AUTO_ORDER` that is installed when the sensor streams an accelerometer, else ``gyro``."""
+    if name != AUTO_ESTIMATOR:
+        return name
+    if has_accel:
+        for candidate in AUTO_ORDER:
+            if ESTIMATOR_CLASSES[candidate].available():
+                return candidate
+    return "gyro"
+
+
+def estimator_class(name: str, has_accel: bool = True) -> type[Estimator]:
+    """The registered class of ``name`` (``auto``: :func:`resolve_estimator` with ``has_accel``); :class:`InputError`
+    names the choices or the package to install."""
+    cls = ESTIMATOR_CLASSES.get(resolve_estimator(name, has_accel))
     if cls is None:
-        raise InputError(f"unknown estimator {name!r}; expected one of {', '.join(ALL_ESTIMATORS)}",
+        raise InputError(f"unknown estimator {name!r}; expected one of {', '.join(ALL_ESTIMATORS)} or "
+                         f"{AUTO_ESTIMATOR}",
                          param="estimator")
     if not cls.available():
         raise InputError(f"estimator {name!r} needs the {cls.package} package: pip install {cls.package}",
@@ -412,5 +432,5 @@ def new_estimator(name: str, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, 
     return estimator_class(name)(rate_hz, q0=q0, method=method, fusion=fusion)
 
 
-__all__ = ["ALL_ESTIMATORS", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
-           "estimator_class", "new_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
+__all__ = ["ALL_ESTIMATORS", "AUTO_ESTIMATOR", "AUTO_ORDER", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
+           "estimator_class", "new_estimator", "resolve_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
