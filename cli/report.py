@@ -283,7 +283,8 @@ def write_rig_html(path: str | Path, metrics: dict, images: list[Path], title: s
     bodies = [[b, x["sensor"], x["time_offset_s"], x["misalignment_deg"], x["rmse_total_deg"],
                x["rmse_heading_deg"], x["rmse_inclination_deg"], x.get("time_sync_correlation")]
               for b, x in m["bodies"].items()]
-    joints = [[c, j["parent"], j["rmse_deg"], j["angle_rmse_deg"], j["samples_scored"]]
+    joints = [[c, j["parent"], j["rmse_deg"], j["angle_rmse_deg"], j["samples_scored"],
+               _held(j.get("heading", {}).get(m["estimator"]))]
               for c, j in m["joints"].items()]
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in m.get("warnings", [])) or "<li>none</li>"
     page = f"""<!doctype html>
@@ -298,13 +299,21 @@ Rig clock offset {_fmt(m['time_offset_s'])} s (correlation {_fmt(m.get('time_syn
 {_table(['body', 'sensor', 'time offset s', 'misalignment °', 'total °', 'heading °', 'inclination °',
          'sync corr.'], bodies)}
 <h2>Joints ({html.escape(str(m['estimator']))}): rotation error parent → child and angle RMSEs (degrees)</h2>
-{_table(['joint (child)', 'parent', 'rotation RMSE °', 'angle RMSE °', 'samples'], joints)}
+{_table(['joint (child)', 'parent', 'rotation RMSE °', 'angle RMSE °', 'samples', 'heading held by'], joints)}
 {calibration_html(m)}
 <h2>Warnings</h2><ul>{warnings}</ul>
 <h2>Figures</h2>{''.join(_img(Path(p)) for p in images)}
 </body></html>
 """
     Path(path).write_text(page)
+
+
+def _held(heading: dict | None) -> str:
+    """A joint's heading cell: the joint that held the child's heading, its mean rating (how well the motion
+    determined it, 0–1) and the heading's final 1σ; ``its sensor`` where nothing held it."""
+    if not heading:
+        return "its sensor"
+    return f"{heading['joint']} (rated {heading['rating_mean']:.2f}, ±{heading['sigma_end_deg']:.1f}°)"
 
 
 def write_summary_html(path: str | Path, rows: list[dict], title: str = "imurig check: summary") -> None:

@@ -91,9 +91,10 @@ def heading_plan(rig: Rig, estimators: dict[str, str]) -> HeadingPlan:
 
 
 def uses_mag(plan: HeadingPlan, rig: Rig) -> dict[str, bool]:
-    """Per sensor, whether its estimator is fed the magnetometer: only a body whose heading is ``mag`` (a joint's
-    heading or a ``free`` one is 6D, so that a disturbed magnetometer cannot pull it)."""
-    return {b.sensor: plan.modes.get(b.name) == "mag" for b in rig.bodies if b.sensor is not None}
+    """Per sensor, whether its estimator is fed the magnetometer: a body whose heading is ``mag``, or that the plan
+    does not name (a rig of one sensor); a joint-held or ``free`` one is 6D, so that a disturbed magnetometer cannot
+    pull it."""
+    return {b.sensor: plan.modes.get(b.name, "mag") == "mag" for b in rig.bodies if b.sensor is not None}
 
 
 __all__ = ["INCLINATION_ESTIMATORS", "heading_plan", "uses_mag"]

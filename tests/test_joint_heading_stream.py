@@ -156,3 +156,54 @@ def test_a_6d_estimate_starts_in_its_pose_heading(truth):
         np.testing.assert_allclose(up, quat.rotate(quat.conjugate(free.q_ref_body[b]), [0.0, 0.0, 1.0]), atol=1e-9)
         d = quat.twist_z(quat.multiply(free.q_ref_body[b][0], quat.conjugate(pose)))
         assert abs(np.degrees(2 * np.arctan2(d[3], d[0]))) > 10.0     # without the pose, VQF's own start heading
+
+
+def test_rig_check_holds_the_knee_heading_and_says_so(tmp_path, truth):
+    """``imurig check --rig`` on the hinge truth with a reference CSV of both bodies: with the joint heading (the
+    default) VQF's knee error against the reference is smaller than each sensor's own 6D heading gives, and the
+    metrics say which joint held it and how well the motion rated it."""
+    from _check_helpers import write_samples_csv
+
+    from imurig.rig.check.rig_check import check_rig
+    from imurig.rig.check.sensor_check import CheckParams
+
+    items = []
+    for s, b in truth.blocks.items():
+        path = tmp_path / f"{s}.csv"
+        write_samples_csv(path, b.t_s, b.gyro_rad_s, b.accel_m_s2)
+        items.append(f"{s}={path}")
+    t = truth.blocks["thigh"].t_s
+    q_thigh = quat.multiply(_sensor_truth(truth), quat.conjugate(truth.q_body_sensor["thigh"]))
+    q_shank = quat.multiply(q_thigh, _true_relative(truth))
+    cols = ["t"] + [f"{n}_q{c}" for n in ("THIGH", "SHANK") for c in "wxyz"]
+    ref = tmp_path / "ref.csv"
+    np.savetxt(ref, np.hstack([t[:, None], q_thigh, q_shank]), delimiter=",", header=",".join(cols), comments="",
+               fmt="%.12g")
+    text = _rig_text(truth).replace('sensor = "thigh"\n', 'sensor = "thigh"\nreference = "THIGH"\n') \
+        .replace('sensor = "shank"\n', 'sensor = "shank"\nreference = "SHANK"\n')
+    rig_path = tmp_path / "leg.toml"
+    rig_path.write_text(text)
+    rig = rig_from_text(text)
+    held = check_rig(rig, items, ref, CheckParams(estimators=("vqf",))).metrics
+    own = check_rig(rig, items, ref, CheckParams(estimators=("vqf",), joint_heading=False)).metrics
+    assert held["joints"]["shank"]["heading"]["vqf"]["joint"] == "hinge to thigh"
+    assert held["joints"]["shank"]["heading"]["vqf"]["rating_mean"] > 0.3
+    assert own["joints"]["shank"]["heading"] == {}
+    assert held["joints"]["shank"]["rmse_deg"] < 0.7 * own["joints"]["shank"]["rmse_deg"], \
+        (held["joints"]["shank"]["rmse_deg"], own["joints"]["shank"]["rmse_deg"])
+
+
+def _sensor_truth(truth) -> np.ndarray:
+    """The thigh sensor's true ``q_ref_sensor`` (N, 4): the trial's optical orientation, as _hinge_truth fills it."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from conftest import BROAD
+    from imurig.drivers.broad import read_broad
+
+    tr = read_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
+    t = truth.blocks["thigh"].t_s
+    sel = (tr.t_s >= t[0] - 1e-9) & (tr.t_s <= t[-1] + 1e-9)
+    q = tr.opt_quat[sel]
+    ok = np.isfinite(q).all(axis=1)
+    return Slerp(tr.t_s[sel][ok], Rotation.from_quat(q[ok], scalar_first=True))(
+        np.clip(t, tr.t_s[sel][ok][0], tr.t_s[sel][ok][-1])).as_quat(scalar_first=True)

@@ -8,7 +8,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from _recording_helpers import PORT, bundled_chunks, check_indexed
 from _ros2_helpers import imu_arrays, ros2_messages, world_poses
@@ -22,7 +21,8 @@ from imurig.drivers.samples_csv import read_samples_csv
 from imurig.drivers.sources import open_replay
 from imurig.rig.channels.writer import log_times_ns
 from imurig.rig.model import default_rig, load_rig
-from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch, sensor_batch
+from imurig.rig.channels.convert import channel_params
+from imurig.rig.stream import SensorSetup, block_rate_hz, pose_batch, sensor_batch
 
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
 ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
@@ -44,7 +44,7 @@ def _check(tmp_path, path, rig, ports: dict[str, str], mag_scale: float | None):
     messages = ros2_messages(path, [f"/imu/{s}" for s in ports] + ["/tf", "/tf_static"])
     rec = read_recording(path)
     channels = open_replay(path, dict(ports)).channels
-    params = StreamParams()
+    params = channel_params()       # convert's and live's defaults (estimator auto: VQF, with an accelerometer)
     setups = {s: SensorSetup(rate_hz=block_rate_hz(ch.block)) for s, ch in channels.items()}
     offset_ns = min(rec.raw[ch.capture.port][0][0] for ch in channels.values())
     for sensor, port in ports.items():
@@ -109,13 +109,13 @@ def test_convert_adds_the_channels_to_a_recording_that_has_none_and_keeps_them_a
     proc = run_cli("convert", str(once), "-o", str(twice))
     assert "copied" in proc.stderr
     assert read_recording(twice).other == read_recording(once).other
-    vqf = pytest.importorskip("vqf", reason="the vqf estimator")  # noqa: F841
-    anew = tmp_path / "vqf.mcap"
-    run_cli("convert", str(once), "--estimator", "vqf", "-o", str(anew))
-    q_gyro = imu_arrays(messages[f"/imu/{PORT}"])["q"]
-    q_vqf = imu_arrays(ros2_messages(anew)[f"/imu/{PORT}"])["q"]
-    assert len(q_vqf) == len(q_gyro) and read_recording(anew).metadata["standard_channels"].startswith("estimator vqf")
-    assert np.nanmax(quat.angle_between_rad(q_gyro, q_vqf)) > 1e-3
+    anew = tmp_path / "gyro.mcap"
+    run_cli("convert", str(once), "--estimator", "gyro", "-o", str(anew))
+    q_auto = imu_arrays(messages[f"/imu/{PORT}"])["q"]
+    q_gyro = imu_arrays(ros2_messages(anew)[f"/imu/{PORT}"])["q"]
+    assert read_recording(once).metadata["standard_channels"].startswith("estimator auto (vqf)")
+    assert len(q_gyro) == len(q_auto) and read_recording(anew).metadata["standard_channels"].startswith("estimator gyro")
+    assert np.nanmax(quat.angle_between_rad(q_gyro, q_auto)) > 1e-3
     for path in (once, twice, anew):
         check_indexed(path)
 

@@ -130,7 +130,7 @@ def test_export_csv_hinge_angle_matches_the_truth(cli, tmp_path):
     rig = tmp_path / "leg.toml"
     rig.write_text(rig_text(truth, truth.q_body_sensor["thigh"], truth.q_body_sensor["shank"]))
     out = tmp_path / "leg.csv"
-    cli("export", str(rec), "--rig", str(rig), "-o", str(out), "--tare", "2.0")
+    cli("export", str(rec), "--rig", str(rig), "-o", str(out), "--tare", "2.0", "--estimator", "gyro")
     with open(out) as f:
         header = f.readline().strip().split(",")
     table = np.loadtxt(out, delimiter=",", skiprows=1)

@@ -15,7 +15,8 @@ from imurig.drivers.recording import RecordingWriter, read_recording  # noqa: E4
 from imurig.drivers.sources import open_replay  # noqa: E402
 from imurig.rig.channels.writer import log_times_ns  # noqa: E402
 from imurig.rig.model import load_rig  # noqa: E402
-from imurig.rig.stream import SensorSetup, StreamParams, block_rate_hz, pose_batch  # noqa: E402
+from imurig.rig.channels.convert import channel_params
+from imurig.rig.stream import SensorSetup, block_rate_hz, pose_batch  # noqa: E402
 
 ARM_PAIR = ROOT / "replay_logs" / "arm_pair_xsens.mcap"
 ARM_RIG = ROOT / "replay_logs" / "arm_pair.toml"
@@ -78,7 +79,7 @@ def test_rrd_holds_the_rig_as_imurig_poses_it(tmp_path):
     rig = load_rig(ARM_RIG)
     channels = open_replay(short, {"ttyUSB0": "ttyUSB0", "ttyUSB1": "ttyUSB1"}).channels
     setups = {s: SensorSetup(rate_hz=block_rate_hz(ch.block)) for s, ch in channels.items()}
-    frame = pose_batch(rig, {s: ch.block for s, ch in channels.items()}, StreamParams(), setups,
+    frame = pose_batch(rig, {s: ch.block for s, ch in channels.items()}, channel_params(), setups,
                        {s: ch.to_host for s, ch in channels.items()})
     offset = min(read_recording(short).raw[ch.capture.port][0][0] for ch in channels.values())
     t_ns = log_times_ns(frame.t_s, offset)

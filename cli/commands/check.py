@@ -92,6 +92,10 @@ def add_parser(sub) -> None:
     p.add_argument("--no-calibration", action="store_true",
                    help="apply no sensor calibration (not even the --rig file's tables), and score only the raw "
                         "samples")
+    p.add_argument("--no-joint-heading", action="store_true",
+                   help="with --rig: score each sensor's own heading (default: a body whose joint the rig file "
+                        "describes well enough, a hinge with its hinge_axis or a ball joint with sensor_position_m, "
+                        "has its heading held to its parent's for vqf and fusion, smoothed over the recording)")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for metrics.json, plots, report")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier check in OUTDIR (default: refuse; other files are kept)")
@@ -147,7 +151,8 @@ def params_from(args) -> CheckParams:
                        estimate_path=estimate, bias=args.bias, max_lag_s=args.max_lag_s,
                        time_offset_s=args.time_offset_s, drift=args.drift, gyro_bias_term=args.gyro_bias_term,
                        calibration=calibration, calibration_source=source,
-                       rig_calibration=not getattr(args, "no_calibration", False))
+                       rig_calibration=not getattr(args, "no_calibration", False),
+                       joint_heading=not getattr(args, "no_joint_heading", False))
 
 
 def write_report(outdir: Path, result: CheckResult, ribbon: bool) -> None:

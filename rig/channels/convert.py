@@ -27,6 +27,7 @@ from imurig.rig.channels.recording_rig import (
     sensor_channels,
 )
 from imurig.rig.channels.writer import is_standard_topic
+from imurig.rig.estimate.estimators import AUTO_ESTIMATOR, resolve_estimator
 from imurig.rig.stream import StreamParams
 
 DEFAULT_ESTIMATOR = "auto"          # as imurig live runs it
@@ -105,7 +106,12 @@ class _Convert:
             return None
 
     def channels_meta(self, posed: Posed, meta: dict) -> None:
-        meta["standard_channels"] = (f"estimator {posed.params.estimator}, bias {self.bias or DEFAULT_BIAS}, rig "
+        name = posed.params.estimator
+        if name == AUTO_ESTIMATOR:        # say what ran: the one each sensor resolved to
+            ran = sorted({resolve_estimator(name, posed.channels[s].block.accel_m_s2 is not None)
+                          for s in posed.rig.sensors if s in posed.channels})
+            name = f"auto ({', '.join(ran)})"
+        meta["standard_channels"] = (f"estimator {name}, bias {self.bias or DEFAULT_BIAS}, rig "
                                      f"{self.rig_path or posed.rig.name or 'default'}, "
                                      f"{describe_rig(posed.rig.calibrations, posed.rig.sensors)}")
         self.say(f"{self.input}: standard channels by {meta['standard_channels']}")

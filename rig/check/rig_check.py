@@ -56,6 +56,7 @@ from imurig.rig.check.sensor_check import (
     synchronise,
 )
 from imurig.rig.imu_inputs import load_rig_imus
+from imurig.rig.check.joint_heading_check import JointHeadingRun, joint_headed_estimates
 from imurig.rig.joints import joint_angles, joint_rotation, rig_joints, rms, rotation_error_deg, wrap_deg
 from imurig.rig.model import Rig
 
@@ -320,6 +321,12 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
         lists = [default_estimators(blocks[s], f"sensor {s}") for _, s in pairs]
         names = [n for n in lists[0][0] if all(n in got for got, _ in lists)]
         warnings += sorted({w for _, more in lists for w in more})
+    biases = {s: gyro_bias(blocks[s], params.bias) for s in blocks}
+    held = JointHeadingRun()
+    if params.joint_heading and estimates is None:
+        held = joint_headed_estimates(rig, blocks, clock.clocks, names,
+                                      {s: bias.bias_rad_s for s, (bias, _) in biases.items()}, t_ref)
+        notes += held.notes
     bodies_out: dict[str, dict] = {}
     per_est: dict[str, dict[str, dict]] = {n: {} for n in names}
     arrays: dict[str, BodyArrays] = {}
@@ -341,14 +348,15 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
                             f"short capture?); its scores speak for that part alone")
         movement = metrics.movement_mask(ref.t_s, ref_motion[b].rate_rad_s) & valid
         target = Target(ref.t_s, q_ref, movement, "full", f"{ref_path} (body {b})")
-        bias, more = gyro_bias(blocks[s], params.bias)
+        bias, more = biases[s]
         warnings += [f"sensor {s}: {w}" for w in more]
         if estimates is not None:
             series, alignments, more = given_estimate(Path(estimates[s]), c, target, heading_only=False)
             series = {"given": next(iter(series.values()))}
             alignments = {"given": next(iter(alignments.values()))}
         else:
-            series, alignments, more = run_estimators(blocks[s], names, c, target, bias.bias_rad_s)
+            series, alignments, more = run_estimators(blocks[s], names, c, target, bias.bias_rad_s,
+                                                      {n: r[s] for n, r in held.raw.items() if s in r})
         warnings += [f"sensor {s}: {w}" for w in more]
         scores = score(ref.t_s, series, alignments, q_ref, movement, params.lab_up)
         primary = scores.per_estimate[names[0]]
@@ -392,7 +400,8 @@ def check_rig(rig: Rig, imu_items: list[str] | tuple[str, ...], ref_path: str | 
                 "angle_rmse_deg": {a: rms(wrap_deg(angles_imu[n][a] - angles_ref[a]), ok) for a in angles_ref},
                 "samples_scored": int(ok.sum())}
         joints_out[j.child] = {**joint_est[names[0]][j.child],
-                               "angles": j.angles or ("hinge" if j.hinge_axis is not None else None)}
+                               "angles": j.angles or ("hinge" if j.hinge_axis is not None else None),
+                               "heading": held.joints.get(j.child, {})}
         joint_arrays[j.child] = JointArrays(j.parent, errs, angles_imu, angles_ref, mask)
     step(RIG_STEPS[3])
 

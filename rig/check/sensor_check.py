@@ -88,6 +88,8 @@ class CheckParams:
     compare_uncalibrated : with a calibration, also score the raw samples and put both side by side in the
         metrics (``calibration.before_after``, ``rig.check.calibration_effect``).
     rig_calibration : a rig check applies the rig file's ``[sensor.ID]`` tables (False: none, ``--no-calibration``).
+    joint_heading : a rig check holds each joint-held body's heading to its parent's for the estimators that keep
+        the inclination (``rig.check.joint_heading_check``; False: each sensor's own, ``--no-joint-heading``).
     """
 
     protocol: str | None = None
@@ -107,6 +109,7 @@ class CheckParams:
     calibration_source: str = ""
     compare_uncalibrated: bool = True
     rig_calibration: bool = True
+    joint_heading: bool = True
 
     def __post_init__(self) -> None:
         from imurig.rig.check.markers import UNIT_SCALE_TO_M
@@ -316,12 +319,14 @@ def gyro_bias(block: SampleBlock, spec: str = "auto"):
 
 
 def run_estimators(block: SampleBlock, names: list[str], clock: ClockSync, target: Target,
-                   bias_rad_s: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, dict], list[str]]:
+                   bias_rad_s: np.ndarray, raw: dict[str, np.ndarray] | None = None
+                   ) -> tuple[dict[str, np.ndarray], dict[str, dict], list[str]]:
     """Each estimator's ``q_lab_sensor`` at the target times, with its alignment and the warnings.
 
     A gyro-only estimator starts at the target's orientation at the first IMU sample where it is valid (no frame
     to fit); the others are fitted to it as ``target.fit_mode`` says (``rig.check.align.fit_reference_alignment``).
-    Returns ``(series, alignments, warnings)``.
+    ``raw``: an estimator's own orientations (N, 4) at the block's rows, already computed (a rig check's joint
+    heading), used instead of running it. Returns ``(series, alignments, warnings)``.
     """
     from imurig.rig.estimate.estimators import estimate, estimator_class
 
@@ -341,7 +346,7 @@ def run_estimators(block: SampleBlock, names: list[str], clock: ClockSync, targe
             alignments[name] = {"mode": "start", "q_refomc_refimu": quat.IDENTITY, "angle_deg": 0.0,
                                 "start_time_s": float(clock.t_imu_on_ref_s[k0])}
         else:
-            q_raw = estimate(name, block, bias_rad_s=bias_rad_s)
+            q_raw = raw[name] if raw is not None and name in raw else estimate(name, block, bias_rad_s=bias_rad_s)
             if target.fit_mode == "given":
                 q_est = q_raw
                 alignments[name] = {"mode": "given", "q_refomc_refimu": quat.IDENTITY, "angle_deg": 0.0}
