@@ -232,7 +232,7 @@ def make_chain(kind: str = "hinge", duration_s: float = 600.0, rate_hz: float = 
     ``noise=False``: the exact gyro and accelerometer (no noise, no bias)."""
     if kind not in ("hinge", "ball"):
         raise ValueError(f"kind must be 'hinge' or 'ball', not {kind!r}")
-    n = int(round(duration_s * rate_hz))
+    n = round(duration_s * rate_hz)
     t = np.arange(n) / rate_hz
     q_p, w_p, dw_p, p_origin, a_origin = parent_motion(t)
     if kind == "hinge":

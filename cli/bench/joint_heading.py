@@ -175,7 +175,7 @@ except ImportError:       # a core dependency; without it the loop runs as Pytho
     pass
 
 
-def ori_est_imu_6d(gyr: np.ndarray, acc: np.ndarray, params: dict = None) -> np.ndarray:
+def ori_est_imu_6d(gyr: np.ndarray, acc: np.ndarray, params: dict | None = None) -> np.ndarray:
     """``q_E_imu`` (N, 4) of qmt's ``oriEstIMU`` in 6D with ``params`` (``Ts`` s, ``tauAcc`` s, ``accRating``;
     ``zeta`` must be 0) from gyro rad/s and accelerometer m/s² (N, 3), by :func:`_ori_est_imu_loop`: qmt 0.2's own
     compiled module is built against numpy 1 and does not load beside numpy 2 (on the bundled full-body recording
@@ -295,8 +295,8 @@ def causal_cost(chain: Chain, frames: int = COST_FRAMES) -> dict:
                                                    warm_up)
 
     warm_up()
-    n = max(1, int(round(chain.rate_hz / 60.0)))
-    q6 = vqf_body(chain) if chain.kind == "hinge" else None
+    n = max(1, round(chain.rate_hz / 60.0))
+    q6 = vqf_body(chain)
     total = min(frames * n, len(chain.t_s) - n)
     frames = total // n
     phi, w = hinge_measurements(q6["parent"], q6["child"], chain.axis)
@@ -362,9 +362,18 @@ def _circular_mean_deg(angle_rad: np.ndarray) -> float:
     return math.degrees(math.atan2(float(np.mean(np.sin(angle_rad))), float(np.mean(np.cos(angle_rad)))))
 
 
+def _misalignment_deg(q_parent: np.ndarray, q_child: np.ndarray, axis: np.ndarray, turn_rad) -> float:
+    """RMS angle (°) between the hinge ``axis`` of the parent and of the child turned by ``turn_rad``, in the world."""
+    from imurig.rig.estimate.joint_heading import turned
+
+    u = quat.rotate(q_parent, axis)
+    v = quat.rotate(turned(q_child, np.broadcast_to(turn_rad, (len(q_child),))), axis)
+    return _rms(np.degrees(np.arccos(np.clip(np.sum(u * v, axis=1), -1.0, 1.0))))
+
+
 def full_body_offsets(prefer_mat: bool = False, with_qmt: bool = True) -> dict:
     """(d) of the module docstring: per hinge joint and per segment, hand-tuned and automatic offsets."""
-    from imurig.rig.estimate.joint_heading import hinge_measurements, smoothed_heading, turned, warm_up
+    from imurig.rig.estimate.joint_heading import hinge_measurements, smoothed_heading, warm_up
 
     warm_up()
     rig, imus, rate, source = full_body_imus(prefer_mat)
@@ -387,17 +396,13 @@ def full_body_offsets(prefer_mat: bool = False, with_qmt: bool = True) -> dict:
         hand = float(_wrap_deg(HAND_TUNED_DEG[b.name] - HAND_TUNED_DEG[b.parent]))
         auto = float(_wrap_deg(math.degrees(float(np.median(np.unwrap(delta))))))
 
-        def misalignment(turn_rad):
-            u = quat.rotate(q_seg[b.parent], axis)
-            v = quat.rotate(turned(q_seg[b.name], np.broadcast_to(turn_rad, (n,))), axis)
-            return _rms(np.degrees(np.arccos(np.clip(np.sum(u * v, axis=1), -1.0, 1.0))))
-
         row = {"parent": b.parent, "hand_tuned_deg": round(hand, 2), "automatic_deg": round(auto, 2),
                "difference_deg": round(float(_wrap_deg(auto - hand)), 2),
                "automatic_range_deg": [round(float(x), 1) for x in _wrap_deg(np.degrees(np.percentile(
                    np.unwrap(delta), [5, 95])))],
-               "axis_misalignment_rms_deg": {"hand_tuned": round(misalignment(math.radians(hand)), 2),
-                                             "automatic": round(misalignment(delta), 2)},
+               "axis_misalignment_rms_deg": {
+                   "hand_tuned": round(_misalignment_deg(q_seg[b.parent], q_seg[b.name], axis, math.radians(hand)), 2),
+                   "automatic": round(_misalignment_deg(q_seg[b.parent], q_seg[b.name], axis, delta), 2)},
                "imurig_wall_s": round(wall, 4)}
         if with_qmt:
             import qmt
@@ -440,26 +445,25 @@ def run(quick: bool = False) -> dict:
     rounds = 1 if quick else ROUNDS
     hinge = make_chain("hinge", duration, RATE_HZ)
     ball = make_chain("ball", duration, RATE_HZ)
-    out = {"joint_heading_vs_qmt": {
+    out = {
         "scope": f"offline, synthetic from real motion (BROAD trial 07 as the parent, {duration:g} s at "
                  f"{RATE_HZ:g} Hz, real BROAD noise and bias), the heading-correction step only (both tools from "
                  f"the same VQF 6D body orientations and body-frame gyros; VQF not timed), relative heading error "
-                 f"RMS between the two bodies; qmt headingCorrection 1D with default settings; wall time the worst "
-                 f"of {rounds} round(s), order alternating",
+                 f"RMS between the two bodies; qmt headingCorrection 1D with default settings (backward windows); "
+                 f"wall time the worst of {rounds} round(s), order alternating",
         "hinge": chain_figures(hinge, have_qmt, rounds),
         "ball": chain_figures(ball, False, 1),
-        "noise": hinge.noise}}
-    out["joint_heading_causal_cost"] = {
-        "scope": "causal joint heading per pose frame (N = rate/60 samples) for one hinge joint, in a loop",
-        **causal_cost(hinge)}
-    out["joint_heading_full_body"] = full_body_offsets(prefer_mat=not quick, with_qmt=have_qmt)
+        "noise": hinge.noise,
+        "causal_cost": {"scope": "causal joint heading per pose frame (N = rate/60 samples) for one hinge joint, "
+                                 "in a loop", **causal_cost(hinge)},
+        "full_body": full_body_offsets(prefer_mat=not quick, with_qmt=have_qmt)}
     if not have_qmt:
-        out["joint_heading_vs_qmt"]["note"] = "qmt not installed (pip install qmt): imurig only"
-    return out
+        out["note"] = "qmt not installed (pip install qmt): imurig only"
+    return {"joint_heading": out}
 
 
 def _markdown(r: dict) -> str:
-    a = r["joint_heading_vs_qmt"]
+    a = r["joint_heading"]
     lines = [f"Scope: {a['scope']}.", "",
              "| chain | estimate | rel. heading RMS ° | p95 ° | rel. inclination RMS ° | joint angle RMSE ° | "
              "ms per s of data |", "|---|---|---|---|---|---|---|"]
@@ -476,10 +480,10 @@ def _markdown(r: dict) -> str:
     if "imurig_speedup_vs_qmt" in a["hinge"]:
         lines.append(f"\nimurig offline is {a['hinge']['imurig_speedup_vs_qmt']}× faster than qmt per second of "
                      f"data (worst rounds).")
-    c = r["joint_heading_causal_cost"]
+    c = a["causal_cost"]
     lines.append(f"\nCausal cost per pose frame of {c['samples_per_frame']} samples: {c['joint_us_per_frame']} µs "
                  f"(CausalJointHeading.update, one hinge), {c['filter_only_us_per_frame']} µs (filter only).")
-    fb = r.get("joint_heading_full_body")
+    fb = a.get("full_body")
     if fb:
         lines += ["", f"Full body: {fb['scope']}.", "",
                   "| hinge (child − parent) | hand-tuned ° | automatic ° | difference ° | automatic 5–95 % ° | "

@@ -13,7 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan")
+PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan",
+         "joint_heading")
 PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
 PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg", "check_time_offset_ms", "check_error_angles_ms")
 
@@ -113,6 +114,12 @@ def table(result: dict) -> str:
     if allan:
         lines.append(f"\nallan_vs_allantools: imurig {allan['worst_speedup']}x allantools' speed at worst "
                      f"(largest relative difference {allan['max_rel_diff']:.1e}; {allan['scope']})")
+    joint = result.get("joint_heading")
+    if joint:
+        h = {k: v["rel_heading_rms_deg"] for k, v in joint["hinge"].items() if isinstance(v, dict)}
+        lines.append(f"\njoint_heading: hinge relative heading RMS 6D {h['6d']}°, imurig offline {h['offline']}° / "
+                     f"causal {h['causal']}°" + (f", qmt {h['qmt']}°; imurig {joint['hinge']['imurig_speedup_vs_qmt']}x "
+                                                 f"qmt's speed" if "qmt" in h else "") + f" ({joint['scope']})")
     lines.append(f"\nintegrator kernels: {result.get('kernels')}")
     for part, err in result["errors"].items():
         lines.append(f"\n{part}: FAILED {err}")
