@@ -21,7 +21,7 @@ scale). Joint angles: the hinge flexion (``imurig.rig.joints.hinge_deg``) or the
 
 (b) The same 6D body orientations (hinge: the axis is the same vector in both body frames) and body-frame gyros
 through ``qmt.headingCorrection`` (``joint=axis``, 1D, default settings: 8-s backward windows once a second, its
-``euler_1d`` constraint), accuracy by the same measure, and wall time per second of data of the heading-correction
+``euler_1d`` constraint; and with ``alignment="center"``, its offline use), accuracy by the same measure, and wall time per second of data of the heading-correction
 step alone (VQF excluded, both tools from the same arrays): imurig's offline smoother (measurements, filter and
 smoother, the corrected orientations) against qmt, :data:`ROUNDS` rounds with the order alternating, each tool's
 worst round.
@@ -232,12 +232,14 @@ def imurig_causal(chain: Chain, q6: dict[str, np.ndarray], motion, frame: int = 
     return turned(q6["child"], delta)
 
 
-def qmt_hinge(chain: Chain, q6: dict[str, np.ndarray], motion) -> np.ndarray:
-    """The child's orientation (N, 4) corrected by ``qmt.headingCorrection`` (1D, default settings)."""
+def qmt_hinge(chain: Chain, q6: dict[str, np.ndarray], motion, alignment: str | None = None) -> np.ndarray:
+    """The child's orientation (N, 4) corrected by ``qmt.headingCorrection`` (1D, default settings; ``alignment``
+    ``"center"``: its windows centred on each estimate, the offline use)."""
     import qmt
 
+    settings = None if alignment is None else {"alignment": alignment}
     out = qmt.headingCorrection(motion["parent"][0], motion["child"][0], q6["parent"], q6["child"], chain.t_s,
-                                chain.axis, None)
+                                chain.axis, None, estSettings=settings)
     return np.asarray(out[0], dtype=np.float64)
 
 
@@ -254,6 +256,7 @@ def chain_figures(chain: Chain, with_qmt: bool, rounds: int) -> dict:
     tools = {"imurig": lambda: imurig_offline(chain, q6, motion)}
     if with_qmt and chain.kind == "hinge":
         tools["qmt"] = lambda: qmt_hinge(chain, q6, motion)
+        tools["qmt_center"] = lambda: qmt_hinge(chain, q6, motion, "center")
     walls: dict[str, list[float]] = {k: [] for k in tools}
     order = list(tools)
     for k in range(rounds):
@@ -261,8 +264,8 @@ def chain_figures(chain: Chain, with_qmt: bool, rounds: int) -> dict:
             t0 = time.perf_counter()
             q = tools[name]()
             walls[name].append(time.perf_counter() - t0)
-            if name == "qmt":
-                results["qmt"] = q
+            if name != "imurig":
+                results[name] = q
     duration = float(chain.t_s[-1] - chain.t_s[0] + 1.0 / chain.rate_hz)
     out: dict = {"duration_s": round(duration, 3), "rate_hz": chain.rate_hz}
     for name, qc in results.items():
@@ -278,12 +281,13 @@ def chain_figures(chain: Chain, with_qmt: bool, rounds: int) -> dict:
             row["cardan_zxy_rmse_deg"] = [round(_rms(ang[:, i], settle), 3) for i in range(3)]
         out[name] = row
     for name, w in walls.items():
-        out.setdefault(name if name != "imurig" else "offline", {})
-        target = out["offline"] if name == "imurig" else out["qmt"]
+        target = out["offline" if name == "imurig" else name]
         target["wall_s_runs"] = [round(x, 4) for x in w]
         target["ms_per_s_of_data"] = round(max(w) / duration * 1e3, 4)
     if "qmt" in out and "ms_per_s_of_data" in out["offline"]:
-        out["imurig_speedup_vs_qmt"] = round(out["qmt"]["ms_per_s_of_data"] / out["offline"]["ms_per_s_of_data"], 1)
+        # against the faster of qmt's two runs (backward and centred windows)
+        fastest = min(out[k]["ms_per_s_of_data"] for k in ("qmt", "qmt_center") if k in out)
+        out["imurig_speedup_vs_qmt"] = round(fastest / out["offline"]["ms_per_s_of_data"], 1)
     return out
 
 
@@ -469,7 +473,7 @@ def _markdown(r: dict) -> str:
              "ms per s of data |", "|---|---|---|---|---|---|---|"]
     for kind in ("hinge", "ball"):
         f = a[kind]
-        for name in ("6d", "offline", "causal", "qmt"):
+        for name in ("6d", "offline", "causal", "qmt", "qmt_center"):
             if name not in f:
                 continue
             row = f[name]
@@ -479,7 +483,7 @@ def _markdown(r: dict) -> str:
                          f"{row.get('ms_per_s_of_data', '')} |")
     if "imurig_speedup_vs_qmt" in a["hinge"]:
         lines.append(f"\nimurig offline is {a['hinge']['imurig_speedup_vs_qmt']}× faster than qmt per second of "
-                     f"data (worst rounds).")
+                     f"data (worst rounds; against the faster of qmt's two runs).")
     c = a["causal_cost"]
     lines.append(f"\nCausal cost per pose frame of {c['samples_per_frame']} samples: {c['joint_us_per_frame']} µs "
                  f"(CausalJointHeading.update, one hinge), {c['filter_only_us_per_frame']} µs (filter only).")
