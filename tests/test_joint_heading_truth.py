@@ -140,13 +140,10 @@ def test_full_body_automatic_offsets_hold_every_hinge_better_than_the_hand_tuned
         assert full_body["hinges"][knee]["axis_misalignment_rms_deg"]["automatic"] < 13.0
 
 
-def test_full_body_standing_pose_offsets_agree_off_the_arms(full_body):
+def test_full_body_standing_pose_offsets_agree_with_the_hand_tuned(full_body):
     """Each segment's offset to the rig file's standing pose heading relative to the hip (first 4 s) agrees with the
-    hand-tuned one within 15° for the trunk, head and legs (the rounding and drift of the knee test; measured: at
-    most 11.6°). The six arm segments are not checked: they are ±78–94° off, the rig file's pose has them facing
-    forward where the hand-tuned offsets turn them a quarter turn (the bench reports them)."""
-    arms = {"upper_arm_left", "forearm_left", "hand_left", "upper_arm_right", "forearm_right", "hand_right"}
-    checked = [name for name in full_body["segments"] if name not in arms]
-    assert len(checked) == 10
-    for name in checked:
-        assert abs(full_body["segments"][name]["difference_deg"]) < 15.0, (name, full_body["segments"][name])
+    hand-tuned one within 15° (the rounding and drift of the knee test; measured: at most 12.3°), the arms included:
+    the rig file has them hanging with the palms to the thighs (before, facing forward, they were 78–94° off)."""
+    assert len(full_body["segments"]) == 16
+    for name, seg in full_body["segments"].items():
+        assert abs(seg["difference_deg"]) < 15.0, (name, seg)

@@ -634,7 +634,8 @@ class RibbonView:
             if st.source.last_error:
                 notes.append(st.source.last_error[:40 if compact else 60])
             if st.heading:          # the joint that holds its heading, how well the motion rates it, its 1σ
-                notes.append("heading: " + st.heading)
+                kind, _, rest = st.heading.partition(" to ")       # the parent is the rig's: not repeated here
+                notes.append(f"{kind} heading {rest.partition(' ')[2]}".rstrip())
             cal = f"  {st.calibration}" if self._calibrated else ""     # once any sensor of the rig is calibrated
             lines.append(f"{name:<{width}} {st.rate_hz:6.1f} Hz {st.samples:>7}{cal}" +
                          (f"  {', '.join(notes)}" if notes else "  ok"))

@@ -62,8 +62,8 @@ class HeadingFilterParams:
     ``rating_tau_s``: the time constant of the rating (the mean weight), s.
     ``ball_full_weight_m_s2``: the product of the two horizontal joint-centre accelerations at which a ball joint's
     sample has full weight, (m/s²)².
-    ``gyro_smoothing_s``: the ball joint's ω̇ is the difference of the gyro over this span (a centred one offline,
-    a backward one live), s.
+    ``gyro_smoothing_s``: offline, the ball joint's ω̇ is the centred difference of the gyro over this span, s
+    (live it is the backward difference over one step).
     """
 
     angle_noise_deg_sqrt_s: float = 2.0
@@ -103,16 +103,30 @@ def heading_to_align(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.arctan2(cross, dot), np.hypot(dot, cross)
 
 
+def rotate_axis(q: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """One fixed vector ``a`` (3,) turned by each rotation ``q`` (N, 4): ``R(q)·a`` (N, 3), written out by
+    components (the general :func:`imurig.quat.rotate` costs most of a live pose frame's joint heading)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+    out = np.empty((len(q), 3))
+    out[:, 0] = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y - w * z) * ay + 2 * (x * z + w * y) * az
+    out[:, 1] = 2 * (x * y + w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z - w * x) * az
+    out[:, 2] = 2 * (x * z - w * y) * ax + 2 * (y * z + w * x) * ay + (1 - 2 * (x * x + y * y)) * az
+    return out
+
+
 def hinge_measurements(q_ref_parent: np.ndarray, q_ref_child: np.ndarray,
                        axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A hinge's per-sample heading ``φ`` (N,) rad and weight (N,) in [0, 1] from the two bodies' orientations
     (N, 4) each and the hinge ``axis`` (3,), a unit vector in both body frames (module docstring)."""
     a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-    return heading_to_align(quat.rotate(q_ref_parent, a), quat.rotate(q_ref_child, a))
+    return heading_to_align(rotate_axis(np.asarray(q_ref_parent, dtype=np.float64), a),
+                            rotate_axis(np.asarray(q_ref_child, dtype=np.float64), a))
 
 
 def angular_acceleration(t_s: np.ndarray, gyro_rad_s: np.ndarray, span_s: float, causal: bool) -> np.ndarray:
-    """ω̇ (N, 3) rad/s² by differences of the gyro over about ``span_s``: centred offline, backward (causal) live."""
+    """ω̇ (N, 3) rad/s² by differences of the gyro: centred over about ``span_s`` offline; causally the backward
+    difference over one step (a longer one lags by half its span, which costs more than its noise)."""
     t = np.asarray(t_s, dtype=np.float64)
     w = np.asarray(gyro_rad_s, dtype=np.float64)
     n = len(t)
@@ -120,7 +134,7 @@ def angular_acceleration(t_s: np.ndarray, gyro_rad_s: np.ndarray, span_s: float,
     if n < 2:
         return out
     dt = float(np.median(np.diff(t))) if n > 1 else 0.01
-    k = max(1, int(round(span_s / dt / (1 if causal else 2)))) if dt > 0 else 1
+    k = 1 if causal or not dt > 0 else max(1, int(round(span_s / dt / 2)))
     idx = np.arange(n)
     lo = np.clip(idx - k, 0, n - 1)
     hi = idx if causal else np.clip(idx + k, 0, n - 1)
@@ -403,10 +417,14 @@ def joint_measurements(j: HeadingJoint, t_s: np.ndarray, q_ref_body: dict[str, n
     qp, qc = q_ref_body[j.parent], q_ref_body[j.child]
     if j.kind == "hinge":
         return hinge_measurements(qp, qc, j.axis)
-    (wp, fp), (wc, fc) = motion[j.parent], motion[j.child]
     span = params.gyro_smoothing_s
-    f_p = joint_centre_specific_force(fp, wp, angular_acceleration(t_s, wp, span, causal), j.r_parent_m)
-    f_c = joint_centre_specific_force(fc, wc, angular_acceleration(t_s, wc, span, causal), j.r_child_m)
+
+    def centre(body, r):
+        m = motion[body]           # (gyro, accel) or, live, (gyro, accel, ω̇ across the frames)
+        rate = m[2] if len(m) > 2 else angular_acceleration(t_s, m[0], span, causal)
+        return joint_centre_specific_force(m[1], m[0], rate, r)
+
+    f_p, f_c = centre(j.parent, j.r_parent_m), centre(j.child, j.r_child_m)
     return ball_measurements(qp, qc, f_p, f_c, params.ball_full_weight_m_s2)
 
 
@@ -437,7 +455,9 @@ class CausalJointHeading:
         self.filters = {j.child: JointHeadingFilter(params) for j in plan.joints}
         #: each joint's newest (δ rad, σ rad, rating), by child body
         self.latest: dict[str, tuple[float, float, float]] = {}
-        self._tail: dict[str, tuple[np.ndarray, np.ndarray]] = {}    # ball joints: the last gyro rows, for ω̇
+        # ball joints: per body the previous frame's last time and gyro row, so that the first row of a frame has
+        # its backward difference too
+        self._tail: dict[str, tuple[float, np.ndarray]] = {}
 
     def reset(self) -> None:
         """Forget everything (a tare, a seek): the next frame starts each joint from its first measurement."""
@@ -449,6 +469,8 @@ class CausalJointHeading:
                motion: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
         n = len(t_s)
         deltas = {}
+        if n and motion is not None and self.plan.needs_motion():
+            motion = self._with_tail(np.asarray(t_s, dtype=np.float64), motion)
         for j in self.plan.joints:
             if n:
                 phi, w = joint_measurements(j, t_s, q_ref_body, motion, self.params, causal=True)
@@ -458,6 +480,20 @@ class CausalJointHeading:
             else:
                 deltas[j.child] = np.zeros(0)
         return tree_deltas(self.plan, self.bodies, self.parents, deltas, n)
+
+    def _with_tail(self, t: np.ndarray, motion: dict) -> dict:
+        """``motion`` with each body's ω̇ taken across the frame boundary: the gyro rows carry a precomputed
+        backward difference (``(gyro, accel, gyro_rate)``), the first from the previous frame's last row."""
+        out = {}
+        for body, (w, f) in motion.items():
+            w = np.asarray(w, dtype=np.float64)
+            prev = self._tail.get(body)
+            tt = t if prev is None else np.concatenate([[prev[0]], t])
+            ww = w if prev is None else np.vstack([prev[1], w])
+            rate = angular_acceleration(tt, ww, 0.0, causal=True)
+            out[body] = (w, f, rate if prev is None else rate[1:])
+            self._tail[body] = (float(t[-1]), w[-1].copy())
+        return out
 
 
 def turned(q_ref: np.ndarray, delta_rad: np.ndarray) -> np.ndarray:
