@@ -11,9 +11,9 @@ times:
    joint-held child turned by ``δ`` about z, causally per pose frame (live, replay) or smoothed over the whole
    run (``offline``: integrate, export, convert).
 
-A ball joint needs each body's gyro and accelerometer on the pose times: offline they are interpolated from the
-blocks; live, the pose frames carry only orientations, so a ball joint holds the heading offline only (a note
-says so) and the hinge joints hold it live.
+A ball joint needs each body's gyro and accelerometer on the pose times: interpolated from the blocks offline, and
+live from the rows the sensors' streams keep them on (``SensorStream.keep_motion``, set for the sensors of ball
+joints only).
 """
 from __future__ import annotations
 
@@ -57,12 +57,6 @@ class HeadingStage:
         names = {s: resolve_estimator(estimator, True) for s in rig.sensors}
         plan = heading_plan(rig, names) if mode != "off" and len(rig.sensors) > 1 else HeadingPlan()
         self.notes = list(plan.notes)
-        balls = [j.child for j in plan.joints if j.kind == "ball"]
-        if mode == "causal" and balls:
-            self.notes.append(f"ball joint(s) {', '.join(balls)}: their heading is held offline only (integrate, "
-                              f"export, convert); live, the sensors' own")
-            plan = replace(plan, joints=[j for j in plan.joints if j.kind != "ball"],
-                           modes={b: ("free" if b in balls else m) for b, m in plan.modes.items()})
         self.plan = plan
         self.tracks: dict = {}
         self.start_turns: dict[str, np.ndarray] = {}
@@ -131,12 +125,14 @@ class HeadingStage:
                 out[s] = turned(out[s], d)
         return out
 
-    def apply_causal(self, t_s: np.ndarray, q_ref_sensor: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def apply_causal(self, t_s: np.ndarray, q_ref_sensor: dict[str, np.ndarray],
+                     motion: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
         """Each sensor's orientations of one pose frame (times ``t_s`` (N,) s on the rig's line) with the joint
-        heading applied (unchanged when no joint holds one)."""
+        heading applied (unchanged when no joint holds one); ``motion`` per body its gyro (rad/s) and accelerometer
+        (m/s²) (N, 3) in its body frame, for ball joints."""
         if self._tracker is None or not len(t_s):
             return q_ref_sensor
-        total = self._tracker.update(np.asarray(t_s, dtype=np.float64), self._bodies_of(q_ref_sensor))
+        total = self._tracker.update(np.asarray(t_s, dtype=np.float64), self._bodies_of(q_ref_sensor), motion)
         return self._turn(q_ref_sensor, total)
 
     def apply_offline(self, t_s: np.ndarray, q_ref_sensor: dict[str, np.ndarray],

@@ -132,6 +132,9 @@ class SensorRows:
     q_ref_sensor: np.ndarray
     speed_rad_s: np.ndarray
     error_rad: np.ndarray
+    #: with ``SensorStream.keep_motion``: the gyro (bias removed, rad/s) and accelerometer (m/s²) of each row,
+    #: (K, 6) in the sensor frame (a ball joint's heading reads them on the pose times)
+    motion: np.ndarray | None = None
 
     @classmethod
     def empty(cls) -> "SensorRows":
@@ -295,6 +298,8 @@ class SensorStream:
         self.cls = None if params.estimator == AUTO_ESTIMATOR else estimator_class(params.estimator)
         #: whether the estimator was fed a magnetometer (decided by the first kept row; None before)
         self.fed_mag: bool | None = None
+        #: rows carry their gyro and accelerometer (:attr:`SensorRows.motion`): set by a rig with ball joints
+        self.keep_motion = False
         self.bias_spec = setup.bias if setup.bias is not None else params.bias
         if self.bias_spec.kind not in ("none", "fixed", "auto"):
             raise InputError(f"sensor {sensor_id}: bias {self.bias_spec.kind!r} looks ahead in the data; a stream "
@@ -425,7 +430,10 @@ class SensorStream:
         finite = np.isfinite(err)
         if finite.any():
             self.last_error_rad = float(err[finite][-1])
-        return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err)
+        motion = None
+        if self.keep_motion and kept.accel_m_s2 is not None:
+            motion = np.hstack([gyro, kept.accel_m_s2])
+        return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err, motion)
 
     def invalid_summary(self) -> str:
         """One phrase on the invalid samples dropped so far (empty when none), worded as the batch report's."""
@@ -466,11 +474,12 @@ def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setup: SensorSetup = SensorSetup(),
-                 sensor_id: str = "") -> tuple[SensorRows, np.ndarray]:
+                 sensor_id: str = "", keep_motion: bool = False) -> tuple[SensorRows, np.ndarray]:
     """The batch twin of :class:`SensorStream` over a whole block: its :class:`SensorRows` at the kept rows, and the
     kept row indices. The bias may also be ``rest``/``window`` here (they look ahead); the rate defaults to the
     block's median step (a stream without ``rate_hz`` learns it from the first steps instead). ``setup.calibration``
-    corrects the block first, as the stream corrects each read."""
+    corrects the block first, as the stream corrects each read. ``keep_motion``: the rows carry their gyro and
+    accelerometer (:attr:`SensorRows.motion`), as a stream's with ``keep_motion``."""
     block = calibrated_block(block, setup.calibration)
     if not setup.use_mag and block.mag is not None:
         block = replace(block, mag=None)
@@ -490,7 +499,8 @@ def sensor_batch(block: SampleBlock, params: StreamParams = StreamParams(), setu
     q = cls.batch(kept, q0=q0, bias_rad_s=bias, method=params.method, rate_hz=rate, fusion=params.fusion)
     gyro = kept.gyro_rad_s - bias
     err = _error_rad(setup.reference, kept.t_s - kept.t_s[0], q)
-    return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err), rows
+    motion = np.hstack([gyro, kept.accel_m_s2]) if keep_motion and kept.accel_m_s2 is not None else None
+    return SensorRows(kept.t_s, q, np.sqrt(np.einsum("ij,ij->i", gyro, gyro)), err, motion), rows
 
 
 class _Pending:
@@ -504,8 +514,10 @@ class _Pending:
         self.q = np.zeros((0, 4))
         self.speed = np.zeros(0)
         self.err = np.zeros(0)
+        self.motion: np.ndarray | None = None                  # (K, 6) gyro and accel, when the rows carry them
         self.last_t = -np.inf
         self._before: tuple[np.ndarray, ...] | None = None     # (t, q, speed, err) of the newest row let go
+        self._before_motion: np.ndarray | None = None
 
     def add(self, t: np.ndarray, rows: SensorRows) -> None:
         # A live clock map may step back a little as it learns the offset: keep the time line monotonic.
@@ -515,11 +527,29 @@ class _Pending:
         self.q = np.concatenate([self.q, rows.q_ref_sensor])
         self.speed = np.concatenate([self.speed, rows.speed_rad_s])
         self.err = np.concatenate([self.err, rows.error_rad])
+        if rows.motion is not None:
+            self.motion = rows.motion if self.motion is None else np.vstack([self.motion, rows.motion])
 
     def keep_from(self, k: int) -> None:
         if k > 0:
             self._before = (self.t[k - 1:k], self.q[k - 1:k], self.speed[k - 1:k], self.err[k - 1:k])
+            if self.motion is not None:
+                self._before_motion = self.motion[k - 1:k]
         self.t, self.q, self.speed, self.err = self.t[k:], self.q[k:], self.speed[k:], self.err[k:]
+        if self.motion is not None:
+            self.motion = self.motion[k:]
+
+    def motion_at(self, t: np.ndarray) -> np.ndarray | None:
+        """The gyro and accelerometer (M, 6) linearly interpolated to times ``t`` (held at the ends); None when the
+        rows carry none."""
+        if self.motion is None or len(self.motion) != len(self.t):
+            return None
+        ts, m = self.t, self.motion
+        if self._before_motion is not None and len(t) and len(ts) and t[0] < ts[0]:
+            ts, m = np.r_[self._before[0], ts], np.vstack([self._before_motion, m])
+        if not len(ts):
+            return None
+        return np.column_stack([np.interp(t, ts, m[:, c]) for c in range(6)])
 
     def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """Orientations (M, 4) slerped to times ``t``, speed and error interpolated; held at the ends, and within a
@@ -581,6 +611,16 @@ def tare_rotation(body, q_ref_sensor: np.ndarray, heading_only: bool = False) ->
     about the world z axis alone (``quat.twist_z``: the body keeps its inclination, takes the pose's heading)."""
     turn = quat.multiply(quat.multiply(rig_pose(body), body.q_body_sensor), quat.conjugate(q_ref_sensor))
     return quat.twist_z(turn) if heading_only else quat.normalize(turn)
+
+
+def _body_motion(rig: Rig, motion: dict[str, np.ndarray | None] | None
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Per body, its sensor's gyro and accelerometer ((N, 3) each) turned into the body frame; None without."""
+    if motion is None:
+        return None
+    return {b.name: (quat.rotate(b.q_body_sensor, motion[b.sensor][:, :3]),
+                     quat.rotate(b.q_body_sensor, motion[b.sensor][:, 3:]))
+            for b in rig.bodies if b.sensor is not None and motion.get(b.sensor) is not None}
 
 
 def _turn_of(q_turned: np.ndarray, q: np.ndarray) -> float:
@@ -663,6 +703,10 @@ class RigStream:
                                                                   self.setups.get(s, SensorSetup()), self.heading),
                                         hand_over=self.hand_over)
                         for s in self.rig.sensors}
+        for j in self.heading.plan.joints:
+            if j.kind == "ball":        # their joint-centre accelerations need each row's gyro and accelerometer
+                for b in (j.parent, j.child):
+                    self.sensors[self.rig.body(b).sensor].keep_motion = True
         self._start_turns: dict[str, np.ndarray | None] = {}     # per sensor, decided by its first rows
         self._joint_turns: dict[str, float] = {}                 # per sensor, its body's newest joint turn (rad)
         self.heading.reset()
@@ -829,6 +873,9 @@ class RigStream:
             n = int(np.searchsorted(lead.t, max(covered, limit), side="right"))
         t = lead.t[:n]
         q, speed, err = {self.lead: lead.q[:n]}, {self.lead: lead.speed[:n]}, {self.lead: lead.err[:n]}
+        motion = None
+        if self.heading.plan.needs_motion() and n:
+            motion = {s: self._pending[s].motion_at(t) for s in self.rig.sensors}
         for s in others:
             p = self._pending[s]
             if len(p.t):
@@ -843,7 +890,7 @@ class RigStream:
         if n and all(ss.estimator is not None for ss in self.sensors.values()):
             # every sensor has started: the joint heading on what is shown (after the tare)
             self.heading.settle({s: ss.cls.name for s, ss in self.sensors.items()})
-            turned_q = self.heading.apply_causal(t, shown)
+            turned_q = self.heading.apply_causal(t, shown, _body_motion(self.rig, motion))
             self._joint_turns = {s: _turn_of(turned_q[s][-1], shown[s][-1]) for s in turned_q
                                  if turned_q[s] is not shown[s]}
             shown = turned_q
@@ -875,10 +922,11 @@ def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: Stre
     plan takes it; a 6D estimate turned to its pose's start heading)."""
     setups = dict(setups or {})
     stage = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else params.joint_heading)
+    moving = {rig.body(b).sensor for j in stage.plan.joints if j.kind == "ball" for b in (j.parent, j.child)}
     out = {}
     for s in rig.sensors:
         setup = rig_setup(rig, s, params, setups.get(s, SensorSetup()), stage)
-        rows, kept = sensor_batch(blocks[s], params, setup, s)
+        rows, kept = sensor_batch(blocks[s], params, setup, s, keep_motion=s in moving)
         block = blocks[s]
         name = estimator_class(params.estimator, block.accel_m_s2 is not None).name
         fed_mag = bool(setup.use_mag and block.mag is not None and len(kept) and np.isfinite(block.mag[kept[0]]).all())
@@ -889,23 +937,17 @@ def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: Stre
     return out
 
 
-def _motion_on(rig: Rig, blocks: Mapping[str, SampleBlock], out: Mapping[str, tuple[SensorRows, np.ndarray]],
-               to_host: Mapping[str, Callable], t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per body with a sensor and an accelerometer: its gyro (rad/s) and accelerometer (m/s²) (N, 3) in its body
-    frame at the pose times ``t`` (linear interpolation of the kept rows; a ball joint's heading reads them)."""
+def _motion_on(rig: Rig, out: Mapping[str, tuple[SensorRows, np.ndarray]], to_host: Mapping[str, Callable],
+               t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Per body whose rows carry their motion: its gyro (rad/s, bias removed) and accelerometer (m/s²) (N, 3) in
+    its body frame at the pose times ``t`` (linear interpolation, as the stream's)."""
     motion = {}
-    for b in rig.bodies:
-        if b.sensor is None or blocks[b.sensor].accel_m_s2 is None:
-            continue
-        rows, kept = out[b.sensor]
-        th = np.asarray(to_host[b.sensor](rows.t_s), dtype=np.float64)
-        block = blocks[b.sensor]
-
-        def on(a):
-            return np.column_stack([np.interp(t, th, a[kept, k]) for k in range(3)])
-        motion[b.name] = (quat.rotate(b.q_body_sensor, on(block.gyro_rad_s)),
-                          quat.rotate(b.q_body_sensor, on(block.accel_m_s2)))
-    return motion
+    for s, (rows, _) in out.items():
+        if rows.motion is not None:
+            p = _Pending()
+            p.add(np.asarray(to_host[s](rows.t_s), dtype=np.float64), rows)
+            motion[s] = p.motion_at(t)
+    return _body_motion(rig, motion) if motion else None
 
 
 def pose_batch(rig: Rig, blocks: Mapping[str, SampleBlock], params: StreamParams = StreamParams(),
@@ -949,10 +991,10 @@ def joint_headed(rig: Rig, params: StreamParams, blocks: Mapping[str, SampleBloc
     if not stage.plan.joints:
         return q
     stage.settle({s: estimator_class(params.estimator, blocks[s].accel_m_s2 is not None).name for s in rig.sensors})
+    motion = _motion_on(rig, out, to_host, t) if stage.plan.needs_motion() else None
     if params.joint_heading == "offline":
-        motion = _motion_on(rig, blocks, out, to_host, t) if stage.plan.needs_motion() else None
         return stage.apply_offline(t, q, motion)
-    return stage.apply_causal(t, q)
+    return stage.apply_causal(t, q, motion)
 
 
 __all__ = ["MAX_LAG_S", "PoseFrame", "RigStream", "SensorRows", "SensorSamples", "SensorSetup", "SensorStatus",

@@ -207,3 +207,47 @@ def _sensor_truth(truth) -> np.ndarray:
     ok = np.isfinite(q).all(axis=1)
     return Slerp(tr.t_s[sel][ok], Rotation.from_quat(q[ok], scalar_first=True))(
         np.clip(t, tr.t_s[sel][ok][0], tr.t_s[sel][ok][-1])).as_quat(scalar_first=True)
+
+
+def test_a_ball_joint_holds_the_heading_live_as_in_the_batch():
+    """A ball joint (the rig file gives both sensors' positions) on the bench's known-truth chain (BROAD trial 07's
+    motion, 120 s at 100 Hz, real noise and bias): read by read the stream gives the batch's poses with the causal
+    joint heading (the joint centre's accelerations from the gyro and accelerometer each row carries), and it holds
+    the relative heading to the truth within 2° RMS (measured 1.1°; offline 0.45°), where 6D alone is off by the
+    sensors' arbitrary start headings."""
+    from imurig.cli.bench.joint_chain import make_chain
+
+    chain = make_chain("ball", duration_s=120.0, rate_hz=100.0)
+    text = (f'[[body]]\nname = "parent"\nsensor = "parent"\nq_body_sensor = [{_q(chain.q_body_sensor["parent"])}]\n'
+            f'sensor_position_m = [{_q(chain.sensor_m["parent"])}]\n\n'
+            f'[[body]]\nname = "child"\nparent = "parent"\nsensor = "child"\nlever_arm_m = [{_q(chain.joint_m)}]\n'
+            f'q_body_sensor = [{_q(chain.q_body_sensor["child"])}]\nsensor_position_m = [{_q(chain.sensor_m["child"])}]\n'
+            f'angles = "zxy"\n')
+    rig = rig_from_text(text)
+    blocks = chain.blocks
+    setups = {s: SensorSetup(rate_hz=chain.rate_hz) for s in blocks}
+    identity = {s: (lambda t: t) for s in blocks}
+    params = StreamParams(estimator="vqf", bias=BiasSpec("none"))
+    stream = RigStream(rig, {s: _BlockSource(b, 7) for s, b in blocks.items()}, params, setups, to_host=identity)
+    assert [(j.child, j.kind) for j in stream.heading.plan.joints] == [("child", "ball")]
+    frames = [stream.step() for _ in range(len(blocks["parent"]) // 7 + 3)]
+    live = np.vstack([f.q_ref_body["child"] for f in frames if len(f)])
+    batch = pose_batch(rig, blocks, params, setups, identity)
+    assert len(live) > 0.99 * len(blocks["parent"])
+    assert np.degrees(quat.angle_between_rad(live, batch.q_ref_body["child"][:len(live)])).max() < 1e-6
+    off = pose_batch(rig, blocks, StreamParams(estimator="vqf", bias=BiasSpec("none"), joint_heading="off"),
+                     setups, identity)
+
+    def rel_heading_rms(frame) -> float:
+        est = joint_rotation(frame.q_ref_body["parent"], frame.q_ref_body["child"])
+        # the error of the relative orientation in the world, its twist about the vertical
+        d = quat.multiply(quat.multiply(chain.q_ref_body["parent"], quat.multiply(est, quat.conjugate(
+            chain.q_parent_child))), quat.conjugate(chain.q_ref_body["parent"]))
+        tz = quat.twist_z(d)
+        err = np.degrees(2 * np.arctan2(tz[:, 3], tz[:, 0]))
+        late = chain.t_s > 20.0
+        return float(np.sqrt(np.mean(err[late] ** 2)))
+
+    rms_live, rms_6d = rel_heading_rms(batch), rel_heading_rms(off)
+    # 6D alone keeps each sensor's arbitrary start heading (23° apart here); the joint finds the relative one
+    assert rms_live < 2.0 and rms_live < 0.5 * rms_6d, (rms_live, rms_6d)
