@@ -466,7 +466,8 @@ def run(quick: bool = False) -> dict:
     return {"joint_heading": out}
 
 
-def _markdown(r: dict) -> str:
+def markdown_text(r: dict) -> str:
+    """The tables of this part (markdown) from its result ``r`` (``run``'s, or a bench JSON's)."""
     a = r["joint_heading"]
     lines = [f"Scope: {a['scope']}.", "",
              "| chain | estimate | rel. heading RMS ° | p95 ° | rel. inclination RMS ° | joint angle RMSE ° | "
@@ -506,7 +507,7 @@ def _markdown(r: dict) -> str:
 
 
 def main() -> int:
-    print(_markdown(run(quick="--quick" in sys.argv)), end="")
+    print(markdown_text(run(quick="--quick" in sys.argv)), end="")
     return 0
 
 

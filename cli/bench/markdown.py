@@ -149,6 +149,14 @@ def check_section(r: dict) -> list[str]:
     return out
 
 
+def joint_heading_section(r: dict) -> list[str]:
+    if not r.get("joint_heading"):
+        return []
+    from imurig.cli.bench.joint_heading import markdown_text
+
+    return ["### Joint heading against qmt's headingCorrection", "", markdown_text(r), ""]
+
+
 def decode_section(r: dict) -> list[str]:
     d = r.get("decode_samples_per_s")
     if not d:
@@ -252,8 +260,8 @@ def pipeline_section(r: dict) -> list[str]:
 def markdown(r: dict) -> str:
     """The benchmark section (without its heading) from one ``imurig bench --json`` result."""
     parts = [machine_line(r), ""]
-    for section in (integrate_section, streaming_section, accuracy_section, check_section, decode_section,
-                    view_section, pipeline_section):
+    for section in (integrate_section, streaming_section, accuracy_section, check_section, joint_heading_section,
+                    decode_section, view_section, pipeline_section):
         parts += section(r)
     for part, err in r.get("errors", {}).items():
         parts.append(f"- {part}: FAILED {err}")
