@@ -51,6 +51,8 @@ class HeadingStage:
 
     def __init__(self, rig: Rig, estimator: str, mode: str = "causal",
                  params: HeadingFilterParams = HeadingFilterParams()) -> None:
+        if mode not in JOINT_HEADING_MODES:
+            raise ValueError(f"joint heading mode {mode!r}: expected one of {', '.join(JOINT_HEADING_MODES)}")
         self.rig = rig
         self.mode = mode
         self.params = params
@@ -58,8 +60,8 @@ class HeadingStage:
         plan = heading_plan(rig, names) if mode != "off" and len(rig.sensors) > 1 else HeadingPlan()
         self.notes = list(plan.notes)
         self.plan = plan
+        #: after :meth:`apply_offline`: each joint's track (by child body)
         self.tracks: dict = {}
-        self.start_turns: dict[str, np.ndarray] = {}
         self._parents = {b.name: b.parent for b in rig.bodies}
         self._bodies = [b.name for b in rig.bodies]
         self._by_sensor = {b.sensor: b for b in rig.bodies if b.sensor is not None}
@@ -93,7 +95,6 @@ class HeadingStage:
             self.plan = replace(self.plan, joints=keep,
                                 modes={b: ("free" if any(j.child == b for j in dropped) else m)
                                        for b, m in self.plan.modes.items()})
-        self._running = dict(running)
         if self.mode == "causal" and self.plan.joints:
             self._tracker = CausalJointHeading(self.plan, self._bodies, self._parents, self.params)
 
@@ -104,9 +105,7 @@ class HeadingStage:
         body = self._by_sensor.get(sensor)
         if body is None or not body.pose_given or estimator not in INCLINATION_ESTIMATORS or fed_mag:
             return None
-        turn = start_heading_turn(body, q_first)
-        self.start_turns[sensor] = turn
-        return turn
+        return start_heading_turn(body, q_first)
 
     def reset(self) -> None:
         """A tare or a seek: the joint filters start over from the next frame."""

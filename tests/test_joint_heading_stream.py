@@ -251,3 +251,25 @@ def test_a_ball_joint_holds_the_heading_live_as_in_the_batch():
     rms_live, rms_6d = rel_heading_rms(batch), rel_heading_rms(off)
     # 6D alone keeps each sensor's arbitrary start heading (23° apart here); the joint finds the relative one
     assert rms_live < 2.0 and rms_live < 0.5 * rms_6d, (rms_live, rms_6d)
+
+
+def test_a_sensor_without_an_accelerometer_runs_the_gyro_and_its_joint_says_why(truth):
+    """``auto`` gives a sensor without an accelerometer the gyro (it keeps no inclination): its joint cannot hold
+    the heading, the stream says so once in its notes, and the rig is still posed."""
+    from dataclasses import replace
+
+    blocks = dict(truth.blocks)
+    blocks["shank"] = replace(blocks["shank"], accel_m_s2=None)
+    rig = rig_from_text(_rig_text(truth))
+    rate = 1.0 / np.median(np.diff(blocks["thigh"].t_s))
+    stream = RigStream(rig, {s: _BlockSource(b, 50) for s, b in blocks.items()},
+                       StreamParams(estimator="auto", bias=BiasSpec("none")),
+                       {s: SensorSetup(rate_hz=rate) for s in blocks}, to_host={s: (lambda t: t) for s in blocks})
+    assert [j.child for j in stream.heading.plan.joints] == ["shank"]        # planned: both could have one
+    frames = [stream.step() for _ in range(40)]
+    assert sum(len(f) for f in frames) > 1500
+    assert stream.sensors["shank"].cls.name == "gyro" and stream.sensors["thigh"].cls.name == "vqf"
+    assert not stream.heading.plan.joints
+    (note,) = [n for n in stream.heading.notes if "shank" in n]
+    assert "gyro" in note and "accelerometer" in note
+    assert next(st.heading for st in frames[-1].status if st.sensor_id == "shank") == ""

@@ -80,7 +80,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         for src in sources.values():
             src.start()
             started.append(src)
-        said = _RecordingErrors(started)
+        said = _RecordingErrors(started, stream)
         keys = RecordingKeys(writer, started, out, file_sink(recorder))
         view.status_line = keys.status
         if offscreen:
@@ -260,13 +260,20 @@ class RecordingKeys:
 
 class _RecordingErrors:
     """Called once a frame: prints each source's ``recording stopped: <file>: <reason>`` once (sources sharing the
-    failed writer say the same line) while the view goes on."""
+    failed writer say the same line) while the view goes on, and each note the stream's heading stage adds once the
+    sensors have started (a joint whose sensor has no accelerometer)."""
 
-    def __init__(self, sources) -> None:
+    def __init__(self, sources, stream=None) -> None:
         self.sources = sources
         self.said: set[str] = set()
+        self.stream = stream
+        self.notes_said = len(stream.heading.notes) if stream is not None else 0   # the first ones: said already
 
     def __call__(self, view=None) -> None:
+        notes = self.stream.heading.notes if self.stream is not None else []
+        for note in notes[self.notes_said:]:
+            print(f"imurig live: {note}", file=sys.stderr)
+        self.notes_said = len(notes)
         for src in self.sources:
             text = src.status.recording_error
             if text and text not in self.said:

@@ -8,6 +8,7 @@ from imurig.cli.sessions.streams import estimator_words, say_heading, stream_par
 from imurig.cli.sessions.view_options import ERROR_COLOURS, view_options
 from imurig.drivers.ports import default_sensor_id
 from imurig.errors import InputError
+from imurig.rig.estimate.estimators import resolve_estimator
 from imurig.rig.channels.recording_rig import sensor_channels
 
 
@@ -84,6 +85,9 @@ def replay_stream(args, clock, say=lambda text: None):
     say(f"{len(sensors)} port{'s' if len(sensors) > 1 else ''}, {replay.duration_s:.2f} s of log; estimator "
         f"{estimator_words(params.estimator, replay)}, bias {args.bias}; "
         f"{describe_rig(rig.calibrations, rig.sensors)}")
+    # a replay knows its sensors' samples: which estimator each runs, so the heading stage settles now
+    stream.heading.settle({s: resolve_estimator(params.estimator, replay.channels[s].block.accel_m_s2 is not None)
+                           for s in rig.sensors if s in replay.channels})
     say_heading(stream, say)
     return stream
 
