@@ -160,7 +160,8 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
                    for i, p in enumerate(paths)}
         counted = {s: _Counted(src) for s, src in sources.items()}
         rig = default_rig("s0") if n_sensors == 1 else pointers_rig(list(sources))
-        _, frames_of, _ = live_stream(rig, counted, StreamParams(), writer)    # with the standard channels
+        # live's defaults (estimator auto: VQF, these sensors have accelerometers), with the standard channels
+        _, frames_of, _ = live_stream(rig, counted, StreamParams(estimator="auto"), writer)
         stream_stage = _Stage(frames_of)
         plotter = new_plotter(False, WINDOW, f"imurig bench: {n_sensors} sensors")
         if multi_samples is not None:

@@ -95,7 +95,7 @@ def _bench_view(plotter, source, title: str, lean: bool):
 
 def _live_view(plotter, device: "_PtyDevice", title: str):
     """The view ``imurig live`` opens on one port (``--lean``), fed by the stream live builds when it records, its
-    default (:func:`imurig.cli.sessions.live.live_stream`: bias auto, the rate learned from the first samples, the
+    default (:func:`imurig.cli.sessions.live.live_stream`: estimator auto, bias auto, the rate learned from the first samples, the
     standard channels written into the device's recording)."""
     from imurig.cli.sessions.live import live_stream
     from imurig.rig.model import default_rig
@@ -104,7 +104,8 @@ def _live_view(plotter, device: "_PtyDevice", title: str):
 
     sensor_id = device.source.sensor_id
     rig = default_rig(sensor_id)
-    _, frames, _ = live_stream(rig, {sensor_id: device.source}, StreamParams(), device.writer)
+    # live's default estimator (auto: VQF for a sensor with an accelerometer), as the command runs it
+    _, frames, _ = live_stream(rig, {sensor_id: device.source}, StreamParams(estimator="auto"), device.writer)
     return RibbonView(plotter, rig, ViewOptions(title=title, lean=True), frames=frames)
 
 
