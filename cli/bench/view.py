@@ -95,8 +95,8 @@ def _bench_view(plotter, source, title: str, lean: bool):
 
 def _live_view(plotter, device: "_PtyDevice", title: str):
     """The view ``imurig live`` opens on one port (``--lean``), fed by the stream live builds when it records, its
-    default (:func:`imurig.cli.sessions.live.live_stream`: estimator auto, bias auto, the rate learned from the first samples, the
-    standard channels written into the device's recording)."""
+    default (:func:`imurig.cli.sessions.live.live_stream`: estimator auto, bias auto, the rate learned from the
+    first samples, the standard channels written into the device's recording)."""
     from imurig.cli.sessions.live import live_stream
     from imurig.rig.model import default_rig
     from imurig.rig.stream import StreamParams
