@@ -44,7 +44,11 @@ def _vec3(v):
 
 def _xyz_body_fixed(q: np.ndarray):
     """An OpenSim frame orientation (body-fixed X-Y-Z Euler angles, rad) of the unit quaternion ``q``."""
-    return _vec3(Rotation.from_quat(q, scalar_first=True).as_euler("XYZ"))
+    import warnings
+
+    with warnings.catch_warnings():          # at gimbal lock scipy warns; the angles are still a valid set
+        warnings.simplefilter("ignore", UserWarning)
+        return _vec3(Rotation.from_quat(q, scalar_first=True).as_euler("XYZ"))
 
 
 def _z_to(axis: np.ndarray) -> np.ndarray:

@@ -129,6 +129,37 @@ def test_opensense_ik_knee_agrees_with_the_export_and_the_truth(tmp_path):
         assert np.degrees(quat.angle_between_rad(placed[body], rig.body(body).q_body_sensor)) > 80
 
 
+def test_opensense_places_and_solves_the_full_body(tmp_path):
+    """The bundled full-body recording (16 IMUs, ball joints and four hinges; no truth): IMUPlacer places all 16
+    from the export's ``.sto``, IK solves a walking stretch (40–43 s), and each knee and elbow follows imurig's
+    flexion within 2.5° beyond the placement's offset (predicted within 1°; measured 0.7° and 1.7° at most).
+
+    The offsets are large here (−3.9° to +2.7°: IMUPlacer's frames are 2–21° from the rig's hand-tuned mounts,
+    the subject's first row not being the rig's idealised pose): OpenSense calibrates the mounts from the data,
+    imurig's CSV trusts the rig file. Beyond the offset the two differ at second order in those 2–21° turned by
+    flexions of up to 130°, and by what in a real knee or elbow is not a hinge (IK's least squares against
+    imurig's twist)."""
+    pytest.importorskip("opensim", reason="OpenSim's IMU workflow (extra 'peers') reads the .sto")
+    from imurig.rig.export import export_rig, write_sto
+
+    rig = load_rig(REPLAY_LOGS / "full_body.toml")
+    data = export_rig(rig, REPLAY_LOGS / "full_body_xsens.mcap")      # what `imurig export` does, once
+    sto, model = tmp_path / "body.sto", tmp_path / "body.osim"
+    write_sto(sto, rig, data)
+    coordinates = rig_model(rig, model)
+    ik = opensense_ik(model, sto, tmp_path, (40.0, 43.0))
+    assert set(ik.placed) == {b.name for b in rig.bodies}
+    assert len(ik.t_s) == int(((data.t_s >= 40.0) & (data.t_s <= 43.0 + 1e-9)).sum())
+    assert set(coordinates) == {"lower_leg_left", "lower_leg_right", "forearm_left", "forearm_right"}
+    for child, name in coordinates.items():
+        imurig = np.interp(ik.t_s, data.t_s, data.angles_deg[child]["flexion"])
+        d = ik.coordinates[name] - imurig
+        offset = placement_offset_deg(rig, ik.placed, child)
+        assert np.ptp(imurig) > 5, child
+        assert abs(np.median(d) - offset) < 1.0, (child, np.median(d), offset)
+        assert np.max(np.abs(d - offset)) < 2.5, (child, np.max(np.abs(d - offset)))
+
+
 def figure(result: dict, path: Path, window_s: tuple[float, float] = (36.0, 42.0)) -> None:
     """Per estimator: imurig's flexion, OpenSim's knee and the truth over ``window_s`` (s), then over the whole
     recording each one's error from the truth, and OpenSim − imurig."""
