@@ -1,13 +1,13 @@
 """An OpenSim model of a rig file, and OpenSense's IMU workflow (``IMUPlacer``, ``IMUInverseKinematicsTool``) on it.
 
-The model (``rig_model``): one body per rig body, named as in the rig file (OpenSense finds a ``BODY_imu`` column's
-body by that name); the root joined to ground by a ``BallJoint`` at its ``lever_arm_m`` (world: IMUs give no translation), a child with
-``hinge = true`` by a ``PinJoint`` about ``hinge_axis`` (the pin turns about its joint frames' z: both frames map
-z to the axis), one with a sensor and no hinge by a ``BallJoint``, one without a sensor by a ``WeldJoint``, each at
-its ``lever_arm_m`` in the parent. The model's default pose (every coordinate at its default) is the rig file's
-calibration ``pose``, seen in OpenSim's ground: ``R_x(−90°) · q_ref_body_pose`` (imurig's world is z up, OpenSim's
-y up) — so that ``IMUPlacer``, which takes the default pose as the calibration pose, places each IMU where the
-rig's mount says, given orientations tared to that pose at their first frame.
+The model (``rig_model``): one body per rig body, named as in the rig file (OpenSense finds a ``BODY_imu``
+column's body by that name); the root joined to ground by a ``BallJoint`` at its ``lever_arm_m`` (world; IMUs give
+no translation), a child with ``hinge = true`` by a ``PinJoint`` about ``hinge_axis`` (the pin turns about its
+joint frames' z: both frames map z to the axis), one with a sensor and no hinge by a ``BallJoint``, one without a
+sensor by a ``WeldJoint``, each at its ``lever_arm_m`` in the parent. The model's default pose (every coordinate
+at its default) is the rig file's calibration ``pose``, seen in OpenSim's ground: ``R_x(−90°) · q_ref_body_pose``
+(imurig's world is z up, OpenSim's y up) — so that ``IMUPlacer``, which takes the default pose as the calibration
+pose, places each IMU where the rig's mount says, given orientations tared to that pose at their first frame.
 """
 from __future__ import annotations
 

@@ -188,7 +188,8 @@ def figure(result: dict, path: Path, window_s: tuple[float, float] = (36.0, 42.0
         ax.legend(loc="lower left", fontsize=7)
         ax = axes[2, col]
         d = run["opensim"] - run["imurig"]
-        ax.plot(t, d, color="C3", lw=0.6, label=f"OpenSim − imurig ({rms(d):.3f}° RMS, max {np.max(np.abs(d)):.3f}°)")
+        ax.plot(t, d, color="C3", lw=0.6,
+                label=f"OpenSim − imurig ({rms(d):.3f}° RMS, max {np.max(np.abs(d)):.3f}°)")
         ax.set_ylabel("(°)")
         ax.set_xlabel("time (s)")
         ax.legend(loc="lower left", fontsize=7)
@@ -207,14 +208,15 @@ if __name__ == "__main__":
     print(f"recorded, exported and solved in {time.perf_counter() - start:.1f} s")
     for estimator, run in result["runs"].items():
         d = run["opensim"] - run["imurig"]
-        print(f"{estimator}: {len(run['t_s'])} rows; OpenSim − imurig {rms(d):.4f}° RMS (max {np.max(np.abs(d)):.4f}°)"
-              f", OpenSim − truth {rms(run['opensim'] - run['truth']):.3f}°, imurig − truth "
-              f"{rms(run['imurig'] - run['truth']):.3f}° RMS (max {np.max(np.abs(run['imurig'] - run['truth'])):.2f}°)")
+        e = run["imurig"] - run["truth"]
+        print(f"{estimator}: {len(run['t_s'])} rows; OpenSim − imurig {rms(d):.4f}° RMS "
+              f"(max {np.max(np.abs(d)):.4f}°), OpenSim − truth {rms(run['opensim'] - run['truth']):.3f}°, "
+              f"imurig − truth {rms(e):.3f}° RMS (max {np.max(np.abs(e)):.2f}°)")
         for body, q in run["placed"].items():
             err = np.degrees(quat.angle_between_rad(q, result["rig"].body(body).q_body_sensor))
             print(f"  IMUPlacer's {body}_imu vs the rig's mount: {err:.3f}°")
         offset = placement_offset_deg(result["rig"], run["placed"], "shank")
-        print(f"  OpenSim − imurig: median {np.median(d):.4f}°, the placements' offset {offset:.4f}°, beyond it max "
-              f"{np.max(np.abs(d - offset)):.4f}°")
+        print(f"  OpenSim − imurig: median {np.median(d):.4f}°, the placements' offset {offset:.4f}°, "
+              f"beyond it max {np.max(np.abs(d - offset)):.4f}°")
     figure(result, FIGURE)
     print(f"wrote {FIGURE}")
