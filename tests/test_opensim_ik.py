@@ -136,9 +136,9 @@ def test_opensense_places_and_solves_the_full_body(tmp_path):
 
     The offsets are large here (−3.9° to +2.7° predicted, −4.2° to +3.1° measured: IMUPlacer's frames are 2–21°
     from the rig's hand-tuned mounts, the subject's first row not being the rig's idealised pose): OpenSense
-    calibrates the mounts from the data, imurig's CSV trusts the rig file. Beyond the offset the two differ at second order in those 2–21° turned by
-    flexions of up to 130°, and by what in a real knee or elbow is not a hinge (IK's least squares against
-    imurig's twist)."""
+    calibrates the mounts from the data, imurig's CSV trusts the rig file. Beyond the offset the two differ at
+    second order in those 2–21° turned by flexions of up to 130°, and by what in a real knee or elbow is not a hinge
+    (IK's least squares against imurig's twist)."""
     pytest.importorskip("opensim", reason="OpenSim's IMU workflow (extra 'peers') reads the .sto")
     from imurig.rig.export import export_rig, write_sto
 
