@@ -30,7 +30,7 @@ class Chromium:
     """One headless Chromium with its own empty profile; ``open(url)`` gives a :class:`Page`. Use as a context
     manager (the browser and its profile are gone after)."""
 
-    def __init__(self, timeout_s: float = 30.0) -> None:
+    def __init__(self, timeout_s: float = 60.0) -> None:
         self.timeout_s = timeout_s
         self._ws = None
         self._stack = contextlib.ExitStack()

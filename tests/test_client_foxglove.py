@@ -66,10 +66,9 @@ def test_foxglove_client_receives_imu_and_tf_that_decode_to_the_batch_pipeline(t
     node = _node_client()
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(300), speed=1.0, link=link)
-    feeder.start()
     out, got = tmp_path / "live.mcap", tmp_path / "received.jsonl"
     cmd = [sys.executable, "-m", "imurig.cli", "live", "--port", f"imu={link}", "--baud", "115200", "--protocol",
-           "xsens", "-o", str(out), "--lean", "--size", "320x240", "--duration", "4", "--screenshot",
+           "xsens", "-o", str(out), "--lean", "--size", "320x240", "--duration", "6", "--screenshot",
            str(tmp_path / "live.png"), "--serve", "127.0.0.1:0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
     client = None
@@ -79,9 +78,16 @@ def test_foxglove_client_receives_imu_and_tf_that_decode_to_the_batch_pipeline(t
         assert url, line
         client = subprocess.Popen([node, str(SCRIPT), url.group(1), str(got), "60", "/imu/", "/tf"], cwd=CLIENTS,
                                   stderr=subprocess.PIPE, text=True)
+        client_said = ""
+        while "subscribed" not in client_said:     # the device starts once the client listens (node starts slowly
+            said = client.stderr.readline()        # on a loaded machine, and the server keeps no history)
+            client_said += said
+            if not said:
+                break
+        feeder.start()
         stderr = line + proc.stderr.read()
         proc.wait(60)
-        client_said = client.communicate(timeout=60)[1]     # it ends when the server closes the connection
+        client_said += client.communicate(timeout=60)[1]     # it ends when the server closes the connection
     finally:
         for p in (proc, client):
             if p is not None and p.poll() is None:

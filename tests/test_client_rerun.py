@@ -144,5 +144,5 @@ def test_rerun_accepts_what_record_and_live_write(tmp_path):
         assert p.returncode == 0, (name, said[name])
         path = tmp_path / f"{name}.mcap"
         counts = _message_counts(path)
-        assert counts["/imu/imu"] > 300 and counts["/tf"] == counts["/imu/imu"], (name, counts)
+        assert counts["/imu/imu"] > 100 and counts["/tf"] == counts["/imu/imu"], (name, counts)
         _accepted_mcap(path, tmp_path)

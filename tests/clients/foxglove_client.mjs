@@ -64,6 +64,7 @@ client.on("advertise", (channels) => {
     const reader = new MessageReader(parse(ch.schema, { ros2: true }));
     readers.set(client.subscribe(ch.id), { topic: ch.topic, reader });
   }
+  process.stderr.write(`foxglove client: subscribed to ${readers.size} channels\n`);
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const sub = readers.get(subscriptionId);
