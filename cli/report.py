@@ -139,6 +139,8 @@ def write_html(path: str | Path, metrics: dict, images: list[Path], title: str) 
 
     keys = ("rmse_total_deg", "rmse_heading_deg", "rmse_inclination_deg", "max_total_deg", "drift_deg_per_min",
             "samples_scored")
+    # the column names may break after an underscore: the table then fits a 1280-px window (seen in Chromium)
+    heads = "".join(f"<th>{k.replace('_', '_<wbr>')}</th>" for k in keys)
     rows = "".join(f"<tr><th>{html.escape(name)}</th>" + "".join(f"<td>{fmt(e.get(k))}</td>" for k in keys)
                    + f"<td>{fmt(e['alignment'].get('mode'))} {fmt(e['alignment'].get('angle_deg'))}°</td></tr>"
                    for name, e in m.get("estimators", {}).items())
@@ -149,13 +151,14 @@ def write_html(path: str | Path, metrics: dict, images: list[Path], title: str) 
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in m.get("warnings", [])) or "<li>none</li>"
     body = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style></head>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;padding:0 1em}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}td:first-child{{overflow-wrap:anywhere}}
+img{{max-width:100%}}</style></head>
 <body><h1>{html.escape(title)}</h1>
 <p>IMU <code>{html.escape(str(m.get('imu', '')))}</code> against reference
 <code>{html.escape(str(m.get('reference', '')))}</code> ({html.escape(str(m.get('reference_kind', '')))}).</p>
 <h2>Errors (degrees, over the scored movement samples)</h2>
-<table><tr><th>estimator</th>{''.join(f'<th>{k}</th>' for k in keys)}<th>reference alignment</th></tr>{rows}
+<table><tr><th>estimator</th>{heads}<th>reference alignment</th></tr>{rows}
 </table>
 {calibration_html(m)}
 <h2>Alignment</h2><table>{align_rows}</table>
@@ -269,8 +272,11 @@ def calibration_html(metrics: dict) -> str:
     return out
 
 
-_STYLE = ("<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse;"
-          "margin-bottom:1em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}img{max-width:100%}"
+# file names (the first two columns) break inside their cells, so a table fits the page: the page does not scroll
+# sideways in a 1280-px window (seen in Chromium)
+_STYLE = ("<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}table{border-collapse:"
+          "collapse;margin-bottom:1em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+          "td:nth-child(-n+2){overflow-wrap:anywhere}img{max-width:100%}"
           "td:first-child,th:first-child{text-align:left}</style>")
 
 

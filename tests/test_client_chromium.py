@@ -68,6 +68,8 @@ def test_check_report_and_summary_render_in_chromium(tmp_path):
         assert page.evaluate("document.querySelectorAll('table tr').length") == 1 + len(TRIALS)
         links = page.evaluate("Array.from(document.links).map(a => a.href)")
         assert links == [(out / t / "report.html").as_uri() for t in TRIALS]
+        # a wide table scrolls in its own box: the page does not scroll sideways in a 1280-px window
+        assert page.evaluate("document.documentElement.scrollWidth <= window.innerWidth")
         w, h = page.screenshot(tmp_path / "summary.png")
         assert w >= 1280 and h >= 900 and _drawn(tmp_path / "summary.png") > 0.02
 
@@ -80,5 +82,6 @@ def test_check_report_and_summary_render_in_chromium(tmp_path):
             for image in images:
                 with PIL.open(out / trial / image["alt"]) as png:
                     assert image["complete"] and (image["w"], image["h"]) == png.size, (trial, image)
+            assert report.evaluate("document.documentElement.scrollWidth <= window.innerWidth"), trial
             w, h = report.screenshot(tmp_path / f"report_{trial}.png")
             assert h > sum(i["h"] for i in images) and _drawn(tmp_path / f"report_{trial}.png") > 0.1
