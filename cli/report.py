@@ -108,7 +108,10 @@ def render_error_ribbon(path: str | Path, t_s: np.ndarray, q_ref_body: np.ndarra
     plotter = pv.Plotter(off_screen=True, window_size=window_size)
     plotter.ren_win.SetMultiSamples(0)
     plotter.set_background("white")
+    # the colour scale from 0°: an error is never negative, and the smallest one (~1e-17° at a start) is noise
+    top = float(np.max(e[::step])) if len(e) else 1.0
     plotter.add_mesh(mesh, scalars="error_deg", cmap="plasma", ambient=0.45, diffuse=0.6,
+                     clim=(0.0, top if top > 0 else 1.0),
                      scalar_bar_args={"title": "total error (deg)", "color": "black", "vertical": True,
                                       "position_x": 0.85, "position_y": 0.2, "height": 0.6})
     plotter.add_axes(color="black")
