@@ -5,8 +5,10 @@ joint where the joint can hold it, else by its sensor's magnetometer when that s
 heading when both bodies have their own sensor running an estimator that keeps the inclination (a 6D one: the
 heading measurements of :mod:`imurig.rig.estimate.joint_heading` assume every body's "up" is the true vertical) and:
 
-- a hinge whose axis the rig file gives (``hinge_axis``, or the one ``imurig calibrate`` fitted and wrote), or
-- any joint whose two bodies give ``sensor_position_m`` (a ball joint: the joint centre's acceleration).
+- a hinge whose axis the rig file gives (``hinge_axis``, or the one ``imurig calibrate`` fitted and wrote),
+- any joint whose two bodies give ``sensor_position_m`` (a ball joint: the joint centre's acceleration), or
+- a joint of two degrees of freedom (``angles = "zx"``: its first axis, in the parent, stays perpendicular to its
+  second, in the child).
 
 A body asked for ``heading = "joint"`` whose joint cannot hold it is an error that says what to add; one that did
 not ask gets a note, once.
@@ -33,6 +35,11 @@ def _constraint(rig: Rig, body: Body) -> tuple[HeadingJoint | None, str]:
         return HeadingJoint(body.name, parent.name, "ball",
                             r_parent_m=np.asarray(body.lever_arm_m, dtype=np.float64) - parent.sensor_position_m,
                             r_child_m=-np.asarray(body.sensor_position_m, dtype=np.float64)), ""
+    if body.angles is not None and len(body.angles) == 2:
+        # two degrees of freedom, R(a, α) R(b, β): the first axis (parent) stays perpendicular to the second (child)
+        axes = np.eye(3)
+        return HeadingJoint(body.name, parent.name, "2dof", axis=axes["xyz".index(body.angles[0])],
+                            axis_child=axes["xyz".index(body.angles[1])]), ""
     if body.hinge:
         return None, ("its hinge axis is not known: give hinge_axis in the rig file, or run imurig calibrate (it "
                       "fits the axis from the motion and writes it)")

@@ -6,7 +6,8 @@ estimate gets wrong in the heading of the whole rig does not reach it. Its angle
 convention in the rig file (:class:`imurig.rig.model.Body`):
 
 - ``angles = "zxy"``: the intrinsic Cardan sequence of ``q_parent_child`` (ISB style: the first angle about the
-  parent-fixed z axis, e.g. flexion, then about the moved x, then y), keys ``"z"``, ``"x"``, ``"y"``;
+  parent-fixed z axis, e.g. flexion, then about the moved x, then y), keys ``"z"``, ``"x"``, ``"y"``; two axes
+  (``"zx"``) for a joint of two degrees of freedom, keys ``"z"``, ``"x"``;
 - ``hinge = true``: one angle, key ``"flexion"``, the twist of ``q_parent_child`` about the hinge axis (the same
   unit vector in both frames, ``hinge_axis``): ``2·atan2(v·a, w)`` of ``q = (w, v)`` (swing–twist), exact for a
   pure hinge and the best one-angle summary of a joint that is nearly one.
@@ -61,7 +62,11 @@ def joint_rotation(q_ref_parent: np.ndarray, q_ref_child: np.ndarray) -> np.ndar
 def cardan_deg(q_parent_child: np.ndarray, sequence: str) -> np.ndarray:
     """Intrinsic Cardan angles (N, 3), degrees, of ``q_parent_child`` in ``sequence`` (three distinct axes, e.g.
     ``"zxy"``); NaN rows stay NaN. The middle angle is in [−90°, 90°]; near ±90° the other two are not determined
-    (gimbal lock), as for any Cardan sequence."""
+    (gimbal lock), as for any Cardan sequence. Two axes (a joint of two degrees of freedom, e.g. ``"zx"``): the
+    first two angles (N, 2) of the sequence completed by the third axis, whose angle the joint holds at 0."""
+    if len(sequence) == 2:
+        third = next(a for a in "xyz" if a not in sequence.lower())
+        return cardan_deg(q_parent_child, sequence + third)[:, :2]
     q = np.asarray(q_parent_child, dtype=np.float64).reshape(-1, 4)
     out = np.full((len(q), 3), np.nan)
     ok = np.isfinite(q).all(axis=1)

@@ -22,6 +22,7 @@ A rig file is TOML (read with ``tomllib``)::
     points = { wrist = [0.25, 0.0, 0.0] }
     reference = "FA"                    # or: quaternion columns FA_qw, FA_qx, FA_qy, FA_qz of a reference CSV
     angles = "zxy"                      # joint angles of this body relative to its parent: intrinsic Cardan
+    #                                     ("zx": two degrees of freedom, the third angle held at 0)
     # hinge = true                      # ... or one flexion angle about hinge_axis (default [0, 0, 1])
     heading = "joint"                   # optional: what holds its heading: "joint", "mag" or "free"
 
@@ -306,9 +307,11 @@ def _reference_keys(b: dict, i: int, where: str, lines: "_Lines", fail) -> dict:
         fail(lines.body(i, "hinge"), f"{where}: give either 'angles' or 'hinge = true', not both")
     if "angles" in b:
         seq = b["angles"]
-        if not isinstance(seq, str) or len(seq) != 3 or set(seq.lower()) - set("xyz") or len(set(seq.lower())) != 3:
+        if (not isinstance(seq, str) or len(seq) not in (2, 3) or set(seq.lower()) - set("xyz")
+                or len(set(seq.lower())) != len(seq)):
             fail(lines.body(i, "angles"), f"{where}: key 'angles' must be an intrinsic Cardan sequence of three "
-                                          f"distinct axes, e.g. \"zxy\", got {seq!r}")
+                                          f"distinct axes, e.g. \"zxy\", or two for a joint of two degrees of "
+                                          f"freedom, e.g. \"zx\", got {seq!r}")
         out["angles"] = seq.lower()
     if "hinge" in b:
         if not isinstance(b["hinge"], bool):

@@ -14,7 +14,7 @@ from imurig import quat
 from imurig.errors import InputError
 from imurig.rig.estimate.bias import BiasSpec
 from imurig.rig.heading_plan import heading_plan
-from imurig.rig.joints import joint_rotation
+from imurig.rig.joints import joint_rotation, rig_joint_angles
 from imurig.rig.model import dump_rig, rig_from_text
 from imurig.rig.stream import RigStream, SensorSetup, StreamParams, pose_batch
 
@@ -273,3 +273,45 @@ def test_a_sensor_without_an_accelerometer_runs_the_gyro_and_its_joint_says_why(
     (note,) = [n for n in stream.heading.notes if "shank" in n]
     assert "gyro" in note and "accelerometer" in note
     assert next(st.heading for st in frames[-1].status if st.sensor_id == "shank") == ""
+
+
+def test_a_joint_of_two_degrees_of_freedom_holds_the_heading():
+    """``angles = "zx"`` (the bench chain's child turns about the parent's z, then its own x; no third angle): its
+    first axis stays perpendicular to its second, which holds the heading without positions or a hinge. Started in
+    its pose (the rig file's), read by read it equals the batch, and over 120 s the causal heading is far closer
+    to the truth than 6D alone, the smoothed one closer still (measured 4.1°, 1.6°, 0.85° RMS)."""
+    from imurig.cli.bench.joint_chain import make_chain
+
+    chain = make_chain("2dof", duration_s=120.0, rate_hz=100.0)
+    text = (f'[[body]]\nname = "parent"\nsensor = "parent"\nq_body_sensor = [{_q(chain.q_body_sensor["parent"])}]\n'
+            f'pose = [{_q(chain.q_ref_body["parent"][0])}]\n\n'
+            f'[[body]]\nname = "child"\nparent = "parent"\nsensor = "child"\nlever_arm_m = [{_q(chain.joint_m)}]\n'
+            f'q_body_sensor = [{_q(chain.q_body_sensor["child"])}]\npose = [{_q(chain.q_ref_body["child"][0])}]\n'
+            f'angles = "zx"\n')
+    rig = rig_from_text(text)
+    assert rig.body("child").angles == "zx"
+    blocks = chain.blocks
+    setups = {s: SensorSetup(rate_hz=chain.rate_hz) for s in blocks}
+    identity = {s: (lambda t: t) for s in blocks}
+    params = StreamParams(estimator="vqf", bias=BiasSpec("none"))
+    stream = RigStream(rig, {s: _BlockSource(b, 5) for s, b in blocks.items()}, params, setups, to_host=identity)
+    assert [(j.child, j.kind) for j in stream.heading.plan.joints] == [("child", "2dof")]
+    frames = [stream.step() for _ in range(len(blocks["parent"]) // 5 + 3)]
+    live = np.vstack([f.q_ref_body["child"] for f in frames if len(f)])
+    batch = pose_batch(rig, blocks, params, setups, identity)
+    assert np.degrees(quat.angle_between_rad(live, batch.q_ref_body["child"][:len(live)])).max() < 1e-6
+
+    def rel_heading_rms(frame) -> float:
+        est = joint_rotation(frame.q_ref_body["parent"], frame.q_ref_body["child"])
+        d = quat.multiply(quat.multiply(chain.q_ref_body["parent"], quat.multiply(est, quat.conjugate(
+            chain.q_parent_child))), quat.conjugate(chain.q_ref_body["parent"]))
+        tz = quat.twist_z(d)
+        return float(np.sqrt(np.mean(np.degrees(2 * np.arctan2(tz[:, 3], tz[:, 0]))[chain.t_s > 20.0] ** 2)))
+
+    rms = {k: rel_heading_rms(pose_batch(rig, blocks, StreamParams(estimator="vqf", bias=BiasSpec("none"),
+                                                                   joint_heading=k), setups, identity))
+           for k in ("off", "offline")}
+    rms["causal"] = rel_heading_rms(batch)
+    assert rms["causal"] < 0.5 * rms["off"] and rms["offline"] < 0.7 * rms["causal"], rms
+    angles = rig_joint_angles(rig, batch.q_ref_body)["child"]
+    assert set(angles) == {"z", "x"}

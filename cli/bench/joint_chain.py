@@ -228,10 +228,11 @@ def rest_noise(trial: str) -> dict:
 
 def make_chain(kind: str = "hinge", duration_s: float = 600.0, rate_hz: float = 200.0, seed: int = 28,
                noise: bool = True) -> Chain:
-    """A known-truth chain (module docstring), ``kind`` ``"hinge"`` or ``"ball"``, ``duration_s`` at ``rate_hz``.
+    """A known-truth chain (module docstring), ``kind`` ``"hinge"``, ``"ball"`` or ``"2dof"`` (the ball's first two
+    angles, ``"zx"``), ``duration_s`` at ``rate_hz``.
     ``noise=False``: the exact gyro and accelerometer (no noise, no bias)."""
-    if kind not in ("hinge", "ball"):
-        raise ValueError(f"kind must be 'hinge' or 'ball', not {kind!r}")
+    if kind not in ("hinge", "ball", "2dof"):
+        raise ValueError(f"kind must be 'hinge', 'ball' or '2dof', not {kind!r}")
     n = round(duration_s * rate_hz)
     t = np.arange(n) / rate_hz
     q_p, w_p, dw_p, p_origin, a_origin = parent_motion(t)
@@ -239,6 +240,12 @@ def make_chain(kind: str = "hinge", duration_s: float = 600.0, rate_hz: float = 
         angles = hinge_angle(t)
         rel = _about(HINGE_AXIS, *angles)
         axis = HINGE_AXIS.copy()
+    elif kind == "2dof":        # the ball joint's first two angles, "zx": its third held at 0
+        th, dth, ddth = (a[:, :2] for a in ball_angles(t))
+        rel = compose(_about([0.0, 0.0, 1.0], th[:, 0], dth[:, 0], ddth[:, 0]),
+                      _about([1.0, 0.0, 0.0], th[:, 1], dth[:, 1], ddth[:, 1]))
+        angles = (th,)
+        axis = None
     else:
         th, dth, ddth = ball_angles(t)
         rel = compose(compose(_about([0.0, 0.0, 1.0], th[:, 0], dth[:, 0], ddth[:, 0]),

@@ -43,7 +43,7 @@ from imurig import quat
 
 #: the per-body heading sources a rig file may name (``heading = "..."``)
 HEADING_MODES = ("joint", "mag", "free")
-JOINT_KINDS = ("hinge", "ball")
+JOINT_KINDS = ("hinge", "ball", "2dof")
 
 # state vector of one joint's filter (a float64 array, so the compiled loop updates it in place)
 _X_DELTA, _X_RATE, _P00, _P01, _P11, _T_LAST, _RATING, _STARTED = range(8)
@@ -75,13 +75,17 @@ class HeadingFilterParams:
     gyro_smoothing_s: float = 0.02
     #: the drift rate's prior, °/s (1σ): a relative vertical bias of a few tenths of °/s is common in MEMS gyros
     initial_rate_dps: float = 0.5
+    #: a two-degree-of-freedom joint's heading starts at 0 with this 1σ, ° (its constraint has two solutions: the
+    #: filter keeps to the one near its start, a rig started in its pose)
+    constraint_start_deg: float = 20.0
 
 
 @dataclass(frozen=True)
 class HeadingJoint:
     """One constrained joint: ``child`` and ``parent`` body names, ``kind`` (:data:`JOINT_KINDS`), the hinge
-    ``axis`` (3,) unit in both body frames, or the ball joint's centre from each sensor ``r_parent_m`` and
-    ``r_child_m`` (3,) m in each body frame."""
+    ``axis`` (3,) unit in both body frames, the ball joint's centre from each sensor ``r_parent_m`` and
+    ``r_child_m`` (3,) m in each body frame, or a two-degree-of-freedom joint's first ``axis`` (in the parent) and
+    ``axis_child`` (the second, in the child)."""
 
     child: str
     parent: str
@@ -89,6 +93,7 @@ class HeadingJoint:
     axis: np.ndarray | None = None
     r_parent_m: np.ndarray | None = None
     r_child_m: np.ndarray | None = None
+    axis_child: np.ndarray | None = None
 
     def describe(self) -> str:
         return f"{self.parent}→{self.child} {self.kind}"
@@ -122,6 +127,17 @@ def hinge_measurements(q_ref_parent: np.ndarray, q_ref_child: np.ndarray,
     a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     return heading_to_align(rotate_axis(np.asarray(q_ref_parent, dtype=np.float64), a),
                             rotate_axis(np.asarray(q_ref_child, dtype=np.float64), a))
+
+
+def perpendicular_constraint(q_ref_parent: np.ndarray, q_ref_child: np.ndarray, axis_parent: np.ndarray,
+                             axis_child: np.ndarray) -> np.ndarray:
+    """A joint of two degrees of freedom, ``q_parent_child = R(a, α) ⊗ R(b, β)`` (``a`` the first axis, in the
+    parent, ``b`` the second, in the child): ``a`` stays perpendicular to ``b`` in the world,
+    ``(R_p a)·(Rz(δ) R_c b) = 0``, that is ``C cos δ + S sin δ + D = 0`` with the returned (N, 3) ``C, S, D``."""
+    u = rotate_axis(np.asarray(q_ref_parent, dtype=np.float64), np.asarray(axis_parent, dtype=np.float64))
+    v = rotate_axis(np.asarray(q_ref_child, dtype=np.float64), np.asarray(axis_child, dtype=np.float64))
+    return np.column_stack([u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1], u[:, 1] * v[:, 0] - u[:, 0] * v[:, 1],
+                            u[:, 2] * v[:, 2]])
 
 
 def angular_acceleration(t_s: np.ndarray, gyro_rad_s: np.ndarray, span_s: float, causal: bool) -> np.ndarray:
@@ -166,21 +182,45 @@ def _wrap(x):
     return x - 2.0 * math.pi * math.floor((x + math.pi) / (2.0 * math.pi))
 
 
-def _filter_block(st, t, phi, w, p, out_delta, out_sigma, out_rating, store):
+def _filter_block(st, t, phi, w, lin, p, out_delta, out_sigma, out_rating, store):
     """The forward Kalman filter of one joint over one block (module docstring), in place on ``st``.
 
     ``p``: angle noise density (rad²·s), drift-rate noise (rad²/s³), heading noise (rad²/s), min weight, rating time
-    constant (s), initial rate variance (rad²/s²). ``store`` (n, 8), for the smoother (a (0, 8) array when not
-    wanted): per row the prediction to it (δ, ρ, P00, P01, P11) and the filtered ρ, P01, P11 after it."""
+    constant (s), initial rate variance (rad²/s²), a constraint's initial heading variance (rad²). ``store`` (n, 8),
+    for the smoother (a (0, 8) array when not wanted): per row the prediction to it (δ, ρ, P00, P01, P11) and the
+    filtered ρ, P01, P11 after it. ``lin`` (n, 3): a constraint ``C cos δ + S sin δ + D = 0`` per row instead of the
+    headings ``phi`` and weights ``w`` (a (0, 3) array for those): linearised at the predicted heading (an extended
+    Kalman filter), its slope the weight; it starts at δ = 0 (a rig started in its pose is near it)."""
     keep = store.shape[0] > 0
+    constraint = lin.shape[0] > 0
     for i in range(t.shape[0]):
         ti = t[i]
-        wi = w[i]
+        if constraint:
+            wi = 0.0
+            phi_i = math.nan
+        else:
+            wi = w[i]
+            phi_i = phi[i]
         if not (wi == wi):        # NaN: no measurement
             wi = 0.0
-        if st[_STARTED] == 0.0:
-            if wi >= p[3] and phi[i] == phi[i]:
-                st[_X_DELTA] = phi[i]
+        if st[_STARTED] == 0.0 and constraint:
+            st[_X_DELTA] = 0.0
+            st[_X_RATE] = 0.0
+            st[_P00] = p[6]
+            st[_P01] = 0.0
+            st[_P11] = p[5]
+            st[_STARTED] = 1.0
+            st[_T_LAST] = ti
+            st[_RATING] = 0.0
+            if keep:
+                store[i, 0] = 0.0
+                store[i, 1] = 0.0
+                store[i, 2] = st[_P00]
+                store[i, 3] = 0.0
+                store[i, 4] = st[_P11]
+        elif st[_STARTED] == 0.0:
+            if wi >= p[3] and phi_i == phi_i:
+                st[_X_DELTA] = phi_i
                 st[_X_RATE] = 0.0
                 st[_P00] = p[0] / (wi * wi) * 100.0       # as if from 0.01 s of data: the next ones refine it
                 st[_P01] = 0.0
@@ -214,9 +254,18 @@ def _filter_block(st, t, phi, w, p, out_delta, out_sigma, out_rating, store):
                 store[i, 2] = p00
                 store[i, 3] = p01
                 store[i, 4] = p11
-            if wi >= p[3] and phi[i] == phi[i] and dt > 0.0:
+            if constraint:
+                # the heading the linearised constraint asks for, and its slope as the weight
+                c = math.cos(x0)
+                sn = math.sin(x0)
+                h = lin[i, 0] * c + lin[i, 1] * sn + lin[i, 2]
+                dh = -lin[i, 0] * sn + lin[i, 1] * c
+                if dh == dh and h == h and dh != 0.0:
+                    wi = abs(dh)
+                    phi_i = x0 - h / dh
+            if wi >= p[3] and phi_i == phi_i and dt > 0.0:
                 r = p[0] / dt / (wi * wi)
-                e = _wrap(phi[i] - x0)
+                e = _wrap(phi_i - x0)
                 s = p00 + r
                 k0 = p00 / s
                 k1 = p01 / s
@@ -311,7 +360,8 @@ def _kernel_params(p: HeadingFilterParams) -> np.ndarray:
     return np.array([math.radians(p.angle_noise_deg_sqrt_s) ** 2,
                      math.radians(p.drift_rate_noise_dps_sqrt_s) ** 2,
                      math.radians(p.heading_noise_deg_sqrt_s) ** 2,
-                     p.min_weight, p.rating_tau_s, math.radians(p.initial_rate_dps) ** 2])
+                     p.min_weight, p.rating_tau_s, math.radians(p.initial_rate_dps) ** 2,
+                     math.radians(p.constraint_start_deg) ** 2])
 
 
 @dataclass
@@ -336,21 +386,30 @@ class JointHeadingFilter:
     def started(self) -> bool:
         return bool(self.state[_STARTED])
 
-    def update(self, t_s: np.ndarray, phi_rad: np.ndarray, weight: np.ndarray) -> JointHeadingTrack:
+    def update(self, t_s: np.ndarray, phi_rad: np.ndarray, weight: np.ndarray,
+               constraint: np.ndarray | None = None) -> JointHeadingTrack:
+        """One block: headings ``phi_rad`` (N,) and weights (N,), or a ``constraint`` (N, 3) (``C, S, D``: the joint
+        holds ``C cos δ + S sin δ + D = 0``)."""
         n = len(t_s)
         out = JointHeadingTrack(np.empty(n), np.empty(n), np.empty(n))
         if n:
             _filter_block(self.state, np.ascontiguousarray(t_s, dtype=np.float64),
                           np.ascontiguousarray(phi_rad, dtype=np.float64),
-                          np.ascontiguousarray(weight, dtype=np.float64), self._p,
+                          np.ascontiguousarray(weight, dtype=np.float64), _lin(constraint), self._p,
                           out.delta_rad, out.sigma_rad, out.rating, np.zeros((0, 8)))
         return out
 
 
+def _lin(constraint: np.ndarray | None) -> np.ndarray:
+    return np.zeros((0, 3)) if constraint is None else np.ascontiguousarray(constraint, dtype=np.float64)
+
+
 def smoothed_heading(t_s: np.ndarray, phi_rad: np.ndarray, weight: np.ndarray,
-                     params: HeadingFilterParams = HeadingFilterParams()) -> JointHeadingTrack:
+                     params: HeadingFilterParams = HeadingFilterParams(),
+                     constraint: np.ndarray | None = None) -> JointHeadingTrack:
     """One joint's heading over a whole run (N samples): the forward filter, then the backward smoother, so every
-    sample's ``δ`` uses the data before and after it. Before the first measurement ``δ`` is the first one's."""
+    sample's ``δ`` uses the data before and after it. Before the first measurement ``δ`` is the first one's.
+    ``constraint``: as for :meth:`JointHeadingFilter.update`."""
     t = np.ascontiguousarray(t_s, dtype=np.float64)
     n = len(t)
     fwd = JointHeadingTrack(np.empty(n), np.empty(n), np.empty(n))
@@ -359,7 +418,7 @@ def smoothed_heading(t_s: np.ndarray, phi_rad: np.ndarray, weight: np.ndarray,
     store = np.zeros((n, 8))
     st = np.zeros(_STATE_LEN)
     _filter_block(st, t, np.ascontiguousarray(phi_rad, dtype=np.float64),
-                  np.ascontiguousarray(weight, dtype=np.float64), _kernel_params(params),
+                  np.ascontiguousarray(weight, dtype=np.float64), _lin(constraint), _kernel_params(params),
                   fwd.delta_rad, fwd.sigma_rad, fwd.rating, store)
     first = np.flatnonzero(fwd.sigma_rad < math.pi)
     if not len(first):
@@ -411,12 +470,17 @@ def tree_deltas(plan: HeadingPlan, bodies: list[str], parents: dict[str, str | N
 
 def joint_measurements(j: HeadingJoint, t_s: np.ndarray, q_ref_body: dict[str, np.ndarray],
                        motion: dict[str, tuple[np.ndarray, np.ndarray]] | None, params: HeadingFilterParams,
-                       causal: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The per-sample ``φ`` and weight of joint ``j`` from the bodies' orientations (N, 4) on one time line, and for
-    a ball joint each body's ``(gyro rad/s, accel m/s²)`` (N, 3) each in its body frame on the same times."""
+                       causal: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The per-sample ``φ``, weight and constraint (None, or (N, 3) for a two-degree-of-freedom joint, whose
+    ``φ`` and weight are then unused zeros) of joint ``j`` from the bodies' orientations (N, 4) on one time line,
+    and for a ball joint each body's ``(gyro rad/s, accel m/s²)`` (N, 3) each in its body frame on the same
+    times."""
     qp, qc = q_ref_body[j.parent], q_ref_body[j.child]
     if j.kind == "hinge":
-        return hinge_measurements(qp, qc, j.axis)
+        return (*hinge_measurements(qp, qc, j.axis), None)
+    if j.kind == "2dof":
+        zeros = np.zeros(len(t_s))
+        return zeros, zeros, perpendicular_constraint(qp, qc, j.axis, j.axis_child)
     span = params.gyro_smoothing_s
 
     def centre(body, r):
@@ -425,7 +489,7 @@ def joint_measurements(j: HeadingJoint, t_s: np.ndarray, q_ref_body: dict[str, n
         return joint_centre_specific_force(m[1], m[0], rate, r)
 
     f_p, f_c = centre(j.parent, j.r_parent_m), centre(j.child, j.r_child_m)
-    return ball_measurements(qp, qc, f_p, f_c, params.ball_full_weight_m_s2)
+    return (*ball_measurements(qp, qc, f_p, f_c, params.ball_full_weight_m_s2), None)
 
 
 def offline_joint_heading(plan: HeadingPlan, bodies: list[str], parents: dict[str, str | None], t_s: np.ndarray,
@@ -436,8 +500,8 @@ def offline_joint_heading(plan: HeadingPlan, bodies: list[str], parents: dict[st
     """Each body's total heading turn (N,) rad over a whole run (smoothed) and each joint's track (by child)."""
     tracks = {}
     for j in plan.joints:
-        phi, w = joint_measurements(j, t_s, q_ref_body, motion, params, causal=False)
-        tracks[j.child] = smoothed_heading(t_s, phi, w, params)
+        phi, w, lin = joint_measurements(j, t_s, q_ref_body, motion, params, causal=False)
+        tracks[j.child] = smoothed_heading(t_s, phi, w, params, lin)
     total = tree_deltas(plan, bodies, parents, {c: tr.delta_rad for c, tr in tracks.items()}, len(t_s))
     return total, tracks
 
@@ -473,8 +537,8 @@ class CausalJointHeading:
             motion = self._with_tail(np.asarray(t_s, dtype=np.float64), motion)
         for j in self.plan.joints:
             if n:
-                phi, w = joint_measurements(j, t_s, q_ref_body, motion, self.params, causal=True)
-                tr = self.filters[j.child].update(t_s, phi, w)
+                phi, w, lin = joint_measurements(j, t_s, q_ref_body, motion, self.params, causal=True)
+                tr = self.filters[j.child].update(t_s, phi, w, lin)
                 deltas[j.child] = tr.delta_rad
                 self.latest[j.child] = (float(tr.delta_rad[-1]), float(tr.sigma_rad[-1]), float(tr.rating[-1]))
             else:
@@ -510,6 +574,7 @@ def warm_up() -> None:
     t = np.arange(4, dtype=np.float64) * 0.01
     smoothed_heading(t, np.zeros(4), np.ones(4))
     JointHeadingFilter().update(t, np.zeros(4), np.ones(4))
+    JointHeadingFilter().update(t, np.zeros(4), np.zeros(4), np.ones((4, 3)))
 
 
 __all__ = ["HEADING_MODES", "JOINT_KINDS", "CausalJointHeading", "HeadingFilterParams", "HeadingJoint",
