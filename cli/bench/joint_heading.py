@@ -21,9 +21,9 @@ scale). Joint angles: the hinge flexion (``imurig.rig.joints.hinge_deg``) or the
 
 (b) The same 6D body orientations (hinge: the axis is the same vector in both body frames) and body-frame gyros
 through ``qmt.headingCorrection`` (``joint=axis``, 1D, default settings: 8-s backward windows once a second, its
-``euler_1d`` constraint; and with ``alignment="center"``, its offline use), accuracy by the same measure, and wall time per second of data of the heading-correction
-step alone (VQF excluded, both tools from the same arrays): imurig's offline smoother (measurements, filter and
-smoother, the corrected orientations) against qmt, :data:`ROUNDS` rounds with the order alternating, each tool's
+``euler_1d`` constraint; and with ``alignment="center"``, its offline use), accuracy by the same measure, and wall
+time per second of data of the heading-correction step alone (VQF excluded, both tools from the same arrays):
+imurig's offline smoother (measurements, filter and smoother, the corrected orientations) against qmt, :data:`ROUNDS` rounds with the order alternating, each tool's
 worst round.
 
 (c) The causal filter's cost per pose frame: ``CausalJointHeading.update`` for one hinge joint (measurements and

@@ -117,9 +117,10 @@ def table(result: dict) -> str:
     joint = result.get("joint_heading")
     if joint:
         h = {k: v["rel_heading_rms_deg"] for k, v in joint["hinge"].items() if isinstance(v, dict)}
+        peer = (f", qmt {h['qmt']}°; imurig {joint['hinge']['imurig_speedup_vs_qmt']}x qmt's speed" if "qmt" in h
+                else "")
         lines.append(f"\njoint_heading: hinge relative heading RMS 6D {h['6d']}°, imurig offline {h['offline']}° / "
-                     f"causal {h['causal']}°" + (f", qmt {h['qmt']}°; imurig {joint['hinge']['imurig_speedup_vs_qmt']}x "
-                                                 f"qmt's speed" if "qmt" in h else "") + f" ({joint['scope']})")
+                     f"causal {h['causal']}°{peer} ({joint['scope']})")
     lines.append(f"\nintegrator kernels: {result.get('kernels')}")
     for part, err in result["errors"].items():
         lines.append(f"\n{part}: FAILED {err}")

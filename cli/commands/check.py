@@ -94,8 +94,9 @@ def add_parser(sub) -> None:
                         "samples")
     p.add_argument("--no-joint-heading", action="store_true",
                    help="with --rig: score each sensor's own heading (default: a body whose joint the rig file "
-                        "describes well enough, a hinge with its hinge_axis or a ball joint with sensor_position_m, "
-                        "has its heading held to its parent's for vqf and fusion, smoothed over the recording)")
+                        "describes well enough, a hinge with its hinge_axis, angles = 'zx' or a ball joint with "
+                        "sensor_position_m, has its heading held to its parent's for vqf and fusion, smoothed over "
+                        "the recording)")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for metrics.json, plots, report")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier check in OUTDIR (default: refuse; other files are kept)")
