@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -52,6 +50,12 @@ def add_parser(sub) -> None:
                         "reference file (relative to the CSV)")
     p.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
                    help="logs checked at once (default: every core)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="for a folder of logs: check them on the Dask cluster of this scheduler instead of the local "
+                        "process pool (extra 'cluster'; the files must be at the same paths on every worker)")
+    p.add_argument("--force", action="store_true",
+                   help="for a folder of logs: check every log again (default: a log whose outputs are newer than "
+                        "its inputs, checked with the same parameters, is skipped and its stored metrics summarised)")
     p.add_argument("--markers", metavar="A,B,C[,...]", type=lambda text: tuple(text.split(",")),
                    help="cluster markers in order; the first three define the cluster frame (default: all)")
     p.add_argument("--static", dest="static_s", metavar="T0,T1",
@@ -265,11 +269,13 @@ def run(args) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs takes a positive number of processes, got {args.jobs}")
+    if args.scheduler and args.jobs is not None:
+        raise InputError("give --jobs (the local process pool) or --scheduler (a Dask cluster), not both")
     params = params_from(args)
     outdir = check_output(args.output, "-o", folder=True, overwrite=args.overwrite,
                           inputs=[*args.imu, args.reference, args.rig, args.pairs, *(args.estimate_path or ()),
                                   (args.calibration or "").rpartition("=")[2] or None],
-                          writes=_writes(args))
+                          writes=_writes(args, params))
     from imurig.errors import require_module
 
     require_module("matplotlib", "report", "the check's report (its plots)")
@@ -281,15 +287,26 @@ def run(args) -> int:
     if len(imus) == 1 and pairs is None and not (args.reference and Path(args.reference).is_dir()):
         from imurig.rig.check.reference import reference_for
 
+        if args.scheduler:
+            raise InputError(f"--scheduler {args.scheduler}: is for a folder of logs; one log is checked here "
+                             f"(leave out --scheduler)")
         result = _check_and_report(str(imus[0]), str(reference_for(imus[0], args.reference)), params, str(outdir),
                                    ribbon, True)
         m = result.metrics
         return _finish(result, f"{imus[0]}: offset {m['time_offset_s'] * 1e3:.2f} ms, mount "
                                f"{m['misalignment_deg']:.2f}°, {m['estimator']} RMSE {m['rmse_total_deg']:.3f}° over "
                                f"{m['samples_scored']} samples; wrote {outdir / 'report.html'}", args.json)
-    jobs = [(str(p), str(reference_of(p, args.reference, pairs)), params, str(outdir / p.stem), ribbon, None)
-            for p in imus]
-    return _run_batch(jobs, outdir, args)
+    return _run_batch(_batch_jobs(args, params, outdir, pairs), outdir, args)
+
+
+def _batch_jobs(args, params, outdir: Path, pairs) -> list[tuple]:
+    """A batch's jobs, one per log: ``(imu_path, ref_path, params, outdir/stem, ribbon, rig_path)``."""
+    if args.rig:
+        logs, ribbon, rig = _expand(list(args.imu), (".mcap",)), False, args.rig
+    else:
+        logs, ribbon, rig = _expand(args.imu), not args.no_ribbon, None
+    return [(str(p), str(reference_of(p, args.reference, pairs)), params, str(outdir / p.stem), ribbon, rig)
+            for p in logs]
 
 
 #: the files one check writes in its folder (a single check's and a rig check's)
@@ -298,8 +315,10 @@ REPORT_FILES = ("metrics.json", "report.html", "errors.png", "sync.png", "ribbon
 SUMMARY_FILES = ("summary.csv", "summary.html")
 
 
-def _writes(args) -> tuple[str, ...]:
-    """The files (relative to -o) this check would write: one report, or a summary and a report per log."""
+def _writes(args, params=None) -> tuple[str, ...]:
+    """The files (relative to -o) this check would write: one report, or a summary and a report per log. In a
+    batch, a log's folder that holds this same job's outputs (``cli.sessions.check_batch``: resumed, skipped or
+    redone) is not counted, nor the summary when some log's is (it is that batch's own)."""
     items = list(args.imu)
     if args.rig:
         folders = [i for i in items if "=" not in i and Path(i).is_dir()]
@@ -310,7 +329,23 @@ def _writes(args) -> tuple[str, ...]:
             logs = []
     if not logs:
         return REPORT_FILES
-    return SUMMARY_FILES + tuple(f"{p.stem}/{name}" for p in logs for name in REPORT_FILES)
+    own = _own_logs(args, params)
+    summary = () if own else SUMMARY_FILES
+    return summary + tuple(f"{p.stem}/{name}" for p in logs if p.stem not in own for name in REPORT_FILES)
+
+
+def _own_logs(args, params) -> set[str]:
+    """The stems of a batch's logs whose folders hold this same job's outputs (their stamp matches)."""
+    from imurig.cli.sessions.check_batch import stamped
+
+    if params is None or not Path(args.output).is_dir():
+        return set()
+    try:
+        pairs = read_pairs(args.pairs) if args.pairs else None
+        jobs = _batch_jobs(args, params, Path(args.output), pairs)
+    except InputError:           # said again, in its place, when the batch is made
+        return set()
+    return {Path(job[0]).stem for job in jobs if stamped(job)}
 
 
 def _calibration_said(m: dict) -> str:
@@ -348,15 +383,11 @@ def _finish(result, summary: str, as_json: bool) -> int:
 
 
 def _run_batch(jobs: list[tuple], outdir: Path, args) -> int:
-    results = []
+    from imurig.cli.sessions.check_batch import run_batch
+
     progress = Progress(len(jobs), "imurig check")
-    workers = min(len(jobs), args.jobs or os.cpu_count() or 1)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for imu_path, m, err, notes in pool.map(_worker, jobs):
-            for note in notes:
-                _say(f"{Path(imu_path).name}: {note}")
-            results.append((imu_path, m, err))
-            progress.step(Path(imu_path).name)
+    results = run_batch(jobs, _worker, processes=args.jobs, scheduler=args.scheduler, force=args.force,
+                        step=progress.step, say=_say)
     refs = {job[0]: job[1] for job in jobs}
     return _write_summary(outdir, results, args.json, refs)
 
@@ -417,6 +448,9 @@ def _run_rig(args, params, outdir: Path, pairs) -> int:
     if not folders:
         if not args.reference:
             raise InputError("a rig check needs --reference (markers, or a reference CSV of NAME_q* columns)")
+        if args.scheduler:
+            raise InputError(f"--scheduler {args.scheduler}: is for a folder of recordings; one rig check is run "
+                             f"here (leave out --scheduler)")
         result = _check_rig_and_report(items, args.reference, params, str(outdir), args.rig, True, ports, estimates)
         m = result.metrics
         worst = max(m["bodies"].items(), key=lambda kv: kv[1]["rmse_total_deg"] or 0.0)
@@ -427,10 +461,12 @@ def _run_rig(args, params, outdir: Path, pairs) -> int:
                        args.json)
     if len(items) != len(folders) or estimates:
         raise InputError("a rig batch takes folders of recordings only (no SENSOR=PATH, no --estimate)")
-    logs = _expand(items, (".mcap",))
-    jobs = [(str(p), str(reference_of(p, args.reference, pairs)), params, str(outdir / p.stem), False, args.rig)
-            for p in logs]
-    return _run_batch(jobs, outdir, args)
+    return _run_batch(_batch_jobs(args, params, outdir, pairs), outdir, args)
+
+
+def _cell(value):
+    """A summary value: the metrics come as ``metrics.json`` holds them (NaN and inf as None), written nan."""
+    return float("nan") if value is None else value
 
 
 def _write_summary(outdir: Path, results: list, as_json: bool, refs: dict[str, str] | None = None) -> int:
@@ -449,7 +485,8 @@ def _write_summary(outdir: Path, results: list, as_json: bool, refs: dict[str, s
         warnings = " | ".join(m.get("warnings", []))
         mis = m.get("misalignment_deg", "")
         for name, e in m["estimators"].items():
-            rows.append([imu_path, name, *[e[k] for k in SUMMARY_KEYS], m["time_offset_s"], mis, "", warnings])
+            rows.append([imu_path, name, *[_cell(e[k]) for k in SUMMARY_KEYS], _cell(m["time_offset_s"]),
+                         _cell(mis), "", warnings])
         html_rows.append({"log": Path(imu_path).name, "reference": Path(refs.get(imu_path, m["reference"])).name,
                           "estimator": m["estimator"], **{k: m.get(k) for k in ("rmse_total_deg", "rmse_heading_deg",
                                                                                "rmse_inclination_deg",
@@ -464,8 +501,8 @@ def _write_summary(outdir: Path, results: list, as_json: bool, refs: dict[str, s
     print(f"{'imu':<{widths[0]}} {'estimator':<10} {'total°':>8} {'heading°':>9} {'incl°':>7} {'drift°/min':>10} "
           f"{'samples':>8}", file=sys.stderr)
     for r in rows:
-        if r[-3]:
-            print(f"{Path(r[0]).name:<{widths[0]}} error: {r[-3]}", file=sys.stderr)
+        if r[-2]:                  # the error column (r[-3] is the misalignment, empty for a rig)
+            print(f"{Path(r[0]).name:<{widths[0]}} error: {r[-2]}", file=sys.stderr)
             continue
         print(f"{Path(r[0]).name:<{widths[0]}} {r[1]:<10} {r[2]:8.3f} {r[3]:9.3f} {r[4]:7.3f} {r[6]:10.3f} "
               f"{r[7]:8d}", file=sys.stderr)
