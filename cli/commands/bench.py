@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan",
-         "joint_heading")
+         "joint_heading", "check_batch")
 PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
 PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg", "check_time_offset_ms", "check_error_angles_ms")
 

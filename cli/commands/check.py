@@ -271,6 +271,10 @@ def run(args) -> int:
         raise InputError(f"--jobs takes a positive number of processes, got {args.jobs}")
     if args.scheduler and args.jobs is not None:
         raise InputError("give --jobs (the local process pool) or --scheduler (a Dask cluster), not both")
+    if args.scheduler:
+        from imurig.cli.sessions.check_batch import check_address
+
+        check_address(args.scheduler)
     params = params_from(args)
     outdir = check_output(args.output, "-o", folder=True, overwrite=args.overwrite,
                           inputs=[*args.imu, args.reference, args.rig, args.pairs, *(args.estimate_path or ()),
@@ -335,8 +339,8 @@ def _writes(args, params=None) -> tuple[str, ...]:
 
 
 def _own_logs(args, params) -> set[str]:
-    """The stems of a batch's logs whose folders hold this same job's outputs (their stamp matches)."""
-    from imurig.cli.sessions.check_batch import stamped
+    """The stems of a batch's logs whose folders hold this same job's outputs, finished or begun."""
+    from imurig.cli.sessions.check_batch import owned
 
     if params is None or not Path(args.output).is_dir():
         return set()
@@ -345,7 +349,7 @@ def _own_logs(args, params) -> set[str]:
         jobs = _batch_jobs(args, params, Path(args.output), pairs)
     except InputError:           # said again, in its place, when the batch is made
         return set()
-    return {Path(job[0]).stem for job in jobs if stamped(job)}
+    return {Path(job[0]).stem for job in jobs if owned(job)}
 
 
 def _calibration_said(m: dict) -> str:

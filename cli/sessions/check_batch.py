@@ -88,6 +88,21 @@ def stamped(job: tuple) -> bool:
         return False
 
 
+def _attempts(out: Path) -> tuple[int, str]:
+    """(attempts begun, their job's fingerprint) of a log's folder: (0, "") when none is under way."""
+    try:
+        count, _, print_ = (out / ATTEMPTS).read_text().strip().partition(" ")
+        return int(count), print_
+    except (OSError, ValueError):
+        return 0, ""
+
+
+def owned(job: tuple) -> bool:
+    """Whether the log's folder holds this same job's outputs, finished (:func:`stamped`) or begun (an attempt
+    of it was under way when an earlier batch stopped): the batch replaces them without ``--overwrite``."""
+    return stamped(job) or _attempts(Path(job[3]))[1] == fingerprint(job)
+
+
 def stored_metrics(job: tuple) -> dict | None:
     """The metrics of an earlier run of this job whose outputs are newer than its inputs, else None."""
     out = Path(job[3])
@@ -118,19 +133,19 @@ def run_one(worker: Callable, job: tuple, exit_attempts: int = 0) -> tuple:
     out = Path(job[3])
     out.mkdir(parents=True, exist_ok=True)
     marker = out / ATTEMPTS
-    try:
-        started = int(marker.read_text() or 0)
-    except (OSError, ValueError):
-        started = 0
+    started, _ = _attempts(out)
     if started >= 2:
         marker.unlink(missing_ok=True)
         return job[0], None, DIED_TWICE, ()
-    marker.write_text(str(started + 1))
+    marker.write_text(f"{started + 1} {fingerprint(job)}\n")
+    (out / STAMP).unlink(missing_ok=True)  # being redone: not done until this attempt ends
     if started < exit_attempts:
         os._exit(70)                       # tests only: the worker process ends here, mid-batch
     result = worker(job)
     marker.unlink(missing_ok=True)
-    if result[1] is None:
+    if result[1] is not None:
+        write_stamp(job)                   # here, not by the client: a finished log counts whatever happens next
+    else:
         try:
             out.rmdir()                    # a log that failed leaves no empty folder
         except OSError:
@@ -179,8 +194,6 @@ def run_batch(jobs: list[tuple], worker: Callable, *, processes: int | None = No
         imu_path, m, err, notes = _plain_result(result)
         for note in notes:
             say(f"{Path(imu_path).name}: {note}")
-        if m is not None:
-            write_stamp(jobs[i])
         results[i] = (imu_path, m, err)
         step(Path(imu_path).name)
 
@@ -193,28 +206,56 @@ def run_batch(jobs: list[tuple], worker: Callable, *, processes: int | None = No
     return [results[i] for i in range(len(jobs))]
 
 
+def check_address(address: str) -> tuple[str, int]:
+    """``(host, port)`` of a scheduler address ``SCHEME://HOST:PORT`` (or ``HOST:PORT``, tcp), or one
+    :class:`InputError`; said before any log is read."""
+    import re
+
+    found = re.fullmatch(r"(?:([a-z][a-z0-9+]*)://)?(\[[^\]]+\]|[^:/\s]+):(\d{1,5})", address.strip())
+    if not found or int(found.group(3)) > 65535:
+        raise InputError(f"--scheduler {address}: give the scheduler's address as tcp://HOST:PORT (the one "
+                         f"'dask scheduler' prints)")
+    return found.group(2).strip("[]"), int(found.group(3))
+
+
 def connect(address: str):
-    """A ``distributed.Client`` of the scheduler at ``address``, or one :class:`InputError` saying what to do."""
+    """A ``distributed.Client`` of the scheduler at ``address`` that has a worker, or one :class:`InputError`
+    saying what to do (not installed, nothing listening there, no answer, no workers)."""
+    host, port = check_address(address)
     try:
         from distributed import Client
     except ImportError:
         raise InputError(f"--scheduler {address}: needs dask.distributed, which is not installed: pip install "
                          f"\"imurig[cluster]\" (or leave out --scheduler to use the local process pool)") from None
+    todo = ("start one (dask scheduler; then dask worker ADDRESS on each machine) and give the address it prints, "
+            "or leave out --scheduler to use the local process pool")
+    if address.startswith(("tcp://", "tls://")) or "://" not in address:
+        import socket
+
+        try:                                   # nothing listening fails at once, not after the client's timeout
+            socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+        except OSError as exc:
+            raise InputError(f"--scheduler {address}: cannot reach a Dask scheduler there "
+                             f"({exc.strerror or exc}); {todo}") from None
     try:
-        return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
         why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"--scheduler {address}: cannot reach a Dask scheduler there within {CONNECT_TIMEOUT_S} s "
-                         f"({why}); start one (dask scheduler; dask worker tcp://HOST:PORT on each machine) and "
-                         f"give the address it prints, or leave out --scheduler to use the local process "
-                         f"pool") from None
+        raise InputError(f"--scheduler {address}: no Dask scheduler answers there ({why}); {todo}") from None
+    try:
+        client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+    except TimeoutError:
+        client.close()
+        raise InputError(f"--scheduler {address}: the scheduler has no workers (waited {CONNECT_TIMEOUT_S} s); "
+                         f"start some: dask worker {address}") from None
+    return client
 
 
 def _on_cluster(address: str, todo: list[int], calls: list[tuple], done: Callable[[int, tuple], None]) -> None:
-    from distributed import as_completed
-    from distributed.scheduler import KilledWorker
-
     with connect(address) as client:
+        from distributed import as_completed
+        from distributed.scheduler import KilledWorker
+
         batch = os.urandom(4).hex()
         futures = {}
         for i, (worker, job, exits) in zip(todo, calls):
