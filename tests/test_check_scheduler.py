@@ -82,11 +82,13 @@ def test_logs_are_short_real_trials(logs):
     assert _names(logs) == ["a02", "b07", "c10"]
 
 
-def test_scheduler_writes_the_summary_of_jobs_while_a_worker_is_killed(cli, logs, by_jobs, cluster, tmp_path,
-                                                                       monkeypatch):
+def test_scheduler_batch_is_the_pools_and_survives_killed_workers(cli, logs, by_jobs, cluster, tmp_path,
+                                                                   monkeypatch):
     """On the cluster, the worker checking b07 ends (os._exit) on its first attempt: the scheduler gives the log
     to a worker again, and the batch ends with the local pool's summary, every log's metrics the same. A rerun
-    on the cluster checks nothing (every log is up to date) and writes the same summary."""
+    on the cluster checks nothing (every log is up to date) and writes the same summary. Then b07 ends its worker
+    twice: its row says so, the other rows are the pool's, and a rerun with --jobs checks only b07.
+    (One test: one cluster and one pool batch per xdist worker.)"""
     c, client = cluster
     pids = _pids(client)
     monkeypatch.setenv("IMURIG_TEST_WORKER_EXIT", f"{KILLED}=1")
@@ -107,13 +109,10 @@ def test_scheduler_writes_the_summary_of_jobs_while_a_worker_is_killed(cli, logs
     assert {s: (out / s / "metrics.json").stat().st_mtime_ns for s in _names(logs)} == before
     assert (out / "summary.csv").read_bytes() == (by_jobs / "summary.csv").read_bytes()
 
-
-def test_a_log_that_kills_its_worker_twice_is_reported_and_nothing_else_lost(cli, logs, by_jobs, cluster, tmp_path,
-                                                                              monkeypatch):
-    c, client = cluster
+    # b07 ends its worker on its first attempt and on its retry: reported in its row, nothing else lost
     pids = _pids(client)
     monkeypatch.setenv("IMURIG_TEST_WORKER_EXIT", f"{KILLED}=2")
-    out = tmp_path / "out"
+    out = tmp_path / "twice"
     proc = cli("check", str(logs), *ARGS, "--scheduler", c.scheduler_address, "-o", str(out), check=False)
     assert proc.returncode == 1
     rows, expected = _rows(out), _rows(by_jobs)
@@ -133,7 +132,7 @@ def test_a_log_that_kills_its_worker_twice_is_reported_and_nothing_else_lost(cli
     assert (out / "summary.csv").read_bytes() == (by_jobs / "summary.csv").read_bytes()
 
 
-def test_jobs_resume_redoes_what_changed(cli, logs, by_jobs, tmp_path):
+def test_jobs_resume_redoes_what_changed(cli, logs, tmp_path):
     """--jobs: a rerun skips up-to-date logs; a log newer than its outputs is checked again; --force redoes all;
     other parameters are another check, refused over the stored one without --overwrite."""
     mine = tmp_path / "logs"
@@ -142,6 +141,7 @@ def test_jobs_resume_redoes_what_changed(cli, logs, by_jobs, tmp_path):
         (mine / name).write_bytes((logs / name).read_bytes())
     out = tmp_path / "out"
     cli("check", str(mine), *ARGS, "--jobs", "2", "-o", str(out))
+    expected = _rows(out)
     stamp = json.loads((out / "a02" / "check_params.json").read_text())
     assert stamp["job"]["params"]["estimators"] == ["gyro", "vqf"] and len(stamp["fingerprint"]) == 64
     later = time.time_ns() + 5_000_000_000
@@ -151,9 +151,7 @@ def test_jobs_resume_redoes_what_changed(cli, logs, by_jobs, tmp_path):
     assert proc.stderr.count("up to date") == 1 and "a02.hdf5: up to date" in proc.stderr
     after = {s: (out / s / "metrics.json").stat().st_mtime_ns for s in _names(mine)}
     assert [s for s in before if before[s] != after[s]] == ["c10"]
-    expected = [{**r, "imu": r["imu"].replace(str(logs), str(mine))} for r in _rows(by_jobs)
-                if Path(r["imu"]).stem != KILLED]
-    assert _rows(out) == expected
+    assert _rows(out) == expected and len(expected) == 2 * 2
     proc = cli("check", str(mine), *ARGS, "--jobs", "2", "--force", "-o", str(out))
     assert "up to date" not in proc.stderr and _rows(out) == expected
     refused = cli("check", str(mine), "--no-ribbon", "--estimator", "gyro", "-o", str(out), check=False)

@@ -7,8 +7,8 @@ The logs are the bundled BROAD trials (``replay_logs/broad/*.hdf5``) and those o
 optical reference, with every estimator installed (the command's default) and ``--no-ribbon`` (the ribbon is a
 VTK picture, not the check). Each run is the whole command (``python -m imurig.cli check``, start-up included) into
 a fresh folder; the two alternate run by run and the worst of ``RUNS`` is kept. The cluster is started once, and
-its workers import the check before the first run (a cluster runs before and after a batch; its start is reported
-apart).
+its workers check two short trials before the first run, untimed (a cluster runs before and after a batch: its
+start and that warm-up are reported apart).
 
 The overheads are measured on empty tasks: ``TASKS`` submitted to the cluster and gathered (per task), and mapped
 on a 2-process pool. A cluster of W workers beats P local processes when a trial's check costs more than
@@ -93,11 +93,6 @@ def _overheads(client, tasks: int) -> dict:
     return {"dask_s_per_task": dask_s, "pool_s_per_task": pool_s}
 
 
-def _warm(dask_worker=None) -> None:
-    import imurig.cli.commands.check  # noqa: F401
-    import imurig.rig.check.sensor_check  # noqa: F401
-
-
 def measure(quick: bool = False) -> dict:
     """Both ways over the trials (``quick``: two trials cut to 13 s, one run each): worst wall times, the same
     summary or not, the cluster's start, the per-task overheads and the per-trial cost."""
@@ -117,9 +112,13 @@ def measure(quick: bool = False) -> dict:
         start = time.perf_counter()
         with LocalCluster(n_workers=WORKERS, threads_per_worker=1, processes=True, scheduler_port=0,
                           scheduler_kwargs={"dashboard": False}, silence_logs=40) as cluster, Client(cluster) as client:
-            client.run(_warm)
             cluster_s = time.perf_counter() - start
             ways = {"jobs": ["--jobs", str(WORKERS)], "dask": ["--scheduler", cluster.scheduler_address]}
+            warm = Path(tmp) / "warm"                  # the workers import and compile once, untimed
+            warm.mkdir()
+            for p in files[:WORKERS]:
+                _cut(p, warm / p.name, moving_s=2.0)
+            warm_s = _check(warm, Path(tmp) / "warm_out", ways["dask"])
             walls: dict[str, list[float]] = {"jobs": [], "dask": []}
             summaries: dict[str, set[bytes]] = {"jobs": set(), "dask": set()}
             for k in range(runs):
@@ -134,7 +133,8 @@ def measure(quick: bool = False) -> dict:
             "runs": runs, "jobs_s": walls["jobs"], "dask_s": walls["dask"],
             "jobs_worst_s": round(worst["jobs"], 2), "dask_worst_s": round(worst["dask"], 2),
             "same_summary": len(summaries["jobs"] | summaries["dask"]) == 1,
-            "cluster_start_s": round(cluster_s, 2), "check_s_per_trial": round(per_trial_s, 2),
+            "cluster_start_s": round(cluster_s, 2), "cluster_warmup_s": round(warm_s, 2),
+            "check_s_per_trial": round(per_trial_s, 2),
             "dask_ms_per_task": round(over["dask_s_per_task"] * 1e3, 3),
             "pool_ms_per_task": round(over["pool_s_per_task"] * 1e3, 3)}
 
@@ -163,8 +163,9 @@ def main() -> int:
     print("|---|---|---|")
     for way in ("jobs", "dask"):
         print(f"| {way} | {', '.join(f'{w:.2f}' for w in m[f'{way}_s'])} | {m[f'{way}_worst_s']:.2f} |")
-    print(f"cluster start {m['cluster_start_s']} s; a check costs {m['check_s_per_trial']} core-s per trial; "
-          f"scheduling {m['dask_ms_per_task']} ms per task on the cluster, {m['pool_ms_per_task']} ms on the pool")
+    print(f"cluster start {m['cluster_start_s']} s, warm-up {m['cluster_warmup_s']} s; a check costs "
+          f"{m['check_s_per_trial']} core-s per trial; scheduling {m['dask_ms_per_task']} ms per task on the "
+          f"cluster, {m['pool_ms_per_task']} ms on the pool")
     return 0
 
 

@@ -3,8 +3,9 @@ a reference, one sensor or a whole rig.
 
 The check itself is the library's (``rig.check.sensor_check`` for one sensor: time offset, sensor-to-cluster rotation,
 estimators, BROAD error metrics; ``rig.check.rig_check`` for a rig: the same per sensor and body, one clock, and the
-joints); this command turns its arguments into a ``CheckParams``, shows progress, runs a folder of logs in a
-process pool (``--jobs``), each paired with its own reference, and writes ``metrics.json``, plots, a ribbon coloured
+joints); this command turns its arguments into a ``CheckParams``, shows progress, runs a folder of logs (each
+paired with its own reference) as a batch, in a process pool (``--jobs``) or on a Dask cluster (``--scheduler``),
+resumable (``cli.sessions.check_batch``), and writes ``metrics.json``, plots, a ribbon coloured
 by error and ``report.html`` (``cli.report``), and for several logs ``summary.csv`` and ``summary.html``.
 A sensor calibration (``--calibration`` for one sensor, the ``--rig`` file's ``[sensor.ID]`` tables) corrects the
 samples first, and the same trial is scored uncalibrated too, side by side (``rig.check.calibration_effect``).
