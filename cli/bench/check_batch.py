@@ -18,12 +18,15 @@ Run ``python -m imurig.cli.bench.check_batch`` for a table (dask.distributed is 
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from imurig.cli.bench._data import bundled_file
 
@@ -51,7 +54,6 @@ def trial_files() -> list[Path]:
 
 def _cut(src: Path, dst: Path, rest_s: float = 5.0, moving_s: float = QUICK_MOVING_S) -> None:
     import h5py
-    import numpy as np
 
     with h5py.File(src) as f, h5py.File(dst, "w") as g:
         rate_hz = float(f.attrs["sampling_rate"])
@@ -129,6 +131,8 @@ def measure(quick: bool = False) -> dict:
             over = _overheads(client, 50 if quick else TASKS)
     worst = {way: max(v) for way, v in walls.items()}
     per_trial_s = worst["jobs"] * WORKERS / len(files)         # core-seconds of one trial's check
+    # what the cluster adds per batch (the client's import and connection, the round trips), run by run
+    fixed_s = float(np.median([d - j for d, j in zip(walls["dask"], walls["jobs"])]))
     return {"trials": [p.name for p in files], "estimators": "gyro" if quick else "every one installed",
             "runs": runs, "jobs_s": walls["jobs"], "dask_s": walls["dask"],
             "jobs_worst_s": round(worst["jobs"], 2), "dask_worst_s": round(worst["dask"], 2),
@@ -136,7 +140,21 @@ def measure(quick: bool = False) -> dict:
             "cluster_start_s": round(cluster_s, 2), "cluster_warmup_s": round(warm_s, 2),
             "check_s_per_trial": round(per_trial_s, 2),
             "dask_ms_per_task": round(over["dask_s_per_task"] * 1e3, 3),
-            "pool_ms_per_task": round(over["pool_s_per_task"] * 1e3, 3)}
+            "pool_ms_per_task": round(over["pool_s_per_task"] * 1e3, 3),
+            "dask_extra_s_per_batch": round(fixed_s, 2),
+            "break_even": _break_even(per_trial_s, over["dask_s_per_task"], fixed_s)}
+
+
+def _break_even(check_s: float, task_s: float, fixed_s: float, remote_workers: int = 8) -> str:
+    """When a cluster of W workers beats the local pool of P processes, in words with this run's figures."""
+    gain_s = check_s * (1 / WORKERS - 1 / remote_workers) - task_s      # saved per trial on W workers
+    fixed_s = max(fixed_s, 0.0)                     # within the noise the cluster may come out ahead
+    trials = max(1, math.ceil(fixed_s / gain_s)) if gain_s > 0 else float("inf")
+    return (f"a cluster of W workers beats {WORKERS} local processes when trials x check_s x (1/{WORKERS} - 1/W) > "
+            f"extra_s + trials x task_s; here check {check_s:.2f} core-s per trial against {task_s * 1e3:.1f} ms "
+            f"scheduling a task (a trial must cost over {task_s / (1 / WORKERS - 1 / remote_workers) * 1e3:.0f} ms "
+            f"for W={remote_workers} to pay per task), and {fixed_s:.2f} s more per batch: with W={WORKERS} (this "
+            f"machine's cores) never faster; with W={remote_workers} workers as fast, from {trials} trials")
 
 
 def run(quick: bool = False) -> dict:
@@ -165,7 +183,9 @@ def main() -> int:
         print(f"| {way} | {', '.join(f'{w:.2f}' for w in m[f'{way}_s'])} | {m[f'{way}_worst_s']:.2f} |")
     print(f"cluster start {m['cluster_start_s']} s, warm-up {m['cluster_warmup_s']} s; a check costs "
           f"{m['check_s_per_trial']} core-s per trial; scheduling {m['dask_ms_per_task']} ms per task on the "
-          f"cluster, {m['pool_ms_per_task']} ms on the pool")
+          f"cluster, {m['pool_ms_per_task']} ms on the pool; the cluster adds {m['dask_extra_s_per_batch']} s "
+          f"per batch")
+    print(m["break_even"])
     return 0
 
 
