@@ -96,8 +96,8 @@ def _overheads(client, tasks: int) -> dict:
 
 
 def measure(quick: bool = False) -> dict:
-    """Both ways over the trials (``quick``: two trials cut to 13 s, one run each): worst wall times, the same
-    summary or not, the cluster's start, the per-task overheads and the per-trial cost."""
+    """Both ways over the trials (``quick``: two trials cut to 13 s, one run each, no warm-up): worst wall times,
+    the same summary or not, the cluster's start, the per-task overheads and the per-trial cost."""
     from distributed import Client, LocalCluster
 
     runs = 1 if quick else RUNS
@@ -116,11 +116,13 @@ def measure(quick: bool = False) -> dict:
                           scheduler_kwargs={"dashboard": False}, silence_logs=40) as cluster, Client(cluster) as client:
             cluster_s = time.perf_counter() - start
             ways = {"jobs": ["--jobs", str(WORKERS)], "dask": ["--scheduler", cluster.scheduler_address]}
-            warm = Path(tmp) / "warm"                  # the workers import and compile once, untimed
-            warm.mkdir()
-            for p in files[:WORKERS]:
-                _cut(p, warm / p.name, moving_s=2.0)
-            warm_s = _check(warm, Path(tmp) / "warm_out", ways["dask"])
+            warm_s = 0.0
+            if not quick:                              # the workers import and compile once, untimed
+                warm = Path(tmp) / "warm"
+                warm.mkdir()
+                for p in files[:WORKERS]:
+                    _cut(p, warm / p.name, moving_s=2.0)
+                warm_s = _check(warm, Path(tmp) / "warm_out", ways["dask"])
             walls: dict[str, list[float]] = {"jobs": [], "dask": []}
             summaries: dict[str, set[bytes]] = {"jobs": set(), "dask": set()}
             for k in range(runs):
