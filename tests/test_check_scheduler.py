@@ -60,7 +60,7 @@ def by_jobs(logs, tmp_path_factory):
 def cluster():
     distributed = pytest.importorskip("distributed", reason="dask.distributed (extra 'cluster') runs the cluster")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, memory_limit="1GiB",
-                                  scheduler_port=0, scheduler_kwargs={"dashboard": False}, silence_logs=40) as c:
+                                  scheduler_port=0, dashboard_address=":0", silence_logs=40) as c:
         with distributed.Client(c) as client:
             yield c, client
 
@@ -90,6 +90,7 @@ def test_scheduler_batch_is_the_pools_and_survives_killed_workers(cli, logs, by_
     twice: its row says so, the other rows are the pool's, and a rerun with --jobs checks only b07.
     (One test: one cluster and one pool batch per xdist worker.)"""
     c, client = cluster
+    client.wait_for_workers(2, timeout=120)        # (a worker the nanny restarts takes a while on a busy machine)
     pids = _pids(client)
     monkeypatch.setenv("IMURIG_TEST_WORKER_EXIT", f"{KILLED}=1")
     out = tmp_path / "out"
@@ -100,8 +101,7 @@ def test_scheduler_batch_is_the_pools_and_survives_killed_workers(cli, logs, by_
         assert _metrics(out, stem) == _metrics(by_jobs, stem)
     assert (out / "summary.html").read_text() == (by_jobs / "summary.html").read_text()
     assert "imurig check [####################] 3/3" in proc.stderr      # the pool's progress lines
-    client.wait_for_workers(2, timeout=60)
-    assert len(_pids(client) - pids) == 1          # one worker process was killed (and started again)
+    assert len(pids - _pids(client)) == 1          # one of the two worker processes was killed
     monkeypatch.delenv("IMURIG_TEST_WORKER_EXIT")
     before = {s: (out / s / "metrics.json").stat().st_mtime_ns for s in _names(logs)}
     again = cli("check", str(logs), *ARGS, "--scheduler", c.scheduler_address, "-o", str(out))
@@ -110,6 +110,7 @@ def test_scheduler_batch_is_the_pools_and_survives_killed_workers(cli, logs, by_
     assert (out / "summary.csv").read_bytes() == (by_jobs / "summary.csv").read_bytes()
 
     # b07 ends its worker on its first attempt and on its retry: reported in its row, nothing else lost
+    client.wait_for_workers(2, timeout=120)
     pids = _pids(client)
     monkeypatch.setenv("IMURIG_TEST_WORKER_EXIT", f"{KILLED}=2")
     out = tmp_path / "twice"
@@ -122,9 +123,8 @@ def test_scheduler_batch_is_the_pools_and_survives_killed_workers(cli, logs, by_
                                                                  if Path(r["imu"]).stem != KILLED]
     assert f"{KILLED}.hdf5 error: its worker died twice" in proc.stderr
     assert not (out / KILLED / "metrics.json").exists()
-    client.wait_for_workers(2, timeout=60)
     assert _pids(client) != pids                   # killed on its first attempt and on its retry (the same
-    #                                               slot may have died twice: one new pid, or two)
+    #                                               slot may have died twice: one pid gone, or two)
     # a rerun checks only the failed log (the others are up to date) and completes the batch
     monkeypatch.delenv("IMURIG_TEST_WORKER_EXIT")
     proc = cli("check", str(logs), *ARGS, "--jobs", "2", "-o", str(out))

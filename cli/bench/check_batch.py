@@ -113,7 +113,7 @@ def measure(quick: bool = False) -> dict:
         extra = ["--estimator", "gyro"] if quick else []
         start = time.perf_counter()
         with LocalCluster(n_workers=WORKERS, threads_per_worker=1, processes=True, scheduler_port=0,
-                          scheduler_kwargs={"dashboard": False}, silence_logs=40) as cluster, Client(cluster) as client:
+                          dashboard_address=":0", silence_logs=40) as cluster, Client(cluster) as client:
             cluster_s = time.perf_counter() - start
             ways = {"jobs": ["--jobs", str(WORKERS)], "dask": ["--scheduler", cluster.scheduler_address]}
             warm_s = 0.0

@@ -270,4 +270,7 @@ def _on_cluster(address: str, todo: list[int], calls: list[tuple], done: Callabl
                 result = (job[0], None, DIED_TWICE, ())
             except Exception as exc:        # noqa: BLE001 - one log's crash on the cluster is that log's error
                 result = (job[0], None, f"failed on the cluster: {type(exc).__name__}: {exc}", ())
+            # let the scheduler forget it: a result held on a worker that dies later would be checked again,
+            # rewriting that log's folder while the batch goes on (or being cut off when it ends)
+            future.release()
             done(i, result)
