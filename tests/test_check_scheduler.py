@@ -11,34 +11,21 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from conftest import BROAD
+from imurig.cli.bench.check_batch import cut_trial
 
-h5py = pytest.importorskip("h5py")
 TRIALS = ("02_undisturbed_slow_rotation_B", "07_undisturbed_fast_rotation_B", "10_undisturbed_slow_translation_A")
 KILLED = "b07"               # the log whose worker is killed
 ARGS = ("--no-ribbon", "--estimator", "gyro", "vqf")
-
-
-def cut_trial(src: Path, dst: Path, rest_s: float = 5.0, moving_s: float = 8.0) -> None:
-    """A BROAD trial cut to ``rest_s`` before its movement starts and ``moving_s`` after (same datasets, attrs)."""
-    with h5py.File(src) as f, h5py.File(dst, "w") as g:
-        rate_hz = float(f.attrs["sampling_rate"])
-        start = int(np.argmax(np.asarray(f["movement"])))
-        a, b = start - int(rest_s * rate_hz), start + int(moving_s * rate_hz)
-        for key in f:
-            g[key] = f[key][a:b]
-        for key, value in f.attrs.items():
-            g.attrs[key] = value
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("logs")
     for letter, trial in zip("abc", TRIALS):
-        cut_trial(BROAD / f"{trial}.hdf5", folder / f"{letter}{trial[:2]}.hdf5")
+        cut_trial(BROAD / f"{trial}.hdf5", folder / f"{letter}{trial[:2]}.hdf5", moving_s=8.0)
     return folder
 
 

@@ -6,10 +6,8 @@ What it decodes is compared with imurig's own batch pipeline on the recording ma
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -20,6 +18,7 @@ pytest.importorskip("foxglove", reason="foxglove-sdk (the serve extra) runs the 
 from _client_helpers import require  # noqa: E402
 from _ros2_helpers import world_poses  # noqa: E402
 from _serial_helpers import broad_chunks  # noqa: E402
+from _serve_helpers import start_serving_live  # noqa: E402
 from conftest import ROOT  # noqa: E402
 from imurig.drivers.pty_feeder import PtyFeeder  # noqa: E402
 from imurig.drivers.recording import read_recording  # noqa: E402
@@ -67,16 +66,10 @@ def test_foxglove_client_receives_imu_and_tf_that_decode_to_the_batch_pipeline(t
     link = tmp_path / "ttyIMU"
     feeder = PtyFeeder(broad_chunks(300), speed=1.0, link=link)
     out, got = tmp_path / "live.mcap", tmp_path / "received.jsonl"
-    cmd = [sys.executable, "-m", "imurig.cli", "live", "--port", f"imu={link}", "--baud", "115200", "--protocol",
-           "xsens", "-o", str(out), "--lean", "--size", "320x240", "--duration", "6", "--screenshot",
-           str(tmp_path / "live.png"), "--serve", "127.0.0.1:0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    proc, url, line = start_serving_live(link, out, tmp_path / "live.png", 6)
     client = None
     try:
-        line = proc.stderr.readline()
-        url = re.search(r"serving the standard channels at (ws://127\.0\.0\.1:\d+)", line)
-        assert url, line
-        client = subprocess.Popen([node, str(SCRIPT), url.group(1), str(got), "60", "/imu/", "/tf"], cwd=CLIENTS,
+        client = subprocess.Popen([node, str(SCRIPT), url, str(got), "60", "/imu/", "/tf"], cwd=CLIENTS,
                                   stderr=subprocess.PIPE, text=True)
         client_said = ""
         while "subscribed" not in client_said:     # the device starts once the client listens (node starts slowly

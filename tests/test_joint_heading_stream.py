@@ -218,12 +218,8 @@ def test_a_ball_joint_holds_the_heading_live_as_in_the_batch():
     from imurig.cli.bench.joint_chain import make_chain
 
     chain = make_chain("ball", duration_s=120.0, rate_hz=100.0)
-    text = (f'[[body]]\nname = "parent"\nsensor = "parent"\nq_body_sensor = [{_q(chain.q_body_sensor["parent"])}]\n'
-            f'sensor_position_m = [{_q(chain.sensor_m["parent"])}]\n\n'
-            f'[[body]]\nname = "child"\nparent = "parent"\nsensor = "child"\nlever_arm_m = [{_q(chain.joint_m)}]\n'
-            f'q_body_sensor = [{_q(chain.q_body_sensor["child"])}]\nsensor_position_m = [{_q(chain.sensor_m["child"])}]\n'
-            f'angles = "zxy"\n')
-    rig = rig_from_text(text)
+    rig = rig_from_text(_chain_rig(chain, {b: f"sensor_position_m = [{_q(chain.sensor_m[b])}]" for b in chain.blocks},
+                                   'angles = "zxy"'))
     blocks = chain.blocks
     setups = {s: SensorSetup(rate_hz=chain.rate_hz) for s in blocks}
     identity = {s: (lambda t: t) for s in blocks}
@@ -238,17 +234,7 @@ def test_a_ball_joint_holds_the_heading_live_as_in_the_batch():
     off = pose_batch(rig, blocks, StreamParams(estimator="vqf", bias=BiasSpec("none"), joint_heading="off"),
                      setups, identity)
 
-    def rel_heading_rms(frame) -> float:
-        est = joint_rotation(frame.q_ref_body["parent"], frame.q_ref_body["child"])
-        # the error of the relative orientation in the world, its twist about the vertical
-        d = quat.multiply(quat.multiply(chain.q_ref_body["parent"], quat.multiply(est, quat.conjugate(
-            chain.q_parent_child))), quat.conjugate(chain.q_ref_body["parent"]))
-        tz = quat.twist_z(d)
-        err = np.degrees(2 * np.arctan2(tz[:, 3], tz[:, 0]))
-        late = chain.t_s > 20.0
-        return float(np.sqrt(np.mean(err[late] ** 2)))
-
-    rms_live, rms_6d = rel_heading_rms(batch), rel_heading_rms(off)
+    rms_live, rms_6d = _rel_heading_rms(chain, batch), _rel_heading_rms(chain, off)
     # 6D alone keeps each sensor's arbitrary start heading (23° apart here); the joint finds the relative one
     assert rms_live < 2.0 and rms_live < 0.5 * rms_6d, (rms_live, rms_6d)
 
@@ -283,12 +269,8 @@ def test_a_joint_of_two_degrees_of_freedom_holds_the_heading():
     from imurig.cli.bench.joint_chain import make_chain
 
     chain = make_chain("2dof", duration_s=120.0, rate_hz=100.0)
-    text = (f'[[body]]\nname = "parent"\nsensor = "parent"\nq_body_sensor = [{_q(chain.q_body_sensor["parent"])}]\n'
-            f'pose = [{_q(chain.q_ref_body["parent"][0])}]\n\n'
-            f'[[body]]\nname = "child"\nparent = "parent"\nsensor = "child"\nlever_arm_m = [{_q(chain.joint_m)}]\n'
-            f'q_body_sensor = [{_q(chain.q_body_sensor["child"])}]\npose = [{_q(chain.q_ref_body["child"][0])}]\n'
-            f'angles = "zx"\n')
-    rig = rig_from_text(text)
+    rig = rig_from_text(_chain_rig(chain, {b: f"pose = [{_q(chain.q_ref_body[b][0])}]" for b in chain.blocks},
+                                   'angles = "zx"'))
     assert rig.body("child").angles == "zx"
     blocks = chain.blocks
     setups = {s: SensorSetup(rate_hz=chain.rate_hz) for s in blocks}
@@ -301,17 +283,31 @@ def test_a_joint_of_two_degrees_of_freedom_holds_the_heading():
     batch = pose_batch(rig, blocks, params, setups, identity)
     assert np.degrees(quat.angle_between_rad(live, batch.q_ref_body["child"][:len(live)])).max() < 1e-6
 
-    def rel_heading_rms(frame) -> float:
-        est = joint_rotation(frame.q_ref_body["parent"], frame.q_ref_body["child"])
-        d = quat.multiply(quat.multiply(chain.q_ref_body["parent"], quat.multiply(est, quat.conjugate(
-            chain.q_parent_child))), quat.conjugate(chain.q_ref_body["parent"]))
-        tz = quat.twist_z(d)
-        return float(np.sqrt(np.mean(np.degrees(2 * np.arctan2(tz[:, 3], tz[:, 0]))[chain.t_s > 20.0] ** 2)))
-
-    rms = {k: rel_heading_rms(pose_batch(rig, blocks, StreamParams(estimator="vqf", bias=BiasSpec("none"),
-                                                                   joint_heading=k), setups, identity))
+    rms = {k: _rel_heading_rms(chain, pose_batch(rig, blocks, StreamParams(estimator="vqf", bias=BiasSpec("none"),
+                                                                          joint_heading=k), setups, identity))
            for k in ("off", "offline")}
-    rms["causal"] = rel_heading_rms(batch)
+    rms["causal"] = _rel_heading_rms(chain, batch)
     assert rms["causal"] < 0.5 * rms["off"] and rms["offline"] < 0.7 * rms["causal"], rms
     angles = rig_joint_angles(rig, batch.q_ref_body)["child"]
     assert set(angles) == {"z", "x"}
+
+
+def _chain_rig(chain, extra: dict[str, str], joint: str) -> str:
+    """The rig text of a bench chain (``parent``, ``child`` at the chain's mounts and joint centre): ``extra`` one
+    more line per body, ``joint`` the child's joint line."""
+    def body(name: str, parent: str = "") -> str:
+        head = f'parent = "{parent}"\nlever_arm_m = [{_q(chain.joint_m)}]\n' if parent else ""
+        return (f'[[body]]\nname = "{name}"\n{head}sensor = "{name}"\n'
+                f'q_body_sensor = [{_q(chain.q_body_sensor[name])}]\n{extra[name]}\n')
+    return body("parent") + "\n" + body("child", "parent") + joint + "\n"
+
+
+def _rel_heading_rms(chain, frame) -> float:
+    """RMS (°) after the first 20 s of the relative heading error: the twist about the vertical of the relative
+    orientation's error, put into the world by the true parent."""
+    est = joint_rotation(frame.q_ref_body["parent"], frame.q_ref_body["child"])
+    d = quat.multiply(quat.multiply(chain.q_ref_body["parent"], quat.multiply(est, quat.conjugate(
+        chain.q_parent_child))), quat.conjugate(chain.q_ref_body["parent"]))
+    tz = quat.twist_z(d)
+    err = np.degrees(2 * np.arctan2(tz[:, 3], tz[:, 0]))
+    return float(np.sqrt(np.mean(err[chain.t_s > 20.0] ** 2)))

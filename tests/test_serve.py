@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-import re
 import struct
-import subprocess
-import sys
 import threading
 import time
 
@@ -21,7 +18,8 @@ websockets = pytest.importorskip("websockets", reason="websockets (the test extr
 from _recording_helpers import check_indexed  # noqa: E402
 from _ros2_helpers import imu_arrays, ros2_messages, world_poses  # noqa: E402
 from _serial_helpers import broad_chunks  # noqa: E402
-from conftest import ROOT, run_cli  # noqa: E402
+from _serve_helpers import start_serving_live  # noqa: E402
+from conftest import run_cli  # noqa: E402
 from imurig.cli.serve import FoxgloveServer, parse_address  # noqa: E402
 from imurig.drivers.pty_feeder import PtyFeeder  # noqa: E402
 from imurig.drivers.recording import ChannelSchema, read_recording  # noqa: E402
@@ -156,16 +154,10 @@ def test_live_serves_the_channels_it_records(tmp_path):
     feeder = PtyFeeder(broad_chunks(400), speed=1.0, link=link)
     feeder.start()
     out, png = tmp_path / "live.mcap", tmp_path / "live.png"
-    cmd = [sys.executable, "-m", "imurig.cli", "live", "--port", f"imu={link}", "--baud", "115200", "--protocol",
-           "xsens", "-o", str(out), "--lean", "--size", "320x240", "--duration", "5", "--screenshot", str(png),
-           "--serve", "127.0.0.1:0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    proc, url, line = start_serving_live(link, out, png, 5)
     client = None
     try:
-        line = proc.stderr.readline()
-        url = re.search(r"serving the standard channels at (ws://127\.0\.0\.1:\d+)", line)
-        assert url, line
-        client = Client(url.group(1))
+        client = Client(url)
         stderr = line + proc.stderr.read()
         proc.wait(60)
     finally:

@@ -52,7 +52,9 @@ def trial_files() -> list[Path]:
     return files
 
 
-def _cut(src: Path, dst: Path, rest_s: float = 5.0, moving_s: float = QUICK_MOVING_S) -> None:
+def cut_trial(src: Path, dst: Path, rest_s: float = 5.0, moving_s: float = QUICK_MOVING_S) -> None:
+    """A BROAD trial cut to ``rest_s`` before its movement starts and ``moving_s`` after (same datasets, attrs):
+    a short log the batch checks quickly (the quick bench, the scheduler's tests)."""
     import h5py
 
     with h5py.File(src) as f, h5py.File(dst, "w") as g:
@@ -107,7 +109,7 @@ def measure(quick: bool = False) -> dict:
         files = trial_files()[:2] if quick else trial_files()
         for p in files:
             if quick:
-                _cut(p, logs / p.name)
+                cut_trial(p, logs / p.name)
             else:
                 (logs / p.name).symlink_to(p.resolve())
         extra = ["--estimator", "gyro"] if quick else []
@@ -121,7 +123,7 @@ def measure(quick: bool = False) -> dict:
                 warm = Path(tmp) / "warm"
                 warm.mkdir()
                 for p in files[:WORKERS]:
-                    _cut(p, warm / p.name, moving_s=2.0)
+                    cut_trial(p, warm / p.name, moving_s=2.0)
                 warm_s = _check(warm, Path(tmp) / "warm_out", ways["dask"])
             walls: dict[str, list[float]] = {"jobs": [], "dask": []}
             summaries: dict[str, set[bytes]] = {"jobs": set(), "dask": set()}
