@@ -62,6 +62,9 @@ class HeadingStage:
         self.plan = plan
         #: after :meth:`apply_offline`: each joint's track (by child body)
         self.tracks: dict = {}
+        #: per sensor, its body's turn (rad) at the newest row :meth:`apply_causal` turned (for what is handed on
+        #: between pose frames: the standard channels' orientations)
+        self.latest_turns: dict[str, float] = {}
         self._parents = {b.name: b.parent for b in rig.bodies}
         self._bodies = [b.name for b in rig.bodies]
         self._by_sensor = {b.sensor: b for b in rig.bodies if b.sensor is not None}
@@ -111,6 +114,7 @@ class HeadingStage:
         """A tare or a seek: the joint filters start over from the next frame."""
         if self._tracker is not None:
             self._tracker.reset()
+        self.latest_turns = {}
 
     def _bodies_of(self, q_ref_sensor: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {b.name: quat.multiply(q_ref_sensor[b.sensor], quat.conjugate(b.q_body_sensor))
@@ -122,6 +126,7 @@ class HeadingStage:
             d = total.get(body.name)
             if s in out and d is not None and len(d) and np.any(d != 0.0):
                 out[s] = turned(out[s], d)
+                self.latest_turns[s] = float(d[-1])
         return out
 
     def apply_causal(self, t_s: np.ndarray, q_ref_sensor: dict[str, np.ndarray],

@@ -623,12 +623,6 @@ def _body_motion(rig: Rig, motion: dict[str, np.ndarray | None] | None
             for b in rig.bodies if b.sensor is not None and motion.get(b.sensor) is not None}
 
 
-def _turn_of(q_turned: np.ndarray, q: np.ndarray) -> float:
-    """The turn about z (rad) that took ``q`` (4,) to ``q_turned`` (4,)."""
-    d = quat.multiply(q_turned, quat.conjugate(q))
-    return float(2.0 * np.arctan2(d[3], d[0]))
-
-
 def _body_sensors(rig: Rig) -> dict[str, str]:
     """Each body's driving sensor: its own, else its nearest ancestor's."""
     out: dict[str, str] = {}
@@ -708,7 +702,6 @@ class RigStream:
                 for b in (j.parent, j.child):
                     self.sensors[self.rig.body(b).sensor].keep_motion = True
         self._start_turns: dict[str, np.ndarray | None] = {}     # per sensor, decided by its first rows
-        self._joint_turns: dict[str, float] = {}                 # per sensor, its body's newest joint turn (rad)
         self.heading.reset()
         self.lead = self.rig.sensors[0]
         #: every hand-over of the lead (module docstring): (the newest pose's time on the line then, s, or the new
@@ -832,7 +825,7 @@ class RigStream:
         """A sensor's orientations (K, 4) as the poses show them: the tare, then its body's newest joint turn."""
         if sensor in self.tare_rotations:
             q = quat.multiply(self.tare_rotations[sensor], q)
-        turn = self._joint_turns.get(sensor)
+        turn = self.heading.latest_turns.get(sensor)
         return q if turn is None else turned(q, np.full(len(q), turn))
 
     def _handed(self, sensor: str) -> SensorSamples:
@@ -890,10 +883,7 @@ class RigStream:
         if n and all(ss.estimator is not None for ss in self.sensors.values()):
             # every sensor has started: the joint heading on what is shown (after the tare)
             self.heading.settle({s: ss.cls.name for s, ss in self.sensors.items()})
-            turned_q = self.heading.apply_causal(t, shown, _body_motion(self.rig, motion))
-            self._joint_turns = {s: _turn_of(turned_q[s][-1], shown[s][-1]) for s in turned_q
-                                 if turned_q[s] is not shown[s]}
-            shown = turned_q
+            shown = self.heading.apply_causal(t, shown, _body_motion(self.rig, motion))
         if n:
             self._t_posed = float(t[-1])
             lead.keep_from(n)
@@ -921,7 +911,7 @@ def rig_sensor_batches(rig: Rig, blocks: Mapping[str, SampleBlock], params: Stre
     it (:func:`rig_setup`: in its pose, calibrated by the rig file's tables, fed the magnetometer where the heading
     plan takes it; a 6D estimate turned to its pose's start heading)."""
     setups = dict(setups or {})
-    stage = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else params.joint_heading)
+    stage = HeadingStage(rig, params.estimator, params.joint_heading)
     moving = {rig.body(b).sensor for j in stage.plan.joints if j.kind == "ball" for b in (j.parent, j.child)}
     out = {}
     for s in rig.sensors:

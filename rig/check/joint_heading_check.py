@@ -23,8 +23,8 @@ from imurig.rig.model import Rig
 
 @dataclass
 class JointHeadingRun:
-    """``raw``: per estimator, per joint-held sensor, its orientations (N, 4) at its block's rows with the joint
-    heading;
+    """``raw``: per estimator, per sensor, its orientations (N, 4) at its block's rows (a joint-held one's 6D and
+    turned by its joint heading, the others' as the check runs them);
     ``joints``: per joint-held body, what held it (the joint, the mean rating, the final 1σ); ``notes``."""
 
     raw: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
@@ -62,7 +62,7 @@ def joint_headed_estimates(rig: Rig, blocks: dict, clocks: dict, names: list[str
                       for b in rig.bodies if b.sensor in own and blocks[b.sensor].accel_m_s2 is not None}
         total, tracks = offline_joint_heading(plan, [b.name for b in rig.bodies],
                                               {b.name: b.parent for b in rig.bodies}, t_ref_s, q_body, motion)
-        run.raw[name] = {}
+        run.raw[name] = dict(own)        # every sensor's estimate, so that the check does not run it again
         for b in rig.bodies:
             d = total.get(b.name)
             if b.sensor not in held or d is None or not np.isfinite(d).any():
@@ -75,7 +75,8 @@ def joint_headed_estimates(rig: Rig, blocks: dict, clocks: dict, names: list[str
             run.joints.setdefault(j.child, {})[name] = {
                 "joint": f"{j.kind} to {j.parent}", "rating_mean": float(np.nanmean(tr.rating)),
                 "sigma_end_deg": float(np.degrees(tr.sigma_rad[-1])),
-                "turn_deg": {"start": float(np.degrees(tr.delta_rad[0])), "end": float(np.degrees(tr.delta_rad[-1]))}}
+                "turn_deg": {"start": float(np.degrees(tr.delta_rad[0])),
+                             "end": float(np.degrees(tr.delta_rad[-1]))}}
         run.notes += [n for n in plan.notes if n not in run.notes]
     return run
 
