@@ -332,26 +332,30 @@ HAND_TUNED_DEG = {"hip": 0.0, "lower_back": -30.0, "upper_back": 15.0, "head": -
                   "forearm_left": -95.0, "hand_left": -85.0, "upper_arm_right": 60.0, "forearm_right": 80.0,
                   "hand_right": 54.0, "upper_leg_left": -140.0, "lower_leg_left": 105.0, "foot_left": -150.0,
                   "upper_leg_right": 80.0, "lower_leg_right": -155.0, "foot_right": -150.0}
-SHARED_MAT = "/work/shared/data/qmt_full_body/full_body_example_data.mat"
+#: an environment variable naming qmt's whole 100-s full_body_example_data.mat (the bundled recording is its first 75
+#: s, re-encoded): the full run reads it when it is set and the file is there
+FULL_BODY_MAT_ENV = "IMURIG_BENCH_FULL_BODY_MAT"
 STANDING_S = 4.0
 
 
 def full_body_imus(prefer_mat: bool = False):
     """``(rig, {sensor: (gyro, accel)}, rate_hz, source)`` of the full-body recording: the bundled 75-s
-    ``replay_logs/full_body_xsens.mcap`` decoded by imurig (or, with ``prefer_mat`` and where it is found, the
-    whole 100-s MATLAB file it was made from)."""
+    ``replay_logs/full_body_xsens.mcap`` decoded by imurig (or, with ``prefer_mat`` and the MATLAB file it was made
+    from named by :data:`FULL_BODY_MAT_ENV`, its whole 100 s)."""
+    import os
     from pathlib import Path
 
     from imurig.cli.bench._data import bundled_file
     from imurig.rig.model import load_rig
 
     rig = load_rig(bundled_file("replay_logs/full_body.toml"))
-    if prefer_mat and Path(SHARED_MAT).is_file():
+    mat = os.environ.get(FULL_BODY_MAT_ENV, "")
+    if prefer_mat and mat and Path(mat).is_file():
         import scipy.io
 
-        d = scipy.io.loadmat(SHARED_MAT, squeeze_me=True, struct_as_record=False)
-        imus = {b.sensor: (np.asarray(d[b.sensor].gyr, dtype=np.float64), np.asarray(d[b.sensor].acc, dtype=np.float64))
-                for b in rig.bodies}
+        d = scipy.io.loadmat(mat, squeeze_me=True, struct_as_record=False)
+        imus = {b.sensor: (np.asarray(d[b.sensor].gyr, dtype=np.float64),
+                           np.asarray(d[b.sensor].acc, dtype=np.float64)) for b in rig.bodies}
         return rig, imus, 100.0, "qmt's full_body_example_data.mat (100 s)"
     from imurig.rig.imu_inputs import load_rig_imus
 
