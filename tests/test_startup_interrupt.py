@@ -38,8 +38,10 @@ def _python_still_starting(run: subprocess.CompletedProcess) -> bool:
 
 def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path):
     counted = []
-    for delay in DELAYS_S:
-        run = _interrupted_at(delay, tmp_path / "samples.csv")
+    for k, delay in enumerate(DELAYS_S):
+        # an output of its own: a run the signal reached after its file was complete keeps it (nothing lost), and
+        # the next would refuse to overwrite it
+        run = _interrupted_at(delay, tmp_path / f"samples_{k}.csv")
         if _python_still_starting(run):
             continue
         counted.append(delay)
