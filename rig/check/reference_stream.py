@@ -1,0 +1,214 @@
+"""A live optical reference on the host clock: each rig body's mocap orientation, buffered as the frames come,
+from which every IMU sample's reference is interpolated (``imurig live --reference``).
+
+Time: a frame's time is the mocap's own capture time put on the host monotonic clock by the lower envelope of
+``host receive - mocap time`` (:class:`~imurig.drivers.clockmap.HostClockMap`, the map every serial port's device
+clock goes through). The receive time itself jitters with the network and the server's batching (a frame received
+late would be taken for a later pose); the mocap clock is even, and its envelope-mapped time is "capture time plus
+the smallest transport latency": the same construction as the IMU samples' host times, so the two meet on one
+clock up to the difference of the two smallest latencies (which the alignment's clock offset takes up).
+
+Gaps: where the body has no frame (occluded, a dropped frame, nothing yet) the reference is NaN, so the error is a
+gap in the ribbon, never zero. An IMU sample newer than the newest frame is given that frame for up to
+:data:`HOLD_PERIODS` mocap frame periods (the frame of the same instant may still be on its way), then NaN.
+
+Bodies map by the rig file: ``markers = [...]`` -> labelled markers, the cluster frame from the first three
+(:func:`imurig.rig.check.technical_frames.three_marker_frame`, as ``imurig check`` builds it); ``reference =
+"NAME"`` -> a streamed 6DOF body.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from imurig import quat
+from imurig.drivers.clockmap import HostClockMap
+from imurig.errors import InputError
+from imurig.rig.check.technical_frames import matrices_to_quat, three_marker_frame
+
+#: a frame is held for an IMU sample newer than it for this many mocap frame periods
+HOLD_PERIODS = 2.0
+#: two frames further apart than this many periods have a gap between them (dropped frames): no interpolation
+GAP_PERIODS = 2.5
+#: seconds of reference kept per body
+KEEP_S = 120.0
+#: the occlusion rate is counted over the last this many frames
+OCCLUSION_WINDOW = 100
+
+
+class BodyTrack:
+    """One rig body's reference: which streamed names it reads, and its buffer of host times ``t_s`` (s, host
+    monotonic) and orientations ``q_lab_cluster`` (mocap lab frame; NaN where not seen)."""
+
+    def __init__(self, body: str, markers: tuple[str, ...] | None = None, reference: str | None = None) -> None:
+        if (markers is None) == (reference is None):
+            raise InputError(f"body {body}: give markers or a reference body name to follow", param="rig")
+        self.body = body
+        self.markers = tuple(markers) if markers is not None else None
+        self.reference = reference
+        self._t: list[float] = []
+        self._q: list[np.ndarray] = []
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
+        self.seen = deque(maxlen=OCCLUSION_WINDOW)
+        self.period_s = math.nan
+        self._index: tuple[tuple, object] | None = None
+
+    @property
+    def wants(self) -> str:
+        return (f"markers {', '.join(self.markers)}" if self.markers is not None
+                else f"rigid body {self.reference!r}")
+
+    def missing(self, body_names: tuple[str, ...], marker_names: tuple[str, ...]) -> list[str]:
+        """The names this body needs that the server does not stream."""
+        if self.markers is not None:
+            return [m for m in self.markers[:3] if m not in marker_names]
+        return [] if self.reference in body_names else [self.reference]
+
+    def orientation(self, frame) -> np.ndarray:
+        """``q_lab_cluster`` (4,) of this body in one :class:`~imurig.drivers.reference.base.ReferenceFrame`
+        (NaN when not seen or not streamed)."""
+        if self.markers is not None:
+            names = frame.marker_names
+            key = ("m", names)
+            if self._index is None or self._index[0] != key:
+                idx = [names.index(m) if m in names else -1 for m in self.markers[:3]]
+                self._index = (key, idx)
+            idx = self._index[1]
+            if min(idx) < 0:
+                return np.full(4, np.nan)
+            p = np.asarray(frame.marker_position_m, dtype=np.float64)[idx]
+            return matrices_to_quat(three_marker_frame(p[0:1], p[1:2], p[2:3]))[0]
+        names = frame.body_names
+        if self.reference not in names:
+            return np.full(4, np.nan)
+        q = np.asarray(frame.q_lab_body, dtype=np.float64)[names.index(self.reference)]
+        return q / np.linalg.norm(q) if np.isfinite(q).all() else np.full(4, np.nan)
+
+    def add(self, t_host_s: float, q_lab_cluster: np.ndarray) -> None:
+        if self._t and t_host_s <= self._t[-1]:
+            return                                 # not newer than the newest: out of order, not buffered
+        if self._q and np.isfinite(q_lab_cluster).all() and np.dot(self._q[-1], q_lab_cluster) < 0:
+            q_lab_cluster = -q_lab_cluster         # one hemisphere: slerp and rates take the short way
+        self._t.append(float(t_host_s))
+        self._q.append(np.asarray(q_lab_cluster, dtype=np.float64))
+        self.seen.append(bool(np.isfinite(q_lab_cluster).all()))
+        self._arrays = None
+        if len(self._t) > 8 and (len(self._t) % 64 == 0 or math.isnan(self.period_s)):
+            self.period_s = float(np.median(np.diff(self._t[-64:])))
+        if self._t[-1] - self._t[0] > KEEP_S * 1.2:       # drop the oldest in blocks
+            cut = int(np.searchsorted(np.asarray(self._t), self._t[-1] - KEEP_S))
+            del self._t[:cut], self._q[:cut]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(t_s (N,), q_lab_cluster (N, 4))`` of the buffer."""
+        if self._arrays is None:
+            self._arrays = (np.asarray(self._t, dtype=np.float64),
+                            np.asarray(self._q, dtype=np.float64).reshape(-1, 4))
+        return self._arrays
+
+    @property
+    def occluded(self) -> float:
+        """The fraction of the last :data:`OCCLUSION_WINDOW` frames without this body (NaN before any)."""
+        return 1.0 - sum(self.seen) / len(self.seen) if self.seen else math.nan
+
+    def q_at(self, t_host_s: np.ndarray) -> np.ndarray:
+        """``q_lab_cluster`` (M, 4) at host times (M,) s: slerp between the two frames about each time, the newest
+        held for :data:`HOLD_PERIODS` periods; NaN where a neighbour is NaN, across a gap of more than
+        :data:`GAP_PERIODS` periods, before the first frame and past the hold."""
+        t_dst = np.asarray(t_host_s, dtype=np.float64)
+        out = np.full((len(t_dst), 4), np.nan)
+        t, q = self.arrays()
+        if len(t) < 2 or not math.isfinite(self.period_s):
+            return out
+        hold = HOLD_PERIODS * self.period_s
+        k = np.searchsorted(t, t_dst, side="right") - 1           # the frame at or before each time
+        held = (k == len(t) - 1) & (t_dst - t[-1] <= hold)
+        out[held] = q[-1]
+        inside = (k >= 0) & (k < len(t) - 1)
+        if inside.any():
+            ki = k[inside]
+            t0, t1 = t[ki], t[ki + 1]
+            ok = (t1 - t0) <= GAP_PERIODS * self.period_s
+            s = ((t_dst[inside] - t0) / (t1 - t0))[:, None]
+            q0, q1 = q[ki], q[ki + 1]
+            d = quat.normalize(quat.multiply(quat.conjugate(q0), q1))
+            w = np.clip(d[:, :1], -1.0, 1.0)
+            v = d[:, 1:]
+            half = np.arctan2(np.linalg.norm(v, axis=1, keepdims=True), w)       # half angle
+            with np.errstate(invalid="ignore", divide="ignore"):
+                axis = np.where(half > 1e-12, v / np.sin(half), 0.0)
+            step = np.hstack([np.cos(s * half), axis * np.sin(s * half)])
+            qi = quat.multiply(q0, step)
+            qi[~ok] = np.nan
+            out[inside] = qi
+        return out
+
+
+class ReferenceStream:
+    """A :class:`~imurig.drivers.reference.base.ReferenceSource` drained into one :class:`BodyTrack` per rig body
+    that has a reference (``tracks``: body name -> track). :meth:`update` is called once per view frame."""
+
+    def __init__(self, source, tracks: dict[str, BodyTrack]) -> None:
+        self.source = source
+        self.tracks = tracks
+        self.clock = HostClockMap()
+        self.latest = None                 # the newest frame drained
+        self.frames = 0
+        self.late = 0                      # frames not newer than the newest (dropped here too)
+        self._checked = False
+        self._last_mocap = -math.inf
+
+    @classmethod
+    def for_rig(cls, source, rig) -> "ReferenceStream":
+        """Tracks for every body of ``rig`` with ``markers`` or ``reference``; an :class:`InputError` when none."""
+        tracks = {b.name: BodyTrack(b.name, b.markers, b.reference) for b in rig.bodies
+                  if b.markers is not None or b.reference is not None}
+        if not tracks:
+            raise InputError(f"--reference {source.url}: the rig file names no body's reference; give a body "
+                             f"markers = [\"A\", \"B\", \"C\"] (labelled markers) or reference = \"NAME\" (a streamed "
+                             f"rigid body)", param="rig")
+        return cls(source, tracks)
+
+    def check_names(self) -> None:
+        """Once the server has said what it streams: an :class:`InputError` naming what a body needs that is not
+        streamed, and listing what is."""
+        if self._checked:
+            return
+        bodies, markers = self.source.names
+        if not bodies and not markers:
+            return
+        self._checked = True
+        for track in self.tracks.values():
+            missing = track.missing(tuple(bodies), tuple(markers))
+            if missing:
+                raise InputError(
+                    f"--reference {self.source.url}: body {track.body} wants {track.wants}, but "
+                    f"{', '.join(repr(m) for m in missing)} {'is' if len(missing) == 1 else 'are'} not streamed; "
+                    f"the server streams rigid bodies [{', '.join(bodies) or 'none'}] and labelled markers "
+                    f"[{', '.join(markers) or 'none'}]", param="rig")
+
+    def host_time_s(self, frame) -> float:
+        """The frame's mocap time on the host monotonic clock (s; module docstring)."""
+        self.clock.update(frame.mocap_time_s, frame.host_time_ns * 1e-9)
+        return float(self.clock.to_host(frame.mocap_time_s))
+
+    def update(self) -> int:
+        """Drain the source into the tracks; returns the frames taken."""
+        frames = self.source.drain()
+        if frames or not self._checked:
+            self.check_names()
+        n = 0
+        for frame in frames:
+            if frame.mocap_time_s <= self._last_mocap:
+                self.late += 1
+                continue
+            self._last_mocap = frame.mocap_time_s
+            t = self.host_time_s(frame)
+            for track in self.tracks.values():
+                track.add(t, track.orientation(frame))
+            self.latest = frame
+            n += 1
+        self.frames += n
+        return n
