@@ -1,0 +1,1 @@
+"""Fake motion-capture servers (QTM RT, NatNet) replaying a C3D: for the tests and the bench."""
