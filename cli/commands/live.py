@@ -49,9 +49,22 @@ def add_parser(sub) -> None:
                    help="replace REC.mcap and PNG if they exist (as record does; default: refuse)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until closed)")
     p.add_argument("--screenshot", metavar="PNG", help="run offscreen for --duration s, save the last frame")
-    p.add_argument("--colour", choices=("time", "speed", "point"), default=None,
-                   help="colour by time, angular speed or traced point (default: time for one point, point for a "
-                        "rig)")
+    p.add_argument("--colour", choices=("time", "speed", "point", "error", "heading-error", "inclination-error"),
+                   default=None,
+                   help="colour by time, angular speed, traced point, or the total, heading or inclination error "
+                        "against --reference (default: time for one point, point for a rig; error with "
+                        "--reference)")
+    p.add_argument("--reference", metavar="URL",
+                   help="an optical reference streamed beside the IMUs: qtm://HOST[:PORT] (Qualisys QTM's RT "
+                        "protocol) or natnet://HOST[:PORT] (OptiTrack Motive); the rig file's markers = [...] or "
+                        "reference = \"NAME\" say which streamed markers or rigid body each body follows. The "
+                        "mount and the world are found online from the first seconds of motion (or the mount read "
+                        "from --from-check); the HUD shows the reference's rate, latency, occlusions and each "
+                        "body's error, the ribbon is coloured by it, the a key turns the IMU world onto the mocap's, "
+                        "and its frames are recorded in the same file")
+    p.add_argument("--from-check", metavar="OUTDIR",
+                   help="with --reference: take the sensor-to-cluster mount from a check output folder (its "
+                        "metrics.json) instead of finding it online")
     add_estimator_options(p, bias_auto="as the samples come, updated whenever the sensor is still; the HUD shows it")
     add_view_options(p, live=True)
     p.add_argument("--serve", nargs="?", const="", metavar="HOST:PORT",
@@ -99,6 +112,19 @@ def _run(args, stops: StopSignals) -> int:
     baud, protocol = parse_baud(args.baud), args.protocol
     if baud is not None and protocol == "auto":
         raise InputError("--protocol auto needs --baud auto (detection tries both); give --protocol with --baud")
+    if args.colour in ("error", "heading-error", "inclination-error") and not args.reference:
+        raise InputError(f"--colour {args.colour} needs --reference qtm://HOST or natnet://HOST")
+    if args.from_check and not args.reference:
+        raise InputError("--from-check needs --reference (the mount it reads is of the reference's body)")
+    if args.reference:
+        from imurig.drivers.reference.base import parse_reference_url
+
+        parse_reference_url(args.reference)
+        if rig is None:
+            raise InputError(f"--reference {args.reference} needs --rig RIG.toml naming each body's markers = "
+                             f"[...] or reference = \"NAME\"", param="rig")
+        if args.colour is None:
+            args.colour = "error"
     params = stream_params(args, offline=False)
     return run_live(args, stops, out=out, size=size, ports=ports, rig=rig, baud=baud, protocol=protocol,
                     params=params)

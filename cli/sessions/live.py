@@ -66,7 +66,12 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         rig = default_rig(next(iter(sources))) if len(sources) == 1 else pointers_rig(list(sources))
     elif len(rig.sensors) == 1:
         sources = {rig.sensors[0]: next(iter(sources.values()))}
-    stream, frames, recorder = live_stream(rig, sources, params, writer, server)
+    reference = _reference(args, rig)
+    stream, frames, recorder = live_stream(rig, sources, params, writer, server,
+                                           setups=reference.setups() if reference is not None else None)
+    if reference is not None:
+        reference.bind(stream, sources)
+        frames = reference.frames(frames)
     say_heading(stream, lambda text: print(f"imurig live: {text}", file=sys.stderr))
     if server is not None:
         _announce(server)
@@ -83,6 +88,10 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         said = _RecordingErrors(started, stream)
         keys = RecordingKeys(writer, started, out, file_sink(recorder))
         view.status_line = keys.status
+        if reference is not None:
+            keys.reference = reference
+            reference.start(writer)
+            view.status_line = lambda: "\n".join(t for t in (keys.status(), reference.hud()) if t)
         if offscreen:
             _run_offscreen(view, args.duration, stops, said)
             if not stops.stopped:
@@ -91,6 +100,10 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
                 stopped_by = "duration"
         else:
             bind_live_keys(view, stream, keys if writer is not None else None)
+            if reference is not None:
+                from imurig.viz.keys import bind
+
+                bind(view.plotter, {"a": reference.tare}, view.say)
             run_window(view, seconds=args.duration, pacer=pacer, on_frame=said, stop=stops)
             if view.quit_requested:
                 stopped_by = "q"
@@ -99,6 +112,8 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         for src in started:
             src.stop()
         read_loop.close()
+        if reference is not None:
+            reference.stop()
         if recorder is not None and finished:   # what came since the last frame, and what waits for an orientation
             recorder.step()
             recorder.close()
@@ -113,6 +128,8 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         stopped_by = stops.name
     for src in started:
         print(f"imurig live: {src.status.summary()}", file=sys.stderr)
+    for line in reference.summary() if reference is not None else []:
+        print(f"imurig live: {line}", file=sys.stderr)
     for st in stream.statuses():
         print(f"imurig live: {st.sensor_id}: {st.samples} samples posed by {st.estimator}, bias {st.bias}, "
               f"{st.calibration}", file=sys.stderr)
@@ -133,7 +150,7 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     return stops.exit_status or 0
 
 
-def live_stream(rig, sources: dict, params, writer=None, server=None):
+def live_stream(rig, sources: dict, params, writer=None, server=None, setups=None):
     """What ``imurig live`` poses the sources with: ``(stream, frames, recorder)``. With a recording ``writer``
     or a ``server``, a :class:`~imurig.rig.channels.writer.StreamRecorder` whose every frame also writes the standard
     channels of what it posed (``frames`` is its ``step``; ``recorder`` it, to close at the end); with neither,
@@ -143,7 +160,7 @@ def live_stream(rig, sources: dict, params, writer=None, server=None):
 
     sinks = [sink for sink in (writer, server) if sink is not None]
     if not sinks:
-        stream = RigStream(rig, sources, params)
+        stream = RigStream(rig, sources, params, setups)
         return stream, stream.step, None
     from imurig.rig.channels.writer import PausableSink, RigChannels, StreamRecorder
 
@@ -151,10 +168,22 @@ def live_stream(rig, sources: dict, params, writer=None, server=None):
     if writer is not None:     # the r key pauses the file's standard channels with its reads (RecordingKeys)
         sinks[0] = PausableSink(writer, lambda: writer.log_time_ns(time.monotonic()))
     channels = RigChannels(rig, sinks)
-    recorder = StreamRecorder(rig, sources, params, channels, offset_ns)
+    recorder = StreamRecorder(rig, sources, params, channels, offset_ns, setups=setups)
     if server is not None:           # every channel made before a client can know the address (serve.declare)
         server.declare(channels.topics())
     return recorder.stream, recorder.step, recorder
+
+
+def _reference(args, rig):
+    """The session's optical reference (``--reference``; None without), its names checked against the rig."""
+    url = getattr(args, "reference", None)
+    if not url:
+        return None
+    from imurig.cli.sessions.live_reference import LiveReferenceSession
+    from imurig.cli.sessions.view_options import ERROR_COLOURS
+
+    return LiveReferenceSession(url, rig, kind=ERROR_COLOURS.get(args.colour or "error", "total"),
+                                check_folder=getattr(args, "from_check", None))
 
 
 def _start_server(address: str):
@@ -214,6 +243,7 @@ class RecordingKeys:
         self.path = path
         self.channels = channels
         self.marks = 0
+        self.reference = None             # a LiveReferenceSession: a mark also names the newest mocap frame
         self.paused = False
         self.t0 = time.monotonic()
 
@@ -225,7 +255,8 @@ class RecordingKeys:
         self.marks += 1
         elapsed = time.monotonic() - self.t0
         self.writer.write_event("mark", number=self.marks, text=f"mark {self.marks}",
-                                elapsed_s=round(elapsed, 3))
+                                elapsed_s=round(elapsed, 3),
+                                **(self.reference.mark_fields() if self.reference is not None else {}))
         print(f"imurig live: mark {self.marks} at {elapsed:.1f} s", file=sys.stderr)
         return f"mark {self.marks} written"
 

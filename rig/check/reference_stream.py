@@ -194,8 +194,8 @@ class ReferenceStream:
         self.clock.update(frame.mocap_time_s, frame.host_time_ns * 1e-9)
         return float(self.clock.to_host(frame.mocap_time_s))
 
-    def update(self) -> int:
-        """Drain the source into the tracks; returns the frames taken."""
+    def update(self) -> list:
+        """Drain the source into the tracks; returns every frame drained (for a recording: the late ones too)."""
         frames = self.source.drain()
         if frames or not self._checked:
             self.check_names()
@@ -211,4 +211,4 @@ class ReferenceStream:
             self.latest = frame
             n += 1
         self.frames += n
-        return n
+        return frames
