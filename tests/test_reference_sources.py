@@ -14,10 +14,11 @@ from imurig import quat
 from imurig.drivers.reference import base
 from imurig.rig.check.markers import read_c3d
 from imurig.rig.check.technical_frames import fit_cluster
+from mocap.natnet_server import NatNetServer
 from mocap.qtm_server import QtmServer
 from mocap.replay import C3D
 
-SERVERS = {"qtm": QtmServer}
+SERVERS = {"qtm": QtmServer, "natnet": NatNetServer}
 
 
 def _wait(cond, timeout_s: float = 5.0) -> bool:
