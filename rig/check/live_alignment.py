@@ -144,14 +144,16 @@ class LiveAlignment:
         speed_s, speed_c = np.linalg.norm(w_s, axis=1), np.linalg.norm(w_c, axis=1)
         with np.errstate(invalid="ignore"):
             self.motion_s = float(np.count_nonzero(speed_s > align.MOVING_RATE_RAD_S) / rate_imu)
-        if self.motion_s < FIRST_FIT_S:
+        moving = self.motion_s >= FIRST_FIT_S
+        if self.mount_source == "online" and not moving:
             raise InputError(f"{self.motion_s:.1f} s of motion so far; the mount needs {FIRST_FIT_S:g} s")
-        try:
-            found = align.estimate_time_offset(t_imu, speed_s, t_ref, speed_c, max_lag_s=MAX_LAG_S,
-                                               min_overlap_s=FIRST_FIT_S, coarse=False)
-            self.offset_s = float(found.offset_s)
-        except InputError:
-            pass                           # keep the last offset
+        if moving:                         # the clock offset needs the motion too; a given mount does not
+            try:
+                found = align.estimate_time_offset(t_imu, speed_s, t_ref, speed_c, max_lag_s=MAX_LAG_S,
+                                                   min_overlap_s=FIRST_FIT_S, coarse=False)
+                self.offset_s = float(found.offset_s)
+            except InputError:
+                pass                       # keep the last offset
         t_on_ref = t_imu + self.offset_s
         w_c_at = np.column_stack([_interp_gapped(t_ref, w_c[:, i], t_on_ref, self.track.period_s)
                                   for i in range(3)])

@@ -56,15 +56,8 @@ class BodyTrack:
         self._index: tuple[tuple, object] | None = None
 
     @property
-    def wants(self) -> str:
-        return (f"markers {', '.join(self.markers)}" if self.markers is not None
-                else f"rigid body {self.reference!r}")
-
-    def missing(self, body_names: tuple[str, ...], marker_names: tuple[str, ...]) -> list[str]:
-        """The names this body needs that the server does not stream."""
-        if self.markers is not None:
-            return [m for m in self.markers[:3] if m not in marker_names]
-        return [] if self.reference in body_names else [self.reference]
+    def name(self) -> str:                  # what drivers.reference.mapping reads of a body
+        return self.body
 
     def orientation(self, frame) -> np.ndarray:
         """``q_lab_cluster`` (4,) of this body in one :class:`~imurig.drivers.reference.base.ReferenceFrame`
@@ -172,22 +165,25 @@ class ReferenceStream:
         return cls(source, tracks)
 
     def check_names(self) -> None:
-        """Once the server has said what it streams: an :class:`InputError` naming what a body needs that is not
-        streamed, and listing what is."""
+        """Once the server has said what it streams: each track reads the streamed names its rig body maps to
+        (:func:`imurig.drivers.reference.mapping.map_bodies`: exact, behind a ``Subject:`` prefix, or ignoring
+        case); an :class:`InputError` naming the body and listing the streamed names when one is not streamed."""
         if self._checked:
             return
         bodies, markers = self.source.names
         if not bodies and not markers:
             return
+        from imurig.drivers.reference.mapping import map_bodies
+
         self._checked = True
-        for track in self.tracks.values():
-            missing = track.missing(tuple(bodies), tuple(markers))
-            if missing:
-                raise InputError(
-                    f"--reference {self.source.url}: body {track.body} wants {track.wants}, but "
-                    f"{', '.join(repr(m) for m in missing)} {'is' if len(missing) == 1 else 'are'} not streamed; "
-                    f"the server streams rigid bodies [{', '.join(bodies) or 'none'}] and labelled markers "
-                    f"[{', '.join(markers) or 'none'}]", param="rig")
+        mapped = map_bodies(self.tracks.values(), tuple(bodies), tuple(markers), self.source.url)
+        for name, m in mapped.items():
+            track = self.tracks[name]
+            if m.kind == "markers":
+                track.markers = m.names
+            else:
+                track.reference = m.names[0]
+            track._index = None
 
     def host_time_s(self, frame) -> float:
         """The frame's mocap time on the host monotonic clock (s; module docstring)."""
