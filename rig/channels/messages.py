@@ -326,3 +326,104 @@ def moving_transforms(rig: Rig, frames: RigFrames, q_ref_body: dict[str, np.ndar
 
 __all__ = ["IMU_SCHEMA", "MAGNETIC_FIELD_SCHEMA", "TESLA_PER_UNIT", "TF_SCHEMA", "WORLD_FRAME", "ImuEncoder",
            "MagneticFieldEncoder", "RigFrames", "StaticTransform", "TfEncoder", "moving_transforms", "rig_frames"]
+
+
+# --- the optical reference (rig.channels.reference_channels): a pose per body, the labelled markers ------------
+
+POSE_STAMPED_SCHEMA = ChannelSchema("geometry_msgs/msg/PoseStamped", "ros2msg", _msgdef(
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
+    ("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME),
+    ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+    ("geometry_msgs/Point", _VECTOR3), ("geometry_msgs/Quaternion", _QUATERNION)))
+#: ROS 2's visualization_msgs/Marker (its Foxy-to-Galactic fields, no texture or mesh file): what Foxglove's 3D
+#: panel draws
+MARKER_ARRAY_SCHEMA = ChannelSchema("visualization_msgs/msg/MarkerArray", "ros2msg", _msgdef(
+    "visualization_msgs/Marker[] markers\n",
+    ("visualization_msgs/Marker",
+     "int32 SPHERE=2\nint32 ADD=0\nint32 DELETE=2\n"
+     "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\n"
+     "geometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\n"
+     "bool frame_locked\ngeometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring text\n"
+     "string mesh_resource\nbool mesh_use_embedded_materials\n"),
+    ("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME),
+    ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+    ("geometry_msgs/Point", _VECTOR3), ("geometry_msgs/Quaternion", _QUATERNION),
+    ("geometry_msgs/Vector3", _VECTOR3), ("std_msgs/ColorRGBA", "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n"),
+    ("builtin_interfaces/Duration", "int32 sec\nuint32 nanosec\n")))
+MARKER_SPHERE, MARKER_ADD, MARKER_DELETE = 2, 0, 2
+
+
+class _CdrWriter:
+    """A CDR (XCDR1, little endian) message written field by field: alignment counted from after the
+    encapsulation header, as ``_FixedLayout``'s templates count it. For messages of varying length (arrays of
+    markers), a few a frame."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+
+    def put(self, fmt: str, *values, align: int) -> None:
+        self.buf += bytes(-len(self.buf) % align)
+        self.buf += struct.pack("<" + fmt, *values)
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b"\x00"
+        self.put("I", len(data), align=4)
+        self.buf += data
+
+    def stamp(self, t_ns: int) -> None:
+        sec = t_ns // 1_000_000_000
+        self.put("iI", sec, t_ns - sec * 1_000_000_000, align=4)
+
+    def message(self) -> bytes:
+        return CDR_HEADER + bytes(self.buf)
+
+
+class PoseStampedEncoder:
+    """``geometry_msgs/msg/PoseStamped`` messages in one frame (``frame_id``: the mocap's lab)."""
+
+    def __init__(self, frame_id: str) -> None:
+        self.frame_id = frame_id
+
+    def encode(self, t_ns: int, position_m, q_wxyz) -> bytes:
+        """One message: stamp ``t_ns`` (ns since the epoch), ``position_m`` (3,), ``q_wxyz`` (4,) [w, x, y, z]."""
+        w = _CdrWriter()
+        w.stamp(int(t_ns))
+        w.string(self.frame_id)
+        p, q = np.asarray(position_m, dtype=np.float64), np.asarray(q_wxyz, dtype=np.float64)
+        w.put("7d", p[0], p[1], p[2], q[1], q[2], q[3], q[0], align=8)
+        return w.message()
+
+
+class MarkerArrayEncoder:
+    """``visualization_msgs/msg/MarkerArray`` of labelled markers: one sphere per marker (``ns`` its name, ``id``
+    its index), added where seen and deleted where not (a gap in the 3D view, never a marker at the origin)."""
+
+    def __init__(self, frame_id: str, diameter_m: float = 0.014, rgba=(1.0, 0.55, 0.0, 1.0)) -> None:
+        self.frame_id = frame_id
+        self.diameter_m = diameter_m
+        self.rgba = tuple(float(c) for c in rgba)
+
+    def encode(self, t_ns: int, names, positions_m) -> bytes:
+        """One message: stamp ``t_ns``, marker ``names`` (M,), ``positions_m`` (M, 3) (NaN rows: not seen)."""
+        positions = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
+        w = _CdrWriter()
+        w.put("I", len(positions), align=4)
+        for i, (name, p) in enumerate(zip(names, positions)):
+            seen = bool(np.isfinite(p).all())
+            w.stamp(int(t_ns))
+            w.string(self.frame_id)
+            w.string(name)
+            w.put("iii", i, MARKER_SPHERE, MARKER_ADD if seen else MARKER_DELETE, align=4)
+            x, y, z = p if seen else (0.0, 0.0, 0.0)
+            d = self.diameter_m
+            w.put("10d", x, y, z, 0.0, 0.0, 0.0, 1.0, d, d, d, align=8)
+            w.put("4f", *self.rgba, align=4)
+            w.put("iI?", 0, 0, False, align=4)
+            w.put("II", 0, 0, align=4)                      # points[], colors[]: none
+            w.string("")
+            w.string("")
+            w.put("?", False, align=1)
+        return w.message()
+
+
+__all__ += ["MARKER_ARRAY_SCHEMA", "POSE_STAMPED_SCHEMA", "MarkerArrayEncoder", "PoseStampedEncoder"]
