@@ -67,6 +67,13 @@ def load_reference(path: str | Path, markers: tuple[str, ...] | list[str] | None
     if not path.is_file():
         raise InputError(f"{path}: no such reference file")
     suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        from imurig.rig.check.recorded_reference import has_recorded_reference, recorded_reference
+
+        if not has_recorded_reference(path):
+            raise InputError(f"{path}: this recording holds no reference frames (/reference/frames: a session "
+                             f"records them with --reference qtm://... or natnet://...); give a reference file")
+        return recorded_reference(path, markers, static_s)
     if suffix in (".hdf5", ".h5"):
         from imurig.drivers.broad import is_broad, read_broad
 
@@ -194,12 +201,18 @@ def read_orientation_table(path: str | Path) -> tuple[np.ndarray, dict[str, np.n
 
 def reference_for(imu_path: str | Path, reference: str | Path | None = None) -> Path:
     """The reference to score ``imu_path`` against: ``reference`` when given; else the IMU file itself when it is
-    a BROAD trial (which holds its own reference). Raises :class:`InputError` (``param="reference"``) otherwise."""
+    a BROAD trial (which holds its own reference) or a recording that holds reference frames (``/reference/frames``,
+    ``rig.check.recorded_reference``). Raises :class:`InputError` (``param="reference"``) otherwise."""
     if reference:
         return Path(reference)
     imu = Path(imu_path)
     if imu.suffix.lower() in (".hdf5", ".h5"):
         return imu
+    if imu.suffix.lower() == ".mcap":
+        from imurig.rig.check.recorded_reference import has_recorded_reference
+
+        if has_recorded_reference(imu):          # a session recorded the mocap beside the IMU
+            return imu
     raise InputError(f"{imu}: give a reference (markers, orientation CSV or BROAD HDF5)", param="reference")
 
 

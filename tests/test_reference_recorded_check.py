@@ -1,0 +1,79 @@
+"""``imurig check REC.mcap`` of a recording that holds the reference (``/reference/frames``) uses it without
+--reference: the recording here is what a live session writes, built from the bundled files: the raw reads of
+replay_logs/broad07_xsens.mcap and the frames of replay_logs/broad07_markers.c3d, each frame received 7 ms after
+the IMU's receive clock says its moment was (the offline check's clock offset plus a known transport latency).
+The check must find the same mount as the offline check of the two files, and a clock offset of the 7 ms."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import BUNDLED_LOG, run_cli
+from imurig import quat
+from imurig.drivers.recording import RecordingWriter, read_recording
+from imurig.drivers.reference.base import ReferenceFrame
+from imurig.drivers.sources import open_replay
+from imurig.rig.channels.reference_channels import ReferenceRecorder
+from imurig.errors import InputError
+from imurig.rig.check.markers import read_c3d
+from imurig.rig.check.reference import load_reference, reference_for
+from imurig.rig.check.technical_frames import fit_cluster
+
+C3D = BUNDLED_LOG.with_name("broad07_markers.c3d")
+LATENCY_S = 0.007
+BASE_S = 1000.0          # the host monotonic time (s) of the first raw read in the built recording
+
+
+def _check(tmp_path, name, *args) -> dict:
+    proc = run_cli("check", *args, "-o", str(tmp_path / name), "--no-ribbon", "--estimator", "vqf", "--json")
+    return json.loads(proc.stdout)
+
+
+def _session_recording(path, offset_s: float) -> None:
+    rec = read_recording(BUNDLED_LOG, keep_decoded=False)
+    (port, reads), = rec.raw.items()
+    t0_ns = reads[0][0]
+    writer = RecordingWriter(path, metadata=rec.metadata)
+    for log_ns, data in reads:
+        writer.write_raw(port, data, BASE_S + (log_ns - t0_ns) * 1e-9)
+    # the IMU's receive clock, as the check will map it: device time -> receive time from the first read
+    to_host = next(iter(open_replay(BUNDLED_LOG).channels.values())).to_host
+    c3d = read_c3d(C3D)
+    fit = fit_cluster(c3d.positions_m)
+    host_s = BASE_S + to_host(c3d.t_s - offset_s) + LATENCY_S
+    frames = [ReferenceFrame(k + 1, float(c3d.t_s[k]), int(round(host_s[k] * 1e9)), ("broad07",),
+                             fit.origin_m[k:k + 1], fit.q_lab_cluster[k:k + 1], c3d.names, c3d.positions_m[k])
+              for k in range(len(c3d.t_s))]
+    recorder = ReferenceRecorder([writer], writer.clock_offset_ns, "qtm://127.0.0.1:22223")
+    for i in range(0, len(frames), 10):             # drained a view frame at a time
+        recorder.write(frames[i:i + 10])
+    writer.close()
+
+
+def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path):
+    offline = _check(tmp_path, "offline", str(BUNDLED_LOG), "--reference", str(C3D))
+    path = tmp_path / "session.mcap"
+    _session_recording(path, offline["time_offset_s"])
+    recorded = _check(tmp_path, "recorded", str(path))
+    assert recorded["reference"] == str(path) and recorded["reference_kind"] == "markers"
+    mount = quat.angle_between_rad(np.array(offline["q_cluster_sensor"]), np.array(recorded["q_cluster_sensor"]))
+    assert np.degrees(mount) < 0.2, (offline["q_cluster_sensor"], recorded["q_cluster_sensor"])
+    # what is left of the clock offset is the transport latency
+    assert abs(recorded["time_offset_s"] - LATENCY_S) < 0.005, recorded["time_offset_s"]
+    assert abs(recorded["rmse_total_deg"] - offline["rmse_total_deg"]) < 0.1
+    # an explicit --reference still wins (the command passes it on as it is)
+    assert reference_for(path, str(C3D)) == C3D and reference_for(path) == path
+
+
+def test_a_recording_without_reference_frames_still_asks_for_one(tmp_path):
+    proc = run_cli("check", str(BUNDLED_LOG), "-o", str(tmp_path / "o"), check=False)
+    assert proc.returncode == 1
+    assert "give a reference" in proc.stderr and "Traceback" not in proc.stderr
+    with pytest.raises(InputError, match=r"broad07_xsens.mcap: this recording holds no reference frames "
+                                         r"\(/reference/frames: a session records them with --reference qtm://"):
+        load_reference(BUNDLED_LOG)
+
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
