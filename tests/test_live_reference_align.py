@@ -5,6 +5,7 @@ vector) from the IMU (replay_logs/make_broad_markers.py): the online mount must 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,3 +134,35 @@ def test_tare_turns_the_imu_world_onto_the_mocap_now(block):
     assert said and "turned onto" in said[0]
     assert live.world_source == "tare" and "world: tare" in live.describe()
     assert np.nanmedian(e[t > 26.0]) < 5.0
+
+
+def test_an_absent_server_is_one_line_naming_it_and_the_frames_go_on(tmp_path):
+    """The live session's reference against a port nobody listens on: one line naming host and port (not one a
+    frame), and the IMU stream's frames keep coming (update never blocks)."""
+    import socket
+    import time
+
+    from imurig.cli.sessions.live_reference import LiveReferenceSession
+    from imurig.rig.model import load_rig
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    said = []
+    rig = load_rig(str(Path(__file__).parent / "data" / "rigs" / "broad07_markers.toml"))
+    session = LiveReferenceSession(f"qtm://127.0.0.1:{port}", rig, say=said.append)
+    steps = []
+    frame = session.frames(lambda: steps.append(time.monotonic()))
+    session.start()
+    try:
+        t_end = time.monotonic() + 2.5
+        while time.monotonic() < t_end:
+            frame()
+            time.sleep(1 / 60)
+    finally:
+        session.stop()
+    assert len(steps) > 60                                   # ~150 frames in 2.5 s: none held up
+    assert max(np.diff(steps)) < 0.5
+    lines = [x for x in said if f"127.0.0.1:{port}" in x]
+    assert len(lines) == 1 and "the IMU view goes on" in lines[0], said
+    assert "not connected" in session.hud().splitlines()[0]

@@ -90,7 +90,8 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
         view.status_line = keys.status
         if reference is not None:
             keys.reference = reference
-            reference.start(writer)
+            sink = file_sink(recorder) or writer      # the r key pauses the reference's channels too
+            reference.start(sink, writer.clock_offset_ns if writer is not None else 0)
             view.status_line = lambda: "\n".join(t for t in (keys.status(), reference.hud()) if t)
         if offscreen:
             _run_offscreen(view, args.duration, stops, said)

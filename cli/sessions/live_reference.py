@@ -66,9 +66,13 @@ class LiveReferenceSession:
             a.bind(lambda t, src=src: src.clock_map.to_host(t),
                    lambda s=sensor: stream.sensors[s].t_first_s)
 
-    def start(self, writer=None) -> None:
-        if writer is not None:
-            self.recorder = _recorder(writer, self.source)
+    def start(self, sink=None, log_offset_ns: int = 0) -> None:
+        """Connect in the background; with a ``sink`` (the recording's), its frames are written there too
+        (:class:`~imurig.rig.channels.reference_channels.ReferenceRecorder`, on the recording's log clock)."""
+        if sink is not None:
+            from imurig.rig.channels.reference_channels import ReferenceRecorder
+
+            self.recorder = ReferenceRecorder([sink], log_offset_ns, self.source.url)
         self.source.start()
 
     def stop(self) -> None:
@@ -77,8 +81,6 @@ class LiveReferenceSession:
             self.update()                      # what came since the last frame, to the recording
         except InputError:
             pass                               # said already (a name not streamed)
-        if self.recorder is not None and hasattr(self.recorder, "close"):
-            self.recorder.close()
 
     def frames(self, step):
         """``step`` (the IMU stream's) wrapped: the reference drained first, then the stream stepped."""
@@ -153,16 +155,6 @@ class LiveReferenceSession:
             mount = "no mount" if q is None else "q_cluster_sensor [" + " ".join(f"{x:+.4f}" for x in q) + "]"
             lines.append(f"{sensor} against {a.track.body}: {a.describe()}; {mount}")
         return lines
-
-
-def _recorder(writer, source):
-    """ref's :class:`ReferenceRecorder` writing the drained frames into the session's recording (None when that
-    module is not there)."""
-    try:
-        from imurig.rig.channels.reference import ReferenceRecorder
-    except ImportError:
-        return None
-    return ReferenceRecorder(writer, source)
 
 
 def latency_ms(shown: list[tuple[float, float]]) -> np.ndarray:

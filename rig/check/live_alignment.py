@@ -95,7 +95,8 @@ class LiveAlignment:
         """The error (N,) rad of new orientations ``q_est`` (the estimator's frame) against the reference; NaN
         where the reference has no frame or before an alignment is known. Keeps the pair for the fits."""
         t_host = self.host_times(t_rel_s)
-        self._t.extend(t_host.tolist())
+        t0 = self.t_first()
+        self._t.extend((np.asarray(t_rel_s, dtype=np.float64) + (t0 if t0 is not None else math.nan)).tolist())
         self._q.extend(np.asarray(q_est, dtype=np.float64))
         while self._t and self._t[-1] - self._t[0] > KEEP_S:
             self._t.popleft()
@@ -113,16 +114,20 @@ class LiveAlignment:
 
     # ------------------------------------------------------------------ fits
     def history(self) -> tuple[np.ndarray, np.ndarray]:
-        """The kept IMU host times (N,) s and orientations (N, 4)."""
-        return np.asarray(self._t, dtype=np.float64), np.asarray(self._q, dtype=np.float64).reshape(-1, 4)
+        """The kept IMU times on the host clock (N,) s (the device times through the current clock map, so that
+        the time line stays as even as the device's) and orientations (N, 4)."""
+        t_dev = np.asarray(self._t, dtype=np.float64)
+        t = np.asarray(self.to_host(t_dev), dtype=np.float64) if self.to_host is not None else t_dev
+        return t, np.asarray(self._q, dtype=np.float64).reshape(-1, 4)
 
     def maybe_refit(self) -> bool:
         """Refit what is online (mount, world, clock offset) once :data:`REFIT_S` s of IMU time have passed since
         the last fit; True when it did."""
-        if not self._t or self._t[-1] < self._next_fit or self.world_source == "tare" and \
-                self.mount_source != "online":
+        if not self._t or self.world_source == "tare" and self.mount_source != "online":
             return False
         t_imu, q_est = self.history()
+        if not len(t_imu) or not t_imu[-1] >= self._next_fit:
+            return False
         t_ref, q_ref = self.track.arrays()
         if len(t_ref) < 16 or len(t_imu) < 32:
             return False

@@ -39,8 +39,10 @@ OCCLUSION_WINDOW = 100
 
 
 class BodyTrack:
-    """One rig body's reference: which streamed names it reads, and its buffer of host times ``t_s`` (s, host
-    monotonic) and orientations ``q_lab_cluster`` (mocap lab frame; NaN where not seen)."""
+    """One rig body's reference: which streamed names it reads, and its buffer of mocap times (s) and orientations
+    ``q_lab_cluster`` (mocap lab frame; NaN where not seen). ``offset_s`` puts the mocap times on the host clock
+    (the stream's current estimate, applied to the whole buffer: a better estimate of one constant, so that a
+    new minimum of the receive delay does not tear the time line)."""
 
     def __init__(self, body: str, markers: tuple[str, ...] | None = None, reference: str | None = None) -> None:
         if (markers is None) == (reference is None):
@@ -53,6 +55,7 @@ class BodyTrack:
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
         self.seen = deque(maxlen=OCCLUSION_WINDOW)
         self.period_s = math.nan
+        self.offset_s = 0.0
         self._index: tuple[tuple, object] | None = None
 
     @property
@@ -79,7 +82,13 @@ class BodyTrack:
         q = np.asarray(frame.q_lab_body, dtype=np.float64)[names.index(self.reference)]
         return q / np.linalg.norm(q) if np.isfinite(q).all() else np.full(4, np.nan)
 
-    def add(self, t_host_s: float, q_lab_cluster: np.ndarray) -> None:
+    def set_offset(self, offset_s: float) -> None:
+        if offset_s != self.offset_s:
+            self.offset_s = float(offset_s)
+            self._arrays = None
+
+    def add(self, t_mocap_s: float, q_lab_cluster: np.ndarray) -> None:
+        t_host_s = t_mocap_s
         if self._t and t_host_s <= self._t[-1]:
             return                                 # not newer than the newest: out of order, not buffered
         if self._q and np.isfinite(q_lab_cluster).all() and np.dot(self._q[-1], q_lab_cluster) < 0:
@@ -95,9 +104,9 @@ class BodyTrack:
             del self._t[:cut], self._q[:cut]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(t_s (N,), q_lab_cluster (N, 4))`` of the buffer."""
+        """``(t_s (N,) host clock, q_lab_cluster (N, 4))`` of the buffer."""
         if self._arrays is None:
-            self._arrays = (np.asarray(self._t, dtype=np.float64),
+            self._arrays = (np.asarray(self._t, dtype=np.float64) + self.offset_s,
                             np.asarray(self._q, dtype=np.float64).reshape(-1, 4))
         return self._arrays
 
@@ -185,11 +194,6 @@ class ReferenceStream:
                 track.reference = m.names[0]
             track._index = None
 
-    def host_time_s(self, frame) -> float:
-        """The frame's mocap time on the host monotonic clock (s; module docstring)."""
-        self.clock.update(frame.mocap_time_s, frame.host_time_ns * 1e-9)
-        return float(self.clock.to_host(frame.mocap_time_s))
-
     def update(self) -> list:
         """Drain the source into the tracks; returns every frame drained (for a recording: the late ones too)."""
         frames = self.source.drain()
@@ -201,10 +205,13 @@ class ReferenceStream:
                 self.late += 1
                 continue
             self._last_mocap = frame.mocap_time_s
-            t = self.host_time_s(frame)
+            self.clock.update(frame.mocap_time_s, frame.host_time_ns * 1e-9)
             for track in self.tracks.values():
-                track.add(t, track.orientation(frame))
+                track.add(frame.mocap_time_s, track.orientation(frame))
             self.latest = frame
             n += 1
         self.frames += n
+        if n:
+            for track in self.tracks.values():
+                track.set_offset(self.clock.offset_s)
         return frames
