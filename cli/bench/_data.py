@@ -12,7 +12,7 @@ from imurig.errors import InputError
 SOURCE_TREE = Path(__file__).resolve().parents[2]   # cli/bench/_data.py -> the checkout (editable install)
 #: the parts that read the bundled data
 NEEDS_DATA = ("accuracy", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan",
-              "joint_heading", "check_batch")
+              "joint_heading", "check_batch", "reference")
 #: ``imurig bench --data DIR``: looked in first
 data_root: Path | None = None
 

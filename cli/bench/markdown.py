@@ -261,7 +261,7 @@ def markdown(r: dict) -> str:
     """The benchmark section (without its heading) from one ``imurig bench --json`` result."""
     parts = [machine_line(r), ""]
     for section in (integrate_section, streaming_section, accuracy_section, check_section, joint_heading_section,
-                    decode_section, view_section, pipeline_section):
+                    decode_section, view_section, pipeline_section, reference_section):
         parts += section(r)
     for part, err in r.get("errors", {}).items():
         parts.append(f"- {part}: FAILED {err}")
@@ -270,3 +270,27 @@ def markdown(r: dict) -> str:
         parts.append("Run time per part (s): " + ", ".join(f"{p} {t}" for p, t in elapsed.items())
                      + f"; total {sum(t for t in elapsed.values() if t):.0f} s.")
     return "\n".join(parts).rstrip() + "\n"
+
+
+def reference_section(r: dict) -> list[str]:
+    """The live optical reference (``imurig bench --only reference``): latency of the reference channel and the
+    live error's agreement with the offline check."""
+    ref = r.get("reference_live")
+    if not ref:
+        return []
+    out = ["### The live optical reference", ""]
+    lat, agree = ref.get("latency_ms", {}), ref.get("agreement", {})
+    if "median" in lat:
+        out.append(f"Reference channel latency, mocap frame time -> drained into the view's frame (fake QTM on "
+                   f"loopback through qtm-rt, 60 view frames/s, so up to 16.7 ms of it is the wait for the next "
+                   f"frame): median {lat['median']:.1f} ms, p99 {lat['p99']:.1f} ms over {lat['view_frames']} view "
+                   f"frames ({lat['frames']} mocap frames, {lat['dropped']} dropped).")
+    elif lat:
+        out.append(f"Reference channel latency: {lat.get('skipped') or lat.get('error')}.")
+    if "rms_diff_deg" in agree:
+        out.append(f"Live error against the offline check's over the same {agree['samples']} samples "
+                   f"({agree['scope']}; online mount and world from {agree['first_error_after_s']:.1f} s on): RMS "
+                   f"difference {agree['rms_diff_deg']:.2f}° (95% within {agree['p95_abs_diff_deg']:.2f}°); live "
+                   f"RMS error {agree['live_rms_deg']:.2f}°, offline {agree['offline_rms_deg']:.2f}° (the offline "
+                   f"world is one fit over the whole recording, the live one over the newest 20 s).")
+    return out + [""]

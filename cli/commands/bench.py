@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 PARTS = ("integrate", "accuracy", "decode", "view", "pipeline", "live", "recording", "check", "check_qmt", "allan",
-         "joint_heading", "check_batch")
+         "joint_heading", "check_batch", "reference")
 PEERS_FASTER_IS_BETTER = ("integrate_samples_per_s", "check_frames_per_s")
 PEERS_SMALLER_IS_BETTER = ("coning_final_error_deg", "check_time_offset_ms", "check_error_angles_ms")
 
@@ -105,7 +105,7 @@ def table(result: dict) -> str:
             lines.append(f"  {name:22s} {_fmt(value):>12s} {ratio:>17.3g}x")
     for key in ("decode_mb_per_s", "decode_samples_per_s", "view_fps", "latency_ms", "latency_ms_window",
                 "sensors_1khz_no_loss", "reader_sensors_1khz_no_loss", "live_cpu_us_per_sample", "broad_rmse_deg",
-                "check_vs_qmt", "streaming_us_per_sample", "udp_sensors_1khz_no_loss"):
+                "check_vs_qmt", "streaming_us_per_sample", "udp_sensors_1khz_no_loss", "reference_live"):
         if key in result:
             value = result[key]
             text = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) if isinstance(value, dict) else _fmt(value)
