@@ -140,6 +140,11 @@ def agreement(t0_c3d_s: float, t1_c3d_s: float) -> dict:
         rows = sensor.push(rows_in)
         ts.append(rows.t_s), qs.append(rows.q_ref_sensor), errs.append(rows.error_rad)
     cpu_s = time.perf_counter() - t_cpu
+    plain = SensorStream("imu", params, SensorSetup())           # the same reads without a reference: the floor
+    t_cpu = time.perf_counter()
+    for a in range(i0, i1, 5):
+        plain.push(block.rows(slice(a, min(a + 5, i1))))
+    plain_s = time.perf_counter() - t_cpu
     t, q, e_live = np.concatenate(ts), np.concatenate(qs), np.concatenate(errs)
     rate = block_rate_hz(block, params.estimator)
     _, offline = replay_reference(str(c3d), block, params, rate)
@@ -155,6 +160,7 @@ def agreement(t0_c3d_s: float, t1_c3d_s: float) -> dict:
             "offline_rms_deg": round(float(np.degrees(np.sqrt(np.mean(e_off[both] ** 2)))), 3),
             "samples": int(both.sum()), "first_error_after_s": round(first, 2),
             "live_us_per_sample": round(cpu_s / max(len(t), 1) * 1e6, 1),
+            "stream_only_us_per_sample": round(plain_s / max(len(t), 1) * 1e6, 1),
             "mount": live.describe(),
             "scope": f"BROAD trial 07, c3d {t0_c3d_s:g}-{t1_c3d_s:g} s, vqf, reads of 5 samples"}
 

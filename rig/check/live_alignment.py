@@ -123,15 +123,14 @@ class LiveAlignment:
     def maybe_refit(self) -> bool:
         """Refit what is online (mount, world, clock offset) once :data:`REFIT_S` s of IMU time have passed since
         the last fit; True when it did."""
-        if not self._t or self.world_source == "tare" and self.mount_source != "online":
-            return False
-        t_imu, q_est = self.history()
-        if not len(t_imu) or not t_imu[-1] >= self._next_fit:
-            return False
+        if not self._t or not self._t[-1] >= self._next_fit or (self.world_source == "tare"
+                                                                 and self.mount_source != "online"):
+            return False                   # (device time: the history is made into arrays only when due)
         t_ref, q_ref = self.track.arrays()
-        if len(t_ref) < 16 or len(t_imu) < 32:
+        if len(t_ref) < 16 or len(self._t) < 32:
             return False
-        self._next_fit = t_imu[-1] + REFIT_S
+        self._next_fit = self._t[-1] + REFIT_S
+        t_imu, q_est = self.history()
         try:
             self.fit(t_imu, q_est, t_ref, q_ref)
         except InputError as exc:          # too little motion yet: try again at the next refit

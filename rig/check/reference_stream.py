@@ -50,64 +50,89 @@ class BodyTrack:
         self.body = body
         self.markers = tuple(markers) if markers is not None else None
         self.reference = reference
-        self._t: list[float] = []
-        self._q: list[np.ndarray] = []
+        self._t = np.zeros(1024)                 # mocap times (s), the first ``_n`` rows used
+        self._q = np.zeros((1024, 4))
+        self._n = 0
         self._arrays: tuple[np.ndarray, np.ndarray] | None = None
         self.seen = deque(maxlen=OCCLUSION_WINDOW)
         self.period_s = math.nan
         self.offset_s = 0.0
-        self._index: tuple[tuple, object] | None = None
+        self._index: tuple[tuple, list[int]] | None = None
 
     @property
     def name(self) -> str:                  # what drivers.reference.mapping reads of a body
         return self.body
 
-    def orientation(self, frame) -> np.ndarray:
-        """``q_lab_cluster`` (4,) of this body in one :class:`~imurig.drivers.reference.base.ReferenceFrame`
-        (NaN when not seen or not streamed)."""
+    def orientations(self, frames) -> np.ndarray:
+        """``q_lab_cluster`` (K, 4) of this body in each of ``frames``
+        (:class:`~imurig.drivers.reference.base.ReferenceFrame`; NaN where not seen or not streamed), at once."""
+        out = np.full((len(frames), 4), np.nan)
+        if not len(frames):
+            return out
         if self.markers is not None:
-            names = frame.marker_names
-            key = ("m", names)
-            if self._index is None or self._index[0] != key:
-                idx = [names.index(m) if m in names else -1 for m in self.markers[:3]]
-                self._index = (key, idx)
-            idx = self._index[1]
-            if min(idx) < 0:
-                return np.full(4, np.nan)
-            p = np.asarray(frame.marker_position_m, dtype=np.float64)[idx]
-            return matrices_to_quat(three_marker_frame(p[0:1], p[1:2], p[2:3]))[0]
-        names = frame.body_names
-        if self.reference not in names:
-            return np.full(4, np.nan)
-        q = np.asarray(frame.q_lab_body, dtype=np.float64)[names.index(self.reference)]
-        return q / np.linalg.norm(q) if np.isfinite(q).all() else np.full(4, np.nan)
+            p = np.full((len(frames), 3, 3), np.nan)
+            for k, frame in enumerate(frames):
+                names = frame.marker_names
+                if self._index is None or self._index[0] != names:
+                    self._index = (names, [names.index(m) if m in names else -1 for m in self.markers[:3]])
+                idx = self._index[1]
+                if min(idx) >= 0:
+                    p[k] = np.asarray(frame.marker_position_m, dtype=np.float64)[idx]
+            return matrices_to_quat(three_marker_frame(p[:, 0], p[:, 1], p[:, 2]))
+        for k, frame in enumerate(frames):
+            names = frame.body_names
+            if self.reference in names:
+                q = np.asarray(frame.q_lab_body, dtype=np.float64)[names.index(self.reference)]
+                if np.isfinite(q).all():
+                    out[k] = q / np.linalg.norm(q)
+        return out
+
+    def orientation(self, frame) -> np.ndarray:
+        """``q_lab_cluster`` (4,) of this body in one frame."""
+        return self.orientations([frame])[0]
 
     def set_offset(self, offset_s: float) -> None:
         if offset_s != self.offset_s:
             self.offset_s = float(offset_s)
             self._arrays = None
 
-    def add(self, t_mocap_s: float, q_lab_cluster: np.ndarray) -> None:
-        t_host_s = t_mocap_s
-        if self._t and t_host_s <= self._t[-1]:
-            return                                 # not newer than the newest: out of order, not buffered
-        if self._q and np.isfinite(q_lab_cluster).all() and np.dot(self._q[-1], q_lab_cluster) < 0:
-            q_lab_cluster = -q_lab_cluster         # one hemisphere: slerp and rates take the short way
-        self._t.append(float(t_host_s))
-        self._q.append(np.asarray(q_lab_cluster, dtype=np.float64))
-        self.seen.append(bool(np.isfinite(q_lab_cluster).all()))
+    def add(self, t_mocap_s, q_lab_cluster) -> None:
+        """Append frames: mocap times (K,) s and ``q_lab_cluster`` (K, 4) (one frame: a scalar and (4,)). A frame
+        not newer than the newest is out of order and not buffered."""
+        t = np.atleast_1d(np.asarray(t_mocap_s, dtype=np.float64))
+        q = np.asarray(q_lab_cluster, dtype=np.float64).reshape(-1, 4).copy()
+        last = self._t[self._n - 1] if self._n else -math.inf
+        newer = t > np.maximum.accumulate(np.r_[last, t[:-1]])
+        t, q = t[newer], q[newer]
+        if not len(t):
+            return
+        prev = self._q[self._n - 1] if self._n else None
+        for k in range(len(q)):                  # one hemisphere: slerp and rates take the short way
+            if np.isfinite(q[k]).all():
+                if prev is not None and np.dot(prev, q[k]) < 0:
+                    q[k] = -q[k]
+                prev = q[k]
+        if self._n + len(t) > len(self._t):
+            keep = int(np.searchsorted(self._t[:self._n], t[-1] - KEEP_S))     # drop what is older than KEEP_S
+            self._t[:self._n - keep] = self._t[keep:self._n]
+            self._q[:self._n - keep] = self._q[keep:self._n]
+            self._n -= keep
+            if self._n + len(t) > len(self._t):
+                cap = 2 * (self._n + len(t))
+                self._t = np.resize(self._t, cap)
+                self._q = np.resize(self._q, (cap, 4))
+        self._t[self._n:self._n + len(t)] = t
+        self._q[self._n:self._n + len(t)] = q
+        self._n += len(t)
+        self.seen.extend(np.isfinite(q).all(axis=1).tolist())
         self._arrays = None
-        if len(self._t) > 8 and (len(self._t) % 64 == 0 or math.isnan(self.period_s)):
-            self.period_s = float(np.median(np.diff(self._t[-64:])))
-        if self._t[-1] - self._t[0] > KEEP_S * 1.2:       # drop the oldest in blocks
-            cut = int(np.searchsorted(np.asarray(self._t), self._t[-1] - KEEP_S))
-            del self._t[:cut], self._q[:cut]
+        if self._n > 8 and (self._n % 64 < len(t) or math.isnan(self.period_s)):
+            self.period_s = float(np.median(np.diff(self._t[max(0, self._n - 64):self._n])))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """``(t_s (N,) host clock, q_lab_cluster (N, 4))`` of the buffer."""
         if self._arrays is None:
-            self._arrays = (np.asarray(self._t, dtype=np.float64) + self.offset_s,
-                            np.asarray(self._q, dtype=np.float64).reshape(-1, 4))
+            self._arrays = (self._t[:self._n] + self.offset_s, self._q[:self._n])
         return self._arrays
 
     @property
@@ -199,17 +224,20 @@ class ReferenceStream:
         frames = self.source.drain()
         if frames or not self._checked:
             self.check_names()
-        n = 0
+        taken = []
         for frame in frames:
             if frame.mocap_time_s <= self._last_mocap:
                 self.late += 1
                 continue
             self._last_mocap = frame.mocap_time_s
             self.clock.update(frame.mocap_time_s, frame.host_time_ns * 1e-9)
+            taken.append(frame)
+        n = len(taken)
+        if n:
+            self.latest = taken[-1]
+            t = np.array([f.mocap_time_s for f in taken])
             for track in self.tracks.values():
-                track.add(frame.mocap_time_s, track.orientation(frame))
-            self.latest = frame
-            n += 1
+                track.add(t, track.orientations(taken))
         self.frames += n
         if n:
             for track in self.tracks.values():
