@@ -166,8 +166,8 @@ def agreement(t0_c3d_s: float, t1_c3d_s: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    lat = latency(3.0 if quick else 20.0)
-    agree = agreement(23.0, 33.0 if quick else 58.0)
+    lat = latency(2.0 if quick else 20.0)
+    agree = agreement(23.0, 30.0 if quick else 58.0)
     return {"reference_live": {"latency_ms": lat, "agreement": agree}}
 
 
