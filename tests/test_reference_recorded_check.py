@@ -52,10 +52,18 @@ def _session_recording(path, offset_s: float) -> None:
     writer.close()
 
 
-def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path):
-    offline = _check(tmp_path, "offline", str(BUNDLED_LOG), "--reference", str(C3D))
-    path = tmp_path / "session.mcap"
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """The offline check of the two files, and the session recording built at its clock offset."""
+    tmp = tmp_path_factory.mktemp("session")
+    offline = _check(tmp, "offline", str(BUNDLED_LOG), "--reference", str(C3D))
+    path = tmp / "session.mcap"
     _session_recording(path, offline["time_offset_s"])
+    return offline, path
+
+
+def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path, session):
+    offline, path = session
     recorded = _check(tmp_path, "recorded", str(path))
     assert recorded["reference"] == str(path) and recorded["reference_kind"] == "markers"
     mount = quat.angle_between_rad(np.array(offline["q_cluster_sensor"]), np.array(recorded["q_cluster_sensor"]))
@@ -74,6 +82,43 @@ def test_a_recording_without_reference_frames_still_asks_for_one(tmp_path):
     with pytest.raises(InputError, match=r"broad07_xsens.mcap: this recording holds no reference frames "
                                          r"\(/reference/frames: a session records them with --reference qtm://"):
         load_reference(BUNDLED_LOG)
+
+
+RIG = """
+[[body]]
+name = "board"
+sensor = "imu"
+markers = ["C1", "C2", "C3", "C4"]
+
+[[body]]
+name = "same_board"
+parent = "board"
+sensor = "imu2"
+reference = "broad07"
+"""
+
+
+def test_rig_bodies_take_their_recorded_markers_or_body(tmp_path, session):
+    from imurig.rig.check.recorded_reference import recorded_reference
+    from imurig.rig.check.rig_check import rig_references
+    from imurig.rig.model import rig_from_text
+
+    _, path = session
+    refs, warnings = rig_references(rig_from_text(RIG), path)
+    alone = recorded_reference(path)
+    assert set(refs) == {"board", "same_board"} and warnings == []
+    assert refs["board"].kind == "markers" and refs["same_board"].kind == "orientation"
+    np.testing.assert_array_equal(refs["board"].t_s, alone.t_s)
+    np.testing.assert_array_equal(refs["board"].q_lab_body, alone.q_lab_body)
+    # the streamed body is the markers' technical frame (fitted on all frames, as the cluster here)
+    assert np.degrees(quat.angle_between_rad(refs["board"].q_lab_body, refs["same_board"].q_lab_body)).max() < 1e-6
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[[body]]\nname = "board"\nsensor = "imu"\nreference = "forearm"\n')
+    proc = run_cli("check", str(path), "--rig", str(rig), "--port", "imu=ttyUSB0", "-o", str(tmp_path / "o"),
+                   check=False)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert (f"{path}: body 'board': reference = 'forearm' is not a streamed 6DOF body; the stream has 6DOF "
+            f"bodies broad07 and labelled markers C1, C2, C3, C4") in proc.stderr, proc.stderr
 
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")

@@ -452,6 +452,11 @@ def _run_rig(args, params, outdir: Path, pairs) -> int:
     items = list(args.imu)
     folders = [i for i in items if "=" not in i and Path(i).is_dir()]
     if not folders:
+        if not args.reference and len(items) == 1 and Path(items[0]).suffix.lower() == ".mcap":
+            from imurig.rig.check.recorded_reference import has_recorded_reference
+
+            if has_recorded_reference(items[0]):        # the reference a session recorded beside the IMUs
+                args.reference = items[0]
         if not args.reference:
             raise InputError("a rig check needs --reference (markers, or a reference CSV of NAME_q* columns)")
         if args.scheduler:

@@ -82,6 +82,13 @@ def rig_references(rig: Rig, ref_path: str | Path, marker_unit: str | None = Non
     ref_path = Path(ref_path)
     if not ref_path.is_file():
         raise InputError(f"{ref_path}: no such reference file", param="reference")
+    if ref_path.suffix.lower() == ".mcap":                   # the reference a session recorded beside the IMUs
+        from imurig.rig.check.recorded_reference import has_recorded_reference, recorded_rig_references
+
+        if not has_recorded_reference(ref_path):
+            raise InputError(f"{ref_path}: this recording holds no reference frames (/reference/frames); give a "
+                             f"reference file", param="reference")
+        return recorded_rig_references(rig, ref_path, static_s)
     with_markers = [b for b in rig.bodies if b.markers is not None]
     with_columns = [b for b in rig.bodies if b.reference is not None]
     warnings = [f"body {b.name!r} (sensor {b.sensor}) has no reference in the rig file (markers = [...] or "
