@@ -145,8 +145,10 @@ def test_frames_out_of_order_are_counted_not_delivered(scheme):
     numbers = np.array([f.frame_number for f in frames])
     assert (np.diff(numbers) > 0).all()
     assert status.out_of_order >= 10, status.summary()
-    # each pair sent in reverse: the later one taken, the earlier one dropped (a gap of one)
-    assert status.dropped >= status.out_of_order - 1
+    # each pair sent in reverse: the later one taken, the earlier one received late (not delivered, not dropped)
+    assert status.dropped == 0, status.summary()
+    assert len(frames) + status.out_of_order == numbers[-1] - numbers[0] + 1 or \
+        len(frames) + status.out_of_order == numbers[-1] - numbers[0] + 2     # the first one late, its pair taken
 
 
 def test_dropped_frames_and_a_slower_server(scheme):

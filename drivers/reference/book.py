@@ -21,6 +21,8 @@ from imurig.drivers.reference.base import ReferenceFrame, ReferenceStatus
 WINDOW_S = 1.0
 #: frames kept for a consumer that does not drain (a minute at 360 Hz): beyond, the oldest go
 MAX_PENDING = 21600
+#: frame numbers of the most recent gaps remembered, so that one arriving late is not also counted as dropped
+MAX_MISSING = 4096
 
 
 class FrameBook:
@@ -33,6 +35,8 @@ class FrameBook:
         self._pending: deque[ReferenceFrame] = deque(maxlen=MAX_PENDING)
         self._recent: deque[tuple[int, float]] = deque()    # (host ns, host s − mocap s) of the last WINDOW_S
         self._last_frame: int | None = None
+        self._missing: set[int] = set()                     # frame numbers of recent gaps, not yet arrived
+        self._missing_order: deque[int] = deque()
         self._min_delay_s = math.inf                        # the running minimum of host s − mocap s
         self._connected = False
         self._stopped = False
@@ -52,6 +56,8 @@ class FrameBook:
             self._ever_connected = True
             self._connected = True
             self._last_frame = None
+            self._missing.clear()
+            self._missing_order.clear()
             self._min_delay_s = math.inf
             self.last_error = ""
 
@@ -67,16 +73,25 @@ class FrameBook:
             self.last_error = reason
 
     def accept(self, frame: ReferenceFrame) -> bool:
-        """Take a received frame: False (counted, not kept) when it is not newer than the newest one taken;
-        a gap in the frame numbers counts as dropped frames."""
+        """Take a received frame: False (counted as out of order, not kept) when it is not newer than the newest
+        one taken; a gap in the frame numbers counts as dropped frames, less those of it that arrive late (out of
+        order: received, though not delivered)."""
         with self._lock:
-            last = self._last_frame
-            if last is not None and frame.frame_number <= last:
+            last, number = self._last_frame, frame.frame_number
+            if last is not None and number <= last:
                 self.out_of_order += 1
+                if number in self._missing:
+                    self._missing.discard(number)
+                    self.dropped -= 1
                 return False
-            if last is not None and frame.frame_number > last + 1:
-                self.dropped += frame.frame_number - last - 1
-            self._last_frame = frame.frame_number
+            if last is not None and number > last + 1:
+                self.dropped += number - last - 1
+                for n in range(max(last + 1, number - MAX_MISSING), number):
+                    self._missing.add(n)
+                    self._missing_order.append(n)
+                while len(self._missing_order) > MAX_MISSING:
+                    self._missing.discard(self._missing_order.popleft())
+            self._last_frame = number
             self.frames += 1
             self._pending.append(frame)
             delay_s = frame.host_time_ns * 1e-9 - frame.mocap_time_s
