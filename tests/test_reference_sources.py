@@ -158,3 +158,17 @@ def test_dropped_frames_and_a_slower_server(scheme):
     assert set(np.diff(numbers)) <= {1, 2}
     assert status.dropped == int((np.diff(numbers) - 1).sum())
     assert status.dropped >= len(frames) // 4
+
+
+def test_a_server_that_starts_streaming_late_is_waited_for(scheme):
+    with SERVERS[scheme](start_delay_s=1.0) as server:
+        source = base.open_reference(server.url)
+        source.start()
+        try:
+            time.sleep(0.5)
+            early = source.status
+            assert _wait(lambda: source.status.frames > 20, 5.0), source.status.summary()
+            status = source.status
+        finally:
+            source.stop()
+    assert early.frames == 0 and status.reconnects == 0 and status.dropped == 0, status.summary()

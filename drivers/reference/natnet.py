@@ -34,6 +34,10 @@ from imurig.drivers.reference.book import FrameBook
 from imurig.errors import InputError
 
 
+#: a server that answers but streams nothing is asked again after this long, s
+WAIT_FOR_FRAMES_S = 5.0
+
+
 def local_address_for(host: str) -> str:
     """The local interface address that reaches ``host`` (the client's socket binds it in unicast)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -171,6 +175,7 @@ class NatNetReference(ReferenceSource):
 
     def _session(self, client) -> None:
         described = threading.Event()
+        flowing = threading.Event()
         state: dict = {}
 
         def on_descriptions(descriptions) -> None:
@@ -188,6 +193,9 @@ class NatNetReference(ReferenceSource):
             except Exception as exc:        # keep the client's thread alive; say what was wrong
                 self._book.error(f"{self.where}: a frame could not be read ({exc})")
                 return
+            if not flowing.is_set():        # UDP: "connected" is when frames come
+                flowing.set()
+                self._book.connected()
             self._last_frame_ns = now
             self._book.accept(frame)
 
@@ -198,11 +206,13 @@ class NatNetReference(ReferenceSource):
         client.request_modeldef()
         if not described.wait(self.timeout_s):
             raise TimeoutError
-        self._book.connected()
+        self._book.error(f"{self.where}: the server answers but streams no frame (no capture running?); waiting")
         self._last_frame_ns = time.monotonic_ns()
         while not self._stop.wait(0.05):
             silent_s = (time.monotonic_ns() - self._last_frame_ns) * 1e-9
-            if silent_s > self.stale_s:
+            if flowing.is_set() and silent_s > self.stale_s:
                 self._book.disconnected(f"{self.where}: no frame for {self.stale_s:g} s; retrying every "
                                         f"{self.retry_s:g} s")
                 return
+            if not flowing.is_set() and silent_s > WAIT_FOR_FRAMES_S:
+                return                  # ask again (a server restarted meanwhile forgot us)
