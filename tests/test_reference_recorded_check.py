@@ -26,6 +26,20 @@ LATENCY_S = 0.007
 BASE_S = 1000.0          # the host monotonic time (s) of the first raw read in the built recording
 
 
+RIG = """
+[[body]]
+name = "board"
+sensor = "imu"
+markers = ["C1", "C2", "C3", "C4"]
+
+[[body]]
+name = "same_board"
+parent = "board"
+sensor = "imu2"
+reference = "broad07"
+"""
+
+
 def _check(tmp_path, name, *args) -> dict:
     proc = run_cli("check", *args, "-o", str(tmp_path / name), "--no-ribbon", "--estimator", "vqf", "--json")
     return json.loads(proc.stdout)
@@ -52,18 +66,13 @@ def _session_recording(path, offset_s: float) -> None:
     writer.close()
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    """The offline check of the two files, and the session recording built at its clock offset."""
-    tmp = tmp_path_factory.mktemp("session")
-    offline = _check(tmp, "offline", str(BUNDLED_LOG), "--reference", str(C3D))
-    path = tmp / "session.mcap"
+def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path):
+    """One test (the offline check and the recording are built once, on one worker)."""
+    from imurig.rig.check.sensor_check import CheckParams, check_one
+
+    offline = check_one(BUNDLED_LOG, C3D, CheckParams(estimators=["vqf"])).metrics   # as `imurig check` does
+    path = tmp_path / "session.mcap"
     _session_recording(path, offline["time_offset_s"])
-    return offline, path
-
-
-def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path, session):
-    offline, path = session
     recorded = _check(tmp_path, "recorded", str(path))
     assert recorded["reference"] == str(path) and recorded["reference_kind"] == "markers"
     mount = quat.angle_between_rad(np.array(offline["q_cluster_sensor"]), np.array(recorded["q_cluster_sensor"]))
@@ -74,36 +83,11 @@ def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_p
     # an explicit --reference still wins (the command passes it on as it is)
     assert reference_for(path, str(C3D)) == C3D and reference_for(path) == path
 
-
-def test_a_recording_without_reference_frames_still_asks_for_one(tmp_path):
-    proc = run_cli("check", str(BUNDLED_LOG), "-o", str(tmp_path / "o"), check=False)
-    assert proc.returncode == 1
-    assert "give a reference" in proc.stderr and "Traceback" not in proc.stderr
-    with pytest.raises(InputError, match=r"broad07_xsens.mcap: this recording holds no reference frames "
-                                         r"\(/reference/frames: a session records them with --reference qtm://"):
-        load_reference(BUNDLED_LOG)
-
-
-RIG = """
-[[body]]
-name = "board"
-sensor = "imu"
-markers = ["C1", "C2", "C3", "C4"]
-
-[[body]]
-name = "same_board"
-parent = "board"
-sensor = "imu2"
-reference = "broad07"
-"""
-
-
-def test_rig_bodies_take_their_recorded_markers_or_body(tmp_path, session):
+    # a rig's bodies: markers = [...] and reference = "NAME" take the recorded markers and body
     from imurig.rig.check.recorded_reference import recorded_reference
     from imurig.rig.check.rig_check import rig_references
     from imurig.rig.model import rig_from_text
 
-    _, path = session
     refs, warnings = rig_references(rig_from_text(RIG), path)
     alone = recorded_reference(path)
     assert set(refs) == {"board", "same_board"} and warnings == []
@@ -119,6 +103,14 @@ def test_rig_bodies_take_their_recorded_markers_or_body(tmp_path, session):
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert (f"{path}: body 'board': reference = 'forearm' is not a streamed 6DOF body; the stream has 6DOF "
             f"bodies broad07 and labelled markers C1, C2, C3, C4") in proc.stderr, proc.stderr
+
+
+def test_a_recording_without_reference_frames_still_asks_for_one():
+    with pytest.raises(InputError, match="broad07_xsens.mcap: give a reference"):
+        reference_for(BUNDLED_LOG)
+    with pytest.raises(InputError, match=r"broad07_xsens.mcap: this recording holds no reference frames "
+                                         r"\(/reference/frames: a session records them with --reference qtm://"):
+        load_reference(BUNDLED_LOG)
 
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
