@@ -92,17 +92,25 @@ def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_p
     alone = recorded_reference(path)
     assert set(refs) == {"board", "same_board"} and warnings == []
     assert refs["board"].kind == "markers" and refs["same_board"].kind == "orientation"
-    np.testing.assert_array_equal(refs["board"].t_s, alone.t_s)
     np.testing.assert_array_equal(refs["board"].q_lab_body, alone.q_lab_body)
+    # a rig check scores on the receive clock (each device clock mapped onto it), the one-sensor check on the
+    # device clock: the same frames, their times on each
+    to_host = next(iter(open_replay(path).channels.values())).to_host
+    assert np.abs(to_host(alone.t_s) - refs["board"].t_s).max() < 1e-6
     # the streamed body is the markers' technical frame (fitted on all frames, as the cluster here)
     assert np.degrees(quat.angle_between_rad(refs["board"].q_lab_body, refs["same_board"].q_lab_body)).max() < 1e-6
+    with pytest.raises(InputError, match=r"body 'same_board': reference = 'forearm' is not a streamed 6DOF body; "
+                                         r"the stream has 6DOF bodies broad07 and labelled markers C1, C2, C3, C4"):
+        rig_references(rig_from_text(RIG.replace('"broad07"', '"forearm"')), path)
     rig = tmp_path / "rig.toml"
-    rig.write_text('[[body]]\nname = "board"\nsensor = "imu"\nreference = "forearm"\n')
-    proc = run_cli("check", str(path), "--rig", str(rig), "--port", "imu=ttyUSB0", "-o", str(tmp_path / "o"),
-                   check=False)
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert (f"{path}: body 'board': reference = 'forearm' is not a streamed 6DOF body; the stream has 6DOF "
-            f"bodies broad07 and labelled markers C1, C2, C3, C4") in proc.stderr, proc.stderr
+    rig.write_text('[[body]]\nname = "board"\nsensor = "imu"\nmarkers = ["C1", "C2", "C3", "C4"]\n')
+    proc = run_cli("check", str(path), "--rig", str(rig), "--port", "imu=ttyUSB0", "-o", str(tmp_path / "rig"),
+                   "--estimator", "vqf", "--json")
+    m = json.loads(proc.stdout)
+    assert abs(m["time_offset_s"] - LATENCY_S) < 0.005, m["time_offset_s"]
+    mount = quat.angle_between_rad(np.array(offline["q_cluster_sensor"]),
+                                   np.array(m["bodies"]["board"]["q_cluster_sensor"]))
+    assert np.degrees(mount) < 0.2
 
 
 def test_a_recording_without_reference_frames_still_asks_for_one():

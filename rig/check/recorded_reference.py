@@ -125,27 +125,32 @@ def body_orientation(frames, name: str) -> np.ndarray:
     return out
 
 
-def recorded_rig_references(rig, path: str | Path, static_s: tuple[float, float] | None = None,
-                            port: str | None = None, protocol: str | None = None):
+def recorded_rig_references(rig, path: str | Path, static_s: tuple[float, float] | None = None):
     """Each rig body's reference from a recording's reference frames, as ``rig_check.rig_references`` gives them
     from a file: ``({body: Reference}, warnings)``. The rig file's ``markers = [...]`` name streamed labelled markers
     and ``reference = "NAME"`` a streamed 6DOF body (``drivers.reference.mapping.map_bodies``: an
-    :class:`InputError` naming the body and listing what was streamed when one is not). All on the clock of the
-    recording's IMU ``port`` (default: its first)."""
+    :class:`InputError` naming the body and listing what was streamed when one is not).
+
+    A rig check of one recording scores its sensors on the recording's receive clock (``rig.imu_inputs``: each
+    device clock mapped onto it, from the first raw read of any port), the clock the frames were received on: their
+    times are their receive times from that origin, unmapped."""
     from imurig.drivers.recording import read_recording
     from imurig.drivers.reference.mapping import map_bodies
     from imurig.rig.check.markers import MarkerData
     from imurig.rig.check.reference import Reference, marker_reference
 
     path = Path(path)
-    t0_ns, to_host, note = imu_clock_of(path, port, protocol)
-    stored = recorded_frames(read_recording(path))
+    rec = read_recording(path)
+    stored = recorded_frames(rec)
     if not stored:
         raise InputError(f"{path}: the recording holds no reference frames (/reference/frames); give --reference")
-    t_s = _device_times((np.array([t for t, _ in stored], dtype=np.int64) - t0_ns) * 1e-9, to_host)
+    firsts = [reads[0][0] for reads in rec.raw.values() if reads]
+    if not firsts:
+        raise InputError(f"{path}: recording has no raw byte channel (/raw/<port>)")
+    t_s = (np.array([t for t, _ in stored], dtype=np.int64) - min(firsts)) * 1e-9
     frames = [f for _, f in stored]
     mapping = map_bodies(rig.bodies, frames[-1].body_names, frames[-1].marker_names, str(path))
-    warnings = [note] if note else []
+    warnings: list[str] = []
     warnings += [f"body {b.name!r} (sensor {b.sensor}) has no reference in the rig file (markers = [...] or "
                  f"reference = \"NAME\"): not scored" for b in rig.bodies
                  if b.sensor is not None and b.name not in mapping]
