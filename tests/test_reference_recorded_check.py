@@ -26,6 +26,20 @@ LATENCY_S = 0.007
 BASE_S = 1000.0          # the host monotonic time (s) of the first raw read in the built recording
 
 
+RIG = """
+[[body]]
+name = "board"
+sensor = "imu"
+markers = ["C1", "C2", "C3", "C4"]
+
+[[body]]
+name = "same_board"
+parent = "board"
+sensor = "imu2"
+reference = "broad07"
+"""
+
+
 def _check(tmp_path, name, *args) -> dict:
     proc = run_cli("check", *args, "-o", str(tmp_path / name), "--no-ribbon", "--estimator", "vqf", "--json")
     return json.loads(proc.stdout)
@@ -53,7 +67,10 @@ def _session_recording(path, offset_s: float) -> None:
 
 
 def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_path):
-    offline = _check(tmp_path, "offline", str(BUNDLED_LOG), "--reference", str(C3D))
+    """One test (the offline check and the recording are built once, on one worker)."""
+    from imurig.rig.check.sensor_check import CheckParams, check_one
+
+    offline = check_one(BUNDLED_LOG, C3D, CheckParams(estimators=["vqf"])).metrics   # as `imurig check` does
     path = tmp_path / "session.mcap"
     _session_recording(path, offline["time_offset_s"])
     recorded = _check(tmp_path, "recorded", str(path))
@@ -66,11 +83,39 @@ def test_check_of_a_recording_with_its_reference_matches_the_offline_check(tmp_p
     # an explicit --reference still wins (the command passes it on as it is)
     assert reference_for(path, str(C3D)) == C3D and reference_for(path) == path
 
+    # a rig's bodies: markers = [...] and reference = "NAME" take the recorded markers and body
+    from imurig.rig.check.recorded_reference import recorded_reference
+    from imurig.rig.check.rig_check import rig_references
+    from imurig.rig.model import rig_from_text
 
-def test_a_recording_without_reference_frames_still_asks_for_one(tmp_path):
-    proc = run_cli("check", str(BUNDLED_LOG), "-o", str(tmp_path / "o"), check=False)
-    assert proc.returncode == 1
-    assert "give a reference" in proc.stderr and "Traceback" not in proc.stderr
+    refs, warnings = rig_references(rig_from_text(RIG), path)
+    alone = recorded_reference(path)
+    assert set(refs) == {"board", "same_board"} and warnings == []
+    assert refs["board"].kind == "markers" and refs["same_board"].kind == "orientation"
+    np.testing.assert_array_equal(refs["board"].q_lab_body, alone.q_lab_body)
+    # a rig check scores on the receive clock (each device clock mapped onto it), the one-sensor check on the
+    # device clock: the same frames, their times on each
+    to_host = next(iter(open_replay(path).channels.values())).to_host
+    assert np.abs(to_host(alone.t_s) - refs["board"].t_s).max() < 1e-6
+    # the streamed body is the markers' technical frame (fitted on all frames, as the cluster here)
+    assert np.degrees(quat.angle_between_rad(refs["board"].q_lab_body, refs["same_board"].q_lab_body)).max() < 1e-6
+    with pytest.raises(InputError, match=r"body 'same_board': reference = 'forearm' is not a streamed 6DOF body; "
+                                         r"the stream has 6DOF bodies broad07 and labelled markers C1, C2, C3, C4"):
+        rig_references(rig_from_text(RIG.replace('"broad07"', '"forearm"')), path)
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[[body]]\nname = "board"\nsensor = "imu"\nmarkers = ["C1", "C2", "C3", "C4"]\n')
+    proc = run_cli("check", str(path), "--rig", str(rig), "--port", "imu=ttyUSB0", "-o", str(tmp_path / "rig"),
+                   "--estimator", "vqf", "--json")
+    m = json.loads(proc.stdout)
+    assert abs(m["time_offset_s"] - LATENCY_S) < 0.005, m["time_offset_s"]
+    mount = quat.angle_between_rad(np.array(offline["q_cluster_sensor"]),
+                                   np.array(m["bodies"]["board"]["q_cluster_sensor"]))
+    assert np.degrees(mount) < 0.2
+
+
+def test_a_recording_without_reference_frames_still_asks_for_one():
+    with pytest.raises(InputError, match="broad07_xsens.mcap: give a reference"):
+        reference_for(BUNDLED_LOG)
     with pytest.raises(InputError, match=r"broad07_xsens.mcap: this recording holds no reference frames "
                                          r"\(/reference/frames: a session records them with --reference qtm://"):
         load_reference(BUNDLED_LOG)

@@ -145,8 +145,10 @@ def test_frames_out_of_order_are_counted_not_delivered(scheme):
     numbers = np.array([f.frame_number for f in frames])
     assert (np.diff(numbers) > 0).all()
     assert status.out_of_order >= 10, status.summary()
-    # each pair sent in reverse: the later one taken, the earlier one dropped (a gap of one)
-    assert status.dropped >= status.out_of_order - 1
+    # each pair sent in reverse: the later one taken, the earlier one received late (not delivered, not dropped)
+    assert status.dropped == 0, status.summary()
+    assert len(frames) + status.out_of_order == numbers[-1] - numbers[0] + 1 or \
+        len(frames) + status.out_of_order == numbers[-1] - numbers[0] + 2     # the first one late, its pair taken
 
 
 def test_dropped_frames_and_a_slower_server(scheme):
@@ -156,3 +158,17 @@ def test_dropped_frames_and_a_slower_server(scheme):
     assert set(np.diff(numbers)) <= {1, 2}
     assert status.dropped == int((np.diff(numbers) - 1).sum())
     assert status.dropped >= len(frames) // 4
+
+
+def test_a_server_that_starts_streaming_late_is_waited_for(scheme):
+    with SERVERS[scheme](start_delay_s=1.0) as server:
+        source = base.open_reference(server.url)
+        source.start()
+        try:
+            time.sleep(0.5)
+            early = source.status
+            assert _wait(lambda: source.status.frames > 20, 5.0), source.status.summary()
+            status = source.status
+        finally:
+            source.stop()
+    assert early.frames == 0 and status.reconnects == 0 and status.dropped == 0, status.summary()
