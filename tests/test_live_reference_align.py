@@ -166,3 +166,41 @@ def test_an_absent_server_is_one_line_naming_it_and_the_frames_go_on(tmp_path):
     lines = [x for x in said if f"127.0.0.1:{port}" in x]
     assert len(lines) == 1 and "the IMU view goes on" in lines[0], said
     assert "not connected" in session.hud().splitlines()[0]
+
+
+def test_hud_and_a_mark_that_lands_in_both_streams_record(tmp_path):
+    """The session's HUD lines with a reference, and the m key's mark: in the recording's /events with the IMU
+    side's host time and the newest mocap frame's number and times, beside the reference's own frames."""
+    import time
+
+    from imurig.cli.sessions.live import RecordingKeys
+    from imurig.cli.sessions.live_reference import LiveReferenceSession
+    from imurig.drivers.recording import RecordingWriter, read_recording
+    from imurig.rig.check.recorded_reference import recorded_frames
+    from imurig.rig.model import load_rig
+
+    rig = load_rig(str(Path(__file__).parent / "data" / "rigs" / "broad07_markers.toml"))
+    h0 = time.monotonic()
+    src = C3dSource(lambda t: t + h0)
+    session = LiveReferenceSession(src.url, rig, source=src, say=lambda text: None)
+    out = tmp_path / "rec.mcap"
+    writer = RecordingWriter(out)
+    session.start(writer, writer.clock_offset_ns)
+    keys = RecordingKeys(writer, [], out)
+    keys.reference = session
+    src.release(h0 + 2.0)                           # 2 s of frames
+    session.update()
+    answer = keys.mark()
+    session.stop()
+    writer.close()
+    hud = session.hud().splitlines()
+    assert hud[0].startswith(f"ref {src.url}:") and "0 dropped, 0 out of order" in hud[0]
+    assert "imu: occluded 0%" in hud[1] and "mount: online" in hud[1]
+    assert answer == "mark 1 written"
+    rec = read_recording(out)
+    marks = [e for _, e in rec.events if e.get("event") == "mark"]
+    assert len(marks) == 1
+    newest = recorded_frames(rec)[-1][1]
+    assert marks[0]["reference_frame"] == newest.frame_number == src.next - 1
+    assert marks[0]["reference_mocap_time_s"] == pytest.approx(newest.mocap_time_s)
+    assert marks[0]["reference"] == src.url and marks[0]["host_time_ns"] > 0
