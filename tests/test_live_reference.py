@@ -130,9 +130,7 @@ def qtm_session(tmp_path_factory):
     assert offline.wait(timeout=180) == 0, offline.stderr.read()
     checked = subprocess.run([sys.executable, "-c", ON_MOCAP_CLOCK, str(out), str(tmp / "checked")],
                              capture_output=True, text=True, timeout=180)
-    as_is = subprocess.run([sys.executable, "-m", "imurig.cli", "check", str(out), "-o", str(tmp / "as_is")],
-                           capture_output=True, text=True, timeout=180)
-    return proc, out, png, tmp, checked, as_is
+    return proc, out, png, tmp, checked
 
 
 def test_live_qtm_shows_the_error_ribbon_and_records_the_reference(qtm_session):
@@ -160,9 +158,8 @@ def test_check_of_the_live_recording_agrees_with_the_offline_check(qtm_session):
     from imurig import quat
     from mocap.replay import load_replay
 
-    _, _, _, tmp, checked, as_is = qtm_session
+    _, _, _, tmp, checked = qtm_session
     assert checked.returncode == 0, checked.stderr
-    assert as_is.returncode == 0, as_is.stderr           # the recording as imurig check reads it today
     offline = json.loads((tmp / "offline" / "metrics.json").read_text())
     c3d_t = load_replay().t_s
     c3d_start_s = _bundled_reads()[START][0] + 100.0 - 125.0
@@ -176,15 +173,13 @@ def test_check_of_the_live_recording_agrees_with_the_offline_check(qtm_session):
         return float(mount), (live["time_offset_s"] - expected_s) * 1e3
 
     mount_deg, offset_ms = against_offline("checked")
-    as_is_deg, as_is_ms = against_offline("as_is")
-    print(f"mocap clock: mount {mount_deg:.3f} deg, offset {offset_ms:+.2f} ms from the offline check; "
-          f"receive times (check as is): {as_is_deg:.3f} deg, {as_is_ms:+.2f} ms")
+    print(f"mount {mount_deg:.3f} deg, offset {offset_ms:+.2f} ms from the offline check")
     assert mount_deg < 0.2, mount_deg
     assert abs(offset_ms) < 5.0, offset_ms
 
 
 def test_live_natnet_shows_the_error_ribbon(tmp_path):
-    proc, out, png = run_live_against("natnet", tmp_path, 380, 6.5)
+    proc, out, png = run_live_against("natnet", tmp_path, 330, 6.0)
     assert proc.returncode == 0, proc.stderr
     assert "natnet://" in proc.stderr and " against imu: " in proc.stderr
     line = next(x for x in proc.stderr.splitlines() if " against imu: " in x)

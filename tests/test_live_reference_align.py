@@ -204,3 +204,20 @@ def test_hud_and_a_mark_that_lands_in_both_streams_record(tmp_path):
     assert marks[0]["reference_frame"] == newest.frame_number == src.next - 1
     assert marks[0]["reference_mocap_time_s"] == pytest.approx(newest.mocap_time_s)
     assert marks[0]["reference"] == src.url and marks[0]["host_time_ns"] > 0
+
+
+def test_from_check_reads_the_mount_of_a_check_folder(tmp_path):
+    import json
+
+    from imurig.cli.sessions.live_reference import LiveReferenceSession
+    from imurig.rig.model import load_rig
+
+    rig = load_rig(str(Path(__file__).parent / "data" / "rigs" / "broad07_markers.toml"))
+    src = C3dSource(lambda t: t + H)
+    (tmp_path / "metrics.json").write_text(json.dumps({"q_cluster_sensor": TRUE_MOUNT.tolist()}))
+    session = LiveReferenceSession(src.url, rig, source=src, check_folder=str(tmp_path), say=lambda text: None)
+    a = session.alignments["imu"]
+    assert a.mount_source == f"from {tmp_path}" and np.allclose(a.q_cluster_sensor, TRUE_MOUNT)
+    (tmp_path / "metrics.json").write_text(json.dumps({"time_offset_s": 0.1}))
+    with pytest.raises(InputError, match="no q_cluster_sensor"):
+        LiveReferenceSession(src.url, rig, source=src, check_folder=str(tmp_path), say=lambda text: None)

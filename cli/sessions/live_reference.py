@@ -127,6 +127,10 @@ class LiveReferenceSession:
                     f"{st.out_of_order + self.stream.late} out of order")
         else:
             head = f"ref {self.source.url}: not connected" + (f" ({st.last_error})" if st.last_error else "")
+        f = self.stream.latest
+        quiet_s = time.monotonic() - f.host_time_ns * 1e-9 if f is not None else math.nan
+        if st.connected and quiet_s > 0.5:          # a stream that stopped: its bodies' error is a gap meanwhile
+            head += f"; no frame for {quiet_s:.1f} s"
         lines = [head]
         for sensor, a in self.alignments.items():
             occ = a.track.occluded
