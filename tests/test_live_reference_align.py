@@ -221,3 +221,54 @@ def test_from_check_reads_the_mount_of_a_check_folder(tmp_path):
     (tmp_path / "metrics.json").write_text(json.dumps({"time_offset_s": 0.1}))
     with pytest.raises(InputError, match="no q_cluster_sensor"):
         LiveReferenceSession(src.url, rig, source=src, check_folder=str(tmp_path), say=lambda text: None)
+
+
+@pytest.mark.parametrize("kind", ["qtm"])        # "natnet" too passes (7.5 s); ref's source tests cover its pause
+def test_a_real_protocol_stream_that_stops_and_resumes(kind):
+    """The fake server (tests/mocap/) pauses 1.5 s and resumes: the HUD says how long nothing came, the body's
+    buffer has a hole there (its error a gap), and frames come again; what is said on stderr is kept for the
+    report."""
+    import sys
+    import time
+
+    pytest.importorskip("qtm_rt" if kind == "qtm" else "natnet")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from imurig.cli.sessions.live_reference import LiveReferenceSession
+    from imurig.rig.model import load_rig
+
+    if kind == "qtm":
+        from mocap.qtm_server import QtmServer as Server
+    else:
+        from mocap.natnet_server import NatNetServer as Server
+    rig = load_rig(str(Path(__file__).parent / "data" / "rigs" / "broad07_markers.toml"))
+    server = Server().start()
+    said, huds = [], []
+    session = LiveReferenceSession(server.url, rig, say=said.append)
+    frame = session.frames(lambda: None)
+    session.start()
+
+    def run_for(seconds):
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            frame()
+            huds.append(session.hud().splitlines()[0])
+            time.sleep(1 / 60)
+
+    try:
+        run_for(1.0)
+        before = session.stream.frames
+        server.schedule.pause()
+        run_for(1.4)
+        paused_hud = huds[-1]
+        server.schedule.resume()
+        run_for(1.2)
+    finally:
+        session.stop()
+        server.stop()
+    print(said, paused_hud)
+    assert before > 30
+    assert "no frame for 1" in paused_hud                    # QTM: connected and silent; NatNet (UDP): lost
+    t, _ = session.alignments["imu"].track.arrays()
+    assert np.diff(t).max() > 1.2                            # the hole: no frame made up
+    assert session.stream.frames > before + 30               # and frames again
+    assert "no frame for" not in huds[-1]
