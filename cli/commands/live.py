@@ -122,7 +122,7 @@ def _run(args, stops: StopSignals) -> int:
         parse_reference_url(args.reference)
         if rig is None:
             raise InputError(f"--reference {args.reference} needs --rig RIG.toml naming each body's markers = "
-                             f"[...] or reference = \"NAME\"", param="rig")
+                             f"[...] or reference = \"NAME\"")
         if args.colour is None:
             args.colour = "error"
     params = stream_params(args, offline=False)
