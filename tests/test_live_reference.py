@@ -80,29 +80,6 @@ def _ribbon_error_colours(png: Path) -> float:
     return float((sat[:, :680] > 0.35).mean())
 
 
-#: ``imurig check REC -o OUT`` with the recorded frames timed by the mocap clock put on the receive clock by the
-#: lower envelope of receive - mocap time (``drivers.clockmap.offline_clock_map``), as the live view times them,
-#: instead of by their receive times: rig/check/recorded_reference.py (ref's) takes the receive times, which a busy
-#: live process jitters (median 4 ms, p99 32 ms measured here), and the mount and offset found on them then move
-#: with the machine's load (0.13-0.78 deg, 3-14 ms in five runs). A workaround until that module does this itself.
-ON_MOCAP_CLOCK = """
-import sys
-import numpy as np
-import imurig.rig.check.recorded_reference as rr
-from imurig.drivers.clockmap import offline_clock_map
-from imurig.cli import main
-by_receive = rr.recorded_frames
-def by_mocap_clock(rec):
-    frames = by_receive(rec)
-    t_rx = np.array([t for t, _ in frames], dtype=np.float64) * 1e-9
-    t_mocap = np.array([f.mocap_time_s for _, f in frames])
-    t = offline_clock_map(t_mocap, t_rx)(t_mocap)
-    return [(int(round(x * 1e9)), f) for x, (_, f) in zip(t, frames)]
-rr.recorded_frames = by_mocap_clock
-sys.exit(main(["check", sys.argv[1], "-o", sys.argv[2]]))
-"""
-
-
 def _kappa_s(start: int, n: int) -> float:
     """The replayed reads' own stamp: min over them of (read time - (newest sample's device time - 100 s)). The
     live IMU clock map (its lower envelope) carries it, the fake server's schedule does not."""
@@ -128,7 +105,7 @@ def qtm_session(tmp_path_factory):
                                text=True)
     proc, out, png = run_live_against("qtm", tmp, N_QTM, 12.0)
     assert offline.wait(timeout=180) == 0, offline.stderr.read()
-    checked = subprocess.run([sys.executable, "-c", ON_MOCAP_CLOCK, str(out), str(tmp / "checked")],
+    checked = subprocess.run([sys.executable, "-m", "imurig.cli", "check", str(out), "-o", str(tmp / "checked")],
                              capture_output=True, text=True, timeout=180)
     return proc, out, png, tmp, checked
 

@@ -2,9 +2,11 @@
 as the reference of ``imurig check REC.mcap``: no separate file, and a clock that is already shared.
 
 Each mocap frame was stamped with its host receive time on the recording's clock, the clock the IMU's raw reads
-are stamped with. The check scores the IMU on its own device clock, so each frame's receive time is put on it
-through the IMU channel's own map (``drivers.sources.decode_channels``: device time -> receive time, the minimum
-of receive minus device time over windows), inverted. What the check's clock search then finds is what is left:
+are stamped with; the check times a frame by its mocap time put on that clock by the lower envelope of receive
+minus mocap time (:func:`recorded_frames`), so that the process's own delays in receiving do not move the fit.
+The check scores the IMU on its own device clock, so each frame's time is put on it through the IMU channel's own
+map (``drivers.sources.decode_channels``: device time -> receive time, the minimum of receive minus device time
+over windows), inverted. What the check's clock search then finds is what is left:
 the reference's transport latency (mocap frame -> received) beyond the IMU's, a few milliseconds, not the
 unrelated origins of two capture clocks.
 
@@ -41,10 +43,26 @@ def _frames_topic_in(path: Path) -> bool:
 
 
 def recorded_frames(rec) -> list:
-    """The recording's reference frames (``ReferenceFrame``) with their log times: ``[(log_time_ns, frame)]``."""
+    """The recording's reference frames (``ReferenceFrame``) with their times on the recording's clock:
+    ``[(time_ns, frame)]``. A frame's time is its mocap time put on the receive clock by the lower envelope of
+    receive minus mocap time (``drivers.clockmap.offline_clock_map``), as the live view times them, not its receive
+    time: a busy ``imurig live`` process delays the receive times (median 4 ms, p99 32 ms measured on loopback), and
+    a mount and clock offset fitted on them would move with the machine's load; the mocap clock is even. Frames
+    without a mocap time keep their receive time."""
+    from imurig.drivers.clockmap import offline_clock_map
     from imurig.drivers.reference.record import FRAMES_TOPIC, frame_from_json
 
-    return [(t, frame_from_json(data)) for t, data in rec.other.get(FRAMES_TOPIC, ())]
+    stored = [(t, frame_from_json(data)) for t, data in rec.other.get(FRAMES_TOPIC, ())]
+    if not stored:
+        return stored
+    t_rx_s = np.array([t for t, _ in stored], dtype=np.int64) * 1e-9
+    t_mocap_s = np.array([f.mocap_time_s for _, f in stored], dtype=np.float64)
+    ok = np.isfinite(t_mocap_s)
+    if not ok.any():
+        return stored
+    t_s = t_rx_s.copy()
+    t_s[ok] = offline_clock_map(t_mocap_s[ok], t_rx_s[ok])(t_mocap_s[ok])
+    return [(int(round(x * 1e9)), f) for x, (_, f) in zip(t_s, stored)]
 
 
 def _device_times(host_s: np.ndarray, to_host) -> np.ndarray:
@@ -133,7 +151,7 @@ def recorded_rig_references(rig, path: str | Path, static_s: tuple[float, float]
 
     A rig check of one recording scores its sensors on the recording's receive clock (``rig.imu_inputs``: each
     device clock mapped onto it, from the first raw read of any port), the clock the frames were received on: their
-    times are their receive times from that origin, unmapped."""
+    times are their times on that clock (:func:`recorded_frames`) from that origin."""
     from imurig.drivers.recording import read_recording
     from imurig.drivers.reference.mapping import map_bodies
     from imurig.rig.check.markers import MarkerData
