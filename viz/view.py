@@ -32,6 +32,7 @@ import numpy as np
 from imurig.rig.estimate.bias import SEARCHING
 from imurig.rig.stream import PoseFrame, SensorStatus
 from imurig.viz import colour, scene
+from imurig.viz.backdrop import Backdrop
 from imurig.viz.keys import MESSAGE_S
 from imurig.viz.rig_scene import PATH_COLOUR, RigScene
 
@@ -166,10 +167,13 @@ class RibbonView:
         import pyvista as pv
 
         pl, o = self.plotter, self.options
+        #: the still gradient and shell, drawn once and copied into each frame (viz.backdrop); None with --lean
+        self.backdrop = None
         if o.lean:
             pl.set_background(scene.BACKGROUND_TOP)
         else:
-            pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
+            self.backdrop = Backdrop(pl)
+            self.backdrop.set_gradient(colour.hex_rgb(scene.BACKGROUND_BOTTOM), colour.hex_rgb(scene.BACKGROUND_TOP))
         points = [name for b in self.rig.bodies for name in b.points]
         many = len(points) > 1
         window = o.trail_s
@@ -192,6 +196,9 @@ class RibbonView:
                                   paths=o.paths, still=o.still)
         # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
         world_axes_drawn = self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
+        shell = pl.actors.get("reach_shell")
+        if self.backdrop is not None and shell is not None:
+            self.backdrop.add(shell)
         self._title = _text(pl, o.title, 14, "title")
         self._hud = _text(pl, "", 10, "hud", courier=True, backdrop=True)
         self._help = _text(pl, "", 10, "help", courier=True, backdrop=True)
