@@ -35,6 +35,13 @@ MAX_FPS = 120.0         # latency: the live loop's frame cap (viz.run.FramePacer
 WINDOW = (800, 600)
 WARMUP_S = 0.5          # latency: the first messages are not counted (the reader and the loop settle)
 LATENCY_RUNS = 5        # latency: a shared machine stalls now and then; the p99 of one 4 s run is its 4th worst
+LATENCY_SETS = 3        # latency: sets of LATENCY_RUNS runs; the headline is the worst run of all
+LATENCY_GOAL_MS = 21.7  # newest sample -> frame p99, in every run
+LIVE_WINDOW = (1024, 768)   # the window imurig live opens (--size's default)
+DEFAULT_TRAIL_LABEL = "6 s"
+FULL_BODY_LOG = "replay_logs/full_body_xsens.mcap"
+FULL_BODY_RIG = "replay_logs/full_body.toml"
+REPLAY_GOAL_FPS = 30.0
 
 
 def _timing(values_s: list[float], cpu_s: list[float] | None = None) -> dict:
@@ -93,20 +100,21 @@ def _bench_view(plotter, source, title: str, lean: bool):
     return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean), frames=stream.step)
 
 
-def _live_view(plotter, device: "_PtyDevice", title: str):
-    """The view ``imurig live`` opens on one port (``--lean``), fed by the stream live builds when it records, its
-    default (:func:`imurig.cli.sessions.live.live_stream`: estimator auto, bias auto, the rate learned from the
-    first samples, the standard channels written into the device's recording)."""
+def _live_view(plotter, device: "_PtyDevice", title: str, lean: bool = False):
+    """The view ``imurig live`` opens on one port (its defaults: full scene, the 6 s trail window; ``lean``:
+    ``--lean``), fed by the stream live builds when it records, its default
+    (:func:`imurig.cli.sessions.live.live_stream`: estimator auto, bias auto, the rate learned from the first
+    samples, the standard channels written into the device's recording)."""
     from imurig.cli.sessions.live import live_stream
     from imurig.rig.model import default_rig
     from imurig.rig.stream import StreamParams
-    from imurig.viz.view import RibbonView, ViewOptions
+    from imurig.viz.view import DEFAULT_TRAIL_S, RibbonView, ViewOptions
 
     sensor_id = device.source.sensor_id
     rig = default_rig(sensor_id)
     # live's default estimator (auto: VQF for a sensor with an accelerometer), as the command runs it
     _, frames, _ = live_stream(rig, {sensor_id: device.source}, StreamParams(estimator="auto"), device.writer)
-    return RibbonView(plotter, rig, ViewOptions(title=title, lean=True), frames=frames)
+    return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean, trail_s=DEFAULT_TRAIL_S), frames=frames)
 
 
 def _prefill(view, n: int) -> float:
@@ -250,7 +258,9 @@ class _PtyDevice:
         from imurig.drivers.serial_source import SerialSource
 
         self.rate_hz = rate_hz
-        self.messages = _bundled_messages(int(duration_s * rate_hz) + 10)
+        from imurig.cli.bench._latency import restamp_xsens
+
+        self.messages = restamp_xsens(_bundled_messages(int(duration_s * rate_hz) + 10), rate_hz)
         spawn = multiprocessing.get_context("spawn")
         self._conn, child = spawn.Pipe()
         self._process = spawn.Process(target=_write_messages_process, args=(child, self.messages, rate_hz),
@@ -296,37 +306,46 @@ class _PtyDevice:
                                "times within 10 s")
 
 
-def _latencies(written: list[float], shown: list[float], rate_hz: float) -> np.ndarray:
-    """ms from each message's write to the frame that showed its sample (in order; warm-up left out)."""
-    k = min(len(written), len(shown))
-    skip = int(WARMUP_S * rate_hz)
-    return (np.array(shown[skip:k]) - np.array(written[skip:k])) * 1e3
+def _newest_index(view, got: int, rate_hz: float) -> int | None:
+    """The restamped index of the newest sample the view's last frame drew (None when it drew none)."""
+    from imurig.cli.bench._latency import sample_index
+
+    frame = view.last_frame
+    if not got or frame is None or not len(frame):
+        return None
+    return sample_index(float(frame.t_s[-1]), rate_hz)
 
 
-def _latency_figures(lat: np.ndarray, written: int, frames: int, seconds: float, rate_hz: float) -> dict:
-    return {"median": round(float(np.median(lat)), 3), "p99": round(float(np.percentile(lat, 99)), 3),
-            "max": round(float(lat.max()), 3), "samples": int(len(lat)), "written": written,
-            "frame_hz": round(frames / seconds, 1), "max_fps": MAX_FPS, "message_hz": rate_hz}
+def _run_figures(device: "_PtyDevice", frames: list, n_frames: int, seconds: float, rate_hz: float, window: str,
+                 lean: bool) -> dict:
+    from imurig.cli.bench._latency import newest_latencies_ms, run_figures
+
+    lat, counts = newest_latencies_ms(device.written, frames, skip=int(WARMUP_S * rate_hz))
+    out = run_figures(lat)
+    out.update({"written": len(device.written), "frame_hz": round(n_frames / seconds, 1), "max_fps": MAX_FPS,
+                "message_hz": rate_hz, "window": window, "scene": "lean" if lean else "full", **counts})
+    return out
 
 
-def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
-    """Byte written to a pty -> end of the render of the frame that shows it, offscreen (module docstring)."""
+def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0, lean: bool = False,
+               size: tuple[int, int] = LIVE_WINDOW) -> dict:
+    """Byte written to a pty -> end of the render of the frame that shows it as its newest sample, offscreen (module
+    docstring); the view as live opens it (``lean``: ``--lean``)."""
     from imurig.viz.run import FramePacer, settle_heap
     from imurig.viz.scene import new_plotter
 
     pacer = FramePacer(max_fps=MAX_FPS)
     device = _PtyDevice(duration_s, rate_hz, pacer.notify)
     device.source.start()
-    plotter = new_plotter(True, WINDOW)
-    view = _live_view(plotter, device, "latency")
+    plotter = new_plotter(True, size)
+    view = _live_view(plotter, device, "latency", lean)
     rw = plotter.render_window
     for _ in range(3):                # compile the shaders before the first byte
         view.image()
     settle_heap()                     # as the live window loop does before its first frame
-    shown: list[float] = []
+    frames: list[tuple[float, int | None]] = []
     device.start()
     t_stop = time.monotonic() + duration_s + 0.6
-    frames = 0
     t_first = time.monotonic()
     try:
         while time.monotonic() < t_stop:
@@ -334,72 +353,89 @@ def latency_ms(duration_s: float = 3.0, rate_hz: float = 100.0) -> dict:
             got = view.step()
             rw.Render()
             rw.WaitForCompletion()
-            frames += 1
-            shown.extend([time.monotonic()] * got)
+            frames.append((time.monotonic(), _newest_index(view, got, rate_hz)))
     finally:
         device.close()
         plotter.close()
-    return _latency_figures(_latencies(device.written, shown, rate_hz), len(device.written), frames,
-                            time.monotonic() - t_first, rate_hz)
+    return _run_figures(device, frames, len(frames), time.monotonic() - t_first, rate_hz,
+                        f"{size[0]}x{size[1]} offscreen", lean)
 
 
-def latency_ms_window(duration_s: float = 3.0, rate_hz: float = 100.0, multi_samples: int | None = None) -> dict:
+def latency_ms_window(duration_s: float = 3.0, rate_hz: float = 100.0, multi_samples: int | None = None,
+                      lean: bool = False, size: tuple[int, int] = LIVE_WINDOW) -> dict:
     """The same in the real window: :func:`imurig.viz.run.run_window` (``show(interactive_update=True)``, then per
-    frame the pacer, ``view.step()`` and ``plotter.update()``: events, render, buffer swap), a sample counted as
-    shown at the render window's ``EndEvent`` after the frame that drew it (the swap is done by then). Needs an X
-    display. ``multi_samples``: set the window's MSAA (None: the window's own default)."""
+    frame the pacer, ``view.step()`` and ``plotter.update()``: events, render, buffer swap), a frame counted as
+    shown at the render window's ``EndEvent`` after it (the swap is done by then), with the newest sample its step
+    drew. Needs an X display. ``multi_samples``: set the window's MSAA (None: the window's own default)."""
     from imurig.viz.run import FramePacer, run_window
     from imurig.viz.scene import new_plotter
 
     pacer = FramePacer(max_fps=MAX_FPS)
     device = _PtyDevice(duration_s, rate_hz, pacer.notify)
     device.source.start()
-    plotter = new_plotter(False, WINDOW, "imurig bench: latency")
+    plotter = new_plotter(False, size, "imurig bench: latency")
     if multi_samples is not None:
         plotter.ren_win.SetMultiSamples(multi_samples)
     msaa = int(plotter.ren_win.GetMultiSamples())
-    view = _live_view(plotter, device, "latency")
-    drawn = [0]
-    shown: list[float] = []
+    view = _live_view(plotter, device, "latency", lean)
+    stepped: list = []                # the newest index of the step since the last render (one entry, or none)
+    frames: list[tuple[float, int | None]] = []
     step = view.step
 
-    def counted_step() -> int:        # run_window calls view.step(): count what each frame draws
+    def counted_step() -> int:        # run_window calls view.step(): note what each frame draws
         got = step()
-        drawn[0] += got
+        stepped[:] = [_newest_index(view, got, rate_hz)]
         return got
 
     def on_render_end(*_) -> None:    # after the swap: what was drawn is on screen
-        if drawn[0]:
-            shown.extend([time.monotonic()] * drawn[0])
-            drawn[0] = 0
+        if stepped:
+            frames.append((time.monotonic(), stepped[0]))
+            stepped.clear()
 
     view.step = counted_step
     plotter.render_window.AddObserver("EndEvent", on_render_end)
     t_first = time.monotonic()
     device.start()
     try:
-        frames = run_window(view, seconds=duration_s + 0.6 + 0.3, pacer=pacer)
+        n_frames = run_window(view, seconds=duration_s + 0.6 + 0.3, pacer=pacer)
     finally:
         device.close()
-    out = _latency_figures(_latencies(device.written, shown, rate_hz), len(device.written), frames,
-                           time.monotonic() - t_first, rate_hz)
+    out = _run_figures(device, frames, n_frames, time.monotonic() - t_first, rate_hz, f"{size[0]}x{size[1]}", lean)
     out["multi_samples"] = msaa
     return out
 
 
-def _runs_summary(runs: list[dict]) -> dict:
-    """The run with the median p99, and the median, min and max over the runs of each run's median and p99."""
-    by_p99 = sorted(runs, key=lambda r: r["p99"])
-    out = dict(by_p99[len(by_p99) // 2])
-    for key in ("median", "p99"):
-        values = [r[key] for r in runs]
-        out[f"{key}_runs"] = {"median": round(statistics.median(values), 3), "min": min(values),
-                              "max": max(values), "runs": len(values)}
-    return out
+def replay_fps_window(seconds: float, log: str = FULL_BODY_LOG, rig: str = FULL_BODY_RIG,
+                      size: tuple[int, int] = LIVE_WINDOW) -> dict:
+    """Frames per second of ``imurig replay LOG --rig RIG`` in its default window (the view, keys and slider that
+    command opens, the clock running from 0) over ``seconds`` of the window loop. Needs an X display."""
+    from imurig.cli import build_parser
+    from imurig.cli.bench._data import bundled_file
+    from imurig.cli.sessions.replay import replay_stream
+    from imurig.cli.sessions.view_options import view_options
+    from imurig.drivers.replay import ReplayClock
+    from imurig.viz.run import bind_replay_keys, run_window
+    from imurig.viz.scene import new_plotter
+    from imurig.viz.view import RibbonView
+
+    args = build_parser().parse_args(["replay", str(bundled_file(log)), "--rig", str(bundled_file(rig))])
+    stream = replay_stream(args, ReplayClock(args.speed, paused=True))
+    options = view_options(args, False, "imurig bench: replay")
+    plotter = new_plotter(False, size, options.title, multi_samples=args.msaa)
+    view = RibbonView(plotter, stream.rig, options, frames=stream.step, playback=stream)
+    bind_replay_keys(view, stream)
+    stream.clock.seek(0.0)
+    stream.clock.resume()
+    t0 = time.monotonic()
+    frames = run_window(view, seconds=seconds)
+    wall = time.monotonic() - t0
+    return {"fps": round(frames / wall, 1), "frames": frames, "seconds": round(wall, 2),
+            "sensors": len(stream.rig.sensors), "window": f"{size[0]}x{size[1]}", "log": log}
 
 
 def run(quick: bool = False) -> dict:
-    """Figures: ``view_fps`` per trail length, frame times of the view and of the rebuild peer, ``latency_ms``."""
+    """Figures: ``view_fps`` per trail length, frame times of the view and of the rebuild peer, the latency sets."""
+    from imurig.cli.bench._latency import sets_summary
     from imurig.viz.offscreen import prefer_offscreen
 
     prefer_offscreen()
@@ -415,37 +451,58 @@ def run(quick: bool = False) -> dict:
     out = {"view_fps": fps, "rebuild_fps": peer_fps, "view_frame": view_times, "rebuild_frame": rebuild_times,
            "window": f"{WINDOW[0]}x{WINDOW[1]}", "input_hz": RATE_HZ}
     out["view_vs_rebuild"] = {k: round(fps[k] / peer_fps[k], 2) for k in fps}
-    seconds, n_runs = (1.5, 1) if quick else (4.0, LATENCY_RUNS)
-    out["latency_ms"] = _runs_summary([latency_ms(duration_s=seconds) for _ in range(n_runs)])
-    out["latency_scope"] = ("one 100 Hz Xsens stream, pty write -> frame shown; --lean scene, 800x600; offscreen: "
-                            "render ended (WaitForCompletion); window: the window's EndEvent after update() (events, "
-                            "render, swap) in run_window")
-    out.update(window_latency(seconds, n_runs))
+    seconds, n_runs, n_sets = (1.5, 1, 1) if quick else (4.0, LATENCY_RUNS, LATENCY_SETS)
+    out["latency_ms"] = sets_summary([[latency_ms(duration_s=seconds) for _ in range(n_runs)]], LATENCY_GOAL_MS)
+    out["latency_scope"] = (f"one 100 Hz Xsens stream (each message stamped with its index), pty write -> the end of "
+                            f"the first frame that shows it as its newest sample; the window as `imurig live` opens "
+                            f"it (full scene, {DEFAULT_TRAIL_LABEL} trail window, {LIVE_WINDOW[0]}x{LIVE_WINDOW[1]}, "
+                            f"MSAA off) and --lean beside it; offscreen: render ended (WaitForCompletion); window: "
+                            f"the window's EndEvent after update() (events, render, swap) in run_window; sets of "
+                            f"{n_runs} runs of {seconds:g} s, headline the worst run")
+    out.update(window_latency(seconds, n_runs, n_sets, replay_s=3.0 if quick else 8.0))
     return out
 
 
-def window_latency(seconds: float, runs: int) -> dict:
-    """``latency_ms_window`` (the window as ``imurig live`` opens it: MSAA off) and ``latency_ms_window_msaa8``
-    (the same with ``--msaa 8``, what VTK's windows do by default: its cost on this renderer), each over ``runs``
-    runs in a child process on a real X display."""
+def window_latency(seconds: float, runs: int, sets: int, replay_s: float = 8.0) -> dict:
+    """``latency_ms_window`` (the window as ``imurig live`` opens it: full scene, trail window, 1024×768, MSAA
+    off) and ``latency_ms_window_lean`` (the same with ``--lean``), ``sets`` sets of ``runs`` runs each, a child
+    process per set on a real X display, the two alternating (the first of a set goes second in the next); and
+    ``replay_fps_full_body`` (the bundled 16-IMU replay in its default window), once a set."""
+    from imurig.cli.bench._latency import sets_summary
     from imurig.cli.bench._window import NoWindow, display, run_child
 
+    variants = {"latency_ms_window": [], "latency_ms_window_lean": ["--lean"]}
+    got: dict[str, list] = {k: [] for k in variants}
+    replays = []
     try:
         with display() as name:
-            out = {}
-            for key, extra in (("latency_ms_window", []), ("latency_ms_window_msaa8", ["--msaa", "8"])):
-                out[key] = run_child("imurig.cli.bench.view", ["--window-latency", str(runs), str(seconds), *extra],
-                                     name)
-            return out
+            for s in range(sets):
+                order = list(variants) if s % 2 == 0 else list(variants)[::-1]
+                for key in order:
+                    got[key].append(run_child("imurig.cli.bench.view",
+                                              ["--window-latency", str(runs), str(seconds), *variants[key]], name))
+                replays.append(run_child("imurig.cli.bench.view", ["--replay-fps", str(replay_s)], name))
     except NoWindow as exc:
         return {"latency_ms_window": None, "latency_ms_window_note": str(exc)}
+    out = {key: sets_summary(got[key], LATENCY_GOAL_MS) for key in variants}
+    out["replay_fps_full_body"] = {"each_run": [r["fps"] for r in replays], "worst": min(r["fps"] for r in replays),
+                                   "sensors": replays[0]["sensors"], "window": replays[0]["window"],
+                                   "goal_fps": REPLAY_GOAL_FPS,
+                                   "passes": min(r["fps"] for r in replays) >= REPLAY_GOAL_FPS,
+                                   "scope": f"imurig replay {FULL_BODY_LOG} --rig {FULL_BODY_RIG}, default window, "
+                                            f"{replay_s:g} s of the window loop per run"}
+    return out
 
 
 def main(argv: list[str]) -> None:
     if argv[:1] == ["--window-latency"]:           # a child of window_latency(), on a real display
         msaa = int(argv[argv.index("--msaa") + 1]) if "--msaa" in argv else None
-        runs = [latency_ms_window(float(argv[2]), multi_samples=msaa) for _ in range(int(argv[1]))]
-        print(json.dumps(_runs_summary(runs)))
+        runs = [latency_ms_window(float(argv[2]), multi_samples=msaa, lean="--lean" in argv)
+                for _ in range(int(argv[1]))]
+        print(json.dumps(runs))
+        return
+    if argv[:1] == ["--replay-fps"]:               # a child of window_latency(), on a real display
+        print(json.dumps(replay_fps_window(float(argv[1]))))
         return
     quick = "--quick" in argv
     res = run(quick=quick)
@@ -460,18 +517,20 @@ def main(argv: list[str]) -> None:
         print(f"{int(k):>9d} {f:>9.1f} {v['median_ms']:>10.2f} {v['min_ms']:>7.2f} {v['max_ms']:>7.2f} "
               f"{v['cpu_median_ms']:>7.2f} {v['drawn_rings']:>6d} {res['rebuild_fps'][k]:>12.1f} "
               f"{r['cpu_median_ms']:>7.2f} {res['view_vs_rebuild'][k]:>12.2f}x")
-    lat = res["latency_ms"]
-    print(f"latency pty write -> frame shown ({lat['message_hz']:.0f} Hz messages, {lat['frame_hz']:.0f} fps "
-          f"loop): median {lat['median']:.2f} ms, p99 {lat['p99']:.2f} ms, max {lat['max']:.2f} ms "
-          f"({lat['samples']} samples)")
-    for key in ("latency_ms_window", "latency_ms_window_msaa8"):
+    print(res["latency_scope"])
+    for key in ("latency_ms", "latency_ms_window", "latency_ms_window_lean"):
         w = res.get(key)
-        if w:
-            print(f"{key} (MSAA {w['multi_samples']}, {w['frame_hz']:.0f} fps): median {w['median']:.2f} ms, p99 "
-                  f"{w['p99']:.2f} ms; p99 of the {w['p99_runs']['runs']} runs {w['p99_runs']['min']}–"
-                  f"{w['p99_runs']['max']} ms")
+        if w and w.get("runs"):
+            worst = w["worst"]
+            print(f"{key} ({worst['window']}, {worst['scene']} scene): worst run p99 {worst['p99']} ms, median "
+                  f"{worst['median']} ms; p99 each run {w['p99_each_run']}; fps each run {w['frame_hz_each_run']};"
+                  f" goal p99 < {w['goal_ms']} ms in every run: {'yes' if w['passes'] else 'no'}")
         elif key in res:
             print(f"{key}: {res.get('latency_ms_window_note')}")
+    rep = res.get("replay_fps_full_body")
+    if rep:
+        print(f"replay_fps_full_body ({rep['sensors']} IMUs, {rep['window']}): fps each run {rep['each_run']}, "
+              f"worst {rep['worst']} (goal >= {rep['goal_fps']}: {'yes' if rep['passes'] else 'no'})")
 
 
 if __name__ == "__main__":
