@@ -90,3 +90,23 @@ def test_restamped_bundled_messages_decode_to_their_index():
     # every other item is kept: the rates of turn are the recording's
     original = XsensDecoder("pty").feed(b"".join(_bundled_messages(300)))
     assert np.array([s.gyro_rad_s for s in samples]) == pytest.approx(np.array([s.gyro_rad_s for s in original]))
+
+
+def test_the_view_section_leads_with_the_worst_run_and_names_both_windows():
+    from imurig.cli.bench.markdown import view_section
+
+    def runs(p99s, fps):
+        return [{"p99": p, "median": 8.0, "frame_hz": f, "window": "1024x768"} for p, f in zip(p99s, fps)]
+
+    r = {"latency_ms_window": sets_summary([runs([14.0, 19.5], [66, 64]), runs([23.1, 15.0], [61, 65])], 21.7),
+         "latency_ms_window_lean": sets_summary([runs([9.0, 10.0], [90, 95])], 21.7),
+         "replay_fps_full_body": {"each_run": [33.1, 31.4], "worst": 31.4, "sensors": 16, "window": "1024x768",
+                                  "goal_fps": 30.0, "passes": True,
+                                  "scope": "imurig replay replay_logs/full_body_xsens.mcap --rig "
+                                           "replay_logs/full_body.toml, default window"}}
+    md = "\n".join(view_section(r))
+    default = next(line for line in md.splitlines() if line.startswith("| real window as `imurig live`"))
+    assert "**23.1**" in default and "14, 19.5 / 23.1, 15" in default and default.endswith("| no |")
+    lean = next(line for line in md.splitlines() if line.startswith("| real window, `--lean`"))
+    assert "**10**" in lean and lean.endswith("| yes |")
+    assert "draws 31.4 fps in the worst of 2 runs" in md

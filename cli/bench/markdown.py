@@ -195,19 +195,30 @@ def view_section(r: dict) -> list[str]:
             out.append(f"| {int(n):,} | {v:.0f} | {_g(rebuild.get(n))} |")
         out.append("")
     lines = []
-    for key, label in (("latency_ms", "offscreen (render ended)"),
-                       ("latency_ms_window", "real window, its default MSAA (as `imurig live` opens it)"),
-                       ("latency_ms_window_msaa8", "real window, MSAA 8 (VTK's default; imurig's is off)")):
+    for key, label in (("latency_ms_window", "real window as `imurig live` opens it (full scene, 6 s trail)"),
+                       ("latency_ms_window_lean", "real window, `--lean`"),
+                       ("latency_ms", "offscreen, full scene (render ended)")):
         lat = r.get(key)
-        if isinstance(lat, dict) and "p99_runs" in lat:
-            runs = lat["p99_runs"]
-            lines.append(f"| {label} | {lat['median_runs']['median']:.1f} | {runs['median']:.1f} | "
-                         f"{runs['min']:.1f}–{runs['max']:.1f} | {lat['frame_hz']:.0f} |")
+        if isinstance(lat, dict) and lat.get("runs") and "worst" in lat:
+            each = " / ".join(", ".join(_g(v) for v in one_set) for one_set in lat["p99_each_run"])
+            lines.append(f"| {label} | {_g(lat['median_of_runs'])} | **{_g(lat['worst']['p99'])}** | {each} | "
+                         f"{_g(lat['frame_hz_worst'])}–{_g(lat['frame_hz_median'])} | "
+                         f"{'yes' if lat.get('passes') else 'no'} |")
     if lines:
-        out += ["Latency from a byte written to a pty to the frame that shows it (one 100 Hz Xsens stream read, "
-                "recorded and posed as `imurig live` does by default, `--lean` scene, 800×600, median over runs of "
-                "4 s; goal: p99 < 21.7 ms in every run):", "",
-                "| where | median ms | p99 ms | p99 of each run | fps |", "|---|---|---|---|---|", *lines, ""]
+        first = r.get("latency_ms_window") or r.get("latency_ms") or {}
+        sets, runs = first.get("sets", 1), first.get("runs", 1)
+        out += ["Newest sample → frame: from the write to a pty of a 100 Hz Xsens message (each stamped with its "
+                "index, read, recorded and posed as `imurig live` does by default) to the end of the first frame "
+                "that shows it as its newest sample, paired by that index; 1024×768, MSAA off; "
+                f"{sets} set(s) of {runs // max(1, sets)} runs of 4 s, the headline the worst run (goal: p99 < "
+                "21.7 ms in every run):", "",
+                "| window | median ms | worst run's p99 ms | p99 of each run (sets split by /) | fps worst–median "
+                "| every run under the goal |", "|---|---|---|---|---|---|", *lines, ""]
+    rep = r.get("replay_fps_full_body")
+    if isinstance(rep, dict) and rep.get("each_run"):
+        out += [f"The bundled {rep['sensors']}-IMU full-body replay (`{rep['scope'].split(', ')[0]}`) in its default "
+                f"window ({rep['window']}) draws {_g(rep['worst'])} fps in the worst of {len(rep['each_run'])} runs "
+                f"({', '.join(_g(v) for v in rep['each_run'])}; goal ≥ {rep['goal_fps']:.0f}).", ""]
     if r.get("latency_ms_window_note"):
         out += [r["latency_ms_window_note"], ""]
     return out
