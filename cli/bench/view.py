@@ -8,14 +8,20 @@ own first view, not a peer: no other tool draws these ribbons), measured in the 
 approach (one full-resolution ``pyvista.PolyData`` of all N samples rebuilt and drawn each frame, as the walking
 skeleton drew it), in the same scene.
 
-``latency_ms`` (offscreen) and ``latency_ms_window`` (the real window loop, in a child process on an X display):
-an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz) written to the
+``latency_ms`` (offscreen) and ``latency_ms_window`` / ``latency_ms_window_lean`` (the real window loop, in a
+child process on an X display): an Xsens MTData2 stream (the bundled recording's messages, re-timed to 100 Hz and
+each stamped with its index: PacketCounter and SampleTimeFine, ``cli.bench._latency.restamp_xsens``) written to the
 master of a pty by a process of its own (a device is outside the process that reads it); a ``SerialSource`` reads
 the slave on a ``ReadLoop`` and records it, and the stream and view are those ``imurig live`` opens when it records,
-its default (raw reads, JSON samples and the standard channels into a temporary MCAP file; bias auto; ``--lean``);
-the view loop is paced as the live window is
-(``viz.run.FramePacer``: a frame when data arrive, at most 120/s). For each message the time from its
-``write()`` to the end of the render of the first frame whose drain held its sample.
+its default (raw reads, JSON samples and the standard channels into a temporary MCAP file; bias auto; the full
+scene with its 6 s trail window in a 1024×768 window, and ``--lean`` beside it); the view loop is paced as the live
+window is (``viz.run.FramePacer``: a frame when data arrive, at most 120/s). Per frame, the newest sample it drew
+(its index, from the device time of the view's newest pose) is paired with that sample's ``write()``: newest sample
+-> the end of the first frame that shows it (``cli.bench._latency.newest_latencies_ms``). Three sets of five runs,
+the two windows alternating; every run's p99 is kept and the headline is the worst run.
+
+``replay_fps_full_body``: ``imurig replay replay_logs/full_body_xsens.mcap --rig replay_logs/full_body.toml`` (16
+IMUs) in its default window (keys, slider), frames per second of the window loop, once per set.
 
 Run ``python -m imurig.cli.bench.view [--quick]`` for a table.
 """
