@@ -143,3 +143,33 @@ def test_the_window_shows_the_frames_vtk_drew(tmp_path):
         if previous is not None:
             assert not np.array_equal(shot, previous)            # the trail moved between the checks
         previous = shot
+
+
+#: a paused replay in the default (full) scene: the loop runs, nothing the view draws changes
+IDLE_WINDOW = REPLAY_WINDOW.replace("SPEED", "1.0").replace("SIZE", "(480, 360)").replace(
+    "ViewOptions(lean=True)", "ViewOptions(trail_s=6.0, hud_interval_s=60.0)") + r"""
+clock.seek(0.0)
+clock.pause()
+turns = []
+rendered = []
+plotter.render_window.AddObserver("EndEvent", lambda *_: rendered.append(time.monotonic()))
+frames = run_window(view, seconds=2.0, on_frame=lambda v: turns.append(1))
+print(json.dumps({"turns": len(turns), "rendered": len(rendered), "frames": frames,
+                  "offscreen": bool(plotter.off_screen)}))
+"""
+
+
+def test_the_window_loop_does_not_render_when_nothing_changed(xvfb):
+    """A paused replay (and a live window between samples) only handles events: each frame a software renderer
+    draws costs ~10 ms of CPU that the readers and the next frame need."""
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", IDLE_WINDOW, str(BUNDLED_LOG)], capture_output=True, text=True,
+                              env=window_env(xvfb), cwd=ROOT, timeout=120)
+        if NO_X_CONNECTION not in proc.stderr:
+            break
+    assert proc.returncode == 0, proc.stderr
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert not seen["offscreen"]
+    assert seen["turns"] > 20                      # the loop kept turning (events handled) ...
+    assert seen["rendered"] <= 4                   # ... but rendered only the first frames (HUD every 60 s)
+    assert seen["frames"] <= seen["rendered"]

@@ -19,6 +19,8 @@ from imurig.viz import keys
 
 STEP_S = 0.1
 SEEK_S = 5.0
+#: how long a replay's window loop sleeps when nothing changed (s): a key or a click waits at most this
+IDLE_S = 1.0 / 120.0
 
 
 class FramePacer:
@@ -136,11 +138,15 @@ def _view_actions(view, stream) -> dict:
 def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePacer | None = None,
                stop: Callable[[], bool] | None = None) -> int:
     """Run the interactive loop until the window is closed (or ``seconds`` pass, or ``stop()`` is true: it is
-    checked once a frame, e.g. a signal flag). Returns frames drawn.
+    checked once a frame, e.g. a signal flag).
 
     With a ``pacer`` (live sources) a frame is drawn when data arrive (see :class:`FramePacer`); without one
-    (replay) frames follow each other as fast as the machine draws them. ``stop()`` returning True ends the loop
-    (checked once a frame: a signal handler sets it), and so does the view's ``quit_requested`` (the ``q`` key)."""
+    (replay) frames follow each other as fast as the machine draws them. A turn of the loop in which nothing the
+    view draws changed (``view.needs_render`` false: no new pose, no HUD refresh, no message; a pacer's idle
+    wake-up, a paused replay) only handles the window's events, which render by themselves when the user turns the
+    camera: a software renderer spends ~10 ms of CPU on each frame, taken from the readers and the next frame.
+    ``stop()`` returning True ends the loop (checked once a frame: a signal handler sets it), and so does the
+    view's ``quit_requested`` (the ``q`` key). Returns the frames rendered."""
     pl = view.plotter
     pl.show(interactive_update=True, auto_close=False)
     settle_heap()
@@ -154,9 +160,18 @@ def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePa
             on_frame(view)
         slider = getattr(view, "slider", None)
         if slider is not None and view.playback is not None:
-            slider.GetRepresentation().SetValue(view.playback.position_s)
-        pl.update(1, force_redraw=True)
-        frames += 1
+            rep = slider.GetRepresentation()
+            if rep.GetValue() != view.playback.position_s:
+                rep.SetValue(view.playback.position_s)
+                view.needs_render = True
+        if getattr(view, "needs_render", True):
+            pl.update(1, force_redraw=True)
+            view.needs_render = False
+            frames += 1
+        else:
+            pl.iren.process_events()
+            if pacer is None:
+                time.sleep(IDLE_S)         # a paused replay: no render to wait for, so do not spin
         if t_end is not None and time.monotonic() >= t_end:
             break
     if not _closed(pl):

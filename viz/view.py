@@ -133,6 +133,9 @@ class RibbonView:
         self.frames_source = frames
         self.playback = playback
         self.frames_drawn = 0          # how many frames draw() has taken so far
+        #: whether anything drawn changed since the window loop last rendered (it skips the render otherwise:
+        #: on a software renderer a frame costs ~10 ms of CPU however little changed); the loop clears it
+        self.needs_render = True
         self.status: tuple[SensorStatus, ...] = ()
         self.held_poses = 0
         self.lead = ""                      # whose sample times the rig is posed at ("" with one sensor)
@@ -370,6 +373,8 @@ class RibbonView:
         what was drawn first."""
         if frame.restart:
             self.clear()
+        if len(frame) or frame.restart:
+            self.needs_render = True
         self.status = frame.status
         self.held_poses = frame.held_poses
         self.lead = frame.lead
@@ -400,6 +405,7 @@ class RibbonView:
                 self._age_trails()
             self._update_hud()
             self._hud_time = now
+            self.needs_render = True
 
     def _age_trails(self) -> None:
         """The time window moves on: cut off what left it, fade the rest by its age (and, by time, colour the
@@ -533,6 +539,7 @@ class RibbonView:
     # ------------------------------------------------------------------ keys
     def toggle_follow(self) -> str:
         self.options.follow = not self.options.follow
+        self.needs_render = True
         if not self.options.follow:
             self.plotter.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         return "camera follows the body" if self.options.follow else "camera fixed"
@@ -550,12 +557,14 @@ class RibbonView:
         shown = self.help_text if self.options.show_help else (HELP_TEXT if self.help_text else "")
         self._help.SetInput(shown)
         self._place_text()
+        self.needs_render = True
 
     def say(self, text: str) -> None:
         """Show a short answer (a key's) above the help for :data:`viz.keys.MESSAGE_S` seconds."""
         self._messages = [(text, time.monotonic() + MESSAGE_S)]
         self._say.SetInput(text)
         self._place_text()
+        self.needs_render = True
 
     def request_quit(self) -> None:
         self.quit_requested = True
@@ -571,6 +580,7 @@ class RibbonView:
     def clear(self) -> None:
         """Forget every trail (a restarted stream): the next poses start a new drawing."""
         self.rig_scene.clear()
+        self.needs_render = True
         self._t_zero = self._t_last = None
         self._value_max = 1e-3
         self._update_colour_range(exact=True)       # the map starts again with the drawing (it only grows)
