@@ -32,6 +32,7 @@ import numpy as np
 from imurig.rig.estimate.bias import SEARCHING
 from imurig.rig.stream import PoseFrame, SensorStatus
 from imurig.viz import colour, scene
+from imurig.viz.backdrop import Backdrop
 from imurig.viz.keys import MESSAGE_S
 from imurig.viz.rig_scene import PATH_COLOUR, RigScene
 
@@ -132,6 +133,9 @@ class RibbonView:
         self.frames_source = frames
         self.playback = playback
         self.frames_drawn = 0          # how many frames draw() has taken so far
+        #: whether anything drawn changed since the window loop last rendered (it skips the render otherwise:
+        #: on a software renderer a frame costs ~10 ms of CPU however little changed); the loop clears it
+        self.needs_render = True
         self.status: tuple[SensorStatus, ...] = ()
         self.held_poses = 0
         self.lead = ""                      # whose sample times the rig is posed at ("" with one sensor)
@@ -166,10 +170,13 @@ class RibbonView:
         import pyvista as pv
 
         pl, o = self.plotter, self.options
+        #: the still gradient and shell, drawn once and copied into each frame (viz.backdrop); None with --lean
+        self.backdrop = None
         if o.lean:
             pl.set_background(scene.BACKGROUND_TOP)
         else:
-            pl.set_background(scene.BACKGROUND_BOTTOM, top=scene.BACKGROUND_TOP)
+            self.backdrop = Backdrop(pl)
+            self.backdrop.set_gradient(colour.hex_rgb(scene.BACKGROUND_BOTTOM), colour.hex_rgb(scene.BACKGROUND_TOP))
         points = [name for b in self.rig.bodies for name in b.points]
         many = len(points) > 1
         window = o.trail_s
@@ -192,6 +199,9 @@ class RibbonView:
                                   paths=o.paths, still=o.still)
         # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
         world_axes_drawn = self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
+        shell = pl.actors.get("reach_shell")
+        if self.backdrop is not None and shell is not None:
+            self.backdrop.add(shell)
         self._title = _text(pl, o.title, 14, "title")
         self._hud = _text(pl, "", 10, "hud", courier=True, backdrop=True)
         self._help = _text(pl, "", 10, "help", courier=True, backdrop=True)
@@ -363,6 +373,8 @@ class RibbonView:
         what was drawn first."""
         if frame.restart:
             self.clear()
+        if len(frame) or frame.restart:
+            self.needs_render = True
         self.status = frame.status
         self.held_poses = frame.held_poses
         self.lead = frame.lead
@@ -393,6 +405,7 @@ class RibbonView:
                 self._age_trails()
             self._update_hud()
             self._hud_time = now
+            self.needs_render = True
 
     def _age_trails(self) -> None:
         """The time window moves on: cut off what left it, fade the rest by its age (and, by time, colour the
@@ -526,6 +539,7 @@ class RibbonView:
     # ------------------------------------------------------------------ keys
     def toggle_follow(self) -> str:
         self.options.follow = not self.options.follow
+        self.needs_render = True
         if not self.options.follow:
             self.plotter.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         return "camera follows the body" if self.options.follow else "camera fixed"
@@ -543,12 +557,14 @@ class RibbonView:
         shown = self.help_text if self.options.show_help else (HELP_TEXT if self.help_text else "")
         self._help.SetInput(shown)
         self._place_text()
+        self.needs_render = True
 
     def say(self, text: str) -> None:
         """Show a short answer (a key's) above the help for :data:`viz.keys.MESSAGE_S` seconds."""
         self._messages = [(text, time.monotonic() + MESSAGE_S)]
         self._say.SetInput(text)
         self._place_text()
+        self.needs_render = True
 
     def request_quit(self) -> None:
         self.quit_requested = True
@@ -564,6 +580,7 @@ class RibbonView:
     def clear(self) -> None:
         """Forget every trail (a restarted stream): the next poses start a new drawing."""
         self.rig_scene.clear()
+        self.needs_render = True
         self._t_zero = self._t_last = None
         self._value_max = 1e-3
         self._update_colour_range(exact=True)       # the map starts again with the drawing (it only grows)
