@@ -9,6 +9,8 @@ import numpy as np
 
 from _serial_helpers import broad_chunks, recorded_bytes, wait_until
 from imurig.drivers.pty_feeder import PtyFeeder
+from imurig.drivers.recording import read_recording
+from imurig.drivers.sources import open_replay
 from imurig.drivers.xsens import XsensDecoder
 
 
@@ -36,6 +38,12 @@ def test_live_records_every_byte_and_draws_the_ribbon(cli, tmp_path):
     assert f"{len(expected)} samples" in proc.stderr
     assert f"{decoder.stats.checksum_errors} checksum errors" in proc.stderr
     assert f"imu: {len(expected)} samples posed by vqf" in proc.stderr         # any estimator runs live
+    # No JSON copy of each sample (issue 29): the raw reads hold them, and a replay of the file decodes them all
+    rec = read_recording(out)
+    assert not rec.samples and len(rec.other["/imu/imu"]) == len(expected)      # the standard channel has each
+    replayed = open_replay(out).channels["ttyIMU"].block
+    assert np.array_equal(replayed.t_s, [s.t_s for s in expected])
+    assert np.array_equal(replayed.gyro_rad_s, [s.gyro_rad_s for s in expected])
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert img.shape == (480, 640, 3)
     saturation = (img.max(axis=-1) - img.min(axis=-1)) / np.maximum(img.max(axis=-1), 1)

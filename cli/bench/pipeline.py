@@ -156,7 +156,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         paths = parent.recv()
         pacer = FramePacer(max_fps=MAX_FPS)
         sources = {f"s{i}": SerialSource(p, BAUD, "xsens", sensor_id=f"s{i}", recorder=recorder, tap=pacer.notify,
-                                           read_loop=read_loop)
+                                           read_loop=read_loop, record_samples=False)     # as live builds them
                    for i, p in enumerate(paths)}
         counted = {s: _Counted(src) for s, src in sources.items()}
         rig = default_rig("s0") if n_sensors == 1 else pointers_rig(list(sources))

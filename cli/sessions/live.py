@@ -27,7 +27,10 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
 
     pacer = FramePacer()
     read_loop = ReadLoop()       # one reader thread for every port: one wake-up per read interval, not one per port
-    sources = {sensor: SerialSource(port, baud, protocol, sensor_id=sensor, tap=pacer.notify, read_loop=read_loop)
+    # no JSON copy of each sample: the raw reads hold them (replay, convert, check decode those) and the standard
+    # channels carry them with their orientations (issue 29)
+    sources = {sensor: SerialSource(port, baud, protocol, sensor_id=sensor, tap=pacer.notify, read_loop=read_loop,
+                                    record_samples=False)
                for sensor, port in ports.items()}
     detect_sources(sources, read_loop, "live")
     settings = {sensor: (src.port, src.baud, src.protocol) for sensor, src in sources.items()}
