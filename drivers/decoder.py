@@ -18,8 +18,10 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
+import numpy as np
+
 from imurig.drivers.host_clock import HostClock
-from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample
+from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, Sample, SampleParts
 
 
 @dataclass
@@ -94,6 +96,12 @@ class Decoder(ABC):
     def flush(self) -> list[Sample]:
         """End of input: return any sample still held back (the trailing partial frame is counted as skipped)."""
         return []
+
+    def feed_parts(self, data: bytes, rx_time_s: float | None = None) -> "SampleParts":
+        """:meth:`feed`, its samples as :class:`~imurig.drivers.sample.SampleParts`: a decoder that decodes runs of
+        frames at once (Xsens) hands them over as blocks, with no :class:`Sample` made per frame; the same samples
+        as :meth:`feed` would give, in order."""
+        return SampleParts(self.feed(data, rx_time_s))
 
     def _gap_flag(self, gaps: "GapDetector", t_s: float) -> int:
         """``FLAG_GAP_BEFORE`` (counted in ``stats.gaps``) if ``gaps`` finds samples missing before device time
@@ -265,6 +273,38 @@ class Unwrapper:
                 self._wraps += 1
             return raw + self._wraps * self.modulus, step
         return raw + self._wraps * self.modulus, None
+
+
+#: runs up to this long are unwrapped value by value (:func:`unwrap_many`)
+SMALL_RUN = 16
+
+
+def unwrap_many(unwrapper: Unwrapper, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`Unwrapper.update` for each of ``raw`` (N,) in turn, at once: ``(unwrapped values (N,) int64, steps
+    (N,) int64)`` with step 0 where ``update`` gives None (the first value ever, a zero or backward step); the
+    unwrapper ends as after the N updates."""
+    if len(raw) <= SMALL_RUN:        # a live read's few: a numpy call costs more than these updates
+        values, steps = [], []
+        update = unwrapper.update
+        for r in raw.tolist():
+            value, step = update(r)
+            values.append(value)
+            steps.append(step or 0)
+        return np.array(values, dtype=np.int64), np.array(steps, dtype=np.int64)
+    raw = np.asarray(raw, dtype=np.int64)
+    modulus = unwrapper.modulus
+    last = unwrapper._last_raw
+    prev = np.empty_like(raw)
+    prev[1:] = raw[:-1]
+    prev[0] = raw[0] if last is None else last
+    step = (raw - prev) % modulus
+    forward = (step > 0) & (step < modulus // 2)
+    if last is None:
+        forward[0] = False
+    wraps = unwrapper._wraps + np.cumsum(forward & (raw < prev))
+    unwrapper._last_raw = int(raw[-1])
+    unwrapper._wraps = int(wraps[-1])
+    return raw + wraps * modulus, np.where(forward, step, 0)
 
 
 class GapDetector:

@@ -90,6 +90,10 @@ class SampleBlock:
     sensor_id: str = ""
     notes: tuple[str, ...] = ()
     delta_theta_rad: np.ndarray | None = None
+    #: the device counter of each row (N,) int64, unwrapped, or None (some sample had none)
+    counter: np.ndarray | None = None
+    #: the device's own orientation estimate (N, 4) ``q_ref_sensor`` scalar first, or None
+    quat_wxyz: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
@@ -116,7 +120,8 @@ class SampleBlock:
         return SampleBlock(t_s=self.t_s[cut], gyro_rad_s=self.gyro_rad_s[cut], accel_m_s2=part(self.accel_m_s2),
                            mag=part(self.mag), mag_unit=self.mag_unit, delta_q_wxyz=part(self.delta_q_wxyz),
                            flags=self.flags[cut], sensor_id=self.sensor_id, notes=self.notes,
-                           delta_theta_rad=part(self.delta_theta_rad))
+                           delta_theta_rad=part(self.delta_theta_rad), counter=part(self.counter),
+                           quat_wxyz=part(self.quat_wxyz))
 
 
 def _column(values: list, width: int) -> np.ndarray | None:
@@ -153,4 +158,134 @@ def samples_to_block(samples: Iterable[Sample]) -> SampleBlock:
         flags=np.fromiter((s.flags for s in rows), dtype=np.int64, count=n),
         sensor_id=sensor_id,
         delta_theta_rad=_column([s.delta_theta_rad for s in rows], 3),
+        counter=None if any(s.counter is None for s in rows) else
+        np.fromiter((s.counter for s in rows), dtype=np.int64, count=n),
+        quat_wxyz=_column([s.quat_wxyz for s in rows], 4),
     )
+
+
+def _rows_of(a: np.ndarray | None, n: int, complete: bool) -> list:
+    """An (N, W) column as N tuples of floats (None rows for NaN rows, a sample that lacks the field, unless
+    ``complete``), or N Nones."""
+    if a is None:
+        return [None] * n
+    rows = list(map(tuple, a.tolist()))
+    if complete:
+        return rows
+    missing = np.isnan(a).any(axis=1)
+    if missing.any():
+        for i in np.flatnonzero(missing).tolist():
+            rows[i] = None
+    return rows
+
+
+def block_to_samples(block: SampleBlock, complete: bool = False) -> list[Sample]:
+    """The :class:`Sample` of each row of ``block``: the inverse of :func:`samples_to_block` for gyro-bearing samples
+    (a NaN row of accel, mag, quat or increment is a sample without that field, unless ``complete``: every sample
+    has each column present, NaN values and all, as a decoder's run of frames of one layout; ``delta_t_s`` is not a
+    column)."""
+    n = len(block)
+    sensor_id = block.sensor_id
+    counters = [None] * n if block.counter is None else block.counter.tolist()
+    mags = _rows_of(block.mag, n, complete)
+    unit = block.mag_unit
+    return [Sample(sensor_id, t, g, a, m, unit if m is not None else "", q, dq, dth, None, c, f)
+            for t, g, a, m, q, dq, dth, c, f in zip(
+                block.t_s.tolist(), map(tuple, block.gyro_rad_s.tolist()), _rows_of(block.accel_m_s2, n, complete), mags,
+                _rows_of(block.quat_wxyz, n, complete), _rows_of(block.delta_q_wxyz, n, complete),
+                _rows_of(block.delta_theta_rad, n, complete),
+                counters, block.flags.tolist())]
+
+
+def concat_blocks(blocks: list[SampleBlock]) -> SampleBlock:
+    """The rows of several blocks of one sensor, in order, as one block (a column absent from some is NaN there;
+    the counter is kept only when every block has it)."""
+    if len(blocks) == 1:
+        return blocks[0]
+    lengths = [len(b) for b in blocks]
+
+    def cat(name: str, width: int):
+        cols = [getattr(b, name) for b in blocks]
+        if all(c is None for c in cols):
+            return None
+        return np.vstack([np.full((k, width), np.nan) if c is None else c for c, k in zip(cols, lengths)])
+
+    first = blocks[0]
+    units = {b.mag_unit for b in blocks if b.mag is not None}
+    counters = [b.counter for b in blocks]
+    return SampleBlock(
+        t_s=np.concatenate([b.t_s for b in blocks]), gyro_rad_s=np.vstack([b.gyro_rad_s for b in blocks]),
+        accel_m_s2=cat("accel_m_s2", 3), mag=cat("mag", 3), mag_unit=next(iter(units)) if len(units) == 1 else "",
+        delta_q_wxyz=cat("delta_q_wxyz", 4), flags=np.concatenate([b.flags for b in blocks]),
+        sensor_id=first.sensor_id, notes=first.notes, delta_theta_rad=cat("delta_theta_rad", 3),
+        counter=None if any(c is None for c in counters) else np.concatenate(counters),
+        quat_wxyz=cat("quat_wxyz", 4))
+
+
+class SampleParts:
+    """The samples of one read as a decoder that decodes runs of frames at once returns them: in order, each part a
+    :class:`Sample` or a :class:`SampleBlock` (a run of gyro-bearing samples). Reads like a list of samples
+    (``len`` counts samples, indexing and iteration give :class:`Sample` values, made on demand), so a consumer
+    written for lists keeps working; :meth:`block` gives them as one block without making a sample each. Its blocks
+    are complete (:func:`block_to_samples`): a NaN in them is a value the device sent."""
+
+    __slots__ = ("parts", "_n")
+
+    def __init__(self, parts: list) -> None:
+        self.parts = parts
+        self._n = sum(len(p) if isinstance(p, SampleBlock) else 1 for p in parts)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __bool__(self) -> bool:
+        return self._n > 0
+
+    def samples(self) -> list[Sample]:
+        """Every sample, as :class:`Sample` values."""
+        out: list[Sample] = []
+        for p in self.parts:
+            if isinstance(p, SampleBlock):
+                out += block_to_samples(p, complete=True)
+            else:
+                out.append(p)
+        return out
+
+    def __iter__(self):
+        return iter(self.samples())
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return self.samples()[i]
+        if i < 0:
+            i += self._n
+        if not 0 <= i < self._n:
+            raise IndexError("sample index out of range")
+        for p in self.parts:
+            k = len(p) if isinstance(p, SampleBlock) else 1
+            if i < k:
+                return block_to_samples(p.rows(i, i + 1), complete=True)[0] if isinstance(p, SampleBlock) else p
+            i -= k
+        raise IndexError("sample index out of range")
+
+    def last_t_s(self) -> float:
+        """The newest sample's time (s)."""
+        p = self.parts[-1]
+        return float(p.t_s[-1]) if isinstance(p, SampleBlock) else p.t_s
+
+    def block(self) -> SampleBlock:
+        """The gyro-bearing samples as one :class:`SampleBlock` (samples without a gyro are left out, as
+        :func:`samples_to_block` does)."""
+        blocks, run = [], []
+        for p in self.parts:
+            if isinstance(p, SampleBlock):
+                if run:
+                    blocks.append(samples_to_block(run))
+                    run = []
+                blocks.append(p)
+            elif p.gyro_rad_s is not None:
+                run.append(p)
+        if run:
+            blocks.append(samples_to_block(run))
+        blocks = [b for b in blocks if len(b)]
+        return concat_blocks(blocks) if blocks else samples_to_block([])

@@ -45,7 +45,7 @@ from imurig.drivers.decoder import Decoder
 from imurig.drivers.links.address import is_link, parse_link
 from imurig.drivers.ports import PortInfo, default_sensor_id, existing_port_names, find_port_by_serial, port_info
 from imurig.drivers.protocols import PROTOCOLS, make_decoder
-from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample
+from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, SampleParts
 from imurig.drivers.source_status import SourceStatus
 from imurig.errors import InputError
 
@@ -257,6 +257,15 @@ def _detect_baud(port: str, protocol: str | None, rates: tuple[int, ...] = COMMO
         ser, reads_by_baud[best]
 
 
+def _flagged_first(part):
+    """A queued part (a :class:`Sample`, or a :class:`SampleBlock`) with ``FLAG_GAP_BEFORE`` on its first sample."""
+    if isinstance(part, SampleBlock):
+        flags = part.flags.copy()
+        flags[0] |= FLAG_GAP_BEFORE
+        return replace(part, flags=flags)
+    return replace(part, flags=part.flags | FLAG_GAP_BEFORE)
+
+
 def _posix_fd(ser) -> int | None:
     """The file descriptor of an open POSIX serial port, or None where ``select`` cannot wait on it."""
     if os.name != "posix":
@@ -353,7 +362,8 @@ class SerialSource:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._queue: deque[Sample] = deque()
+        self._queue: deque = deque()          # Samples and SampleBlocks (runs of frames), oldest first
+        self._queued = 0                        # samples in the queue
         self._events: deque[SourceEvent] = deque()
         self._event_log: list[SourceEvent] = []
         self._event_cond = threading.Condition(self._lock)
@@ -546,10 +556,20 @@ class SerialSource:
     # -- what the GUI thread calls -------------------------------------------------------------------------------
     def drain(self) -> list[Sample]:
         """Every pending sample, oldest first (non-blocking)."""
+        return self._take().samples()
+
+    def drain_block(self) -> SampleBlock:
+        """Every pending gyro-bearing sample as one :class:`SampleBlock`, oldest first (non-blocking): what
+        :func:`~imurig.drivers.sample.samples_to_block` makes of :meth:`drain`, without a :class:`Sample` made per
+        frame where the decoder read runs of frames at once. What the rig stream drains."""
+        return self._take().block()
+
+    def _take(self) -> SampleParts:
         with self._lock:
-            out = list(self._queue)
+            parts = list(self._queue)
             self._queue.clear()
-        return out
+            self._queued = 0
+        return SampleParts(parts)
 
     def drain_events(self) -> list[SourceEvent]:
         """Every pending event, oldest first (non-blocking)."""
@@ -827,7 +847,7 @@ class SerialSource:
         if len(self._head_since_open) < NO_FRAMES_AFTER_BYTES:
             self._head_since_open += data[:NO_FRAMES_AFTER_BYTES - len(self._head_since_open)]
         try:
-            samples = self.decoder.feed(data, now)
+            samples = self.decoder.feed_parts(data, now)
         except Exception as exc:
             raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__}: {exc}") from exc
         with self._lock:
@@ -867,23 +887,25 @@ class SerialSource:
                 self._event("rate_change", now, f"{self.port}: {change.describe()}",
                             from_hz=round(change.from_hz, 2), to_hz=round(change.to_hz, 2))
 
-    def _put(self, samples: list[Sample], now: float) -> None:
+    def _put(self, samples: SampleParts | list[Sample], now: float) -> None:
         if not samples:
             return
+        if not isinstance(samples, SampleParts):
+            samples = SampleParts(samples)
         if self._gap_pending:
             self._gap_pending = False
             first = samples[0]
-            samples[0] = replace(first, flags=first.flags | FLAG_GAP_BEFORE)
+            samples.parts[0] = _flagged_first(samples.parts[0])
             with self._lock:
                 self._gaps += 1
             self._event("gap", now, f"{self.port}: samples resume after a reconnect at t = {first.t_s:.6f} s",
                         sample_t_s=first.t_s, counter=first.counter)
         if self._recording and self.record_samples and not self._record_paused:
             try:
-                self.recorder.write_decoded_samples(self.sensor_id, samples, now)
+                self.recorder.write_decoded_samples(self.sensor_id, samples.samples(), now)
             except Exception as exc:  # noqa: BLE001 - a failing recorder stops recording, not the source
                 self._recorder_raised(exc)
-        self.clock_map.update(samples[-1].t_s, now)
+        self.clock_map.update(samples.last_t_s(), now)
         fault = None
         if self.tap is not None:
             try:
@@ -894,13 +916,21 @@ class SerialSource:
         dropped = 0
         with self._lock:
             queue = self._queue
-            queue.extend(samples)
-            while len(queue) > self.queue_size:
-                queue.popleft()
-                dropped += 1
-            if dropped:
+            queue.extend(samples.parts)
+            self._queued += len(samples)
+            while self._queued > self.queue_size:        # the oldest samples go, one part or part of one
                 head = queue[0]
-                queue[0] = replace(head, flags=head.flags | FLAG_GAP_BEFORE)
+                size = len(head) if isinstance(head, SampleBlock) else 1
+                excess = self._queued - self.queue_size
+                if size > excess:
+                    queue[0] = head.rows(excess, None)
+                    size = excess
+                else:
+                    queue.popleft()
+                self._queued -= size
+                dropped += size
+            if dropped:
+                queue[0] = _flagged_first(queue[0])
                 self._queue_dropped += dropped
                 self._gaps += 1
             self._samples += len(samples)

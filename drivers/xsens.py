@@ -13,8 +13,9 @@ import numpy as np
 
 from imurig import quat
 
-from imurig.drivers.decoder import Decoder, Unwrapper
-from imurig.drivers.sample import FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample
+from imurig.drivers.decoder import Decoder, Unwrapper, unwrap_many
+from imurig.drivers.sample import (FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample, SampleBlock,
+                                   SampleParts)
 
 PREAMBLE = 0xFA
 MID_MTDATA2 = 0x36
@@ -202,6 +203,80 @@ def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[flo
         samples[i] = replace(samples[i], quat_wxyz=tuple(q))
 
 
+#: the frame (header, payload, checksum) of a run's first message -> how to read a run of messages like it at once
+#: (:class:`_RunLayout`), or None when it takes the message-by-message path; one entry per layout a device sends
+_RUN_LAYOUTS: dict[bytes, "_RunLayout | None"] = {}
+#: the sample fields a run gives its block, by XDI: (block column, values per sample)
+_RUN_COLUMNS = {XDI_RATE_OF_TURN: ("gyro_rad_s", 3), XDI_ACCELERATION: ("accel_m_s2", 3),
+                XDI_MAGNETIC_FIELD: ("mag", 3), XDI_QUATERNION: ("quat_wxyz", 4), XDI_DELTA_Q: ("delta_q_wxyz", 4)}
+
+
+@dataclass(frozen=True)
+class _RunLayout:
+    """A fixed MTData2 message layout read for many messages at once: ``dtype`` (numpy, big-endian, the whole
+    message), the byte ``fixed`` columns every message of the run repeats (header and item headers), and per
+    field its dtype name."""
+
+    size: int
+    dtype: np.dtype
+    fixed: np.ndarray
+    template: np.ndarray    # the bytes every message of the layout has at ``fixed``
+    fields: dict
+
+
+def _cached_run_layout(head: bytes, payload: bytes) -> "_RunLayout | None":
+    """:func:`_run_layout`, looked up by the header and item headers (one entry per layout a device sends)."""
+    pos, heads = 0, bytearray()
+    while pos + 3 <= len(payload):
+        heads += payload[pos:pos + 3]
+        pos += 3 + payload[pos + 2]
+    key = head + bytes(heads)
+    layout = _RUN_LAYOUTS.get(key, False)
+    if layout is False:
+        layout = _run_layout(head, payload)
+        if len(_RUN_LAYOUTS) < _MAX_LAYOUTS:
+            _RUN_LAYOUTS[key] = layout
+    return layout
+
+
+def _run_layout(head: bytes, payload: bytes) -> _RunLayout | None:
+    """How to read messages with this 4-byte header and this payload's item headers as a run, or None: only an
+    MTData2 message whose items are all fixed numbers (:func:`_layout`), with SampleTimeFine (device time: no host
+    clock) and a 3-value rate of turn, each sample field at its width, and no RotationMatrix (converted apart)."""
+    pos, heads = 0, []
+    while pos + 3 <= len(payload):
+        heads.append(payload[pos:pos + 3])
+        pos += 3 + payload[pos + 2]
+    if pos != len(payload) or not heads or _layout(b"".join(heads)) is None:
+        return None
+    names, fixed, fields = [("head", "u1", (4,))], [0, 1, 2, 3], {}
+    offset = 4
+    for i, item in enumerate(heads):
+        xdi, size = (item[0] << 8) | item[1], item[2]
+        key = xdi & 0xFFF0
+        names.append((f"h{i}", "u1", (3,)))
+        fixed += [offset, offset + 1, offset + 2]
+        offset += 3
+        if key in _SCALAR_KEYS:
+            names.append((f"v{i}", ">u2" if size == 2 else ">u4"))
+            count = None
+        else:
+            width = _ELEMENT_BYTES[xdi & 0x3]
+            count = size // width
+            names.append((f"v{i}", ">f4" if width == 4 else ">f8", (count,)))
+        offset += size
+        if key == XDI_ROTATION_MATRIX or (key in _RUN_COLUMNS and count != _RUN_COLUMNS[key][1]):
+            return None
+        fields[key] = f"v{i}"          # a repeated item: the last one, as the message-by-message parse keeps
+    names.append(("checksum", "u1"))
+    if XDI_SAMPLE_TIME_FINE not in fields or XDI_RATE_OF_TURN not in fields:
+        return None
+    dtype = np.dtype(names)
+    fixed = np.array(fixed)
+    message = np.frombuffer(head + payload, dtype=np.uint8)
+    return _RunLayout(dtype.itemsize, dtype, fixed, message[fixed].copy(), fields)
+
+
 class XsensDecoder(Decoder):
     """Incremental Xbus scanner: emits one :class:`Sample` per MTData2 message.
 
@@ -224,8 +299,27 @@ class XsensDecoder(Decoder):
         self._have_time = False
         self.messages: list[tuple[int, bytes]] = []
         self._last_rx: float | None = None
+        #: read runs of messages of one layout at once (:meth:`_run`); False: message by message (the path the
+        #: tests hold the runs to)
+        self.runs = True
+        self._last_run_layout: _RunLayout | None = None
 
     def feed(self, data: bytes, rx_time_s: float | None = None) -> list[Sample]:
+        return SampleParts(self._feed(data, rx_time_s)).samples()
+
+    def feed_parts(self, data: bytes, rx_time_s: float | None = None) -> SampleParts:
+        """:meth:`feed`'s samples with each run of messages of one layout as a block (no :class:`Sample` per
+        message). A read whose samples are all host-timed (no SampleTimeFine: never a run) goes through the host
+        clock as :meth:`feed` does."""
+        if type(self).feed is not XsensDecoder.feed:        # a subclass's own feed is what it is fed through
+            return SampleParts(self.feed(data, rx_time_s))
+        parts = self._feed(data, rx_time_s)
+        self._last_feed_rx_s = rx_time_s
+        if parts and all(isinstance(p, Sample) and p.flags & FLAG_HOST_TIME for p in parts):
+            return SampleParts(self._host_timed(parts, rx_time_s, flushing=False))
+        return SampleParts(parts)
+
+    def _feed(self, data: bytes, rx_time_s: float | None) -> list:
         self.stats.bytes_in += len(data)
         self._buffer += data
         self._last_rx = rx_time_s
@@ -234,14 +328,16 @@ class XsensDecoder(Decoder):
     def flush(self) -> list[Sample]:
         """End of input: a header whose message cannot complete any more is skipped and the scan goes on, so
         messages held behind a false header are not lost."""
-        samples = self._scan(self._last_rx, final=True)
+        samples = SampleParts(self._scan(self._last_rx, final=True)).samples()
         self.stats.bytes_skipped += len(self._buffer)
         self._buffer.clear()
         return samples
 
-    def _scan(self, rx_time_s: float | None, final: bool) -> list[Sample]:
+    def _scan(self, rx_time_s: float | None, final: bool) -> list:
+        """The samples of the complete messages in the buffer, in order: :class:`Sample` values, and a
+        :class:`SampleBlock` for each run of two or more messages of one layout (:meth:`_run`)."""
         buf = self._buffer
-        samples: list[Sample] = []
+        samples: list = []
         matrices: list[tuple[int, tuple[float, ...]]] = []    # (row in samples, RotationMatrix): one call per read
         pos = 0
         n = len(buf)
@@ -261,6 +357,12 @@ class XsensDecoder(Decoder):
                 break
             length = buf[pos + 3]
             header = 4
+            if self.runs and buf[pos + 2] == MID_MTDATA2 and length != 0xFF and n - pos >= 2 * (length + 5):
+                run = self._run(pos, length + 5)
+                if run is not None:
+                    samples.append(run)
+                    pos += len(run) * (length + 5)
+                    continue
             if length == 0xFF:
                 if n - pos < 6:
                     if final:
@@ -302,8 +404,63 @@ class XsensDecoder(Decoder):
                 self.messages.append((mid, payload))
         del buf[:pos]
         _matrices_to_quats(samples, matrices)
-        self.stats.samples += len(samples)
+        self.stats.samples += len(SampleParts(samples))
         return samples
+
+    def _run(self, pos: int, size: int) -> SampleBlock | None:
+        """The samples of the run of complete MTData2 messages of one layout starting at ``pos`` (``size`` bytes
+        each), as one block, read at once (numpy over the buffer: headers compared, checksums summed, fields
+        gathered); None when fewer than two messages make a run or the layout is not one :func:`_run_layout` reads
+        (then the message-by-message path takes them). The same samples, flags and counts as that path."""
+        buf = self._buffer
+        layout = self._last_run_layout         # a device sends one layout: the last one, checked below
+        if layout is None or layout.size != size:
+            layout = _cached_run_layout(bytes(buf[pos:pos + 4]), bytes(buf[pos + 4:pos + size - 1]))
+            if layout is None or layout.size != size:
+                return None
+        count = (len(buf) - pos) // size
+        data = bytes(buf[pos:pos + count * size])     # a copy: the buffer is resized after the scan
+        raw = np.frombuffer(data, dtype=np.uint8).reshape(count, size)
+        # every checksum (a byte sum, mod 256 in uint8) and every header and item header as the layout's
+        bad = np.add.reduce(raw[:, 1:], axis=1, dtype=np.uint8) != 0
+        wrong = raw[:, layout.fixed] != layout.template
+        if bad.any() or wrong.any():          # (the usual read has neither: two calls instead of four)
+            good = ~(bad | wrong.any(axis=1))
+            k = count if good.all() else int(np.argmin(good))
+        else:
+            k = count
+        if k < 2:
+            if k == 0 and layout is self._last_run_layout:       # another layout now: look it up
+                self._last_run_layout = None
+                return self._run(pos, size)
+            return None
+        self._last_run_layout = layout
+        msgs = np.frombuffer(data, dtype=layout.dtype, count=k)
+        fields = layout.fields
+        gap = np.zeros(k, dtype=bool)
+        counter = None
+        if XDI_PACKET_COUNTER in fields:
+            counter, step = unwrap_many(self._counter, msgs[fields[XDI_PACKET_COUNTER]])
+            gap |= step != 1
+            if not self._have_counter:
+                gap[0] = False
+            self._have_counter = True
+        ticks, step = unwrap_many(self._time_fine, msgs[fields[XDI_SAMPLE_TIME_FINE]])
+        gap_t = step == 0
+        if not self._have_time:
+            gap_t[0] = False
+        gap |= gap_t
+        self._have_time = True
+        flags = gap.astype(np.int64)          # FLAG_GAP_BEFORE is bit 0
+        if XDI_STATUS_WORD in fields:
+            status = msgs[fields[XDI_STATUS_WORD]].astype(np.int64)
+            flags |= np.where(status & STATUS_CLIPPING_MASK, FLAG_SATURATED, 0)
+        self.stats.gaps += int(np.count_nonzero(gap))
+        self.stats.frames += k
+        columns = {name: msgs[fields[xdi]].astype(np.float64) for xdi, (name, _) in _RUN_COLUMNS.items()
+                   if xdi in fields}
+        return SampleBlock(t_s=ticks / SAMPLE_TIME_FINE_HZ, flags=flags, sensor_id=self.sensor_id, counter=counter,
+                           mag_unit="au" if "mag" in columns else "", **columns)
 
     def _sample_from(self, msg: MTData2, rx_time_s: float | None) -> Sample | None:
         items = msg.items

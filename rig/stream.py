@@ -56,7 +56,7 @@ from typing import Callable, Mapping, Protocol
 import numpy as np
 
 from imurig import quat
-from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, samples_to_block
+from imurig.drivers.sample import FLAG_GAP_BEFORE, Sample, SampleBlock, concat_blocks, samples_to_block
 from imurig.drivers.source_status import NO_SOURCE_STATUS, SourceStatus
 from imurig.errors import InputError
 from imurig.rig.applied_calibration import calibrated_block, corrected_samples
@@ -152,6 +152,8 @@ class SensorSamples:
 
     samples: list[Sample]
     q_ref_sensor: np.ndarray
+    #: the samples as one block instead (N rows, ``samples`` empty), when the source was drained as blocks
+    block: SampleBlock | None = None
 
 
 @dataclass(frozen=True)
@@ -352,8 +354,11 @@ class SensorStream:
                              f"these samples do not have; use the gyro estimator", param="estimator")
         usable = usable_rows(block.t_s, block.gyro_rad_s, block.accel_m_s2 if self.cls.needs_accel else None)
         keep = valid_rows(block.t_s, block.gyro_rad_s, last_t_s=self._last_t, usable=usable)
-        if self.hand_over and not isinstance(samples, SampleBlock):
-            self._taken += [s for s in samples if s.gyro_rad_s is not None]      # the block's rows, in order
+        if self.hand_over:
+            if isinstance(samples, SampleBlock):
+                self._taken.append(block)       # (calibrated: what the standard channels write)
+            else:
+                self._taken += [s for s in samples if s.gyro_rad_s is not None]      # the block's rows, in order
             self._taken_kept += keep.tolist()
         invalid = None
         if not usable.all():
@@ -389,11 +394,28 @@ class SensorStream:
         """:attr:`handed`: the taken samples up to the newest kept one (each kept one has its row now)."""
         flags = self._taken_kept
         n = len(flags) - flags[::-1].index(True) if True in flags else 0
-        self.handed = (self._taken[:n], np.array(flags[:n], dtype=bool))
-        del self._taken[:n], self._taken_kept[:n]
+        kept = np.array(flags[:n], dtype=bool)
+        del self._taken_kept[:n]
+        if not any(isinstance(p, SampleBlock) for p in self._taken):
+            self.handed = (self._taken[:n], kept)
+            del self._taken[:n]
+            return
+        taken, k = [], 0           # pushed as blocks: the first n rows, a block cut where n ends inside it
+        while k < n:
+            part = self._taken[0]
+            size = len(part) if isinstance(part, SampleBlock) else 1
+            if k + size <= n:
+                taken.append(self._taken.pop(0))
+                k += size
+            else:
+                taken.append(part.rows(0, n - k))
+                self._taken[0] = part.rows(n - k, None)
+                k = n
+        self.handed = (taken, kept)
 
-    def take_rest(self) -> list[Sample]:
-        """The samples taken (``hand_over``) that have no orientation yet, in order (none are kept after this)."""
+    def take_rest(self) -> list:
+        """The samples taken (``hand_over``) that have no orientation yet, in order (none are kept after this):
+        :class:`Sample` values, or the :class:`SampleBlock` rows of a stream pushed blocks."""
         rest, self._taken, self._taken_kept = self._taken, [], []
         return rest
 
@@ -795,7 +817,8 @@ class RigStream:
         """Drain every source once and return the poses completed since the last call."""
         new: dict[str, SensorRows] = {}
         for s, src in self.sources.items():
-            rows = self.sensors[s].push(src.drain())
+            drain_block = getattr(src, "drain_block", None)       # a serial source: its reads as one block
+            rows = self.sensors[s].push(src.drain() if drain_block is None else drain_block())
             if len(rows):
                 rows = self._started_in_heading(s, rows)
                 new[s] = rows
@@ -831,10 +854,12 @@ class RigStream:
     def _handed(self, sensor: str) -> SensorSamples:
         """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
         samples, kept = self.sensors[sensor].handed
-        if int(np.count_nonzero(kept)) != len(self.new_rows[sensor]):      # pushed as blocks: no samples to hand
+        if int(np.count_nonzero(kept)) != len(self.new_rows[sensor]):      # no hand-over: no samples to hand
             return SensorSamples([], np.zeros((0, 4)))
-        q = np.full((len(samples), 4), np.nan)
+        q = np.full((len(kept), 4), np.nan)
         q[kept] = self.new_rows[sensor].q_ref_sensor
+        if samples and isinstance(samples[0], SampleBlock):
+            return SensorSamples([], q, concat_blocks(samples))
         return SensorSamples(samples, q)
 
     def take_rest(self) -> dict[str, list[Sample]]:

@@ -27,7 +27,9 @@ def _hole(rec, port: str) -> dict[str, tuple[int, int, int]]:
     (t_paused,) = [t for t, e in rec.events if e["event"] == "record_paused"]
     (t_resumed,) = [t for t, e in rec.events if e["event"] == "record_resumed"]
     assert t_resumed - t_paused > 1.0e9
-    times = {"raw": [t for t, _ in rec.raw[port]], "samples": [t for t, _ in next(iter(rec.samples.values()))]}
+    times = {"raw": [t for t, _ in rec.raw[port]]}
+    if rec.samples:           # a SerialSource's JSON copy (imurig live writes none: issue 29)
+        times["samples"] = [t for t, _ in next(iter(rec.samples.values()))]
     standard = [t for t in rec.other if t.startswith("/imu/")] + ["/tf"]
     assert len(standard) == 2, list(rec.other)
     times.update({topic: [t for t, _ in rec.other[topic]] for topic in standard})

@@ -33,7 +33,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import numpy as np
 
 from imurig.drivers.recording import ChannelSchema
-from imurig.drivers.sample import Sample, SampleBlock
+from imurig.drivers.sample import Sample, SampleBlock, concat_blocks
 from imurig.rig.channels.messages import (
     IMU_SCHEMA,
     MAGNETIC_FIELD_SCHEMA,
@@ -323,11 +323,16 @@ class StreamRecorder:
         for sensor in self._sensors:
             handed = self.stream.new_samples.get(sensor)
             samples, estimates = (handed.samples, handed.q_ref_sensor) if handed is not None else ([], None)
+            block = handed.block if handed is not None else None
             poses_here = single and sensor == lead and len(frame)
-            if not samples and not poses_here:
+            if not samples and block is None and not poses_here:
                 continue
-            sample_ns, pose_ns = self._stamps(sensor, [s.t_s for s in samples], frame.t_s if poses_here else [])
-            self._write_samples(sensor, samples, estimates, sample_ns)
+            times = block.t_s if block is not None else [s.t_s for s in samples]
+            sample_ns, pose_ns = self._stamps(sensor, times, frame.t_s if poses_here else [])
+            if block is not None:
+                self._write_block(sensor, block, estimates, sample_ns)
+            else:
+                self._write_samples(sensor, samples, estimates, sample_ns)
             if poses_here:
                 self.channels.write_poses(frame.q_ref_body, self._monotonic("/tf", pose_ns))
         if len(frame) and not single:                   # several sensors: the poses are on the host time line
@@ -345,12 +350,23 @@ class StreamRecorder:
             None if all(a is None for a in accel) else accel, None if all(m is None for m in mag) else mag,
             next((s.mag_unit for s in samples if s.mag is not None), ""), np.asarray(estimates).reshape(n, 4))
 
+    def _write_block(self, sensor: str, block: SampleBlock, estimates, t_ns: np.ndarray) -> None:
+        """:meth:`_write_samples` of samples drained as one block (no per-sample lists)."""
+        if not len(block):
+            return
+        self.channels.write_samples(sensor, self._monotonic(sensor, t_ns), block.gyro_rad_s, block.accel_m_s2,
+                                    block.mag, block.mag_unit, np.asarray(estimates).reshape(len(block), 4))
+
     def close(self) -> None:
         """Write the samples still waiting for an orientation, without one."""
         rests = self.stream.take_rest()
         for sensor in self._sensors:
             rest = rests[sensor]
-            if rest:
+            if rest and isinstance(rest[0], SampleBlock):
+                block = concat_blocks(rest)
+                (t_ns,) = self._stamps(sensor, block.t_s)
+                self._write_block(sensor, block, np.full((len(block), 4), np.nan), t_ns)
+            elif rest:
                 (t_ns,) = self._stamps(sensor, [s.t_s for s in rest])
                 self._write_samples(sensor, rest, [_NO_ESTIMATE] * len(rest), t_ns)
 
