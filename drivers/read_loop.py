@@ -22,11 +22,13 @@ import time
 #: the least time from one pass over the ports to the next (s): the same as one source's own reads
 #: (``serial_source.READ_INTERVAL_S``), for up to PORTS_PER_INTERVAL ports
 LOOP_INTERVAL_S = 0.002
-#: each further PORTS_PER_INTERVAL ports add LOOP_INTERVAL_S to the pass interval (8 ports: 4 ms). Why: a read costs
-#: the same Python (select, read, record, decode, queue) whether it holds one frame or four, and every port is read
-#: each pass; eight 1 kHz ports read every 2 ms spent 37 µs of the shared interpreter lock per sample, every 4 ms 29
-#: (measured: the capacity bench at 8 sensors), for 1 ms more latency on average. A rig of up to 4 ports keeps 2 ms.
-PORTS_PER_INTERVAL = 4
+#: each further PORTS_PER_INTERVAL ports add LOOP_INTERVAL_S to the pass interval (8 ports: 8 ms, 16: 16 ms). Why: a
+#: read costs the same Python (select, read, record, queue) whether it holds one frame or eight, every port is read
+#: each pass, and a decoder that reads runs of frames at once (Xsens: ``xsens.RUN_MIN``) pays off from 8 frames a
+#: read; eight 1 kHz ports read every 2 ms spent 37 µs of the shared interpreter lock per sample, every 4 ms 29
+#: (measured: the capacity bench at 8 sensors), for 1 ms more latency on average; every 8 ms: issue 29's figures.
+#: A rig of one or two ports keeps 2 ms (the latency of one sensor: ``cli/bench/view.py``).
+PORTS_PER_INTERVAL = 2
 #: how long one select waits before the loop checks for silent ports (s)
 LOOP_TIMEOUT_S = 0.05
 

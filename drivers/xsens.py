@@ -206,6 +206,10 @@ def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[flo
 #: the frame (header, payload, checksum) of a run's first message -> how to read a run of messages like it at once
 #: (:class:`_RunLayout`), or None when it takes the message-by-message path; one entry per layout a device sends
 _RUN_LAYOUTS: dict[bytes, "_RunLayout | None"] = {}
+#: the fewest messages read as a run: below that a run's numpy calls (~15 per read) cost more than the messages'
+#: own parse (measured on this project's 2-core VM: 4 messages 14 µs a sample as a run, 10 one by one; 8: 9 and 10;
+#: 16: 7 and 11)
+RUN_MIN = 8
 #: the sample fields a run gives its block, by XDI: (block column, values per sample)
 _RUN_COLUMNS = {XDI_RATE_OF_TURN: ("gyro_rad_s", 3), XDI_ACCELERATION: ("accel_m_s2", 3),
                 XDI_MAGNETIC_FIELD: ("mag", 3), XDI_QUATERNION: ("quat_wxyz", 4), XDI_DELTA_Q: ("delta_q_wxyz", 4)}
@@ -357,7 +361,7 @@ class XsensDecoder(Decoder):
                 break
             length = buf[pos + 3]
             header = 4
-            if self.runs and buf[pos + 2] == MID_MTDATA2 and length != 0xFF and n - pos >= 2 * (length + 5):
+            if self.runs and buf[pos + 2] == MID_MTDATA2 and length != 0xFF and n - pos >= RUN_MIN * (length + 5):
                 run = self._run(pos, length + 5)
                 if run is not None:
                     samples.append(run)
@@ -410,8 +414,8 @@ class XsensDecoder(Decoder):
     def _run(self, pos: int, size: int) -> SampleBlock | None:
         """The samples of the run of complete MTData2 messages of one layout starting at ``pos`` (``size`` bytes
         each), as one block, read at once (numpy over the buffer: headers compared, checksums summed, fields
-        gathered); None when fewer than two messages make a run or the layout is not one :func:`_run_layout` reads
-        (then the message-by-message path takes them). The same samples, flags and counts as that path."""
+        gathered); None when fewer than :data:`RUN_MIN` messages make a run or the layout is not one
+        :func:`_run_layout` reads (then the message-by-message path takes them). The same samples, flags and counts as that path."""
         buf = self._buffer
         layout = self._last_run_layout         # a device sends one layout: the last one, checked below
         if layout is None or layout.size != size:
@@ -429,7 +433,7 @@ class XsensDecoder(Decoder):
             k = count if good.all() else int(np.argmin(good))
         else:
             k = count
-        if k < 2:
+        if k < RUN_MIN:
             if k == 0 and layout is self._last_run_layout:       # another layout now: look it up
                 self._last_run_layout = None
                 return self._run(pos, size)

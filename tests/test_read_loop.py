@@ -10,22 +10,22 @@ from imurig.drivers.read_loop import LOOP_INTERVAL_S, PORTS_PER_INTERVAL, ReadLo
 from imurig.drivers.serial_source import SerialSource
 
 
-def test_the_pass_interval_grows_by_one_interval_per_started_four_ports():
+def test_the_pass_interval_grows_by_one_interval_per_started_two_ports():
     loop = ReadLoop()
     try:
-        assert PORTS_PER_INTERVAL == 4
-        assert [loop.pass_interval_s(n) for n in (0, 1, 4, 5, 8, 9, 16)] == [
-            LOOP_INTERVAL_S, LOOP_INTERVAL_S, LOOP_INTERVAL_S, 2 * LOOP_INTERVAL_S, 2 * LOOP_INTERVAL_S,
-            3 * LOOP_INTERVAL_S, 4 * LOOP_INTERVAL_S]
+        assert PORTS_PER_INTERVAL == 2          # (4 before issue 29: reads of 8 frames at 8 ports, read as runs)
+        assert [loop.pass_interval_s(n) for n in (0, 1, 2, 3, 8, 9, 16)] == [
+            LOOP_INTERVAL_S, LOOP_INTERVAL_S, LOOP_INTERVAL_S, 2 * LOOP_INTERVAL_S, 4 * LOOP_INTERVAL_S,
+            5 * LOOP_INTERVAL_S, 8 * LOOP_INTERVAL_S]
     finally:
         loop.close()
 
 
-def test_eight_ports_are_read_every_4_ms_and_every_sample_arrives():
+def test_eight_ports_are_read_every_8_ms_and_every_sample_arrives():
     """Eight ports on one loop, each written every 1 ms (BROAD trial 07's recorded reads, 3 frames each, at 16× their
-    pace: 3 kHz of frames per port). While it reads all eight the loop passes over them at most every 4 ms (2 ms
-    for 1–4 ports), which a 2 ms interval would have done twice as often; each port's samples all arrive, in order,
-    as an offline decode of what reached it."""
+    pace: 3 kHz of frames per port). While it reads all eight the loop passes over them at most every 8 ms (2 ms
+    for 1–2 ports), which a 2 ms interval would have done four times as often; each port's samples all arrive, in
+    order, as an offline decode of what reached it."""
     loop = ReadLoop()
     feeders = [PtyFeeder(broad_chunks(1500, start=100 * i), speed=16.0) for i in range(8)]
     sources = [SerialSource(f.port_path, 921600, "xsens", sensor_id=f"s{i}", read_loop=loop)
@@ -48,7 +48,7 @@ def test_eight_ports_are_read_every_4_ms_and_every_sample_arrives():
         for f in feeders:
             f.close()
         loop.close()
-    assert 0 < passes_per_s <= 1.2 / (2 * LOOP_INTERVAL_S), passes_per_s
+    assert 0 < passes_per_s <= 1.2 / (4 * LOOP_INTERVAL_S), passes_per_s
     for i, (src, f) in enumerate(zip(sources, feeders)):
         expected = reference_samples([f.written], f"s{i}")
         assert len(expected) > 4000 and src.drain() == expected

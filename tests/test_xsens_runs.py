@@ -14,6 +14,7 @@ from _serial_helpers import broad_chunks
 from imurig.drivers.decoder import SMALL_RUN, Unwrapper, unwrap_many
 from imurig.drivers.sample import SampleBlock, samples_to_block
 from imurig.drivers.xsens import (
+    RUN_MIN,
     XDI_PACKET_COUNTER,
     XDI_RATE_OF_TURN,
     XDI_SAMPLE_TIME_FINE,
@@ -110,11 +111,11 @@ def test_runs_flag_counter_and_clock_jumps_and_clipping_as_messages_do():
                                         (XDI_STATUS_WORD, struct.pack(">I", status)),
                                         (XDI_RATE_OF_TURN, struct.pack(">3f", 0.1 * k, -0.2, 0.3))]))
     data = b"".join(messages)
-    for cut in (len(data), 47 * 7 + 5, 100):
+    for cut in (len(data), 47 * RUN_MIN + 5, 100):
         reads = [data[i:i + cut] for i in range(0, len(data), cut)]
         reference, ref_stats, _ = _decode(reads, runs=False)
         got, stats, blocks = _decode(reads, runs=True, parts=True)
-        assert got == reference and stats == ref_stats and blocks >= 1
+        assert got == reference and stats == ref_stats and blocks >= (cut > 47 * RUN_MIN)
     assert [s.counter for s in got][:2] == [65531, 65532] and got[-1].counter == 65530 + 41
     assert sum(bool(s.flags & 1) for s in got) == 2 and sum(bool(s.flags & 2) for s in got) == 1
 

@@ -80,14 +80,24 @@ class _Counted:
         batch = self.source.drain()
         c0 = time.thread_time()
         if batch:
-            counters = np.fromiter((s.counter for s in batch), dtype=np.int64, count=len(batch))
-            steps = np.diff(counters, prepend=counters[0] - 1 if self._last is None else self._last) % 65536
-            self.breaks += int(np.count_nonzero(steps != 1))
-            self.newest_count += int(steps.sum())
-            self._last = int(counters[-1])
-            self.received += len(batch)
+            self._count(np.fromiter((s.counter for s in batch), dtype=np.int64, count=len(batch)))
         self.cpu_s += time.thread_time() - c0
         return batch
+
+    def drain_block(self):            # what the stream drains a serial source by
+        block = self.source.drain_block()
+        c0 = time.thread_time()
+        if len(block):
+            self._count(block.counter)
+        self.cpu_s += time.thread_time() - c0
+        return block
+
+    def _count(self, counters: np.ndarray) -> None:
+        steps = np.diff(counters, prepend=counters[0] - 1 if self._last is None else self._last) % 65536
+        self.breaks += int(np.count_nonzero(steps != 1))
+        self.newest_count += int(steps.sum())
+        self._last = int(counters[-1])
+        self.received += len(counters)
 
 
 class _Stage:
@@ -188,8 +198,8 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         decode_stages = {}
         if profile:
             for s, src in sources.items():
-                decode_stages[s] = _Stage(src.decoder.feed)
-                src.decoder.feed = decode_stages[s]
+                decode_stages[s] = _Stage(src.decoder.feed_parts)
+                src.decoder.feed_parts = decode_stages[s]
 
         def stop() -> bool:
             if state["counts"] is None and parent.poll():
