@@ -215,30 +215,38 @@ def view_section(r: dict) -> list[str]:
 
 def pipeline_section(r: dict) -> list[str]:
     out = []
-    if "sensors_1khz_no_loss" in r and r.get("pipeline_loads"):
-        at_least = "at least " if r.get("pipeline_no_loss_at_every_load_tried") else ""
+    if "sensors_1khz_no_loss" in r and r.get("pipeline_views"):
+        views = r["pipeline_views"]
+        runs = r.get("pipeline_runs_per_load", 1)
+        d = views["default"]
+        lean = views.get("lean")
         out += ["### Live capacity", "",
-                f"The whole live pipeline ({r['pipeline_scope']}) kept **{at_least}{r['sensors_1khz_no_loss']}** "
-                "sensors at 1 kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over "
-                "100 ms):", "",
-                "| sensors | passes | no loss | fps | frame interval p99 ms | newest sample → screen ms | CPU µs per "
-                "sample | CPU % of a core per sensor |",
-                "|---|---|---|---|---|---|---|---|"]
-        for n, f in r["pipeline_loads"].items():      # fps to 0.1: 29.6 fails the 30 a pass needs
-            out.append(f"| {n} | {'yes' if f['ok'] else 'no'} | {'yes' if f['no_loss'] else 'no'} | "
-                       f"{f['fps_median']:.1f} | "
-                       f"{f['frame_interval_ms']['p99']:.0f} | {f['newest_sample_to_frame_ms']['median']:.0f} | "
-                       f"{f['cpu_us_per_sample']:.0f} | {f['process_cpu_pct'] / f['sensors']:.0f} |")
-        d = r.get("pipeline_default_view_1_sensor")
-        if d:
-            out += ["", f"The window as `imurig live` opens it by default (full scene, MSAA off) draws "
-                        f"{d['fps_median']:.0f} fps with one sensor on this software renderer."]
+                f"The whole live pipeline ({r['pipeline_scope']}) kept **{r['sensors_1khz_no_loss']}** sensors at 1 "
+                f"kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over 100 ms) in "
+                f"every one of {runs} runs in the window `imurig live` opens by default ({d['sensors_1khz_median_run']} "
+                "in the median run)" + (f"; with `--lean`, {lean['sensors_1khz_every_run']} in every run and "
+                                        f"{lean['sensors_1khz_median_run']} in the median run" if lean else "") + ".",
+                "", "Every run (frames/s, longest frame interval ms, CPU µs per sample):", "",
+                "| view | sensors | every run | median run | fps | max interval ms | CPU µs per sample |",
+                "|---|---|---|---|---|---|---|"]
+        for v, per_view in views.items():
+            for n, f in per_view["loads"].items():       # fps to 0.1: 29.6 fails the 30 a pass needs
+                each = f["runs"]
+                fps = ", ".join(f"{x['fps_median']:.1f}" for x in each)
+                longest = ", ".join(str(round(x["frame_interval_ms"]["max"])) for x in each)
+                cpu = ", ".join(str(round(x["cpu_us_per_sample"])) for x in each)
+                out.append(f"| {v} | {n} | {'yes' if f['ok_every_run'] else 'no'} | "
+                           f"{'yes' if f['ok_median_run'] else 'no'} | {fps} | {longest} | {cpu} |")
         prof = r.get("pipeline_profile")
         if prof:
-            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own that also times the "
-                        f"readers' decode and record calls one by one (it drew {prof['fps_median']:.1f} fps; CPU µs "
-                        f"per sample, {prof['cpu_us_per_sample']:.0f} in all):", "", "| stage | µs per sample |",
-                    "|---|---|"]
+            split = prof.get("cpu_split", {})
+            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own in the default window "
+                        f"that also times the readers' decode and record calls one by one (it drew "
+                        f"{prof['fps_median']:.1f} fps; CPU µs per sample, {prof['cpu_us_per_sample']:.0f} in all: "
+                        f"{split.get('per_sample_work_us_per_sample')} in the readers, which grows with the samples, "
+                        f"{split.get('per_frame_work_us_per_sample')} in the frames, "
+                        f"{split.get('per_frame_work_ms_per_frame')} ms a frame):", "",
+                    "| stage | µs per sample |", "|---|---|"]
             out += [f"| {k} | {v:.1f} |" for k, v in prof["stage_cpu_us_per_sample"].items()]
         out.append("")
     elif r.get("pipeline_note"):
