@@ -4,7 +4,7 @@ This is the readers only (no estimator, no rig posing, no view; recording in a s
 live pipeline with the view is ``cli/bench/pipeline.py``. Each sensor is a pty fed by a separate process (so the
 feeder's CPU is not counted) with Xsens MTData2 frames at 1 kHz, written every millisecond, at a virtual 921600
 baud (a pty does not pace bytes; 921600 baud carries twice a 1 kHz stream's 47 kB/s); this process runs one
-:class:`SerialSource` per pty and drains them at 60 Hz as the view would. A run counts frames sent and samples
+:class:`SerialSource` per pty and drains them at 60 Hz as the rig stream would (one block a source). A run counts frames sent and samples
 received (and checks the device counters are consecutive),
 and measures the CPU of the reader threads and of the whole process. The peer, measured in the same run, is the
 same decoder fed the same bytes with no serial port at all: the ratio is what the live path costs on top.
@@ -99,18 +99,16 @@ def run_load(n_sensors: int, seconds: float, rate_hz: float = RATE_HZ, write_per
         while True:
             time.sleep(DRAIN_PERIOD_S)
             for i, src in enumerate(sources):
-                batch = src.drain()
-                if not batch:
+                batch = src.drain_block()             # as the rig stream drains a source
+                if not len(batch):
                     continue
                 received[i] += len(batch)
                 prev = last_counter[i]
-                for s in batch:
-                    if prev is not None and s.counter != prev + 1:
-                        breaks += 1
-                    if s.flags & FLAG_GAP_BEFORE:
-                        gaps += 1
-                    prev = s.counter
-                last_counter[i] = prev
+                counters = batch.counter
+                steps = np.diff(counters, prepend=counters[0] - 1 if prev is None else prev)
+                breaks += int(np.count_nonzero(steps != 1))
+                gaps += int(np.count_nonzero(batch.flags & FLAG_GAP_BEFORE))
+                last_counter[i] = int(counters[-1])
             if counts is None and parent.poll():
                 counts = parent.recv()
             if counts is not None and sum(received) >= sum(counts["sent"]):
