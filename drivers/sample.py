@@ -191,7 +191,8 @@ def block_to_samples(block: SampleBlock, complete: bool = False) -> list[Sample]
     unit = block.mag_unit
     return [Sample(sensor_id, t, g, a, m, unit if m is not None else "", q, dq, dth, None, c, f)
             for t, g, a, m, q, dq, dth, c, f in zip(
-                block.t_s.tolist(), map(tuple, block.gyro_rad_s.tolist()), _rows_of(block.accel_m_s2, n, complete), mags,
+                block.t_s.tolist(), map(tuple, block.gyro_rad_s.tolist()), _rows_of(block.accel_m_s2, n, complete),
+                mags,
                 _rows_of(block.quat_wxyz, n, complete), _rows_of(block.delta_q_wxyz, n, complete),
                 _rows_of(block.delta_theta_rad, n, complete),
                 counters, block.flags.tolist())]

@@ -7,7 +7,9 @@ and "reconnect" opens the same address again with the same back-off.
 
 Modelled on pyserial's ``serial.threaded.ReaderThread``: the thread reads ``read(max(1, in_waiting))`` (never
 ``readline``), stamps each read with ``time.monotonic()``, writes it verbatim to the recorder (one raw message per
-read) and feeds the protocol decoder; samples go into a bounded queue whose overflow is counted. Port errors and
+read) and feeds the protocol decoder; samples go into a bounded queue whose overflow is counted (a decoder that reads runs of frames at once, as
+the Xsens one does, queues each run as one block: :meth:`SerialSource.drain_block` hands them to the rig stream
+without a :class:`Sample` per frame; :meth:`SerialSource.drain` still gives samples). Port errors and
 protocol garbage are kept apart: the decoder counts garbage and resynchronises; a port error (unplug) closes the
 port, records an event, backs off (0.5 s → 5 s, doubling), finds the device again (same path, or the same USB
 serial number) and reopens it, then marks the next sample with ``FLAG_GAP_BEFORE`` and emits a ``gap`` event.
@@ -308,8 +310,10 @@ class SerialSource:
     read_interval_s : float
         The least time between two reads, s (:data:`READ_INTERVAL_S`; 0: read every byte as it comes).
     tap : callable, optional
-        ``tap(samples, rx_time_s)``, called in the reader thread with the samples each read completed and that
-        read's host receive time (s, ``time.monotonic``), before they are queued. Keep it quick: it runs on the
+        ``tap(samples, rx_time_s)``, called in the reader thread with the samples each read completed (a
+        :class:`~imurig.drivers.sample.SampleParts`: ``len``, indexing and iteration as a list of samples, each
+        made on demand; ``.block()`` all at once) and that read's host receive time (s, ``time.monotonic``),
+        before they are queued. Keep it quick: it runs on the
         reader's time (latency measurements, a per-sample consumer that must not wait for the next frame). A tap
         that raises stops the source (one ``error`` event; ``status.failure`` says so).
     read_loop : ReadLoop, optional

@@ -415,7 +415,8 @@ class XsensDecoder(Decoder):
         """The samples of the run of complete MTData2 messages of one layout starting at ``pos`` (``size`` bytes
         each), as one block, read at once (numpy over the buffer: headers compared, checksums summed, fields
         gathered); None when fewer than :data:`RUN_MIN` messages make a run or the layout is not one
-        :func:`_run_layout` reads (then the message-by-message path takes them). The same samples, flags and counts as that path."""
+        :func:`_run_layout` reads (then the message-by-message path takes them). The same samples, flags and counts
+        as that path."""
         buf = self._buffer
         layout = self._last_run_layout         # a device sends one layout: the last one, checked below
         if layout is None or layout.size != size:

@@ -4,7 +4,8 @@ This is the readers only (no estimator, no rig posing, no view; recording in a s
 live pipeline with the view is ``cli/bench/pipeline.py``. Each sensor is a pty fed by a separate process (so the
 feeder's CPU is not counted) with Xsens MTData2 frames at 1 kHz, written every millisecond, at a virtual 921600
 baud (a pty does not pace bytes; 921600 baud carries twice a 1 kHz stream's 47 kB/s); this process runs one
-:class:`SerialSource` per pty and drains them at 60 Hz as the rig stream would (one block a source). A run counts frames sent and samples
+:class:`SerialSource` per pty and drains them at 60 Hz as the rig stream would (one block a source). A run
+counts frames sent and samples
 received (and checks the device counters are consecutive),
 and measures the CPU of the reader threads and of the whole process. The peer, measured in the same run, is the
 same decoder fed the same bytes with no serial port at all: the ratio is what the live path costs on top.

@@ -223,7 +223,8 @@ def pipeline_section(r: dict) -> list[str]:
         out += ["### Live capacity", "",
                 f"The whole live pipeline ({r['pipeline_scope']}) kept **{r['sensors_1khz_no_loss']}** sensors at 1 "
                 f"kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over 100 ms) in "
-                f"every one of {runs} runs in the window `imurig live` opens by default ({d['sensors_1khz_median_run']} "
+                f"every one of {runs} runs in the window `imurig live` opens by default "
+                f"({d['sensors_1khz_median_run']} "
                 "in the median run)" + (f"; with `--lean`, {lean['sensors_1khz_every_run']} in every run and "
                                         f"{lean['sensors_1khz_median_run']} in the median run" if lean else "") + ".",
                 "", "Every run (frames/s, longest frame interval ms, CPU µs per sample):", "",
@@ -240,8 +241,8 @@ def pipeline_section(r: dict) -> list[str]:
         prof = r.get("pipeline_profile")
         if prof:
             split = prof.get("cpu_split", {})
-            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own in the default window "
-                        f"that also times the readers' decode and record calls one by one (it drew "
+            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own in the default "
+                        f"window that also times the readers' decode and record calls one by one (it drew "
                         f"{prof['fps_median']:.1f} fps; CPU µs per sample, {prof['cpu_us_per_sample']:.0f} in all: "
                         f"{split.get('per_sample_work_us_per_sample')} in the readers, which grows with the samples, "
                         f"{split.get('per_frame_work_us_per_sample')} in the frames, "
