@@ -114,6 +114,33 @@ class _McapStream:
         self.message_count += 1
         return at + 31 + len(data)
 
+    def messages(self, channel: int, sequence: int, log_times_ns, datas) -> int:
+        """:meth:`message` for each of ``log_times_ns`` (ints, ns) and ``datas`` (bytes) in turn, the sequence
+        numbers counting up from ``sequence``: the same bytes, appended in one go (one join, no call per message);
+        returns the bytes now pending in the chunk."""
+        chunk = self._chunk
+        at = len(chunk)
+        index = self._index.get(channel)
+        if index is None:
+            index = self._index[channel] = []
+        first, last = min(log_times_ns), max(log_times_ns)
+        if not at:
+            self._chunk_start, self._chunk_end = first, last
+        else:
+            self._chunk_start = min(self._chunk_start, first)
+            self._chunk_end = max(self._chunk_end, last)
+        pack, parts, pos = _MESSAGE_RECORD.pack, [], at
+        for log_time_ns, data in zip(log_times_ns, datas):
+            index += (log_time_ns, pos)
+            parts += (pack(_OP_MESSAGE, 22 + len(data), channel, sequence & 0xFFFFFFFF, log_time_ns, log_time_ns),
+                      data)
+            pos += 31 + len(data)
+            sequence += 1
+        chunk += b"".join(parts)
+        self.channel_counts[channel] += len(datas)
+        self.message_count += len(datas)
+        return pos
+
     @property
     def chunk_pending(self) -> int:
         """Bytes of messages not yet written (the open chunk, uncompressed)."""

@@ -251,12 +251,11 @@ class RecordingWriter:
             done = 0
             try:
                 channel = self._channels.get(topic) or self._channel(topic, encoding, schema_id)
-                message = self._writer.message
-                pending = 0
-                for log_time_ns, data in zip(log_times_ns, datas):
-                    pending = message(channel, self._sequence, log_time_ns, data)
-                    self._sequence += 1
-                    done += 1
+                if not isinstance(log_times_ns, (list, tuple)):
+                    log_times_ns = list(log_times_ns)
+                pending = self._writer.messages(channel, self._sequence, log_times_ns, datas)
+                done = len(datas)
+                self._sequence += done
                 self.messages += done
                 self._dirty = True
                 now = time.monotonic()
