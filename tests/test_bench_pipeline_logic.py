@@ -109,3 +109,13 @@ def test_the_readme_section_names_every_run_and_the_headline_is_every_run():
     assert "kept **1** sensors" in text and "(8 in the median run)" in text
     assert "with `--lean`, 8 in every run and 8 in the median run" in text
     assert "| default | 8 | no | yes | 31.0, 29.5, 33.0 |" in text
+
+
+def test_a_run_saved_before_the_three_run_set_still_renders():
+    import json
+
+    from conftest import ROOT
+
+    saved = json.loads((ROOT / "docs" / "bench-2026-12-22.json").read_text())
+    text = "\n".join(pipeline_section(saved))
+    assert "### Live capacity" in text and "| 8 | yes | yes | 32.5 |" in text

@@ -250,6 +250,32 @@ def pipeline_section(r: dict) -> list[str]:
                     "| stage | µs per sample |", "|---|---|"]
             out += [f"| {k} | {v:.1f} |" for k, v in prof["stage_cpu_us_per_sample"].items()]
         out.append("")
+    elif "sensors_1khz_no_loss" in r and r.get("pipeline_loads"):       # a run saved before issue 29: one run a load
+        at_least = "at least " if r.get("pipeline_no_loss_at_every_load_tried") else ""
+        out += ["### Live capacity", "",
+                f"The whole live pipeline ({r['pipeline_scope']}) kept **{at_least}{r['sensors_1khz_no_loss']}** "
+                "sensors at 1 kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over "
+                "100 ms):", "",
+                "| sensors | passes | no loss | fps | frame interval p99 ms | newest sample → screen ms | CPU µs per "
+                "sample | CPU % of a core per sensor |",
+                "|---|---|---|---|---|---|---|---|"]
+        for n, f in r["pipeline_loads"].items():      # fps to 0.1: 29.6 fails the 30 a pass needs
+            out.append(f"| {n} | {'yes' if f['ok'] else 'no'} | {'yes' if f['no_loss'] else 'no'} | "
+                       f"{f['fps_median']:.1f} | "
+                       f"{f['frame_interval_ms']['p99']:.0f} | {f['newest_sample_to_frame_ms']['median']:.0f} | "
+                       f"{f['cpu_us_per_sample']:.0f} | {f['process_cpu_pct'] / f['sensors']:.0f} |")
+        d = r.get("pipeline_default_view_1_sensor")
+        if d:
+            out += ["", f"The window as `imurig live` opens it by default (full scene, MSAA off) draws "
+                        f"{d['fps_median']:.0f} fps with one sensor on this software renderer."]
+        prof = r.get("pipeline_profile")
+        if prof:
+            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own that also times the "
+                        f"readers' decode and record calls one by one (it drew {prof['fps_median']:.1f} fps; CPU µs "
+                        f"per sample, {prof['cpu_us_per_sample']:.0f} in all):", "", "| stage | µs per sample |",
+                    "|---|---|"]
+            out += [f"| {k} | {v:.1f} |" for k, v in prof["stage_cpu_us_per_sample"].items()]
+        out.append("")
     elif r.get("pipeline_note"):
         out += ["### Live capacity", "", r["pipeline_note"], ""]
     if "reader_sensors_1khz_no_loss" in r:
