@@ -44,8 +44,13 @@ def _run_on_fed_port(tmp_path, command: list[str], out, timeout_s: float):
     assert kinds.count("open") == 1 and "gap" not in kinds and "detected" in kinds, kinds
     dec = XsensDecoder()
     expected = dec.feed(raw, 0.0) + dec.flush()
-    counters = [s["counter"] for _, s in rec.samples["ttyIMU"]]
-    assert counters == [s.counter for s in expected] and counters == list(range(counters[0], counters[-1] + 1))
+    if command[0] == "live":        # imurig live records no JSON copy of each sample (issue 29): the raw reads do
+        assert not rec.samples
+        counters = [s.counter for s in expected]
+    else:
+        counters = [s["counter"] for _, s in rec.samples["ttyIMU"]]
+        assert counters == [s.counter for s in expected]
+    assert counters == list(range(counters[0], counters[-1] + 1))
     assert dec.stats.checksum_errors == 0 and dec.stats.gaps == 0
     assert stderr.count("valid xsens frames at 115200 baud") == 1, stderr
     return rec, stderr
