@@ -226,7 +226,42 @@ def view_section(r: dict) -> list[str]:
 
 def pipeline_section(r: dict) -> list[str]:
     out = []
-    if "sensors_1khz_no_loss" in r and r.get("pipeline_loads"):
+    if "sensors_1khz_no_loss" in r and r.get("pipeline_views"):
+        views = r["pipeline_views"]
+        runs = r.get("pipeline_runs_per_load", 1)
+        d = views["default"]
+        lean = views.get("lean")
+        out += ["### Live capacity", "",
+                f"The whole live pipeline ({r['pipeline_scope']}) kept **{r['sensors_1khz_no_loss']}** sensors at 1 "
+                f"kHz with no sample lost and no view stall (≥ 30 fps median, no frame interval over 100 ms) in "
+                f"every one of {runs} runs in the window `imurig live` opens by default "
+                f"({d['sensors_1khz_median_run']} "
+                "in the median run)" + (f"; with `--lean`, {lean['sensors_1khz_every_run']} in every run and "
+                                        f"{lean['sensors_1khz_median_run']} in the median run" if lean else "") + ".",
+                "", "Every run (frames/s, longest frame interval ms, CPU µs per sample):", "",
+                "| view | sensors | every run | median run | fps | max interval ms | CPU µs per sample |",
+                "|---|---|---|---|---|---|---|"]
+        for v, per_view in views.items():
+            for n, f in per_view["loads"].items():       # fps to 0.1: 29.6 fails the 30 a pass needs
+                each = f["runs"]
+                fps = ", ".join(f"{x['fps_median']:.1f}" for x in each)
+                longest = ", ".join(str(round(x["frame_interval_ms"]["max"])) for x in each)
+                cpu = ", ".join(str(round(x["cpu_us_per_sample"])) for x in each)
+                out.append(f"| {v} | {n} | {'yes' if f['ok_every_run'] else 'no'} | "
+                           f"{'yes' if f['ok_median_run'] else 'no'} | {fps} | {longest} | {cpu} |")
+        prof = r.get("pipeline_profile")
+        if prof:
+            split = prof.get("cpu_split", {})
+            out += ["", f"Where the time goes at {prof['sensors']} sensors, from a run of its own in the default "
+                        f"window that also times the readers' decode and record calls one by one (it drew "
+                        f"{prof['fps_median']:.1f} fps; CPU µs per sample, {prof['cpu_us_per_sample']:.0f} in all: "
+                        f"{split.get('per_sample_work_us_per_sample')} in the readers, which grows with the samples, "
+                        f"{split.get('per_frame_work_us_per_sample')} in the frames, "
+                        f"{split.get('per_frame_work_ms_per_frame')} ms a frame):", "",
+                    "| stage | µs per sample |", "|---|---|"]
+            out += [f"| {k} | {v:.1f} |" for k, v in prof["stage_cpu_us_per_sample"].items()]
+        out.append("")
+    elif "sensors_1khz_no_loss" in r and r.get("pipeline_loads"):       # a run saved before issue 29: one run a load
         at_least = "at least " if r.get("pipeline_no_loss_at_every_load_tried") else ""
         out += ["### Live capacity", "",
                 f"The whole live pipeline ({r['pipeline_scope']}) kept **{at_least}{r['sensors_1khz_no_loss']}** "
