@@ -36,13 +36,18 @@ def _python_still_starting(run: subprocess.CompletedProcess) -> bool:
     return "Traceback" in run.stderr and f'File "{ROOT}' not in run.stderr
 
 
+def _finished_first(run: subprocess.CompletedProcess) -> bool:
+    """The decode was done before the signal came (the whole bundled log decodes in well under a second now)."""
+    return run.returncode == 0 and "gyro samples written" in run.stderr
+
+
 def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path):
     counted = []
     for k, delay in enumerate(DELAYS_S):
         # an output of its own: a run the signal reached after its file was complete keeps it (nothing lost), and
         # the next would refuse to overwrite it
         run = _interrupted_at(delay, tmp_path / f"samples_{k}.csv")
-        if _python_still_starting(run):
+        if _python_still_starting(run) or _finished_first(run):
             continue
         counted.append(delay)
         assert "Traceback" not in run.stderr, f"SIGINT {delay} s after the start:\n{run.stderr}"
