@@ -7,6 +7,7 @@ prints a table with ratios against each peer, the JSON, or the README's section 
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import sys
@@ -149,7 +150,9 @@ def run(args) -> int:
             _data.data_root = Path(args.data)
         if any(part in _data.NEEDS_DATA for part in parts):
             _data.bundled_file("replay_logs/broad07_xsens.mcap")   # said in one line before anything is measured
-        result = run_parts(parts, args.quick, progress=lambda m: print(m, file=sys.stderr, flush=True))
+        # a peer that prints its warnings (qmt's alignOptImu) must not land in the --json or --markdown output
+        with contextlib.redirect_stdout(sys.stderr):
+            result = run_parts(parts, args.quick, progress=lambda m: print(m, file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps(result, indent=2, default=float))
     elif args.markdown:
