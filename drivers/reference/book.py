@@ -15,7 +15,8 @@ from collections import deque
 
 import numpy as np
 
-from imurig.drivers.reference.base import ReferenceFrame, ReferenceStatus
+from imurig.drivers.reference.base import (ReferenceAddress, ReferenceFrame, ReferenceSource, ReferenceStatus,
+                                           parse_reference_url)
 
 #: the window of the rate and the latency, s
 WINDOW_S = 1.0
@@ -138,3 +139,30 @@ class FrameBook:
         horizon = now_ns - int(WINDOW_S * 1e9)
         while self._recent and self._recent[0][0] <= horizon:
             self._recent.popleft()
+
+
+class BookedReference(ReferenceSource):
+    """A source whose receiving thread keeps its frames and health in a :class:`FrameBook` (``_book``) and the
+    streamed names in ``_names``: what every protocol module shares of the interface (drain, status, names, its
+    host and port as ``where``). ``address`` is a :class:`ReferenceAddress` or its URL."""
+
+    def __init__(self, address: ReferenceAddress | str):
+        super().__init__(parse_reference_url(address) if isinstance(address, str) else address)
+        self._book = FrameBook(self.address.url)
+        self._names: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
+
+    @property
+    def where(self) -> str:
+        """``scheme://host:port``, the port given or the default (what a status line names)."""
+        return f"{self.address.scheme}://{self.address.host}:{self.address.port}"
+
+    def drain(self) -> list[ReferenceFrame]:
+        return self._book.drain()
+
+    @property
+    def status(self) -> ReferenceStatus:
+        return self._book.status()
+
+    @property
+    def names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        return self._names

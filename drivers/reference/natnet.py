@@ -28,9 +28,8 @@ import time
 
 import numpy as np
 
-from imurig.drivers.reference.base import (ReferenceAddress, ReferenceFrame, ReferenceSource, ReferenceStatus,
-                                           parse_reference_url)
-from imurig.drivers.reference.book import FrameBook
+from imurig.drivers.reference.base import ReferenceAddress, ReferenceFrame
+from imurig.drivers.reference.book import BookedReference
 from imurig.errors import InputError
 
 
@@ -94,7 +93,7 @@ def frame_from_data(data, bodies: dict[int, str], sets: list[tuple[str, tuple[st
                           q_lab_body=q, marker_names=labels, marker_position_m=pos_m)
 
 
-class NatNetReference(ReferenceSource):
+class NatNetReference(BookedReference):
     """A Motive NatNet stream (``natnet://HOST[:PORT]``, the command port, 1510 by default), unicast.
 
     Parameters
@@ -109,9 +108,8 @@ class NatNetReference(ReferenceSource):
 
     def __init__(self, address: ReferenceAddress | str, *, retry_s: float = 1.0, timeout_s: float = 1.0,
                  stale_s: float = 1.0):
-        if isinstance(address, str):
-            address = parse_reference_url(address)
         super().__init__(address)
+        address = self.address
         try:
             import natnet
         except ImportError:
@@ -119,15 +117,9 @@ class NatNetReference(ReferenceSource):
                              f"'imurig[mocap]' (natnet)", param="reference") from None
         self._natnet = natnet
         self.retry_s, self.timeout_s, self.stale_s = retry_s, timeout_s, stale_s
-        self._book = FrameBook(address.url)
-        self._names: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_frame_ns = 0
-
-    @property
-    def where(self) -> str:
-        return f"{self.address.scheme}://{self.address.host}:{self.address.port}"
 
     def start(self) -> None:
         if self._thread is None:
@@ -139,17 +131,6 @@ class NatNetReference(ReferenceSource):
         if self._thread is not None:
             self._thread.join(timeout=3.0)
         self._book.stopped()
-
-    def drain(self) -> list[ReferenceFrame]:
-        return self._book.drain()
-
-    @property
-    def status(self) -> ReferenceStatus:
-        return self._book.status()
-
-    @property
-    def names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
-        return self._names
 
     # -- the source's thread --------------------------------------------------------------------------------------
     def _run(self) -> None:

@@ -26,9 +26,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from imurig.drivers.reference.base import (ReferenceAddress, ReferenceFrame, ReferenceSource, ReferenceStatus,
-                                           parse_reference_url)
-from imurig.drivers.reference.book import FrameBook
+from imurig.drivers.reference.base import ReferenceAddress, ReferenceFrame
+from imurig.drivers.reference.book import BookedReference
 from imurig.errors import InputError
 
 #: the RT protocol version asked for (the newest qtm-rt 3.1 speaks)
@@ -111,7 +110,7 @@ def _reason(exc: object) -> str:
     return text or type(exc).__name__
 
 
-class QtmReference(ReferenceSource):
+class QtmReference(BookedReference):
     """A QTM RT stream (``qtm://HOST[:PORT]``, port 22223 by default: QTM's little-endian port).
 
     Parameters
@@ -122,9 +121,8 @@ class QtmReference(ReferenceSource):
     """
 
     def __init__(self, address: ReferenceAddress | str, *, retry_s: float = 1.0, timeout_s: float = 2.0):
-        if isinstance(address, str):
-            address = parse_reference_url(address)
         super().__init__(address)
+        address = self.address
         try:
             import qtm_rt
         except ImportError:
@@ -133,18 +131,12 @@ class QtmReference(ReferenceSource):
         self._qtm_rt = qtm_rt
         self.retry_s = retry_s
         self.timeout_s = timeout_s
-        self._book = FrameBook(address.url)
-        self._names: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
         self.lab_up = ""
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
         self._stopping = False
         self._ready = threading.Event()
-
-    @property
-    def where(self) -> str:
-        return f"{self.address.scheme}://{self.address.host}:{self.address.port}"
 
     # -- ReferenceSource ------------------------------------------------------------------------------------------
     def start(self) -> None:
@@ -165,17 +157,6 @@ class QtmReference(ReferenceSource):
         if self._thread is not None:
             self._thread.join(timeout=3.0)
         self._book.stopped()
-
-    def drain(self) -> list[ReferenceFrame]:
-        return self._book.drain()
-
-    @property
-    def status(self) -> ReferenceStatus:
-        return self._book.status()
-
-    @property
-    def names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
-        return self._names
 
     # -- the loop's thread ----------------------------------------------------------------------------------------
     def _run(self) -> None:
