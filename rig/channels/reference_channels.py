@@ -27,7 +27,7 @@ from imurig.drivers.reference.base import ReferenceFrame
 from imurig.drivers.reference.record import FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAMES_TOPIC, frame_json
 from imurig.rig.channels.messages import (MARKER_ARRAY_SCHEMA, POSE_STAMPED_SCHEMA, MarkerArrayEncoder,
                                           PoseStampedEncoder)
-from imurig.rig.channels.writer import CDR, MessageSink
+from imurig.rig.channels.writer import CDR, MessageSink, write_to_sinks
 
 MOCAP_FRAME = "mocap"
 BODY_TOPIC_PREFIX = "/reference/body/"
@@ -82,13 +82,7 @@ class ReferenceRecorder:
                     MARKER_ARRAY_SCHEMA)
         n = 0
         for topic, (datas, times, encoding, schema) in out.items():
-            for sink in self.sinks:
-                many = getattr(sink, "write_messages", None)
-                if many is not None:
-                    many(topic, datas, times, encoding, schema)
-                else:
-                    for d, t in zip(datas, times):
-                        sink.write_message(topic, d, t, encoding, schema)
+            write_to_sinks(self.sinks, topic, datas, times, encoding, schema)
             self.counts[topic] = self.counts.get(topic, 0) + len(datas)
             n += len(datas)
         return n

@@ -159,6 +159,19 @@ class PausableSink:
         return getattr(self.sink, name)
 
 
+def write_to_sinks(sinks, topic: str, datas: list[bytes], log_times_ns: Sequence[int], message_encoding: str,
+                   schema: ChannelSchema) -> None:
+    """The messages ``datas`` of ``topic`` at ``log_times_ns`` (ints) to every sink: in one call to a sink that
+    takes several (``write_messages``: one take of a recording's lock, not one per message), else one by one."""
+    for sink in sinks:
+        many = getattr(sink, "write_messages", None)
+        if many is not None:
+            many(topic, datas, log_times_ns, message_encoding, schema)
+        else:
+            for data, t in zip(datas, log_times_ns):
+                sink.write_message(topic, data, t, message_encoding, schema)
+
+
 def log_times_ns(host_s: np.ndarray, offset_ns: int) -> np.ndarray:
     """Host times (s) to log times (ns since the epoch): ``round(host_s · 1e9) + offset_ns`` (int64)."""
     return np.rint(np.asarray(host_s, dtype=np.float64) * 1e9).astype(np.int64) + int(offset_ns)
@@ -198,17 +211,11 @@ class RigChannels:
         return out
 
     def _write_many(self, topic: str, datas: list[bytes], t_ns: list[int], schema: ChannelSchema) -> None:
-        """The messages ``datas`` of ``topic`` at log times ``t_ns`` (ints) to every sink: in one call to a sink that
-        takes several (``write_messages``: one take of a recording's lock, not one per message), else one by one."""
+        """The messages ``datas`` of ``topic`` at log times ``t_ns`` (ints) to every sink (:func:`write_to_sinks`),
+        counted."""
         if not datas:
             return
-        for sink in self.sinks:
-            write_messages = getattr(sink, "write_messages", None)
-            if write_messages is not None:
-                write_messages(topic, datas, t_ns, CDR, schema)
-            else:
-                for data, t in zip(datas, t_ns):
-                    sink.write_message(topic, data, t, CDR, schema)
+        write_to_sinks(self.sinks, topic, datas, t_ns, CDR, schema)
         self.counts[topic] = self.counts.get(topic, 0) + len(datas)
 
     def write_static(self, t_ns: int) -> None:
