@@ -21,19 +21,16 @@ In a test: ``with NatNetServer() as server: ... server.url``; as a process:
 """
 from __future__ import annotations
 
-import argparse
 import socket
 import struct
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))    # run as a script: tests/ holds the package
-from mocap.replay import (BODY, C3D, ReplayData, Schedule, add_schedule_options, load_replay,  # noqa: E402
-                          schedule_options)
+from mocap.replay import ReplayData, ReplayServer, serve_main  # noqa: E402
 
 CONNECT, SERVER_INFO, REQUEST, RESPONSE, REQUEST_MODELDEF, MODELDEF = 0, 1, 2, 3, 4, 5
 FRAME_OF_DATA, DISCONNECT, KEEPALIVE = 7, 9, 10
@@ -100,42 +97,27 @@ class NatNetWire:
         return message(FRAME_OF_DATA, body)
 
 
-class NatNetServer:
+class NatNetServer(ReplayServer):
     """A fake Motive on UDP ``host:port`` (0: a free port; :attr:`port`, :attr:`url`). ``schedule`` options are
     :class:`mocap.replay.Schedule`'s. ``pause()``/``resume()`` stop and restart the frames; ``outage(seconds)``
     closes the socket and forgets the clients for that long (the client connects afresh)."""
 
-    def __init__(self, c3d: str | Path = C3D, *, host: str = "127.0.0.1", port: int = 0, body: str = BODY,
-                 data: ReplayData | None = None, **schedule) -> None:
-        self.data = data if data is not None else load_replay(c3d, body)
+    SCHEME = "natnet"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
         self.wire = NatNetWire(self.data)
         from imurig.rig.check.technical_frames import fit_cluster
 
         self._offsets = fit_cluster(self.data.marker_position_m).geometry_m
-        self.host = host
-        self._want_port = port
-        self._schedule_options = schedule
-        self.schedule: Schedule | None = None
-        self.port = 0
         self._sock: socket.socket | None = None
         self._clients: dict[tuple, float] = {}
-        self._lock = threading.Lock()
-        self._stopped = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self.connections = 0
-        self.sent = 0
-
-    @property
-    def url(self) -> str:
-        return f"natnet://{self.host}:{self.port}"
 
     def start(self) -> "NatNetServer":
-        self.schedule = Schedule(self.data, **self._schedule_options)
+        super().start()
         self._open(self._want_port)
-        for target in (self._receive, self._stream):
-            t = threading.Thread(target=target, daemon=True)
-            t.start()
-            self._threads.append(t)
+        self._spawn(self._receive)
+        self._spawn(self._stream)
         return self
 
     def _open(self, port: int) -> None:
@@ -146,24 +128,10 @@ class NatNetServer:
         self.port = sock.getsockname()[1]
         self._sock = sock
 
-    def __enter__(self) -> "NatNetServer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
     def stop(self) -> None:
-        self._stopped.set()
-        for t in self._threads:
-            t.join(timeout=2.0)
+        self._join()
         if self._sock is not None:
             self._sock.close()
-
-    def pause(self) -> None:
-        self.schedule.pause()
-
-    def resume(self) -> None:
-        self.schedule.resume()
 
     def outage(self, seconds: float) -> None:
         sock, self._sock = self._sock, None
@@ -233,24 +201,8 @@ class NatNetServer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="A fake Motive NatNet server replaying a C3D (tests and bench).")
-    parser.add_argument("--c3d", default=str(C3D))
-    parser.add_argument("--host", default="127.0.0.1")
-    parser.add_argument("--port", type=int, default=0, help="0: a free port (printed)")
-    parser.add_argument("--body", default=BODY, help="the rigid body's (and marker set's) name")
-    add_schedule_options(parser)
-    args = parser.parse_args(argv)
-    server = NatNetServer(args.c3d, host=args.host, port=args.port, body=args.body,
-                          **schedule_options(args)).start()
-    print(server.url, flush=True)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
-    return 0
+    return serve_main(NatNetServer, "A fake Motive NatNet server replaying a C3D (tests and bench).",
+                      "the rigid body's (and marker set's) name", argv)
 
 
 if __name__ == "__main__":

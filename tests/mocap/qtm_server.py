@@ -19,7 +19,6 @@ In a test: ``with QtmServer(speed=0.5) as server: ... server.url``; as a process
 """
 from __future__ import annotations
 
-import argparse
 import socket
 import struct
 import sys
@@ -31,8 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))    # run as a script: tests/ holds the package
-from mocap.replay import (BODY, C3D, ReplayData, Schedule, add_schedule_options, load_replay,  # noqa: E402
-                          schedule_options)
+from mocap.replay import ReplayData, ReplayServer, serve_main  # noqa: E402
 
 HEADER = struct.Struct("<II")
 ERROR, COMMAND, XML, DATA, NO_MORE_DATA, EVENT = 0, 1, 2, 3, 4, 6
@@ -107,36 +105,23 @@ class _Client:
         self.sock.close()
 
 
-class QtmServer:
+class QtmServer(ReplayServer):
     """A fake QTM on ``host:port`` (0: a free port; see :attr:`port`, :attr:`url`). ``schedule`` options are
     :class:`mocap.replay.Schedule`'s (start offset or time, speed, drop_every, swap_every, loop).
 
     ``pause()``/``resume()`` stop and restart the frames on the open connections (a gap in the frame numbers);
     ``outage(seconds)`` drops every connection and refuses new ones for that long (the client reconnects)."""
 
-    def __init__(self, c3d: str | Path = C3D, *, host: str = "127.0.0.1", port: int = 0, body: str = BODY,
-                 data: ReplayData | None = None, **schedule) -> None:
-        self.data = data if data is not None else load_replay(c3d, body)
+    SCHEME = "qtm"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
         self.wire = QtmWire(self.data)
-        self.host = host
-        self._want_port = port
-        self._schedule_options = schedule
-        self.schedule: Schedule | None = None
-        self.port = 0
         self._listener: socket.socket | None = None
         self._clients: list[_Client] = []
-        self._lock = threading.Lock()
-        self._stopped = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self.connections = 0
-        self.sent = 0
-
-    @property
-    def url(self) -> str:
-        return f"qtm://{self.host}:{self.port}"
 
     def start(self) -> "QtmServer":
-        self.schedule = Schedule(self.data, **self._schedule_options)
+        super().start()
         self._listen(self._want_port)
         self._spawn(self._accept_loop)
         return self
@@ -150,30 +135,12 @@ class QtmServer:
         self.port = sock.getsockname()[1]
         self._listener = sock
 
-    def _spawn(self, target, *args) -> None:
-        t = threading.Thread(target=target, args=args, daemon=True)
-        t.start()
-        self._threads.append(t)
-
-    def __enter__(self) -> "QtmServer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
     def stop(self) -> None:
         self._stopped.set()
         self._drop_clients()
-        for t in self._threads:
-            t.join(timeout=2.0)
+        self._join()
         if self._listener is not None:
             self._listener.close()
-
-    def pause(self) -> None:
-        self.schedule.pause()
-
-    def resume(self) -> None:
-        self.schedule.resume()
 
     def outage(self, seconds: float) -> None:
         """Drop every connection and refuse new ones for ``seconds`` (the same port afterwards)."""
@@ -282,23 +249,8 @@ class QtmServer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="A fake QTM RT server replaying a C3D (tests and bench).")
-    parser.add_argument("--c3d", default=str(C3D))
-    parser.add_argument("--host", default="127.0.0.1")
-    parser.add_argument("--port", type=int, default=0, help="0: a free port (printed)")
-    parser.add_argument("--body", default=BODY, help="the 6DOF body's name")
-    add_schedule_options(parser)
-    args = parser.parse_args(argv)
-    server = QtmServer(args.c3d, host=args.host, port=args.port, body=args.body, **schedule_options(args)).start()
-    print(server.url, flush=True)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
-    return 0
+    return serve_main(QtmServer, "A fake QTM RT server replaying a C3D (tests and bench).", "the 6DOF body's name",
+                      argv)
 
 
 if __name__ == "__main__":

@@ -164,3 +164,81 @@ def add_schedule_options(parser: argparse.ArgumentParser) -> None:
 def schedule_options(args: argparse.Namespace) -> dict:
     return dict(start_offset_s=args.start_offset, start_delay_s=args.start_delay, start_at_ns=args.start_at_ns,
                 speed=args.speed, drop_every=args.drop_every, swap_every=args.swap_every, loop=args.loop)
+
+
+class ReplayServer:
+    """What both fake servers share: the C3D's replay (``data``) on a :class:`Schedule` made at :meth:`start`, the
+    host and port (0: a free one, :attr:`port` once open), their URL (``SCHEME://host:port``), pause and resume, a
+    context manager and the threads to join. A subclass sets ``SCHEME`` and ``start`` opens its socket and threads
+    after calling ``super().start()``."""
+
+    SCHEME = ""
+
+    def __init__(self, c3d: str | Path = C3D, *, host: str = "127.0.0.1", port: int = 0, body: str = BODY,
+                 data: ReplayData | None = None, **schedule) -> None:
+        self.data = data if data is not None else load_replay(c3d, body)
+        self.host = host
+        self._want_port = port
+        self._schedule_options = schedule
+        self.schedule: Schedule | None = None
+        self.port = 0
+        self._lock = threading.Lock()
+        self._stopped = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.connections = 0
+        self.sent = 0
+
+    @property
+    def url(self) -> str:
+        return f"{self.SCHEME}://{self.host}:{self.port}"
+
+    def start(self):
+        self.schedule = Schedule(self.data, **self._schedule_options)
+        return self
+
+    def _spawn(self, target, *args) -> None:
+        t = threading.Thread(target=target, args=args, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def _join(self) -> None:
+        self._stopped.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def pause(self) -> None:
+        self.schedule.pause()
+
+    def resume(self) -> None:
+        self.schedule.resume()
+
+
+def serve_main(server_cls, description: str, body_help: str, argv: list[str] | None = None) -> int:
+    """A fake server as a process: options (the C3D, host, port, body name, :class:`Schedule`'s), its URL printed
+    on the first line, served until interrupted or killed."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--c3d", default=str(C3D))
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=0, help="0: a free port (printed)")
+    parser.add_argument("--body", default=BODY, help=body_help)
+    add_schedule_options(parser)
+    args = parser.parse_args(argv)
+    server = server_cls(args.c3d, host=args.host, port=args.port, body=args.body, **schedule_options(args)).start()
+    print(server.url, flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
