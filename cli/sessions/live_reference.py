@@ -10,8 +10,6 @@ import math
 import sys
 import time
 
-import numpy as np
-
 from imurig.errors import InputError
 
 
@@ -46,14 +44,12 @@ class LiveReferenceSession:
             self.alignments[sensor] = LiveAlignment(track, kind, self._lab_up(), mount, mount_source)
         self.recorder = None
         self._said = ""
-        self.t0 = time.monotonic()
-        self.shown: list[tuple[float, float]] = []      # (mocap host time s, time it reached the view s): bench
 
     def _lab_up(self) -> str:
         up = str(getattr(self.source, "lab_up", "") or "z").lower().lstrip("+-")
         return up if up in ("x", "y", "z") else "z"
 
-    def setups(self, rate_hz: dict | None = None) -> dict:
+    def setups(self) -> dict:
         """``SensorSetup`` per sensor with a reference, for the rig stream."""
         from imurig.rig.stream import SensorSetup
 
@@ -91,8 +87,6 @@ class LiveReferenceSession:
         return frame
 
     def update(self) -> None:
-        frames_before = self.stream.frames
-        latest_before = self.stream.latest
         drained = self.stream.update()
         if self.recorder is not None and drained:       # the recording gets every frame as received
             try:
@@ -100,9 +94,6 @@ class LiveReferenceSession:
             except Exception as exc:  # noqa: BLE001 - a failing recording stops recording, not the view
                 self.say(f"the reference's recording stopped: {exc}; the view goes on")
                 self.recorder = None
-        if self.stream.frames != frames_before and self.stream.latest is not latest_before:
-            f = self.stream.latest
-            self.shown.append((f.host_time_ns * 1e-9, time.monotonic()))
         for a in self.alignments.values():
             a.maybe_refit()
         self._say_status()
@@ -160,10 +151,3 @@ class LiveReferenceSession:
             lines.append(f"{sensor} against {a.track.body}: {a.describe()}; {mount}")
         return lines
 
-
-def latency_ms(shown: list[tuple[float, float]]) -> np.ndarray:
-    """Per newest frame drained: the time it was shown minus its receive time (ms)."""
-    if not shown:
-        return np.zeros(0)
-    a = np.asarray(shown)
-    return (a[:, 1] - a[:, 0]) * 1e3
