@@ -119,3 +119,22 @@ def test_a_run_saved_before_the_three_run_set_still_renders():
     saved = json.loads((ROOT / "docs" / "bench-2026-12-22.json").read_text())
     text = "\n".join(pipeline_section(saved))
     assert "### Live capacity" in text and "| 8 | yes | yes | 32.5 |" in text
+
+
+def test_the_x_servers_cpu_is_read_from_proc_for_the_pid_handed_over(monkeypatch):
+    """A window child reads the CPU of the Xvfb it draws on from /proc (here the test's own process stands in for
+    it: its CPU grows by what the test burns); without a pid handed over (the user's display) there is no figure."""
+    import os
+    import time
+
+    from imurig.cli.bench._window import X_SERVER_PID_ENV, window_env, x_server_cpu_s
+
+    monkeypatch.delenv(X_SERVER_PID_ENV, raising=False)
+    assert x_server_cpu_s() is None
+    assert X_SERVER_PID_ENV not in window_env(":99")              # no private Xvfb serves :99
+    monkeypatch.setenv(X_SERVER_PID_ENV, str(os.getpid()))
+    before, p0 = x_server_cpu_s(), time.process_time()
+    while time.process_time() - p0 < 0.3:
+        pass
+    grown = x_server_cpu_s() - before
+    assert 0.2 <= grown <= 0.5

@@ -18,6 +18,10 @@ import time
 
 #: what VTK prints when it cannot open the X display (it then falls back to an EGL window, which has no events)
 NO_X_CONNECTION = "bad X server connection"
+#: the environment variable that hands a window child the process id of the private Xvfb it draws on (the X server
+#: copies every frame a software renderer makes: its CPU is part of what a frame costs on this machine)
+X_SERVER_PID_ENV = "IMURIG_BENCH_X_SERVER_PID"
+_X_SERVER_PIDS: dict[str, int] = {}          # display name -> pid of the private Xvfb serving it
 
 
 class NoWindow(RuntimeError):
@@ -53,8 +57,10 @@ def private_xvfb(screen: str = "1280x1024x24", framebuffer_dir: str | None = Non
         if not number:
             raise NoWindow("Xvfb did not start: the real-window figures are skipped")
         _wait_accepting(int(number))
+        _X_SERVER_PIDS[f":{number}"] = proc.pid
         yield f":{number}"
     finally:
+        _X_SERVER_PIDS.pop(f":{number}", None)
         proc.terminate()
         proc.wait(timeout=10)
 
@@ -77,9 +83,25 @@ def _wait_accepting(number: int, timeout_s: float = 10.0) -> None:
 
 def window_env(display_name: str) -> dict[str, str]:
     """The environment of a child that opens a real window on ``display_name`` (not VTK's EGL offscreen window)."""
-    env = {k: v for k, v in os.environ.items() if k != "VTK_DEFAULT_OPENGL_WINDOW"}
+    env = {k: v for k, v in os.environ.items() if k not in ("VTK_DEFAULT_OPENGL_WINDOW", X_SERVER_PID_ENV)}
     env["DISPLAY"] = display_name
+    if display_name in _X_SERVER_PIDS:
+        env[X_SERVER_PID_ENV] = str(_X_SERVER_PIDS[display_name])
     return env
+
+
+def x_server_cpu_s() -> float | None:
+    """CPU time (s, user + system) used so far by the private Xvfb this child draws on (:data:`X_SERVER_PID_ENV`);
+    None on the user's own display or where ``/proc`` does not say."""
+    pid = os.environ.get(X_SERVER_PID_ENV)
+    if not pid:
+        return None
+    try:
+        with open(f"/proc/{int(pid)}/stat") as f:
+            fields = f.read().rpartition(")")[2].split()   # after the command name, which may hold spaces
+    except (OSError, ValueError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime, stime (fields 14, 15)
 
 
 def run_child(module: str, args: list[str], display_name: str, timeout_s: float = 300.0, tries: int = 2) -> dict:

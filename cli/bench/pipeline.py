@@ -203,6 +203,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
              multi_samples: int | None = None, screenshot: str | None = None) -> dict:
     """One run of the whole pipeline with ``n_sensors`` (module docstring); needs a display (a real window).
     ``screenshot``: save the window's last frame there (PNG), to see what the run drew."""
+    from imurig.cli.bench._window import x_server_cpu_s
     from imurig.cli.sessions.live import live_stream
     from imurig.drivers.pty_feeder import feed_sensors_process
     from imurig.drivers.read_loop import ReadLoop
@@ -276,12 +277,13 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
                 plotter.screenshot(screenshot)
             return done
 
-        cpu0, main0 = time.process_time(), time.thread_time()
+        cpu0, main0, x0 = time.process_time(), time.thread_time(), x_server_cpu_s()
         state["t0"] = time.monotonic() + 0.5       # the window opens meanwhile
         parent.send(("go", state["t0"]))
         frames = run_window(view, seconds=seconds + 30.0, pacer=pacer, stop=stop)
         cpu = time.process_time() - cpu0
         main_cpu = time.thread_time() - main0
+        x1 = x_server_cpu_s()
         for src in sources.values():
             src.stop()
         counts = state["counts"] or {"sent": [0] * n_sensors, "overrun_bytes": [0], "feeder_cpu_s": 0.0,
@@ -339,6 +341,9 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         "process_cpu_pct": round(100 * cpu / wall, 1),
         "process_cpu_pct_per_sensor": round(100 * cpu / wall / n_sensors, 1),
         "feeder_cpu_pct": round(100 * counts["feeder_cpu_s"] / wall, 1),
+        # the private Xvfb's CPU meanwhile (it copies every frame the software renderer makes): outside the process,
+        # on the same 2 cores; None on a display of the user's
+        "x_server_cpu_pct": None if x0 is None or x1 is None else round(100 * (x1 - x0) / wall, 1),
         "stage_cpu_us_per_sample": {k: round(v, 2) for k, v in stages.items()},
         "stage_wall_ms_per_frame": {"stream": round(1e3 * (stream_stage.wall_s) / max(frames, 1), 3),
                                     "draw": round(1e3 * (draw_stage.wall_s - stream_stage.wall_s) / max(frames, 1), 3),
@@ -430,7 +435,9 @@ def _table(r: dict) -> str:
                      f"{prof['cpu_us_per_sample']} in all, {prof['fps_median']} fps, ok {prof['ok']}; per-sample work "
                      f"{prof['cpu_split']['per_sample_work_us_per_sample']}, per-frame work "
                      f"{prof['cpu_split']['per_frame_work_us_per_sample']} = "
-                     f"{prof['cpu_split']['per_frame_work_ms_per_frame']} ms a frame):")
+                     f"{prof['cpu_split']['per_frame_work_ms_per_frame']} ms a frame; the process "
+                     f"{prof['process_cpu_pct']} % of a core, the feeder {prof['feeder_cpu_pct']} %, the X server "
+                     f"{prof.get('x_server_cpu_pct')} %):")
         for k, v in prof["stage_cpu_us_per_sample"].items():
             lines.append(f"  {k:52s} {v:8.2f}")
     return "\n".join(lines)
