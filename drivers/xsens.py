@@ -13,7 +13,7 @@ import numpy as np
 
 from imurig import quat
 
-from imurig.drivers.decoder import Decoder, Unwrapper, unwrap_many
+from imurig.drivers.decoder import Decoder, Unwrapper, unwrap_run
 from imurig.drivers.sample import (FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample, SampleBlock,
                                    SampleParts)
 
@@ -209,7 +209,7 @@ _RUN_LAYOUTS: dict[bytes, "_RunLayout | None"] = {}
 #: the fewest messages read as a run: below that a run's numpy calls (~15 per read) cost more than the messages'
 #: own parse (measured on this project's 2-core VM: 4 messages 14 µs a sample as a run, 10 one by one; 8: 9 and 10;
 #: 16: 7 and 11)
-RUN_MIN = 8
+RUN_MIN = 2
 #: the sample fields a run gives its block, by XDI: (block column, values per sample)
 _RUN_COLUMNS = {XDI_RATE_OF_TURN: ("gyro_rad_s", 3), XDI_ACCELERATION: ("accel_m_s2", 3),
                 XDI_MAGNETIC_FIELD: ("mag", 3), XDI_QUATERNION: ("quat_wxyz", 4), XDI_DELTA_Q: ("delta_q_wxyz", 4)}
@@ -226,6 +226,22 @@ class _RunLayout:
     fixed: np.ndarray
     template: np.ndarray    # the bytes every message of the layout has at ``fixed``
     fields: dict
+    columns: tuple = ()                   # (block column, dtype field) of each sample field the layout holds
+    _at: dict = field(default_factory=dict)
+
+    def at(self, count: int) -> tuple[np.ndarray, np.ndarray, bytes]:
+        """For ``count`` messages one after another: where each starts, where their ``fixed`` bytes are (flat
+        indices), and the bytes expected there (preambles first: ``count`` times the preamble, then the rest of
+        the template; ``fixed`` begins with every message's byte 0 in the same order)."""
+        got = self._at.get(count)
+        if got is None:
+            starts = np.arange(count, dtype=np.intp) * self.size
+            rest = (starts[:, None] + self.fixed[1:]).ravel()
+            got = (starts, np.concatenate([starts, rest]),
+                   bytes([PREAMBLE]) * count + self.template[1:].tobytes() * count)
+            if len(self._at) < 256:
+                self._at[count] = got
+        return got
 
 
 def _cached_run_layout(head: bytes, payload: bytes) -> "_RunLayout | None":
@@ -278,7 +294,9 @@ def _run_layout(head: bytes, payload: bytes) -> _RunLayout | None:
     dtype = np.dtype(names)
     fixed = np.array(fixed)
     message = np.frombuffer(head + payload, dtype=np.uint8)
-    return _RunLayout(dtype.itemsize, dtype, fixed, message[fixed].copy(), fields)
+    template = message[fixed].copy()
+    columns = tuple((name, fields[xdi]) for xdi, (name, _) in _RUN_COLUMNS.items() if xdi in fields)
+    return _RunLayout(dtype.itemsize, dtype, fixed, template, fields, columns)
 
 
 class XsensDecoder(Decoder):
@@ -325,9 +343,12 @@ class XsensDecoder(Decoder):
 
     def _feed(self, data: bytes, rx_time_s: float | None) -> list:
         self.stats.bytes_in += len(data)
-        self._buffer += data
         self._last_rx = rx_time_s
-        return self._scan(rx_time_s, final=False)
+        if self._buffer:
+            self._buffer += data
+            return self._scan(rx_time_s, final=False)
+        # nothing held from the last read (the usual live read: whole frames): scan the read itself, keep its tail
+        return self._scan(rx_time_s, final=False, buf=data if type(data) is bytes else bytes(data))
 
     def flush(self) -> list[Sample]:
         """End of input: a header whose message cannot complete any more is skipped and the scan goes on, so
@@ -337,10 +358,13 @@ class XsensDecoder(Decoder):
         self._buffer.clear()
         return samples
 
-    def _scan(self, rx_time_s: float | None, final: bool) -> list:
-        """The samples of the complete messages in the buffer, in order: :class:`Sample` values, and a
-        :class:`SampleBlock` for each run of two or more messages of one layout (:meth:`_run`)."""
-        buf = self._buffer
+    def _scan(self, rx_time_s: float | None, final: bool, buf: bytes | None = None) -> list:
+        """The samples of the complete messages in the buffer (or in ``buf``, a read scanned without copying it
+        into the empty buffer: its incomplete tail is kept there), in order: :class:`Sample` values, and a
+        :class:`SampleBlock` for each run of :data:`RUN_MIN` or more messages of one layout (:meth:`_run`)."""
+        held = buf is None
+        if held:
+            buf = self._buffer
         samples: list = []
         matrices: list[tuple[int, tuple[float, ...]]] = []    # (row in samples, RotationMatrix): one call per read
         pos = 0
@@ -362,7 +386,7 @@ class XsensDecoder(Decoder):
             length = buf[pos + 3]
             header = 4
             if self.runs and buf[pos + 2] == MID_MTDATA2 and length != 0xFF and n - pos >= RUN_MIN * (length + 5):
-                run = self._run(pos, length + 5)
+                run = self._run(buf, pos, length + 5)
                 if run is not None:
                     samples.append(run)
                     pos += len(run) * (length + 5)
@@ -406,64 +430,76 @@ class XsensDecoder(Decoder):
                     samples.append(sample)
             elif len(self.messages) < self.MAX_KEPT_MESSAGES:
                 self.messages.append((mid, payload))
-        del buf[:pos]
+        if held:
+            del buf[:pos]
+        elif pos < n:
+            self._buffer += buf[pos:]
         _matrices_to_quats(samples, matrices)
-        self.stats.samples += len(SampleParts(samples))
+        self.stats.samples += sum(len(p) if isinstance(p, SampleBlock) else 1 for p in samples)
         return samples
 
-    def _run(self, pos: int, size: int) -> SampleBlock | None:
-        """The samples of the run of complete MTData2 messages of one layout starting at ``pos`` (``size`` bytes
-        each), as one block, read at once (numpy over the buffer: headers compared, checksums summed, fields
-        gathered); None when fewer than :data:`RUN_MIN` messages make a run or the layout is not one
-        :func:`_run_layout` reads (then the message-by-message path takes them). The same samples, flags and counts
-        as that path."""
-        buf = self._buffer
+    def _run(self, buf: bytes | bytearray, pos: int, size: int) -> SampleBlock | None:
+        """The samples of the run of complete MTData2 messages of one layout starting at ``pos`` of ``buf``
+        (``size`` bytes each), as one block, read at once (numpy over the bytes: checksums summed, headers and item
+        headers compared, fields gathered, counters and clock unwrapped); None when fewer than :data:`RUN_MIN`
+        messages make a run or the layout is not one :func:`_run_layout` reads (then the message-by-message path
+        takes them). The same samples, flags and counts as that path. A read of whole messages as a device sends
+        them costs a fixed ~20 numpy calls, however many messages it holds, and no Python object per message."""
         layout = self._last_run_layout         # a device sends one layout: the last one, checked below
         if layout is None or layout.size != size:
             layout = _cached_run_layout(bytes(buf[pos:pos + 4]), bytes(buf[pos + 4:pos + size - 1]))
             if layout is None or layout.size != size:
                 return None
         count = (len(buf) - pos) // size
-        data = bytes(buf[pos:pos + count * size])     # a copy: the buffer is resized after the scan
-        raw = np.frombuffer(data, dtype=np.uint8).reshape(count, size)
-        # every checksum (a byte sum, mod 256 in uint8) and every header and item header as the layout's
-        bad = np.add.reduce(raw[:, 1:], axis=1, dtype=np.uint8) != 0
-        wrong = raw[:, layout.fixed] != layout.template
-        if bad.any() or wrong.any():          # (the usual read has neither: two calls instead of four)
-            good = ~(bad | wrong.any(axis=1))
-            k = count if good.all() else int(np.argmin(good))
-        else:
+        end = pos + count * size
+        # a copy of a buffer (it is resized after the scan); a whole read of bytes is used as it is
+        data = buf if pos == 0 and end == len(buf) and type(buf) is bytes else bytes(buf[pos:end])
+        flat = np.frombuffer(data, dtype=np.uint8)
+        starts, fixed, expected = layout.at(count)
+        # every message's byte sum (preamble included: the checksum makes it the preamble's, mod 256 in uint8) and
+        # every header and item header as the layout's, compared as bytes (where numpy's == and all() are four calls)
+        sums = np.add.reduceat(flat, starts, dtype=np.uint8)
+        heads = flat.take(fixed)
+        if heads.tobytes() == expected and sums.tobytes() == expected[:count]:
             k = count
+        else:
+            good = (sums == PREAMBLE) & (heads[:count] == PREAMBLE) & \
+                (heads[count:].reshape(count, -1) == layout.template[1:]).all(axis=1)
+            k = count if good.all() else int(np.argmin(good))
         if k < RUN_MIN:
             if k == 0 and layout is self._last_run_layout:       # another layout now: look it up
                 self._last_run_layout = None
-                return self._run(pos, size)
+                return self._run(buf, pos, size)
             return None
         self._last_run_layout = layout
         msgs = np.frombuffer(data, dtype=layout.dtype, count=k)
         fields = layout.fields
-        gap = np.zeros(k, dtype=bool)
+        gap = None
         counter = None
         if XDI_PACKET_COUNTER in fields:
-            counter, step = unwrap_many(self._counter, msgs[fields[XDI_PACKET_COUNTER]])
-            gap |= step != 1
-            if not self._have_counter:
-                gap[0] = False
+            counter, steps = unwrap_run(self._counter, msgs[fields[XDI_PACKET_COUNTER]])
+            if steps is not None:              # not every step 1: samples lost, or the counter stood or went back
+                gap = steps != 1
+                if not self._have_counter:
+                    gap[0] = False
             self._have_counter = True
-        ticks, step = unwrap_many(self._time_fine, msgs[fields[XDI_SAMPLE_TIME_FINE]])
-        gap_t = step == 0
-        if not self._have_time:
-            gap_t[0] = False
-        gap |= gap_t
+        ticks, steps = unwrap_run(self._time_fine, msgs[fields[XDI_SAMPLE_TIME_FINE]], forward=True)
+        if steps is not None:                  # a step not forward: the clock stood still or went back
+            gap_t = steps == 0
+            if not self._have_time:
+                gap_t[0] = False
+            gap = gap_t if gap is None else gap | gap_t
         self._have_time = True
-        flags = gap.astype(np.int64)          # FLAG_GAP_BEFORE is bit 0
+        if gap is None:
+            flags = np.zeros(k, dtype=np.int64)
+        else:
+            flags = gap.astype(np.int64)       # FLAG_GAP_BEFORE is bit 0
+            self.stats.gaps += int(np.count_nonzero(gap))
         if XDI_STATUS_WORD in fields:
             status = msgs[fields[XDI_STATUS_WORD]].astype(np.int64)
             flags |= np.where(status & STATUS_CLIPPING_MASK, FLAG_SATURATED, 0)
-        self.stats.gaps += int(np.count_nonzero(gap))
         self.stats.frames += k
-        columns = {name: msgs[fields[xdi]].astype(np.float64) for xdi, (name, _) in _RUN_COLUMNS.items()
-                   if xdi in fields}
+        columns = {name: msgs[column].astype(np.float64) for name, column in layout.columns}
         return SampleBlock(t_s=ticks / SAMPLE_TIME_FINE_HZ, flags=flags, sensor_id=self.sensor_id, counter=counter,
                            mag_unit="au" if "mag" in columns else "", **columns)
 
