@@ -124,6 +124,27 @@ class SampleBlock:
                            quat_wxyz=part(self.quat_wxyz))
 
 
+_BLOCK_DEFAULTS: dict | None = None
+
+
+def trusted_block(**columns) -> SampleBlock:
+    """A :class:`SampleBlock` of ``columns`` that are already what its constructor checks for (numpy arrays of N rows
+    and the right widths, ``flags`` (N,) int64 given): a decoder's own, made once per read, without the
+    constructor's checks and frozen-field writes (a quarter of its cost). The same value as
+    ``SampleBlock(**columns)``."""
+    global _BLOCK_DEFAULTS
+    if _BLOCK_DEFAULTS is None:
+        import dataclasses
+
+        _BLOCK_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SampleBlock)
+                           if f.default is not dataclasses.MISSING}
+    block = object.__new__(SampleBlock)
+    values = block.__dict__
+    values.update(_BLOCK_DEFAULTS)
+    values.update(columns)
+    return block
+
+
 def _column(values: list, width: int) -> np.ndarray | None:
     """One field of the samples as an (N, width) array, NaN where a sample lacks it; None when all do."""
     for v in values:
@@ -232,9 +253,9 @@ class SampleParts:
 
     __slots__ = ("parts", "_n")
 
-    def __init__(self, parts: list) -> None:
+    def __init__(self, parts: list, n: int | None = None) -> None:
         self.parts = parts
-        self._n = sum(len(p) if isinstance(p, SampleBlock) else 1 for p in parts)
+        self._n = sum(len(p) if isinstance(p, SampleBlock) else 1 for p in parts) if n is None else n
 
     def __len__(self) -> int:
         return self._n

@@ -15,7 +15,7 @@ from imurig import quat
 
 from imurig.drivers.decoder import Decoder, Unwrapper, unwrap_run
 from imurig.drivers.sample import (FLAG_GAP_BEFORE, FLAG_HOST_TIME, FLAG_SATURATED, Sample, SampleBlock,
-                                   SampleParts)
+                                   SampleParts, trusted_block)
 
 PREAMBLE = 0xFA
 MID_MTDATA2 = 0x36
@@ -335,11 +335,13 @@ class XsensDecoder(Decoder):
         clock as :meth:`feed` does."""
         if type(self).feed is not XsensDecoder.feed:        # a subclass's own feed is what it is fed through
             return SampleParts(self.feed(data, rx_time_s))
+        before = self.stats.samples
         parts = self._feed(data, rx_time_s)
         self._last_feed_rx_s = rx_time_s
-        if parts and all(isinstance(p, Sample) and p.flags & FLAG_HOST_TIME for p in parts):
+        if parts and isinstance(parts[0], Sample) and \
+                all(isinstance(p, Sample) and p.flags & FLAG_HOST_TIME for p in parts):
             return SampleParts(self._host_timed(parts, rx_time_s, flushing=False))
-        return SampleParts(parts)
+        return SampleParts(parts, self.stats.samples - before)
 
     def _feed(self, data: bytes, rx_time_s: float | None) -> list:
         self.stats.bytes_in += len(data)
@@ -435,7 +437,8 @@ class XsensDecoder(Decoder):
         elif pos < n:
             self._buffer += buf[pos:]
         _matrices_to_quats(samples, matrices)
-        self.stats.samples += sum(len(p) if isinstance(p, SampleBlock) else 1 for p in samples)
+        self.stats.samples += len(samples[0]) if len(samples) == 1 and isinstance(samples[0], SampleBlock) else \
+            sum(len(p) if isinstance(p, SampleBlock) else 1 for p in samples)
         return samples
 
     def _run(self, buf: bytes | bytearray, pos: int, size: int) -> SampleBlock | None:
@@ -500,8 +503,8 @@ class XsensDecoder(Decoder):
             flags |= np.where(status & STATUS_CLIPPING_MASK, FLAG_SATURATED, 0)
         self.stats.frames += k
         columns = {name: msgs[column].astype(np.float64) for name, column in layout.columns}
-        return SampleBlock(t_s=ticks / SAMPLE_TIME_FINE_HZ, flags=flags, sensor_id=self.sensor_id, counter=counter,
-                           mag_unit="au" if "mag" in columns else "", **columns)
+        return trusted_block(t_s=ticks / SAMPLE_TIME_FINE_HZ, flags=flags, sensor_id=self.sensor_id, counter=counter,
+                             mag_unit="au" if "mag" in columns else "", **columns)
 
     def _sample_from(self, msg: MTData2, rx_time_s: float | None) -> Sample | None:
         items = msg.items
