@@ -307,34 +307,30 @@ def unwrap_many(unwrapper: Unwrapper, raw: np.ndarray) -> tuple[np.ndarray, np.n
     return raw + wraps * modulus, np.where(forward, step, 0)
 
 
-_ONES: dict[int, bytes] = {}          # n -> n int64 ones as bytes (unwrap_run's steps of a counter)
-
-
 def unwrap_run(unwrapper: Unwrapper, raw: np.ndarray, forward: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """:func:`unwrap_many` for the values of one read, its usual case in a few numpy calls and no Python object per
-    value: ``(unwrapped values (N,) int64, steps)``, where ``steps`` is None when every step, from the value
-    before the run on, is the expected one and none wraps (a counter: 1; ``forward``, a clock: ``0 < step <
-    modulus / 2``), and else :func:`unwrap_many`'s steps (0 where :meth:`Unwrapper.update` gives None). The
-    unwrapper ends as after the N updates."""
-    raw = raw.astype(np.int64)
+    """:func:`unwrap_many` for the values of one read, its usual case checked in C (the values as one list against
+    one ``range``: a few calls whatever their number, no Python step per value): ``(unwrapped values (N,) int64,
+    steps)``, where ``steps`` is None when every step, from the value before the run on, is the usual one and none
+    wraps (a counter: 1; ``forward``, a clock: one constant step, ``0 < step < modulus / 2``), and else
+    :func:`unwrap_many`'s steps (0 where :meth:`Unwrapper.update` gives None). The unwrapper ends as after the N
+    updates."""
+    values = raw.tolist()
     last = unwrapper._last_raw
-    n = len(raw)
+    n = len(values)
     if last is not None and n > 1:
-        first, final = int(raw[0]), int(raw[-1])
-        steps = raw[1:] - raw[:-1]
+        first, final = values[0], values[-1]
         if forward:
-            half = unwrapper.modulus // 2
-            usual = 0 < first - last < half and final - first < half and steps.min() > 0
+            step, half = values[1] - first, unwrapper.modulus // 2
+            usual = 0 < step and 0 < first - last < half and final - first < half and \
+                values == list(range(first, final + 1, step))
         else:
-            ones = _ONES.get(n - 1)
-            if ones is None:
-                ones = _ONES[n - 1] = np.ones(n - 1, dtype=np.int64).tobytes()
-            usual = first - last == 1 and steps.tobytes() == ones
+            usual = first - last == 1 and values == list(range(first, first + n))
         if usual:
             unwrapper._last_raw = final
             wraps = unwrapper._wraps
-            return (raw + wraps * unwrapper.modulus if wraps else raw), None
-    return unwrap_many(unwrapper, raw)
+            out = raw.astype(np.int64)
+            return (out + wraps * unwrapper.modulus if wraps else out), None
+    return unwrap_many(unwrapper, np.asarray(raw, dtype=np.int64))
 
 
 class GapDetector:

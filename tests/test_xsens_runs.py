@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from _serial_helpers import broad_chunks
-from imurig.drivers.decoder import SMALL_RUN, Unwrapper, unwrap_many
+from imurig.drivers.decoder import SMALL_RUN, Unwrapper, unwrap_many, unwrap_run
 from imurig.drivers.sample import SampleBlock, samples_to_block
 from imurig.drivers.xsens import (
     RUN_MIN,
@@ -135,3 +135,35 @@ def test_unwrap_many_is_update_after_update(n):
         assert values.tolist() == [v for v, _ in expected]
         assert steps.tolist() == [s or 0 for _, s in expected]
         assert (many._last_raw, many._wraps) == (one._last_raw, one._wraps)
+
+
+@pytest.mark.parametrize("forward, modulus", [(False, 1 << 16), (True, 1 << 32)])
+def test_unwrap_run_is_update_after_update_and_says_when_every_step_is_the_usual_one(forward, modulus):
+    """Reads of a counter (steps of 1) and of a clock (steady forward steps), each read unwrapped at once: the
+    values and steps of one update per value; ``steps`` None exactly when every step was the usual one, including
+    reads that wrap (inside the read or at its first value), stand still, jump or go back."""
+    rng = np.random.default_rng(7)
+    step = 1 if not forward else 10
+    raw, value = [], modulus - 37 * step
+    for k in range(3000):
+        jump = rng.random()
+        value += step if jump > 0.02 else int(rng.choice([0, 2 * step, -3 * step]))
+        value += modulus // 2 + 5 if k == 2000 else 0          # a step that is no step forward
+        raw.append(value % modulus)
+    one, run = Unwrapper(modulus), Unwrapper(modulus)
+    pos, reads = 0, 0
+    while pos < len(raw):
+        n = int(rng.integers(1, 12))
+        chunk = np.array(raw[pos:pos + n], dtype=">u2" if modulus == 1 << 16 else ">u4")
+        pos += n
+        expected = [one.update(int(r)) for r in chunk]
+        values, steps = unwrap_run(run, chunk, forward=forward)
+        assert values.dtype == np.int64 and values.tolist() == [v for v, _ in expected]
+        if steps is None:
+            # a counter: every step 1; a clock: every step forward (what the decoder flags are made of)
+            assert all(s == 1 for _, s in expected) if not forward else all(s for _, s in expected)
+            reads += run._wraps > 0
+        else:
+            assert steps.tolist() == [s or 0 for _, s in expected]
+        assert (run._last_raw, run._wraps) == (one._last_raw, one._wraps)
+    assert reads > 100                                # the usual reads were taken, after a wrap too
