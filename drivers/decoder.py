@@ -307,13 +307,15 @@ def unwrap_many(unwrapper: Unwrapper, raw: np.ndarray) -> tuple[np.ndarray, np.n
     return raw + wraps * modulus, np.where(forward, step, 0)
 
 
-def unwrap_run(unwrapper: Unwrapper, raw: np.ndarray, forward: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+def unwrap_run(unwrapper: Unwrapper, raw: np.ndarray, forward: bool = False,
+               dtype=np.int64) -> tuple[np.ndarray, np.ndarray | None]:
     """:func:`unwrap_many` for the values of one read, its usual case checked in C (the values as one list against
     one ``range``: a few calls whatever their number, no Python step per value): ``(unwrapped values (N,) int64,
     steps)``, where ``steps`` is None when every step, from the value before the run on, is the usual one and none
     wraps (a counter: 1; ``forward``, a clock: one constant step, ``0 < step < modulus / 2``), and else
     :func:`unwrap_many`'s steps (0 where :meth:`Unwrapper.update` gives None). The unwrapper ends as after the N
-    updates."""
+    updates. ``dtype`` np.float64 gives the values as floats (exact below 2^53: a clock to be scaled to seconds,
+    without numpy's slower integer-by-float division)."""
     values = raw.tolist()
     last = unwrapper._last_raw
     n = len(values)
@@ -328,9 +330,10 @@ def unwrap_run(unwrapper: Unwrapper, raw: np.ndarray, forward: bool = False) -> 
         if usual:
             unwrapper._last_raw = final
             wraps = unwrapper._wraps
-            out = raw.astype(np.int64)
+            out = raw.astype(dtype)
             return (out + wraps * unwrapper.modulus if wraps else out), None
-    return unwrap_many(unwrapper, np.asarray(raw, dtype=np.int64))
+    values, steps = unwrap_many(unwrapper, np.asarray(raw, dtype=np.int64))
+    return (values if dtype is np.int64 else values.astype(dtype)), steps
 
 
 class GapDetector:

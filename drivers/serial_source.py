@@ -812,8 +812,8 @@ class SerialSource:
                 if self.link is not None:
                     chunks = self._read_link(self._serial)
                 else:
+                    chunks = None
                     data = self._read_fd(self._fd)
-                    chunks = None if data is None else ((now, data),)
             except (OSError, ValueError) as exc:        # pyserial's SerialException and LinkLost are OSErrors
                 self._lost(exc)
                 return False
@@ -821,6 +821,10 @@ class SerialSource:
                 self._check_recorder()
                 for rx_time_s, data in chunks:
                     self._handle(data, rx_time_s)
+            elif data is not None:                      # a serial port's read (the usual pass): no list of it
+                if self._recording and getattr(self.recorder, "error", None) is not None:
+                    self._check_recorder()
+                self._handle(data, now)
             return True
         except _Fault as fault:
             self._fail(fault)
@@ -854,12 +858,14 @@ class SerialSource:
             samples = self.decoder.feed_parts(data, now)
         except Exception as exc:
             raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__}: {exc}") from exc
-        with self._lock:
-            self._bytes_in += len(data)
-            self._reads += 1
         if samples:
-            self._put(samples, now)
-        self._report_rate_change(now)
+            self._put(samples, now, len(data))          # (counts the read under the queue's lock)
+        else:
+            with self._lock:
+                self._bytes_in += len(data)
+                self._reads += 1
+        if self._rate_changes_seen < self.decoder.host_clock.change_count:
+            self._report_rate_change(now)
         if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
@@ -891,7 +897,9 @@ class SerialSource:
                 self._event("rate_change", now, f"{self.port}: {change.describe()}",
                             from_hz=round(change.from_hz, 2), to_hz=round(change.to_hz, 2))
 
-    def _put(self, samples: SampleParts | list[Sample], now: float) -> None:
+    def _put(self, samples: SampleParts | list[Sample], now: float, read_bytes: int | None = None) -> None:
+        """Queue the samples of one read received at ``now`` (s), and tap them; ``read_bytes``: also count that
+        read (its bytes), under the same take of the lock."""
         if not samples:
             return
         if not isinstance(samples, SampleParts):
@@ -938,6 +946,9 @@ class SerialSource:
                 self._queue_dropped += dropped
                 self._gaps += 1
             self._samples += len(samples)
+            if read_bytes is not None:
+                self._bytes_in += read_bytes
+                self._reads += 1
             times = self._rate_times
             times.append((now, self._samples))
             while len(times) > 2 and now - times[0][0] > 1.0:

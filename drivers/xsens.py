@@ -227,6 +227,7 @@ class _RunLayout:
     template: np.ndarray    # the bytes every message of the layout has at ``fixed``
     fields: dict
     columns: tuple = ()                   # (block column, dtype field) of each sample field the layout holds
+    mag_unit: str = ""                    # "au" when it holds the magnetic field
     _at: dict = field(default_factory=dict)
 
     def at(self, count: int) -> tuple[np.ndarray, np.ndarray, bytes]:
@@ -296,7 +297,8 @@ def _run_layout(head: bytes, payload: bytes) -> _RunLayout | None:
     message = np.frombuffer(head + payload, dtype=np.uint8)
     template = message[fixed].copy()
     columns = tuple((name, fields[xdi]) for xdi, (name, _) in _RUN_COLUMNS.items() if xdi in fields)
-    return _RunLayout(dtype.itemsize, dtype, fixed, template, fields, columns)
+    return _RunLayout(dtype.itemsize, dtype, fixed, template, fields, columns,
+                      "au" if XDI_MAGNETIC_FIELD in fields else "")
 
 
 class XsensDecoder(Decoder):
@@ -486,7 +488,8 @@ class XsensDecoder(Decoder):
                 if not self._have_counter:
                     gap[0] = False
             self._have_counter = True
-        ticks, steps = unwrap_run(self._time_fine, msgs[fields[XDI_SAMPLE_TIME_FINE]], forward=True)
+        ticks, steps = unwrap_run(self._time_fine, msgs[fields[XDI_SAMPLE_TIME_FINE]], forward=True,
+                                  dtype=np.float64)          # (float ticks / Hz: the same times, a cheaper call)
         if steps is not None:                  # a step not forward: the clock stood still or went back
             gap_t = steps == 0
             if not self._have_time:
@@ -502,9 +505,11 @@ class XsensDecoder(Decoder):
             status = msgs[fields[XDI_STATUS_WORD]].astype(np.int64)
             flags |= np.where(status & STATUS_CLIPPING_MASK, FLAG_SATURATED, 0)
         self.stats.frames += k
-        columns = {name: msgs[column].astype(np.float64) for name, column in layout.columns}
-        return trusted_block(t_s=ticks / SAMPLE_TIME_FINE_HZ, flags=flags, sensor_id=self.sensor_id, counter=counter,
-                             mag_unit="au" if "mag" in columns else "", **columns)
+        columns = {"t_s": ticks / SAMPLE_TIME_FINE_HZ, "flags": flags, "sensor_id": self.sensor_id,
+                   "counter": counter, "mag_unit": layout.mag_unit}
+        for name, column in layout.columns:
+            columns[name] = msgs[column].astype(np.float64)
+        return trusted_block(**columns)
 
     def _sample_from(self, msg: MTData2, rx_time_s: float | None) -> Sample | None:
         items = msg.items

@@ -59,6 +59,7 @@ class RecordingWriter:
         self._schema_ids: dict[ChannelSchema, int] = {}
         self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._channels: dict[str, int] = {}
+        self._raw_topics: dict[str, str] = {}      # port -> its raw topic
         self._sequence = 0
         self._flush_interval_s = flush_interval_s
         self._fsync = fsync
@@ -160,9 +161,31 @@ class RecordingWriter:
         return int(round(rx_time_s * 1e9)) + self._wall_minus_mono_ns
 
     def write_raw(self, port: str, data: bytes, rx_time_s: float) -> None:
-        """Record the bytes of one ``read()`` from ``port``, received at host monotonic time ``rx_time_s`` (s)."""
-        self._add(RAW_TOPIC_PREFIX + port.strip("/"), "application/octet-stream", self._raw_schema,
-                  self.log_time_ns(rx_time_s), bytes(data))
+        """Record the bytes of one ``read()`` from ``port``, received at host monotonic time ``rx_time_s`` (s).
+
+        Called once per read of every port (the live readers): one message appended under one take of the lock,
+        what :meth:`_add_many` does for one, with the port's channel looked up once."""
+        topic = self._raw_topics.get(port)
+        if topic is None:
+            topic = self._raw_topics[port] = RAW_TOPIC_PREFIX + port.strip("/")
+        log_time_ns = int(round(rx_time_s * 1e9)) + self._wall_minus_mono_ns
+        with self._lock:
+            if self._closed:
+                self.dropped_after_close += 1
+                return
+            if self.error is not None:
+                self.dropped_after_error += 1
+                return
+            try:
+                channel = self._channels.get(topic) or self._channel(topic, "application/octet-stream",
+                                                                     self._raw_schema)
+                pending = self._writer.message(channel, self._sequence, log_time_ns, bytes(data))
+                self._sequence += 1
+                self.messages += 1
+                self._dirty = True
+                self._after_add(pending)
+            except _FILE_ERRORS as exc:
+                self._latch(exc)
 
     def write_raw_log_time(self, port: str, data: bytes, log_time_ns: int) -> None:
         """Record raw bytes with an explicit ``log_time`` (ns), e.g. when converting an existing capture."""
@@ -258,19 +281,23 @@ class RecordingWriter:
                 self._sequence += done
                 self.messages += done
                 self._dirty = True
-                now = time.monotonic()
-                # the flush thread writes every interval; here only if it is late (or there is none)
-                if now - self._last_flush >= self._inline_flush_s:
-                    self._flush_locked(now)
-                elif pending >= self._chunk_bytes:
-                    if self._flusher is not None and pending < 4 * self._chunk_bytes:
-                        self._wake.set()              # the flush thread compresses it, on the other core
-                    else:                             # no flush thread, or it cannot keep up: write it here
-                        chunk = self._writer.take_chunk()
-                        with self._file_lock:
-                            self._writer.write_chunk(chunk)
+                self._after_add(pending)
             except _FILE_ERRORS as exc:
                 self._latch(exc)
+
+    def _after_add(self, pending: int) -> None:
+        """After messages were appended (``_lock`` held; ``pending`` bytes in the open chunk): the flush thread
+        writes every interval, so here only if it is late (or there is none), or a full chunk is handed to it."""
+        now = time.monotonic()
+        if now - self._last_flush >= self._inline_flush_s:
+            self._flush_locked(now)
+        elif pending >= self._chunk_bytes:
+            if self._flusher is not None and pending < 4 * self._chunk_bytes:
+                self._wake.set()              # the flush thread compresses it, on the other core
+            else:                             # no flush thread, or it cannot keep up: write it here
+                chunk = self._writer.take_chunk()
+                with self._file_lock:
+                    self._writer.write_chunk(chunk)
 
     def flush(self) -> None:
         """Push everything written so far to the operating system (and to disk with ``fsync=True``); a failure
