@@ -24,8 +24,8 @@ import time
 LOOP_INTERVAL_S = 0.002
 #: each further PORTS_PER_INTERVAL ports add LOOP_INTERVAL_S to the pass interval (8 ports: 8 ms, 16: 16 ms). Why: a
 #: read costs the same Python (select, read, record, queue) whether it holds one frame or eight, every port is read
-#: each pass, and a decoder that reads runs of frames at once (Xsens: ``xsens.RUN_MIN``) pays off from 8 frames a
-#: read; eight 1 kHz ports read every 2 ms spent 37 µs of the shared interpreter lock per sample, every 4 ms 29
+#: each pass, and a decoder that reads the frames of a read at once (Xsens: numpy over the read) costs about the
+#: same for one frame or eight; eight 1 kHz ports read every 2 ms spent 37 µs of the shared interpreter lock per sample, every 4 ms 29
 #: (measured: the capacity bench at 8 sensors), for 1 ms more latency on average; every 8 ms: issue 29's figures.
 #: A rig of one or two ports keeps 2 ms (the latency of one sensor: ``cli/bench/view.py``).
 PORTS_PER_INTERVAL = 2

@@ -206,9 +206,10 @@ def _matrices_to_quats(samples: list[Sample], pending: list[tuple[int, tuple[flo
 #: the frame (header, payload, checksum) of a run's first message -> how to read a run of messages like it at once
 #: (:class:`_RunLayout`), or None when it takes the message-by-message path; one entry per layout a device sends
 _RUN_LAYOUTS: dict[bytes, "_RunLayout | None"] = {}
-#: the fewest messages read as a run: below that a run's numpy calls (~15 per read) cost more than the messages'
-#: own parse (measured on this project's 2-core VM: 4 messages 14 µs a sample as a run, 10 one by one; 8: 9 and 10;
-#: 16: 7 and 11)
+#: the fewest messages read as a run. A run costs a fixed ~15 numpy calls (~25 µs on this project's 2-core VM), the
+#: message-by-message parse ~10 µs a message: from two messages on the run is cheaper, and a live read of a
+#: read loop holds ~8 (simulated 1 kHz MTi's, reads of 6-10 messages: 8.5 -> 3.5 µs a sample with runs from 2 on
+#: instead of from 8)
 RUN_MIN = 2
 #: the sample fields a run gives its block, by XDI: (block column, values per sample)
 _RUN_COLUMNS = {XDI_RATE_OF_TURN: ("gyro_rad_s", 3), XDI_ACCELERATION: ("accel_m_s2", 3),

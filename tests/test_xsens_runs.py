@@ -167,3 +167,24 @@ def test_unwrap_run_is_update_after_update_and_says_when_every_step_is_the_usual
             assert steps.tolist() == [s or 0 for _, s in expected]
         assert (run._last_raw, run._wraps) == (one._last_raw, one._wraps)
     assert reads > 100                                # the usual reads were taken, after a wrap too
+
+
+def test_a_live_read_of_a_few_whole_messages_is_one_block_with_the_samples_of_the_message_path():
+    """A read loop's read holds a few whole messages (8 ports read every 8 ms at 1 kHz: ~8, often fewer): each
+    read of 2 or more is one block (no Sample made per message), with exactly the samples, flags and statistics
+    the message-by-message path gives; a read of one message is that one sample."""
+    frames = _recorded()
+    size = 4 + frames[3] + 1                        # every message of the recording has one layout
+    reads, pos, rng = [], 0, random.Random(3)
+    while pos + 12 * size <= len(frames):
+        n = rng.choice([1, 2, 3, 5, 7, 8, 9, 12])
+        reads.append(frames[pos:pos + n * size])
+        pos += n * size
+    live, offline = XsensDecoder(sensor_id="imu"), XsensDecoder(sensor_id="imu")
+    offline.runs = False
+    for i, data in enumerate(reads):
+        got = live.feed_parts(data, 0.008 * i)
+        expected = offline.feed(data, 0.008 * i)
+        assert len(got.parts) == 1 and isinstance(got.parts[0], SampleBlock) == (len(expected) > 1)
+        assert repr(got.samples()) == repr(expected)
+    assert live.stats == offline.stats and live.stats.samples == sum(len(r) for r in reads) // size
