@@ -851,7 +851,8 @@ class SerialSource:
                 self._stale = False
             self._event("resumed", now, f"{self.port}: data again after {silent:.1f} s", silent_s=round(silent, 3))
         self._last_rx_s = now
-        self._bytes_since_open += len(data)
+        n_bytes = len(data)
+        self._bytes_since_open += n_bytes
         if len(self._head_since_open) < NO_FRAMES_AFTER_BYTES:
             self._head_since_open += data[:NO_FRAMES_AFTER_BYTES - len(self._head_since_open)]
         try:
@@ -859,10 +860,10 @@ class SerialSource:
         except Exception as exc:
             raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__}: {exc}") from exc
         if samples:
-            self._put(samples, now, len(data))          # (counts the read under the queue's lock)
+            self._put(samples, now, n_bytes)            # (counts the read under the queue's lock)
         else:
             with self._lock:
-                self._bytes_in += len(data)
+                self._bytes_in += n_bytes
                 self._reads += 1
         if self._rate_changes_seen < self.decoder.host_clock.change_count:
             self._report_rate_change(now)
@@ -900,10 +901,11 @@ class SerialSource:
     def _put(self, samples: SampleParts | list[Sample], now: float, read_bytes: int | None = None) -> None:
         """Queue the samples of one read received at ``now`` (s), and tap them; ``read_bytes``: also count that
         read (its bytes), under the same take of the lock."""
-        if not samples:
-            return
         if not isinstance(samples, SampleParts):
             samples = SampleParts(samples)
+        n = len(samples)
+        if not n:
+            return
         if self._gap_pending:
             self._gap_pending = False
             first = samples[0]
@@ -929,7 +931,7 @@ class SerialSource:
         with self._lock:
             queue = self._queue
             queue.extend(samples.parts)
-            self._queued += len(samples)
+            self._queued += n
             while self._queued > self.queue_size:        # the oldest samples go, one part or part of one
                 head = queue[0]
                 size = len(head) if isinstance(head, SampleBlock) else 1
@@ -945,7 +947,7 @@ class SerialSource:
                 queue[0] = _flagged_first(queue[0])
                 self._queue_dropped += dropped
                 self._gaps += 1
-            self._samples += len(samples)
+            self._samples += n
             if read_bytes is not None:
                 self._bytes_in += read_bytes
                 self._reads += 1
