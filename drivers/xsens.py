@@ -228,6 +228,7 @@ class _RunLayout:
     template: np.ndarray    # the bytes every message of the layout has at ``fixed``
     fields: dict
     columns: tuple = ()                   # (block column, dtype field) of each sample field the layout holds
+    head: bytes = b""                     # the 4 header bytes every message of the layout starts with
     mag_unit: str = ""                    # "au" when it holds the magnetic field
     _at: dict = field(default_factory=dict)
 
@@ -298,7 +299,7 @@ def _run_layout(head: bytes, payload: bytes) -> _RunLayout | None:
     message = np.frombuffer(head + payload, dtype=np.uint8)
     template = message[fixed].copy()
     columns = tuple((name, fields[xdi]) for xdi, (name, _) in _RUN_COLUMNS.items() if xdi in fields)
-    return _RunLayout(dtype.itemsize, dtype, fixed, template, fields, columns,
+    return _RunLayout(dtype.itemsize, dtype, fixed, template, fields, columns, bytes(head),
                       "au" if XDI_MAGNETIC_FIELD in fields else "")
 
 
@@ -353,7 +354,19 @@ class XsensDecoder(Decoder):
             self._buffer += data
             return self._scan(rx_time_s, final=False)
         # nothing held from the last read (the usual live read: whole frames): scan the read itself, keep its tail
-        return self._scan(rx_time_s, final=False, buf=data if type(data) is bytes else bytes(data))
+        data = data if type(data) is bytes else bytes(data)
+        layout = self._last_run_layout
+        if layout is not None and self.runs and len(data) >= RUN_MIN * layout.size and \
+                data.startswith(layout.head):
+            # the usual read of a live port: messages of the layout of the last run, from its first byte
+            run = self._run(data, 0, layout.size)
+            if run is not None:
+                done = len(run)
+                if done * layout.size == len(data):
+                    self.stats.samples += done
+                    return [run]
+                return self._scan(rx_time_s, final=False, buf=data, start=done * layout.size, parts=[run])
+        return self._scan(rx_time_s, final=False, buf=data)
 
     def flush(self) -> list[Sample]:
         """End of input: a header whose message cannot complete any more is skipped and the scan goes on, so
@@ -363,16 +376,18 @@ class XsensDecoder(Decoder):
         self._buffer.clear()
         return samples
 
-    def _scan(self, rx_time_s: float | None, final: bool, buf: bytes | None = None) -> list:
+    def _scan(self, rx_time_s: float | None, final: bool, buf: bytes | None = None, start: int = 0,
+              parts: list | None = None) -> list:
         """The samples of the complete messages in the buffer (or in ``buf``, a read scanned without copying it
         into the empty buffer: its incomplete tail is kept there), in order: :class:`Sample` values, and a
-        :class:`SampleBlock` for each run of :data:`RUN_MIN` or more messages of one layout (:meth:`_run`)."""
+        :class:`SampleBlock` for each run of :data:`RUN_MIN` or more messages of one layout (:meth:`_run`).
+        ``start``, ``parts``: where in ``buf`` to go on, after the samples ``parts`` read before it."""
         held = buf is None
         if held:
             buf = self._buffer
-        samples: list = []
+        samples: list = [] if parts is None else parts
         matrices: list[tuple[int, tuple[float, ...]]] = []    # (row in samples, RotationMatrix): one call per read
-        pos = 0
+        pos = start
         n = len(buf)
         while True:
             start = buf.find(PREAMBLE, pos)
