@@ -809,6 +809,7 @@ class SerialSource:
         False hands the port back (lost: this source's thread reconnects; failed: it ends)."""
         try:
             try:
+                data = None
                 if self.link is not None:
                     chunks = self._read_link(self._serial)
                 else:

@@ -52,3 +52,19 @@ def test_eight_ports_are_read_every_8_ms_and_every_sample_arrives():
     for i, (src, f) in enumerate(zip(sources, feeders)):
         expected = reference_samples([f.written], f"s{i}")
         assert len(expected) > 4000 and src.drain() == expected
+
+
+def test_a_link_in_the_loop_that_reads_nothing_after_a_wake_up_goes_on():
+    """A link's read may find nothing although its descriptor woke the loop (a BLE link leaves a wake-up behind a
+    notification it already handed over): that pass reads nothing, and the source goes on (no failure)."""
+    from imurig.drivers.link_feeder import free_udp_port
+    from imurig.drivers.protocols import make_decoder
+
+    src = SerialSource(f"udp://127.0.0.1:{free_udp_port()}", None, "xsens", sensor_id="imu")
+    src.decoder = make_decoder("xsens", sensor_id="imu")
+    src._open(src.port)
+    try:
+        assert src._loop_read(time.monotonic()) is True        # nothing was sent: an empty read
+        assert src.status.failure == "" and src.status.connected
+    finally:
+        src._close("test")
