@@ -809,11 +809,12 @@ class SerialSource:
         False hands the port back (lost: this source's thread reconnects; failed: it ends)."""
         try:
             try:
+                data = None
                 if self.link is not None:
                     chunks = self._read_link(self._serial)
                 else:
+                    chunks = None
                     data = self._read_fd(self._fd)
-                    chunks = None if data is None else ((now, data),)
             except (OSError, ValueError) as exc:        # pyserial's SerialException and LinkLost are OSErrors
                 self._lost(exc)
                 return False
@@ -821,6 +822,10 @@ class SerialSource:
                 self._check_recorder()
                 for rx_time_s, data in chunks:
                     self._handle(data, rx_time_s)
+            elif data is not None:                      # a serial port's read (the usual pass): no list of it
+                if self._recording and getattr(self.recorder, "error", None) is not None:
+                    self._check_recorder()
+                self._handle(data, now)
             return True
         except _Fault as fault:
             self._fail(fault)
@@ -847,19 +852,22 @@ class SerialSource:
                 self._stale = False
             self._event("resumed", now, f"{self.port}: data again after {silent:.1f} s", silent_s=round(silent, 3))
         self._last_rx_s = now
-        self._bytes_since_open += len(data)
+        n_bytes = len(data)
+        self._bytes_since_open += n_bytes
         if len(self._head_since_open) < NO_FRAMES_AFTER_BYTES:
             self._head_since_open += data[:NO_FRAMES_AFTER_BYTES - len(self._head_since_open)]
         try:
             samples = self.decoder.feed_parts(data, now)
         except Exception as exc:
             raise _Fault("decoder", f"decoder {self.protocol} raised {type(exc).__name__}: {exc}") from exc
-        with self._lock:
-            self._bytes_in += len(data)
-            self._reads += 1
         if samples:
-            self._put(samples, now)
-        self._report_rate_change(now)
+            self._put(samples, now, n_bytes)            # (counts the read under the queue's lock)
+        else:
+            with self._lock:
+                self._bytes_in += n_bytes
+                self._reads += 1
+        if self._rate_changes_seen < self.decoder.host_clock.change_count:
+            self._report_rate_change(now)
         if not self._no_frames_reported and self._bytes_since_open >= NO_FRAMES_AFTER_BYTES and \
                 self.decoder.stats.frames == self._frames_at_open:
             self._no_frames_reported = True
@@ -891,11 +899,14 @@ class SerialSource:
                 self._event("rate_change", now, f"{self.port}: {change.describe()}",
                             from_hz=round(change.from_hz, 2), to_hz=round(change.to_hz, 2))
 
-    def _put(self, samples: SampleParts | list[Sample], now: float) -> None:
-        if not samples:
-            return
+    def _put(self, samples: SampleParts | list[Sample], now: float, read_bytes: int | None = None) -> None:
+        """Queue the samples of one read received at ``now`` (s), and tap them; ``read_bytes``: also count that
+        read (its bytes), under the same take of the lock."""
         if not isinstance(samples, SampleParts):
             samples = SampleParts(samples)
+        n = len(samples)
+        if not n:
+            return
         if self._gap_pending:
             self._gap_pending = False
             first = samples[0]
@@ -921,7 +932,7 @@ class SerialSource:
         with self._lock:
             queue = self._queue
             queue.extend(samples.parts)
-            self._queued += len(samples)
+            self._queued += n
             while self._queued > self.queue_size:        # the oldest samples go, one part or part of one
                 head = queue[0]
                 size = len(head) if isinstance(head, SampleBlock) else 1
@@ -937,7 +948,10 @@ class SerialSource:
                 queue[0] = _flagged_first(queue[0])
                 self._queue_dropped += dropped
                 self._gaps += 1
-            self._samples += len(samples)
+            self._samples += n
+            if read_bytes is not None:
+                self._bytes_in += read_bytes
+                self._reads += 1
             times = self._rate_times
             times.append((now, self._samples))
             while len(times) > 2 and now - times[0][0] > 1.0:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from _serial_helpers import broad_chunks
-from imurig.drivers.decoder import SMALL_RUN, Unwrapper, unwrap_many
+from imurig.drivers.decoder import SMALL_RUN, Unwrapper, unwrap_many, unwrap_run
 from imurig.drivers.sample import SampleBlock, samples_to_block
 from imurig.drivers.xsens import (
     RUN_MIN,
@@ -135,3 +135,56 @@ def test_unwrap_many_is_update_after_update(n):
         assert values.tolist() == [v for v, _ in expected]
         assert steps.tolist() == [s or 0 for _, s in expected]
         assert (many._last_raw, many._wraps) == (one._last_raw, one._wraps)
+
+
+@pytest.mark.parametrize("forward, modulus", [(False, 1 << 16), (True, 1 << 32)])
+def test_unwrap_run_is_update_after_update_and_says_when_every_step_is_the_usual_one(forward, modulus):
+    """Reads of a counter (steps of 1) and of a clock (steady forward steps), each read unwrapped at once: the
+    values and steps of one update per value; ``steps`` None exactly when every step was the usual one, including
+    reads that wrap (inside the read or at its first value), stand still, jump or go back."""
+    rng = np.random.default_rng(7)
+    step = 1 if not forward else 10
+    raw, value = [], modulus - 37 * step
+    for k in range(3000):
+        jump = rng.random()
+        value += step if jump > 0.02 else int(rng.choice([0, 2 * step, -3 * step]))
+        value += modulus // 2 + 5 if k == 2000 else 0          # a step that is no step forward
+        raw.append(value % modulus)
+    one, run = Unwrapper(modulus), Unwrapper(modulus)
+    pos, reads = 0, 0
+    while pos < len(raw):
+        n = int(rng.integers(1, 12))
+        chunk = np.array(raw[pos:pos + n], dtype=">u2" if modulus == 1 << 16 else ">u4")
+        pos += n
+        expected = [one.update(int(r)) for r in chunk]
+        values, steps = unwrap_run(run, chunk, forward=forward)
+        assert values.dtype == np.int64 and values.tolist() == [v for v, _ in expected]
+        if steps is None:
+            # a counter: every step 1; a clock: every step forward (what the decoder flags are made of)
+            assert all(s == 1 for _, s in expected) if not forward else all(s for _, s in expected)
+            reads += run._wraps > 0
+        else:
+            assert steps.tolist() == [s or 0 for _, s in expected]
+        assert (run._last_raw, run._wraps) == (one._last_raw, one._wraps)
+    assert reads > 100                                # the usual reads were taken, after a wrap too
+
+
+def test_a_live_read_of_a_few_whole_messages_is_one_block_with_the_samples_of_the_message_path():
+    """A read loop's read holds a few whole messages (8 ports read every 8 ms at 1 kHz: ~8, often fewer): each
+    read of 2 or more is one block (no Sample made per message), with exactly the samples, flags and statistics
+    the message-by-message path gives; a read of one message is that one sample."""
+    frames = _recorded()
+    size = 4 + frames[3] + 1                        # every message of the recording has one layout
+    reads, pos, rng = [], 0, random.Random(3)
+    while pos + 12 * size <= len(frames):
+        n = rng.choice([1, 2, 3, 5, 7, 8, 9, 12])
+        reads.append(frames[pos:pos + n * size])
+        pos += n * size
+    live, offline = XsensDecoder(sensor_id="imu"), XsensDecoder(sensor_id="imu")
+    offline.runs = False
+    for i, data in enumerate(reads):
+        got = live.feed_parts(data, 0.008 * i)
+        expected = offline.feed(data, 0.008 * i)
+        assert len(got.parts) == 1 and isinstance(got.parts[0], SampleBlock) == (len(expected) > 1)
+        assert repr(got.samples()) == repr(expected)
+    assert live.stats == offline.stats and live.stats.samples == sum(len(r) for r in reads) // size
