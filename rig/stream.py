@@ -577,22 +577,34 @@ class _Pending:
         """Orientations (M, 4) slerped to times ``t``, speed and error interpolated; held at the ends, and within a
         silence longer than ``max_gap_s`` held at the orientation before it (what the sensor last said: the motion
         in the silence is unknown). Also returns how many of the times fell in such a silence."""
+        ends, speed, err, silent = self.ends_at(t)
+        q = ends[0] if len(ends) == 1 else quat.slerp(*ends)
+        return q, speed, err, silent
+
+    def ends_at(self, t: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, int]:
+        """:meth:`at` before its slerp: ``(q_from, q_to, u)`` (M, 4), (M, 4), (M,), or ``(q,)`` when there is
+        nothing to slerp, so that a rig slerps all its sensors in one call; speed, error, silent count as
+        :meth:`at`."""
         ts, q, sp, er = self.t, self.q, self.speed, self.err
         if self._before is not None and len(t) and t[0] < ts[0]:
             bt, bq, bs, be = self._before
-            ts, q, sp, er = np.r_[bt, ts], np.vstack([bq, q]), np.r_[bs, sp], np.r_[be, er]
+            ts, q, sp, er = (np.concatenate([bt, ts]), np.concatenate([bq, q]), np.concatenate([bs, sp]),
+                             np.concatenate([be, er]))
         if len(ts) == 1:
-            return np.repeat(q, len(t), axis=0), np.repeat(sp, len(t)), np.repeat(er, len(t)), 0
+            return (np.repeat(q, len(t), axis=0),), np.repeat(sp, len(t)), np.repeat(er, len(t)), 0
         tc = np.clip(t, ts[0], ts[-1])
-        k = np.clip(np.searchsorted(ts, tc, side="right") - 1, 0, len(ts) - 2)
-        dt = ts[k + 1] - ts[k]
-        u = np.where(dt > 0, (tc - ts[k]) / np.where(dt > 0, dt, 1.0), 1.0)
+        k = np.searchsorted(ts, tc, side="right") - 1
+        np.clip(k, 0, len(ts) - 2, out=k)
+        t0, t1 = ts[k], ts[k + 1]
+        dt = t1 - t0
+        u = np.where(dt > 0, (tc - t0) / np.where(dt > 0, dt, 1.0), 1.0)
         speed, err = np.interp(tc, ts, sp), np.interp(tc, ts, er)
-        silent = (dt > self.max_gap_s) & (tc < ts[k + 1])
-        if silent.any():
+        silent = (dt > self.max_gap_s) & (tc < t1)
+        n_silent = int(np.count_nonzero(silent))
+        if n_silent:
             u = np.where(silent, 0.0, u)
             speed, err = np.where(silent, sp[k], speed), np.where(silent, er[k], err)
-        return quat.slerp(q[k], q[k + 1], u), speed, err, int(np.count_nonzero(silent))
+        return (q[k], q[k + 1], u), speed, err, n_silent
 
 
 def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup) -> SensorSetup:
@@ -894,15 +906,25 @@ class RigStream:
         motion = None
         if self.heading.plan.needs_motion() and n:
             motion = {s: self._pending[s].motion_at(t) for s in self.rig.sensors}
+        slerped: list[tuple[str, tuple[np.ndarray, ...]]] = []
         for s in others:
             p = self._pending[s]
             if len(p.t):
-                q[s], speed[s], err[s], silent = p.at(t)
+                ends, speed[s], err[s], silent = p.ends_at(t)
+                if len(ends) == 1:
+                    q[s] = ends[0]
+                else:
+                    slerped.append((s, ends))
                 self.held_poses += int(np.count_nonzero(t > p.t[-1])) + silent
             else:                 # nothing from it yet (or ever): its newest orientation, identity before any
                 q_hold = self._newest.get(s, quat.IDENTITY)
                 q[s], speed[s], err[s] = np.repeat(q_hold[None], n, axis=0), np.zeros(n), np.full(n, np.nan)
                 self.held_poses += n
+        if slerped:          # every sensor's slerp in one call (row by row the same arithmetic as one each)
+            q_all = quat.slerp(*(np.concatenate([e[i] for _, e in slerped]) for i in range(3)))
+            for i, (s, _) in enumerate(slerped):
+                q[s] = q_all[i * n:(i + 1) * n]
+        q = {self.lead: q[self.lead], **{s: q[s] for s in others}}      # the order they were filled in before
         extra["held_poses"] = self.held_poses
         shown = self._tared(q)
         if n and all(ss.estimator is not None for ss in self.sensors.values()):

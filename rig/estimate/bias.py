@@ -225,8 +225,11 @@ class OnlineBias:
         if self._origin is None:
             self._origin = float(t[0])
         bins = np.floor((t - self._origin) / self.window_s).astype(np.int64)
-        starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
-        ends = np.r_[starts[1:], len(t)]
+        if bins[0] == bins[-1]:          # the usual read: inside one window (times increase)
+            starts, ends = [0], [len(t)]
+        else:
+            cuts = (np.flatnonzero(bins[1:] != bins[:-1]) + 1).tolist()
+            starts, ends = [0, *cuts], [*cuts, len(t)]
         norms = np.sqrt(np.einsum("ij,ij->i", g, g))
         for a, b in zip(starts, ends):
             k = int(bins[a])

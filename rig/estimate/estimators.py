@@ -321,11 +321,13 @@ class VqfEstimator(Estimator):
         gyr = np.ascontiguousarray(gyro_rad_s, dtype=np.float64)
         acc = np.ascontiguousarray(accel_m_s2, dtype=np.float64)
         key = "quat9D" if self._nine_d else "quat6D"
+        if not self._nine_d:      # 6D: the whole read in one call (the live path: no run splitting per read)
+            return np.array(self._vqf.updateBatch(gyr, acc)[key], dtype=np.float64, copy=True).reshape(n, 4)
         out = np.empty((n, 4))
         # Runs of rows with and without mag: one updateBatch call each (it loops VQF.update in C++).
-        edges = np.flatnonzero(np.diff(has_mag.astype(np.int8))) + 1 if self._nine_d else np.zeros(0, np.int64)
-        for a, b in zip(np.r_[0, edges], np.r_[edges, n]):
-            if self._nine_d and has_mag[a]:
+        edges = np.flatnonzero(np.diff(has_mag.astype(np.int8))) + 1
+        for a, b in zip([0, *edges.tolist()], [*edges.tolist(), n]):
+            if has_mag[a]:
                 res = self._vqf.updateBatch(gyr[a:b], acc[a:b], np.ascontiguousarray(mag[a:b], dtype=np.float64))
             else:
                 res = self._vqf.updateBatch(gyr[a:b], acc[a:b])
