@@ -175,20 +175,40 @@ class Rig:
         :meth:`world_poses`)."""
         series = self._orientations(q_ref_sensor)
         n = len(next(iter(series.values()))) if series else 0
-        q_ref_body: dict[str, np.ndarray] = {}
-        poses: dict[str, np.ndarray] = {}
-        for b in self.bodies:
-            if b.sensor is not None:
-                q_ref_body[b.name] = quat.multiply(series[b.sensor], quat.conjugate(b.q_body_sensor))
+        bodies = self.bodies
+        if not bodies:
+            return {}, {}
+        # every body at once (a live frame poses a few rows of many bodies: one numpy call per stage, not one per
+        # body), each row with the same arithmetic as body by body: q_ref_body = q_ref_sensor ⊗ q_body_sensor*;
+        # T_world_body = T_world_parent · translation(lever arm) · pose(q_parent_child), down the tree by depth
+        index = {b.name: i for i, b in enumerate(bodies)}
+        q_all = np.empty((len(bodies), n, 4))
+        sensed = [i for i, b in enumerate(bodies) if b.sensor is not None]
+        if sensed:
+            mounts = quat.conjugate(np.stack([bodies[i].q_body_sensor for i in sensed]))[:, None, :]
+            q_all[sensed] = quat.multiply(np.stack([series[bodies[i].sensor] for i in sensed]), mounts)
+        for i, b in enumerate(bodies):
+            if b.sensor is None:
+                q_all[i] = q_all[index[b.parent]] if b.parent is not None else quat.IDENTITY
+        rot = q_all.copy()                  # roots: q_ref_body; children: q_parent_child
+        children = [i for i, b in enumerate(bodies) if b.parent is not None]
+        if children:
+            parents = [index[bodies[i].parent] for i in children]
+            rot[children] = quat.multiply(quat.conjugate(q_all[parents]), q_all[children])
+        mats = pose_matrices(rot.reshape(-1, 4)).reshape(len(bodies), n, 4, 4)
+        shifts = np.stack([translation(b.lever_arm_m) for b in bodies])[:, None]        # (B, 1, 4, 4)
+        depth: list[int] = []
+        for b in bodies:
+            depth.append(0 if b.parent is None else depth[index[b.parent]] + 1)
+        out = np.empty_like(mats)
+        for d in range(max(depth) + 1):
+            at = [i for i, k in enumerate(depth) if k == d]
+            if d == 0:
+                out[at] = shifts[at] @ mats[at]
             else:
-                q_ref_body[b.name] = (q_ref_body[b.parent] if b.parent is not None
-                                      else np.tile(quat.IDENTITY, (n, 1)))
-            if b.parent is None:
-                poses[b.name] = translation(b.lever_arm_m) @ pose_matrices(q_ref_body[b.name])
-            else:
-                q_parent_child = quat.multiply(quat.conjugate(q_ref_body[b.parent]), q_ref_body[b.name])
-                poses[b.name] = poses[b.parent] @ translation(b.lever_arm_m) @ pose_matrices(q_parent_child)
-        return q_ref_body, poses
+                up = [index[bodies[i].parent] for i in at]
+                out[at] = out[up] @ shifts[at] @ mats[at]
+        return ({b.name: q_all[i] for i, b in enumerate(bodies)}, {b.name: out[i] for i, b in enumerate(bodies)})
 
     def traced_paths(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray | None = None, *,
                      poses: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
