@@ -468,9 +468,10 @@ class SensorStream:
             return "fixed [" + " ".join(f"{x:+.4f}" for x in self.bias_spec.value_rad_s) + "] rad/s"
         return "none"
 
-    def status(self, source_status: SourceStatus | None = None) -> SensorStatus:
+    def status(self, source_status: SourceStatus | None = None, heading: str = "") -> SensorStatus:
         """This sensor's :class:`SensorStatus`, holding its source's ``source_status`` as it is (None: a source
-        that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`)."""
+        that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`) and the ``heading`` words of
+        its body (:attr:`SensorStatus.heading`)."""
         desc = (self.estimator.describe() if self.estimator is not None
                 else self.cls.name if self.cls is not None else self.params.estimator)
         span = (self.t_last_s - self.t_first_s) if self.t_first_s is not None else 0.0
@@ -480,7 +481,8 @@ class SensorStream:
             samples=self.samples, gaps=self.gaps, dropped=self.dropped, invalid=self.invalid,
             error_deg=math.degrees(self.last_error_rad),
             source=NO_SOURCE_STATUS if source_status is None else source_status,
-            calibration=self.calibration.describe() if self.calibration is not None else "uncalibrated")
+            calibration=self.calibration.describe() if self.calibration is not None else "uncalibrated",
+            heading=heading)
 
 
 def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -851,10 +853,16 @@ class RigStream:
             frame = self._pose(extra)
         # tared (and joint-turned, by each body's newest turn) as the poses are, so that the standard channels'
         # orientations match their transforms
-        self.new_rows = {s: replace(r, q_ref_sensor=self._shown(s, r.q_ref_sensor)) for s, r in new.items()}
+        self.new_rows = {s: self._shown_rows(s, r) for s, r in new.items()}
         if self.hand_over:
             self.new_samples = {s: self._handed(s) for s in self.new_rows}
         return replace(frame, status=self.statuses())
+
+    def _shown_rows(self, sensor: str, rows: SensorRows) -> SensorRows:
+        """``rows`` with their orientations as the poses show them (:meth:`_shown`); the same rows when nothing
+        turns them (no tare, no joint turn: the usual live step)."""
+        q = self._shown(sensor, rows.q_ref_sensor)
+        return rows if q is rows.q_ref_sensor else replace(rows, q_ref_sensor=q)
 
     def _shown(self, sensor: str, q: np.ndarray) -> np.ndarray:
         """A sensor's orientations (K, 4) as the poses show them: the tare, then its body's newest joint turn."""
@@ -943,8 +951,7 @@ class RigStream:
     def statuses(self) -> tuple[SensorStatus, ...]:
         words = self.heading.body_status() if not self.single else {}
         body_of = {b.sensor: b.name for b in self.rig.bodies if b.sensor is not None}
-        return tuple(replace(self.sensors[s].status(getattr(self.sources[s], "status", None)),
-                             heading=words.get(body_of[s], ""))
+        return tuple(self.sensors[s].status(getattr(self.sources[s], "status", None), words.get(body_of[s], ""))
                      for s in self.rig.sensors)
 
     def bias_changes(self) -> dict[str, list]:

@@ -310,9 +310,14 @@ class StreamRecorder:
         lengths = [len(t) for t in times]
         t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
         host = np.asarray(self.to_host[sensor](t_s), dtype=np.float64)
-        if not np.all(np.isfinite(host)):            # a clock map that has not seen a read yet: now
+        if not np.isfinite(host).all():              # a clock map that has not seen a read yet: now
             host = np.where(np.isfinite(host), host, time.monotonic())
-        return np.split(log_times_ns(host, self.log_offset_ns), np.cumsum(lengths)[:-1])
+        ns = log_times_ns(host, self.log_offset_ns)
+        out, a = [], 0
+        for n in lengths:
+            out.append(ns[a:a + n])
+            a += n
+        return out
 
     def _monotonic(self, key: str, t_ns: np.ndarray) -> np.ndarray:
         """``t_ns`` never before the last stamps of the same ``key``: the live clock map drops at once to a lower
