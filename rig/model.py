@@ -182,32 +182,44 @@ class Rig:
         # body), each row with the same arithmetic as body by body: q_ref_body = q_ref_sensor ⊗ q_body_sensor*;
         # T_world_body = T_world_parent · translation(lever arm) · pose(q_parent_child), down the tree by depth
         index = {b.name: i for i, b in enumerate(bodies)}
-        q_all = np.empty((len(bodies), n, 4))
         sensed = [i for i, b in enumerate(bodies) if b.sensor is not None]
-        if sensed:
-            mounts = quat.conjugate(np.stack([bodies[i].q_body_sensor for i in sensed]))[:, None, :]
-            q_all[sensed] = quat.multiply(np.stack([series[bodies[i].sensor] for i in sensed]), mounts)
-        for i, b in enumerate(bodies):
-            if b.sensor is None:
-                q_all[i] = q_all[index[b.parent]] if b.parent is not None else quat.IDENTITY
-        rot = q_all.copy()                  # roots: q_ref_body; children: q_parent_child
+        mounts = quat.conjugate(np.stack([bodies[i].q_body_sensor for i in sensed]))[:, None, :] if sensed else None
+        if len(sensed) == len(bodies):          # every body has its sensor (a pointers rig): no copy into place
+            q_all = quat.multiply(np.stack([series[b.sensor] for b in bodies]), mounts)
+        else:
+            q_all = np.empty((len(bodies), n, 4))
+            if sensed:
+                q_all[sensed] = quat.multiply(np.stack([series[bodies[i].sensor] for i in sensed]), mounts)
+            for i, b in enumerate(bodies):
+                if b.sensor is None:
+                    q_all[i] = q_all[index[b.parent]] if b.parent is not None else quat.IDENTITY
         children = [i for i, b in enumerate(bodies) if b.parent is not None]
         if children:
+            rot = q_all.copy()                  # roots: q_ref_body; children: q_parent_child
             parents = [index[bodies[i].parent] for i in children]
             rot[children] = quat.multiply(quat.conjugate(q_all[parents]), q_all[children])
+        else:
+            rot = q_all
         mats = pose_matrices(rot.reshape(-1, 4)).reshape(len(bodies), n, 4, 4)
-        shifts = np.stack([translation(b.lever_arm_m) for b in bodies])[:, None]        # (B, 1, 4, 4)
         depth: list[int] = []
         for b in bodies:
             depth.append(0 if b.parent is None else depth[index[b.parent]] + 1)
-        out = np.empty_like(mats)
+        roots = [i for i, k in enumerate(depth) if k == 0]
+        levers = np.stack([np.asarray(b.lever_arm_m, dtype=np.float64).reshape(3) for b in bodies])
+        shifts = (np.stack([translation(lever) for lever in levers])[:, None] if len(roots) < len(bodies)
+                  else None)                                                             # (B, 1, 4, 4)
+        out = mats                  # each level's poses written over its matrices, parents before children
         for d in range(max(depth) + 1):
-            at = [i for i, k in enumerate(depth) if k == d]
-            if d == 0:
-                out[at] = shifts[at] @ mats[at]
-            else:
+            at = roots if d == 0 else [i for i, k in enumerate(depth) if k == d]
+            if d > 0:
                 up = [index[bodies[i].parent] for i in at]
                 out[at] = out[up] @ shifts[at] @ mats[at]
+            elif np.isfinite(mats[roots]).all():
+                # translation(lever) · [R 0; 0 1] is [R lever; 0 1], written in place: the product's exact value
+                # but for the sign of a zero (a non-finite matrix takes the product, whose NaN spreads as before)
+                out[roots, :, :3, 3] = levers[roots][:, None, :]
+            else:
+                out[roots] = np.stack([translation(levers[i]) for i in roots])[:, None] @ mats[roots]
         return ({b.name: q_all[i] for i, b in enumerate(bodies)}, {b.name: out[i] for i, b in enumerate(bodies)})
 
     def traced_paths(self, q_ref_sensor: dict[str, np.ndarray] | np.ndarray | None = None, *,
