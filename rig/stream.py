@@ -594,9 +594,9 @@ class _Pending:
                              np.concatenate([be, er]))
         if len(ts) == 1:
             return (np.repeat(q, len(t), axis=0),), np.repeat(sp, len(t)), np.repeat(er, len(t)), 0
-        tc = np.clip(t, ts[0], ts[-1])
+        tc = np.minimum(np.maximum(t, ts[0]), ts[-1])         # np.clip's values, without its wrapper's cost
         k = np.searchsorted(ts, tc, side="right") - 1
-        np.clip(k, 0, len(ts) - 2, out=k)
+        np.minimum(np.maximum(k, 0, out=k), len(ts) - 2, out=k)
         t0, t1 = ts[k], ts[k + 1]
         dt = t1 - t0
         u = np.where(dt > 0, (tc - t0) / np.where(dt > 0, dt, 1.0), 1.0)
@@ -874,10 +874,14 @@ class RigStream:
     def _handed(self, sensor: str) -> SensorSamples:
         """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
         samples, kept = self.sensors[sensor].handed
-        if int(np.count_nonzero(kept)) != len(self.new_rows[sensor]):      # no hand-over: no samples to hand
+        n_kept = int(np.count_nonzero(kept))
+        if n_kept != len(self.new_rows[sensor]):      # no hand-over: no samples to hand
             return SensorSamples([], np.zeros((0, 4)))
-        q = np.full((len(kept), 4), np.nan)
-        q[kept] = self.new_rows[sensor].q_ref_sensor
+        if n_kept == len(kept):                       # the usual read: every sample kept, one row each
+            q = self.new_rows[sensor].q_ref_sensor
+        else:
+            q = np.full((len(kept), 4), np.nan)
+            q[kept] = self.new_rows[sensor].q_ref_sensor
         if samples and isinstance(samples[0], SampleBlock):
             return SensorSamples([], q, concat_blocks(samples))
         return SensorSamples(samples, q)

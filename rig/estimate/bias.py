@@ -6,6 +6,7 @@ first run of overlapping rest windows; the bias is the mean rate over it (rad/s,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,10 +225,11 @@ class OnlineBias:
             return out
         if self._origin is None:
             self._origin = float(t[0])
-        bins = np.floor((t - self._origin) / self.window_s).astype(np.int64)
-        if bins[0] == bins[-1]:          # the usual read: inside one window (times increase)
-            starts, ends = [0], [len(t)]
+        first, last = (math.floor((float(t[i]) - self._origin) / self.window_s) for i in (0, -1))
+        if first == last:                # the usual read: inside one window (times increase)
+            bins, starts, ends = (first,), [0], [len(t)]
         else:
+            bins = np.floor((t - self._origin) / self.window_s).astype(np.int64)
             cuts = (np.flatnonzero(bins[1:] != bins[:-1]) + 1).tolist()
             starts, ends = [0, *cuts], [*cuts, len(t)]
         norms = np.sqrt(np.einsum("ij,ij->i", g, g))
