@@ -225,10 +225,13 @@ def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool,
     """FLAG_GAP_BEFORE of the kept rows, a flag on a dropped row moved to the next kept one (as the batch integrator
     does), and an ``invalid`` (N,) row flagged too (the step over a dropped invalid sample is a gap); returns the
     flags and whether one is still to carry into the next block."""
-    gap = (block.flags & FLAG_GAP_BEFORE) != 0
+    flagged = block.flags & FLAG_GAP_BEFORE
+    if not carried and invalid is None and not flagged.any():   # the usual read: no flag to move (same result)
+        return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
+    gap = flagged != 0
     if invalid is not None:
         gap = gap | invalid
-    if not carried and not gap.any():        # the usual read: no flag to move (a fast path, same result)
+    if not carried and not gap.any():        # no flag to move (a fast path, same result)
         return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
     marks = np.cumsum(gap) + int(carried)
     kept = np.flatnonzero(keep)

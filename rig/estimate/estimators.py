@@ -78,7 +78,13 @@ def usable_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray 
     """(N,) bool: the rows that are measurements at all, whatever their order: time finite, gyro finite and within
     :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
     finite when given. A row that is not is an invalid sample: dropped, and a gap before the next kept one."""
-    ok = np.isfinite(np.asarray(t_s, dtype=np.float64)) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
+    t = np.asarray(t_s, dtype=np.float64)
+    # the usual read, whole: a finite sum has no NaN or inf in it, and a NaN max fails the bound (a fast path, the
+    # same result; anything else is judged row by row)
+    if (len(t) and math.isfinite(t.sum()) and np.abs(gyro_rad_s).max() <= MAX_RATE_RAD_S
+            and (accel_m_s2 is None or math.isfinite(np.asarray(accel_m_s2).sum()))):
+        return np.ones(len(t), dtype=bool)
+    ok = np.isfinite(t) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
     if accel_m_s2 is not None:
         ok &= np.isfinite(accel_m_s2).all(axis=1)
     return ok
@@ -91,6 +97,8 @@ def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray |
     time equal to the newest kept one is kept: two samples given one time are both data, never late."""
     t = np.asarray(t_s, dtype=np.float64)
     ok = usable_rows(t, gyro_rad_s, accel_m_s2) if usable is None else usable
+    if len(t) and t[0] >= last_t_s and ok.all() and (len(t) < 2 or (t[1:] >= t[:-1]).all()):
+        return ok.copy()                     # in order, every row usable: all kept (a fast path, the same result)
     if len(t):
         prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t, -math.inf)]))
         ok = ok & (t >= prior[:-1])          # a new array: the caller's ``usable`` is left as it was
