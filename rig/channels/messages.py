@@ -189,11 +189,14 @@ class _FixedLayout:
         return [data[i:i + size] for i in range(0, len(data), size)]
 
 
-def _finite_rows(values, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """(N, width) float64 of ``values`` (rows, None for a missing one) and which rows are whole and finite."""
+def _finite_rows(values, width: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """(N, width) float64 of ``values`` (rows, None for a missing one) and which rows are whole and finite (None:
+    every row, known from a finite sum at once)."""
     if not isinstance(values, np.ndarray):
         values = [(math.nan,) * width if v is None else v for v in values]
     out = np.asarray(values, dtype=np.float64).reshape(-1, width)
+    if math.isfinite(out.sum()):
+        return out, None
     return out, np.isfinite(out).all(axis=1)
 
 
@@ -219,14 +222,14 @@ class ImuEncoder:
         n = len(t_ns)
         rows = self._layout.rows(n)
         self._layout.put_stamps(rows, (4,), t_ns)
-        # the 37 float64 after the header: orientation xyzw and its covariance (9), angular velocity and its (9),
-        # linear acceleration and its (9)
-        floats = np.zeros((n, 37))
+        # the 37 float64 after the header, written in place (the template's are zeros): orientation xyzw and its
+        # covariance (9), angular velocity and its (9), linear acceleration and its (9)
+        floats = rows[:, self._floats_at:self._floats_at + 37 * 8].view("<f8")
         q, q_ok = _finite_rows(q_wxyz, 4)
         floats[:, 0:3] = q[:, 1:4]
         floats[:, 3] = q[:, 0]
         floats[:, 13:16] = np.asarray(gyro_rad_s, dtype=np.float64).reshape(n, 3)
-        if not q_ok.all():
+        if q_ok is not None:
             floats[~q_ok, 0:4] = _NO_ORIENTATION_XYZW
             floats[~q_ok, 4] = -1.0
         if accel_m_s2 is None:
@@ -234,10 +237,9 @@ class ImuEncoder:
         else:
             a, a_ok = _finite_rows(accel_m_s2, 3)
             floats[:, 25:28] = a
-            if not a_ok.all():
+            if a_ok is not None:
                 floats[~a_ok, 25:28] = 0.0
                 floats[~a_ok, 28] = -1.0
-        self._layout.put(rows, self._floats_at, "<f8", floats)
         return self._layout.split(rows)
 
 
@@ -298,9 +300,11 @@ class TfEncoder:
         rotations = np.asarray(q_wxyz, dtype=np.float64).reshape(k, len(self.pairs), 4)
         rows = self._layout.rows(k)
         self._layout.put_stamps(rows, [stamp_at + 4 for stamp_at, _ in self._offsets], t_ns)
-        for i, (_, floats_at) in enumerate(self._offsets):
-            self._layout.put(rows, floats_at, "<f8", np.concatenate([translations[:, i],
-                                                                      rotations[:, i, [1, 2, 3, 0]]], axis=1))
+        for i, (_, floats_at) in enumerate(self._offsets):     # translation xyz, rotation xyzw, in place
+            floats = rows[:, floats_at:floats_at + 56].view("<f8")
+            floats[:, 0:3] = translations[:, i]
+            floats[:, 3:6] = rotations[:, i, 1:4]
+            floats[:, 6] = rotations[:, i, 0]
         return self._layout.split(rows)
 
 

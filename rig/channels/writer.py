@@ -273,6 +273,7 @@ def _identity(t):
 
 
 _NO_ESTIMATE = (math.nan,) * 4
+_INT64_MIN = int(np.iinfo(np.int64).min)
 _NAN3 = (math.nan,) * 3
 
 
@@ -324,7 +325,7 @@ class StreamRecorder:
         offset, and a time line that stepped back would reorder a viewer's messages."""
         if not len(t_ns):
             return t_ns
-        out = np.maximum.accumulate(np.maximum(t_ns, self._last_ns.get(key, np.iinfo(np.int64).min)))
+        out = np.maximum.accumulate(np.maximum(t_ns, self._last_ns.get(key, _INT64_MIN)))
         self._last_ns[key] = int(out[-1])
         return out
 
