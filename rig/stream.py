@@ -451,10 +451,13 @@ class SensorStream:
         self.t_last_s = float(kept.t_s[-1])
         self.samples += len(kept)
         self.gaps += int(gap.sum())
-        err = _error_rad(self.setup.reference, kept.t_s - self.t_first_s, q)
-        finite = np.isfinite(err)
-        if finite.any():
-            self.last_error_rad = float(err[finite][-1])
+        if self.setup.reference is None:      # no reference: no error (NaN), nothing to measure
+            err = np.full(len(q), np.nan)
+        else:
+            err = _error_rad(self.setup.reference, kept.t_s - self.t_first_s, q)
+            finite = np.isfinite(err)
+            if finite.any():
+                self.last_error_rad = float(err[finite][-1])
         motion = None
         if self.keep_motion and kept.accel_m_s2 is not None:
             motion = np.hstack([gyro, kept.accel_m_s2])

@@ -309,7 +309,10 @@ class StreamRecorder:
         """Log times (ns) of arrays of device times of ``sensor``, mapped in one call (the live clock map moves
         while the reader thread runs: one call reads it once, so samples and poses of a step agree)."""
         lengths = [len(t) for t in times]
-        t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
+        if len(times) == 2 and not lengths[1] and isinstance(times[0], np.ndarray):   # samples only (no poses)
+            t_s = times[0].astype(np.float64, copy=False)
+        else:
+            t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
         host = np.asarray(self.to_host[sensor](t_s), dtype=np.float64)
         if not np.isfinite(host).all():              # a clock map that has not seen a read yet: now
             host = np.where(np.isfinite(host), host, time.monotonic())

@@ -215,6 +215,7 @@ class OnlineBias:
         self._run = np.zeros(7)        # n, Σω (3), then the rest phase's start and end times and its last window
         self._run_window: int | None = None
         self._reported = np.full(3, np.nan)
+        self._words: tuple[np.ndarray, str] | None = None     # (the bias it describes, describe()'s words)
 
     def update(self, t_s: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
         """Bias (n, 3) rad/s for each of ``n`` kept samples (times increasing, s; raw rates rad/s)."""
@@ -282,8 +283,10 @@ class OnlineBias:
         """The bias state for a HUD: searching (:data:`SEARCHING`), or the value and the rest it came from."""
         if not self.found:
             return SEARCHING
-        b = " ".join(f"{x:+.4f}" for x in self.bias_rad_s)
-        return f"auto [{b}] rad/s"
+        if self._words is None or self._words[0] is not self.bias_rad_s:     # said once per bias (a HUD asks often)
+            b = " ".join(f"{x:+.4f}" for x in self.bias_rad_s)
+            self._words = (self.bias_rad_s, f"auto [{b}] rad/s")
+        return self._words[1]
 
 
 def online_bias(t_s: np.ndarray, gyro_rad_s: np.ndarray, **kwargs) -> tuple[np.ndarray, OnlineBias]:
