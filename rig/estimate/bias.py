@@ -226,7 +226,8 @@ class OnlineBias:
             return out
         if self._origin is None:
             self._origin = float(t[0])
-        first, last = (math.floor((float(t[i]) - self._origin) / self.window_s) for i in (0, -1))
+        first = math.floor((float(t[0]) - self._origin) / self.window_s)
+        last = math.floor((float(t[-1]) - self._origin) / self.window_s)
         if first == last:                # the usual read: inside one window (times increase)
             bins, starts, ends = (first,), [0], [len(t)]
         else:
