@@ -214,10 +214,13 @@ class Rig:
             if d > 0:
                 up = [index[bodies[i].parent] for i in at]
                 out[at] = out[up] @ shifts[at] @ mats[at]
-            elif np.isfinite(mats[roots]).all():
+            elif np.isfinite(mats if len(roots) == len(bodies) else mats[roots]).all():
                 # translation(lever) · [R 0; 0 1] is [R lever; 0 1], written in place: the product's exact value
                 # but for the sign of a zero (a non-finite matrix takes the product, whose NaN spreads as before)
-                out[roots, :, :3, 3] = levers[roots][:, None, :]
+                if len(roots) == len(bodies):
+                    out[:, :, :3, 3] = levers[:, None, :]
+                else:
+                    out[roots, :, :3, 3] = levers[roots][:, None, :]
             else:
                 out[roots] = np.stack([translation(levers[i]) for i in roots])[:, None] @ mats[roots]
         return ({b.name: q_all[i] for i, b in enumerate(bodies)}, {b.name: out[i] for i, b in enumerate(bodies)})

@@ -66,6 +66,7 @@ from imurig.rig.estimate.estimators import (
     Estimator,
     FusionParams,
     estimator_class,
+    preload_estimator,
     usable_rows,
     valid_rows,
 )
@@ -724,6 +725,8 @@ class RigStream:
                                  param="to_host") from None
         warm_up()
         heading_warm_up()
+        # the estimator's package imported now, not in the step that starts the first sensor (a stalled frame)
+        preload_estimator(params.estimator)
         #: the heading stage (start headings, joint-held headings): its ``notes`` say once what a user should know
         self.heading = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else "causal")
         self._restart = False

@@ -423,6 +423,15 @@ def estimator_class(name: str, has_accel: bool = True) -> type[Estimator]:
     return cls
 
 
+def preload_estimator(name: str) -> None:
+    """Import the package estimator ``name`` runs on (``auto``: what a sensor with an accelerometer resolves to)
+    now, so that the first :meth:`Estimator.update` of a stream does not wait for it (a live frame stalled on an
+    import); nothing for an unknown name or a package not installed (:func:`estimator_class` says so)."""
+    cls = ESTIMATOR_CLASSES.get(resolve_estimator(name, True))
+    if cls is not None and cls.package and cls.available():
+        importlib.import_module(cls.package)
+
+
 def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
              bias_rad_s: np.ndarray | None = None, *, method: str | None = None, rate_hz: float | None = None,
              fusion: FusionParams = FusionParams()) -> np.ndarray:
@@ -443,4 +452,4 @@ def new_estimator(name: str, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, 
 
 
 __all__ = ["ALL_ESTIMATORS", "AUTO_ESTIMATOR", "AUTO_ORDER", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
-           "estimator_class", "new_estimator", "resolve_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
+           "estimator_class", "new_estimator", "preload_estimator", "resolve_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
