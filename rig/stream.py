@@ -397,6 +397,11 @@ class SensorStream:
     def _hand_over(self) -> None:
         """:attr:`handed`: the taken samples up to the newest kept one (each kept one has its row now)."""
         flags = self._taken_kept
+        if len(self._taken) == 1 and isinstance(self._taken[0], SampleBlock) and all(flags):
+            # the usual read: one block, every row kept, all handed (what the general case below gives)
+            self.handed = (self._taken, np.ones(len(flags), dtype=bool))
+            self._taken, self._taken_kept = [], []
+            return
         n = len(flags) - flags[::-1].index(True) if True in flags else 0
         kept = np.array(flags[:n], dtype=bool)
         del self._taken_kept[:n]

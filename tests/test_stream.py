@@ -425,3 +425,24 @@ def test_each_sensor_status_holds_its_sources_health_as_the_source_returned_it()
     assert f"{src.samples} samples" in src.summary()
 
     assert SensorStream(sensor).status(None).source is NO_SOURCE_STATUS     # a stand-in with no health of its own
+
+
+def test_a_stream_imports_its_estimators_package_when_made_not_in_its_first_steps():
+    """VQF (the live default ``auto``) is imported by the stream's constructor, so that the step that starts the
+    first sensor's estimator (a live frame) does not wait ~50 ms for the import; the stream's results are the same."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from imurig.rig.model import default_rig\n"
+            "from imurig.rig.stream import RigStream, StreamParams\n"
+            "class Silent:\n"
+            "    status = None\n"
+            "    def drain(self):\n"
+            "        return []\n"
+            "before = 'vqf' in sys.modules\n"
+            "RigStream(default_rig('s'), {'s': Silent()}, StreamParams(estimator='auto'))\n"
+            "print(before, 'vqf' in sys.modules)\n")
+    pytest.importorskip("vqf")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"]
