@@ -19,7 +19,14 @@ def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     # where moveaxis/stack cost more than the arithmetic
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    # the shape of the result: one of the operands' in the usual cases (broadcast_shapes costs more than the rest)
+    if p.shape == q.shape or q.shape == (4,):
+        shape = p.shape
+    elif p.shape == (4,):
+        shape = q.shape
+    else:
+        shape = np.broadcast_shapes(p.shape, q.shape)
+    out = np.empty(shape)
     out[..., 0] = pw * qw - px * qx - py * qy - pz * qz
     out[..., 1] = pw * qx + px * qw + py * qz - pz * qy
     out[..., 2] = pw * qy - px * qz + py * qw + pz * qx
