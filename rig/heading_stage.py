@@ -117,16 +117,30 @@ class HeadingStage:
         self.latest_turns = {}
 
     def _bodies_of(self, q_ref_sensor: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {b.name: quat.multiply(q_ref_sensor[b.sensor], quat.conjugate(b.q_body_sensor))
-                for b in self.rig.bodies if b.sensor is not None and b.sensor in q_ref_sensor}
+        bodies = [b for b in self.rig.bodies if b.sensor is not None and b.sensor in q_ref_sensor]
+        series = [np.asarray(q_ref_sensor[b.sensor], dtype=np.float64) for b in bodies]
+        if len({q.shape for q in series}) != 1:           # (never in a pose frame: one length for all)
+            return {b.name: quat.multiply(q, quat.conjugate(b.q_body_sensor)) for b, q in zip(bodies, series)}
+        # every body in one call: row by row the same product as one call each
+        q = quat.multiply(np.stack(series), quat.conjugate(np.stack([b.q_body_sensor for b in bodies]))[:, None])
+        return {b.name: q[i] for i, b in enumerate(bodies)}
 
     def _turn(self, q_ref_sensor: dict[str, np.ndarray], total: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = dict(q_ref_sensor)
+        todo = []
         for s, body in self._by_sensor.items():
             d = total.get(body.name)
             if s in out and d is not None and len(d) and np.any(d != 0.0):
-                out[s] = turned(out[s], d)
+                todo.append((s, d))
                 self.latest_turns[s] = float(d[-1])
+        if len({len(out[s]) for s, _ in todo}) == 1:         # every turned sensor in one call, row by row the same
+            n = len(out[todo[0][0]])
+            both = turned(np.concatenate([out[s] for s, _ in todo]), np.concatenate([d for _, d in todo]))
+            for i, (s, _) in enumerate(todo):
+                out[s] = both[i * n:(i + 1) * n]
+        else:
+            for s, d in todo:
+                out[s] = turned(out[s], d)
         return out
 
     def apply_causal(self, t_s: np.ndarray, q_ref_sensor: dict[str, np.ndarray],
