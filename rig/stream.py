@@ -867,23 +867,33 @@ class RigStream:
             frame = self._pose(extra)
         # tared (and joint-turned, by each body's newest turn) as the poses are, so that the standard channels'
         # orientations match their transforms
-        self.new_rows = {s: self._shown_rows(s, r) for s, r in new.items()}
+        self.new_rows = self._shown_rows(new)
         if self.hand_over:
             self.new_samples = {s: self._handed(s) for s in self.new_rows}
         return replace(frame, status=self.statuses())
 
-    def _shown_rows(self, sensor: str, rows: SensorRows) -> SensorRows:
-        """``rows`` with their orientations as the poses show them (:meth:`_shown`); the same rows when nothing
-        turns them (no tare, no joint turn: the usual live step)."""
-        q = self._shown(sensor, rows.q_ref_sensor)
-        return rows if q is rows.q_ref_sensor else replace(rows, q_ref_sensor=q)
-
-    def _shown(self, sensor: str, q: np.ndarray) -> np.ndarray:
-        """A sensor's orientations (K, 4) as the poses show them: the tare, then its body's newest joint turn."""
-        if sensor in self.tare_rotations:
-            q = quat.multiply(self.tare_rotations[sensor], q)
-        turn = self.heading.latest_turns.get(sensor)
-        return q if turn is None else turned(q, np.full(len(q), turn))
+    def _shown_rows(self, new: dict[str, SensorRows]) -> dict[str, SensorRows]:
+        """Each sensor's ``rows`` with their orientations as the poses show them: the tare, then its body's newest
+        joint turn (every turned sensor in one call, row by row the same); the same rows when nothing turns them
+        (no tare, no joint turn: the usual live step)."""
+        shown = {}
+        turns = []
+        for s, rows in new.items():
+            q = rows.q_ref_sensor
+            if s in self.tare_rotations:
+                q = quat.multiply(self.tare_rotations[s], q)
+            shown[s] = q
+            turn = self.heading.latest_turns.get(s)
+            if turn is not None:
+                turns.append((s, turn))
+        if turns:
+            both = turned(np.concatenate([shown[s] for s, _ in turns]),
+                          np.concatenate([np.full(len(shown[s]), turn) for s, turn in turns]))
+            at = 0
+            for s, _ in turns:
+                shown[s], at = both[at:at + len(shown[s])], at + len(shown[s])
+        return {s: rows if shown[s] is rows.q_ref_sensor else replace(rows, q_ref_sensor=shown[s])
+                for s, rows in new.items()}
 
     def _handed(self, sensor: str) -> SensorSamples:
         """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
