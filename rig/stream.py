@@ -66,6 +66,7 @@ from imurig.rig.estimate.estimators import (
     Estimator,
     FusionParams,
     estimator_class,
+    preload_estimator,
     usable_rows,
     valid_rows,
 )
@@ -225,10 +226,13 @@ def _gap_flags(block: SampleBlock, keep: np.ndarray, carried: bool,
     """FLAG_GAP_BEFORE of the kept rows, a flag on a dropped row moved to the next kept one (as the batch integrator
     does), and an ``invalid`` (N,) row flagged too (the step over a dropped invalid sample is a gap); returns the
     flags and whether one is still to carry into the next block."""
-    gap = (block.flags & FLAG_GAP_BEFORE) != 0
+    flagged = block.flags & FLAG_GAP_BEFORE
+    if not carried and invalid is None and not flagged.any():   # the usual read: no flag to move (same result)
+        return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
+    gap = flagged != 0
     if invalid is not None:
         gap = gap | invalid
-    if not carried and not gap.any():        # the usual read: no flag to move (a fast path, same result)
+    if not carried and not gap.any():        # no flag to move (a fast path, same result)
         return np.zeros(int(np.count_nonzero(keep)), dtype=bool), False
     marks = np.cumsum(gap) + int(carried)
     kept = np.flatnonzero(keep)
@@ -393,6 +397,11 @@ class SensorStream:
     def _hand_over(self) -> None:
         """:attr:`handed`: the taken samples up to the newest kept one (each kept one has its row now)."""
         flags = self._taken_kept
+        if len(self._taken) == 1 and isinstance(self._taken[0], SampleBlock) and all(flags):
+            # the usual read: one block, every row kept, all handed (what the general case below gives)
+            self.handed = (self._taken, np.ones(len(flags), dtype=bool))
+            self._taken, self._taken_kept = [], []
+            return
         n = len(flags) - flags[::-1].index(True) if True in flags else 0
         kept = np.array(flags[:n], dtype=bool)
         del self._taken_kept[:n]
@@ -448,10 +457,13 @@ class SensorStream:
         self.t_last_s = float(kept.t_s[-1])
         self.samples += len(kept)
         self.gaps += int(gap.sum())
-        err = _error_rad(self.setup.reference, kept.t_s - self.t_first_s, q)
-        finite = np.isfinite(err)
-        if finite.any():
-            self.last_error_rad = float(err[finite][-1])
+        if self.setup.reference is None:      # no reference: no error (NaN), nothing to measure
+            err = np.full(len(q), np.nan)
+        else:
+            err = _error_rad(self.setup.reference, kept.t_s - self.t_first_s, q)
+            finite = np.isfinite(err)
+            if finite.any():
+                self.last_error_rad = float(err[finite][-1])
         motion = None
         if self.keep_motion and kept.accel_m_s2 is not None:
             motion = np.hstack([gyro, kept.accel_m_s2])
@@ -468,9 +480,10 @@ class SensorStream:
             return "fixed [" + " ".join(f"{x:+.4f}" for x in self.bias_spec.value_rad_s) + "] rad/s"
         return "none"
 
-    def status(self, source_status: SourceStatus | None = None) -> SensorStatus:
+    def status(self, source_status: SourceStatus | None = None, heading: str = "") -> SensorStatus:
         """This sensor's :class:`SensorStatus`, holding its source's ``source_status`` as it is (None: a source
-        that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`)."""
+        that reports none, :data:`~imurig.drivers.source_status.NO_SOURCE_STATUS`) and the ``heading`` words of
+        its body (:attr:`SensorStatus.heading`)."""
         desc = (self.estimator.describe() if self.estimator is not None
                 else self.cls.name if self.cls is not None else self.params.estimator)
         span = (self.t_last_s - self.t_first_s) if self.t_first_s is not None else 0.0
@@ -480,7 +493,8 @@ class SensorStream:
             samples=self.samples, gaps=self.gaps, dropped=self.dropped, invalid=self.invalid,
             error_deg=math.degrees(self.last_error_rad),
             source=NO_SOURCE_STATUS if source_status is None else source_status,
-            calibration=self.calibration.describe() if self.calibration is not None else "uncalibrated")
+            calibration=self.calibration.describe() if self.calibration is not None else "uncalibrated",
+            heading=heading)
 
 
 def _error_rad(reference, t_rel_s: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -577,22 +591,34 @@ class _Pending:
         """Orientations (M, 4) slerped to times ``t``, speed and error interpolated; held at the ends, and within a
         silence longer than ``max_gap_s`` held at the orientation before it (what the sensor last said: the motion
         in the silence is unknown). Also returns how many of the times fell in such a silence."""
+        ends, speed, err, silent = self.ends_at(t)
+        q = ends[0] if len(ends) == 1 else quat.slerp(*ends)
+        return q, speed, err, silent
+
+    def ends_at(self, t: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, int]:
+        """:meth:`at` before its slerp: ``(q_from, q_to, u)`` (M, 4), (M, 4), (M,), or ``(q,)`` when there is
+        nothing to slerp, so that a rig slerps all its sensors in one call; speed, error, silent count as
+        :meth:`at`."""
         ts, q, sp, er = self.t, self.q, self.speed, self.err
         if self._before is not None and len(t) and t[0] < ts[0]:
             bt, bq, bs, be = self._before
-            ts, q, sp, er = np.r_[bt, ts], np.vstack([bq, q]), np.r_[bs, sp], np.r_[be, er]
+            ts, q, sp, er = (np.concatenate([bt, ts]), np.concatenate([bq, q]), np.concatenate([bs, sp]),
+                             np.concatenate([be, er]))
         if len(ts) == 1:
-            return np.repeat(q, len(t), axis=0), np.repeat(sp, len(t)), np.repeat(er, len(t)), 0
-        tc = np.clip(t, ts[0], ts[-1])
-        k = np.clip(np.searchsorted(ts, tc, side="right") - 1, 0, len(ts) - 2)
-        dt = ts[k + 1] - ts[k]
-        u = np.where(dt > 0, (tc - ts[k]) / np.where(dt > 0, dt, 1.0), 1.0)
+            return (np.repeat(q, len(t), axis=0),), np.repeat(sp, len(t)), np.repeat(er, len(t)), 0
+        tc = np.minimum(np.maximum(t, ts[0]), ts[-1])         # np.clip's values, without its wrapper's cost
+        k = np.searchsorted(ts, tc, side="right") - 1
+        np.minimum(np.maximum(k, 0, out=k), len(ts) - 2, out=k)
+        t0, t1 = ts[k], ts[k + 1]
+        dt = t1 - t0
+        u = np.where(dt > 0, (tc - t0) / np.where(dt > 0, dt, 1.0), 1.0)
         speed, err = np.interp(tc, ts, sp), np.interp(tc, ts, er)
-        silent = (dt > self.max_gap_s) & (tc < ts[k + 1])
-        if silent.any():
+        silent = (dt > self.max_gap_s) & (tc < t1)
+        n_silent = int(np.count_nonzero(silent))
+        if n_silent:
             u = np.where(silent, 0.0, u)
             speed, err = np.where(silent, sp[k], speed), np.where(silent, er[k], err)
-        return quat.slerp(q[k], q[k + 1], u), speed, err, int(np.count_nonzero(silent))
+        return (q[k], q[k + 1], u), speed, err, n_silent
 
 
 def start_in_pose(rig: Rig, sensor: str, params: StreamParams, setup: SensorSetup) -> SensorSetup:
@@ -704,6 +730,8 @@ class RigStream:
                                  param="to_host") from None
         warm_up()
         heading_warm_up()
+        # the estimator's package imported now, not in the step that starts the first sensor (a stalled frame)
+        preload_estimator(params.estimator)
         #: the heading stage (start headings, joint-held headings): its ``notes`` say once what a user should know
         self.heading = HeadingStage(rig, params.estimator, "off" if params.joint_heading == "off" else "causal")
         self._restart = False
@@ -839,25 +867,45 @@ class RigStream:
             frame = self._pose(extra)
         # tared (and joint-turned, by each body's newest turn) as the poses are, so that the standard channels'
         # orientations match their transforms
-        self.new_rows = {s: replace(r, q_ref_sensor=self._shown(s, r.q_ref_sensor)) for s, r in new.items()}
+        self.new_rows = self._shown_rows(new)
         if self.hand_over:
             self.new_samples = {s: self._handed(s) for s in self.new_rows}
         return replace(frame, status=self.statuses())
 
-    def _shown(self, sensor: str, q: np.ndarray) -> np.ndarray:
-        """A sensor's orientations (K, 4) as the poses show them: the tare, then its body's newest joint turn."""
-        if sensor in self.tare_rotations:
-            q = quat.multiply(self.tare_rotations[sensor], q)
-        turn = self.heading.latest_turns.get(sensor)
-        return q if turn is None else turned(q, np.full(len(q), turn))
+    def _shown_rows(self, new: dict[str, SensorRows]) -> dict[str, SensorRows]:
+        """Each sensor's ``rows`` with their orientations as the poses show them: the tare, then its body's newest
+        joint turn (every turned sensor in one call, row by row the same); the same rows when nothing turns them
+        (no tare, no joint turn: the usual live step)."""
+        shown = {}
+        turns = []
+        for s, rows in new.items():
+            q = rows.q_ref_sensor
+            if s in self.tare_rotations:
+                q = quat.multiply(self.tare_rotations[s], q)
+            shown[s] = q
+            turn = self.heading.latest_turns.get(s)
+            if turn is not None:
+                turns.append((s, turn))
+        if turns:
+            both = turned(np.concatenate([shown[s] for s, _ in turns]),
+                          np.concatenate([np.full(len(shown[s]), turn) for s, turn in turns]))
+            at = 0
+            for s, _ in turns:
+                shown[s], at = both[at:at + len(shown[s])], at + len(shown[s])
+        return {s: rows if shown[s] is rows.q_ref_sensor else replace(rows, q_ref_sensor=shown[s])
+                for s, rows in new.items()}
 
     def _handed(self, sensor: str) -> SensorSamples:
         """The samples a sensor's last push handed over, each with its (tared) row's orientation, NaN if dropped."""
         samples, kept = self.sensors[sensor].handed
-        if int(np.count_nonzero(kept)) != len(self.new_rows[sensor]):      # no hand-over: no samples to hand
+        n_kept = int(np.count_nonzero(kept))
+        if n_kept != len(self.new_rows[sensor]):      # no hand-over: no samples to hand
             return SensorSamples([], np.zeros((0, 4)))
-        q = np.full((len(kept), 4), np.nan)
-        q[kept] = self.new_rows[sensor].q_ref_sensor
+        if n_kept == len(kept):                       # the usual read: every sample kept, one row each
+            q = self.new_rows[sensor].q_ref_sensor
+        else:
+            q = np.full((len(kept), 4), np.nan)
+            q[kept] = self.new_rows[sensor].q_ref_sensor
         if samples and isinstance(samples[0], SampleBlock):
             return SensorSamples([], q, concat_blocks(samples))
         return SensorSamples(samples, q)
@@ -894,15 +942,25 @@ class RigStream:
         motion = None
         if self.heading.plan.needs_motion() and n:
             motion = {s: self._pending[s].motion_at(t) for s in self.rig.sensors}
+        slerped: list[tuple[str, tuple[np.ndarray, ...]]] = []
         for s in others:
             p = self._pending[s]
             if len(p.t):
-                q[s], speed[s], err[s], silent = p.at(t)
+                ends, speed[s], err[s], silent = p.ends_at(t)
+                if len(ends) == 1:
+                    q[s] = ends[0]
+                else:
+                    slerped.append((s, ends))
                 self.held_poses += int(np.count_nonzero(t > p.t[-1])) + silent
             else:                 # nothing from it yet (or ever): its newest orientation, identity before any
                 q_hold = self._newest.get(s, quat.IDENTITY)
                 q[s], speed[s], err[s] = np.repeat(q_hold[None], n, axis=0), np.zeros(n), np.full(n, np.nan)
                 self.held_poses += n
+        if slerped:          # every sensor's slerp in one call (row by row the same arithmetic as one each)
+            q_all = quat.slerp(*(np.concatenate([e[i] for _, e in slerped]) for i in range(3)))
+            for i, (s, _) in enumerate(slerped):
+                q[s] = q_all[i * n:(i + 1) * n]
+        q = {self.lead: q[self.lead], **{s: q[s] for s in others}}      # the order they were filled in before
         extra["held_poses"] = self.held_poses
         shown = self._tared(q)
         if n and all(ss.estimator is not None for ss in self.sensors.values()):
@@ -921,8 +979,7 @@ class RigStream:
     def statuses(self) -> tuple[SensorStatus, ...]:
         words = self.heading.body_status() if not self.single else {}
         body_of = {b.sensor: b.name for b in self.rig.bodies if b.sensor is not None}
-        return tuple(replace(self.sensors[s].status(getattr(self.sources[s], "status", None)),
-                             heading=words.get(body_of[s], ""))
+        return tuple(self.sensors[s].status(getattr(self.sources[s], "status", None), words.get(body_of[s], ""))
                      for s in self.rig.sensors)
 
     def bias_changes(self) -> dict[str, list]:

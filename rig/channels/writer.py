@@ -273,6 +273,7 @@ def _identity(t):
 
 
 _NO_ESTIMATE = (math.nan,) * 4
+_INT64_MIN = int(np.iinfo(np.int64).min)
 _NAN3 = (math.nan,) * 3
 
 
@@ -308,18 +309,26 @@ class StreamRecorder:
         """Log times (ns) of arrays of device times of ``sensor``, mapped in one call (the live clock map moves
         while the reader thread runs: one call reads it once, so samples and poses of a step agree)."""
         lengths = [len(t) for t in times]
-        t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
+        if len(times) == 2 and not lengths[1] and isinstance(times[0], np.ndarray):   # samples only (no poses)
+            t_s = times[0].astype(np.float64, copy=False)
+        else:
+            t_s = np.concatenate([np.asarray(t, dtype=np.float64) for t in times])
         host = np.asarray(self.to_host[sensor](t_s), dtype=np.float64)
-        if not np.all(np.isfinite(host)):            # a clock map that has not seen a read yet: now
+        if not np.isfinite(host).all():              # a clock map that has not seen a read yet: now
             host = np.where(np.isfinite(host), host, time.monotonic())
-        return np.split(log_times_ns(host, self.log_offset_ns), np.cumsum(lengths)[:-1])
+        ns = log_times_ns(host, self.log_offset_ns)
+        out, a = [], 0
+        for n in lengths:
+            out.append(ns[a:a + n])
+            a += n
+        return out
 
     def _monotonic(self, key: str, t_ns: np.ndarray) -> np.ndarray:
         """``t_ns`` never before the last stamps of the same ``key``: the live clock map drops at once to a lower
         offset, and a time line that stepped back would reorder a viewer's messages."""
         if not len(t_ns):
             return t_ns
-        out = np.maximum.accumulate(np.maximum(t_ns, self._last_ns.get(key, np.iinfo(np.int64).min)))
+        out = np.maximum.accumulate(np.maximum(t_ns, self._last_ns.get(key, _INT64_MIN)))
         self._last_ns[key] = int(out[-1])
         return out
 

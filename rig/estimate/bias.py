@@ -6,6 +6,7 @@ first run of overlapping rest windows; the bias is the mean rate over it (rad/s,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -214,6 +215,7 @@ class OnlineBias:
         self._run = np.zeros(7)        # n, Σω (3), then the rest phase's start and end times and its last window
         self._run_window: int | None = None
         self._reported = np.full(3, np.nan)
+        self._words: tuple[np.ndarray, str] | None = None     # (the bias it describes, describe()'s words)
 
     def update(self, t_s: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
         """Bias (n, 3) rad/s for each of ``n`` kept samples (times increasing, s; raw rates rad/s)."""
@@ -224,9 +226,14 @@ class OnlineBias:
             return out
         if self._origin is None:
             self._origin = float(t[0])
-        bins = np.floor((t - self._origin) / self.window_s).astype(np.int64)
-        starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
-        ends = np.r_[starts[1:], len(t)]
+        first = math.floor((float(t[0]) - self._origin) / self.window_s)
+        last = math.floor((float(t[-1]) - self._origin) / self.window_s)
+        if first == last:                # the usual read: inside one window (times increase)
+            bins, starts, ends = (first,), [0], [len(t)]
+        else:
+            bins = np.floor((t - self._origin) / self.window_s).astype(np.int64)
+            cuts = (np.flatnonzero(bins[1:] != bins[:-1]) + 1).tolist()
+            starts, ends = [0, *cuts], [*cuts, len(t)]
         norms = np.sqrt(np.einsum("ij,ij->i", g, g))
         for a, b in zip(starts, ends):
             k = int(bins[a])
@@ -277,8 +284,10 @@ class OnlineBias:
         """The bias state for a HUD: searching (:data:`SEARCHING`), or the value and the rest it came from."""
         if not self.found:
             return SEARCHING
-        b = " ".join(f"{x:+.4f}" for x in self.bias_rad_s)
-        return f"auto [{b}] rad/s"
+        if self._words is None or self._words[0] is not self.bias_rad_s:     # said once per bias (a HUD asks often)
+            b = " ".join(f"{x:+.4f}" for x in self.bias_rad_s)
+            self._words = (self.bias_rad_s, f"auto [{b}] rad/s")
+        return self._words[1]
 
 
 def online_bias(t_s: np.ndarray, gyro_rad_s: np.ndarray, **kwargs) -> tuple[np.ndarray, OnlineBias]:

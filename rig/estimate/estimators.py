@@ -78,7 +78,13 @@ def usable_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray 
     """(N,) bool: the rows that are measurements at all, whatever their order: time finite, gyro finite and within
     :data:`imurig.rig.estimate.integrate.MAX_RATE_RAD_S` (beyond it a value is corrupt, not a rate), and ``accel_m_s2``
     finite when given. A row that is not is an invalid sample: dropped, and a gap before the next kept one."""
-    ok = np.isfinite(np.asarray(t_s, dtype=np.float64)) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
+    t = np.asarray(t_s, dtype=np.float64)
+    # the usual read, whole: a finite sum has no NaN or inf in it, and a NaN max fails the bound (a fast path, the
+    # same result; anything else is judged row by row)
+    if (len(t) and math.isfinite(t.sum()) and np.abs(gyro_rad_s).max() <= MAX_RATE_RAD_S
+            and (accel_m_s2 is None or math.isfinite(np.asarray(accel_m_s2).sum()))):
+        return np.ones(len(t), dtype=bool)
+    ok = np.isfinite(t) & (np.abs(gyro_rad_s) <= MAX_RATE_RAD_S).all(axis=1)
     if accel_m_s2 is not None:
         ok &= np.isfinite(accel_m_s2).all(axis=1)
     return ok
@@ -91,6 +97,8 @@ def valid_rows(t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray |
     time equal to the newest kept one is kept: two samples given one time are both data, never late."""
     t = np.asarray(t_s, dtype=np.float64)
     ok = usable_rows(t, gyro_rad_s, accel_m_s2) if usable is None else usable
+    if len(t) and t[0] >= last_t_s and ok.all() and (len(t) < 2 or (t[1:] >= t[:-1]).all()):
+        return ok.copy()                     # in order, every row usable: all kept (a fast path, the same result)
     if len(t):
         prior = np.maximum.accumulate(np.concatenate([[last_t_s], np.where(ok, t, -math.inf)]))
         ok = ok & (t >= prior[:-1])          # a new array: the caller's ``usable`` is left as it was
@@ -321,11 +329,13 @@ class VqfEstimator(Estimator):
         gyr = np.ascontiguousarray(gyro_rad_s, dtype=np.float64)
         acc = np.ascontiguousarray(accel_m_s2, dtype=np.float64)
         key = "quat9D" if self._nine_d else "quat6D"
+        if not self._nine_d:      # 6D: the whole read in one call (the live path: no run splitting per read)
+            return np.array(self._vqf.updateBatch(gyr, acc)[key], dtype=np.float64, copy=True).reshape(n, 4)
         out = np.empty((n, 4))
         # Runs of rows with and without mag: one updateBatch call each (it loops VQF.update in C++).
-        edges = np.flatnonzero(np.diff(has_mag.astype(np.int8))) + 1 if self._nine_d else np.zeros(0, np.int64)
-        for a, b in zip(np.r_[0, edges], np.r_[edges, n]):
-            if self._nine_d and has_mag[a]:
+        edges = np.flatnonzero(np.diff(has_mag.astype(np.int8))) + 1
+        for a, b in zip([0, *edges.tolist()], [*edges.tolist(), n]):
+            if has_mag[a]:
                 res = self._vqf.updateBatch(gyr[a:b], acc[a:b], np.ascontiguousarray(mag[a:b], dtype=np.float64))
             else:
                 res = self._vqf.updateBatch(gyr[a:b], acc[a:b])
@@ -413,6 +423,15 @@ def estimator_class(name: str, has_accel: bool = True) -> type[Estimator]:
     return cls
 
 
+def preload_estimator(name: str) -> None:
+    """Import the package estimator ``name`` runs on (``auto``: what a sensor with an accelerometer resolves to)
+    now, so that the first :meth:`Estimator.update` of a stream does not wait for it (a live frame stalled on an
+    import); nothing for an unknown name or a package not installed (:func:`estimator_class` says so)."""
+    cls = ESTIMATOR_CLASSES.get(resolve_estimator(name, True))
+    if cls is not None and cls.package and cls.available():
+        importlib.import_module(cls.package)
+
+
 def estimate(name: str, block: SampleBlock, q0: np.ndarray = quat.IDENTITY,
              bias_rad_s: np.ndarray | None = None, *, method: str | None = None, rate_hz: float | None = None,
              fusion: FusionParams = FusionParams()) -> np.ndarray:
@@ -433,4 +452,4 @@ def new_estimator(name: str, rate_hz: float, *, q0: np.ndarray = quat.IDENTITY, 
 
 
 __all__ = ["ALL_ESTIMATORS", "AUTO_ESTIMATOR", "AUTO_ORDER", "ESTIMATORS", "ESTIMATOR_CLASSES", "Estimator", "FusionParams", "estimate",
-           "estimator_class", "new_estimator", "resolve_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
+           "estimator_class", "new_estimator", "preload_estimator", "resolve_estimator", "usable_rows", "valid_rows", "RATE_METHODS"]
