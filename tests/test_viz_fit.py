@@ -72,8 +72,9 @@ def test_the_hud_fits_the_window(four_ports, tmp_path, size):
         for box in (hud, title, help_box):
             assert box[0] >= 0 and box[1] >= 0 and box[2] <= w and box[3] <= h, (box, size)
         assert _apart(hud, title) and _apart(hud, help_box), (hud, title, help_box)
-        legend = view._legend.legend.GetPosition()
-        assert hud[1] >= view._legend.top and legend[1] >= 0
+        legend = view._legend.box                                   # x, y, width, height (px)
+        assert hud[1] >= view._legend.top and legend[1] >= 0 and legend[0] + legend[2] <= w
+        assert _apart(hud, (legend[0], legend[1], legend[0] + legend[2], legend[1] + legend[3]))
         shown, full = view._hud.GetInput(), view.hud_text()
         assert "t =" in shown and "replay" in shown and "imu0 (dev/serial/by-id/" in shown
         if w >= 640:

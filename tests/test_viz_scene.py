@@ -90,8 +90,11 @@ def test_a_rig_has_a_colour_label_and_legend_entry_per_point(plotters):
         colours[name] = tuple(rgb[-1])                              # the newest ring: the point's own colour
         np.testing.assert_array_equal(rgb[-1], (view.rig_scene.point_colours[name] * 255 + 0.5).astype(np.uint8))
     assert len(set(colours.values())) == 3
-    legend = view._legend.legend
-    assert [legend.GetEntryString(i) for i in range(legend.GetNumberOfEntries())] == ["elbow", "wrist", "fingertip"]
+    assert view._legend.names.GetInput().split("\n") == ["elbow", "wrist", "fingertip"]     # what it draws
+    from vtk.util.numpy_support import vtk_to_numpy
+    swatches = vtk_to_numpy(view._legend.swatches.GetMapper().GetInput().GetCellData().GetScalars())
+    np.testing.assert_array_equal(swatches[1:, :3], [(view.rig_scene.point_colours[n] * 255 + 0.5).astype(np.uint8)
+                                                     for n in ("elbow", "wrist", "fingertip")])
     labels = view.rig_scene.labels
     assert {labels.text(k) for k in labels.actors} >= {"elbow", "wrist", "fingertip", "upper_arm (ttyUSB0)",
                                                         "forearm (ttyUSB1)", "hand", "grid 0.1 m"}

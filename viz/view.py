@@ -807,39 +807,76 @@ def _scalar_bar(plotter, lut, title: str):
 
 
 class _Legend:
-    """Which colour is which traced point: a swatch and a name a line, at the lower right."""
+    """Which colour is which traced point: a swatch and a name a line (in the text colour: legible whatever the
+    point's colour), at the lower right, on a translucent white patch. Drawn as two props: one text actor holding every name (a line each) and one 2D polygon set (the patch and
+    the swatches, coloured per cell). Why not ``vtkLegendBoxActor``: it draws each entry as props of its own and
+    cost ~2.4 ms of a software-rendered frame at 8 entries (of ~18: the 8-pointer live window, measured toggling
+    it), these two ~0.3."""
 
     def __init__(self, plotter, entries: list[tuple[str, np.ndarray]]) -> None:
         import vtk
+        from vtk.util.numpy_support import numpy_to_vtk
 
-        self.legend = vtk.vtkLegendBoxActor()
-        self.legend.SetNumberOfEntries(len(entries))
-        square = vtk.vtkRegularPolygonSource()
-        square.SetNumberOfSides(4)
-        square.SetRadius(0.5)
-        square.Update()
-        for i, (name, rgb) in enumerate(entries):
-            self.legend.SetEntry(i, square.GetOutput(), name, tuple(float(c) for c in rgb))
-        self.legend.SetUseBackground(True)
-        self.legend.SetBackgroundColor(1.0, 1.0, 1.0)
-        self.legend.SetBackgroundOpacity(0.6)
-        self.legend.BorderOff()
-        prop = self.legend.GetEntryTextProperty()
+        self.renderer = plotter.renderer
+        self.entries = [name for name, _ in entries]
+        self.n = len(entries)
+        self.names = vtk.vtkTextActor()
+        self.names.SetInput("\n".join(self.entries))
+        prop = self.names.GetTextProperty()
         prop.SetColor(*colour.hex_rgb(scene.TEXT_COLOUR))
         prop.SetShadow(False)
-        self.legend.GetPositionCoordinate().SetCoordinateSystemToDisplay()
-        self.legend.GetPosition2Coordinate().SetCoordinateSystemToDisplay()
-        self.n = len(entries)
+        prop.SetLineSpacing(1.25)
+        prop.SetJustificationToLeft()
+        prop.SetVerticalJustificationToTop()
+        self.names.GetPositionCoordinate().SetCoordinateSystemToDisplay()
+        # cells: the patch, then one square per entry; RGBA per cell (the patch white at 60 %)
+        self._points = vtk.vtkPoints()
+        self._points.SetNumberOfPoints(4 * (self.n + 1))
+        polys = vtk.vtkCellArray()
+        for k in range(self.n + 1):
+            polys.InsertNextCell(4, [4 * k, 4 * k + 1, 4 * k + 2, 4 * k + 3])
+        rgba = np.empty((self.n + 1, 4), dtype=np.uint8)
+        rgba[0] = (255, 255, 255, 153)
+        for k, (_, rgb) in enumerate(entries):
+            rgba[k + 1, :3] = np.clip(np.asarray(rgb, dtype=float) * 255 + 0.5, 0, 255).astype(np.uint8)
+            rgba[k + 1, 3] = 255
+        self._rgba = rgba
+        poly = vtk.vtkPolyData()
+        poly.SetPoints(self._points)
+        poly.SetPolys(polys)
+        poly.GetCellData().SetScalars(numpy_to_vtk(rgba, deep=True, array_type=vtk.VTK_UNSIGNED_CHAR))
+        self._poly = poly
+        mapper = vtk.vtkPolyDataMapper2D()
+        mapper.SetInputData(poly)
+        mapper.SetColorModeToDirectScalars()
+        mapper.SetScalarModeToUseCellData()
+        self.swatches = vtk.vtkActor2D()
+        self.swatches.SetMapper(mapper)
         self.top = 0
-        self.longest = max((len(name) for name, _ in entries), default=1)
-        plotter.renderer.AddViewProp(self.legend)
+        self.box = (0, 0, 0, 0)                 # x, y, width, height of the patch (px)
+        plotter.renderer.AddViewProp(self.swatches)
+        plotter.renderer.AddViewProp(self.names)
 
     def place(self, w: int, h: int, font_size: int, bottom: int = 0) -> None:
         """Lower right (``bottom`` px up), sized for its entries at ``font_size`` (px)."""
-        line = 1.5 * font_size
-        width = min(0.45 * w, 0.62 * font_size * self.longest + 2.5 * font_size)
-        height = self.n * line + 0.5 * font_size
+        self.names.GetTextProperty().SetFontSize(int(round(1.3 * font_size)))
+        size = [0.0, 0.0]
+        self.names.GetSize(self.renderer, size)
+        pad = 0.4 * font_size
+        swatch = 0.8 * font_size
+        width = min(0.45 * w, size[0] + swatch + 3 * pad)
+        height = size[1] + 2 * pad
         margin = max(4, int(0.008 * w))
-        self.legend.SetPosition(w - margin - width, margin + bottom)
-        self.legend.SetPosition2(width, height)
+        x0, y0 = w - margin - width, margin + bottom
+        self.names.SetPosition(x0 + swatch + 2 * pad, y0 + height - pad)
+        pitch = size[1] / max(self.n, 1)                 # each name's line, top down: its swatch at its middle
+        corners = [(x0, y0), (x0 + width, y0), (x0 + width, y0 + height), (x0, y0 + height)]
+        for k in range(self.n):
+            cy = y0 + height - pad - (k + 0.5) * pitch
+            cx, half = x0 + pad + 0.5 * swatch, 0.5 * swatch          # a diamond, as the legend box drew them
+            corners += [(cx, cy - half), (cx + half, cy), (cx, cy + half), (cx - half, cy)]
+        for i, (x, y) in enumerate(corners):
+            self._points.SetPoint(i, x, y, 0.0)
+        self._points.Modified()
+        self.box = (int(x0), int(y0), int(math.ceil(width)), int(math.ceil(height)))
         self.top = int(math.ceil(margin + bottom + height))     # px from the bottom: the HUD keeps above it
