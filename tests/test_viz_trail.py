@@ -152,3 +152,42 @@ def test_replay_source_releases_samples_at_their_receive_times():
     clock.pause()
     now[0] += 100.0
     assert src.drain() == []
+
+
+@pytest.mark.parametrize("tube", [False, True])
+def test_trail_is_painted_once_per_ring_with_the_colours_of_every_vertex(broad07, tube):
+    """The paint (a colour map over a moving range, faded by age) is asked once per ring, not once per vertex (every
+    vertex of a ring has its value and time: a ribbon's two, a tube's ten), on appends and on a repaint of the whole
+    trail; the colours drawn are those the paint gives every vertex."""
+    from imurig.viz.colour import Painter, cmap_table
+    from imurig.viz.ribbon import tube_profile
+
+    _, _, q = broad07
+    c, f = ribbon_inputs(q[20000:23000])
+    painter = Painter(cmap_table("viridis"), window_s=1.5)
+    asked = []
+
+    def paint(values, times):
+        asked.append(len(values))
+        return painter(values, times)
+
+    profile = tube_profile(0.05, sides=10) if tube else ribbon_profile(0.08)
+    sweep = StreamingSweep(profile, closed=tube, normals_profile=profile / 0.05 if tube else None,
+                           recent_capacity=512, frozen_budget=100000, paint=paint)
+    times = np.arange(len(c)) / 285.7
+    values = np.sin(times)
+    for a in range(0, len(c), 97):
+        sweep.append(c[a:a + 97], f[a:a + 97], values[a:a + 97], times[a:a + 97])
+    painter.lo, painter.hi, painter.now = -0.5, 0.8, float(times[-1])
+    asked.clear()
+    sweep.repaint()
+    assert sum(asked) == sweep.n_frozen + sweep.n_recent              # rings, not vertices
+    m = sweep.ring
+    for rgb, scalars, ring_times in ((sweep._frgb[:sweep.n_frozen * m], sweep._fscalars[:sweep.n_frozen * m],
+                                      sweep._ftimes[:sweep.n_frozen]),
+                                     (sweep._rgb[:sweep.n_recent * m], sweep._scalars[:sweep.n_recent * m],
+                                      sweep._times[:sweep.n_recent])):
+        np.testing.assert_array_equal(rgb, painter(scalars, np.repeat(ring_times, m)))
+    np.testing.assert_array_equal(np.asarray(sweep.frozen.point_data["rgb"]), sweep._frgb[:sweep.n_frozen * m])
+    np.testing.assert_array_equal(np.asarray(sweep.recent.point_data["rgb"])[:sweep.n_recent * m],
+                                  sweep._rgb[:sweep.n_recent * m])

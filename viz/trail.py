@@ -235,7 +235,7 @@ class StreamingSweep:
         self._points[start * m:stop * m] = verts.reshape(-1, 3)
         self._normals[start * m:stop * m] = self._ring_normals(start, stop).reshape(-1, 3)
         self._scalars[start * m:stop * m] = np.repeat(values, m)
-        self._rgb[start * m:stop * m] = self.paint(self._scalars[start * m:stop * m], np.repeat(times, m))
+        self._paint_rings(self._rgb[start * m:stop * m], self._scalars[start * m:stop * m], times)
         # Collapse the unwritten tail onto the newest ring (zero-area quads).
         self._points[stop * m:] = np.tile(self._points[(stop - 1) * m:stop * m], (self.capacity - stop, 1))
         self._normals[stop * m:] = self._normals[(stop - 1) * m]
@@ -339,10 +339,10 @@ class StreamingSweep:
         m = self.ring
         if self.n_frozen:
             k = self.n_frozen * m
-            self._frgb[:k] = self.paint(self._fscalars[:k], np.repeat(self._ftimes[:self.n_frozen], m))
+            self._paint_rings(self._frgb[:k], self._fscalars[:k], self._ftimes[:self.n_frozen])
         if self.n_recent:
             k = self.n_recent * m
-            self._rgb[:k] = self.paint(self._scalars[:k], np.repeat(self._times[:self.n_recent], m))
+            self._paint_rings(self._rgb[:k], self._scalars[:k], self._times[:self.n_recent])
             self._rgb[k:] = self._rgb[k - 1]
         if self.recent is not None:
             self._recent_views[3][:] = self._rgb
@@ -351,6 +351,13 @@ class StreamingSweep:
             if self.n_frozen:
                 self.frozen.point_data["rgb"][:] = self._frgb[:self.n_frozen * m]
                 self.frozen_changed = True
+
+    def _paint_rings(self, rgb: np.ndarray, scalars: np.ndarray, times: np.ndarray) -> None:
+        """Paint ``rgb`` (R·M, 3), the vertices of R rings, from their ``scalars`` (R·M,) and ring ``times`` (R,):
+        once per ring, every vertex of a ring having its value and time (the paint is per vertex, so this is the
+        picture painting every vertex gave, for 1/M of the work: half of it for a ribbon)."""
+        m = self.ring
+        rgb.reshape(-1, m, 3)[:] = self.paint(scalars[::m], times)[:, None, :]
 
     def trim_before(self, t_s: float) -> None:
         """Keep a time window: rings whose time is before ``t_s`` are not drawn (recent ones collapse onto the
