@@ -40,6 +40,27 @@ def _ring_times_and_rgb(sweep):
     return t, rgb
 
 
+def test_a_windowed_view_ages_its_trails_and_rewrites_its_hud_in_frames_of_their_own(plotters):
+    """With a trail window, a refresh fades the trails (and moves the colour bar) in one frame and rewrites the HUD's
+    text in the next: each costs a software renderer a few ms, and one frame paying both set the live window's
+    worst latencies. The HUD still follows every refresh, one frame later, saying the newest time."""
+    view, stream = replay_view(plotters(), BUNDLED_LOG, trail_s=5.0)
+    view.options.hud_interval_s = 0.0
+    done = []
+    age, hud = view._age_trails, view._update_hud
+    view._age_trails = lambda: (done.append(("age", view.frames_drawn)), age())[1]
+    view._update_hud = lambda: (done.append(("hud", view.frames_drawn)), hud())[1]
+    for k in range(1, 41):
+        stream.replay.clock.seek(0.25 * k)
+        view.step()
+    frames = [frame for _, frame in done]
+    assert len(frames) == len(set(frames)), done                     # never both in one frame
+    kinds = [kind for kind, _ in done]
+    assert kinds.count("age") >= 19 and kinds.count("hud") >= 19
+    assert all(b == "hud" and f2 == f1 + 1 for (a, f1), (b, f2) in zip(done, done[1:]) if a == "age")
+    assert done[-1][0] == "hud" and f"t = {view._t_last - view._t_zero:8.2f} s" in view._hud.GetInput()
+
+
 def test_the_trails_keep_a_time_window_and_fade_out(plotters):
     """Streamed frame by frame to 60 s with a 5 s window: nothing older than the window shows its own colour
     (at most a few frozen rings wait, fully faded, for the next cut), the newest ring has the top of the map, and

@@ -154,6 +154,7 @@ class RibbonView:
         self._t_last: float | None = None
         self._value_max = 1e-3
         self._hud_time = -math.inf
+        self._hud_due = False            # the HUD's text waits for the next frame (draw)
         self._layout_size: tuple[int, int] | None = None
         self._hud_full = ""                 # the HUD's text before it is fitted to the window
         self._hud_head = 0
@@ -400,12 +401,21 @@ class RibbonView:
             self._update_camera(frame)
         self.frames_drawn += 1
         now = time.monotonic()
-        if now - self._hud_time >= self.options.hud_interval_s:
-            if self.options.trail_s is not None and self._t_last is not None:
-                self._age_trails()
+        if self._hud_due:
+            self._hud_due = False
             self._update_hud()
+            self.needs_render = True
+        elif now - self._hud_time >= self.options.hud_interval_s:
             self._hud_time = now
             self.needs_render = True
+            if self.options.trail_s is not None and self._t_last is not None:
+                # the window moves on now, the HUD's text follows at the next frame: each costs a frame a few ms
+                # (repainted trails and the colour bar's labels; the HUD's text), and one frame paying both was
+                # what set the live window's worst latencies
+                self._age_trails()
+                self._hud_due = True
+            else:
+                self._update_hud()
 
     def _age_trails(self) -> None:
         """The time window moves on: cut off what left it, fade the rest by its age (and, by time, colour the
