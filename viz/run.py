@@ -39,8 +39,10 @@ class FramePacer:
         self._last_frame = float("-inf")
 
     def notify(self, samples=None, rx_time_s=None) -> None:
-        """New data: wake the loop (thread-safe)."""
-        self._wake.set()
+        """New data: wake the loop (thread-safe). Called on every read of every port: an event already set is
+        left alone (``set`` takes the event's lock and notifies each time: ~0.5-1 µs a sample at 8 × 1 kHz)."""
+        if not self._wake.is_set():
+            self._wake.set()
 
     def wait(self) -> None:
         """Block until the next frame is due; call once before each frame."""
