@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
                                    "against qmt, decoding throughput (and agreement with x-io's parser), view frame "
                                    "rate, latency offscreen and in the real window, the whole live pipeline's "
                                    "capacity and the readers'. Peers that are not installed are skipped with a note; "
-                                   "the window figures need a display or Xvfb. The full run takes about 21 minutes "
+                                   "the window figures need a display or Xvfb. The full run takes about 22 minutes "
                                    "on a 2-core machine.")
     p.add_argument("--quick", action="store_true", help="small sizes and few repeats (a check that it works)")
     out = p.add_mutually_exclusive_group()
