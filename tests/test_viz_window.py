@@ -56,14 +56,19 @@ print(json.dumps(seen))
 """
 
 
-def test_window_streams_the_replay_and_takes_keys(xvfb):
+def _window_child(script: str, xvfb) -> dict:
+    """Run a replay-window ``script`` in a child on the Xvfb ``xvfb`` and return the JSON of its last line."""
     for _ in range(2):           # a loaded machine now and then refuses a connection: VTK falls back offscreen
-        proc = subprocess.run([sys.executable, "-c", CHILD, str(BUNDLED_LOG)], capture_output=True, text=True,
+        proc = subprocess.run([sys.executable, "-c", script, str(BUNDLED_LOG)], capture_output=True, text=True,
                               env=window_env(xvfb), cwd=ROOT, timeout=120)
         if NO_X_CONNECTION not in proc.stderr:
             break
     assert proc.returncode == 0, proc.stderr
-    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_window_streams_the_replay_and_takes_keys(xvfb):
+    seen = _window_child(CHILD, xvfb)
     assert not seen["offscreen"]
     assert seen["frames"] > 12                              # ≥ 3 frames/s through a real X window, even when busy
     assert seen["last_samples"] > seen["first_samples"]     # the trail grew while the window ran
@@ -162,13 +167,7 @@ print(json.dumps({"turns": len(turns), "rendered": len(rendered), "frames": fram
 def test_the_window_loop_does_not_render_when_nothing_changed(xvfb):
     """A paused replay (and a live window between samples) only handles events: each frame a software renderer
     draws costs ~10 ms of CPU that the readers and the next frame need."""
-    for _ in range(2):
-        proc = subprocess.run([sys.executable, "-c", IDLE_WINDOW, str(BUNDLED_LOG)], capture_output=True, text=True,
-                              env=window_env(xvfb), cwd=ROOT, timeout=120)
-        if NO_X_CONNECTION not in proc.stderr:
-            break
-    assert proc.returncode == 0, proc.stderr
-    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    seen = _window_child(IDLE_WINDOW, xvfb)
     assert not seen["offscreen"]
     assert seen["turns"] > 20                      # the loop kept turning (events handled) ...
     assert seen["rendered"] <= 4                   # ... but rendered only the first frames (HUD every 60 s)

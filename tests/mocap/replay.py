@@ -6,6 +6,7 @@ Test and bench code, not the product's.
 """
 from __future__ import annotations
 
+import abc
 import argparse
 import threading
 import time
@@ -166,7 +167,7 @@ def schedule_options(args: argparse.Namespace) -> dict:
                 speed=args.speed, drop_every=args.drop_every, swap_every=args.swap_every, loop=args.loop)
 
 
-class ReplayServer:
+class ReplayServer(abc.ABC):
     """What both fake servers share: the C3D's replay (``data``) on a :class:`Schedule` made at :meth:`start`, the
     host and port (0: a free one, :attr:`port` once open), their URL (``SCHEME://host:port``), pause and resume, a
     context manager and the threads to join. A subclass sets ``SCHEME`` and ``start`` opens its socket and threads
@@ -212,8 +213,9 @@ class ReplayServer:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    @abc.abstractmethod
     def stop(self) -> None:
-        raise NotImplementedError
+        """End the threads and close the sockets (each server closes its own)."""
 
     def pause(self) -> None:
         self.schedule.pause()
