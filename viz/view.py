@@ -818,20 +818,19 @@ def _scalar_bar(plotter, lut, title: str):
 
 class _Legend:
     """Which colour is which traced point: a swatch and a name a line (in the text colour: legible whatever the
-    point's colour), at the lower right, on a translucent white patch. Drawn as two props: one text actor holding every name (a line each) and one 2D polygon set (the patch and
-    the swatches, coloured per cell). Why not ``vtkLegendBoxActor``: it draws each entry as props of its own and
-    cost ~2.4 ms of a software-rendered frame at 8 entries (of ~18: the 8-pointer live window, measured toggling
-    it), these two ~0.3."""
+    point's colour), at the lower right, on a translucent white patch. Drawn as two props: one text actor holding
+    every name (a line each) and one 2D polygon set (the patch and the swatches, coloured per cell). Why not
+    ``vtkLegendBoxActor``: it draws each entry as props of its own, ~2.4 ms of a software-rendered frame at 8
+    entries (of ~18: the 8-pointer live window, measured toggling it)."""
 
     def __init__(self, plotter, entries: list[tuple[str, np.ndarray]]) -> None:
         import vtk
         from vtk.util.numpy_support import numpy_to_vtk
 
         self.renderer = plotter.renderer
-        self.entries = [name for name, _ in entries]
         self.n = len(entries)
         self.names = vtk.vtkTextActor()
-        self.names.SetInput("\n".join(self.entries))
+        self.names.SetInput("\n".join(name for name, _ in entries))
         prop = self.names.GetTextProperty()
         prop.SetColor(*colour.hex_rgb(scene.TEXT_COLOUR))
         prop.SetShadow(False)
@@ -845,17 +844,14 @@ class _Legend:
         polys = vtk.vtkCellArray()
         for k in range(self.n + 1):
             polys.InsertNextCell(4, [4 * k, 4 * k + 1, 4 * k + 2, 4 * k + 3])
-        rgba = np.empty((self.n + 1, 4), dtype=np.uint8)
-        rgba[0] = (255, 255, 255, 153)
-        for k, (_, rgb) in enumerate(entries):
-            rgba[k + 1, :3] = np.clip(np.asarray(rgb, dtype=float) * 255 + 0.5, 0, 255).astype(np.uint8)
-            rgba[k + 1, 3] = 255
-        self._rgba = rgba
+        rgba = np.full((self.n + 1, 4), 255, dtype=np.uint8)
+        rgba[0, 3] = 153
+        if entries:
+            rgba[1:, :3] = np.clip(np.array([rgb for _, rgb in entries], dtype=float) * 255 + 0.5, 0, 255)
         poly = vtk.vtkPolyData()
         poly.SetPoints(self._points)
         poly.SetPolys(polys)
         poly.GetCellData().SetScalars(numpy_to_vtk(rgba, deep=True, array_type=vtk.VTK_UNSIGNED_CHAR))
-        self._poly = poly
         mapper = vtk.vtkPolyDataMapper2D()
         mapper.SetInputData(poly)
         mapper.SetColorModeToDirectScalars()
