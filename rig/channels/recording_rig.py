@@ -76,7 +76,7 @@ def rig_channels(rec: Recording, rig: Rig, given: dict[str, str], rig_path: str 
     out = {s: find_channel(rec, port, rec.path) for s, port in given.items()}
     if len(set(out.values())) != len(out):
         raise InputError("--port: the same port drives two sensors")
-    names = list(rec.raw)
+    names = sorted(rec.raw)        # (a recording lists its ports in the order their first reads came)
     recorded = recording_sensor_ports(rec)
     by_name = {default_sensor_id(n): n for n in names}
     for sensor in sensors:
