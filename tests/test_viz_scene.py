@@ -97,6 +97,28 @@ def test_the_trails_keep_a_time_window_and_fade_out(plotters):
     assert t_still.min() >= now - window - 1e-9 and abs(t_still.max() - t.max()) < 1e-9
 
 
+def test_the_colour_bar_of_a_time_window_stays_still_as_the_window_moves(plotters):
+    """Coloured by time in a 5 s window, the bar shows -5 to 0 s ("0 = now") and is not touched as the window moves
+    on (a bar whose range moves is rasterised again each time: ~3 ms of a software-rendered frame), while the
+    trails' colours follow the window."""
+    window = 5.0
+    view, stream = replay_view(plotters(), BUNDLED_LOG, trail_s=window)
+    view.options.hud_interval_s = 0.0
+    bar = view._bar
+    assert bar.GetLookupTable().GetRange() == pytest.approx((-window, 0.0)) and "0 = now" in bar.GetTitle()
+    stream.replay.clock.seek(1.0)
+    view.step()
+    view.image()
+    built, lo_before = bar.GetMTime(), view._lut.scalar_range[0]
+    for k in range(1, 60):
+        stream.replay.clock.seek(1.0 + 0.2 * k)
+        view.step()
+    view.image()
+    assert bar.GetMTime() == built and bar.GetLookupTable().GetRange() == pytest.approx((-window, 0.0))
+    now = view._t_last - view._t_zero
+    assert view._lut.scalar_range == pytest.approx((now - window, now)) and view._lut.scalar_range[0] > lo_before
+
+
 def test_a_rig_has_a_colour_label_and_legend_entry_per_point(plotters):
     rig = load_rig(ARM_RIG)
     view, stream = replay_view(plotters((800, 600)), ARM_PAIR, rig=rig,

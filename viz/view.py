@@ -167,6 +167,11 @@ class RibbonView:
     def many_points(self) -> bool:
         return len(self.rig_scene.point_body) > 1
 
+    @property
+    def _window_by_time(self) -> bool:
+        """Coloured by time in a moving window: the colours span the window's last ``trail_s`` seconds."""
+        return self.options.colour == "time" and self.options.trail_s is not None
+
     def _build_scene(self) -> None:
         import pyvista as pv
 
@@ -215,7 +220,17 @@ class RibbonView:
         pl.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         self._bar = None
         if o.colour != "point":
-            self._bar = _scalar_bar(pl, self._lut, self._bar_title())
+            bar_lut = self._lut
+            if self._window_by_time:
+                # The bar shows the window's times to now, fixed (-trail_s to 0 s): a bar whose range moves is
+                # rasterised again (labels, title, colours) each time the window moves on, ~3 ms of a frame on a
+                # software renderer ten times a second, and a clock ticking on it besides.
+                bar_lut = pv.LookupTable(cmap=self._lut.cmap)
+                bar_lut.scalar_range = (-o.trail_s, 0.0)
+            self._bar = _scalar_bar(pl, bar_lut, self._bar_title())
+            if self._window_by_time:
+                self._bar.SetNumberOfLabels(bar_labels(o.trail_s)[0])
+                self._bar.SetLabelFormat(bar_labels(o.trail_s)[1])
         self._legend = None
         if many or "parallel" in o.paths:
             entries = [(self.rig_scene._label_texts().get(f"point:{n}", n), self.rig_scene.point_colours[n])
@@ -232,6 +247,8 @@ class RibbonView:
         """The colour bar's title, in lines short enough to stay inside the window above the bar."""
         o = self.options
         title = f"{o.error_label} (deg)" if o.colour == "error" else COLOUR_MODES[o.colour]
+        if self._window_by_time:
+            return title + "\n0 = now" + ("\n(dark = high)" if self.many_points else "")
         words = title.split()
         if len(title) > 16 and len(words) > 1:          # "inclination error (deg)" -> two lines
             cut = max(1, len(words) - 1) if len(words) <= 2 else len(words) // 2 + (len(words) % 2)
@@ -468,7 +485,7 @@ class RibbonView:
         self._lut.scalar_range = rng
         for p in self.painters.values():
             p.lo, p.hi = rng
-        if self._bar is not None:
+        if self._bar is not None and not self._window_by_time:
             if rng[0] == 0.0:
                 n_labels, fmt = bar_labels(rng[1])
             else:
