@@ -1,5 +1,6 @@
-"""The still backdrop (gradient and shell of the sphere of reach) is drawn once and copied into the frames after:
-the picture is the one drawn in full every frame, and a camera move or a new window size draws it again."""
+"""The still backdrop (gradient, shell and grid of the sphere of reach, colour bar, title, the corner's axes) is
+drawn once and copied into the frames after: the picture is the one drawn in full every frame, and a camera move
+or a new window size draws it again."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,6 +27,10 @@ def test_the_kept_backdrop_gives_the_picture_drawn_in_full():
     view = _view()
     try:
         assert view.plotter.renderer.GetLayer() == 1 and view.backdrop.renderer.GetLayer() == 0
+        held = view.backdrop.renderer.GetViewProps()
+        for still in (view._bar, view._title, view.actor("reach_grid")):
+            assert held.IsItemPresent(still) and not view.plotter.renderer.GetViewProps().IsItemPresent(still)
+        _image(view, True)                     # (the title moves once its extent is known: after its first draw)
         first = _image(view, True)
         redraws = view.backdrop.redraws
         for _ in range(3):
@@ -38,6 +43,10 @@ def test_the_kept_backdrop_gives_the_picture_drawn_in_full():
         h, w, _ = first.shape
         assert abs(first[2, 2] - first[h - 3, 2]).sum() > 10     # top and bottom of the gradient differ
         assert first[h // 2, w // 2].sum() < first[2, 2].sum()   # the shell inside the sphere
+        # the corner's axes (drawn in the backdrop, over the gradient): coloured pixels where they are
+        x0, y0, x1, y1 = view.plotter.renderer.axes_widget.GetViewport()
+        corner = first[int(h * (1 - y1)):int(h * (1 - y0)), int(w * x0):int(w * x1)]
+        assert (np.ptp(corner, axis=2) > 80).sum() > 20
     finally:
         view.plotter.close()
 

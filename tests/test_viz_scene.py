@@ -145,8 +145,8 @@ def test_a_rig_has_a_colour_label_and_legend_entry_per_point(plotters):
     for name in ("elbow", "wrist", "fingertip"):                    # each point's name sits at its newest position
         np.testing.assert_allclose(labels.anchors[f"point:{name}"].GetValue(), f.points_m[name][-1], atol=1e-9)
     # a scene scaled to the rig: no sphere of reach, a floor grid in round cells under the arm's reach
-    actors = view.plotter.actors
-    assert "floor_grid" in actors and not any(k.startswith("reach_") for k in actors)
+    named = [*view.plotter.actors, *view.backdrop.named]
+    assert view.actor("floor_grid") is not None and not any(k.startswith("reach_") for k in named)
     assert view.rig_scene.radius == pytest.approx(0.7)
 
 
@@ -158,7 +158,7 @@ def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
     assert np.linalg.norm(a - b) == pytest.approx(2.6)
     # both spheres' lines in one actor (one draw, not one per pointer or per kind): every point of it on one of
     # the two spheres or on its vertical axis (the world z line, ±1.15 radius), the same count for each
-    grid = view.plotter.actors["reach_grid"].mapper.dataset.points
+    grid = view.actor("reach_grid").mapper.dataset.points
     by_sphere = []
     for s in ("ttyUSB0", "ttyUSB1"):
         d = grid - (scene.rig.body(s).lever_arm_m + scene.offsets[s])
@@ -167,7 +167,7 @@ def test_pointers_sit_side_by_side_in_spheres_of_their_own(plotters):
         assert on_axis.sum() == 2
         by_sphere.append(on_sphere | on_axis)
     assert np.all(by_sphere[0] | by_sphere[1]) and by_sphere[0].sum() == by_sphere[1].sum() > 100
-    rgb = view.plotter.actors["reach_grid"].mapper.dataset.cell_data["rgb"]
+    rgb = view.actor("reach_grid").mapper.dataset.cell_data["rgb"]
     assert len({tuple(c) for c in rgb}) == 2                        # grid lines, and the darker equator + axis
     assert not any(k.startswith(("reach_equator", "world_z")) or k.startswith("reach_grid") and k != "reach_grid"
                    for k in view.plotter.actors)
@@ -455,8 +455,8 @@ def test_lean_draws_the_world_axes_into_the_scene_instead_of_a_corner_marker(plo
     assert [labels.text(f"world:{a}") for a in "xyz"] == ["x", "y", "z"]
     assert not any(k.startswith("world:") for k in full.rig_scene.labels.actors)
     name = "reach_grid" if kind == "pointer" else "floor_grid"
-    lines = lean.plotter.actors[name].mapper.dataset
-    full_lines = full.plotter.actors[name].mapper.dataset
+    lines = lean.actor(name).mapper.dataset
+    full_lines = full.actor(name).mapper.dataset
     assert lines.n_cells == full_lines.n_cells + 2                  # + the world x and y lines, one draw still
     # each name sits a little beyond its axis' end, on that axis
     pts = np.asarray(lines.points)

@@ -1,5 +1,5 @@
-"""The still part of the scene drawn once and copied into each frame: the gradient background and the shaded shell
-of the sphere of reach.
+"""The still part of the scene drawn once and copied into each frame: the gradient background, the shaded shell
+and the grid lines of the sphere of reach (or the floor grid), the colour bar and the title.
 
 On a software renderer (Mesa llvmpipe, a machine without a GPU) a frame's cost is mostly pixels filled: at
 1024×768 the gradient background alone took ~4 ms a frame and the shell (a lit sphere filling a third of the
@@ -11,7 +11,10 @@ renderer (layer 1, which keeps the colour it finds and clears only depth) draws 
 of the window's size or of what the backdrop holds draws it again.
 
 Nothing drawn by the view's renderer needs the backdrop's depth: the shell is the far half of the sphere of reach
-(its front faces culled), behind everything inside the sphere, and the gradient is the background.
+(its front faces culled), behind everything inside the sphere, and the gradient is the background. The grid lines
+on the sphere's near half (and a floor seen from below) are drawn behind the trails and frames they would cross,
+which stay whole; the colour bar and the title sit at the window's edges. The lines cost ~1.6 ms of CPU a frame
+and the bar ~1.1 (the one-sensor live window at 1024×768, toggled in turn), every frame, for the same pixels.
 """
 from __future__ import annotations
 
@@ -58,15 +61,37 @@ class Backdrop:
         self.redraws = 0                        # how many frames drew the backdrop (the others copied it)
         self._fbo = None
         self._key = None
+        self._corners: list = []                # the renderers of orientation markers drawn into the backdrop
+        self.named: dict[str, object] = {}      # the props moved in, by their names among the plotter's actors
         self._restore = False
         self._capture = False
         rw.AddObserver("StartEvent", self._before_frame)
         main.AddObserver("StartEvent", self._before_view)
+        rw.AddObserver("EndEvent", self._after_frame)
 
-    def add(self, actor) -> None:
-        """Move ``actor`` (a 3D prop that is never in front of anything the view draws) into the backdrop."""
-        self.plotter.renderer.RemoveActor(actor)
-        self.renderer.AddActor(actor)
+    def add(self, prop, name: str | None = None) -> None:
+        """Move ``prop`` (a 3D prop drawn behind whatever the view draws, or a 2D one at the window's edge) into the
+        backdrop; ``name``: its name among the plotter's actors (which it leaves), kept in :attr:`named`. A change
+        of the prop itself (its position, text, visibility) draws the backdrop again; a change of what it shows
+        that does not touch the prop (a colour map) needs :meth:`invalidate`."""
+        self.plotter.renderer.RemoveViewProp(prop)
+        self.renderer.AddViewProp(prop)
+        if name is not None:
+            self.named[name] = prop
+        self._key = None
+
+    def add_marker(self, widget) -> None:
+        """Draw ``widget`` (a ``vtkOrientationMarkerWidget``: a renderer of its own in a corner viewport, turned
+        with the camera) into the backdrop: it follows the backdrop's renderer (the view's camera; its start
+        comes before the marker's renderer draws, so the marker is never a frame behind) and draws in layer 0 over
+        the gradient, kept and copied with the rest while the camera stays (~0.8 ms of CPU a frame otherwise)."""
+        widget.SetEnabled(0)
+        widget.SetCurrentRenderer(self.renderer)
+        widget.SetEnabled(1)                   # (its renderer joins the window again, after the backdrop's)
+        corner = widget.GetRenderer()
+        corner.SetLayer(0)
+        corner.SetPreserveColorBuffer(1)       # over the gradient, not a box of its own background colour
+        self._corners.append(corner)
         self._key = None
 
     def set_gradient(self, bottom, top) -> None:
@@ -87,20 +112,29 @@ class Backdrop:
         cam = self.renderer.GetActiveCamera()
         props = self.renderer.GetViewProps()
         props.InitTraversal()
-        visible = tuple(bool(props.GetNextProp().GetVisibility()) for _ in range(props.GetNumberOfItems()))
+        held = tuple((p.GetVisibility(), p.GetMTime()) for p in (props.GetNextProp()
+                                                                  for _ in range(props.GetNumberOfItems())))
         return (tuple(self.plotter.render_window.GetSize()), cam.GetPosition(), cam.GetFocalPoint(),
                 cam.GetViewUp(), cam.GetViewAngle(), cam.GetParallelProjection(), cam.GetParallelScale(),
-                cam.GetClippingRange(), self.renderer.GetViewport(), visible)
+                cam.GetClippingRange(), self.renderer.GetViewport(), held,
+                tuple(c.GetViewport() for c in self._corners))
 
     def _before_frame(self, *_) -> None:
         """The window is about to render: copy the kept backdrop if its picture is the same, else draw it."""
         key = self._picture_key() if self.cache else None
         self._restore = key is not None and key == self._key and self._fbo is not None
         self._capture = self.cache and not self._restore
-        self.renderer.SetDraw(not self._restore)
+        for r in (self.renderer, *self._corners):
+            r.SetDraw(not self._restore)
         if not self._restore:
             self.redraws += 1
             self._key = key
+
+    def _after_frame(self, *_) -> None:
+        """A frame that drew the backdrop is done: key the kept picture by its props as they are now (a text or a
+        colour bar marks itself modified while it draws the first time)."""
+        if self._capture and self._key is not None:
+            self._key = self._picture_key()
 
     def _before_view(self, *_) -> None:
         """The view's renderer starts (the backdrop's is done): keep what the backdrop drew, or put it back."""

@@ -167,6 +167,14 @@ class RibbonView:
     def many_points(self) -> bool:
         return len(self.rig_scene.point_body) > 1
 
+    def actor(self, name: str):
+        """The scene's actor of that name (``trails_recent``, ``reach_grid``, ...), in the view's renderer or in the
+        backdrop; None if there is none."""
+        found = self.plotter.actors.get(name)
+        if found is None and self.backdrop is not None:
+            found = self.backdrop.named.get(name)
+        return found
+
     @property
     def _window_by_time(self) -> bool:
         """Coloured by time in a moving window: the colours span the window's last ``trail_s`` seconds."""
@@ -205,9 +213,6 @@ class RibbonView:
                                   paths=o.paths, still=o.still)
         # --lean: the world's axes drawn in the scene instead of the corner marker (when there are labels to name them)
         world_axes_drawn = self.rig_scene.add_surroundings(shell=not o.lean, world_axes=o.lean)
-        shell = pl.actors.get("reach_shell")
-        if self.backdrop is not None and shell is not None:
-            self.backdrop.add(shell)
         self._title = _text(pl, o.title, 14, "title")
         self._hud = _text(pl, "", 10, "hud", courier=True, backdrop=True)
         self._help = _text(pl, "", 10, "help", courier=True, backdrop=True)
@@ -216,6 +221,8 @@ class RibbonView:
         if not world_axes_drawn:
             self._axes = pl.add_axes(color=scene.TEXT_COLOUR, labels_off=False, line_width=2,
                                      viewport=AXES_VIEWPORT)
+            if self.backdrop is not None:
+                self.backdrop.add_marker(pl.renderer.axes_widget)
         pl.camera.view_angle = 30.0
         pl.camera_position = self._fixed_camera(fit=self.rig_scene.pointers and not self.rig_scene.pointer)
         self._bar = None
@@ -231,6 +238,14 @@ class RibbonView:
             if self._window_by_time:
                 self._bar.SetNumberOfLabels(bar_labels(o.trail_s)[0])
                 self._bar.SetLabelFormat(bar_labels(o.trail_s)[1])
+        if self.backdrop is not None:
+            # what stays as it is while the camera does (the bar of a still range, the title): into the backdrop
+            for name in ("reach_shell", "reach_grid", "floor_grid"):
+                if name in pl.actors:
+                    self.backdrop.add(pl.actors[name], name)
+            for still in (self._title, self._bar):
+                if still is not None:
+                    self.backdrop.add(still)
         self._legend = None
         if many or "parallel" in o.paths:
             entries = [(self.rig_scene._label_texts().get(f"point:{n}", n), self.rig_scene.point_colours[n])
@@ -492,6 +507,8 @@ class RibbonView:
                 n_labels, fmt = 5, "%.1f" if rng[1] - rng[0] < 10 else "%.0f"
             self._bar.SetNumberOfLabels(n_labels)
             self._bar.SetLabelFormat(fmt)
+            if self.backdrop is not None:
+                self.backdrop.invalidate()             # (the bar's own time does not follow its colour map's)
         return True
 
     def _update_camera(self, frame: PoseFrame) -> None:
