@@ -160,6 +160,7 @@ class StreamingSweep:
                                data.GetArray("rgb")]
         self._recent_views = [vtk_to_numpy(a) for a in self._recent_arrays]
         self.frozen = pv.PolyData()
+        self._corners = np.zeros(0, dtype=np.int64)
         self._set_frozen(*self._empty_frozen())
 
     def _empty_frozen(self):
@@ -189,18 +190,45 @@ class StreamingSweep:
 
     def _set_frozen(self, points: np.ndarray, normals: np.ndarray, scalars: np.ndarray, rgb: np.ndarray,
                     n_rings: int) -> None:
-        """Swap new arrays into the frozen mesh (shallow: it wraps views of the doubling buffers); the faces are
-        rebuilt here, once per freeze or trim, never per frame."""
-        import pyvista as pv
+        """Swap new arrays into the frozen mesh (shallow: VTK arrays over views of the doubling buffers, kept alive
+        in ``_frozen_arrays``); the faces are rebuilt here, once per freeze or trim, never per frame. Plain VTK,
+        not a pyvista mesh copied in: building that was ~0.25 ms of Python a freeze, and 16 trails at 1 kHz freeze
+        about once a frame between them (half of the draw's time in the 16-sensor live window)."""
+        from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
+        from vtkmodules.vtkCommonCore import vtkPoints
+        from vtkmodules.vtkCommonDataModel import vtkCellArray
 
-        mesh = pv.PolyData(points, faces=sweep_faces(n_rings, self.ring, self.closed) if n_rings >= 2 else None)
-        mesh.point_data["value"] = scalars
-        mesh.point_data["rgb"] = rgb
-        mesh.point_data["Normals"] = normals
-        mesh.point_data.active_normals_name = "Normals"
-        mesh.point_data.active_scalars_name = "rgb"
-        self.frozen.ShallowCopy(mesh)
+        arrays = [np.ascontiguousarray(a) for a in (points, normals, scalars, rgb)]   # (views: no copies)
+        mesh = self.frozen
+        vertices = vtkPoints()
+        vertices.SetData(numpy_to_vtk(arrays[0], deep=False))
+        mesh.SetPoints(vertices)
+        quads = vtkCellArray()
+        corners = np.zeros(0, dtype=np.int64)
+        if n_rings >= 2:
+            corners = self._frozen_corners(n_rings)
+            quads.SetData(4, numpy_to_vtkIdTypeArray(corners, deep=False))
+        mesh.SetPolys(quads)
+        data = mesh.GetPointData()
+        for name, values in zip(("Normals", "value", "rgb"), arrays[1:]):
+            array = numpy_to_vtk(values, deep=False)
+            array.SetName(name)
+            data.AddArray(array)                  # (replaces the array of that name)
+        data.SetActiveNormals("Normals")
+        data.SetActiveScalars("rgb")
+        self._frozen_arrays = arrays + [corners]
+        mesh.Modified()
         self.frozen_changed = True
+
+    def _frozen_corners(self, n_rings: int) -> np.ndarray:
+        """The quads' corner indices (4 a quad, flat) joining rings 0..n_rings-1: a prefix of those of more rings,
+        so one array, regrown by doubling, serves every freeze and trim."""
+        per_ring = 4 * (self.ring if self.closed else self.ring - 1)
+        if len(self._corners) < (n_rings - 1) * per_ring:
+            grown = max(2 * (len(self._corners) // per_ring + 1), n_rings)
+            self._corners = np.ascontiguousarray(
+                sweep_faces(grown, self.ring, self.closed).reshape(-1, 5)[:, 1:]).reshape(-1)
+        return self._corners[:(n_rings - 1) * per_ring]
 
     # --------------------------------------------------------------- numpy side
     def _ring_normals(self, start: int, stop: int) -> np.ndarray:
