@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -131,11 +132,12 @@ def clock_pairs(capture: Capture, decoder: Decoder) -> tuple[np.ndarray, np.ndar
     return arr[:, 0], arr[:, 1]
 
 
-def decode_capture(capture: Capture, decoder: Decoder,
-                   pairs: list[tuple[float, float]] | None = None) -> list[Sample]:
+def decode_capture(capture: Capture, decoder: Decoder, pairs: list[tuple[float, float]] | None = None,
+                   after_chunk: Callable[[list[Sample]], None] | None = None) -> list[Sample]:
     """Feed every chunk through ``decoder`` in order, then flush it; return all samples. With ``pairs`` (a list),
     also append (device time of the newest sample, receive time) for each read that completed a sample (see
-    :func:`clock_pairs`), in the same pass."""
+    :func:`clock_pairs`), in the same pass. ``after_chunk(new)`` is called with each chunk's samples after the
+    chunk, and with the flush's last."""
     samples: list[Sample] = []
     for rx_time_s, data in capture.chunks:
         new = decoder.feed(data, rx_time_s)
@@ -143,5 +145,10 @@ def decode_capture(capture: Capture, decoder: Decoder,
             samples.extend(new)
             if pairs is not None:
                 pairs.append((new[-1].t_s, rx_time_s))
-    samples.extend(decoder.flush())
+        if after_chunk is not None:
+            after_chunk(new)
+    flushed = decoder.flush()
+    samples.extend(flushed)
+    if after_chunk is not None:
+        after_chunk(flushed)
     return samples

@@ -17,7 +17,8 @@ from typing import Callable
 
 import numpy as np
 
-from imurig.drivers.capture import Capture, decode_capture, open_capture, open_captures
+from imurig.drivers.capture import Capture, open_capture, open_captures
+from imurig.drivers.decoded_replay import ChunkIndex, DecodedReplaySource, decode_indexed
 from imurig.drivers.clockmap import offline_clock_map
 from imurig.drivers.decoder import Decoder
 from imurig.drivers.inputs import capture_protocol
@@ -90,23 +91,28 @@ class ReplayChannel:
     block: SampleBlock
     summary: str
     to_host: Callable[[np.ndarray], np.ndarray]
+    index: ChunkIndex | None = None          # where each chunk left the decode (a replay serves the rows by it)
 
 
 @dataclass
 class Replay:
     """Channels of one recording replayed together on one clock (their receive times share an origin).
 
-    ``sources`` maps sensor id -> :class:`ReplaySource`; ``to_host`` sensor id -> device-to-receive-clock map.
+    ``sources`` maps sensor id -> its source: a :class:`~imurig.drivers.decoded_replay.DecodedReplaySource` over
+    the channel's decoded block where the channel has its chunk index (as :func:`decode_channels` makes them), else
+    a :class:`ReplaySource` decoding as the clock goes; ``to_host`` sensor id -> device-to-receive-clock map.
     :meth:`seek` moves every channel; ``position_s`` and ``duration_s`` are log times (s).
     """
 
     channels: dict[str, ReplayChannel]
     clock: ReplayClock
-    sources: dict[str, ReplaySource] = field(init=False)
+    sources: dict[str, ReplaySource | DecodedReplaySource] = field(init=False)
 
     def __post_init__(self) -> None:
-        self.sources = {s: ReplaySource(ch.capture, lambda p=ch.protocol, s=s: make_decoder(p, sensor_id=s),
-                                        self.clock) for s, ch in self.channels.items()}
+        self.sources = {s: DecodedReplaySource(ch.block, ch.index, ch.capture.port, self.clock)
+                        if ch.index is not None else
+                        ReplaySource(ch.capture, lambda p=ch.protocol, s=s: make_decoder(p, sensor_id=s), self.clock)
+                        for s, ch in self.channels.items()}
 
     @property
     def to_host(self) -> dict[str, Callable]:
@@ -173,14 +179,15 @@ def decode_channels(path: str | Path, captures: dict[str, Capture], protocol: st
         if note:
             cap.notes.append(note)
         decoder, pairs = make_decoder(name, sensor_id=sensor), []
-        block = samples_to_block(decode_capture(cap, decoder, pairs))
+        samples, index = decode_indexed(cap, decoder, pairs)
+        block = samples_to_block(samples)
         if len(block) < 2:
             raise InputError(f"{path}: port {cap.port}: fewer than 2 gyro samples decoded as {name} "
                              f"({decoder.stats.summary()})")
         # no pair: every sample came out at the flush, as a host clock gives a capture of a few reads; host-timed
         # samples are on the receive clock already
         to_host = offline_clock_map(*np.array(pairs, dtype=np.float64).T) if pairs else _receive_clock
-        out[sensor] = ReplayChannel(sensor, cap, name, block, decoder.stats.summary(), to_host)
+        out[sensor] = ReplayChannel(sensor, cap, name, block, decoder.stats.summary(), to_host, index)
     return out
 
 

@@ -101,9 +101,10 @@ def test_a_udp_source_records_each_datagram_and_the_recording_replays_the_same_s
     assert opened and opened[0]["transport"] == "udp" and opened[0]["device"] == f"*:{port}"
     replay = open_replay(out)
     assert list(replay.sources) == [f"udp{port}"]           # a port's sensor id: the link's, not ":PORT"
-    replayed = replay.sources[f"udp{port}"].replayer.samples_until(1e9)
-    assert [s.gyro_rad_s for s in replayed] == [s.gyro_rad_s for s in live]
-    assert [s.t_s for s in replayed] == [s.t_s for s in live]
+    replay.seek(replay.duration_s)                          # every datagram received, the decoder flushed
+    replayed = replay.sources[f"udp{port}"].drain_block()
+    np.testing.assert_array_equal(replayed.gyro_rad_s, [s.gyro_rad_s for s in live])
+    np.testing.assert_array_equal(replayed.t_s, [s.t_s for s in live])
 
 
 def _xsens_datagrams(n: int) -> list[tuple[float, bytes]]:

@@ -420,7 +420,7 @@ def test_each_sensor_status_holds_its_sources_health_as_the_source_returned_it()
     st = stream.step().status[0]
     src = replay.sources[sensor].status
     assert isinstance(src, SourceStatus) and st.source == src
-    assert src.port == channel.capture.port and src.reads == replay.sources[sensor].replayer.chunks_fed > 0
+    assert src.port == channel.capture.port and src.reads == replay.sources[sensor].chunks_fed > 0
     assert 0 < src.bytes_in < sum(len(c) for _, c in channel.capture.chunks) and src.samples >= st.samples > 0
     assert f"{src.samples} samples" in src.summary()
 
