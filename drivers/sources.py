@@ -6,7 +6,9 @@ face (``drain() -> list[Sample]`` once per frame, ``status``: a
 capture's chunks go through the live decoder as a :class:`imurig.drivers.replay.ReplayClock` passes their receive
 times, so a stream cannot tell a replay from a port. :class:`Replay` holds the channels of one recording on one
 clock (seek, pause and speed act on all of them) with, for each, its device clock mapped to the recording's receive
-clock; :func:`open_replay` opens a log that way.
+clock; :func:`open_replay` opens a log that way, decoding each channel once, and serves its rows by the chunks'
+receive times (:class:`imurig.drivers.decoded_replay.DecodedReplaySource`: what a ``ReplaySource`` gives, without
+the second decode).
 """
 from __future__ import annotations
 
