@@ -65,14 +65,18 @@ class Painter:
         v = np.asarray(values, dtype=np.float64)
         n = len(self.table)
         span = self.hi - self.lo if self.hi > self.lo else 1.0
-        with np.errstate(invalid="ignore"):
-            idx = np.clip(np.floor((v - self.lo) / span * n), 0, n - 1)
-        nan = ~np.isfinite(idx)
-        rgb = self.table[np.where(nan, 0, idx).astype(np.intp)]
+        idx = np.floor((v - self.lo) / span * n)        # (NaN stays NaN, without a warning; ±inf clip to the ends)
+        nan = np.isnan(idx)
+        np.clip(idx, 0, n - 1, out=idx)
         if nan.any():
+            idx[nan] = 0
+            rgb = self.table[idx.astype(np.intp)]
             rgb[nan] = NAN_RGB
+        else:
+            rgb = self.table[idx.astype(np.intp)]
         if self.window_s:
-            age = np.clip((self.now - np.asarray(times, dtype=np.float64)) / self.window_s, 0.0, 1.0)
+            age = (self.now - np.asarray(times, dtype=np.float64)) / self.window_s
+            np.clip(age, 0.0, 1.0, out=age)
             f = (FADE_MAX * age ** FADE_POWER)[:, None]
             rgb = rgb * (1.0 - f) + self.background * f
         return (rgb * 255.0 + 0.5).astype(np.uint8)

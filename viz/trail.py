@@ -34,6 +34,16 @@ TRIM_MIN_SHARE = 0.05
 GREY = np.array([150, 150, 150], dtype=np.uint8)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays: ``np.cross``'s arithmetic without its axis handling (~2x faster at
+    the tens of rows a trail takes each frame)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def grey_paint(values: np.ndarray, times: np.ndarray) -> np.ndarray:
     """The paint of a sweep nobody colours: mid grey."""
     return np.broadcast_to(GREY, (len(values), 3))
@@ -241,13 +251,16 @@ class StreamingSweep:
         if start == 0:
             t = np.vstack([t[:1] if len(t) else np.zeros((1, 3)), t])
         across = np.einsum("nij,j->ni", frames, self.profile[-1] - self.profile[0])
-        n = np.cross(t, across)
-        norm = np.linalg.norm(n, axis=1)
+        n = _cross(t, across)
+        norm = np.sqrt(np.einsum("ni,ni->n", n, n))
         ok = norm > 1e-12
-        idx = np.maximum.accumulate(np.where(ok, np.arange(len(ok)), -1))
         out = np.empty_like(n)
-        out[idx >= 0] = n[idx[idx >= 0]] / norm[idx[idx >= 0]][:, None]
-        out[idx < 0] = self._last_normal
+        if ok.all():                      # (the usual case: every ring has a direction of its own)
+            np.divide(n, norm[:, None], out=out)
+        else:
+            idx = np.maximum.accumulate(np.where(ok, np.arange(len(ok)), -1))
+            out[idx >= 0] = n[idx[idx >= 0]] / norm[idx[idx >= 0]][:, None]
+            out[idx < 0] = self._last_normal
         self._last_normal = out[-1]
         return np.repeat(out[:, None, :], self.ring, axis=1)
 
