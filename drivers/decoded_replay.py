@@ -56,6 +56,11 @@ def decode_indexed(capture: Capture, decoder: Decoder, pairs: list[tuple[float, 
                                np.array(stats, dtype=np.int64).reshape(-1, len(STAT_FIELDS)), rows)
 
 
+def clamp_log_time(now_s: float, duration_s: float) -> float:
+    """A clock's log time within [0, duration_s] (an unpaced clock, at +inf, is at the end)."""
+    return duration_s if math.isinf(now_s) else min(max(now_s, 0.0), duration_s)
+
+
 def _counters(decoder: Decoder) -> tuple[int, ...]:
     st = decoder.stats
     return tuple(getattr(st, name) for name in STAT_FIELDS)
@@ -90,8 +95,7 @@ class DecodedReplaySource:
     @property
     def position_s(self) -> float:
         """The clock's log time clamped to the capture, s."""
-        now = self.clock.now()
-        return self.duration_s if math.isinf(now) else min(max(now, 0.0), self.duration_s)
+        return clamp_log_time(self.clock.now(), self.duration_s)
 
     @property
     def status(self) -> SourceStatus:

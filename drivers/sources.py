@@ -12,7 +12,6 @@ the second decode).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -20,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from imurig.drivers.capture import Capture, open_capture, open_captures
-from imurig.drivers.decoded_replay import ChunkIndex, DecodedReplaySource, decode_indexed
+from imurig.drivers.decoded_replay import ChunkIndex, DecodedReplaySource, clamp_log_time, decode_indexed
 from imurig.drivers.clockmap import offline_clock_map
 from imurig.drivers.decoder import Decoder
 from imurig.drivers.inputs import capture_protocol
@@ -53,7 +52,7 @@ class ReplaySource:
     @property
     def position_s(self) -> float:
         """The clock's log time clamped to the capture, s."""
-        return _clamped(self.clock.now(), self.duration_s)
+        return clamp_log_time(self.clock.now(), self.duration_s)
 
     @property
     def finished(self) -> bool:
@@ -127,7 +126,7 @@ class Replay:
     @property
     def position_s(self) -> float:
         """The clock's log time clamped to the longest capture, s."""
-        return _clamped(self.clock.now(), self.duration_s)
+        return clamp_log_time(self.clock.now(), self.duration_s)
 
     @property
     def finished(self) -> bool:
@@ -196,8 +195,3 @@ def decode_channels(path: str | Path, captures: dict[str, Capture], protocol: st
 def _receive_clock(t_s):
     """The identity map of times already on the receive clock (s)."""
     return np.asarray(t_s, dtype=np.float64)
-
-
-def _clamped(now_s: float, duration_s: float) -> float:
-    """A clock's log time within [0, duration_s] (an unpaced clock, at +inf, is at the end)."""
-    return duration_s if math.isinf(now_s) else min(max(now_s, 0.0), duration_s)
