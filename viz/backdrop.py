@@ -1,5 +1,5 @@
 """The still part of the scene drawn once and copied into each frame: the gradient background, the shaded shell
-and the grid lines of the sphere of reach (or the floor grid), the colour bar and the title.
+and the grid lines of the sphere of reach (or the floor grid), the colour bar, the title and the corner's axes.
 
 On a software renderer (Mesa llvmpipe, a machine without a GPU) a frame's cost is mostly pixels filled: at
 1024×768 the gradient background alone took ~4 ms a frame and the shell (a lit sphere filling a third of the
