@@ -256,9 +256,8 @@ def test_a_rig_of_many_sensors_gets_a_line_each_and_keeps_the_window(plotters):
 def test_the_trails_of_a_rig_share_one_frozen_budget(plotters):
     """The bundled 16-IMU recording streamed to 60 s with its whole trail kept: each trail may hold its share of the
     scene's frozen rings (ViewOptions.frozen_budget, 6000: 750 each for its 8 traced points) and is thinned to it, so
-    the scene draws no more old trail than two trails would; one pointer's trail keeps 3000 of its own. Past four
-    trails they share the full-resolution rings as well."""
-    from imurig.viz.rig_scene import MIN_RECENT_RINGS, frozen_share, recent_share
+    the scene draws no more old trail than two trails would; one pointer's trail keeps 3000 of its own."""
+    from imurig.viz.rig_scene import frozen_share
     from imurig.viz.view import ViewOptions
 
     budget = ViewOptions().frozen_budget
@@ -274,14 +273,8 @@ def test_the_trails_of_a_rig_share_one_frozen_budget(plotters):
     assert sum(s.thinnings for s in sweeps) > 0                # the rule was what held them
     assert sum(s.n_frozen for s in sweeps) <= budget
     assert frozen_share(budget, 8) == share and all(s.frozen_budget == share for s in sweeps)
-    # the full-resolution rings too, past four trails: 8 trails keep half of one trail's each, 16 a quarter
-    capacity = ViewOptions().recent_capacity
-    assert all(s.capacity == recent_share(capacity, 8) == capacity // 2 for s in sweeps)
-    assert recent_share(capacity, 16) == capacity // 4 and recent_share(capacity, 4) == capacity
-    assert recent_share(capacity, 1000) == MIN_RECENT_RINGS
     one, _ = replay_view(plotters(), BUNDLED_LOG)
     assert [s.frozen_budget for s in one.rig_scene.all_sweeps()] == [budget // 2]
-    assert [s.capacity for s in one.rig_scene.all_sweeps()] == [capacity]
 
 
 def test_the_path_ribbon_streams_as_the_batch_form():

@@ -119,30 +119,13 @@ def frozen_share(frozen_budget: int, n_trails: int) -> int:
     return max(1, int(frozen_budget) // max(BUDGET_SHARES, int(n_trails)))
 
 
-#: every trail keeps its whole ``recent_capacity`` up to this many trails; more share this many trails' worth
-RECENT_SHARES = 4
-#: ... but no trail keeps fewer full-resolution rings than this
-MIN_RECENT_RINGS = 128
-
-
-def recent_share(recent_capacity: int, n_trails: int) -> int:
-    """Each trail's full-resolution rings (even: half of them freeze at a time) when ``n_trails`` share a scene
-    whose trails may each hold ``recent_capacity``. Why shared: those rings are drawn whole every frame, ~0.4 ms of
-    wall time per trail of 1024 at 1 kHz (16 trails: 6.3 of a 17 ms render, toggled in turn); fewer rings freeze
-    more often, each freeze a fraction of a millisecond of Python, and the frozen part keeps every turn of the path
-    (the trail's decimation), so the picture stays the same."""
-    share = int(recent_capacity) * RECENT_SHARES // max(RECENT_SHARES, int(n_trails))
-    return max(MIN_RECENT_RINGS, min(int(recent_capacity), share)) // 2 * 2
-
-
 class RigScene:
     """Ribbons of a rig's traced points and the frames of its bodies, in a plotter.
 
     ``style`` are the ``add_mesh`` keywords of the trails; each trail is painted by ``paint[point]`` (a
     ``viz.colour.Painter``, set by the view), the parallel-transport ones by ``path_paint``. ``frozen_budget``: the
     decimated rings all trails draw together before their older parts are thinned, in equal shares, none larger
-    than that of :data:`BUDGET_SHARES` trails (:func:`frozen_share`); ``recent_capacity`` each trail's rings at full
-    resolution, shared past :data:`RECENT_SHARES` trails (:func:`recent_share`). ``width`` (ribbon) and
+    than that of :data:`BUDGET_SHARES` trails (:func:`frozen_share`). ``width`` (ribbon) and
     ``tube_radius`` (with ``tube``) are shares of the rig's reach (the pointer's length). ``labels``: name each
     point and body in the scene. ``paths``: ``frame`` (the frame-driven ribbons) and/or ``parallel``. ``still``: the
     first block drawn is a whole path (a screenshot), so a closed one gets the closed-loop correction.
@@ -171,9 +154,8 @@ class RigScene:
         self.point_colours: dict[str, np.ndarray] = {}
         paint = paint or {}
         r = self.reach
-        n_trails = sum(len(b.points) for b in rig.bodies) * sum(kind in paths for kind in ("frame", "parallel"))
-        frozen_budget = frozen_share(frozen_budget, n_trails)
-        recent_capacity = recent_share(recent_capacity, n_trails)
+        frozen_budget = frozen_share(frozen_budget, sum(len(b.points) for b in rig.bodies)
+                                     * sum(kind in paths for kind in ("frame", "parallel")))
         k = 0
         for b in rig.bodies:
             for name, p in b.points.items():

@@ -87,7 +87,7 @@ class ViewOptions:
     tube: bool = False
     tube_radius: float = 0.03
     follow: bool = False
-    recent_capacity: int = 1024     # a trail's rings at full resolution (~1 s at 1 kHz; shared past 4 trails)
+    recent_capacity: int = 1024     # rings at full resolution (the newest ~1 s at 1 kHz)
     frozen_budget: int = 6000       # decimated rings the trails draw together before their older parts are thinned
     #                                 (each an equal share, that of two trails at most): keeps a frame flat
     title: str = "imurig"
