@@ -390,7 +390,8 @@ class StreamingSweep:
             self._recent_arrays[3].Modified()
             self.recent_changed = True
             if self.n_frozen:
-                self.frozen.point_data["rgb"][:] = self._frgb[:self.n_frozen * m]
+                # the frozen mesh's colours are a view of _frgb (_set_frozen), painted above: only say so
+                self.frozen.GetPointData().GetArray("rgb").Modified()
                 self.frozen_changed = True
 
     def _paint_rings(self, rgb: np.ndarray, scalars: np.ndarray, times: np.ndarray) -> None:

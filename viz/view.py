@@ -236,8 +236,9 @@ class RibbonView:
                 bar_lut.scalar_range = (-o.trail_s, 0.0)
             self._bar = _scalar_bar(pl, bar_lut, self._bar_title())
             if self._window_by_time:
-                self._bar.SetNumberOfLabels(bar_labels(o.trail_s)[0])
-                self._bar.SetLabelFormat(bar_labels(o.trail_s)[1])
+                n_labels, fmt = bar_labels(o.trail_s)
+                self._bar.SetNumberOfLabels(n_labels)
+                self._bar.SetLabelFormat(fmt)
         if self.backdrop is not None:
             # what stays as it is while the camera does (the bar of a still range, the title): into the backdrop
             for name in ("reach_shell", "reach_grid", "floor_grid"):
@@ -442,8 +443,8 @@ class RibbonView:
             self.needs_render = True
             if self.options.trail_s is not None and self._t_last is not None:
                 # the window moves on now, the HUD's text follows at the next frame: each costs a frame a few ms
-                # (repainted trails and the colour bar's labels; the HUD's text), and one frame paying both was
-                # what set the live window's worst latencies
+                # (the repainted trails; the HUD's text), and one frame paying both was what set the live window's
+                # worst latencies
                 self._age_trails()
                 self._hud_due = True
             else:
