@@ -177,7 +177,7 @@ class RigScene:
         # a pointer's tip ball is part of its body's frame
         self.frames = _BodyFrames({b.name: scene.body_frame_mesh(
             axis_length, tip=next(iter(b.points.values())) if self.pointers and b.points else None,
-            tip_radius=0.035 * r) for b in rig.bodies})
+            tip_radius=0.035 * r, n_bodies=len(rig.bodies)) for b in rig.bodies})
         self.frames.actor = plotter.add_mesh(self.frames.mesh, scalars="rgb", rgb=True, ambient=0.3, specular=0.4,
                                              name="rig_frames", show_scalar_bar=False)
         self.frames.actor.mapper.SetInputData(self.frames.mesh)

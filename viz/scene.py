@@ -24,9 +24,21 @@ GRID_COLOUR = "#b9c4d2"          # the sphere of reach's and the floor's lines
 AXIS_LINE_COLOUR = "#6e7e96"     # the equator and the world's vertical: a little darker
 #: where the world axes drawn through a sphere of reach end (shares of its radius): x, y, z
 WORLD_AXIS_ENDS = 1.15 * np.eye(3)
-#: the tip ball's sphere resolution (around, pole to pole): it is ~8 px across at 800×600; pyvista's default 30×30
-#: made it 1680 of the body frame's 2022 triangles, each one a software renderer sets up every frame
-TIP_BALL_RESOLUTION = (16, 10)
+#: a body frame's facets, by how many bodies share the window: (bodies up to, arrow facets around, tip ball around,
+#: pole to pole). A software renderer shades every vertex of them every frame: 16 pointers at the first row's
+#: 493 vertices each cost ~5 ms of a ~20 ms frame at 1024×768, and with that many bodies each is ~45 px across
+#: (the last row: 228 vertices a body). The first row's arrows are pyvista's default; its tip ball is ~8 px across
+#: at 800×600 (pyvista's default 30×30 made it 1680 of the body frame's 2022 triangles).
+FRAME_DETAIL = ((2, 20, 16, 10), (6, 12, 12, 8), (None, 10, 10, 6))
+
+
+def frame_detail(n_bodies: int) -> tuple[int, tuple[int, int]]:
+    """The arrows' facets and the tip ball's (around, pole to pole) for a window of ``n_bodies`` body frames
+    (:data:`FRAME_DETAIL`)."""
+    for most, arrow, around, poles in FRAME_DETAIL:
+        if most is None or n_bodies <= most:
+            return arrow, (around, poles)
+    raise AssertionError("FRAME_DETAIL ends with a row for any count")
 
 
 def ribbon_mesh(t_s: np.ndarray, q_ref_body: np.ndarray, width: float = 0.08):
@@ -198,29 +210,31 @@ def polylines(lines, colours=None) -> "pyvista.PolyData":
     return mesh
 
 
-def body_frame_meshes(length: float = 1.0):
-    """Arrows along body x (the pointer, full length), y and z (shorter), at identity; move them with
-    ``actor.user_matrix``. Returns (mesh, colour) pairs."""
+def body_frame_meshes(length: float = 1.0, facets: int = 20):
+    """Arrows along body x (the pointer, full length), y and z (shorter), at identity, ``facets`` around; move them
+    with ``actor.user_matrix``. Returns (mesh, colour) pairs."""
     import pyvista as pv
 
     out = []
     for axis, colour, scale in zip(np.eye(3), AXIS_COLOURS, (length, 0.45 * length, 0.45 * length)):
         arrow = pv.Arrow(start=(0, 0, 0), direction=axis, scale=scale, tip_length=0.12 / (scale / length),
-                         tip_radius=0.035 / (scale / length), shaft_radius=0.012 / (scale / length))
+                         tip_radius=0.035 / (scale / length), shaft_radius=0.012 / (scale / length),
+                         tip_resolution=facets, shaft_resolution=facets)
         out.append((arrow, colour))
     return out
 
 
 def body_frame_mesh(length: float = 1.0, tip: np.ndarray | None = None, tip_radius: float = 0.035,
-                    tip_colour: str = "#111111"):
+                    tip_colour: str = "#111111", n_bodies: int = 1):
     """The arrows of :func:`body_frame_meshes` (and a ball at ``tip``, body coordinates, when given) as one mesh
     with their colours in point data ``rgb``: one actor per body instead of three or four (each actor costs its
-    draw call: with a rig of 16 bodies that was 48 of the frame's ~60)."""
+    draw call: with a rig of 16 bodies that was 48 of the frame's ~60). ``n_bodies``: how many frames the window
+    draws (fewer facets for more: :func:`frame_detail`)."""
     import pyvista as pv
 
-    parts = list(body_frame_meshes(length))
+    facets, (around, poles) = frame_detail(n_bodies)
+    parts = list(body_frame_meshes(length, facets))
     if tip is not None:
-        around, poles = TIP_BALL_RESOLUTION
         parts.append((pv.Sphere(radius=tip_radius, center=tuple(np.asarray(tip, dtype=float)), theta_resolution=around,
                                 phi_resolution=poles), tip_colour))
     meshes = []
