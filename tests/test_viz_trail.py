@@ -12,7 +12,7 @@ from imurig.drivers.sample import samples_to_block
 from imurig.drivers.sources import ReplaySource
 from imurig.quat import as_matrix as quat_to_matrices
 from imurig.rig.estimate.integrate import integrate_zoh
-from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile
+from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile, sweep_faces
 from imurig.viz.trail import StreamingSweep, decimate_indices
 
 
@@ -123,13 +123,26 @@ def test_trail_meshes_see_every_write(broad07):
     before = sweep.recent.GetPoints().GetData().GetMTime()
     sweep.append(c[100:110], f[100:110], np.arange(100.0, 110.0))
     assert sweep.recent.GetPoints().GetData().GetMTime() > before
-    pts = np.asarray(sweep.recent.points)
-    np.testing.assert_array_equal(pts[:220], sweep.recent_vertices())
-    np.testing.assert_array_equal(pts[220:], np.tile(pts[218:220], (1024 - 110, 1)))   # tail collapsed
+    # the mesh holds the written rings and the quads joining them, nothing of the unwritten capacity
+    np.testing.assert_array_equal(np.asarray(sweep.recent.points), sweep.recent_vertices())
+    np.testing.assert_array_equal(sweep.recent.faces, sweep_faces(110, 2, closed=False))
+    assert len(sweep.recent.point_data["rgb"]) == len(sweep.recent.point_data["Normals"]) == 220
     sweep.append(c[110:], f[110:], np.arange(110.0, 3000.0))
+    assert sweep.recent.n_points == 2 * sweep.n_recent and sweep.recent.n_cells == sweep.n_recent - 1
+    np.testing.assert_array_equal(np.asarray(sweep.recent.points), sweep.recent_vertices())
     assert sweep.frozen.n_points == 2 * sweep.n_frozen and sweep.frozen.n_cells == sweep.n_frozen - 1
     np.testing.assert_array_equal(np.asarray(sweep.frozen.points), sweep.frozen_vertices())
     np.testing.assert_array_equal(np.asarray(sweep.frozen.point_data["value"])[-2:], [sweep._values[0]] * 2)
+    # one ring written (after a clear): two held, the second on the first (one quad of no area); the arrays keep
+    # their buffers, so the views written into are still the mesh's
+    sweep.clear()
+    sweep.append(c[:1], f[:1], [7.0])
+    pts = np.asarray(sweep.recent.points)
+    assert sweep.recent.n_cells == 1 and len(pts) == 4
+    np.testing.assert_array_equal(pts[2:], pts[:2])
+    sweep.append(c[1:900], f[1:900], np.arange(1.0, 900.0))
+    np.testing.assert_array_equal(np.asarray(sweep.recent.points), sweep.recent_vertices())
+    np.testing.assert_array_equal(np.asarray(sweep.recent.point_data["value"])[::2], sweep._values[:900])
 
 
 def test_replay_source_releases_samples_at_their_receive_times():

@@ -2,9 +2,9 @@
 
 Two pyvista meshes share one colour map:
 
-- ``recent``: the last samples at full resolution, in a fixed-capacity float32 buffer whose topology never
-  changes (unwritten rings sit collapsed on the newest one, so their quads have no area). A frame writes only the
-  rings that arrived (``mesh.points[a:b] = x`` marks the array modified) and the collapsed tail.
+- ``recent``: the last samples at full resolution, in a fixed-capacity float32 buffer. Its mesh holds the written
+  rings only: its VTK arrays and quads are allocated for the whole capacity once and their counts set to the rings
+  written, so a frame copies in only the rings that arrived and the renderer shades no unwritten ones.
 - ``frozen``: everything older, decimated where the curve is smooth, appended in chunks to float32 buffers grown
   by doubling. When it passes its ring budget it is thinned by two, so the drawn size stays bounded however long the
   trail gets (the finer, the shorter the trail).
@@ -169,6 +169,8 @@ class StreamingSweep:
         self._recent_arrays = [self.recent.GetPoints().GetData(), data.GetArray("Normals"), data.GetArray("value"),
                                data.GetArray("rgb")]
         self._recent_views = [vtk_to_numpy(a) for a in self._recent_arrays]
+        polys = self.recent.GetPolys()
+        self._recent_cells = (polys, polys.GetOffsetsArray(), polys.GetConnectivityArray())
         self.frozen = pv.PolyData()
         self._corners = np.zeros(0, dtype=np.int64)
         self._set_frozen(*self._empty_frozen())
@@ -179,14 +181,28 @@ class StreamingSweep:
                 np.zeros(m, dtype=np.float32), np.zeros((m, 3), dtype=np.uint8), 1)
 
     def _push_recent(self, a: int, b: int) -> None:
-        """Send rings a..b-1 and the collapsed tail of the recent buffer to its mesh."""
+        """Send rings a..b-1 of the recent buffer to its mesh, which then holds rings 0..b-1 and the quads joining
+        them. Why counts and not a fixed topology with the unwritten rings collapsed: the software renderer shades
+        every vertex it is given, and the collapsed quarter to half of 1024 rings a trail was ~2 ms of a 16-trail
+        frame. The counts only shrink and grow within the arrays' allocation (VTK reallocates when asked for
+        more, or for none): two rings at least, the second collapsed onto the first while only one is written."""
         if self.recent is None:
             return
         m = self.ring
+        held = max(b, 2)
         for view, array, source in zip(self._recent_views, self._recent_arrays,
                                        (self._points, self._normals, self._scalars, self._rgb)):
-            view[a * m:] = source[a * m:]
+            view[a * m:held * m] = source[a * m:held * m]
+            array.SetNumberOfTuples(held * m)
             array.Modified()
+        polys, offsets, corners = self._recent_cells
+        quads = (held - 1) * (m if self.closed else m - 1)
+        offsets.SetNumberOfTuples(quads + 1)
+        corners.SetNumberOfTuples(4 * quads)
+        offsets.Modified()
+        corners.Modified()
+        polys.Modified()
+        self.recent.Modified()
         self.recent_changed = True
 
     def _push_frozen(self) -> None:
@@ -277,11 +293,9 @@ class StreamingSweep:
         self._normals[start * m:stop * m] = self._ring_normals(start, stop).reshape(-1, 3)
         self._scalars[start * m:stop * m] = np.repeat(values, m)
         self._paint_rings(self._rgb[start * m:stop * m], self._scalars[start * m:stop * m], times)
-        # Collapse the unwritten tail onto the newest ring (zero-area quads).
-        self._points[stop * m:] = np.tile(self._points[(stop - 1) * m:stop * m], (self.capacity - stop, 1))
-        self._normals[stop * m:] = self._normals[(stop - 1) * m]
-        self._scalars[stop * m:] = self._scalars[stop * m - 1]
-        self._rgb[stop * m:] = self._rgb[stop * m - 1]
+        if stop == 1:     # the mesh's second ring, held while only one is written, sits on it (no area)
+            for arr in (self._points, self._normals, self._scalars, self._rgb):
+                arr[m:2 * m] = arr[:m]
 
     def append(self, centres: np.ndarray, frames: np.ndarray, values: np.ndarray,
                times: np.ndarray | None = None) -> None:
@@ -384,9 +398,11 @@ class StreamingSweep:
         if self.n_recent:
             k = self.n_recent * m
             self._paint_rings(self._rgb[:k], self._scalars[:k], self._times[:self.n_recent])
-            self._rgb[k:] = self._rgb[k - 1]
+            if self.n_recent == 1:
+                self._rgb[m:2 * m] = self._rgb[:m]     # (the held second ring: _push_recent)
         if self.recent is not None:
-            self._recent_views[3][:] = self._rgb
+            held = max(self.n_recent, 2) * m
+            self._recent_views[3][:held] = self._rgb[:held]
             self._recent_arrays[3].Modified()
             self.recent_changed = True
             if self.n_frozen:
