@@ -55,6 +55,112 @@ class FramePacer:
         self._last_frame = time.monotonic()
 
 
+#: a frame's posing that takes longer than this (s, smoothed wall time) runs ahead, beside the render (StepAhead);
+#: below STEP_AHEAD_UNTIL_S it runs in the frame again
+STEP_AHEAD_FROM_S = 0.004
+STEP_AHEAD_UNTIL_S = 0.002
+
+
+class StepAhead:
+    """The stream's ``step`` (next pose frame) run on a thread of its own while the window renders, once posing
+    costs more than :data:`STEP_AHEAD_FROM_S` a frame.
+
+    Why: a frame is posing, drawing and rendering in turn on the window's thread, and the render (the software
+    renderer's C++, which lets go of the GIL) leaves Python idle: with 16 sensors × 1 kHz, posing was ~12 ms of a
+    ~42 ms frame. Run ahead, the pose frame drawn next is the one posed during the render before; it holds the
+    samples that had come when that render started, so a sample that comes later in the render waits one frame
+    more. That is why a cheap step (one sensor: ~0.3 ms) stays in the frame, where a sample is drawn at the first
+    frame after it came.
+
+    The window loop calls :meth:`start` just before it renders (``run_window``); the view calls the instance for
+    its next frame (the one posed ahead, waited for, or one posed now). An exception in the worker comes out of that
+    call. Whatever else touches the stream from the window's thread (a key: tare) goes through :meth:`guarded`,
+    which waits for a step under way. :meth:`close` ends the thread (what the creator calls when the loop ends).
+    """
+
+    def __init__(self, step: Callable, ahead_from_s: float = STEP_AHEAD_FROM_S,
+                 ahead_until_s: float = STEP_AHEAD_UNTIL_S) -> None:
+        self._step = step
+        self.ahead_from_s, self.ahead_until_s = ahead_from_s, ahead_until_s
+        self.ahead = False          # posing runs ahead (its smoothed cost passed ahead_from_s)
+        self.cost_s = 0.0           # a step's wall time, smoothed
+        self.steps_ahead = 0
+        self.waited_s = 0.0         # the window's thread waiting for a step under way (s, in all)
+        self._go, self._done = threading.Event(), threading.Event()
+        self._running = False       # a step is under way (or done and not yet taken)
+        self._result = None
+        self._error: BaseException | None = None
+        self._closing = False
+        self._thread: threading.Thread | None = None
+
+    def __call__(self):
+        """The next pose frame: the one posed ahead (waited for when still under way), else one posed now."""
+        if self._running:
+            t0 = time.perf_counter()
+            self._done.wait()
+            self.waited_s += time.perf_counter() - t0
+            self._running = False
+            result, error, self._result, self._error = self._result, self._error, None, None
+            if error is not None:
+                raise error
+            return result
+        t0 = time.perf_counter()
+        try:
+            return self._step()
+        finally:
+            self._note(time.perf_counter() - t0)
+
+    def start(self) -> None:
+        """The window is about to render: pose the next frame meanwhile, when posing costs enough to be worth it."""
+        if not self.ahead or self._running or self._closing:
+            return
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name="imurig step ahead", daemon=True)
+            self._thread.start()
+        self._running = True
+        self._done.clear()
+        self._go.set()
+
+    def guarded(self, action: Callable) -> Callable:
+        """``action`` run once no step is under way (a key's action that touches the stream)."""
+        def run(*args, **kwargs):
+            if self._running:
+                self._done.wait()
+            return action(*args, **kwargs)
+        return run
+
+    def close(self) -> None:
+        """Wait for a step under way and end the thread."""
+        if self._running:
+            self._done.wait()
+        self._closing = True
+        if self._thread is not None:
+            self._go.set()
+            self._thread.join(timeout=5.0)
+
+    def _note(self, cost_s: float) -> None:
+        self.cost_s = cost_s if self.cost_s == 0.0 else 0.8 * self.cost_s + 0.2 * cost_s
+        if self.ahead and self.cost_s < self.ahead_until_s:
+            self.ahead = False
+        elif not self.ahead and self.cost_s > self.ahead_from_s:
+            self.ahead = True
+
+    def _work(self) -> None:
+        while True:
+            self._go.wait()
+            self._go.clear()
+            if self._closing:
+                return
+            t0 = time.perf_counter()
+            try:
+                self._result = self._step()
+            except BaseException as e:          # handed to the window's thread at its next frame
+                self._error = e
+            self.steps_ahead += 1
+            self._note(time.perf_counter() - t0)
+            self._done.set()
+
+
 def settle_heap() -> None:
     """Collect once and move every object alive now (VTK, pyvista and the scene: ~265k) out of the garbage
     collector's reach (``gc.freeze``). A full collection over them takes ~80 ms here, five frames of stall at a
@@ -114,16 +220,19 @@ def bind_replay_keys(view, playback) -> None:
                                        color="#1b2733", title_height=0.02)
 
 
-def bind_live_keys(view, stream, recording=None) -> None:
+def bind_live_keys(view, stream, recording=None, guard: Callable | None = None) -> None:
     """The keys of a live window (``imurig.viz.keys``, ``h`` lists them). ``recording`` answers the recording keys:
     ``mark() -> str`` (``m``: a numbered mark into the recording) and ``toggle_pause() -> str`` (``r``); None when
-    nothing is recorded."""
+    nothing is recorded. ``guard(action) -> action``: what each action goes through (:meth:`StepAhead.guarded`,
+    when the stream may be stepping on another thread)."""
     def not_recording() -> str:
         return "not recording (--no-record): nothing to mark or pause"
 
     actions = {"m": recording.mark if recording is not None else not_recording,
                "r": recording.toggle_pause if recording is not None else not_recording,
                **_view_actions(view, stream)}
+    if guard is not None:
+        actions = {key: guard(action) for key, action in actions.items()}
     keys.bind(view.plotter, actions, view.say)
     view.set_help(keys.help_text("live"))
 
@@ -167,6 +276,8 @@ def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePa
                 rep.SetValue(view.playback.position_s)
                 view.needs_render = True
         if getattr(view, "needs_render", True):
+            if isinstance(view.frames_source, StepAhead):
+                view.frames_source.start()         # the next frame is posed while this one renders
             pl.update(1, force_redraw=True)
             view.needs_render = False
             frames += 1

@@ -38,6 +38,7 @@ import json
 import multiprocessing
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -105,13 +106,17 @@ class _Counted:
 
 
 class _Stage:
-    """Wraps a callable, summing its wall time and this thread's CPU time."""
+    """Wraps a callable, summing its wall time and the calling thread's CPU time (``cpu_s``; ``cpu_here_s``: of the
+    calls on the thread that made it, the window's, where the others ran ahead: ``viz.run.StepAhead``)."""
 
     def __init__(self, fn) -> None:
         self.fn = fn
         self.wall_s = 0.0
         self.cpu_s = 0.0
+        self.cpu_here_s = 0.0
+        self.wall_here_s = 0.0
         self.calls = 0
+        self._here = threading.get_ident()
 
     def __call__(self, *args, **kwargs):
         w0, c0 = time.perf_counter(), time.thread_time()
@@ -119,7 +124,11 @@ class _Stage:
             return self.fn(*args, **kwargs)
         finally:
             self.wall_s += time.perf_counter() - w0
-            self.cpu_s += time.thread_time() - c0
+            cpu = time.thread_time() - c0
+            self.cpu_s += cpu
+            if threading.get_ident() == self._here:
+                self.cpu_here_s += cpu
+                self.wall_here_s += time.perf_counter() - w0
             self.calls += 1
 
 
@@ -211,7 +220,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.rig.stream import StreamParams
-    from imurig.viz.run import FramePacer, run_window
+    from imurig.viz.run import FramePacer, StepAhead, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView
 
@@ -238,10 +247,11 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         # live's defaults (estimator auto: VQF, these sensors have accelerometers), with the standard channels
         _, frames_of, _ = live_stream(rig, counted, StreamParams(estimator="auto"), writer)
         stream_stage = _Stage(frames_of)
+        ahead = StepAhead(stream_stage)            # as live: posing beside the render once it costs a few ms
         plotter = new_plotter(False, WINDOW, f"imurig bench: {n_sensors} sensors")
         if multi_samples is not None:
             plotter.ren_win.SetMultiSamples(multi_samples)
-        view = RibbonView(plotter, rig, live_view_options(lean, f"bench {n_sensors} × 1 kHz"), frames=stream_stage)
+        view = RibbonView(plotter, rig, live_view_options(lean, f"bench {n_sensors} × 1 kHz"), frames=ahead)
         draw_stage = _Stage(view.step)
         view.step = draw_stage                     # run_window calls view.step(): the instance's, timed
         render_stage = _Stage(plotter.update)
@@ -281,6 +291,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         state["t0"] = time.monotonic() + 0.5       # the window opens meanwhile
         parent.send(("go", state["t0"]))
         frames = run_window(view, seconds=seconds + 30.0, pacer=pacer, stop=stop)
+        ahead.close()
         cpu = time.process_time() - cpu0
         main_cpu = time.thread_time() - main0
         x1 = x_server_cpu_s()
@@ -313,13 +324,15 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     readers = sum(src.thread_cpu_s for src in sources.values()) + read_loop.thread_cpu_s
     counting = sum(c.cpu_s for c in counted.values())
     stream_s = stream_stage.cpu_s - counting
-    draw_s = draw_stage.cpu_s - stream_stage.cpu_s
+    stream_ahead_s = stream_stage.cpu_s - stream_stage.cpu_here_s     # on StepAhead's thread
+    draw_s = draw_stage.cpu_s - stream_stage.cpu_here_s
     render_s = render_stage.cpu_s
     per = 1e6 / max(received, 1)                  # s of CPU -> µs per sample
     stages = {"reader_threads": readers * per, "stream (bias, estimator, posing, standard channels)": stream_s * per,
               "draw (trail, bodies, HUD)": draw_s * per, "render + events (GUI thread)": render_s * per,
-              "GUI thread other (loop, pacing, bench counting)": (main_cpu - stream_s - draw_s - render_s) * per,
-              "other threads (software renderer, recorder timer)": (cpu - main_cpu - readers) * per}
+              "GUI thread other (loop, pacing, bench counting)":
+                  (main_cpu - (stream_s - stream_ahead_s) - draw_s - render_s) * per,
+              "other threads (software renderer, recorder timer)": (cpu - main_cpu - readers - stream_ahead_s) * per}
     if profile:
         decode = sum(st.cpu_s for st in decode_stages.values())
         stages["reader: decode"] = decode * per
@@ -346,8 +359,11 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         "x_server_cpu_pct": None if x0 is None or x1 is None else round(100 * (x1 - x0) / wall, 1),
         "stage_cpu_us_per_sample": {k: round(v, 2) for k, v in stages.items()},
         "stage_wall_ms_per_frame": {"stream": round(1e3 * (stream_stage.wall_s) / max(frames, 1), 3),
-                                    "draw": round(1e3 * (draw_stage.wall_s - stream_stage.wall_s) / max(frames, 1), 3),
-                                    "render + events": round(1e3 * render_stage.wall_s / max(frames, 1), 3)},
+                                    "draw": round(1e3 * (draw_stage.wall_s - stream_stage.wall_here_s - ahead.waited_s)
+                                                  / max(frames, 1), 3),
+                                    "render + events": round(1e3 * render_stage.wall_s / max(frames, 1), 3),
+                                    "waiting for the step ahead": round(1e3 * ahead.waited_s / max(frames, 1), 3)},
+        "steps_ahead": ahead.steps_ahead,
         "recording_mb": round(Path(writer.path).stat().st_size / 1e6, 2) if hasattr(writer, "path") else None,
         "profile": profile, "baud": BAUD, "max_fps": round(1.0 / pacer.min_interval_s, 1),
     }
