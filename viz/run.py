@@ -72,10 +72,11 @@ class StepAhead:
     more. That is why a cheap step (one sensor: ~0.3 ms) stays in the frame, where a sample is drawn at the first
     frame after it came.
 
-    The window loop calls :meth:`start` just before it renders (``run_window``); the view calls the instance for
-    its next frame (the one posed ahead, waited for, or one posed now). An exception in the worker comes out of that
-    call. Whatever else touches the stream from the window's thread (a key: tare) goes through :meth:`guarded`,
-    which waits for a step under way. :meth:`close` ends the thread (what the creator calls when the loop ends).
+    A view wraps its ``frames`` in one (``RibbonView``); the window loop calls :meth:`start` just before it renders
+    and :meth:`close` when it ends (``run_window``); the view calls the instance for its next frame (the one posed
+    ahead, waited for, or one posed now), and so do a screenshot and a movie, which never start it. An exception in
+    the worker comes out of that call. Whatever else touches the stream from the window's thread (the keys, the
+    replay's slider) goes through :meth:`guarded` (:func:`guarded`), which waits for a step under way.
     """
 
     def __init__(self, step: Callable, ahead_from_s: float = STEP_AHEAD_FROM_S,
@@ -171,6 +172,13 @@ def settle_heap() -> None:
     gc.freeze()
 
 
+def guarded(view, action: Callable) -> Callable:
+    """``action`` as a key or widget of ``view``'s window runs it: after the step of its stream under way, when its
+    frames are posed ahead (:class:`StepAhead`), so that a seek or a tare never meets a step half done."""
+    source = getattr(view, "frames_source", None)
+    return source.guarded(action) if isinstance(source, StepAhead) else action
+
+
 def bind_replay_keys(view, playback) -> None:
     """The keys (``imurig.viz.keys``, ``h`` lists them) and the time slider of a replay window. ``playback`` is the
     replay's ``RigStream`` (seek, position, duration, clock; and tare)."""
@@ -210,30 +218,28 @@ def bind_replay_keys(view, playback) -> None:
         "Home": lambda: (seek(0.0), "from the start")[1],
         **_view_actions(view, playback),
     }
-    keys.bind(pl, actions, view.say)
+    keys.bind(pl, {key: guarded(view, action) for key, action in actions.items()}, view.say)
     view.bottom_band = 0.13                 # the slider's band: the legend, help and messages go above it
     view._layout(force=True)
     view.set_help(keys.help_text("replay"))
-    view.slider = pl.add_slider_widget(lambda value: seek(float(value)), [0.0, max(playback.duration_s, 1e-3)],
+    view.slider = pl.add_slider_widget(guarded(view, lambda value: seek(float(value))),
+                                       [0.0, max(playback.duration_s, 1e-3)],
                                        value=0.0, title="replay (s)", pointa=(0.32, 0.07), pointb=(0.8, 0.07),
                                        interaction_event="end", style="modern", fmt="%.1f",
                                        color="#1b2733", title_height=0.02)
 
 
-def bind_live_keys(view, stream, recording=None, guard: Callable | None = None) -> None:
+def bind_live_keys(view, stream, recording=None) -> None:
     """The keys of a live window (``imurig.viz.keys``, ``h`` lists them). ``recording`` answers the recording keys:
     ``mark() -> str`` (``m``: a numbered mark into the recording) and ``toggle_pause() -> str`` (``r``); None when
-    nothing is recorded. ``guard(action) -> action``: what each action goes through (:meth:`StepAhead.guarded`,
-    when the stream may be stepping on another thread)."""
+    nothing is recorded. Each waits for a step of the stream under way (:func:`guarded`)."""
     def not_recording() -> str:
         return "not recording (--no-record): nothing to mark or pause"
 
     actions = {"m": recording.mark if recording is not None else not_recording,
                "r": recording.toggle_pause if recording is not None else not_recording,
                **_view_actions(view, stream)}
-    if guard is not None:
-        actions = {key: guard(action) for key, action in actions.items()}
-    keys.bind(view.plotter, actions, view.say)
+    keys.bind(view.plotter, {key: guarded(view, action) for key, action in actions.items()}, view.say)
     view.set_help(keys.help_text("live"))
 
 
@@ -261,6 +267,18 @@ def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePa
     pl = view.plotter
     pl.show(interactive_update=True, auto_close=False)
     settle_heap()
+    try:
+        return _window_loop(view, seconds, on_frame, pacer, stop)
+    finally:
+        ahead = getattr(view, "frames_source", None)
+        if isinstance(ahead, StepAhead):
+            ahead.close()
+
+
+def _window_loop(view, seconds, on_frame, pacer, stop) -> int:
+    pl = view.plotter
+    ahead = getattr(view, "frames_source", None)
+    ahead = ahead if isinstance(ahead, StepAhead) else None
     t_end = None if seconds is None else time.monotonic() + seconds
     frames = 0
     while not _closed(pl) and not (stop is not None and stop()) and not getattr(view, "quit_requested", False):
@@ -276,8 +294,8 @@ def run_window(view, seconds: float | None = None, on_frame=None, pacer: FramePa
                 rep.SetValue(view.playback.position_s)
                 view.needs_render = True
         if getattr(view, "needs_render", True):
-            if isinstance(view.frames_source, StepAhead):
-                view.frames_source.start()         # the next frame is posed while this one renders
+            if ahead is not None:
+                ahead.start()                      # the next frame is posed while this one renders
             pl.update(1, force_redraw=True)
             view.needs_render = False
             frames += 1

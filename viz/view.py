@@ -35,6 +35,7 @@ from imurig.viz import colour, scene
 from imurig.viz.backdrop import Backdrop
 from imurig.viz.keys import MESSAGE_S
 from imurig.viz.rig_scene import PATH_COLOUR, RigScene
+from imurig.viz.run import StepAhead
 
 COLOUR_MODES = {"time": "time (s)", "speed": "speed (deg/s)", "error": "error (deg)", "point": ""}
 #: trail window (s) of a window, live or replayed, when the command line is not told otherwise
@@ -130,7 +131,8 @@ class RibbonView:
             raise ValueError(f"colour must be one of {', '.join(COLOUR_MODES)}, got {o.colour!r}")
         if o.trail_s is not None and not o.trail_s > 0:
             raise ValueError(f"trail_s must be > 0 s or None, got {o.trail_s}")
-        self.frames_source = frames
+        # posed beside the render when posing costs a few ms a frame (many sensors: run_window starts it)
+        self.frames_source = frames if frames is None or isinstance(frames, StepAhead) else StepAhead(frames)
         self.playback = playback
         self.frames_drawn = 0          # how many frames draw() has taken so far
         #: whether anything drawn changed since the window loop last rendered (it skips the render otherwise:

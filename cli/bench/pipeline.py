@@ -220,7 +220,7 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
     from imurig.drivers.serial_source import SerialSource
     from imurig.rig.model import default_rig, pointers_rig
     from imurig.rig.stream import StreamParams
-    from imurig.viz.run import FramePacer, StepAhead, run_window
+    from imurig.viz.run import FramePacer, run_window
     from imurig.viz.scene import new_plotter
     from imurig.viz.view import RibbonView
 
@@ -247,11 +247,11 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         # live's defaults (estimator auto: VQF, these sensors have accelerometers), with the standard channels
         _, frames_of, _ = live_stream(rig, counted, StreamParams(estimator="auto"), writer)
         stream_stage = _Stage(frames_of)
-        ahead = StepAhead(stream_stage)            # as live: posing beside the render once it costs a few ms
         plotter = new_plotter(False, WINDOW, f"imurig bench: {n_sensors} sensors")
         if multi_samples is not None:
             plotter.ren_win.SetMultiSamples(multi_samples)
-        view = RibbonView(plotter, rig, live_view_options(lean, f"bench {n_sensors} × 1 kHz"), frames=ahead)
+        view = RibbonView(plotter, rig, live_view_options(lean, f"bench {n_sensors} × 1 kHz"), frames=stream_stage)
+        ahead = view.frames_source                 # (the view's StepAhead: posing beside the render, as live)
         draw_stage = _Stage(view.step)
         view.step = draw_stage                     # run_window calls view.step(): the instance's, timed
         render_stage = _Stage(plotter.update)
@@ -291,7 +291,6 @@ def one_load(n_sensors: int, seconds: float, profile: bool = False, lean: bool =
         state["t0"] = time.monotonic() + 0.5       # the window opens meanwhile
         parent.send(("go", state["t0"]))
         frames = run_window(view, seconds=seconds + 30.0, pacer=pacer, stop=stop)
-        ahead.close()
         cpu = time.process_time() - cpu0
         main_cpu = time.thread_time() - main0
         x1 = x_server_cpu_s()

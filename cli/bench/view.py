@@ -114,15 +114,13 @@ def _live_view(plotter, device: "_PtyDevice", title: str, lean: bool = False):
     from imurig.cli.sessions.live import live_stream
     from imurig.rig.model import default_rig
     from imurig.rig.stream import StreamParams
-    from imurig.viz.run import StepAhead
     from imurig.viz.view import DEFAULT_TRAIL_S, RibbonView, ViewOptions
 
     sensor_id = device.source.sensor_id
     rig = default_rig(sensor_id)
     # live's default estimator (auto: VQF for a sensor with an accelerometer), as the command runs it
     _, frames, _ = live_stream(rig, {sensor_id: device.source}, StreamParams(estimator="auto"), device.writer)
-    return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean, trail_s=DEFAULT_TRAIL_S),
-                      frames=StepAhead(frames))      # as live wraps it (one sensor: posed in the frame)
+    return RibbonView(plotter, rig, ViewOptions(title=title, lean=lean, trail_s=DEFAULT_TRAIL_S), frames=frames)
 
 
 def _prefill(view, n: int) -> float:
@@ -407,7 +405,6 @@ def latency_ms_window(duration_s: float = 3.0, rate_hz: float = 100.0, multi_sam
     try:
         n_frames = run_window(view, seconds=duration_s + 0.6 + 0.3, pacer=pacer)
     finally:
-        view.frames_source.close()
         device.close()
     out = _run_figures(device, frames, n_frames, time.monotonic() - t_first, rate_hz, f"{size[0]}x{size[1]}", lean)
     out["multi_samples"] = msaa

@@ -75,9 +75,6 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
     if reference is not None:
         reference.bind(stream, sources)
         frames = reference.frames(frames)
-    from imurig.viz.run import StepAhead
-
-    frames = StepAhead(frames)       # posing beside the render once it costs a few ms a frame (many sensors)
     say_heading(stream, lambda text: print(f"imurig live: {text}", file=sys.stderr))
     if server is not None:
         _announce(server)
@@ -106,17 +103,17 @@ def run_live(args, stops: StopSignals, *, out, size: tuple[int, int], ports: dic
                 view.save_screenshot(args.screenshot)
                 stopped_by = "duration"
         else:
-            bind_live_keys(view, stream, keys if writer is not None else None, guard=frames.guarded)
+            bind_live_keys(view, stream, keys if writer is not None else None)
             if reference is not None:
                 from imurig.viz.keys import bind
+                from imurig.viz.run import guarded
 
-                bind(view.plotter, {"a": frames.guarded(reference.tare)}, view.say)
+                bind(view.plotter, {"a": guarded(view, reference.tare)}, view.say)
             run_window(view, seconds=args.duration, pacer=pacer, on_frame=said, stop=stops)
             if view.quit_requested:
                 stopped_by = "q"
         finished = True
     finally:
-        frames.close()
         for src in started:
             src.stop()
         read_loop.close()
