@@ -12,6 +12,7 @@ from imurig.drivers.sample import samples_to_block
 from imurig.drivers.sources import ReplaySource
 from imurig.quat import as_matrix as quat_to_matrices
 from imurig.rig.estimate.integrate import integrate_zoh
+from imurig.viz.colour import Painter, cmap_table
 from imurig.viz.ribbon import frame_ribbon_vertices, pointer_tip_path, ribbon_profile, sweep_faces
 from imurig.viz.trail import StreamingSweep, decimate_indices
 
@@ -204,3 +205,48 @@ def test_trail_is_painted_once_per_ring_with_the_colours_of_every_vertex(broad07
     np.testing.assert_array_equal(np.asarray(sweep.frozen.point_data["rgb"]), sweep._frgb[:sweep.n_frozen * m])
     np.testing.assert_array_equal(np.asarray(sweep.recent.point_data["rgb"])[:sweep.n_recent * m],
                                   sweep._rgb[:sweep.n_recent * m])
+
+
+@pytest.mark.parametrize("block", [7, 33])
+def test_a_strided_recent_mesh_draws_every_kth_ring_and_the_newest_and_keeps_every_sample(broad07, block):
+    """A scene of many trails draws every stride-th recent ring (rig_scene.draw_spacing_s); the buffer, the frozen part
+    and the colours stay those of the sweep that draws every ring. The recording's 285.7 Hz and 10.5 ms: every third."""
+    t, _, q = broad07
+    t, q = t[20000:24000] - t[20000], q[20000:24000]
+    c, f = ribbon_inputs(q)
+    paint = Painter(cmap_table("viridis"), window_s=6.0)
+    paint.lo, paint.hi = 0.0, float(t[-1])
+    every = StreamingSweep(ribbon_profile(0.08), recent_capacity=512, frozen_budget=100000, paint=paint)
+    strided = StreamingSweep(ribbon_profile(0.08), recent_capacity=512, frozen_budget=100000, paint=paint,
+                             draw_spacing_s=0.0105)
+    checked = 0
+    for a in range(0, len(q), block):
+        for s in (every, strided):
+            s.append(c[a:a + block], f[a:a + block], t[a:a + block], t[a:a + block])
+        if a > 2000 and a % (5 * block) == 0:          # the window moves on: cut, faded, repainted
+            paint.now = float(t[a])
+            for s in (every, strided):
+                s.trim_before(paint.now - 1.0)
+                s.repaint()
+        n = strided.n_recent
+        if n < 16:
+            continue
+        assert strided.stride == 3 and every.stride == 1
+        rings = np.unique(np.r_[np.arange(0, n, 3), n - 1])
+        rows = (rings[:, None] * 2 + np.arange(2)).ravel()
+        np.testing.assert_array_equal(np.asarray(strided.recent.points), strided.recent_vertices()[rows])
+        np.testing.assert_array_equal(np.asarray(strided.recent.points), np.asarray(every.recent.points)[rows])
+        np.testing.assert_array_equal(np.asarray(strided.recent.point_data["rgb"]),
+                                      np.asarray(every.recent.point_data["rgb"])[rows])
+        np.testing.assert_array_equal(np.asarray(strided.recent.point_data["Normals"]),
+                                      np.asarray(every.recent.point_data["Normals"])[rows])
+        assert strided.recent.n_cells == len(rings) - 1
+        checked += 1
+    assert checked > 50 and strided.freezes == every.freezes > 5
+    np.testing.assert_array_equal(strided.frozen_vertices(), every.frozen_vertices())
+    np.testing.assert_array_equal(np.asarray(strided.frozen.point_data["rgb"]),
+                                  np.asarray(every.frozen.point_data["rgb"]))
+    # a rate whose samples are farther apart than the spacing draws every ring
+    slow = StreamingSweep(ribbon_profile(0.08), recent_capacity=512, frozen_budget=100000, draw_spacing_s=0.002)
+    slow.append(c[:100], f[:100], t[:100], t[:100])
+    assert slow.stride == 1 and slow.recent.n_points == 200

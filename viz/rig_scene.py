@@ -119,6 +119,20 @@ def frozen_share(frozen_budget: int, n_trails: int) -> int:
     return max(1, int(frozen_budget) // max(BUDGET_SHARES, int(n_trails)))
 
 
+#: past DRAW_SPACING_FROM trails, each trail's recent mesh draws a ring every n_trails × DRAW_SPACING_S_PER_TRAIL s
+#: at most (StreamingSweep.draw_spacing_s): 16 trails at 1 kHz every fourth ring, 8 every second, 100 Hz all
+DRAW_SPACING_FROM = 4
+DRAW_SPACING_S_PER_TRAIL = 0.00025
+
+
+def draw_spacing_s(n_trails: int, still: bool = False) -> float:
+    """The shortest time between two drawn rings of a recent mesh in a scene of ``n_trails`` (0: every ring; a
+    still draws every ring). Why: the software renderer shades every vertex every frame, and 16 trails of up to
+    1024 rings a ring a millisecond were ~5 ms of a ~20 ms render at 1024×768, each trail in a sphere ~45 px across
+    where four rings of a millisecond fall within a pixel. The buffer and the frozen part keep every sample."""
+    return 0.0 if still or n_trails <= DRAW_SPACING_FROM else DRAW_SPACING_S_PER_TRAIL * n_trails
+
+
 class RigScene:
     """Ribbons of a rig's traced points and the frames of its bodies, in a plotter.
 
@@ -154,8 +168,9 @@ class RigScene:
         self.point_colours: dict[str, np.ndarray] = {}
         paint = paint or {}
         r = self.reach
-        frozen_budget = frozen_share(frozen_budget, sum(len(b.points) for b in rig.bodies)
-                                     * sum(kind in paths for kind in ("frame", "parallel")))
+        n_trails = sum(len(b.points) for b in rig.bodies) * sum(kind in paths for kind in ("frame", "parallel"))
+        frozen_budget = frozen_share(frozen_budget, n_trails)
+        self.draw_spacing_s = draw_spacing_s(n_trails, still)
         k = 0
         for b in rig.bodies:
             for name, p in b.points.items():
@@ -207,9 +222,10 @@ class RigScene:
         if tube:
             profile = tube_profile(tube_radius * r, sides=10)
             return StreamingSweep(profile, closed=True, normals_profile=profile / (tube_radius * r),
-                                  recent_capacity=recent_capacity, frozen_budget=frozen_budget)
+                                  recent_capacity=recent_capacity, frozen_budget=frozen_budget,
+                                  draw_spacing_s=self.draw_spacing_s)
         return StreamingSweep(ribbon_profile(width * r), recent_capacity=recent_capacity, frozen_budget=frozen_budget,
-                              max_step=DEFAULT_MAX_STEP * r)
+                              max_step=DEFAULT_MAX_STEP * r, draw_spacing_s=self.draw_spacing_s)
 
     def _add_sweep(self, name: str, sweep: StreamingSweep, style: dict, lean: bool) -> None:
         if self._trails is None:

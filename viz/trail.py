@@ -4,7 +4,10 @@ Two pyvista meshes share one colour map:
 
 - ``recent``: the last samples at full resolution, in a fixed-capacity float32 buffer. Its mesh holds the written
   rings only: its VTK arrays and quads are allocated for the whole capacity once and their counts set to the rings
-  written, so a frame copies in only the rings that arrived and the renderer shades no unwritten ones.
+  written, so a frame copies in only the rings that arrived and the renderer shades no unwritten ones. With a
+  ``draw_spacing_s`` (a scene of many trails, each small on screen) the mesh holds every ``stride``-th ring of the
+  buffer and the newest, the stride learned from the sample rate (1 kHz and 4 ms: every fourth); the buffer, and
+  so the frozen part, stays at full resolution.
 - ``frozen``: everything older, decimated where the curve is smooth, appended in chunks to float32 buffers grown
   by doubling. When it passes its ring budget it is thinned by two, so the drawn size stays bounded however long the
   trail gets (the finer, the shorter the trail).
@@ -31,6 +34,7 @@ BEND_CHORD = 0.125                       # bends are measured on chords of this 
 #: they are faded to the background by then
 TRIM_MIN_RINGS = 64
 TRIM_MIN_SHARE = 0.05
+STRIDE_SAMPLES = 16                       # the sample period that sets the drawn stride is taken over this many
 GREY = np.array([150, 150, 150], dtype=np.uint8)
 
 
@@ -105,11 +109,15 @@ class StreamingSweep:
     meshes : build the pyvista meshes (False: numpy only).
     paint : ``paint(values (N,), times (N,)) -> (N, 3)`` uint8 RGB of vertices from their colour values and sample
         times (default :func:`grey_paint`); the meshes carry it as point data ``rgb`` and the values as ``value``.
+    draw_spacing_s : the recent mesh draws a ring every this many seconds of samples at most (every ``stride``-th
+        ring, ``stride`` = this over the sample period, learned from the first :data:`STRIDE_SAMPLES` samples), and
+        the newest; 0: every ring.
     """
 
     def __init__(self, profile: np.ndarray, closed: bool = False, normals_profile: np.ndarray | None = None,
                  recent_capacity: int = 2048, frozen_budget: int = 6000, turn_tol_rad: float = DEFAULT_TURN_TOL_RAD,
-                 max_step: float = DEFAULT_MAX_STEP, meshes: bool = True, paint=grey_paint):
+                 max_step: float = DEFAULT_MAX_STEP, meshes: bool = True, paint=grey_paint,
+                 draw_spacing_s: float = 0.0):
         self.profile = np.asarray(profile, dtype=np.float64)
         self.ring = len(self.profile)
         self.closed = closed
@@ -132,6 +140,9 @@ class StreamingSweep:
         self._scalars = np.zeros(c * m, dtype=np.float32)
         self._rgb = np.zeros((c * m, 3), dtype=np.uint8)
         self.paint = paint
+        self.draw_spacing_s = float(draw_spacing_s)
+        self.stride = 1               # the recent mesh holds every stride-th ring and the newest
+        self._stride_known = self.draw_spacing_s <= 0.0
         self.cut_s = -np.inf          # rings before this time are out of the window (trim_before)
         self._collapsed = 0           # leading recent rings older than cut_s, collapsed onto _collapse_target
         self._collapse_target = -1
@@ -189,10 +200,10 @@ class StreamingSweep:
         if self.recent is None:
             return
         m = self.ring
-        held = max(b, 2)
+        first, held, rows = self._drawn_rows(a, b)
         for view, array, source in zip(self._recent_views, self._recent_arrays,
                                        (self._points, self._normals, self._scalars, self._rgb)):
-            view[a * m:held * m] = source[a * m:held * m]
+            view[first * m:held * m] = source[rows]
             array.SetNumberOfTuples(held * m)
             array.Modified()
         polys, offsets, corners = self._recent_cells
@@ -204,6 +215,34 @@ class StreamingSweep:
         polys.Modified()
         self.recent.Modified()
         self.recent_changed = True
+
+    def _drawn_rows(self, a: int, b: int) -> tuple[int, int, slice | np.ndarray]:
+        """``(first, held, rows)`` once rings a..b-1 of the recent buffer changed (b: the rings written): the mesh
+        holds ``held`` rings, and its rings ``first``.. are the buffer's vertex ``rows`` (every :attr:`stride`-th
+        ring and the newest; two rings at least)."""
+        m, k = self.ring, self.stride
+        if k == 1:
+            held = max(b, 2)
+            return a, held, slice(a * m, held * m)
+        first = a // k
+        rings = np.arange(first * k, b, k)
+        if not len(rings) or rings[-1] != b - 1:
+            rings = np.append(rings, max(b - 1, 0))
+        if first + len(rings) < 2:
+            rings = np.append(rings, rings[-1])
+        return first, first + len(rings), (rings[:, None] * m + np.arange(m)).ravel()
+
+    def _learn_stride(self) -> bool:
+        """Set :attr:`stride` from the sample period once :data:`STRIDE_SAMPLES` samples are in; True when it
+        changed (the mesh is then rewritten)."""
+        n = self.n_recent
+        if n < STRIDE_SAMPLES:
+            return False
+        self._stride_known = True
+        period = (self._times[n - 1] - self._times[n - STRIDE_SAMPLES]) / (STRIDE_SAMPLES - 1)
+        stride = max(1, int(round(self.draw_spacing_s / period))) if period > 0 else 1
+        changed, self.stride = stride != self.stride, stride
+        return changed
 
     def _push_frozen(self) -> None:
         if self.frozen is None:
@@ -320,6 +359,8 @@ class StreamingSweep:
             self.n_samples += k
             i += k
         if len(centres):
+            if not self._stride_known and self._learn_stride():
+                first_dirty = 0
             self._push_recent(first_dirty, self.n_recent)
 
     def _freeze(self) -> None:
@@ -401,8 +442,8 @@ class StreamingSweep:
             if self.n_recent == 1:
                 self._rgb[m:2 * m] = self._rgb[:m]     # (the held second ring: _push_recent)
         if self.recent is not None:
-            held = max(self.n_recent, 2) * m
-            self._recent_views[3][:held] = self._rgb[:held]
+            _, held, rows = self._drawn_rows(0, self.n_recent)
+            self._recent_views[3][:held * m] = self._rgb[rows]
             self._recent_arrays[3].Modified()
             self.recent_changed = True
             if self.n_frozen:
