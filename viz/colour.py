@@ -74,8 +74,10 @@ class Painter:
             rgb[nan] = NAN_RGB
         else:
             rgb = self.table[idx.astype(np.intp)]
-        if self.window_s:
-            age = (self.now - np.asarray(times, dtype=np.float64)) / self.window_s
+        times = np.asarray(times, dtype=np.float64)
+        # rings no older than `now` are not faded (age 0: the same colours), so new rings skip the blend
+        if self.window_s and len(times) and times.min() < self.now:
+            age = (self.now - times) / self.window_s
             np.clip(age, 0.0, 1.0, out=age)
             f = (FADE_MAX * age ** FADE_POWER)[:, None]
             rgb = rgb * (1.0 - f) + self.background * f
