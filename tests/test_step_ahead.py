@@ -2,6 +2,7 @@
 the same stream stepped in the frame, on the bundled recording."""
 from __future__ import annotations
 
+import sys
 import threading
 
 import numpy as np
@@ -12,7 +13,7 @@ from imurig.drivers.replay import ReplayClock
 from imurig.drivers.sources import open_replay
 from imurig.rig.model import default_rig
 from imurig.rig.stream import RigStream
-from imurig.viz.run import StepAhead
+from imurig.viz.run import STEP_AHEAD_SWITCH_S, StepAhead
 
 TIMES_S = np.arange(0.5, 12.0, 0.35)       # where each frame's clock stands (s of the replay)
 
@@ -41,6 +42,7 @@ def test_frames_posed_ahead_are_the_frames_posed_in_the_frame():
 
     ahead = StepAhead(step, ahead_from_s=-1.0, ahead_until_s=-2.0)   # ahead from the first step on
     got, want = [], []
+    switch_s = sys.getswitchinterval()
     try:
         for t in TIMES_S:
             clock_a.seek(t)
@@ -50,9 +52,11 @@ def test_frames_posed_ahead_are_the_frames_posed_in_the_frame():
                 got.append(ahead())          # the first frame: posed here, which measures the step
                 continue
             ahead.start()                    # (where the window would render)
+            assert sys.getswitchinterval() == min(switch_s, STEP_AHEAD_SWITCH_S)
             got.append(ahead())
     finally:
         ahead.close()
+    assert sys.getswitchinterval() == switch_s
     assert ahead.steps_ahead == len(TIMES_S) - 1
     assert len(threads) == 2 and threading.get_ident() in threads
     t_want, q_want = _poses(want)

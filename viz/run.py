@@ -7,6 +7,7 @@ its ``clock``: pause, resume, speed), which this module takes by their names alo
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -59,6 +60,9 @@ class FramePacer:
 #: below STEP_AHEAD_UNTIL_S it runs in the frame again
 STEP_AHEAD_FROM_S = 0.004
 STEP_AHEAD_UNTIL_S = 0.002
+#: the GIL's switch interval while a step runs ahead (s; Python's default is 0.005): the render's own Python (its
+#: observers, the events) then waits at most this long for the worker's turn to end
+STEP_AHEAD_SWITCH_S = 0.0005
 
 
 class StepAhead:
@@ -76,7 +80,10 @@ class StepAhead:
     and :meth:`close` when it ends (``run_window``); the view calls the instance for its next frame (the one posed
     ahead, waited for, or one posed now), and so do a screenshot and a movie, which never start it. An exception in
     the worker comes out of that call. Whatever else touches the stream from the window's thread (the keys, the
-    replay's slider) goes through :meth:`guarded` (:func:`guarded`), which waits for a step under way.
+    replay's slider) goes through :meth:`guarded` (:func:`guarded`), which waits for a step under way. While its
+    thread runs, the GIL's switch interval is :data:`STEP_AHEAD_SWITCH_S` (restored at :meth:`close`): the render's
+    observers are Python too and wait out the worker's turns: at 16 sensors the longest frame interval was 61–77 ms
+    with it against 82–89 at the default 5 ms (three alternating pairs; frame rates alike).
     """
 
     def __init__(self, step: Callable, ahead_from_s: float = STEP_AHEAD_FROM_S,
@@ -93,6 +100,7 @@ class StepAhead:
         self._error: BaseException | None = None
         self._closing = False
         self._thread: threading.Thread | None = None
+        self._switch_s: float | None = None     # the switch interval before the thread started
 
     def __call__(self):
         """The next pose frame: the one posed ahead (waited for when still under way), else one posed now."""
@@ -116,6 +124,8 @@ class StepAhead:
         if not self.ahead or self._running or self._closing:
             return
         if self._thread is None:
+            self._switch_s = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_s, STEP_AHEAD_SWITCH_S))
             self._thread = threading.Thread(target=self._work, name="imurig step ahead", daemon=True)
             self._thread.start()
         self._running = True
@@ -138,6 +148,9 @@ class StepAhead:
         if self._thread is not None:
             self._go.set()
             self._thread.join(timeout=5.0)
+        if self._switch_s is not None:
+            sys.setswitchinterval(self._switch_s)
+            self._switch_s = None
 
     def _note(self, cost_s: float) -> None:
         self.cost_s = cost_s if self.cost_s == 0.0 else 0.8 * self.cost_s + 0.2 * cost_s
