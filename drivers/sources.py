@@ -92,27 +92,24 @@ class ReplayChannel:
     block: SampleBlock
     summary: str
     to_host: Callable[[np.ndarray], np.ndarray]
-    index: ChunkIndex | None = None          # where each chunk left the decode (a replay serves the rows by it)
+    index: ChunkIndex                        # where each chunk left the decode (a replay serves the rows by it)
 
 
 @dataclass
 class Replay:
     """Channels of one recording replayed together on one clock (their receive times share an origin).
 
-    ``sources`` maps sensor id -> its source: a :class:`~imurig.drivers.decoded_replay.DecodedReplaySource` over
-    the channel's decoded block where the channel has its chunk index (as :func:`decode_channels` makes them), else
-    a :class:`ReplaySource` decoding as the clock goes; ``to_host`` sensor id -> device-to-receive-clock map.
+    ``sources`` maps sensor id -> a :class:`~imurig.drivers.decoded_replay.DecodedReplaySource` over the channel's
+    decoded block, served by its chunk index; ``to_host`` sensor id -> device-to-receive-clock map.
     :meth:`seek` moves every channel; ``position_s`` and ``duration_s`` are log times (s).
     """
 
     channels: dict[str, ReplayChannel]
     clock: ReplayClock
-    sources: dict[str, ReplaySource | DecodedReplaySource] = field(init=False)
+    sources: dict[str, DecodedReplaySource] = field(init=False)
 
     def __post_init__(self) -> None:
         self.sources = {s: DecodedReplaySource(ch.block, ch.index, ch.capture.port, self.clock)
-                        if ch.index is not None else
-                        ReplaySource(ch.capture, lambda p=ch.protocol, s=s: make_decoder(p, sensor_id=s), self.clock)
                         for s, ch in self.channels.items()}
 
     @property

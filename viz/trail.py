@@ -196,7 +196,7 @@ class StreamingSweep:
         them. Why counts and not a fixed topology with the unwritten rings collapsed: the software renderer shades
         every vertex it is given, and the collapsed quarter to half of 1024 rings a trail was ~2 ms of a 16-trail
         frame. The counts only shrink and grow within the arrays' allocation (VTK reallocates when asked for
-        more, or for none): two rings at least, the second collapsed onto the first while only one is written."""
+        more, or for none): two rings at least, ring 0 twice while only one is written (:meth:`_drawn_rows`)."""
         if self.recent is None:
             return
         m = self.ring
@@ -221,9 +221,8 @@ class StreamingSweep:
         holds ``held`` rings, and its rings ``first``.. are the buffer's vertex ``rows`` (every :attr:`stride`-th
         ring and the newest; two rings at least)."""
         m, k = self.ring, self.stride
-        if k == 1:
-            held = max(b, 2)
-            return a, held, slice(a * m, held * m)
+        if k == 1 and b >= 2:
+            return a, b, slice(a * m, b * m)
         first = a // k
         rings = np.arange(first * k, b, k)
         if not len(rings) or rings[-1] != b - 1:
@@ -332,9 +331,6 @@ class StreamingSweep:
         self._normals[start * m:stop * m] = self._ring_normals(start, stop).reshape(-1, 3)
         self._scalars[start * m:stop * m] = np.repeat(values, m)
         self._paint_rings(self._rgb[start * m:stop * m], self._scalars[start * m:stop * m], times)
-        if stop == 1:     # the mesh's second ring, held while only one is written, sits on it (no area)
-            for arr in (self._points, self._normals, self._scalars, self._rgb):
-                arr[m:2 * m] = arr[:m]
 
     def append(self, centres: np.ndarray, frames: np.ndarray, values: np.ndarray,
                times: np.ndarray | None = None) -> None:
@@ -439,8 +435,6 @@ class StreamingSweep:
         if self.n_recent:
             k = self.n_recent * m
             self._paint_rings(self._rgb[:k], self._scalars[:k], self._times[:self.n_recent])
-            if self.n_recent == 1:
-                self._rgb[m:2 * m] = self._rgb[:m]     # (the held second ring: _push_recent)
         if self.recent is not None:
             _, held, rows = self._drawn_rows(0, self.n_recent)
             self._recent_views[3][:held * m] = self._rgb[rows]
